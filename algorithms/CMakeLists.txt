@@ -1,0 +1,14 @@
+# Pure algorithms: images and models in, estimates out. No I/O, no globals.
+add_library(sta_model
+  model/icd_types.cpp
+  geometry/camera_projection.cpp
+  geometry/pose.cpp
+  geometry/viewpoint.cpp)
+target_include_directories(sta_model PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(sta_model PUBLIC Eigen3::Eigen PRIVATE sta_warnings)
+
+foreach(sub preprocess bit_carousel)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
+    add_subdirectory(${sub})
+  endif()
+endforeach()

@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Installs every Debian package the project needs. Idempotent: packages already
+# present are left alone, and a second run changes nothing.
+set -euo pipefail
+
+PACKAGES=(
+  build-essential cmake pkg-config git ninja-build
+  libopencv-dev libopencv-contrib-dev
+  libeigen3-dev libceres-dev
+  libapriltag-dev
+  cyclonedds-dev cyclonedds-tools
+  libaravis-dev aravis-tools aravis-tools-cli
+  libusb-1.0-0-dev libv4l-dev
+  libyaml-cpp-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev
+  libgtest-dev libgmock-dev
+  procps ccache
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "install-deps: all ${#PACKAGES[@]} packages present"
+  exit 0
+fi
+
+SUDO=""
+[ "$(id -u)" -eq 0 ] || SUDO="sudo"
+echo "install-deps: installing ${missing[*]}"
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -qq
+$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+echo "install-deps: done"

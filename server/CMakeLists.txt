@@ -1,0 +1,18 @@
+# The daemon, the console and the offline tools: one executable `sta`, one main.
+add_library(sta_tools
+  tool_registry.cpp
+  icd_tool.cpp)
+target_include_directories(sta_tools PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(sta_tools PUBLIC sta_icd sta_capture CLI11::CLI11 fmt::fmt PRIVATE sta_warnings)
+
+add_executable(sta main.cpp)
+target_link_libraries(sta PRIVATE sta_tools sta_warnings)
+
+# Tool names as symlinks next to the binary (sta-localize, sta-sim, ...).
+set(STA_TOOL_NAMES icd CACHE INTERNAL "")
+foreach(tool ${STA_TOOL_NAMES})
+  add_custom_command(TARGET sta POST_BUILD
+    COMMAND ${CMAKE_COMMAND} -E create_symlink sta ${CMAKE_CURRENT_BINARY_DIR}/sta-${tool})
+endforeach()
+install(TARGETS sta RUNTIME DESTINATION bin)
+install(DIRECTORY ${CMAKE_SOURCE_DIR}/config/icd DESTINATION share/sta)

@@ -1,0 +1,17 @@
+#include "server/tool_registry.hpp"
+
+#include "server/tools.hpp"
+
+#include <array>
+
+namespace sta {
+
+std::span<const ToolEntry> tools() {
+  // One line per tool; each module owns its entry point.
+  static const std::array kTools = {
+      ToolEntry{"icd", "check an ICD folder and print its models (sta icd [DIR])", &icd_tool_main},
+  };
+  return kTools;
+}
+
+}  // namespace sta

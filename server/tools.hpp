@@ -1,0 +1,8 @@
+// Entry points of the tools dispatched by main.cpp (see tool_registry.cpp).
+#pragma once
+
+namespace sta {
+
+int icd_tool_main(int argc, char** argv);
+
+}  // namespace sta

@@ -1,0 +1,28 @@
+# Tests mirror the source tree: tests/<area>/<module>/ holds the tests of <area>/<module>/,
+# one GoogleTest binary per folder, every test case registered with CTest.
+include(GoogleTest)
+
+# sta_add_test_binary(NAME SOURCES a.cpp b.cpp LIBS lib1 lib2 [TIMEOUT s] [LABELS l])
+function(sta_add_test_binary name)
+  cmake_parse_arguments(T "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
+  if(NOT T_TIMEOUT)
+    set(T_TIMEOUT 120)
+  endif()
+  add_executable(${name} ${T_SOURCES})
+  target_include_directories(${name} PRIVATE ${CMAKE_SOURCE_DIR})
+  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gmock GTest::gtest_main sta_warnings)
+  target_compile_definitions(${name} PRIVATE
+    STA_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+    STA_BINARY_DIR="${CMAKE_BINARY_DIR}"
+    STA_TEST_ICD_DIR="${STA_ICD_DIR}"
+    STA_SHARED_ICD_DIR="${STA_SHARED_ICD_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST
+    PROPERTIES TIMEOUT ${T_TIMEOUT} LABELS "${T_LABELS}")
+endfunction()
+
+file(GLOB_RECURSE test_dirs LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)
+foreach(d ${test_dirs})
+  if(IS_DIRECTORY ${d} AND EXISTS ${d}/CMakeLists.txt)
+    add_subdirectory(${d})
+  endif()
+endforeach()

@@ -1,0 +1,1 @@
+sta_add_test_binary(sta_test_capture SOURCES capture_format_test.cpp LIBS sta_capture)

@@ -1,0 +1,131 @@
+#include "protocol/capture/capture_format.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+namespace sta {
+namespace {
+
+using json = nlohmann::json;
+
+json example_manifest() {
+  return json::parse(R"({
+    "format": "sta-capture/1", "target": "bit_carousel", "camera_file": "sta_reference_camera.yaml",
+    "views": [{"T_base_flange": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]],
+               "frames": [{"file": "v0_f0.png", "exposure_us": 312.5}, {"file": "v0_f1.png", "exposure_us": 1250.0}]}],
+    "prior": {"T_cam_target": [[1,0,0,0],[0,-1,0,-0.05],[0,0,-1,0.795],[0,0,0,1]]},
+    "truth": {"glove_offset_mm": [0.8, -1.9]}})");
+}
+
+std::string parse_error(const json& j) {
+  try {
+    parse_capture_manifest(j.dump(), "capture.json");
+  } catch (const CaptureError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(CaptureFormat, ParsesTheIcdExample) {
+  const CaptureManifest m = parse_capture_manifest(example_manifest().dump(), "capture.json");
+  EXPECT_EQ(m.target, "bit_carousel");
+  ASSERT_EQ(m.views.size(), 1u);
+  EXPECT_EQ(m.views[0].frames.size(), 2u);
+  EXPECT_DOUBLE_EQ(m.views[0].frames[1].exposure_us, 1250.0);
+  ASSERT_TRUE(m.prior_T_cam_target);
+  EXPECT_DOUBLE_EQ(m.prior_T_cam_target->translation().z(), 0.795);
+  EXPECT_DOUBLE_EQ(m.truth["glove_offset_mm"][1].get<double>(), -1.9);
+}
+
+TEST(CaptureFormat, RoundTripsThroughJson) {
+  const CaptureManifest m = parse_capture_manifest(example_manifest().dump(), "capture.json");
+  const CaptureManifest again = parse_capture_manifest(capture_manifest_to_json(m).dump(), "capture.json");
+  EXPECT_EQ(capture_manifest_to_json(again), capture_manifest_to_json(m));
+}
+
+TEST(CaptureFormat, RejectionsNameTheKey) {
+  auto j = example_manifest();
+  j["views"][0]["frames"][1]["exposure_us"] = 0;
+  EXPECT_EQ(parse_error(j), "capture.json: views[0].frames[1].exposure_us: must be a number > 0");
+
+  j = example_manifest();
+  j["prior"]["T_cam_target"][0][1] = 0.1;
+  EXPECT_EQ(parse_error(j), "capture.json: prior.T_cam_target: rotation block is not orthonormal to 1e-6");
+
+  j = example_manifest();
+  j["target"] = "moon_rock";
+  EXPECT_EQ(parse_error(j), "capture.json: target: unknown target 'moon_rock'");
+
+  j = example_manifest();
+  j.erase("views");
+  EXPECT_EQ(parse_error(j), "capture.json: views: missing required key");
+
+  j = example_manifest();
+  j["format"] = "sta-capture/2";
+  EXPECT_EQ(parse_error(j), "capture.json: format: expected \"sta-capture/1\"");
+
+  j = example_manifest();
+  j["target"] = "os_container";
+  EXPECT_EQ(parse_error(j), "capture.json: slot: missing required key (os_container captures name the slot served)");
+
+  j = example_manifest();
+  j["target"] = "rga";
+  EXPECT_EQ(parse_error(j), "capture.json: views: rga takes two or more views");
+
+  EXPECT_NE(parse_error(json("not an object")).find("expected a JSON object"), std::string::npos);
+}
+
+TEST(CaptureFormat, ReadCaptureChecksFramesAndCamera) {
+  const auto dir = test::scratch_dir("capture-read");
+  std::filesystem::copy_file(std::filesystem::path(STA_TEST_ICD_DIR) / "camera/sta_reference_camera.yaml",
+                             dir / "sta_reference_camera.yaml");
+  write_file_atomic(dir / "capture.json", example_manifest().dump(2));
+  try {
+    read_capture(dir);
+    FAIL() << "missing frames must be rejected";
+  } catch (const CaptureError& e) {
+    EXPECT_NE(std::string(e.what()).find("views[0].frames[0].file: frame file"), std::string::npos) << e.what();
+  }
+  std::ofstream(dir / "v0_f0.png") << "x";
+  std::ofstream(dir / "v0_f1.png") << "x";
+  const Capture c = read_capture(dir);
+  EXPECT_EQ(c.camera.width, 2448);
+}
+
+TEST(CaptureFormat, ResultJsonRoundTrip) {
+  LocalizationResult r;
+  r.target = "bit_carousel";
+  r.status = "ok";
+  r.T_cam_target = Pose::Identity();
+  r.glove_offset_mm = Eigen::Vector2d(0.7, -1.8);
+  r.covariance_6x6 = Eigen::Matrix<double, 6, 6>::Identity() * 1e-8;
+  r.diagnostics["inliers"] = 16;
+  const json j = result_to_json(r);
+  EXPECT_EQ(j["format"], "sta-result/1");
+  EXPECT_FALSE(j.contains("error"));
+  const LocalizationResult back = parse_result(j, "result.json");
+  EXPECT_EQ(back.status, "ok");
+  EXPECT_DOUBLE_EQ(back.glove_offset_mm->y(), -1.8);
+  EXPECT_DOUBLE_EQ((*back.covariance_6x6)(5, 5), 1e-8);
+}
+
+TEST(CaptureFormat, AtomicWriteLeavesNoTemporaryFile) {
+  const auto dir = test::scratch_dir("atomic");
+  write_file_atomic(dir / "a.json", "{\"v\":1}");
+  write_file_atomic(dir / "a.json", "{\"v\":2}");
+  int files = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) {
+    (void)e;
+    ++files;
+  }
+  EXPECT_EQ(files, 1);
+  std::ifstream in(dir / "a.json");
+  std::string s;
+  in >> s;
+  EXPECT_EQ(s, "{\"v\":2}");
+}
+
+}  // namespace
+}  // namespace sta
