@@ -11,6 +11,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace sta {
@@ -96,6 +97,20 @@ class Camera {
   virtual bool reconnect() = 0;
 
   [[nodiscard]] virtual CameraStats stats() const = 0;
+
+  // Called on the acquisition thread when streaming ends on its own (e.g. `disconnected`),
+  // so that a supervisor can react without polling. Set it before start_streaming().
+  void set_stream_error_handler(std::function<void(const CameraError&)> handler) {
+    stream_error_handler_ = std::move(handler);
+  }
+
+ protected:
+  void report_stream_error(const CameraError& error) const {
+    if (stream_error_handler_) stream_error_handler_(error);
+  }
+
+ private:
+  std::function<void(const CameraError&)> stream_error_handler_;
 };
 
 }  // namespace sta

@@ -1,0 +1,7 @@
+# Camera backends behind drivers/camera/camera.hpp: simulated, Aravis (GigE/USB3 Vision), V4L2.
+add_library(sta_camera
+  camera.cpp
+  test_pattern_source.cpp
+  sim_camera.cpp)
+target_include_directories(sta_camera PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(sta_camera PUBLIC sta_model opencv_core Threads::Threads PRIVATE sta_warnings)
