@@ -1,0 +1,236 @@
+// A thin C++ layer over the Cyclone DDS C API: RAII handles, typed errors, typed topics.
+// Each message type M has a TopicTraits<M> (protocol/dds/messages.hpp) that names its
+// generated C type, its topic name and its QoS, and converts between the two forms.
+#pragma once
+
+#include <dds/dds.h>
+
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace sta::dds {
+
+// Every failing dds_* call becomes a DdsError carrying the call, the code and Cyclone's text.
+class DdsError : public std::runtime_error {
+ public:
+  DdsError(const std::string& what, dds_return_t code);
+  [[nodiscard]] dds_return_t code() const { return code_; }
+
+ private:
+  dds_return_t code_;
+};
+
+// Throws DdsError when rc < 0; returns rc otherwise (entity handles are positive).
+dds_return_t check(dds_return_t rc, const std::string& what);
+
+dds_duration_t to_duration(std::chrono::nanoseconds d);
+int64_t now_ns();  // wall clock (ns since the epoch), the stamp every sample carries
+
+// Owns one entity handle; dds_delete on destruction deletes its children too.
+class Entity {
+ public:
+  Entity() = default;
+  explicit Entity(dds_entity_t handle) : handle_(handle) {}
+  ~Entity() { reset(); }
+  Entity(Entity&& o) noexcept : handle_(std::exchange(o.handle_, 0)) {}
+  Entity& operator=(Entity&& o) noexcept {
+    if (this != &o) {
+      reset();
+      handle_ = std::exchange(o.handle_, 0);
+    }
+    return *this;
+  }
+  Entity(const Entity&) = delete;
+  Entity& operator=(const Entity&) = delete;
+
+  [[nodiscard]] dds_entity_t handle() const { return handle_; }
+  void reset();
+
+ private:
+  dds_entity_t handle_ = 0;
+};
+
+// Owned QoS object with the policies this project uses.
+class Qos {
+ public:
+  Qos();
+  ~Qos();
+  Qos(Qos&& o) noexcept : qos_(std::exchange(o.qos_, nullptr)) {}
+  Qos& operator=(Qos&& o) noexcept {
+    std::swap(qos_, o.qos_);
+    return *this;
+  }
+  Qos(const Qos&) = delete;
+  Qos& operator=(const Qos&) = delete;
+
+  Qos& reliable(std::chrono::milliseconds max_blocking = std::chrono::milliseconds(1000));
+  Qos& best_effort();
+  Qos& volatile_durability();
+  Qos& transient_local();
+  Qos& keep_last(int depth);
+  Qos& keep_all();
+  [[nodiscard]] const dds_qos_t* get() const { return qos_; }
+
+ private:
+  dds_qos_t* qos_;
+};
+
+// A DDS domain created with an explicit Cyclone configuration (XML text). Shared by every
+// participant of the process on that domain id.
+class Domain;
+
+class Participant {
+ public:
+  // config_file: a Cyclone XML file; empty = Cyclone's defaults (CYCLONEDDS_URI).
+  Participant(uint32_t domain_id, const std::string& config_file);
+  [[nodiscard]] dds_entity_t handle() const { return participant_.handle(); }
+  [[nodiscard]] uint32_t domain_id() const { return domain_id_; }
+
+ private:
+  uint32_t domain_id_;
+  std::shared_ptr<Domain> domain_;
+  Entity participant_;
+};
+
+template <class M>
+struct TopicTraits;  // specialised per message in messages.hpp
+
+template <class M>
+class Topic {
+ public:
+  explicit Topic(const Participant& p)
+      : topic_(check(dds_create_topic(p.handle(), TopicTraits<M>::descriptor(), TopicTraits<M>::name, nullptr, nullptr),
+                     std::string("dds_create_topic ") + TopicTraits<M>::name)) {}
+  [[nodiscard]] dds_entity_t handle() const { return topic_.handle(); }
+
+ private:
+  Entity topic_;
+};
+
+struct PublicationMatch {
+  uint32_t current = 0;
+  uint32_t total = 0;
+};
+
+template <class M>
+class Writer {
+ public:
+  explicit Writer(const Participant& p) : Writer(p, TopicTraits<M>::qos()) {}
+  Writer(const Participant& p, const Qos& qos)
+      : topic_(p), writer_(check(dds_create_writer(p.handle(), topic_.handle(), qos.get(), nullptr),
+                                 std::string("dds_create_writer ") + TopicTraits<M>::name)) {}
+
+  void write(const M& m) {
+    auto sample = TopicTraits<M>::to_c(m);  // points into m; dds_write serialises it before returning
+    check(dds_write(writer_.handle(), &sample.c), std::string("dds_write ") + TopicTraits<M>::name);
+  }
+
+  [[nodiscard]] PublicationMatch matched() const {
+    dds_publication_matched_status_t st{};
+    check(dds_get_publication_matched_status(writer_.handle(), &st), "dds_get_publication_matched_status");
+    return {st.current_count, st.total_count};
+  }
+  // Waits until at least `n` readers match (the first samples can be lost to discovery races).
+  bool wait_for_readers(uint32_t n, std::chrono::milliseconds timeout) const;
+  [[nodiscard]] dds_entity_t handle() const { return writer_.handle(); }
+
+ private:
+  Topic<M> topic_;
+  Entity writer_;
+};
+
+// Samples taken on loan from the reader cache, returned on destruction.
+class Loan {
+ public:
+  Loan(dds_entity_t reader, size_t max);
+  ~Loan();
+  Loan(const Loan&) = delete;
+  Loan& operator=(const Loan&) = delete;
+  [[nodiscard]] size_t size() const { return count_; }
+  [[nodiscard]] bool valid(size_t i) const { return infos_[i].valid_data; }
+  [[nodiscard]] const void* sample(size_t i) const { return samples_[i]; }
+  [[nodiscard]] const dds_sample_info_t& info(size_t i) const { return infos_[i]; }
+
+ private:
+  dds_entity_t reader_;
+  std::vector<void*> samples_;
+  std::vector<dds_sample_info_t> infos_;
+  size_t count_ = 0;
+};
+
+class WaitSet {
+ public:
+  explicit WaitSet(const Participant& p);
+  void attach(dds_entity_t entity, dds_attach_t token);
+  // Returns the tokens of the triggered entities; empty on timeout.
+  std::vector<dds_attach_t> wait(std::chrono::nanoseconds timeout);
+
+ private:
+  Entity ws_;
+};
+
+// Wakes a waitset from another thread (shutdown, new work).
+class GuardCondition {
+ public:
+  explicit GuardCondition(const Participant& p);
+  void trigger();
+  void reset();
+  [[nodiscard]] dds_entity_t handle() const { return gc_.handle(); }
+
+ private:
+  Entity gc_;
+};
+
+template <class M>
+class Reader {
+ public:
+  explicit Reader(const Participant& p) : Reader(p, TopicTraits<M>::qos()) {}
+  Reader(const Participant& p, const Qos& qos)
+      : topic_(p),
+        reader_(check(dds_create_reader(p.handle(), topic_.handle(), qos.get(), nullptr),
+                      std::string("dds_create_reader ") + TopicTraits<M>::name)),
+        condition_(check(dds_create_readcondition(reader_.handle(), DDS_ANY_STATE), "dds_create_readcondition")),
+        waitset_(p) {
+    waitset_.attach(condition_.handle(), 0);
+  }
+
+  // Everything in the cache now, converted; invalid samples (disposals) are skipped.
+  std::vector<M> take(size_t max = 64) {
+    Loan loan(reader_.handle(), max);
+    std::vector<M> out;
+    out.reserve(loan.size());
+    for (size_t i = 0; i < loan.size(); ++i)
+      if (loan.valid(i)) out.push_back(TopicTraits<M>::from_c(*static_cast<const typename TopicTraits<M>::C*>(loan.sample(i))));
+    return out;
+  }
+  // Blocks until data arrives (or the timeout), then takes it.
+  std::vector<M> wait_take(std::chrono::nanoseconds timeout, size_t max = 64) {
+    auto got = take(max);
+    if (!got.empty()) return got;
+    waitset_.wait(timeout);
+    return take(max);
+  }
+  [[nodiscard]] dds_entity_t handle() const { return reader_.handle(); }
+  // A read condition that stays triggered while the cache holds samples (for a shared WaitSet).
+  [[nodiscard]] dds_entity_t condition() const { return condition_.handle(); }
+
+ private:
+  Topic<M> topic_;
+  Entity reader_;
+  Entity condition_;
+  WaitSet waitset_;
+};
+
+bool wait_for_publication_match(dds_entity_t writer, uint32_t n, std::chrono::milliseconds timeout);
+
+template <class M>
+bool Writer<M>::wait_for_readers(uint32_t n, std::chrono::milliseconds timeout) const {
+  return wait_for_publication_match(writer_.handle(), n, timeout);
+}
+
+}  // namespace sta::dds

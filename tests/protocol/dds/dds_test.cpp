@@ -1,0 +1,255 @@
+// Round trips of every topic of the dictionary, in one process and across processes, on
+// the loopback configuration; a late joiner gets the Status; errors are typed.
+#include "protocol/dds/messages.hpp"
+
+#include <gtest/gtest.h>
+
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdlib>
+#include <string>
+#include <thread>
+
+namespace sta::dds {
+namespace {
+
+using namespace std::chrono_literals;
+
+const std::string kConfig = std::string(STA_SOURCE_DIR) + "/config/dds/loopback.xml";
+// This binary's own domain ids, so that parallel test binaries never see each other.
+constexpr uint32_t kDomainInProcess = 161;
+constexpr uint32_t kDomainCrossProcess = 162;
+
+template <class M>
+std::vector<M> take_one(Reader<M>& r, std::chrono::milliseconds timeout = 5000ms) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  std::vector<M> got;
+  while (got.empty() && std::chrono::steady_clock::now() < deadline) got = r.wait_take(100ms);
+  return got;
+}
+
+template <class M>
+M round_trip(const Participant& a, const Participant& b, const M& m) {
+  Reader<M> reader(b);
+  Writer<M> writer(a);
+  EXPECT_TRUE(writer.wait_for_readers(1, 5000ms));
+  writer.write(m);
+  auto got = take_one(reader);
+  EXPECT_EQ(got.size(), 1u);
+  return got.empty() ? M{} : got.front();
+}
+
+Status sample_status() {
+  Status s;
+  s.server_id = "egsed-test";
+  s.state = "busy";
+  s.active_command = "c1:7";
+  s.active_kind = "approach";
+  s.queued_commands = {"c1:8", "c2:1"};
+  s.camera_health = "ok";
+  s.arm_health = "ok";
+  s.arm_state = "moving";
+  s.config_digest = "abc123";
+  s.archive_dir = "/tmp/archive";
+  s.uptime_s = 12.5;
+  s.heartbeat_seq = 42;
+  s.commands_executed = 3;
+  s.stamp_ns = now_ns();
+  return s;
+}
+
+TEST(Dds, EveryTopicRoundTripsBetweenTwoParticipants) {
+  Participant a(kDomainInProcess, kConfig);
+  Participant b(kDomainInProcess, kConfig);
+
+  const Command c{"console-1:1", "console-1", "move", R"({"target":"bit_carousel","viewpoint":"far"})", 123};
+  const auto c2 = round_trip(a, b, c);
+  EXPECT_EQ(c2.command_id, c.command_id);
+  EXPECT_EQ(c2.console_id, c.console_id);
+  EXPECT_EQ(c2.kind, c.kind);
+  EXPECT_EQ(c2.params_json, c.params_json);
+  EXPECT_EQ(c2.sent_ns, 123);
+
+  const CommandAck ack{"console-1:1", "console-1", "move", false, "viewpoint: unknown viewpoint 'near'", -1, true, 9};
+  const auto ack2 = round_trip(a, b, ack);
+  EXPECT_EQ(ack2.reason, ack.reason);
+  EXPECT_FALSE(ack2.accepted);
+  EXPECT_TRUE(ack2.duplicate);
+  EXPECT_EQ(ack2.queue_position, -1);
+
+  const CommandResult res{"console-1:1", "console-1", "localize", "succeeded", "", R"({"status":"ok"})", "/a/b", false, 5, 6};
+  const auto res2 = round_trip(a, b, res);
+  EXPECT_EQ(res2.outcome, "succeeded");
+  EXPECT_EQ(res2.result_json, res.result_json);
+  EXPECT_EQ(res2.archive_path, "/a/b");
+  EXPECT_EQ(res2.finished_ns, 6);
+
+  const Progress p{"console-1:1", "bracket", 0.25, "frame 2 of 4", 77};
+  const auto p2 = round_trip(a, b, p);
+  EXPECT_EQ(p2.stage, "bracket");
+  EXPECT_DOUBLE_EQ(p2.fraction, 0.25);
+  EXPECT_EQ(p2.message, p.message);
+
+  const auto s2 = round_trip(a, b, sample_status());
+  EXPECT_EQ(s2.queued_commands, (std::vector<std::string>{"c1:8", "c2:1"}));
+  EXPECT_EQ(s2.active_kind, "approach");
+  EXPECT_EQ(s2.heartbeat_seq, 42u);
+  EXPECT_DOUBLE_EQ(s2.uptime_s, 12.5);
+
+  Telemetry t;
+  t.server_id = "egsed-test";
+  for (size_t i = 0; i < 16; ++i) t.T_base_flange[i] = static_cast<double>(i) * 0.5;
+  t.arm_state = "idle";
+  t.exposure_us = 312.5;
+  t.seq = 9;
+  // Best effort: the first sample after matching can still race the reader's discovery of
+  // the writer; send until one arrives.
+  Reader<Telemetry> treader(b);
+  Writer<Telemetry> twriter(a);
+  ASSERT_TRUE(twriter.wait_for_readers(1, 5000ms));
+  std::vector<Telemetry> tgot;
+  for (int i = 0; i < 50 && tgot.empty(); ++i) {
+    twriter.write(t);
+    tgot = treader.wait_take(100ms);
+  }
+  ASSERT_FALSE(tgot.empty());
+  EXPECT_EQ(tgot.front().T_base_flange, t.T_base_flange);
+  EXPECT_DOUBLE_EQ(tgot.front().exposure_us, 312.5);
+
+  const Event e{"egsed-test", 4, "arm", "heartbeat lost", 3, 4};
+  const auto e2 = round_trip(a, b, e);
+  EXPECT_EQ(e2.text, e.text);
+  EXPECT_EQ(e2.severity, 4);
+}
+
+TEST(Dds, FullSize16BitImageArrivesIntact) {
+  Participant a(kDomainInProcess, kConfig);
+  Participant b(kDomainInProcess, kConfig);
+  Image img;
+  img.server_id = "egsed-test";
+  img.encoding = "mono16";
+  img.width = 2448;
+  img.height = 2048;
+  img.data.resize(size_t{2448} * 2048 * 2);
+  for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = static_cast<uint8_t>((i * 2654435761u) >> 24);
+  const auto got = round_trip(a, b, img);
+  EXPECT_EQ(got.width, 2448u);
+  EXPECT_EQ(got.data.size(), img.data.size());
+  EXPECT_TRUE(got.data == img.data);
+}
+
+TEST(Dds, LateJoinerGetsTheCurrentStatusOnly) {
+  Participant server(kDomainInProcess, kConfig);
+  Writer<Status> writer(server);
+  auto s = sample_status();
+  s.heartbeat_seq = 1;
+  writer.write(s);
+  s.heartbeat_seq = 2;
+  writer.write(s);
+  std::this_thread::sleep_for(100ms);
+  Participant late(kDomainInProcess, kConfig);
+  Reader<Status> reader(late);
+  const auto got = take_one(reader);
+  ASSERT_EQ(got.size(), 1u);  // keep-last 1: the newest value, not the history
+  EXPECT_EQ(got.front().heartbeat_seq, 2u);
+}
+
+TEST(Dds, LateConsoleCollectsMissedResults) {
+  Participant server(kDomainInProcess, kConfig);
+  Writer<CommandResult> writer(server);
+  for (int i = 0; i < 5; ++i) {
+    CommandResult r;
+    r.command_id = "c:" + std::to_string(i);
+    r.outcome = "succeeded";
+    writer.write(r);
+  }
+  Participant console(kDomainInProcess, kConfig);
+  Reader<CommandResult> reader(console);
+  std::vector<CommandResult> all;
+  const auto deadline = std::chrono::steady_clock::now() + 5s;
+  while (all.size() < 5 && std::chrono::steady_clock::now() < deadline)
+    for (auto& r : reader.wait_take(100ms)) all.push_back(r);
+  ASSERT_EQ(all.size(), 5u);
+  EXPECT_EQ(all.front().command_id, "c:0");
+  EXPECT_EQ(all.back().command_id, "c:4");
+}
+
+TEST(Dds, ErrorsAreTypedAndCarryCycloneText) {
+  EXPECT_THROW(Participant(kDomainInProcess, "/nonexistent/cyclone.xml"), DdsError);
+  try {
+    check(DDS_RETCODE_BAD_PARAMETER, "dds_something");
+    FAIL();
+  } catch (const DdsError& e) {
+    EXPECT_EQ(e.code(), DDS_RETCODE_BAD_PARAMETER);
+    EXPECT_NE(std::string(e.what()).find("dds_something"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("Bad Parameter"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Dds, GuardConditionWakesAWaitSet) {
+  Participant p(kDomainInProcess, kConfig);
+  WaitSet ws(p);
+  GuardCondition gc(p);
+  ws.attach(gc.handle(), 7);
+  std::thread t([&] {
+    std::this_thread::sleep_for(50ms);
+    gc.trigger();
+  });
+  const auto got = ws.wait(5s);
+  t.join();
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_EQ(got.front(), 7);
+}
+
+// Child half of the cross-process test: run only when the parent re-executes this binary.
+TEST(Dds, DISABLED_CrossProcessPeer) {
+  Participant p(kDomainCrossProcess, kConfig);
+  Reader<Command> commands(p);
+  Writer<CommandResult> results(p);
+  Writer<Status> status(p);
+  status.write(sample_status());
+  auto got = take_one(commands, 20000ms);
+  ASSERT_EQ(got.size(), 1u);
+  CommandResult r;
+  r.command_id = got.front().command_id;
+  r.outcome = "succeeded";
+  r.result_json = got.front().params_json;
+  results.write(r);
+  // Stay until the parent has read it (transient-local: it may be late).
+  std::this_thread::sleep_for(1500ms);
+}
+
+TEST(Dds, RoundTripAcrossProcesses) {
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    execl("/proc/self/exe", "protocol_dds_test", "--gtest_also_run_disabled_tests",
+          "--gtest_filter=Dds.DISABLED_CrossProcessPeer", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  bool ok = false;
+  {
+    Participant p(kDomainCrossProcess, kConfig);
+    Reader<Status> status(p);
+    Reader<CommandResult> results(p);
+    Writer<Command> commands(p);
+    const auto st = take_one(status, 20000ms);
+    ASSERT_EQ(st.size(), 1u);
+    EXPECT_EQ(st.front().server_id, "egsed-test");
+    ASSERT_TRUE(commands.wait_for_readers(1, 10000ms));
+    commands.write({"x:1", "x", "ping", R"({"n":1})", now_ns()});
+    const auto res = take_one(results, 10000ms);
+    ASSERT_EQ(res.size(), 1u);
+    EXPECT_EQ(res.front().command_id, "x:1");
+    EXPECT_EQ(res.front().result_json, R"({"n":1})");
+    ok = true;
+  }
+  int wstatus = 0;
+  waitpid(child, &wstatus, 0);
+  EXPECT_TRUE(ok);
+  EXPECT_TRUE(WIFEXITED(wstatus) && WEXITSTATUS(wstatus) == 0);
+}
+
+}  // namespace
+}  // namespace sta::dds
