@@ -2,9 +2,13 @@
 # one GoogleTest binary per folder, every test case registered with CTest.
 include(GoogleTest)
 
-# sta_add_test_binary(NAME SOURCES a.cpp b.cpp LIBS lib1 lib2 [TIMEOUT s] [LABELS l])
+# sta_add_test_binary(NAME SOURCES a.cpp b.cpp LIBS lib1 lib2 [TIMEOUT s] [LABELS l]
+#                     [RESOURCE_LOCK name])
+# RESOURCE_LOCK keeps every test case of the binary from running at the same time as any
+# other case holding the same lock (e.g. "gige_fake_camera": one fake GigE camera on
+# 127.0.0.1:3956 at a time), even under ctest -j.
 function(sta_add_test_binary name)
-  cmake_parse_arguments(T "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
+  cmake_parse_arguments(T "" "TIMEOUT;RESOURCE_LOCK" "SOURCES;LIBS;LABELS" ${ARGN})
   if(NOT T_TIMEOUT)
     set(T_TIMEOUT 120)
   endif()
@@ -16,8 +20,12 @@ function(sta_add_test_binary name)
     STA_BINARY_DIR="${CMAKE_BINARY_DIR}"
     STA_TEST_ICD_DIR="${STA_ICD_DIR}"
     STA_SHARED_ICD_DIR="${STA_SHARED_ICD_DIR}")
+  set(extra_properties "")
+  if(T_RESOURCE_LOCK)
+    set(extra_properties RESOURCE_LOCK "${T_RESOURCE_LOCK}")
+  endif()
   gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST
-    PROPERTIES TIMEOUT ${T_TIMEOUT} LABELS "${T_LABELS}")
+    PROPERTIES TIMEOUT ${T_TIMEOUT} LABELS "${T_LABELS}" ${extra_properties})
 endfunction()
 
 file(GLOB_RECURSE test_dirs LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)

@@ -1,0 +1,242 @@
+// The Aravis backend for real, against arv-fake-gv-camera-0.8 on 127.0.0.1, which every test
+// starts itself (fresh process, so no setting leaks from one test to the next).
+// The fake camera fills Mono8 pixels with ((x + y + frame_id) % 255) * (1 + log10(t / 10 ms)),
+// so the mean brightness of a frame tells the exposure it was really taken at.
+#include "drivers/camera/aravis_camera.hpp"
+#include "tests/drivers/camera/fake_gige_camera.hpp"
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <mutex>
+#include <vector>
+
+namespace sta {
+namespace {
+
+using namespace std::chrono_literals;
+
+// Mean of the fake camera's Mono8 ramp for an exposure (truncation to integers costs 0.5 DN).
+double fake_mean_mono8(double exposure_us) {
+  const double scale = 1.0 + std::log10(exposure_us / 10000.0);
+  return std::clamp(127.0 * scale - 0.5, 0.0, 255.0);
+}
+
+template <class Pred>
+bool wait_for(Pred pred, std::chrono::milliseconds limit) {
+  const auto deadline = std::chrono::steady_clock::now() + limit;
+  while (!pred()) {
+    if (std::chrono::steady_clock::now() > deadline) return false;
+    std::this_thread::sleep_for(5ms);
+  }
+  return true;
+}
+
+struct AravisFakeCamera : ::testing::Test {
+  test::FakeGigeCamera fake;
+};
+
+TEST_F(AravisFakeCamera, OpensByAddressAndReportsDeviceInfo) {
+  AravisCamera cam(test::FakeGigeCamera::kAddress);
+  cam.open();
+  ASSERT_TRUE(cam.is_open());
+  const CameraInfo i = cam.info();
+  EXPECT_EQ(i.backend, "aravis");
+  EXPECT_EQ(i.vendor, "Aravis");
+  EXPECT_EQ(i.model, "Fake");
+  EXPECT_FALSE(i.serial.empty());
+  EXPECT_EQ(i.sensor_width, 2048);
+  EXPECT_EQ(i.sensor_height, 2048);
+  EXPECT_EQ(i.pixel_formats, (std::vector<PixelFormat>{PixelFormat::mono8, PixelFormat::mono16}));
+  EXPECT_EQ(i.exposure_min_us, 10.0);
+  EXPECT_EQ(i.exposure_max_us, 1e7);
+  try {
+    cam.set_pixel_format(PixelFormat::mono12);  // the fake camera has no Mono12
+    FAIL() << "Mono12 accepted";
+  } catch (const CameraError& e) {
+    EXPECT_EQ(e.kind(), CameraErrorKind::invalid_parameter);
+    EXPECT_NE(std::string(e.what()).find("Mono12"), std::string::npos);
+  }
+  EXPECT_THROW(cam.set_roi({2000, 0, 100, 100}), CameraError);
+  EXPECT_THROW(cam.set_exposure_us(0.0), CameraError);
+}
+
+TEST_F(AravisFakeCamera, OpeningAnAbsentCameraIsATypedError) {
+  AravisCamera cam("127.0.0.2");  // nothing answers there
+  try {
+    cam.open();
+    FAIL() << "opened a camera that does not exist";
+  } catch (const CameraError& e) {
+    EXPECT_EQ(e.kind(), CameraErrorKind::disconnected);
+    EXPECT_NE(std::string(e.what()).find("127.0.0.2"), std::string::npos);
+  }
+}
+
+TEST_F(AravisFakeCamera, BrightnessFollowsExposure) {
+  AravisCamera cam(test::FakeGigeCamera::kAddress);
+  cam.open();
+  cam.set_pixel_format(PixelFormat::mono8);
+  cam.set_roi({0, 0, 256, 256});
+  double previous = -1;
+  for (double t : {2000.0, 5000.0, 10000.0}) {
+    EXPECT_NEAR(cam.set_exposure_us(t), t, 1.0);
+    const Frame f = cam.grab(2s);
+    ASSERT_EQ(f.image.type(), CV_8UC1);
+    EXPECT_EQ(f.image.cols, 256);
+    EXPECT_NEAR(f.exposure_us, t, 1.0);
+    const double mean = cv::mean(f.image)[0];
+    EXPECT_NEAR(mean, fake_mean_mono8(t), 3.0) << "exposure " << t;
+    EXPECT_GT(mean, previous + 20);
+    previous = mean;
+  }
+}
+
+TEST_F(AravisFakeCamera, DeliversMono8AndMono16) {
+  AravisCamera cam(test::FakeGigeCamera::kAddress);
+  cam.open();
+  cam.set_roi({0, 0, 128, 64});
+  cam.set_pixel_format(PixelFormat::mono16);
+  const Frame f16 = cam.grab(2s);
+  EXPECT_EQ(f16.format, PixelFormat::mono16);
+  EXPECT_EQ(f16.image.type(), CV_16UC1);
+  EXPECT_EQ(f16.image.cols, 128);
+  EXPECT_EQ(f16.image.rows, 64);
+  cam.set_pixel_format(PixelFormat::mono8);
+  const Frame f8 = cam.grab(2s);
+  EXPECT_EQ(f8.format, PixelFormat::mono8);
+  EXPECT_EQ(f8.image.type(), CV_8UC1);
+  EXPECT_GT(cv::mean(f8.image)[0], 50.0);
+}
+
+TEST_F(AravisFakeCamera, Streams100FramesWithoutLoss) {
+  AravisCamera cam(test::FakeGigeCamera::kAddress);
+  cam.open();
+  cam.set_pixel_format(PixelFormat::mono8);
+  cam.set_roi({0, 0, 512, 512});
+  cam.set_frame_rate(100);
+  std::mutex m;
+  std::vector<uint64_t> ids;
+  std::vector<uint64_t> stamps;
+  cam.start_streaming(8, [&](Frame&& f) {
+    std::lock_guard lock(m);
+    ids.push_back(f.frame_id);
+    stamps.push_back(f.device_timestamp_ns);
+  });
+  EXPECT_TRUE(wait_for([&] { std::lock_guard lock(m); return ids.size() >= 100; }, 10s));
+  cam.stop_streaming();
+  ASSERT_GE(ids.size(), 100u);
+  for (size_t k = 1; k < ids.size(); ++k) {
+    EXPECT_EQ(ids[k], ids[k - 1] + 1) << "frame " << k;
+    EXPECT_GT(stamps[k], stamps[k - 1]);
+  }
+  const CameraStats s = cam.stats();
+  EXPECT_EQ(s.frames_dropped, 0u);
+  EXPECT_EQ(s.missing_packets, 0u);
+  EXPECT_GE(s.frames_delivered, ids.size());
+}
+
+TEST_F(AravisFakeCamera, FrameIdsUnwrapAcrossThe16BitWrap) {
+  // The fake camera's counter starts at 65000: 700 frames cross the 16-bit wrap.
+  AravisCamera cam(test::FakeGigeCamera::kAddress);
+  cam.open();
+  cam.set_roi({0, 0, 32, 32});
+  cam.set_frame_rate(1000);
+  std::mutex m;
+  std::vector<uint64_t> ids;
+  cam.start_streaming(16, [&](Frame&& f) {
+    std::lock_guard lock(m);
+    ids.push_back(f.frame_id);
+  });
+  EXPECT_TRUE(wait_for([&] { std::lock_guard lock(m); return ids.size() >= 700; }, 15s));
+  cam.stop_streaming();
+  ASSERT_GE(ids.size(), 700u);
+  EXPECT_LT(ids.front(), 65536u);
+  EXPECT_GT(ids.back(), 65536u);
+  for (size_t k = 1; k < ids.size(); ++k) ASSERT_EQ(ids[k], ids[k - 1] + 1) << "frame " << k;
+  EXPECT_EQ(cam.stats().frames_dropped, 0u);
+}
+
+TEST_F(AravisFakeCamera, FramesAfterAnExposureChangeWereTakenAtTheNewExposure) {
+  AravisCamera cam(test::FakeGigeCamera::kAddress);
+  cam.open();
+  cam.set_pixel_format(PixelFormat::mono8);
+  cam.set_roi({0, 0, 256, 256});
+  cam.set_frame_rate(100);
+  cam.set_exposure_us(2000);
+  std::atomic<int> frames{0}, wrong{0};
+  std::mutex m;
+  std::string first_wrong;
+  cam.start_streaming(8, [&](Frame&& f) {
+    ++frames;
+    const double mean = cv::mean(f.image)[0];
+    if (std::abs(mean - fake_mean_mono8(f.exposure_us)) > 3.0) {
+      ++wrong;
+      std::lock_guard lock(m);
+      if (first_wrong.empty())
+        first_wrong = "frame " + std::to_string(f.frame_id) + " reported " + std::to_string(f.exposure_us) +
+                      " us but has mean " + std::to_string(mean);
+    }
+  });
+  for (double t : {10000.0, 2000.0, 5000.0, 10000.0, 2000.0}) {
+    std::this_thread::sleep_for(120ms);
+    cam.set_exposure_us(t);
+  }
+  std::this_thread::sleep_for(120ms);
+  cam.stop_streaming();
+  EXPECT_GT(frames, 30);
+  EXPECT_EQ(wrong, 0) << first_wrong;
+  EXPECT_GE(cam.stats().stale_frames_discarded, 5u);  // at least the margin frame per change
+}
+
+TEST_F(AravisFakeCamera, KilledCameraIsDisconnectedAndReconnectResumesStreaming) {
+  AravisCamera cam(test::FakeGigeCamera::kAddress);
+  cam.open();
+  cam.set_pixel_format(PixelFormat::mono8);
+  cam.set_roi({0, 0, 256, 256});  // x + y spans 0..510: the ramp covers 0..254 evenly
+  cam.set_frame_rate(50);
+  cam.set_exposure_us(5000);
+  std::atomic<int> frames{0}, disconnects{0};
+  std::mutex m;
+  std::string message;
+  cam.set_stream_error_handler([&](const CameraError& e) {
+    if (e.kind() == CameraErrorKind::disconnected) ++disconnects;
+    std::lock_guard lock(m);
+    message = e.what();
+  });
+  std::atomic<double> last_mean{0};
+  cam.start_streaming(4, [&](Frame&& f) {
+    ++frames;
+    last_mean = cv::mean(f.image)[0];
+  });
+  ASSERT_TRUE(wait_for([&] { return frames >= 10; }, 5s));
+  fake.kill_now();
+  ASSERT_TRUE(wait_for([&] { return disconnects > 0; }, 15s)) << "no disconnection reported";
+  EXPECT_EQ(disconnects, 1);
+  EXPECT_NE(message.find("127.0.0.1"), std::string::npos) << message;
+  EXPECT_FALSE(cam.is_open());
+  try {
+    cam.set_exposure_us(1000);
+    FAIL() << "a disconnected camera accepted a setting";
+  } catch (const CameraError& e) {
+    EXPECT_EQ(e.kind(), CameraErrorKind::disconnected);
+  }
+  EXPECT_FALSE(cam.reconnect());  // nothing there yet
+
+  fake.start();  // a fresh process with factory settings
+  ASSERT_TRUE(cam.reconnect());
+  const int before = frames;
+  ASSERT_TRUE(wait_for([&] { return frames >= before + 10; }, 5s)) << "frames did not flow again";
+  cam.stop_streaming();
+  EXPECT_TRUE(cam.is_open());
+  EXPECT_EQ(cam.stats().reconnects, 1u);
+  // Settings were restored on the new process: ROI, format, exposure.
+  const Frame f = cam.grab(2s);
+  EXPECT_EQ(f.image.cols, 256);
+  EXPECT_EQ(f.format, PixelFormat::mono8);
+  EXPECT_NEAR(f.exposure_us, 5000.0, 1.0);
+  EXPECT_NEAR(cv::mean(f.image)[0], fake_mean_mono8(5000), 3.0);
+}
+
+}  // namespace
+}  // namespace sta
