@@ -20,12 +20,15 @@ function(sta_add_test_binary name)
     STA_BINARY_DIR="${CMAKE_BINARY_DIR}"
     STA_TEST_ICD_DIR="${STA_ICD_DIR}"
     STA_SHARED_ICD_DIR="${STA_SHARED_ICD_DIR}")
-  set(extra_properties "")
-  if(T_RESOURCE_LOCK)
-    set(extra_properties RESOURCE_LOCK "${T_RESOURCE_LOCK}")
+  # An empty LABELS value would vanish from the list and swallow the next key.
+  set(properties TIMEOUT ${T_TIMEOUT})
+  if(T_LABELS)
+    list(APPEND properties LABELS "${T_LABELS}")
   endif()
-  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST
-    PROPERTIES TIMEOUT ${T_TIMEOUT} LABELS "${T_LABELS}" ${extra_properties})
+  if(T_RESOURCE_LOCK)
+    list(APPEND properties RESOURCE_LOCK "${T_RESOURCE_LOCK}")
+  endif()
+  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST PROPERTIES ${properties})
 endfunction()
 
 file(GLOB_RECURSE test_dirs LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)
