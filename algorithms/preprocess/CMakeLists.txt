@@ -1,0 +1,13 @@
+# Preprocessing: exposure control, flat-field, HDR merge, tonemapping, distortion correction.
+# Pure: images and models in, images and plans out.
+add_library(sta_preprocess
+  sensor_model.cpp
+  frame_statistics.cpp
+  exposure_control.cpp
+  flat_field.cpp
+  hdr_merge.cpp
+  tonemap.cpp
+  undistort.cpp
+  preprocessor.cpp)
+target_include_directories(sta_preprocess PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(sta_preprocess PUBLIC sta_model opencv_core opencv_imgproc opencv_calib3d PRIVATE sta_warnings)

@@ -1,0 +1,31 @@
+#include "algorithms/preprocess/preprocessor.hpp"
+
+namespace sta::preprocess {
+
+Preprocessor::Preprocessor(const CameraModel& camera, const cv::Mat& flat_dn, PreprocessOptions options)
+    : camera_(camera),
+      sensor_(SensorModel::from_camera(camera)),
+      options_(options),
+      flat_(flat_dn.empty() ? flat_field_from_vignetting(camera) : flat_field_from_frame(flat_dn, camera)),
+      merger_(sensor_, options.merge),
+      tonemapper_(options.tonemap) {
+  if (options_.undistort) undistorter_.emplace(camera_);
+}
+
+const Undistorter& Preprocessor::undistorter() const {
+  if (!undistorter_) undistorter_.emplace(camera_);
+  return *undistorter_;
+}
+
+void Preprocessor::run(std::span<const cv::Mat> frames, std::span<const double> exposures_us, PreprocessedImage& out) {
+  validate_bracket(frames, exposures_us, cv::Size(camera_.width, camera_.height));
+  out.merge = merger_.merge(frames, exposures_us, &flat_, out.radiance, out.flags);
+  out.tonemap = tonemapper_.apply(out.radiance, out.merge.radiance_floor_e_per_s, out.tonemapped,
+                                  options_.tonemap_depth);
+  if (options_.undistort)
+    undistorter().apply(out.tonemapped, out.undistorted);
+  else
+    out.undistorted.release();
+}
+
+}  // namespace sta::preprocess

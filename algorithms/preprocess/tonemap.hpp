@@ -1,0 +1,63 @@
+// Tonemapping of linear radiance to the range the detectors take: float 0..1 (CV_32F) or
+// 8-bit 0..255 (CV_8U), both monotone in radiance within any neighbourhood.
+//
+// T = log2(max(R, floor)) - (1 - c) * B, where B is the log radiance averaged at low
+// resolution (block means, then a wide Gaussian) and interpolated back. The base keeps a
+// compressed share c of the large-scale range (sunlit vs shadowed regions) while the
+// detail L - B (bolt head vs socket, edges) keeps its full log contrast everywhere. The
+// black and white points are quantiles of T. B is smooth at the scale of base_sigma_px,
+// far larger than an edge, so it adds a locally linear ramp that does not move edges.
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include <bit>
+#include <cstdint>
+#include <vector>
+
+namespace sta::preprocess {
+
+struct TonemapOptions {
+  int base_block_px = 16;          // the base is computed at 1/16 resolution
+  double base_sigma_px = 64.0;     // full-resolution pixels; larger than any bolt or slot
+  double base_range_stops = 3.0;   // the base's 1..99 % range is compressed to at most this
+  double black_quantile = 0.001;   // T at this quantile maps to 0
+  double white_quantile = 0.999;   // ... and this one to 1 (specular glints above it clip)
+  int quantile_stride = 5;         // quantiles from every 5th pixel of every 5th row
+};
+
+struct TonemapStats {
+  double base_compression = 1.0;   // c
+  double black_log2 = 0.0, white_log2 = 0.0;
+};
+
+class Tonemapper {
+ public:
+  explicit Tonemapper(TonemapOptions options = {});
+
+  // radiance: CV_32F (any positive unit); floor: radiance below it is treated as the floor
+  // (the noise-equivalent radiance keeps the log from amplifying noise). out_depth CV_32F
+  // (0..1) or CV_8U (0..255). Buffers are reused across calls of the same size.
+  TonemapStats apply(const cv::Mat& radiance, double floor, cv::Mat& out, int out_depth = CV_32F);
+
+ private:
+  TonemapOptions options_;
+  cv::Mat log_, low_, low_blur_;
+  std::vector<float> base_row_, samples_;
+  std::vector<int> col_index_;
+  std::vector<float> col_weight_;
+};
+
+// log2 to ~3e-5, monotone and vectorisable (exponent + odd series in (m-1)/(m+1)).
+inline float fast_log2(float x) {
+  const auto bits = std::bit_cast<uint32_t>(x);
+  const float e = static_cast<float>(static_cast<int32_t>(bits >> 23) - 127);
+  const float m = std::bit_cast<float>((bits & 0x007FFFFFu) | 0x3F800000u);  // [1, 2)
+  const float t = (m - 1.0f) / (m + 1.0f);
+  const float t2 = t * t;
+  // 2/ln2 * (t + t^3/3 + t^5/5 + t^7/7)
+  const float p = t * (2.8853900818f + t2 * (0.9617966939f + t2 * (0.5770780164f + t2 * 0.4121985831f)));
+  return e + p;
+}
+
+}  // namespace sta::preprocess

@@ -1,0 +1,154 @@
+#include "algorithms/preprocess/preprocessor.hpp"
+#include "tests/algorithms/preprocess/synthetic_sensor.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+namespace sta::preprocess {
+namespace {
+
+// Square patches of uniform radiance, log-spaced from lo to hi (e-/s).
+cv::Mat patch_scene(int w, int h, int patch, double lo, double hi, std::vector<std::pair<cv::Rect, double>>& patches) {
+  cv::Mat r(h, w, CV_32F);
+  const int cols = w / patch, rows = h / patch, n = cols * rows;
+  for (int i = 0; i < n; ++i) {
+    const cv::Rect rect((i % cols) * patch, (i / cols) * patch, patch, patch);
+    const double v = lo * std::pow(hi / lo, static_cast<double>(i) / (n - 1));
+    r(rect).setTo(v);
+    patches.emplace_back(rect, v);
+  }
+  return r;
+}
+
+struct Bracket {
+  std::vector<cv::Mat> frames;
+  std::vector<double> exposures;
+};
+
+Bracket take(const test::SyntheticSensor& sensor, const cv::Mat& radiance, std::vector<double> exposures, uint64_t seed) {
+  Bracket b;
+  b.exposures = std::move(exposures);
+  for (size_t i = 0; i < b.exposures.size(); ++i) b.frames.push_back(sensor.expose(radiance, b.exposures[i], seed + i));
+  return b;
+}
+
+TEST(HdrMerge, PatchMeansWithinTwoPercentWhereSomeFrameExposedThemWell) {
+  const CameraModel cam = test::small_camera(test::icd().camera, 320, 256);
+  const test::SyntheticSensor sensor(cam);
+  std::vector<std::pair<cv::Rect, double>> patches;
+  // 80 levels over 5 decades: crosses every frame's saturation point many times.
+  const cv::Mat truth = patch_scene(cam.width, cam.height, 32, 3e3, 3e8, patches);
+  const Bracket b = take(sensor, truth, {2000.0, 30.0, 500.0, 125.0}, 11);  // any order
+
+  Preprocessor pre(cam);
+  PreprocessedImage out;
+  pre.run(b.frames, b.exposures, out);
+
+  const SensorModel sm = SensorModel::from_camera(cam);
+  const double clip_e = (sm.clip_dn - sm.black_dn) * sm.gain_e_per_dn;
+  int checked = 0;
+  double worst = 0;
+  for (const auto& [rect, value] : patches) {
+    // "Exposed well": some frame collects 10..90 % of the clip signal at the patch's darkest corner.
+    bool well = false;
+    for (double t : b.exposures) {
+      const double e = value * t * 1e-6;
+      if (e > 0.1 * clip_e && e < 0.9 * 0.74 * clip_e) well = true;  // 0.74: corner vignetting
+    }
+    const double mean = cv::mean(out.radiance(rect))[0];
+    if (!well) continue;
+    ++checked;
+    const double rel = mean / value - 1.0;
+    worst = std::max(worst, std::abs(rel));
+    EXPECT_LT(std::abs(rel), 0.02) << "patch of " << value << " e-/s reads " << mean;
+    EXPECT_EQ(cv::countNonZero(out.flags(rect)), 0) << "patch of " << value << " e-/s has flagged pixels";
+  }
+  EXPECT_GT(checked, 35);
+  std::printf("[figure] merge: %d well-exposed patches over 5 decades, worst patch-mean error %.3f %%\n", checked,
+              100 * worst);
+}
+
+TEST(HdrMerge, FlagsPixelsSaturatedOrDarkInEveryFrame) {
+  const CameraModel cam = test::small_camera(test::icd().camera, 128, 96);
+  const test::SyntheticSensor sensor(cam);
+  cv::Mat truth(cam.height, cam.width, CV_32F, cv::Scalar(1e6));
+  truth(cv::Rect(0, 0, 32, 32)).setTo(1e11);  // clips even at 10 us
+  truth(cv::Rect(64, 0, 32, 32)).setTo(0.0);  // no light at all
+  const Bracket b = take(sensor, truth, {10.0, 40.0, 160.0}, 3);
+  Preprocessor pre(cam);
+  PreprocessedImage out;
+  pre.run(b.frames, b.exposures, out);
+  const cv::Mat sat = out.flags(cv::Rect(0, 0, 32, 32)) == kPixelSaturated;
+  const cv::Mat dark = out.flags(cv::Rect(64, 0, 32, 32)) == kPixelDark;
+  EXPECT_EQ(cv::countNonZero(sat), 32 * 32);
+  EXPECT_EQ(cv::countNonZero(dark), 32 * 32);
+  EXPECT_EQ(out.merge.saturated_everywhere, 32 * 32);
+  EXPECT_EQ(out.merge.dark_everywhere, 32 * 32);
+  // The rest is measured, not flagged.
+  EXPECT_EQ(cv::countNonZero(out.flags(cv::Rect(0, 48, 128, 48))), 0);
+  // A saturated pixel carries the lower bound the shortest frame allows, not an invented value.
+  const double bound = cv::mean(out.radiance(cv::Rect(8, 8, 16, 16)))[0];
+  EXPECT_LT(bound, 1e11);
+  EXPECT_GT(bound, 5e8);
+}
+
+TEST(HdrMerge, NoiseMatchesInverseVarianceCombination) {
+  // A uniform patch seen well by two frames: the merged per-pixel scatter must beat the
+  // better frame alone by the inverse-variance factor (after removing PRNU with a clean flat).
+  const CameraModel cam = test::small_camera(test::icd().camera, 128, 128);
+  const test::SyntheticSensor sensor(cam);
+  const double value = 2e7;  // 1000 us: 20000 e (clips); 250 us: 5000 e; 62.5 us: 1250 e
+  const cv::Mat truth(cam.height, cam.width, CV_32F, cv::Scalar(value));
+  const cv::Mat flat = sensor.flat_frame(2e7, 300.0, 64, 100);
+  Preprocessor pre(cam, flat);
+  ASSERT_TRUE(pre.flat_field().per_pixel);
+  const Bracket b = take(sensor, truth, {62.5, 250.0, 1000.0}, 21);
+  PreprocessedImage out;
+  pre.run(b.frames, b.exposures, out);
+  const cv::Rect centre(32, 32, 64, 64);  // small vignetting, so the signal levels are as planned
+  cv::Scalar mean, sd;
+  cv::meanStdDev(out.radiance(centre), mean, sd);
+  const SensorModel sm = pre.sensor();
+  auto var_r = [&](double t) { return (value * t * 1e-6 + sm.signal_independent_variance_e2(t)) / (t * t * 1e-12); };
+  const double expected = 1.0 / std::sqrt(1.0 / var_r(62.5) + 1.0 / var_r(250.0));
+  EXPECT_NEAR(mean[0] / value, 1.0, 0.005);
+  EXPECT_NEAR(sd[0] / expected, 1.0, 0.1) << "scatter " << sd[0] << " expected " << expected;
+}
+
+TEST(HdrMerge, BadInputNamesTheFault) {
+  const CameraModel cam = test::small_camera(test::icd().camera, 64, 48);
+  Preprocessor pre(cam);
+  PreprocessedImage out;
+  const cv::Mat ok(48, 64, CV_16U, cv::Scalar(500));
+  const cv::Mat small(40, 64, CV_16U, cv::Scalar(500));
+  auto expect_error = [&](std::vector<cv::Mat> frames, std::vector<double> t, const std::string& needle) {
+    try {
+      pre.run(frames, t, out);
+      ADD_FAILURE() << "no error for " << needle;
+    } catch (const PreprocessError& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  };
+  expect_error({ok, small}, {10, 40}, "frame 1 is 64x40 but frame 0 is 64x48");
+  expect_error({ok, ok}, {10, 0}, "exposure of frame 1 is 0");
+  expect_error({ok, ok}, {-5, 10}, "exposure of frame 0 is -5");
+  expect_error({}, {}, "no frames");
+  expect_error({small, small}, {1, 2}, "camera model is 64x48");
+  const cv::Mat eight(48, 64, CV_8U, cv::Scalar(5));
+  expect_error({eight}, {10}, "frame 0 must be a 16-bit");
+  const cv::Mat clipped(48, 64, CV_16U, cv::Scalar(4095));
+  expect_error({clipped, clipped}, {10, 20}, "saturated everywhere");
+  EXPECT_THROW(Preprocessor(cam, small), PreprocessError);
+  try {
+    Preprocessor bad(cam, small);
+  } catch (const PreprocessError& e) {
+    EXPECT_NE(std::string(e.what()).find("flat-field frame is 64x40 but the camera is 64x48"), std::string::npos)
+        << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace sta::preprocess
