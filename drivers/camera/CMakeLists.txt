@@ -3,6 +3,8 @@ add_library(sta_camera
   camera.cpp
   test_pattern_source.cpp
   sim_camera.cpp
-  aravis_camera.cpp)
+  aravis_camera.cpp
+  v4l2_format.cpp
+  v4l2_camera.cpp)
 target_include_directories(sta_camera PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_camera PUBLIC sta_model opencv_core Threads::Threads PRIVATE PkgConfig::ARAVIS sta_warnings)
