@@ -1,0 +1,100 @@
+// Bit Carousel localization (issue 5): bolt detection, ring-model RANSAC, Kuhn-Munkres
+// assignment, PnP on the static outer ring, glove refinement, pose uncertainty.
+// Pure: a preprocessed image, the ICD models and the prior in; estimates out.
+#pragma once
+
+#include "algorithms/common/circle_pnp.hpp"
+#include "algorithms/model/icd_types.hpp"
+
+#include <opencv2/core.hpp>
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace sta::bit_carousel {
+
+// The prior's 1-sigma uncertainty per axis (arm/viewpoints.yaml prior_error).
+struct PriorUncertainty {
+  double translation_m = 0.020;
+  double rotation_rad = 0.0524;  // 3 deg
+};
+
+// Apparent bolt size in the image implied by the prior and its uncertainty (radii in
+// full-resolution pixels; "head" is the equivalent radius sqrt(A/pi) of the bright annulus).
+struct ExpectedBoltSize {
+  double socket_nominal = 0, socket_min = 0, socket_max = 0;
+  double head_nominal = 0;   // outer radius of the head
+  double annulus_min = 0, annulus_max = 0;
+  double blur_px = 0;        // defocus blur-circle diameter combined with the diffraction PSF
+  double min_axis_ratio = 1; // smallest minor/major ratio a bolt can show (foreshortening)
+};
+ExpectedBoltSize expected_bolt_size(const CameraModel& cam, const BitCarouselModel& model, const Pose& prior,
+                                    const PriorUncertainty& sigma);
+
+struct BoltDetection {
+  Eigen::Vector2d rough_px = Eigen::Vector2d::Zero();  // blob centroid (full-resolution pixels)
+  Eigen::Vector2d center_px = Eigen::Vector2d::Zero();  // socket ellipse centre, image pixels
+  Eigen::Vector2d center_undist_px = Eigen::Vector2d::Zero();  // from the undistorted edge points
+  double sigma_px = 0.0;          // 1-sigma per axis of center_px
+  double socket_radius_px = 0.0;  // from the dark blob's area
+  double annulus_radius_px = 0.0; // equivalent radius of the bright blob
+};
+
+struct DetectorStats {
+  int pyramid_level = 0;
+  int dark_blobs = 0, bright_blobs = 0, pairs = 0, refined = 0;
+};
+
+// Concentric dark-in-bright circles of bolt size. `radiance` is the linear CV_32F image
+// (distorted, as the camera saw it); `invalid` (CV_8U, non-zero = unusable) may be empty.
+std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
+                                        const BitCarouselModel& model, const ExpectedBoltSize& size,
+                                        DetectorStats* stats = nullptr);
+
+struct LocalizerOptions {
+  PriorUncertainty prior_sigma;
+  CirclePnpOptions pnp;  // variant: centre model and distortion handling
+  int ransac_max_iterations = 2000;
+  std::uint64_t seed = 5;  // RANSAC is deterministic for a given input and seed
+  int min_static_ok = 6;   // fewer matched static bolts than this: alarm (< 4: failed)
+};
+
+struct GloveMarkMatch {
+  int mark = -1;
+  Eigen::Vector2d predicted_px = Eigen::Vector2d::Zero();  // nominal glove, estimated pose
+  Eigen::Vector2d detected_px = Eigen::Vector2d::Zero();
+};
+
+struct Localization {
+  std::string status = "failed";  // ok | alarm | failed (sta-result/1)
+  std::string error;              // one sentence when not ok
+  std::optional<Pose> T_cam_target;
+  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();  // rotvec then t, camera frame
+  Eigen::Matrix<double, 6, 6> crb = Eigen::Matrix<double, 6, 6>::Zero();
+  std::optional<Eigen::Vector2d> glove_offset_mm;
+  Eigen::Matrix2d glove_covariance_mm2 = Eigen::Matrix2d::Zero();
+  // Diagnostics and overlay material.
+  std::vector<BoltDetection> detections;
+  std::vector<std::pair<int, int>> static_matches;   // (model bolt index, detection index)
+  std::vector<std::pair<int, int>> dynamic_matches;
+  std::vector<Eigen::Vector2d> ring_model_px;        // instantiated 2D ring model (static, then dynamic)
+  std::vector<GloveMarkMatch> glove_marks;
+  double hub_rotation_deg = 0.0;                     // estimated modulo the hub's bolt spacing
+  double reprojection_rms_px = 0.0;
+  double chi2_per_dof = 0.0;
+  int ransac_iterations = 0;
+  DetectorStats detector;
+  ExpectedBoltSize expected;
+  double detect_ms = 0, match_ms = 0, pose_ms = 0, glove_ms = 0;
+};
+
+// The whole chain on one preprocessed image.
+Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
+                      const BitCarouselModel& model, const Pose& prior_T_cam_target, const LocalizerOptions& opt);
+
+// Circle features of the static bolts for PnP (socket rim: bolt centre, target +z, socket radius).
+CircleFeature static_bolt_feature(const BitCarouselModel& model, int bolt, const BoltDetection& d);
+
+}  // namespace sta::bit_carousel

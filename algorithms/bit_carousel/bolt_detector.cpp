@@ -1,0 +1,176 @@
+#include "algorithms/bit_carousel/bit_carousel_localizer.hpp"
+#include "algorithms/common/edge_circle.hpp"
+#include "algorithms/geometry/camera_projection.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+namespace sta::bit_carousel {
+
+namespace {
+
+double albedo(const BitCarouselModel& m, const std::string& name, double fallback) {
+  const auto it = m.materials.find(name);
+  return it == m.materials.end() ? fallback : it->second.albedo;
+}
+
+}  // namespace
+
+ExpectedBoltSize expected_bolt_size(const CameraModel& cam, const BitCarouselModel& model, const Pose& prior,
+                                    const PriorUncertainty& sigma) {
+  std::vector<Eigen::Vector3d> centers = model.static_bolt_centers();
+  for (const auto& c : model.dynamic_bolt_centers(model.hub_rotation_nominal_deg)) centers.push_back(c);
+  double zmin = 1e300, zmax = 0.0, cos_min = 1.0;
+  const Eigen::Vector3d n_cam = prior.linear() * Eigen::Vector3d::UnitZ();
+  for (const auto& c : centers) {
+    const Eigen::Vector3d p = prior * c;
+    if (p.z() <= 0) continue;
+    zmin = std::min(zmin, p.z());
+    zmax = std::max(zmax, p.z());
+    cos_min = std::min(cos_min, std::abs(n_cam.dot(p.normalized())));
+  }
+  ExpectedBoltSize s;
+  if (zmax <= 0) return s;
+  // Three prior sigmas: the translation along the axis and the tilt of the ring about it.
+  const double dz = 3.0 * sigma.translation_m + 3.0 * sigma.rotation_rad * model.static_bolts.ring_radius_m;
+  const double z_lo = std::max(0.5 * zmin, zmin - dz), z_hi = zmax + dz;
+  const double theta_max = std::min(std::acos(std::clamp(cos_min, 0.0, 1.0)) + 3.0 * std::sqrt(2.0) * sigma.rotation_rad,
+                                    0.5 * std::numbers::pi * 0.9);
+  s.min_axis_ratio = std::cos(theta_max);
+  const double f = 0.5 * (cam.fx + cam.fy);
+  const double rs = model.bolt_socket_radius_m, rh = model.bolt_head_radius_m;
+  const double zc = 0.5 * (zmin + zmax);
+  s.socket_nominal = f * rs / zc;
+  s.head_nominal = f * rh / zc;
+  // The blur spreads an edge over about the blur-circle radius combined with the PSF.
+  const double b = std::max(cam.defocus_blur_px(z_lo), cam.defocus_blur_px(z_hi));
+  s.blur_px = std::sqrt(0.25 * b * b + cam.diffraction_psf_sigma_px * cam.diffraction_psf_sigma_px);
+  // Areas shrink with foreshortening (equivalent radius ~ sqrt(cos)); a thresholded
+  // boundary moves by up to the edge spread either way.
+  const double sq = std::sqrt(s.min_axis_ratio);
+  const double e = s.blur_px;
+  s.socket_min = std::max(0.5, f * rs / z_hi * sq - e);
+  s.socket_max = f * rs / z_lo + e;
+  const double Rmin = f * rh / z_hi * sq, rmin = f * rs / z_hi * sq;
+  const double Rmax = f * rh / z_lo, rmax = f * rs / z_lo;
+  s.annulus_min = std::sqrt(std::max(0.25, (Rmin - e) * (Rmin - e) - (rmin + e) * (rmin + e)));
+  s.annulus_max = std::sqrt((Rmax + e) * (Rmax + e) - std::max(0.0, rmax - e) * std::max(0.0, rmax - e));
+  return s;
+}
+
+std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
+                                        const BitCarouselModel& model, const ExpectedBoltSize& size,
+                                        DetectorStats* stats) {
+  CV_Assert(radiance.type() == CV_32F);
+  std::vector<BoltDetection> out;
+  if (!(size.socket_min > 0)) return out;
+  // Detect at the coarsest pyramid level that keeps the socket about 4 pixels in radius:
+  // enough for its area to mean something, and the labelling cost falls 4x per level.
+  int level = 0;
+  while (size.socket_min / std::pow(2.0, level + 1) >= 4.0 && level < 4) ++level;
+  const double scale = std::pow(2.0, level);
+  cv::Mat small;
+  if (level == 0) small = radiance;
+  else cv::resize(radiance, small, cv::Size(), 1.0 / scale, 1.0 / scale, cv::INTER_AREA);
+
+  // Log radiance: a material boundary has the same contrast in sun and in shadow.
+  const double floor = 1e-3 * std::max(1e-12, cv::mean(small)[0]);
+  cv::Mat logi;
+  cv::add(small, cv::Scalar(floor), logi);
+  cv::log(logi, logi);
+  // Neighbourhood: the bolt and a head radius of face around it.
+  int block = static_cast<int>(std::lround(4.0 * size.head_nominal / scale)) | 1;
+  block = std::max(block, 3);
+  cv::Mat local_mean;
+  cv::boxFilter(logi, local_mean, CV_32F, cv::Size(block, block), cv::Point(-1, -1), true, cv::BORDER_REPLICATE);
+  // Offsets halfway between the materials' log albedos: the socket is darker than the
+  // face around it, the head brighter, under any light that falls on both alike.
+  const double a_face = albedo(model, "face", 0.22), a_head = albedo(model, "head", 0.8),
+               a_socket = albedo(model, "socket", 0.04);
+  const double c_dark = 0.5 * std::log(a_face / a_socket), c_bright = 0.5 * std::log(a_head / a_face);
+  cv::Mat diff = logi - local_mean;
+  cv::Mat dark = diff < -c_dark, bright = diff > c_bright;
+
+  struct Blob {
+    Eigen::Vector2d c;
+    double r_eq;
+  };
+  auto blobs = [&](const cv::Mat& mask, double r_lo, double r_hi, bool check_aspect) {
+    cv::Mat labels, st, cent;
+    const int n = cv::connectedComponentsWithStats(mask, labels, st, cent, 8, CV_32S);
+    std::vector<Blob> keep;
+    const double q = 1.0;  // one pixel of the level: the area quantisation of a boundary
+    for (int i = 1; i < n; ++i) {
+      const double area = st.at<int>(i, cv::CC_STAT_AREA);
+      const double r_eq = std::sqrt(area / std::numbers::pi);
+      if (r_eq < r_lo / scale - q || r_eq > r_hi / scale + q) continue;
+      if (check_aspect) {
+        const double w = st.at<int>(i, cv::CC_STAT_WIDTH), h = st.at<int>(i, cv::CC_STAT_HEIGHT);
+        const double lo = (r_lo / scale * size.min_axis_ratio - q) / (r_hi / scale + q);
+        if (std::min(w, h) / std::max(w, h) < lo) continue;
+      }
+      const Eigen::Vector2d c((cent.at<double>(i, 0) + 0.5) * scale - 0.5, (cent.at<double>(i, 1) + 0.5) * scale - 0.5);
+      keep.push_back({c, r_eq * scale});
+    }
+    return std::pair{keep, n - 1};
+  };
+  const auto [dark_blobs, n_dark] = blobs(dark, size.socket_min, size.socket_max, true);
+  const auto [bright_blobs, n_bright] = blobs(bright, size.annulus_min, size.annulus_max, false);
+  if (stats) {
+    stats->pyramid_level = level;
+    stats->dark_blobs = n_dark;
+    stats->bright_blobs = n_bright;
+  }
+  int pairs = 0;
+  for (const auto& d : dark_blobs) {
+    // Concentric: the annulus centroid must sit within half a socket radius of the socket's.
+    const Blob* best = nullptr;
+    double best_dist = 0.5 * d.r_eq;
+    for (const auto& b : bright_blobs) {
+      const double dist = (b.c - d.c).norm();
+      if (dist < best_dist) {
+        best_dist = dist;
+        best = &b;
+      }
+    }
+    if (!best) continue;
+    ++pairs;
+    const double head_r = std::sqrt(best->r_eq * best->r_eq + d.r_eq * d.r_eq);
+    EdgeCircleOptions eo;
+    eo.r_min_px = 0.5 * d.r_eq;
+    eo.r_max_px = 0.5 * (d.r_eq + head_r);
+    eo.polarity = +1;
+    eo.rays = std::clamp(static_cast<int>(std::lround(std::numbers::pi * d.r_eq)), 24, 64);
+    const auto ec = refine_edge_circle(radiance, invalid, d.c, eo, &cam);
+    if (!ec || !ec->undistorted) continue;
+    // Foreshortening bounds the axis ratio; the fit's own noise widens the bound.
+    const double ratio_slack = 3.0 * ec->ellipse.rms_residual / ec->ellipse.semi_minor;
+    if (ec->ellipse.semi_minor / ec->ellipse.semi_major < size.min_axis_ratio - ratio_slack) continue;
+    BoltDetection det;
+    det.rough_px = d.c;
+    det.center_px = ec->ellipse.center;
+    det.center_undist_px = ec->undistorted->center;
+    det.sigma_px = ec->ellipse.center_sigma;
+    det.socket_radius_px = d.r_eq;
+    det.annulus_radius_px = best->r_eq;
+    // The same bolt found twice (e.g. a socket split by a glint): keep the tighter fit.
+    bool dup = false;
+    for (auto& o : out)
+      if ((o.center_px - det.center_px).norm() < 0.5 * det.socket_radius_px) {
+        if (det.sigma_px < o.sigma_px) o = det;
+        dup = true;
+        break;
+      }
+    if (!dup) out.push_back(det);
+  }
+  if (stats) {
+    stats->pairs = pairs;
+    stats->refined = static_cast<int>(out.size());
+  }
+  return out;
+}
+
+}  // namespace sta::bit_carousel

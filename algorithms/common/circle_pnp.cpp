@@ -1,0 +1,184 @@
+#include "algorithms/common/circle_pnp.hpp"
+
+#include "algorithms/geometry/camera_projection.hpp"
+#include "algorithms/geometry/pose.hpp"
+
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+#include <opencv2/calib3d.hpp>
+
+#include <Eigen/Dense>
+
+#include <cmath>
+
+namespace sta {
+
+std::string to_string(CenterModel m) { return m == CenterModel::kEllipseCenter ? "ellipse-centre" : "point-projection"; }
+std::string to_string(DistortionHandling d) {
+  return d == DistortionHandling::kInModel ? "distortion-in-model" : "undistorted-points";
+}
+
+namespace {
+
+// Centre of the image ellipse of a circle (centre c, plane basis u, v, radius r; camera
+// frame) in normalised coordinates: the conic M = H^-T diag(1, 1, -r^2) H^-1 with
+// H = [u v c] has its centre at -M22^-1 m. Templated for Ceres' automatic derivatives.
+template <typename T>
+Eigen::Matrix<T, 2, 1> ellipse_center(const Eigen::Matrix<T, 3, 1>& c, const Eigen::Matrix<T, 3, 1>& u,
+                                      const Eigen::Matrix<T, 3, 1>& v, double r) {
+  Eigen::Matrix<T, 3, 3> H;
+  H.col(0) = u;
+  H.col(1) = v;
+  H.col(2) = c;
+  const Eigen::Matrix<T, 3, 3> Hi = H.inverse();
+  Eigen::Matrix<T, 3, 3> Cd = Eigen::Matrix<T, 3, 3>::Zero();
+  Cd(0, 0) = T(1.0);
+  Cd(1, 1) = T(1.0);
+  Cd(2, 2) = T(-r * r);
+  const Eigen::Matrix<T, 3, 3> M = Hi.transpose() * Cd * Hi;
+  const T det = M(0, 0) * M(1, 1) - M(0, 1) * M(1, 0);
+  const T mx = M(0, 2), my = M(1, 2);
+  return {-(M(1, 1) * mx - M(0, 1) * my) / det, -(-M(1, 0) * mx + M(0, 0) * my) / det};
+}
+
+template <typename T>
+Eigen::Matrix<T, 2, 1> predict(const CameraModel& cam, const CircleFeature& f, const Eigen::Matrix<T, 3, 3>& R,
+                               const Eigen::Matrix<T, 3, 1>& t, const CirclePnpOptions& opt) {
+  const Eigen::Matrix<T, 3, 1> pc = R * f.center_target.cast<T>() + t;
+  Eigen::Matrix<T, 2, 1> n;
+  if (opt.center_model == CenterModel::kEllipseCenter && f.radius_m > 0) {
+    const Eigen::Vector3d nt = f.normal_target.normalized();
+    const Eigen::Vector3d ut = nt.unitOrthogonal();
+    const Eigen::Vector3d vt = nt.cross(ut);
+    n = ellipse_center<T>(pc, R * ut.cast<T>(), R * vt.cast<T>(), f.radius_m);
+  } else {
+    n = Eigen::Matrix<T, 2, 1>(pc.x() / pc.z(), pc.y() / pc.z());
+  }
+  if (opt.distortion == DistortionHandling::kInModel) return normalized_to_pixel(cam, distort_normalized(cam, n));
+  return normalized_to_pixel(cam, n);
+}
+
+struct Residual {
+  const CameraModel* cam;
+  const CircleFeature* f;
+  CirclePnpOptions opt;
+  Eigen::Matrix3d R0;  // the pose is exp(delta) * R0: a left perturbation in the camera frame
+
+  template <typename T>
+  bool operator()(const T* delta, const T* t, T* res) const {
+    T Rd[9];
+    ceres::AngleAxisToRotationMatrix(delta, ceres::ColumnMajorAdapter3x3(Rd));
+    Eigen::Matrix<T, 3, 3> Rdm;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) Rdm(r, c) = Rd[c * 3 + r];
+    const Eigen::Matrix<T, 3, 3> R = Rdm * R0.cast<T>();
+    const Eigen::Matrix<T, 3, 1> tv(t[0], t[1], t[2]);
+    const Eigen::Matrix<T, 2, 1> p = predict<T>(*cam, *f, R, tv, opt);
+    const Eigen::Vector2d& m = opt.distortion == DistortionHandling::kInModel ? f->measured_px : f->measured_undist_px;
+    res[0] = (p.x() - T(m.x())) / T(f->sigma_px);
+    res[1] = (p.y() - T(m.y())) / T(f->sigma_px);
+    return true;
+  }
+};
+
+}  // namespace
+
+Eigen::Vector2d circle_feature_prediction(const CameraModel& cam, const CircleFeature& f, const Pose& T,
+                                          const CirclePnpOptions& opt) {
+  return predict<double>(cam, f, T.linear(), T.translation(), opt);
+}
+
+std::optional<Pose> circle_pnp_initial(const CameraModel& cam, std::span<const CircleFeature> features) {
+  if (features.size() < 4) return std::nullopt;
+  std::vector<cv::Point3d> obj;
+  std::vector<cv::Point2d> img;
+  for (const auto& f : features) {
+    obj.emplace_back(f.center_target.x(), f.center_target.y(), f.center_target.z());
+    const Eigen::Vector2d n = undistort_to_normalized(cam, f.measured_px);
+    img.emplace_back(n.x(), n.y());
+  }
+  const cv::Matx33d K = cv::Matx33d::eye();
+  for (const int method : {cv::SOLVEPNP_SQPNP, cv::SOLVEPNP_IPPE}) {
+    cv::Mat rvec, tvec;
+    bool ok = false;
+    try {
+      ok = cv::solvePnP(obj, img, K, cv::noArray(), rvec, tvec, false, method);
+    } catch (const cv::Exception&) {
+      ok = false;  // IPPE rejects non-planar sets; SQPnP rejects degenerate ones
+    }
+    if (!ok) continue;
+    const Eigen::Vector3d rv(rvec.at<double>(0), rvec.at<double>(1), rvec.at<double>(2));
+    const Eigen::Vector3d tv(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
+    const Pose T = pose_from_rotvec(rv, tv);
+    bool in_front = true;
+    for (const auto& f : features) in_front &= (T * f.center_target).z() > 0;
+    if (in_front && T.matrix().allFinite()) return T;
+  }
+  return std::nullopt;
+}
+
+std::optional<CirclePnpSolution> circle_pnp_refine(const CameraModel& cam, std::span<const CircleFeature> features,
+                                                   const Pose& T0, const CirclePnpOptions& opt) {
+  if (features.size() < 3) return std::nullopt;
+  Eigen::Matrix3d R0 = T0.linear();
+  double delta[3] = {0, 0, 0};
+  double t[3] = {T0.translation().x(), T0.translation().y(), T0.translation().z()};
+
+  auto build = [&](ceres::Problem& problem, const Eigen::Matrix3d& R) {
+    for (const auto& f : features) {
+      auto* cost = new ceres::AutoDiffCostFunction<Residual, 2, 3, 3>(new Residual{&cam, &f, opt, R});
+      problem.AddResidualBlock(cost, nullptr, delta, t);
+    }
+  };
+  CirclePnpSolution sol;
+  {
+    ceres::Problem problem;
+    build(problem, R0);
+    ceres::Solver::Options so;
+    so.linear_solver_type = ceres::DENSE_QR;
+    so.max_num_iterations = opt.max_iterations;
+    so.function_tolerance = 1e-14;
+    so.parameter_tolerance = 1e-14;
+    so.gradient_tolerance = 1e-14;
+    so.num_threads = 1;
+    so.logging_type = ceres::SILENT;
+    ceres::Solver::Summary summary;
+    ceres::Solve(so, &problem, &summary);
+    sol.converged = summary.termination_type == ceres::CONVERGENCE;
+    if (summary.termination_type == ceres::FAILURE) return std::nullopt;
+  }
+  // Re-linearise at the solution (delta = 0) for the covariance.
+  R0 = pose_from_rotvec(Eigen::Vector3d(delta[0], delta[1], delta[2]), Eigen::Vector3d::Zero()).linear() * R0;
+  delta[0] = delta[1] = delta[2] = 0.0;
+  ceres::Problem problem;
+  build(problem, R0);
+  double cost = 0.0;
+  std::vector<double> res;
+  ceres::CRSMatrix jac;
+  ceres::Problem::EvaluateOptions eo;
+  eo.parameter_blocks = {delta, t};
+  problem.Evaluate(eo, &cost, &res, nullptr, &jac);
+  Eigen::MatrixXd J = Eigen::MatrixXd::Zero(jac.num_rows, jac.num_cols);
+  for (int r = 0; r < jac.num_rows; ++r)
+    for (int k = jac.rows[static_cast<size_t>(r)]; k < jac.rows[static_cast<size_t>(r) + 1]; ++k)
+      J(r, jac.cols[static_cast<size_t>(k)]) = jac.values[static_cast<size_t>(k)];
+  const Eigen::Matrix<double, 6, 6> JtJ = J.transpose() * J;
+  Eigen::FullPivLU<Eigen::Matrix<double, 6, 6>> lu(JtJ);
+  if (!lu.isInvertible()) return std::nullopt;
+  sol.T_cam_target = make_pose(R0, Eigen::Vector3d(t[0], t[1], t[2]));
+  sol.crb = lu.inverse();
+  sol.chi2 = 2.0 * cost;
+  sol.dof = static_cast<int>(2 * features.size()) - 6;
+  const double s2 = sol.dof > 0 ? sol.chi2 / sol.dof : 1.0;
+  sol.covariance = sol.crb * std::max(1.0, s2);
+  double ss = 0.0;
+  for (size_t i = 0; i < features.size(); ++i) {
+    const Eigen::Vector2d r(res[2 * i] * features[i].sigma_px, res[2 * i + 1] * features[i].sigma_px);
+    sol.residuals_px.push_back(r);
+    ss += r.squaredNorm();
+  }
+  sol.rms_px = std::sqrt(ss / static_cast<double>(features.size()));
+  return sol;
+}
+
+}  // namespace sta

@@ -1,0 +1,124 @@
+#include "algorithms/common/edge_circle.hpp"
+
+#include "algorithms/geometry/camera_projection.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+namespace sta {
+
+std::optional<float> sample_bilinear(const cv::Mat& image, double x, double y) {
+  if (!(x >= 0.0 && y >= 0.0 && x < image.cols - 1 && y < image.rows - 1)) return std::nullopt;
+  const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+  const float fx = static_cast<float>(x - x0), fy = static_cast<float>(y - y0);
+  const float* r0 = image.ptr<float>(y0) + x0;
+  const float* r1 = image.ptr<float>(y0 + 1) + x0;
+  return (1 - fy) * ((1 - fx) * r0[0] + fx * r0[1]) + fy * ((1 - fx) * r1[0] + fx * r1[1]);
+}
+
+namespace {
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
+}
+
+bool invalid_at(const cv::Mat& invalid, double x, double y) {
+  if (invalid.empty()) return false;
+  const int xi = static_cast<int>(std::lround(x)), yi = static_cast<int>(std::lround(y));
+  if (xi < 0 || yi < 0 || xi >= invalid.cols || yi >= invalid.rows) return true;
+  return invalid.at<unsigned char>(yi, xi) != 0;
+}
+
+// Ellipse fit with one round of residual-based outlier rejection (3 robust sigmas). Points
+// closer than kMinRejectPx are never outliers: a noiseless edge must not lose its points.
+constexpr double kMinRejectPx = 0.05;
+
+std::optional<Ellipse2> robust_ellipse(std::vector<Eigen::Vector2d>& pts, int min_points) {
+  if (static_cast<int>(pts.size()) < min_points) return std::nullopt;
+  auto e = fit_ellipse(pts);
+  if (!e) return std::nullopt;
+  std::vector<double> d;
+  for (const auto& p : pts) d.push_back(ellipse_distance(*e, p));
+  const double sigma = 1.4826 * median(d);
+  std::vector<Eigen::Vector2d> kept;
+  for (size_t i = 0; i < pts.size(); ++i)
+    if (d[i] <= std::max(3.0 * sigma, kMinRejectPx)) kept.push_back(pts[i]);
+  if (kept.size() != pts.size() && static_cast<int>(kept.size()) >= min_points) {
+    pts = std::move(kept);
+    e = fit_ellipse(pts);
+  }
+  return e;
+}
+
+}  // namespace
+
+std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat& invalid, const Eigen::Vector2d& rough,
+                                             const EdgeCircleOptions& opt, const CameraModel* camera) {
+  CV_Assert(image.type() == CV_32F);
+  Eigen::Vector2d c = rough;
+  std::optional<EdgeCircle> out;
+  const int n_samples = static_cast<int>((opt.r_max_px - opt.r_min_px) / opt.step_px) + 1;
+  if (n_samples < 5) return std::nullopt;
+  std::vector<float> prof(static_cast<size_t>(n_samples));
+  for (int iter = 0; iter < opt.iterations; ++iter) {
+    std::vector<Eigen::Vector2d> pts;
+    std::vector<double> strength;
+    for (int k = 0; k < opt.rays; ++k) {
+      const double a = 2.0 * std::numbers::pi * (k + 0.5) / opt.rays;
+      const Eigen::Vector2d dir(std::cos(a), std::sin(a));
+      bool ok = true;
+      for (int s = 0; s < n_samples && ok; ++s) {
+        const Eigen::Vector2d p = c + (opt.r_min_px + s * opt.step_px) * dir;
+        const auto v = sample_bilinear(image, p.x(), p.y());
+        if (!v || invalid_at(invalid, p.x(), p.y())) ok = false;
+        else prof[static_cast<size_t>(s)] = *v;
+      }
+      if (!ok) continue;
+      int best = -1;
+      double best_d = 0.0;
+      for (int s = 1; s + 1 < n_samples; ++s) {
+        const double d = opt.polarity * (prof[static_cast<size_t>(s + 1)] - prof[static_cast<size_t>(s - 1)]) /
+                         (2.0 * opt.step_px);
+        if (d > best_d) {
+          best_d = d;
+          best = s;
+        }
+      }
+      // The maximum must be interior so that the parabola has both neighbours.
+      if (best < 2 || best > n_samples - 3) continue;
+      auto deriv = [&](int s) {
+        return opt.polarity * (prof[static_cast<size_t>(s + 1)] - prof[static_cast<size_t>(s - 1)]) / (2.0 * opt.step_px);
+      };
+      const double dm = deriv(best - 1), d0 = deriv(best), dp = deriv(best + 1);
+      const double den = dm - 2 * d0 + dp;
+      const double off = den < 0 ? std::clamp(0.5 * (dm - dp) / den, -0.5, 0.5) : 0.0;
+      pts.push_back(c + (opt.r_min_px + (best + off) * opt.step_px) * dir);
+      strength.push_back(best_d);
+    }
+    if (static_cast<int>(pts.size()) < opt.min_edge_points) return std::nullopt;
+    const double med = median(strength);
+    std::vector<Eigen::Vector2d> strong;
+    for (size_t i = 0; i < pts.size(); ++i)
+      if (strength[i] >= opt.weak_edge_fraction * med) strong.push_back(pts[i]);
+    const auto e = robust_ellipse(strong, opt.min_edge_points);
+    if (!e) return std::nullopt;
+    // A fit that wandered out of the search band found some other edge.
+    if ((e->center - rough).norm() > opt.r_max_px || e->semi_minor < opt.r_min_px || e->semi_major > opt.r_max_px)
+      return std::nullopt;
+    out = EdgeCircle{*e, std::nullopt, strong, med};
+    c = e->center;
+  }
+  if (out && camera) {
+    std::vector<Eigen::Vector2d> und;
+    und.reserve(out->edge_points.size());
+    for (const auto& p : out->edge_points) und.push_back(undistort_pixel(*camera, p));
+    out->undistorted = fit_ellipse(und);
+  }
+  return out;
+}
+
+}  // namespace sta

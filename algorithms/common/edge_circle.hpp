@@ -1,0 +1,45 @@
+// Sub-pixel centre of a blob's circular boundary (bolt socket, bolt head, glove mark) from
+// its edges: the gradient maximum along rays from a rough centre, then an ellipse fit.
+// Thresholded-blob centroids are biased by blur, noise and partial shading; the edge of a
+// blurred step sits at its gradient maximum on a linear-radiance image whatever the blur.
+#pragma once
+
+#include "algorithms/common/conic_fit.hpp"
+#include "algorithms/model/icd_types.hpp"
+
+#include <opencv2/core.hpp>
+
+#include <optional>
+#include <vector>
+
+namespace sta {
+
+struct EdgeCircleOptions {
+  double r_min_px = 2.0;   // search band along each ray, from the current centre
+  double r_max_px = 10.0;
+  int polarity = +1;       // +1: dark inside, bright outside; -1: bright inside
+  int rays = 48;
+  double step_px = 0.25;
+  int iterations = 2;      // re-cast the rays from the fitted centre
+  int min_edge_points = 12;
+  // A ray whose strongest edge is weaker than this fraction of the median ray's is shaded,
+  // occluded or crosses another object: it is left out.
+  double weak_edge_fraction = 0.5;
+};
+
+struct EdgeCircle {
+  Ellipse2 ellipse;                      // in image (distorted) pixels
+  std::optional<Ellipse2> undistorted;   // fitted on the undistorted edge points (undistorted pixels)
+  std::vector<Eigen::Vector2d> edge_points;
+  double edge_strength = 0.0;            // median gradient maximum (image units per pixel)
+};
+
+// `image` is CV_32F (linear radiance). `invalid` (CV_8U, non-zero = unusable) may be empty.
+// With `camera`, the edge points are also undistorted and fitted again (exact conic).
+std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat& invalid, const Eigen::Vector2d& rough,
+                                             const EdgeCircleOptions& opt, const CameraModel* camera);
+
+// Bilinear sample of a CV_32F image; nullopt outside the image.
+std::optional<float> sample_bilinear(const cv::Mat& image, double x, double y);
+
+}  // namespace sta

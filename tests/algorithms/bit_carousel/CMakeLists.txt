@@ -1,0 +1,3 @@
+sta_add_test_binary(sta_test_bit_carousel
+  SOURCES bit_carousel_test.cpp
+  LIBS sta_bit_carousel sta_icd)

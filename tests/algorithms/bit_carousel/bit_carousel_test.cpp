@@ -1,0 +1,136 @@
+#include "algorithms/bit_carousel/bit_carousel_localizer.hpp"
+#include "algorithms/geometry/pose.hpp"
+#include "algorithms/geometry/viewpoint.hpp"
+#include "tests/algorithms/bit_carousel/synthetic_carousel.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <map>
+
+namespace sta::bit_carousel {
+namespace {
+
+const Icd& icd() { return test::icd(); }
+
+struct Scene {
+  CameraModel cam;
+  Pose truth;
+  cv::Mat image;
+};
+
+// Renders are the slow part of these tests: each scene is drawn once per binary.
+const Scene& scene(const std::string& viewpoint, double hub_deg = 17.0, Eigen::Vector2d glove = {0.0012, -0.0021}) {
+  static std::map<std::string, Scene> cache;
+  const std::string key = viewpoint + std::to_string(hub_deg) + std::to_string(glove.x()) + std::to_string(glove.y());
+  if (auto it = cache.find(key); it != cache.end()) return it->second;
+  Scene s;
+  s.cam = test::scaled_camera(icd().camera, 0.5);
+  // The truth is the viewpoint with a small extra rotation and offset, so nothing is aligned.
+  const Pose vp = viewpoint_T_cam_target(icd(), "bit_carousel", viewpoint);
+  s.truth = pose_from_rotvec(Eigen::Vector3d(0.02, -0.015, 0.03), Eigen::Vector3d(0.004, -0.003, 0.006)) * vp;
+  test::SynthCarousel opt;
+  opt.hub_rotation_deg = hub_deg;
+  opt.glove_offset_m = glove;
+  opt.blur_sigma_px = 0.5 * s.cam.defocus_blur_px(s.truth.translation().z()) / 2.0 + 0.3;
+  s.image = test::render_carousel(s.cam, icd().bit_carousel, s.truth, opt);
+  return cache.emplace(key, s).first->second;
+}
+
+// The prior off by about `k` ICD sigmas in every axis (signs alternate).
+Pose offset_prior(const Pose& truth, double k) {
+  const double t = 0.020 * k, r = deg2rad(3.0) * k;
+  return pose_from_rotvec(Eigen::Vector3d(r, -r, 0.7 * r), Eigen::Vector3d::Zero()) *
+         make_pose(Eigen::Matrix3d::Identity(), Eigen::Vector3d(-t, t, -0.7 * t)) * truth;
+}
+
+TEST(BitCarouselDetector, FindsEveryVisibleBoltWithSubPixelCentres) {
+  const Scene& s = scene("far");
+  const auto size = expected_bolt_size(s.cam, icd().bit_carousel, s.truth, PriorUncertainty{});
+  DetectorStats st;
+  const auto det = detect_bolts(s.image, cv::Mat(), s.cam, icd().bit_carousel, size, &st);
+  // Truth: ellipse centres of every socket rim (12 static, 6 hub bolts).
+  const auto& m = icd().bit_carousel;
+  std::vector<Eigen::Vector2d> truth;
+  CirclePnpOptions exact;
+  for (const auto& c : m.static_bolt_centers()) {
+    CircleFeature f{c, Eigen::Vector3d::UnitZ(), m.bolt_socket_radius_m, {}, {}, 0.1};
+    truth.push_back(circle_feature_prediction(s.cam, f, s.truth, exact));
+  }
+  for (const auto& c : m.dynamic_bolt_centers(17.0)) {
+    CircleFeature f{c, Eigen::Vector3d::UnitZ(), m.bolt_socket_radius_m, {}, {}, 0.1};
+    truth.push_back(circle_feature_prediction(s.cam, f, s.truth, exact));
+  }
+  int found = 0;
+  double worst = 0.0;
+  for (const auto& t : truth) {
+    double best = 1e9;
+    for (const auto& d : det) best = std::min(best, (d.center_px - t).norm());
+    if (best < 2.0) {
+      ++found;
+      worst = std::max(worst, best);
+    }
+  }
+  EXPECT_EQ(found, 18) << "detections: " << det.size() << " dark " << st.dark_blobs << " bright " << st.bright_blobs;
+  EXPECT_LT(worst, 0.15);  // sub-pixel edges, not blob centroids
+  EXPECT_LE(static_cast<int>(det.size()), 18 + 2);  // stations and glove marks are not bolts
+}
+
+struct Case {
+  std::string viewpoint;
+  double prior_sigmas;
+};
+
+class BitCarouselLocalize : public ::testing::TestWithParam<Case> {};
+
+TEST_P(BitCarouselLocalize, RecoversPoseAndGlove) {
+  const auto& c = GetParam();
+  const Scene& s = scene(c.viewpoint);
+  LocalizerOptions opt;
+  const auto L = localize(s.image, cv::Mat(), s.cam, icd().bit_carousel, offset_prior(s.truth, c.prior_sigmas), opt);
+  ASSERT_TRUE(L.T_cam_target) << L.error;
+  EXPECT_EQ(L.status, "ok") << L.error;
+  const auto e = pose_error(*L.T_cam_target, s.truth);
+  // Half-resolution images: bounds at the published table's 50 cm figures.
+  EXPECT_LT(rad2deg(e.rotation_rad.norm()), 0.2) << e.rotation_rad.transpose();
+  EXPECT_LT(e.translation_m.norm() * 1000, 0.8) << e.translation_m.transpose();
+  // Honest uncertainty: the error within a few reported sigmas per axis.
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_LT(std::abs(e.rotation_rad[i]), 5.0 * std::sqrt(L.covariance(i, i)) + 1e-6);
+    EXPECT_LT(std::abs(e.translation_m[i]), 5.0 * std::sqrt(L.covariance(3 + i, 3 + i)) + 1e-6);
+  }
+  ASSERT_TRUE(L.glove_offset_mm);
+  EXPECT_NEAR(L.glove_offset_mm->x(), 1.2, 0.3);
+  EXPECT_NEAR(L.glove_offset_mm->y(), -2.1, 0.3);
+}
+
+INSTANTIATE_TEST_SUITE_P(Viewpoints, BitCarouselLocalize,
+                         ::testing::Values(Case{"far", 0.0}, Case{"far", 3.0}, Case{"close", 1.0}),
+                         [](const ::testing::TestParamInfo<Case>& p) {
+                           return p.param.viewpoint + "_prior_" + std::to_string(static_cast<int>(p.param.prior_sigmas)) + "sigma";
+                         });
+
+TEST(BitCarouselLocalize, DeterministicForAGivenInputAndSeed) {
+  const Scene& s = scene("far");
+  LocalizerOptions opt;
+  const Pose prior = offset_prior(s.truth, 2.0);
+  const auto a = localize(s.image, cv::Mat(), s.cam, icd().bit_carousel, prior, opt);
+  const auto b = localize(s.image, cv::Mat(), s.cam, icd().bit_carousel, prior, opt);
+  ASSERT_TRUE(a.T_cam_target && b.T_cam_target);
+  EXPECT_EQ(a.ransac_iterations, b.ransac_iterations);
+  EXPECT_EQ(a.static_matches, b.static_matches);
+  EXPECT_TRUE(a.T_cam_target->matrix() == b.T_cam_target->matrix());
+}
+
+TEST(BitCarouselLocalize, BlankImageFailsWithAReason) {
+  const CameraModel cam = test::scaled_camera(icd().camera, 0.25);
+  const cv::Mat blank(cam.height, cam.width, CV_32F, cv::Scalar(300.0f));
+  const auto L = localize(blank, cv::Mat(), cam, icd().bit_carousel,
+                          viewpoint_T_cam_target(icd(), "bit_carousel", "far"), LocalizerOptions{});
+  EXPECT_EQ(L.status, "failed");
+  EXPECT_FALSE(L.T_cam_target);
+  EXPECT_NE(L.error.find("detected"), std::string::npos) << L.error;
+}
+
+}  // namespace
+}  // namespace sta::bit_carousel
