@@ -10,6 +10,7 @@ std::span<const ToolEntry> tools() {
   // One line per tool; each module owns its entry point.
   static const std::array kTools = {
       ToolEntry{"icd", "check an ICD folder and print its models (sta icd [DIR])", &icd_tool_main},
+      ToolEntry{"bench-camera", "Aravis streaming rate, lost packets and CPU at 2048x2048 Mono16 on the fake GigE camera [--json]", &bench_camera_tool_main},
   };
   return kTools;
 }

@@ -4,5 +4,6 @@
 namespace sta {
 
 int icd_tool_main(int argc, char** argv);
+int bench_camera_tool_main(int argc, char** argv);
 
 }  // namespace sta
