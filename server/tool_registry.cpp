@@ -10,6 +10,9 @@ std::span<const ToolEntry> tools() {
   // One line per tool; each module owns its entry point.
   static const std::array kTools = {
       ToolEntry{"icd", "check an ICD folder and print its models (sta icd [DIR])", &icd_tool_main},
+      ToolEntry{"localize", "localize the target of a capture folder, write result.json (sta-localize DIR [--out FILE] [--overlay PNG])", &localize_tool_main},
+      ToolEntry{"eval", "evaluate localization on a dataset against truth, Table 1 layout (sta-eval DATASET_DIR [-j N])", &eval_tool_main},
+      ToolEntry{"bench-localize", "Bit Carousel detection-to-pose time on one thread, with the preprocessing time", &bench_localize_tool_main},
       ToolEntry{"bench-camera", "Aravis streaming rate, lost packets and CPU at 2048x2048 Mono16 on the fake GigE camera [--json]", &bench_camera_tool_main},
   };
   return kTools;

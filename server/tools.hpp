@@ -4,6 +4,9 @@
 namespace sta {
 
 int icd_tool_main(int argc, char** argv);
+int localize_tool_main(int argc, char** argv);
+int eval_tool_main(int argc, char** argv);
+int bench_localize_tool_main(int argc, char** argv);
 int bench_camera_tool_main(int argc, char** argv);
 
 }  // namespace sta

@@ -24,6 +24,8 @@ Tonemapper::Tonemapper(TonemapOptions options) : options_(options) {
   if (!(options_.black_quantile >= 0 && options_.black_quantile < options_.white_quantile &&
         options_.white_quantile <= 1))
     throw PreprocessError("tonemap options need 0 <= black_quantile < white_quantile <= 1");
+  if (!(options_.base_edge_stops > 0)) throw PreprocessError("tonemap option base_edge_stops must be > 0");
+  if (!(options_.headroom_stops >= 0)) throw PreprocessError("tonemap option headroom_stops must be >= 0");
   if (options_.quantile_stride < 1) throw PreprocessError("tonemap option quantile_stride must be >= 1");
 }
 
@@ -47,8 +49,11 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
   const int b = options_.base_block_px;
   const int lw = std::max(1, (w + b - 1) / b), lh = std::max(1, (h + b - 1) / b);
   cv::resize(log_, low_, cv::Size(lw, lh), 0, 0, cv::INTER_AREA);
+  // Edge-aware at low resolution: a shadow boundary (many stops) stays a step in the base
+  // instead of leaking a ramp tens of pixels into the regions on either side, where a ramp
+  // would tilt the edges of bolts near it.
   const double sigma_low = options_.base_sigma_px / b;
-  cv::GaussianBlur(low_, low_blur_, cv::Size(0, 0), sigma_low, sigma_low, cv::BORDER_REPLICATE);
+  cv::bilateralFilter(low_, low_blur_, -1, options_.base_edge_stops, sigma_low, cv::BORDER_REPLICATE);
 
   TonemapStats st;
   samples_.assign(low_blur_.begin<float>(), low_blur_.end<float>());
@@ -91,8 +96,9 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
     const float* l = log_.ptr<float>(y);
     for (int x = 0; x < w; x += stride) samples_.push_back(t_at(l, x));
   }
-  const float lo = quantile(samples_, options_.black_quantile);
-  float hi = quantile(samples_, options_.white_quantile);
+  const float headroom = static_cast<float>(options_.headroom_stops);
+  const float lo = quantile(samples_, options_.black_quantile) - headroom;
+  float hi = quantile(samples_, options_.white_quantile) + headroom;
   if (hi <= lo) hi = lo + 1.0f;  // a uniform scene: any scale will do
   st.black_log2 = lo;
   st.white_log2 = hi;

@@ -2,10 +2,10 @@
 // 8-bit 0..255 (CV_8U), both monotone in radiance within any neighbourhood.
 //
 // T = log2(max(R, floor)) - (1 - c) * B, where B is the log radiance averaged at low
-// resolution (block means, then a wide Gaussian) and interpolated back. The base keeps a
+// resolution (block means, then a wide edge-aware bilateral filter) and interpolated back. The base keeps a
 // compressed share c of the large-scale range (sunlit vs shadowed regions) while the
 // detail L - B (bolt head vs socket, edges) keeps its full log contrast everywhere. The
-// black and white points are quantiles of T. B is smooth at the scale of base_sigma_px,
+// black and white points are quantiles of T, widened by a headroom. B is smooth at the scale of base_sigma_px,
 // far larger than an edge, so it adds a locally linear ramp that does not move edges.
 #pragma once
 
@@ -20,9 +20,13 @@ namespace sta::preprocess {
 struct TonemapOptions {
   int base_block_px = 16;          // the base is computed at 1/16 resolution
   double base_sigma_px = 64.0;     // full-resolution pixels; larger than any bolt or slot
+  double base_edge_stops = 2.5;    // range sigma of the base's bilateral filter (log2 units)
   double base_range_stops = 3.0;   // the base's 1..99 % range is compressed to at most this
-  double black_quantile = 0.001;   // T at this quantile maps to 0
-  double white_quantile = 0.999;   // ... and this one to 1 (specular glints above it clip)
+  // Black and white points: quantiles of T widened by a headroom, so that structure just
+  // beyond the quantiles is not clipped (a clipped edge profile would move the edge).
+  double black_quantile = 0.001;
+  double white_quantile = 0.999;
+  double headroom_stops = 1.0;     // specular glints more than this above the quantile clip
   int quantile_stride = 5;         // quantiles from every 5th pixel of every 5th row
 };
 

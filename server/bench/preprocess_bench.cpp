@@ -1,0 +1,245 @@
+// Benchmark of the preprocessing on a full-size synthetic bracket, one thread, against the
+// OpenCV photo module doing the same work in the same run. Prints figures; not a test.
+#include "server/bench/preprocess_bench.hpp"
+
+#include "algorithms/preprocess/preprocessor.hpp"
+#include "protocol/icd/icd_loader.hpp"
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/utility.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/photo.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <string>
+#include <vector>
+
+namespace sta {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+// kB from /proc/self/status ("VmRSS" or "VmHWM").
+double proc_status_kb(const std::string& key) {
+  std::ifstream f("/proc/self/status");
+  std::string line;
+  while (std::getline(f, line))
+    if (line.rfind(key + ":", 0) == 0) return std::stod(line.substr(key.size() + 1));
+  return 0.0;
+}
+// Resets the peak-RSS counter (VmHWM) to the current RSS (Linux >= 4.0).
+bool reset_peak_rss() {
+  std::ofstream f("/proc/self/clear_refs");
+  f << "5";
+  return static_cast<bool>(f);
+}
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+// A sunlit face with a shadow across it, bolts (bright heads, dark sockets), gradients and a
+// few specular glints: about 5 decades of radiance (e-/s at the optical centre).
+cv::Mat synth_scene(const CameraModel& cam) {
+  const double sun = cam.sun_albedo1_e_per_s;
+  cv::Mat r(cam.height, cam.width, CV_32F);
+  for (int y = 0; y < cam.height; ++y) {
+    auto* row = r.ptr<float>(y);
+    for (int x = 0; x < cam.width; ++x) {
+      const bool shadow = x + 0.4 * y > 0.75 * cam.width;  // the arm's shadow
+      const double albedo = 0.25 + 0.1 * std::sin(x * 0.01) * std::cos(y * 0.013);
+      row[x] = static_cast<float>(albedo * sun * (shadow ? cam.sky_fraction : 1.0));
+    }
+  }
+  cv::RNG rng(5);
+  for (int i = 0; i < 48; ++i) {
+    const cv::Point c(rng.uniform(60, cam.width - 60), rng.uniform(60, cam.height - 60));
+    const float scale = r.at<float>(c) / 0.25f;
+    cv::circle(r, c, 40, cv::Scalar(0.6 * scale), cv::FILLED, cv::LINE_AA);
+    cv::circle(r, c, 18, cv::Scalar(0.04 * scale), cv::FILLED, cv::LINE_AA);
+  }
+  for (int i = 0; i < 20; ++i)
+    cv::circle(r, cv::Point(rng.uniform(0, cam.width), rng.uniform(0, cam.height)), 3, cv::Scalar(300 * sun), cv::FILLED);
+  return r;
+}
+
+// The ICD sensor model in bulk (Gaussian shot noise; fine for timing input).
+cv::Mat synth_frame(const cv::Mat& radiance, const cv::Mat& response, const CameraModel& cam, double t_us, int seed) {
+  cv::Mat mu = radiance.mul(response) * (t_us * 1e-6) + cam.dark_current_e_per_s * t_us * 1e-6;
+  cv::Mat n(mu.size(), CV_32F);
+  cv::theRNG().state = static_cast<uint64_t>(seed) * 7919u + 1u;
+  cv::randn(n, 0.0, 1.0);
+  cv::Mat sd;
+  cv::sqrt(cv::max(mu, 0.0), sd);
+  cv::Mat e = mu + sd.mul(n);
+  e = cv::min(e, cam.full_well_e);
+  cv::randn(n, 0.0, cam.read_noise_e);
+  e += n;
+  cv::Mat dn;
+  e.convertTo(dn, CV_16U, 1.0 / cam.gain_e_per_dn, cam.black_level_dn);
+  return cv::min(dn, cam.max_dn());
+}
+
+}  // namespace
+
+int preprocess_bench_main(int argc, char** argv) {
+  CLI::App app{"sta-bench preprocess: one-thread time, peak memory and OpenCV ratio of the preprocessing", "sta-bench preprocess"};
+  bool json = false, no_reference = false;
+  int repeat = 5;
+  std::string icd_dir = default_icd_dir().string();
+  app.add_flag("--json", json, "print one JSON object");
+  app.add_option("--repeat", repeat, "runs of our pipeline (median reported)")->check(CLI::Range(1, 100));
+  app.add_flag("--no-reference", no_reference, "skip the (slow) OpenCV reference");
+  app.add_option("--icd", icd_dir, "ICD folder (camera model)");
+  CLI11_PARSE(app, argc, argv);
+
+  cv::setNumThreads(1);
+  const CameraModel cam = load_icd(icd_dir).camera;
+  const std::vector<double> exposures{250.0, 1000.0, 4000.0, 16000.0};
+
+  // Input: four 12-bit frames (counted in the baseline, they are the input).
+  cv::Mat response(cam.height, cam.width, CV_32F);
+  {
+    cv::Mat prnu(response.size(), CV_32F);
+    cv::theRNG().state = 99;
+    cv::randn(prnu, 1.0, cam.prnu_rms);
+    for (int y = 0; y < cam.height; ++y)
+      for (int x = 0; x < cam.width; ++x)
+        response.at<float>(y, x) = static_cast<float>(cam.vignetting_at(x, y)) * prnu.at<float>(y, x);
+  }
+  std::vector<cv::Mat> frames;
+  {
+    const cv::Mat scene = synth_scene(cam);
+    for (size_t i = 0; i < exposures.size(); ++i)
+      frames.push_back(synth_frame(scene, response, cam, exposures[i], static_cast<int>(i)));
+  }
+  response.release();
+
+  const double baseline_kb = proc_status_kb("VmRSS");
+  const bool peak_ok = reset_peak_rss();
+
+  auto t0 = Clock::now();
+  const preprocess::SensorModel sensor = preprocess::SensorModel::from_camera(cam);
+  const preprocess::FlatField flat = preprocess::flat_field_from_vignetting(cam);
+  const double flat_build_ms = ms_since(t0);
+  t0 = Clock::now();
+  const preprocess::Undistorter undistorter(cam);
+  const double remap_build_ms = ms_since(t0);
+  preprocess::HdrMerger merger(sensor);
+  preprocess::Tonemapper tonemapper;
+  cv::Mat radiance, flags, tonemapped, undistorted;
+  std::vector<double> merge_ms, tonemap_ms, undistort_ms, total_ms;
+  preprocess::MergeStats ms;
+  for (int r = 0; r < repeat; ++r) {
+    const auto start = Clock::now();
+    ms = merger.merge(frames, exposures, &flat, radiance, flags);
+    merge_ms.push_back(ms_since(start));
+    auto t = Clock::now();
+    tonemapper.apply(radiance, ms.radiance_floor_e_per_s, tonemapped, CV_8U);
+    tonemap_ms.push_back(ms_since(t));
+    t = Clock::now();
+    undistorter.apply(tonemapped, undistorted);
+    undistort_ms.push_back(ms_since(t));
+    total_ms.push_back(ms_since(start));
+  }
+  const double peak_kb = proc_status_kb("VmHWM");
+  const double ours_peak_mb = (peak_kb - baseline_kb) / 1024.0;
+
+  // The OpenCV reference: MergeDebevec (8-bit input, linear response) + TonemapReinhard + remap.
+  double ref_convert_ms = 0, ref_merge_ms = 0, ref_tonemap_ms = 0, ref_remap_ms = 0, ref_peak_mb = 0;
+  if (!no_reference) {
+    radiance.release();
+    flags.release();
+    const double ref_baseline_kb = proc_status_kb("VmRSS");
+    reset_peak_rss();
+    auto t = Clock::now();
+    std::vector<cv::Mat> eight;
+    for (const auto& f : frames) {
+      cv::Mat g, c;
+      f.convertTo(g, CV_8U, 1.0 / 16.0);
+      cv::cvtColor(g, c, cv::COLOR_GRAY2BGR);
+      eight.push_back(c);
+    }
+    std::vector<float> times;
+    for (double e : exposures) times.push_back(static_cast<float>(e * 1e-6));
+    ref_convert_ms = ms_since(t);
+    t = Clock::now();
+    cv::Mat hdr, ldr, ref_out;
+    cv::createMergeDebevec()->process(eight, hdr, times);
+    ref_merge_ms = ms_since(t);
+    t = Clock::now();
+    cv::createTonemapReinhard()->process(hdr, ldr);
+    ref_tonemap_ms = ms_since(t);
+    t = Clock::now();
+    const cv::Matx33d K(cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
+    const cv::Vec<double, 5> dist(cam.k1, cam.k2, cam.p1, cam.p2, cam.k3);
+    cv::Mat mx, my;
+    cv::initUndistortRectifyMap(K, dist, cv::noArray(), K, ldr.size(), CV_32FC1, mx, my);
+    cv::remap(ldr, ref_out, mx, my, cv::INTER_LINEAR);
+    ref_remap_ms = ms_since(t);
+    ref_peak_mb = (proc_status_kb("VmHWM") - ref_baseline_kb) / 1024.0;
+  }
+  const double ref_ms = ref_convert_ms + ref_merge_ms + ref_tonemap_ms + ref_remap_ms;
+  const double total = median(total_ms);
+
+  nlohmann::json j;
+  j["benchmark"] = "preprocess";
+  j["image"] = {{"width", cam.width}, {"height", cam.height}, {"frames", frames.size()}, {"bits", cam.bit_depth}};
+  j["threads"] = 1;
+  j["repeat"] = repeat;
+  j["total_ms"] = total;
+  j["stages_ms"] = {{"flat_field", 0.0},  // fused into the merge pass: one multiply per pixel
+                    {"merge_with_flat_field", median(merge_ms)},
+                    {"tonemap", median(tonemap_ms)},
+                    {"undistort", median(undistort_ms)}};
+  j["once_per_camera_ms"] = {{"flat_field_map", flat_build_ms}, {"remap_table", remap_build_ms}};
+  j["peak_rss_mb"] = peak_ok ? ours_peak_mb : -1.0;
+  j["flagged_saturated"] = ms.saturated_everywhere;
+  j["flagged_dark"] = ms.dark_everywhere;
+  if (!no_reference) {
+    j["opencv_reference_ms"] = ref_ms;
+    j["opencv_reference_stages_ms"] = {{"to_8bit_bgr", ref_convert_ms},
+                                       {"merge_debevec", ref_merge_ms},
+                                       {"tonemap_reinhard", ref_tonemap_ms},
+                                       {"remap", ref_remap_ms}};
+    j["opencv_reference_peak_rss_mb"] = ref_peak_mb;
+    j["speedup"] = ref_ms / total;
+  } else {
+    j["opencv_reference_ms"] = nullptr;
+    j["speedup"] = nullptr;
+  }
+  if (json) {
+    std::printf("%s\n", j.dump().c_str());
+    return 0;
+  }
+  std::printf("preprocess benchmark: %dx%d, %zu frames of %d bits, 1 thread, median of %d runs\n", cam.width,
+              cam.height, frames.size(), cam.bit_depth, repeat);
+  std::printf("  flat-field          fused into the merge (map built once per camera: %.1f ms)\n", flat_build_ms);
+  std::printf("  merge + flat-field  %8.1f ms\n", median(merge_ms));
+  std::printf("  tonemap (8-bit)     %8.1f ms\n", median(tonemap_ms));
+  std::printf("  undistort (remap)   %8.1f ms   (table built once per camera: %.1f ms)\n", median(undistort_ms),
+              remap_build_ms);
+  std::printf("  total               %8.1f ms   (target < 120 ms)\n", total);
+  if (peak_ok)
+    std::printf("  peak extra RSS      %8.1f MB   (target < 200 MB; input frames excluded)\n", ours_peak_mb);
+  else
+    std::printf("  peak extra RSS      unavailable (/proc/self/clear_refs not writable)\n");
+  if (!no_reference) {
+    std::printf("OpenCV reference (8-bit BGR + MergeDebevec + TonemapReinhard + remap): %.1f ms\n", ref_ms);
+    std::printf("  to 8-bit BGR %.1f, MergeDebevec %.1f, TonemapReinhard %.1f, remap %.1f ms; peak extra RSS %.1f MB\n",
+                ref_convert_ms, ref_merge_ms, ref_tonemap_ms, ref_remap_ms, ref_peak_mb);
+    std::printf("  speedup %.1fx   (target >= 20x)\n", ref_ms / total);
+  }
+  return 0;
+}
+
+}  // namespace sta

@@ -1,0 +1,424 @@
+// sta-eval DATASET_DIR: every capture through the same code as sta-localize, compared with
+// its truth; the published Table 1 layout per viewpoint (mean absolute error per axis and
+// magnitude, ICD error definitions), 95th percentiles, success rate, error against the
+// reported sigma and the Cramer-Rao bound, confident-wrong count, glove error, plots.
+#include "server/localize/localize_capture.hpp"
+#include "server/tools.hpp"
+
+#include "algorithms/geometry/pose.hpp"
+#include "protocol/icd/icd_loader.hpp"
+
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <mutex>
+#include <thread>
+
+namespace sta {
+
+namespace {
+
+using json = nlohmann::json;
+
+struct Variant {
+  CenterModel center;
+  DistortionHandling distortion;
+  [[nodiscard]] std::string name() const { return to_string(center) + " / " + to_string(distortion); }
+};
+
+struct Outcome {
+  std::string capture, viewpoint, status, error;
+  double sun_el = NAN, sun_az = NAN;
+  bool has_pose = false;
+  Eigen::Vector3d rot_deg = Eigen::Vector3d::Zero(), trans_mm = Eigen::Vector3d::Zero();
+  Eigen::Vector3d rot_sigma_deg = Eigen::Vector3d::Zero(), trans_sigma_mm = Eigen::Vector3d::Zero();
+  Eigen::Vector3d rot_crb_deg = Eigen::Vector3d::Zero(), trans_crb_mm = Eigen::Vector3d::Zero();
+  bool has_glove = false;
+  Eigen::Vector2d glove_err_mm = Eigen::Vector2d::Zero();
+  double ms = 0;
+  [[nodiscard]] bool confident_wrong() const {
+    for (int i = 0; i < 3; ++i)
+      if (std::abs(rot_deg[i]) > 5 * rot_sigma_deg[i] || std::abs(trans_mm[i]) > 5 * trans_sigma_mm[i]) return true;
+    return false;
+  }
+};
+
+double mean(const std::vector<double>& v) {
+  double s = 0;
+  for (double x : v) s += x;
+  return v.empty() ? NAN : s / static_cast<double>(v.size());
+}
+double p95(std::vector<double> v) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, static_cast<size_t>(std::ceil(0.95 * static_cast<double>(v.size()))) - 1)];
+}
+
+// Published Table 1 (Bit Carousel), mean errors: trans x y z mag (mm), rot x y z mag (deg).
+const std::map<std::string, std::array<double, 8>> kPublished = {
+    {"far", {0.266, 0.412, 0.754, 0.830, 0.234, 0.121, 0.043, 0.414}},
+    {"intermediate", {0.065, 0.155, 0.328, 0.331, 0.104, 0.049, 0.024, 0.287}},
+    {"close", {0.049, 0.14, 0.412, 0.409, 0.067, 0.189, 0.022, 0.201}},
+};
+const std::vector<std::string> kViewOrder = {"far", "intermediate", "close"};
+const std::vector<std::string> kComponents = {"Trans X [mm]", "Trans Y [mm]", "Trans Z [mm]", "Trans Mag [mm]",
+                                              "Rot X [deg]",  "Rot Y [deg]",  "Rot Z [deg]",  "Rot Mag [deg]"};
+
+struct Summary {
+  int n = 0, ok = 0, alarm = 0, failed = 0, confident_wrong = 0, successes = 0;
+  std::array<double, 8> mean_err{}, p95_err{};
+  double norm_rms_sigma = NAN, norm_max_sigma = NAN, norm_rms_crb = NAN;
+  double glove_mean_mm = NAN, glove_p95_mm = NAN;
+  int glove_n = 0;
+  double mean_ms = NAN;
+};
+
+Summary summarize(const std::vector<const Outcome*>& os) {
+  Summary s;
+  s.n = static_cast<int>(os.size());
+  std::array<std::vector<double>, 8> comp;
+  std::vector<double> ns, nc, glove, ms;
+  for (const auto* o : os) {
+    ms.push_back(o->ms);
+    if (o->status == "ok") ++s.ok;
+    else if (o->status == "alarm") ++s.alarm;
+    else ++s.failed;
+    if (o->status != "ok" || !o->has_pose) continue;
+    if (o->confident_wrong()) ++s.confident_wrong;
+    else ++s.successes;
+    for (int i = 0; i < 3; ++i) {
+      comp[static_cast<size_t>(i)].push_back(std::abs(o->trans_mm[i]));
+      comp[static_cast<size_t>(4 + i)].push_back(std::abs(o->rot_deg[i]));
+      ns.push_back(o->trans_mm[i] / o->trans_sigma_mm[i]);
+      ns.push_back(o->rot_deg[i] / o->rot_sigma_deg[i]);
+      nc.push_back(o->trans_mm[i] / o->trans_crb_mm[i]);
+      nc.push_back(o->rot_deg[i] / o->rot_crb_deg[i]);
+    }
+    comp[3].push_back(o->trans_mm.norm());
+    comp[7].push_back(o->rot_deg.norm());
+    if (o->has_glove) glove.push_back(o->glove_err_mm.norm());
+  }
+  for (size_t k = 0; k < 8; ++k) {
+    s.mean_err[k] = mean(comp[k]);
+    s.p95_err[k] = p95(comp[k]);
+  }
+  auto rms = [](const std::vector<double>& v) {
+    double q = 0;
+    for (double x : v) q += x * x;
+    return v.empty() ? NAN : std::sqrt(q / static_cast<double>(v.size()));
+  };
+  s.norm_rms_sigma = rms(ns);
+  s.norm_rms_crb = rms(nc);
+  s.norm_max_sigma = 0;
+  for (double x : ns) s.norm_max_sigma = std::max(s.norm_max_sigma, std::abs(x));
+  s.glove_mean_mm = mean(glove);
+  s.glove_p95_mm = p95(glove);
+  s.glove_n = static_cast<int>(glove.size());
+  s.mean_ms = mean(ms);
+  return s;
+}
+
+json summary_json(const Summary& s) {
+  json j;
+  j["captures"] = s.n;
+  j["ok"] = s.ok;
+  j["alarm"] = s.alarm;
+  j["failed"] = s.failed;
+  j["success_rate"] = s.n ? static_cast<double>(s.successes) / s.n : 0.0;
+  j["confident_wrong"] = s.confident_wrong;
+  for (size_t k = 0; k < 8; ++k) {
+    j["mean"][kComponents[k]] = s.mean_err[k];
+    j["p95"][kComponents[k]] = s.p95_err[k];
+  }
+  j["normalised_error_rms_vs_reported_sigma"] = s.norm_rms_sigma;
+  j["normalised_error_max_vs_reported_sigma"] = s.norm_max_sigma;
+  j["normalised_error_rms_vs_crb"] = s.norm_rms_crb;
+  j["glove_error_mean_mm"] = s.glove_mean_mm;
+  j["glove_error_p95_mm"] = s.glove_p95_mm;
+  j["glove_measured"] = s.glove_n;
+  j["mean_time_ms"] = s.mean_ms;
+  return j;
+}
+
+std::string fmt3(double v) { return std::isnan(v) ? "-" : fmt::format("{:.3f}", v); }
+
+// The published layout: X/Y/Z on one row, magnitude on the next.
+std::string table1(const std::map<std::string, Summary>& by_view, bool p95s) {
+  std::string md = "| component |";
+  std::vector<std::string> views;
+  for (const auto& v : kViewOrder)
+    if (by_view.count(v)) views.push_back(v);
+  for (const auto& [v, s] : by_view)
+    if (std::find(kViewOrder.begin(), kViewOrder.end(), v) == kViewOrder.end()) views.push_back(v);
+  for (const auto& v : views) md += " " + v + " |";
+  md += "\n|---|";
+  for (size_t i = 0; i < views.size(); ++i) md += "---|";
+  md += "\n";
+  auto row = [&](const std::string& name, std::initializer_list<size_t> ks) {
+    md += "| " + name + " |";
+    for (const auto& v : views) {
+      const auto& a = p95s ? by_view.at(v).p95_err : by_view.at(v).mean_err;
+      std::string cell;
+      for (size_t k : ks) cell += (cell.empty() ? "" : " / ") + fmt3(a[k]);
+      md += " " + cell + " |";
+    }
+    md += "\n";
+  };
+  row("Trans X/Y/Z [mm]", {0, 1, 2});
+  row("Trans Mag [mm]", {3});
+  row("Rot X/Y/Z [deg]", {4, 5, 6});
+  row("Rot Mag [deg]", {7});
+  return md;
+}
+
+void plot_by_viewpoint(const std::map<std::string, Summary>& by_view, const std::string& path) {
+  const int W = 900, H = 500, left = 80, bottom = 60;
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  double vmax = 0;
+  for (const auto& [v, s] : by_view) {
+    vmax = std::max({vmax, s.mean_err[3], s.mean_err[7]});
+    if (kPublished.count(v)) vmax = std::max({vmax, kPublished.at(v)[3], kPublished.at(v)[7]});
+  }
+  vmax = vmax > 0 ? vmax * 1.15 : 1.0;
+  const int plot_h = H - bottom - 40;
+  cv::line(img, {left, H - bottom}, {W - 20, H - bottom}, {0, 0, 0}, 1);
+  cv::line(img, {left, H - bottom}, {left, 40}, {0, 0, 0}, 1);
+  for (int t = 0; t <= 4; ++t) {
+    const int y = H - bottom - t * plot_h / 4;
+    cv::putText(img, fmt::format("{:.2f}", vmax * t / 4), {10, y + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.45, {0, 0, 0}, 1);
+  }
+  int slot = 0;
+  const int group_w = (W - left - 40) / 3;
+  for (const auto& v : kViewOrder) {
+    if (!by_view.count(v)) continue;
+    const auto& s = by_view.at(v);
+    const int x0 = left + 20 + slot * group_w;
+    const double vals[4] = {s.mean_err[3], kPublished.at(v)[3], s.mean_err[7], kPublished.at(v)[7]};
+    const cv::Scalar colors[4] = {{200, 80, 0}, {230, 190, 150}, {0, 100, 220}, {150, 190, 250}};
+    for (int b = 0; b < 4; ++b) {
+      const int h = std::isnan(vals[b]) ? 0 : static_cast<int>(vals[b] / vmax * plot_h);
+      cv::rectangle(img, {x0 + b * 55, H - bottom - h}, {x0 + b * 55 + 45, H - bottom}, colors[b], cv::FILLED);
+    }
+    cv::putText(img, v, {x0 + 60, H - bottom + 25}, cv::FONT_HERSHEY_SIMPLEX, 0.6, {0, 0, 0}, 1);
+    ++slot;
+  }
+  cv::putText(img, "mean error by viewpoint: trans mag mm (ours dark blue, published light) / rot mag deg (ours orange, published light)",
+              {10, 22}, cv::FONT_HERSHEY_SIMPLEX, 0.42, {0, 0, 0}, 1);
+  cv::imwrite(path, img);
+}
+
+void plot_vs_sun(const std::vector<Outcome>& outs, const std::string& path) {
+  const int W = 900, H = 500, left = 80, bottom = 60;
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  double vmax = 0;
+  for (const auto& o : outs)
+    if (o.status == "ok" && o.has_pose) vmax = std::max(vmax, o.trans_mm.norm());
+  vmax = vmax > 0 ? vmax * 1.1 : 1.0;
+  const int plot_h = H - bottom - 40, plot_w = W - left - 30;
+  cv::line(img, {left, H - bottom}, {W - 20, H - bottom}, {0, 0, 0}, 1);
+  cv::line(img, {left, H - bottom}, {left, 40}, {0, 0, 0}, 1);
+  for (int t = 0; t <= 4; ++t) {
+    const int y = H - bottom - t * plot_h / 4;
+    cv::putText(img, fmt::format("{:.2f}", vmax * t / 4), {10, y + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.45, {0, 0, 0}, 1);
+    const int x = left + t * plot_w / 4;
+    cv::putText(img, fmt::format("{}", 90 * t / 4), {x - 8, H - bottom + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.45, {0, 0, 0}, 1);
+  }
+  const std::map<std::string, cv::Scalar> col = {{"far", {200, 80, 0}}, {"intermediate", {0, 160, 0}}, {"close", {0, 0, 220}}};
+  for (const auto& o : outs) {
+    if (std::isnan(o.sun_el)) continue;
+    const int x = left + static_cast<int>(o.sun_el / 90.0 * plot_w);
+    const cv::Scalar c = col.count(o.viewpoint) ? col.at(o.viewpoint) : cv::Scalar(80, 80, 80);
+    if (o.status == "ok" && o.has_pose) {
+      const int y = H - bottom - static_cast<int>(o.trans_mm.norm() / vmax * plot_h);
+      cv::circle(img, {x, y}, 4, c, cv::FILLED);
+    } else {
+      cv::drawMarker(img, {x, H - bottom - 8}, c, cv::MARKER_TILTED_CROSS, 10, 2);  // not ok
+    }
+  }
+  cv::putText(img, "translation error magnitude (mm) vs sun elevation (deg); blue far, green intermediate, red close; x = not ok",
+              {10, 22}, cv::FONT_HERSHEY_SIMPLEX, 0.42, {0, 0, 0}, 1);
+  cv::imwrite(path, img);
+}
+
+std::vector<std::filesystem::path> find_captures(const std::filesystem::path& root) {
+  std::vector<std::filesystem::path> out;
+  if (std::filesystem::exists(root / "capture.json")) out.push_back(root);
+  for (const auto& e : std::filesystem::recursive_directory_iterator(root))
+    if (e.is_directory() && std::filesystem::exists(e.path() / "capture.json")) out.push_back(e.path());
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+Outcome evaluate(const Capture& c, const LocalizationResult& r, double ms) {
+  Outcome o;
+  o.capture = c.dir.filename().string();
+  o.status = r.status;
+  o.error = r.error;
+  o.ms = ms;
+  const json& t = c.manifest.truth;
+  o.viewpoint = t.value("viewpoint", "unknown");
+  if (t.contains("sun_elevation_deg")) o.sun_el = t["sun_elevation_deg"].get<double>();
+  if (t.contains("sun_azimuth_deg")) o.sun_az = t["sun_azimuth_deg"].get<double>();
+  if (r.T_cam_target && t.contains("T_cam_target")) {
+    const Pose truth = pose_from_json(t["T_cam_target"], "truth.T_cam_target");
+    const PoseError e = pose_error(*r.T_cam_target, truth);
+    o.has_pose = true;
+    o.rot_deg = e.rotation_rad * 180.0 / M_PI;
+    o.trans_mm = e.translation_m * 1000.0;
+    const auto& C = *r.covariance_6x6;
+    const auto& crb = r.diagnostics["crb_sigma_rotvec_rad_t_m"];
+    for (int i = 0; i < 3; ++i) {
+      o.rot_sigma_deg[i] = std::sqrt(C(i, i)) * 180.0 / M_PI;
+      o.trans_sigma_mm[i] = std::sqrt(C(3 + i, 3 + i)) * 1000.0;
+      o.rot_crb_deg[i] = crb[static_cast<size_t>(i)].get<double>() * 180.0 / M_PI;
+      o.trans_crb_mm[i] = crb[static_cast<size_t>(3 + i)].get<double>() * 1000.0;
+    }
+  }
+  if (r.glove_offset_mm && t.contains("glove_offset_mm")) {
+    o.has_glove = true;
+    o.glove_err_mm = *r.glove_offset_mm - Eigen::Vector2d(t["glove_offset_mm"][0].get<double>(), t["glove_offset_mm"][1].get<double>());
+  }
+  return o;
+}
+
+}  // namespace
+
+int eval_tool_main(int argc, char** argv) {
+  CLI::App app{"Evaluate localization on a simulated dataset against its truth (published Table 1 layout)"};
+  std::string dataset, out_dir;
+  int jobs = 1;
+  bool variants = false;
+  app.add_option("DATASET_DIR", dataset, "folder of capture folders (e.g. from sta-sim dataset)")->required();
+  app.add_option("--out", out_dir, "where eval.json, eval.md and the plots go (default DATASET_DIR/eval)");
+  app.add_option("-j,--jobs", jobs, "captures evaluated in parallel")->check(CLI::PositiveNumber);
+  app.add_flag("--variants", variants, "also compare the PnP variants (naive centre vs ellipse centre, distortion in model vs undistorted points)");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  if (!std::filesystem::is_directory(dataset)) {
+    std::fprintf(stderr, "sta-eval: %s: not a folder\n", dataset.c_str());
+    return 2;
+  }
+  const Icd icd = load_icd(default_icd_dir());
+  const LocalizeOptions base = localize_options_from_icd(icd);
+  std::vector<Variant> vs = {{base.bit_carousel.pnp.center_model, base.bit_carousel.pnp.distortion}};
+  if (variants)
+    for (const auto cm : {CenterModel::kEllipseCenter, CenterModel::kPointProjection})
+      for (const auto dh : {DistortionHandling::kInModel, DistortionHandling::kUndistortedPoints})
+        if (!(cm == vs[0].center && dh == vs[0].distortion)) vs.push_back({cm, dh});
+  const auto caps = find_captures(dataset);
+  if (caps.empty()) {
+    std::fprintf(stderr, "sta-eval: %s: no capture folders (capture.json) found\n", dataset.c_str());
+    return 2;
+  }
+  std::vector<std::vector<Outcome>> results(vs.size(), std::vector<Outcome>(caps.size()));
+  std::vector<std::string> unreadable;
+  std::mutex mu;
+  std::atomic<size_t> next{0};
+  auto worker = [&] {
+    for (size_t i = next++; i < caps.size(); i = next++) {
+      try {
+        const Capture c = read_capture(caps[i]);
+        const PreprocessedCapture pre = preprocess_capture(c);
+        for (size_t v = 0; v < vs.size(); ++v) {
+          LocalizeOptions o = base;
+          o.bit_carousel.pnp.center_model = vs[v].center;
+          o.bit_carousel.pnp.distortion = vs[v].distortion;
+          LocalizeDetail det;
+          const auto r = localize_preprocessed(c, icd, pre, o, &det);
+          results[v][i] = evaluate(c, r, det.localize_ms);
+        }
+      } catch (const CaptureError& e) {
+        std::lock_guard lock(mu);
+        unreadable.push_back(e.what());
+        for (auto& rv : results) {
+          rv[i].capture = caps[i].filename().string();
+          rv[i].status = "unreadable";
+          rv[i].error = e.what();
+        }
+      }
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int k = 0; k < jobs; ++k) pool.emplace_back(worker);
+  for (auto& t : pool) t.join();
+
+  const std::filesystem::path out = out_dir.empty() ? std::filesystem::path(dataset) / "eval" : std::filesystem::path(out_dir);
+  std::filesystem::create_directories(out);
+  json j;
+  j["dataset"] = dataset;
+  j["captures"] = caps.size();
+  std::string md = "# Bit Carousel evaluation\n\nDataset `" + dataset + "`, " + std::to_string(caps.size()) + " captures.\n\n";
+  int confident_wrong_default = 0;
+  for (size_t v = 0; v < vs.size(); ++v) {
+    std::map<std::string, std::vector<const Outcome*>> by;
+    for (const auto& o : results[v]) by[o.viewpoint].push_back(&o);
+    std::map<std::string, Summary> sums;
+    for (const auto& [name, os] : by) sums[name] = summarize(os);
+    json jv;
+    for (const auto& [name, s] : sums) jv[name] = summary_json(s);
+    j["variants"][vs[v].name()] = jv;
+    md += "## " + std::string(v == 0 ? "Default variant: " : "Variant: ") + vs[v].name() + "\n\nMean absolute error (ICD definitions):\n\n" +
+          table1(sums, false) + "\n95th percentile:\n\n" + table1(sums, true) + "\n";
+    md += "| viewpoint | captures | ok | alarm | failed | success rate | confident wrong (>5 sigma) | RMS err/sigma | max err/sigma | RMS err/CRB | glove err mean / p95 [mm] | mean time ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    for (const auto& [name, s] : sums) {
+      md += fmt::format("| {} | {} | {} | {} | {} | {:.1f} % | {} | {} | {} | {} | {} / {} | {:.0f} |\n", name, s.n, s.ok, s.alarm, s.failed,
+                        s.n ? 100.0 * s.successes / s.n : 0.0, s.confident_wrong, fmt3(s.norm_rms_sigma), fmt3(s.norm_max_sigma),
+                        fmt3(s.norm_rms_crb), fmt3(s.glove_mean_mm), fmt3(s.glove_p95_mm), s.mean_ms);
+      if (v == 0) confident_wrong_default += s.confident_wrong;
+    }
+    md += "\n";
+    if (v == 0) {
+      md += "Published Table 1 for comparison:\n\n";
+      std::map<std::string, Summary> pub;
+      for (const auto& [name, s] : sums)
+        if (kPublished.count(name)) {
+          Summary p;
+          p.mean_err = kPublished.at(name);
+          pub[name] = p;
+        }
+      md += table1(pub, false) + "\n";
+      plot_by_viewpoint(sums, (out / "error_vs_viewpoint.png").string());
+      plot_vs_sun(results[0], (out / "error_vs_sun_elevation.png").string());
+      md += "Plots: `error_vs_viewpoint.png`, `error_vs_sun_elevation.png`.\n\n";
+      std::string bad;
+      for (const auto& o : results[0])
+        if (o.status != "ok" || (o.has_pose && o.confident_wrong()))
+          bad += "| " + o.capture + " | " + o.viewpoint + " | " + o.status + " | " + fmt3(o.sun_el) + " | " + o.error + " |\n";
+      if (!bad.empty()) md += "Captures not ok or confidently wrong:\n\n| capture | viewpoint | status | sun el | reason |\n|---|---|---|---|---|\n" + bad + "\n";
+    }
+  }
+  json per = json::array();
+  for (const auto& o : results[0]) {
+    json e = {{"capture", o.capture}, {"viewpoint", o.viewpoint}, {"status", o.status}, {"error", o.error}, {"time_ms", o.ms}};
+    if (!std::isnan(o.sun_el)) e["sun_elevation_deg"] = o.sun_el;
+    if (!std::isnan(o.sun_az)) e["sun_azimuth_deg"] = o.sun_az;
+    if (o.has_pose) {
+      e["rot_err_deg"] = {o.rot_deg.x(), o.rot_deg.y(), o.rot_deg.z()};
+      e["trans_err_mm"] = {o.trans_mm.x(), o.trans_mm.y(), o.trans_mm.z()};
+      e["rot_sigma_deg"] = {o.rot_sigma_deg.x(), o.rot_sigma_deg.y(), o.rot_sigma_deg.z()};
+      e["trans_sigma_mm"] = {o.trans_sigma_mm.x(), o.trans_sigma_mm.y(), o.trans_sigma_mm.z()};
+    }
+    if (o.has_glove) e["glove_err_mm"] = {o.glove_err_mm.x(), o.glove_err_mm.y()};
+    per.push_back(e);
+  }
+  j["per_capture"] = per;
+  j["unreadable"] = unreadable;
+  write_file_atomic(out / "eval.json", j.dump(2) + "\n");
+  write_file_atomic(out / "eval.md", md);
+  std::fputs(md.c_str(), stdout);
+  std::printf("written: %s/{eval.json,eval.md,error_vs_viewpoint.png,error_vs_sun_elevation.png}\n", out.string().c_str());
+  return unreadable.empty() && confident_wrong_default == 0 ? 0 : 1;
+}
+
+}  // namespace sta
