@@ -10,6 +10,8 @@ std::span<const ToolEntry> tools() {
   // One line per tool; each module owns its entry point.
   static const std::array kTools = {
       ToolEntry{"icd", "check an ICD folder and print its models (sta icd [DIR])", &icd_tool_main},
+      ToolEntry{"sim", "simulated captures, datasets and flat fields (sta-sim capture --target T --viewpoint V --out DIR)", &sim_tool_main},
+      ToolEntry{"bench-render", "render time of one 2448x2048 frame per target, one thread and all cores", &bench_render_tool_main},
       ToolEntry{"localize", "localize the target of a capture folder, write result.json (sta-localize DIR [--out FILE] [--overlay PNG])", &localize_tool_main},
       ToolEntry{"eval", "evaluate localization on a dataset against truth, Table 1 layout (sta-eval DATASET_DIR [-j N])", &eval_tool_main},
       ToolEntry{"bench-localize", "Bit Carousel detection-to-pose time on one thread, with the preprocessing time", &bench_localize_tool_main},

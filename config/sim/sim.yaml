@@ -1,0 +1,19 @@
+# Simulation configuration for sta-sim and the simulated cameras (not ICD data: the ICD does
+# not say where the targets stand relative to the arm, nor how precise the arm is).
+# Poses map the target frame into the arm base frame (base z up). The vertical faces stand
+# in front of the arm, facing it, target +y = base +z ("up" for the sun).
+world:
+  bit_carousel: {rotation: [[0, 0, -1], [-1, 0, 0], [0, 1, 0]], translation_m: [0.80, 0.00, 0.30]}
+  os_container: {rotation: [[0, 0, -1], [-1, 0, 0], [0, 1, 0]], translation_m: [0.80, 0.30, 0.30]}
+  os_lid:       {rotation: [[0, 0, -1], [-1, 0, 0], [0, 1, 0]], translation_m: [0.70, -0.30, 0.20]}
+  workbench:    {rotation: [[0, 0, -1], [-1, 0, 0], [0, 1, 0]], translation_m: [0.70, 0.00, -0.10]}
+  rga:          {rotation: [[1, 0, 0], [0, 1, 0], [0, 0, 1]], translation_m: [0.70, 0.00, -0.60]}  # terrain frame
+arm_positioning_error: {translation_m: 0.0005, rotation_deg: 0.05}   # 1 sigma per axis, flange frame
+near_prior_error: {translation_m: 0.003, rotation_deg: 0.5}          # intermediate/close prior, 1 sigma per axis
+camera_seed: 20261214                                                # the simulated camera's PRNU pattern
+arm_occluders:                     # shadow casters only, never seen by the camera
+  enabled: true
+  housing_half_m: [0.045, 0.040, 0.060]   # camera housing box, camera frame half extents
+  housing_offset_z_m: -0.040              # box centre behind the camera's optical centre
+  link_radius_m: 0.035                    # tool and wrist: cylinder from the flange back along -z
+  link_length_m: 0.60

@@ -1,0 +1,725 @@
+#include "simulators/render/renderer.hpp"
+
+#include "simulators/render/parallel.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <stdexcept>
+
+namespace sta::render {
+
+namespace {
+
+constexpr double kEps = 1e-9;           // ray start offset (m)
+constexpr double kFarDepth = 10.0;      // depth recorded for rays that leave the scene
+constexpr int kTile = 16;
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+double elapsed_ms(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// --- ray / primitive intersection --------------------------------------------------------
+
+// Returns the hit distance (or kInf) and the sub-material (disc inner part, tag cell colour,
+// inside of a cylinder) of the nearest hit beyond kEps and before tmax.
+double intersect(const Prim& p, const Scene& scene, const Vec3& o, const Vec3& d, double tmax, int& sub) {
+  switch (p.shape) {
+    case Shape::disc:
+    case Shape::rect: {
+      const double denom = d.dot(p.n);
+      if (std::abs(denom) < 1e-15) return kInf;
+      const double t = (p.c - o).dot(p.n) / denom;
+      if (!(t > kEps && t < tmax)) return kInf;
+      const Vec3 q = o + t * d - p.c;
+      if (p.shape == Shape::disc) {
+        const double r2 = q.squaredNorm();
+        if (r2 > p.radius * p.radius) return kInf;
+        sub = r2 < p.inner_radius * p.inner_radius ? 1 : 0;
+        return t;
+      }
+      const double a = q.dot(p.u);
+      const double b = q.dot(p.n.cross(p.u));
+      if (std::abs(a) > p.half_u || std::abs(b) > p.half_v) return kInf;
+      sub = 0;
+      if (p.texture >= 0) {
+        const TagTexture& tex = scene.tags[static_cast<size_t>(p.texture)];
+        const int ci = std::clamp(static_cast<int>((a + p.half_u) / (2 * p.half_u) * tex.cells), 0, tex.cells - 1);
+        const int cj = std::clamp(static_cast<int>((p.half_v - b) / (2 * p.half_v) * tex.cells), 0, tex.cells - 1);
+        sub = tex.white[static_cast<size_t>(cj * tex.cells + ci)];
+      }
+      return t;
+    }
+    case Shape::cylinder: {
+      const Vec3 oc = o - p.c;
+      const double dn = d.dot(p.n), on = oc.dot(p.n);
+      const Vec3 dp = d - dn * p.n, op = oc - on * p.n;
+      const double A = dp.squaredNorm();
+      if (A < 1e-18) return kInf;
+      const double B = op.dot(dp), C = op.squaredNorm() - p.radius * p.radius;
+      const double disc = B * B - A * C;
+      if (disc < 0) return kInf;
+      const double s = std::sqrt(disc);
+      const double roots[2] = {(-B - s) / A, (-B + s) / A};
+      for (int k = 0; k < 2; ++k) {
+        const double t = roots[k];
+        if (!(t > kEps && t < tmax)) continue;
+        const double h = on + t * dn;
+        if (h >= 0 && h <= p.length) {
+          sub = k;
+          return t;
+        }
+      }
+      return kInf;
+    }
+    case Shape::sphere: {
+      const Vec3 oc = o - p.c;
+      const double B = oc.dot(d), C = oc.squaredNorm() - p.radius * p.radius;
+      const double disc = B * B - C;
+      if (disc < 0) return kInf;
+      const double s = std::sqrt(disc);
+      sub = 0;
+      if (const double t0 = -B - s; t0 > kEps && t0 < tmax) return t0;
+      if (const double t1 = -B + s; t1 > kEps && t1 < tmax) return t1;
+      return kInf;
+    }
+    case Shape::paraboloid: {
+      const Vec3 v = p.n.cross(p.u);
+      const Vec3 oc = o - p.c;
+      const double ox = oc.dot(p.u), oy = oc.dot(v), oz = oc.dot(p.n);
+      const double dx = d.dot(p.u), dy = d.dot(v), dz = d.dot(p.n);
+      const double K = p.curvature;
+      const double a = (dx * dx + dy * dy) / (2 * K);
+      const double b = dz + (ox * dx + oy * dy) / K;
+      const double c = oz + (ox * ox + oy * oy) / (2 * K);
+      double roots[2] = {kInf, kInf};
+      if (std::abs(a) < 1e-14) {
+        if (std::abs(b) < 1e-15) return kInf;
+        roots[0] = -c / b;
+      } else {
+        const double disc = b * b - 4 * a * c;
+        if (disc < 0) return kInf;
+        const double s = std::sqrt(disc);
+        roots[0] = (-b - s) / (2 * a);
+        roots[1] = (-b + s) / (2 * a);
+        if (roots[0] > roots[1]) std::swap(roots[0], roots[1]);
+      }
+      sub = 0;
+      for (double t : roots) {
+        if (!(t > kEps && t < tmax)) continue;
+        const double x = ox + t * dx, y = oy + t * dy;
+        if (x * x + y * y <= p.radius * p.radius) return t;
+      }
+      return kInf;
+    }
+    case Shape::box: {
+      const Vec3 v = p.n.cross(p.u);
+      const Vec3 oc = o - p.c;
+      const Vec3 ol(oc.dot(p.u), oc.dot(v), oc.dot(p.n));
+      const Vec3 dl(d.dot(p.u), d.dot(v), d.dot(p.n));
+      const Vec3 half(p.half_u, p.half_v, p.half_n);
+      double t0 = -kInf, t1 = kInf;
+      int face = 0;
+      for (int k = 0; k < 3; ++k) {
+        if (std::abs(dl[k]) < 1e-15) {
+          if (std::abs(ol[k]) > half[k]) return kInf;
+          continue;
+        }
+        double a = (-half[k] - ol[k]) / dl[k], b = (half[k] - ol[k]) / dl[k];
+        if (a > b) std::swap(a, b);
+        if (a > t0) {
+          t0 = a;
+          face = 2 * k + (dl[k] > 0 ? 0 : 1);
+        }
+        t1 = std::min(t1, b);
+      }
+      if (t0 > t1) return kInf;
+      sub = face;
+      if (t0 > kEps && t0 < tmax) return t0;
+      if (t1 > kEps && t1 < tmax) return t1;
+      return kInf;
+    }
+  }
+  return kInf;
+}
+
+Vec3 surface_normal(const Prim& p, const Vec3& x) {
+  switch (p.shape) {
+    case Shape::disc:
+    case Shape::rect:
+      return p.n;
+    case Shape::cylinder: {
+      Vec3 q = x - p.c;
+      q -= q.dot(p.n) * p.n;
+      return q.normalized();
+    }
+    case Shape::sphere:
+      return (x - p.c).normalized();
+    case Shape::paraboloid: {
+      const Vec3 v = p.n.cross(p.u);
+      const Vec3 q = x - p.c;
+      return (p.n + q.dot(p.u) / p.curvature * p.u + q.dot(v) / p.curvature * v).normalized();
+    }
+    case Shape::box: {
+      const Vec3 v = p.n.cross(p.u);
+      const Vec3 q = x - p.c;
+      const double a = q.dot(p.u) / p.half_u, b = q.dot(v) / p.half_v, c = q.dot(p.n) / p.half_n;
+      if (std::abs(a) >= std::abs(b) && std::abs(a) >= std::abs(c)) return a > 0 ? p.u : Vec3(-p.u);
+      if (std::abs(b) >= std::abs(c)) return b > 0 ? v : Vec3(-v);
+      return c > 0 ? p.n : Vec3(-p.n);
+    }
+  }
+  return p.n;
+}
+
+// --- procedural terrain (sand): value noise, deterministic from the scene's seed -----------
+
+uint64_t mix64(uint64_t x) {
+  x ^= x >> 30;
+  x *= 0xbf58476d1ce4e5b9ULL;
+  x ^= x >> 27;
+  x *= 0x94d049bb133111ebULL;
+  x ^= x >> 31;
+  return x;
+}
+
+double lattice(uint64_t seed, int64_t i, int64_t j) {
+  const uint64_t h = mix64(seed ^ mix64(static_cast<uint64_t>(i) * 0x9E3779B97F4A7C15ULL + static_cast<uint64_t>(j)));
+  return static_cast<double>(h >> 11) * (2.0 / 9007199254740992.0) - 1.0;  // [-1, 1)
+}
+
+double value_noise(uint64_t seed, double x, double y) {
+  const double fx = std::floor(x), fy = std::floor(y);
+  const auto i = static_cast<int64_t>(fx), j = static_cast<int64_t>(fy);
+  double tx = x - fx, ty = y - fy;
+  tx = tx * tx * (3 - 2 * tx);
+  ty = ty * ty * (3 - 2 * ty);
+  const double a = lattice(seed, i, j), b = lattice(seed, i + 1, j);
+  const double c = lattice(seed, i, j + 1), e = lattice(seed, i + 1, j + 1);
+  return (a + (b - a) * tx) * (1 - ty) + (c + (e - c) * tx) * ty;
+}
+
+// Three octaves from 20 mm down to 2.5 mm grains.
+double sand(uint64_t seed, double x, double y) {
+  return 0.55 * value_noise(seed, x / 0.020, y / 0.020) + 0.30 * value_noise(seed + 1, x / 0.006, y / 0.006) +
+         0.15 * value_noise(seed + 2, x / 0.0025, y / 0.0025);
+}
+
+// --- shadow acceleration: primitives binned on a grid in the plane normal to the sun --------
+
+struct ShadowGrid {
+  Vec3 e1, e2;
+  double u0 = 0, v0 = 0, cell = 1;
+  int nu = 0, nv = 0;
+  std::vector<int> start;  // CSR
+  std::vector<int> items;
+
+  void build(const std::vector<Prim>& prims, const Vec3& L, double margin) {
+    e1 = L.unitOrthogonal();
+    e2 = L.cross(e1);
+    struct Box2 {
+      int prim;
+      double u_lo, u_hi, v_lo, v_hi;
+    };
+    std::vector<Box2> boxes;
+    double ulo = kInf, uhi = -kInf, vlo = kInf, vhi = -kInf;
+    for (size_t i = 0; i < prims.size(); ++i) {
+      if (!prims[i].casts_shadow) continue;
+      Vec3 lo, hi;
+      prim_bounds(prims[i], lo, hi);
+      Box2 b{static_cast<int>(i), kInf, -kInf, kInf, -kInf};
+      for (int k = 0; k < 8; ++k) {
+        const Vec3 corner((k & 1) ? hi.x() : lo.x(), (k & 2) ? hi.y() : lo.y(), (k & 4) ? hi.z() : lo.z());
+        const double u = corner.dot(e1), v = corner.dot(e2);
+        b.u_lo = std::min(b.u_lo, u - margin);
+        b.u_hi = std::max(b.u_hi, u + margin);
+        b.v_lo = std::min(b.v_lo, v - margin);
+        b.v_hi = std::max(b.v_hi, v + margin);
+      }
+      ulo = std::min(ulo, b.u_lo);
+      uhi = std::max(uhi, b.u_hi);
+      vlo = std::min(vlo, b.v_lo);
+      vhi = std::max(vhi, b.v_hi);
+      boxes.push_back(b);
+    }
+    if (boxes.empty()) {
+      nu = nv = 0;
+      return;
+    }
+    constexpr int kCells = 192;
+    cell = std::max(uhi - ulo, vhi - vlo) / kCells + 1e-9;
+    u0 = ulo;
+    v0 = vlo;
+    nu = static_cast<int>((uhi - ulo) / cell) + 1;
+    nv = static_cast<int>((vhi - vlo) / cell) + 1;
+    std::vector<int> count(static_cast<size_t>(nu * nv) + 1, 0);
+    auto for_cells = [&](const Box2& b, auto&& fn) {
+      const int i0 = std::clamp(static_cast<int>((b.u_lo - u0) / cell), 0, nu - 1);
+      const int i1 = std::clamp(static_cast<int>((b.u_hi - u0) / cell), 0, nu - 1);
+      const int j0 = std::clamp(static_cast<int>((b.v_lo - v0) / cell), 0, nv - 1);
+      const int j1 = std::clamp(static_cast<int>((b.v_hi - v0) / cell), 0, nv - 1);
+      for (int j = j0; j <= j1; ++j)
+        for (int i = i0; i <= i1; ++i) fn(j * nu + i);
+    };
+    for (const auto& b : boxes) for_cells(b, [&](int c) { ++count[static_cast<size_t>(c) + 1]; });
+    for (size_t c = 1; c < count.size(); ++c) count[c] += count[c - 1];
+    start = count;
+    items.assign(static_cast<size_t>(count.back()), 0);
+    std::vector<int> fill(count.begin(), count.end() - 1);
+    for (const auto& b : boxes) for_cells(b, [&](int c) { items[static_cast<size_t>(fill[static_cast<size_t>(c)]++)] = b.prim; });
+  }
+
+  bool occluded(const std::vector<Prim>& prims, const Scene& scene, const Vec3& x, const Vec3& L, int self) const {
+    if (nu == 0) return false;
+    const int i = static_cast<int>(std::floor((x.dot(e1) - u0) / cell));
+    const int j = static_cast<int>(std::floor((x.dot(e2) - v0) / cell));
+    if (i < 0 || j < 0 || i >= nu || j >= nv) return false;
+    const size_t c = static_cast<size_t>(j * nu + i);
+    int sub = 0;
+    for (int k = start[c]; k < start[c + 1]; ++k) {
+      const int pi = items[static_cast<size_t>(k)];
+      if (pi == self) continue;
+      if (intersect(prims[static_cast<size_t>(pi)], scene, x, L, kInf, sub) < kInf) return true;
+    }
+    return false;
+  }
+};
+
+// --- the tracer ----------------------------------------------------------------------------
+
+struct MaterialParams {
+  double albedo, specular, exponent, sky;
+};
+
+struct Sample {
+  float radiance = 0;
+  float depth = static_cast<float>(kFarDepth);
+  uint32_t key = 0;
+};
+
+class Tracer {
+ public:
+  Tracer(const Scene& scene, const CameraModel& cam, const RayTable& rays, const Pose& T_cam_scene,
+         const RenderOptions& opt)
+      : scene_(scene), cam_(cam), rays_(rays), opt_(opt) {
+    prims_ = scene.prims;
+    T_cam_scene_ = T_cam_scene;
+    const Pose T_scene_cam = T_cam_scene.inverse();
+    if (opt.arm.enabled) add_arm(T_scene_cam * opt.arm.T_cam_flange.inverse(), T_scene_cam);
+    R_ = T_scene_cam.linear();
+    origin_ = T_scene_cam.translation();
+    cam_z_ = T_cam_scene.linear().row(2).transpose();  // camera z axis in the scene frame
+    L_ = scene.sun.direction.normalized();
+    for (const Material& m : scene.materials) {
+      const double alpha = std::max(1e-3, m.roughness * m.roughness);
+      mats_.push_back({m.albedo, m.specular, std::max(0.0, 2.0 / (alpha * alpha) - 2.0), scene.sky_fraction});
+    }
+    grid_.build(prims_, L_, scene.sun.angular_radius_rad * 2.0 + 1e-4);
+    // Sun-disc sample offsets (Vogel spiral) for the supersampled pixels' soft shadows.
+    const int n2 = opt.supersample * opt.supersample;
+    for (int k = 0; k < n2; ++k) {
+      const double r = std::sqrt((k + 0.5) / n2) * scene.sun.angular_radius_rad;
+      const double a = k * 2.399963229728653;
+      sun_offsets_.emplace_back(r * std::cos(a), r * std::sin(a));
+    }
+  }
+
+  void bin_tiles(const cv::Rect& area) {
+    area_ = area;
+    ntx_ = (area.width + kTile - 1) / kTile;
+    nty_ = (area.height + kTile - 1) / kTile;
+    tiles_.assign(static_cast<size_t>(ntx_ * nty_), {});
+    // Bounds in undistorted normalised coordinates: pinhole projection maps the convex hull of
+    // a primitive's box corners onto a convex set that contains the primitive's image.
+    struct NBox {
+      double x0, x1, y0, y1;
+      bool all;
+      bool none = false;
+    };
+    std::vector<NBox> pboxes;
+    const Pose& T_cam_scene = T_cam_scene_;
+    bool any_in_front = false;
+    for (const Prim& p : prims_) {
+      NBox b{kInf, -kInf, kInf, -kInf, false};
+      if (!p.visible) {
+        pboxes.push_back({0, 0, 0, 0, false, true});
+        continue;
+      }
+      Vec3 lo, hi;
+      prim_bounds(p, lo, hi);
+      int behind = 0;
+      for (int k = 0; k < 8; ++k) {
+        const Vec3 corner((k & 1) ? hi.x() : lo.x(), (k & 2) ? hi.y() : lo.y(), (k & 4) ? hi.z() : lo.z());
+        const Vec3 pc = T_cam_scene * corner;
+        if (pc.z() < 1e-4) {
+          ++behind;
+          continue;
+        }
+        b.x0 = std::min(b.x0, pc.x() / pc.z());
+        b.x1 = std::max(b.x1, pc.x() / pc.z());
+        b.y0 = std::min(b.y0, pc.y() / pc.z());
+        b.y1 = std::max(b.y1, pc.y() / pc.z());
+      }
+      if (behind == 8) b.none = true;
+      else if (behind > 0) b.all = true;
+      if (behind < 8) any_in_front = true;
+      pboxes.push_back(b);
+    }
+    if (!any_in_front) throw std::invalid_argument("the whole scene is behind the camera (impossible pose)");
+    constexpr double kPad = 1e-6;
+    for (int ty = 0; ty < nty_; ++ty)
+      for (int tx = 0; tx < ntx_; ++tx) {
+        const int i0 = area.x + tx * kTile, i1 = std::min(area.x + area.width, i0 + kTile);
+        const int j0 = area.y + ty * kTile, j1 = std::min(area.y + area.height, j0 + kTile);
+        double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf;
+        auto take = [&](int i, int j) {
+          const float* n = rays_.corner(i, j);
+          x0 = std::min(x0, static_cast<double>(n[0]));
+          x1 = std::max(x1, static_cast<double>(n[0]));
+          y0 = std::min(y0, static_cast<double>(n[1]));
+          y1 = std::max(y1, static_cast<double>(n[1]));
+        };
+        for (int i = i0; i <= i1; ++i) {
+          take(i, j0);
+          take(i, j1);
+        }
+        for (int j = j0; j <= j1; ++j) {
+          take(i0, j);
+          take(i1, j);
+        }
+        auto& list = tiles_[static_cast<size_t>(ty * ntx_ + tx)];
+        for (size_t k = 0; k < pboxes.size(); ++k) {
+          const NBox& b = pboxes[k];
+          if (b.none) continue;
+          if (b.all || (b.x0 <= x1 + kPad && b.x1 >= x0 - kPad && b.y0 <= y1 + kPad && b.y1 >= y0 - kPad))
+            list.push_back(static_cast<int>(k));
+        }
+      }
+  }
+
+  // Shades the ray through undistorted normalised coordinates (nx, ny) with sun direction L.
+  Sample shade(double nx, double ny, int tile, const Vec3& L) const {
+    Vec3 d = R_ * Vec3(nx, ny, 1.0);
+    d.normalize();
+    double tbest = kInf;
+    int best = -1, best_sub = 0;
+    for (int pi : tiles_[static_cast<size_t>(tile)]) {
+      int sub = 0;
+      const double t = intersect(prims_[static_cast<size_t>(pi)], scene_, origin_, d, tbest, sub);
+      if (t < tbest) {
+        tbest = t;
+        best = pi;
+        best_sub = sub;
+      }
+    }
+    Sample s;
+    if (best < 0) {
+      s.radiance = static_cast<float>(opt_.background);
+      return s;
+    }
+    const Prim& p = prims_[static_cast<size_t>(best)];
+    const Vec3 x = origin_ + tbest * d;
+    s.depth = static_cast<float>(tbest * d.dot(cam_z_));
+    Vec3 N = surface_normal(p, x);
+    if (N.dot(d) > 0) N = -N;
+    int mat = p.material;
+    double albedo_override = -1;
+    if (p.shape == Shape::disc && best_sub == 1) mat = p.inner_material;
+    if (p.texture >= 0) {
+      const TagTexture& tex = scene_.tags[static_cast<size_t>(p.texture)];
+      mat = best_sub ? tex.white_material : tex.black_material;
+    } else if (p.texture == static_cast<int>(Texture::terrain)) {
+      const uint64_t seed = scene_.terrain_seed;
+      albedo_override = std::clamp(0.25 + 0.11 * sand(seed + 17, x.x(), x.y()), 0.15, 0.35);
+      // Bump-mapped sand ripples and grains: the normal tilts with the height gradient.
+      constexpr double h = 2e-4, amp = 4e-4;
+      const double gx = (sand(seed, x.x() + h, x.y()) - sand(seed, x.x() - h, x.y())) / (2 * h) * amp;
+      const double gy = (sand(seed, x.x(), x.y() + h) - sand(seed, x.x(), x.y() - h)) / (2 * h) * amp;
+      N = (N - gx * p.u - gy * p.n.cross(p.u)).normalized();
+    }
+    const MaterialParams& m = mats_[static_cast<size_t>(mat)];
+    const double albedo = albedo_override >= 0 ? albedo_override : m.albedo;
+    double rad = m.sky * (albedo + m.specular);
+    const double NL = N.dot(L);
+    bool lit = false;
+    if (NL > 0) {
+      lit = !grid_.occluded(prims_, scene_, x + 1e-7 * N, L, best);
+      if (lit) {
+        double spec = 0;
+        if (m.specular > 0) {
+          const Vec3 H = (L - d).normalized();
+          const double NH = std::max(0.0, N.dot(H));
+          spec = m.specular * (m.exponent + 8.0) / 8.0 * std::pow(NH, m.exponent);
+        }
+        rad += NL * (albedo + spec);
+      }
+    }
+    s.radiance = static_cast<float>(rad);
+    s.key = (static_cast<uint32_t>(best + 1) << 4) | (static_cast<uint32_t>(best_sub & 7) << 1) | (lit ? 1u : 0u);
+    return s;
+  }
+
+  int tile_of(int i, int j) const {  // i, j: corner or pixel coordinates on the sensor
+    const int li = std::clamp(i - area_.x, 0, area_.width - 1), lj = std::clamp(j - area_.y, 0, area_.height - 1);
+    return (lj / kTile) * ntx_ + li / kTile;
+  }
+
+  Vec3 jittered_sun(int k, double rot) const {
+    const auto& o = sun_offsets_[static_cast<size_t>(k)];
+    const double c = std::cos(rot), s = std::sin(rot);
+    return (L_ + (c * o.x() - s * o.y()) * grid_.e1 + (s * o.x() + c * o.y()) * grid_.e2).normalized();
+  }
+
+  const Vec3& sun() const { return L_; }
+
+ private:
+  void add_arm(const Pose& T_scene_flange, const Pose& T_scene_cam) {
+    const ArmOccluders& a = opt_.arm;
+    Prim box;
+    box.shape = Shape::box;
+    box.u = T_scene_cam.linear().col(0);
+    box.n = T_scene_cam.linear().col(2);
+    box.c = T_scene_cam * Vec3(0, 0, a.housing_offset_z_m);
+    box.half_u = a.housing_half_m[0];
+    box.half_v = a.housing_half_m[1];
+    box.half_n = a.housing_half_m[2];
+    box.visible = false;
+    prims_.push_back(box);
+    Prim link;
+    link.shape = Shape::cylinder;
+    link.n = -T_scene_flange.linear().col(2);
+    link.c = T_scene_flange.translation();
+    link.radius = a.link_radius_m;
+    link.length = a.link_length_m;
+    link.visible = false;
+    prims_.push_back(link);
+  }
+
+  const Scene& scene_;
+  const CameraModel& cam_;
+  const RayTable& rays_;
+  const RenderOptions& opt_;
+  std::vector<Prim> prims_;
+  std::vector<MaterialParams> mats_;
+  Pose T_cam_scene_;
+  Eigen::Matrix3d R_;
+  Vec3 origin_, cam_z_, L_;
+  ShadowGrid grid_;
+  std::vector<Eigen::Vector2d> sun_offsets_;
+  cv::Rect area_;
+  int ntx_ = 0, nty_ = 0;
+  std::vector<std::vector<int>> tiles_;
+};
+
+// Depth-dependent blur: Gaussian stand-in for the defocus pillbox (sigma = c / 4, the
+// pillbox's own RMS radius) in quadrature with the diffraction sigma, evaluated at a few
+// sigma levels and interpolated per pixel between the two nearest levels.
+cv::Mat defocus(const cv::Mat& radiance, const cv::Mat& depth, const CameraModel& cam) {
+  cv::Mat sigma(radiance.size(), CV_32F);
+  double smin = kInf, smax = 0;
+  for (int y = 0; y < depth.rows; ++y) {
+    const float* z = depth.ptr<float>(y);
+    float* s = sigma.ptr<float>(y);
+    for (int x = 0; x < depth.cols; ++x) {
+      const double c = cam.defocus_blur_px(std::max(0.01, static_cast<double>(z[x])));
+      const double v = std::sqrt(c * c / 16.0 + cam.diffraction_psf_sigma_px * cam.diffraction_psf_sigma_px);
+      s[x] = static_cast<float>(v);
+      smin = std::min(smin, v);
+      smax = std::max(smax, v);
+    }
+  }
+  constexpr double kStep = 0.2;  // sigma spacing of the levels (px)
+  const int levels = std::clamp(static_cast<int>(std::ceil((smax - smin) / kStep)) + 1, 1, 12);
+  const double step = levels > 1 ? (smax - smin) / (levels - 1) : 1.0;
+  std::vector<cv::Mat> blurred(static_cast<size_t>(levels));
+  for (int k = 0; k < levels; ++k) {
+    const double s = smin + k * step;
+    if (s < 0.05) {
+      blurred[static_cast<size_t>(k)] = radiance;
+      continue;
+    }
+    const int ksize = 2 * static_cast<int>(std::ceil(3.5 * s)) + 1;
+    cv::GaussianBlur(radiance, blurred[static_cast<size_t>(k)], cv::Size(ksize, ksize), s, s, cv::BORDER_REPLICATE);
+  }
+  if (levels == 1) return blurred[0];
+  cv::Mat out(radiance.size(), CV_32F);
+  for (int y = 0; y < out.rows; ++y) {
+    const float* s = sigma.ptr<float>(y);
+    float* o = out.ptr<float>(y);
+    std::vector<const float*> rows;
+    for (const cv::Mat& b : blurred) rows.push_back(b.ptr<float>(y));
+    for (int x = 0; x < out.cols; ++x) {
+      const double f = (s[x] - smin) / step;
+      const int k = std::clamp(static_cast<int>(f), 0, levels - 2);
+      const double w = std::clamp(f - k, 0.0, 1.0);
+      o[x] = static_cast<float>((1 - w) * rows[static_cast<size_t>(k)][x] + w * rows[static_cast<size_t>(k + 1)][x]);
+    }
+  }
+  return out;
+}
+
+void apply_photometry(cv::Mat& img, const CameraModel& cam, const cv::Rect& roi, bool vignetting) {
+  for (int y = 0; y < img.rows; ++y) {
+    float* p = img.ptr<float>(y);
+    for (int x = 0; x < img.cols; ++x) {
+      const double v = vignetting ? cam.vignetting_at(roi.x + x, roi.y + y) : 1.0;
+      p[x] = static_cast<float>(p[x] * cam.sun_albedo1_e_per_s * v);
+    }
+  }
+}
+
+cv::Rect sensor_roi(const CameraModel& cam, cv::Rect roi) {
+  const cv::Rect full(0, 0, cam.width, cam.height);
+  if (roi.empty()) return full;
+  const cv::Rect r = roi & full;
+  if (r != roi) throw std::invalid_argument("render ROI lies outside the sensor");
+  return r;
+}
+
+}  // namespace
+
+std::shared_ptr<const RayTable> make_ray_table(const CameraModel& cam, int threads) {
+  auto table = std::make_shared<RayTable>();
+  table->width = cam.width;
+  table->height = cam.height;
+  table->nxy.resize(static_cast<size_t>(cam.width + 1) * static_cast<size_t>(cam.height + 1) * 2);
+  // Newton on the forward Brown-Conrady model with its analytic Jacobian, warm-started from
+  // the neighbouring corner; converges to 1e-15 in a few steps.
+  parallel_for(cam.height + 1, threads, [&](int j) {
+    double x = 0, y = 0;
+    for (int i = 0; i <= cam.width; ++i) {
+      const double tx = (i - 0.5 - cam.cx) / cam.fx, ty = (j - 0.5 - cam.cy) / cam.fy;
+      if (i == 0) {
+        x = tx;
+        y = ty;
+      }
+      for (int it = 0; it < 30; ++it) {
+        const double r2 = x * x + y * y;
+        const double rad = 1 + r2 * (cam.k1 + r2 * (cam.k2 + r2 * cam.k3));
+        const double drad = cam.k1 + r2 * (2 * cam.k2 + 3 * cam.k3 * r2);
+        const double xd = x * rad + 2 * cam.p1 * x * y + cam.p2 * (r2 + 2 * x * x);
+        const double yd = y * rad + cam.p1 * (r2 + 2 * y * y) + 2 * cam.p2 * x * y;
+        const double fx = xd - tx, fy = yd - ty;
+        if (fx * fx + fy * fy < 1e-30) break;
+        const double a = rad + 2 * x * x * drad + 2 * cam.p1 * y + 6 * cam.p2 * x;
+        const double b = 2 * x * y * drad + 2 * cam.p1 * x + 2 * cam.p2 * y;
+        const double c = 2 * x * y * drad + 2 * cam.p1 * x + 2 * cam.p2 * y;
+        const double e = rad + 2 * y * y * drad + 6 * cam.p1 * y + 2 * cam.p2 * x;
+        const double det = a * e - b * c;
+        x -= (e * fx - b * fy) / det;
+        y -= (-c * fx + a * fy) / det;
+      }
+      float* out = &table->nxy[(static_cast<size_t>(j) * static_cast<size_t>(cam.width + 1) + static_cast<size_t>(i)) * 2];
+      out[0] = static_cast<float>(x);
+      out[1] = static_cast<float>(y);
+    }
+  });
+  return table;
+}
+
+Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const RayTable& rays,
+                             const Pose& T_cam_scene, const RenderOptions& opt) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (rays.width != cam.width || rays.height != cam.height)
+    throw std::invalid_argument("ray table was built for another camera size");
+  if (opt.supersample < 1) throw std::invalid_argument("supersample must be >= 1");
+  const cv::Rect roi = sensor_roi(cam, opt.roi);
+  // Blur needs a margin of real pixels around the requested window.
+  const int margin = opt.blur ? 10 : 0;
+  const cv::Rect area = cv::Rect(roi.x - margin, roi.y - margin, roi.width + 2 * margin, roi.height + 2 * margin) &
+                        cv::Rect(0, 0, cam.width, cam.height);
+
+  Tracer tracer(scene, cam, rays, T_cam_scene, opt);
+  tracer.bin_tiles(area);
+
+  // Pass 1: shade every pixel corner once (shared by the four pixels around it).
+  const int cw = area.width + 1, ch = area.height + 1;
+  std::vector<Sample> corners(static_cast<size_t>(cw) * static_cast<size_t>(ch));
+  parallel_for(ch, opt.threads, [&](int lj) {
+    const int j = area.y + lj;
+    for (int li = 0; li < cw; ++li) {
+      const int i = area.x + li;
+      const float* n = rays.corner(i, j);
+      corners[static_cast<size_t>(lj) * static_cast<size_t>(cw) + static_cast<size_t>(li)] =
+          tracer.shade(n[0], n[1], tracer.tile_of(i, j), tracer.sun());
+    }
+  });
+
+  // Pass 2: a pixel whose corners see the same surface, material and sun visibility is the
+  // mean of its corners; any other pixel is supersampled on a stratified n x n grid, each
+  // sample with its own point on the sun disc (soft shadow edges).
+  cv::Mat radiance(area.size(), CV_32F), depth(area.size(), CV_32F);
+  std::vector<long> ss_count(static_cast<size_t>(area.height), 0);
+  const int n = opt.supersample;
+  parallel_for(area.height, opt.threads, [&](int ly) {
+    float* rad = radiance.ptr<float>(ly);
+    float* dep = depth.ptr<float>(ly);
+    const int y = area.y + ly;
+    for (int lx = 0; lx < area.width; ++lx) {
+      const int x = area.x + lx;
+      const Sample& s00 = corners[static_cast<size_t>(ly) * static_cast<size_t>(cw) + static_cast<size_t>(lx)];
+      const Sample& s10 = (&s00)[1];
+      const Sample& s01 = (&s00)[cw];
+      const Sample& s11 = (&s00)[cw + 1];
+      if (s00.key == s10.key && s00.key == s01.key && s00.key == s11.key) {
+        rad[lx] = 0.25f * (s00.radiance + s10.radiance + s01.radiance + s11.radiance);
+        dep[lx] = 0.25f * (s00.depth + s10.depth + s01.depth + s11.depth);
+        continue;
+      }
+      ++ss_count[static_cast<size_t>(ly)];
+      const float* c00 = rays.corner(x, y);
+      const float* c10 = rays.corner(x + 1, y);
+      const float* c01 = rays.corner(x, y + 1);
+      const float* c11 = rays.corner(x + 1, y + 1);
+      const int tile = tracer.tile_of(x, y);
+      // Per-pixel rotation of the sun-disc pattern, from the pixel position (deterministic).
+      const double rot = static_cast<double>(mix64(static_cast<uint64_t>(y) * 100003ULL + static_cast<uint64_t>(x)) >> 11) *
+                         (2 * std::numbers::pi / 9007199254740992.0);
+      double acc = 0, dacc = 0;
+      for (int sy = 0; sy < n; ++sy) {
+        const double fy = (sy + 0.5) / n;
+        for (int sx = 0; sx < n; ++sx) {
+          const double fx = (sx + 0.5) / n;
+          const double w00 = (1 - fx) * (1 - fy), w10 = fx * (1 - fy), w01 = (1 - fx) * fy, w11 = fx * fy;
+          const double nx = w00 * c00[0] + w10 * c10[0] + w01 * c01[0] + w11 * c11[0];
+          const double ny = w00 * c00[1] + w10 * c10[1] + w01 * c01[1] + w11 * c11[1];
+          const Sample s = tracer.shade(nx, ny, tile, tracer.jittered_sun(sy * n + sx, rot));
+          acc += s.radiance;
+          dacc += s.depth;
+        }
+      }
+      rad[lx] = static_cast<float>(acc / (n * n));
+      dep[lx] = static_cast<float>(dacc / (n * n));
+    }
+  });
+  Irradiance out;
+  for (long c : ss_count) out.stats.supersampled_pixels += c;
+  out.stats.trace_ms = elapsed_ms(t0);
+
+  const auto t1 = std::chrono::steady_clock::now();
+  cv::Mat img = opt.blur ? defocus(radiance, depth, cam) : radiance;
+  out.stats.blur_ms = elapsed_ms(t1);
+  const cv::Rect inner(roi.x - area.x, roi.y - area.y, roi.width, roi.height);
+  out.e_per_s = img(inner).clone();
+  out.depth_m = depth(inner).clone();
+  out.roi = roi;
+  apply_photometry(out.e_per_s, cam, roi, opt.vignetting);
+  out.stats.total_ms = elapsed_ms(t0);
+  return out;
+}
+
+Irradiance render_flat_irradiance(const CameraModel& cam, double relative_radiance, cv::Rect roi) {
+  Irradiance out;
+  out.roi = sensor_roi(cam, roi);
+  out.e_per_s = cv::Mat(out.roi.size(), CV_32F, cv::Scalar(relative_radiance));
+  out.depth_m = cv::Mat(out.roi.size(), CV_32F, cv::Scalar(cam.focus_distance_m));
+  apply_photometry(out.e_per_s, cam, out.roi, true);
+  return out;
+}
+
+}  // namespace sta::render

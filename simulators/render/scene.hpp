@@ -1,0 +1,104 @@
+// Scene description for the ray tracer: analytic primitives built from the ICD target models,
+// plus the per-capture random parameters (hub rotation, glove error, occupancy, RGA placement,
+// sun). Pure data and pure functions: no file I/O.
+#pragma once
+
+#include "algorithms/model/icd_types.hpp"
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace sta::render {
+
+using Vec3 = Eigen::Vector3d;
+
+enum class Shape : uint8_t {
+  disc,        // plane disc, optional inner disc of another material (bolt socket inside head)
+  cylinder,    // open side wall between c and c + length * n
+  sphere,
+  paraboloid,  // cap z = -r^2 / (2 curvature) along n from vertex c, r <= radius
+  rect,        // plane rectangle (u, v = n x u), optionally carrying an AprilTag texture
+  box          // closed box (u, v, n axes, half extents half_u, half_v, half_n)
+};
+
+// Textures a primitive may carry (rect only).
+enum class Texture : int8_t { none = -1, terrain = -2 };  // >= 0: index into Scene::tags
+
+struct Prim {
+  Shape shape = Shape::disc;
+  Vec3 c = Vec3::Zero();
+  Vec3 n = Vec3::UnitZ();
+  Vec3 u = Vec3::UnitX();
+  double radius = 0.0;
+  double inner_radius = 0.0;  // disc: r < inner_radius uses inner_material
+  double length = 0.0;        // cylinder
+  double half_u = 0.0, half_v = 0.0, half_n = 0.0;  // rect / box
+  double curvature = 0.0;     // paraboloid radius of curvature
+  int material = 0;
+  int inner_material = 0;
+  int texture = -1;           // see Texture
+  bool visible = true;        // false: only casts shadows (arm, camera housing)
+  bool casts_shadow = true;
+};
+
+// A real tag36h11 code as a grid of cells, row 0 at the top (+v), white border included.
+struct TagTexture {
+  int cells = 0;
+  std::vector<uint8_t> white;  // cells x cells, 1 = white
+  int black_material = 0, white_material = 0;
+};
+
+struct Sun {
+  Vec3 direction = Vec3::UnitZ();          // unit, toward the sun, scene frame
+  double angular_radius_rad = 0.00305;     // Mars: about 0.35 deg apparent diameter
+};
+
+struct Scene {
+  std::string target;
+  std::vector<Material> materials;
+  std::vector<Prim> prims;
+  std::vector<TagTexture> tags;
+  Sun sun;
+  double sky_fraction = 0.02;
+  uint64_t terrain_seed = 0;
+  // Where the target's own frame sits in the scene frame: identity for the vertical faces; for
+  // the rga the scene frame is the terrain (z = terrain normal) and this is the tube's pose.
+  Pose T_scene_target = Pose::Identity();
+  int add_material(const Material& m);
+};
+
+// The random parameters of one capture.
+struct SceneSpec {
+  std::string target;
+  double hub_rotation_deg = 0.0;                          // bit_carousel
+  Eigen::Vector2d glove_offset_m = Eigen::Vector2d::Zero();  // bit_carousel: true minus nominal
+  std::vector<int> occupied_slots;                        // os_container
+  Pose T_terrain_rga = Pose::Identity();                  // rga: tube pose on the terrain
+  double rga_burial_m = 0.0;
+  uint64_t terrain_seed = 1;                              // rga terrain texture and pebbles
+  // Sun: elevation above the horizon, azimuth from the face normal (+z) toward +x for the
+  // vertical faces (up = +y); from +x toward +y for the terrain (up = +z).
+  double sun_azimuth_deg = 0.0;
+  double sun_elevation_deg = 45.0;
+};
+
+bool is_known_target(const std::string& target);
+
+// Draws every random parameter of a capture from `seed` (std::mt19937_64, explicitly seeded):
+// hub rotation uniform within the tolerance, glove error uniform within +-mechanical error per
+// axis, OS occupancy (each slot full with probability 1/2), RGA placement, sun uniform over the
+// upper hemisphere. Throws std::invalid_argument for an unknown target.
+SceneSpec random_scene_spec(const Icd& icd, const std::string& target, uint64_t seed);
+
+// Sun direction in the scene frame (see SceneSpec for the angle conventions).
+Vec3 sun_direction(const std::string& target, double azimuth_deg, double elevation_deg);
+
+// Builds the primitives of a target. Throws std::invalid_argument for an unknown target.
+Scene build_scene(const Icd& icd, const SceneSpec& spec);
+
+// Axis-aligned bounds of a primitive in the scene frame.
+void prim_bounds(const Prim& p, Vec3& lo, Vec3& hi);
+
+}  // namespace sta::render

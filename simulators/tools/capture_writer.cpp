@@ -1,0 +1,270 @@
+#include "simulators/tools/capture_writer.hpp"
+
+#include "algorithms/geometry/pose.hpp"
+#include "algorithms/geometry/viewpoint.hpp"
+#include "protocol/capture/capture_format.hpp"
+#include "simulators/render/scene.hpp"
+#include "simulators/render/sensor.hpp"
+
+#include <opencv2/imgcodecs.hpp>
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <random>
+
+namespace sta::sim {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using render::Vec3;
+
+namespace {
+
+// Small random rigid motion: rotation vector and translation, 1 sigma per axis.
+Pose random_motion(std::mt19937_64& rng, double sigma_t_m, double sigma_r_deg) {
+  std::normal_distribution<double> N(0.0, 1.0);
+  Vec3 w, t;
+  for (int k = 0; k < 3; ++k) w[k] = deg2rad(sigma_r_deg) * N(rng);
+  for (int k = 0; k < 3; ++k) t[k] = sigma_t_m * N(rng);
+  return pose_from_rotvec(w, t);
+}
+
+json vec_json(const Eigen::VectorXd& v) {
+  json a = json::array();
+  for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(v[i]);
+  return a;
+}
+
+struct PlannedView {
+  Pose T_base_flange;  // arm telemetry (the arm's actual pose)
+  Pose T_base_cam;
+};
+
+}  // namespace
+
+CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, const fs::path& out) {
+  const auto t_start = std::chrono::steady_clock::now();
+  const Icd& icd = ctx.icd;
+  if (!render::is_known_target(req.target)) throw SimInputError("unknown target '" + req.target + "'");
+  if (out.empty()) throw SimInputError("no output folder given (--out)");
+  if (fs::exists(out)) throw SimInputError("output folder '" + out.string() + "' already exists; not overwriting it");
+  const auto world = ctx.config.T_base_target.find(req.target);
+  if (world == ctx.config.T_base_target.end())
+    throw SimInputError("simulation config places no '" + req.target + "' in the world");
+  const Pose& T_base_world = world->second;  // target frame, or the terrain frame for rga
+  const bool rga = req.target == "rga";
+  const auto& tv = icd.viewpoints.targets.at(req.target);
+  if (!rga && !req.T_cam_target) {
+    if (req.viewpoint.empty()) throw SimInputError("no viewpoint given (--viewpoint or --pose)");
+    if (!tv.named.count(req.viewpoint)) {
+      std::string names;
+      for (const auto& [n, v] : tv.named) names += (names.empty() ? "" : ", ") + n;
+      throw SimInputError("target '" + req.target + "' has no viewpoint '" + req.viewpoint + "' (known: " + names + ")");
+    }
+  }
+  if (rga && (req.T_cam_target || !req.viewpoint.empty()))
+    throw SimInputError("rga captures are multi-view (ICD views_deg); --viewpoint and --pose do not apply");
+  if (req.slot && (*req.slot < 0 || *req.slot >= icd.os_container.slot_count()))
+    throw SimInputError("slot " + std::to_string(*req.slot) + " is out of range 0-" +
+                        std::to_string(icd.os_container.slot_count() - 1));
+  for (double e : req.exposures_us)
+    if (!(e >= icd.camera.exposure_min_us && e <= icd.camera.exposure_max_us))
+      throw SimInputError("exposure " + std::to_string(e) + " us is outside the camera's limits " +
+                          std::to_string(icd.camera.exposure_min_us) + "-" + std::to_string(icd.camera.exposure_max_us) + " us");
+  if (req.sun_elevation_deg && (*req.sun_elevation_deg < 0 || *req.sun_elevation_deg > 90))
+    throw SimInputError("sun elevation must be 0-90 deg (upper hemisphere)");
+
+  render::SceneSpec spec = render::random_scene_spec(icd, req.target, req.seed);
+  if (req.sun_azimuth_deg) spec.sun_azimuth_deg = *req.sun_azimuth_deg;
+  if (req.sun_elevation_deg) spec.sun_elevation_deg = *req.sun_elevation_deg;
+  std::mt19937_64 rng(render::mix_seed(req.seed, 0xCA97));
+  std::optional<int> slot = req.slot;
+  if (req.target == "os_container") {
+    if (!slot) slot = static_cast<int>(std::uniform_int_distribution<int>(0, icd.os_container.slot_count() - 1)(rng));
+    std::erase(spec.occupied_slots, *slot);  // the served slot is empty: a tube is coming
+  }
+  const Pose T_flange_cam = icd.hand_eye.T_flange_cam;
+  const Pose arm_error = random_motion(rng, ctx.config.arm_error_translation_m, ctx.config.arm_error_rotation_deg);
+
+  // Views and prior.
+  std::vector<PlannedView> views;
+  json truth = json::object();
+  CaptureManifest m;
+  m.target = req.target;
+  const render::Scene scene = render::build_scene(icd, spec);
+  if (!rga) {
+    PlannedView v;
+    if (req.T_cam_target) {
+      v.T_base_cam = T_base_world * req.T_cam_target->inverse();
+      v.T_base_flange = v.T_base_cam * T_flange_cam.inverse();
+    } else {
+      const Pose cmd = T_base_world * viewpoint_T_target_flange(icd, req.target, req.viewpoint, slot);
+      v.T_base_flange = cmd * arm_error;
+      v.T_base_cam = v.T_base_flange * T_flange_cam;
+    }
+    const Pose T_cam_target = v.T_base_cam.inverse() * T_base_world;
+    if (T_cam_target.translation().z() <= 0)
+      throw SimInputError("impossible pose: the target origin is behind the camera (z = " +
+                          std::to_string(T_cam_target.translation().z()) + " m)");
+    double sig_t = ctx.config.near_prior_translation_m, sig_r = ctx.config.near_prior_rotation_deg;
+    if (const auto pe = tv.prior_error.find(req.viewpoint); pe != tv.prior_error.end()) {
+      sig_t = pe->second.translation_m;
+      sig_r = pe->second.rotation_deg;
+    }
+    m.prior_T_cam_target = random_motion(rng, sig_t, sig_r) * T_cam_target;
+    truth["T_cam_target"] = pose_to_json(T_cam_target);
+    truth["T_base_target"] = pose_to_json(T_base_world);
+    truth["prior_sigma"] = {{"translation_m", sig_t}, {"rotation_deg", sig_r}};
+    views.push_back(v);
+  } else {
+    const Pose T_base_target = T_base_world * spec.T_terrain_rga;
+    const auto pe = tv.prior_error.begin();
+    const double sig_t = pe != tv.prior_error.end() ? pe->second.translation_m : 0.05;
+    const double sig_r = pe != tv.prior_error.end() ? pe->second.rotation_deg : 20.0;
+    const Pose prior = random_motion(rng, 0.0, sig_r) * T_base_target;
+    const Pose prior_shifted = make_pose(prior.linear(), T_base_target.translation() + random_motion(rng, sig_t, 0.0).translation());
+    m.prior_T_base_target = prior_shifted;
+    // Views look down at the prior grasp point from camera_distance_m, rotated about the
+    // projection of the prior axis on the terrain.
+    const Vec3 up = T_base_world.linear().col(2);
+    Vec3 a = prior_shifted.linear().col(0);
+    a -= a.dot(up) * up;
+    a = a.norm() > 1e-3 ? a.normalized() : Vec3(T_base_world.linear().col(0));
+    const Vec3 p = prior_shifted.translation();
+    for (double phi : tv.views_deg) {
+      const Vec3 dir = Eigen::AngleAxisd(deg2rad(phi), a) * up;
+      Eigen::Matrix3d R;
+      R.col(2) = -dir;
+      R.col(0) = a;
+      R.col(1) = R.col(2).cross(R.col(0));
+      PlannedView v;
+      const Pose cmd = make_pose(R, p + tv.camera_distance_m * dir) * T_flange_cam.inverse();
+      v.T_base_flange = cmd * random_motion(rng, ctx.config.arm_error_translation_m, ctx.config.arm_error_rotation_deg);
+      v.T_base_cam = v.T_base_flange * T_flange_cam;
+      views.push_back(v);
+    }
+    truth["T_base_target"] = pose_to_json(T_base_target);
+    truth["grasp_point_base_m"] = vec_json(T_base_target * icd.rga.grasp_point_m);
+    truth["axis_base"] = vec_json(T_base_target.linear().col(0));
+    truth["burial_m"] = spec.rga_burial_m;
+    truth["prior_sigma"] = {{"translation_m", sig_t}, {"axis_deg", sig_r}};
+  }
+
+  // Render every view, then expose its bracket.
+  render::RenderOptions ro;
+  ro.blur = req.blur;
+  ro.supersample = req.supersample;
+  ro.threads = req.threads;
+  ro.arm = ctx.config.arm;
+  ro.arm.T_cam_flange = T_flange_cam.inverse();
+  render::ExposeOptions eo;
+  eo.noise = req.noise;
+  eo.camera_seed = ctx.config.camera_seed;
+  eo.threads = req.threads;
+  struct RenderedView {
+    cv::Mat irradiance;
+    std::vector<double> exposures;
+  };
+  std::vector<RenderedView> rendered;
+  json truth_views = json::array();
+  for (const PlannedView& v : views) {
+    const Pose T_cam_scene = v.T_base_cam.inverse() * T_base_world;
+    render::Irradiance irr;
+    try {
+      irr = render::render_irradiance(scene, icd.camera, *ctx.rays, T_cam_scene, ro);
+    } catch (const std::invalid_argument& e) {
+      throw SimInputError(std::string("impossible pose: ") + e.what());
+    }
+    RenderedView rv{irr.e_per_s, req.exposures_us};
+    if (rv.exposures.empty()) {
+      try {
+        rv.exposures = render::auto_bracket(irr.e_per_s, icd.camera).exposures_us;
+      } catch (const std::invalid_argument& e) {
+        throw SimInputError(std::string("impossible pose: ") + e.what());
+      }
+    }
+    truth_views.push_back({{"T_cam_target", pose_to_json(v.T_base_cam.inverse() * T_base_world * scene.T_scene_target)}});
+    rendered.push_back(std::move(rv));
+  }
+
+  // Manifest.
+  m.camera_file = ctx.camera_file.filename().string();
+  if (req.flat) m.flat_field_file = "flat.png";
+  if (req.target == "os_container") {
+    m.slot = slot;
+    m.occupied_slots = spec.occupied_slots;
+  }
+  CaptureSummary summary;
+  for (size_t vi = 0; vi < views.size(); ++vi) {
+    CaptureView cv;
+    cv.T_base_flange = views[vi].T_base_flange;
+    for (size_t f = 0; f < rendered[vi].exposures.size(); ++f)
+      cv.frames.push_back({"v" + std::to_string(vi) + "_f" + std::to_string(f) + ".png", rendered[vi].exposures[f]});
+    m.views.push_back(cv);
+    summary.exposures_us.push_back(rendered[vi].exposures);
+  }
+  truth["views"] = truth_views;
+  truth["seed"] = req.seed;
+  truth["viewpoint"] = rga ? "multi_view" : (req.T_cam_target ? "explicit_pose" : req.viewpoint);
+  truth["sun_azimuth_deg"] = spec.sun_azimuth_deg;
+  truth["sun_elevation_deg"] = spec.sun_elevation_deg;
+  truth["sun_direction_scene"] = vec_json(scene.sun.direction);
+  truth["sun_frame"] = rga ? "terrain (z up)" : "target (y up)";
+  truth["noise"] = req.noise;
+  truth["camera_seed"] = ctx.config.camera_seed;
+  if (req.target == "bit_carousel") {
+    truth["hub_rotation_deg"] = spec.hub_rotation_deg;
+    truth["glove_offset_mm"] = {spec.glove_offset_m.x() * 1e3, spec.glove_offset_m.y() * 1e3};
+  }
+  if (req.target == "os_container") truth["occupied_slots"] = spec.occupied_slots;
+  m.truth = truth;
+
+  // Write into a temporary sibling folder, then rename: a half capture never looks whole.
+  const fs::path parent = out.has_parent_path() ? out.parent_path() : fs::path(".");
+  fs::create_directories(parent);
+  const fs::path tmp = parent / (".tmp-" + out.filename().string() + "-" + std::to_string(::getpid()) + "-" +
+                                 std::to_string(rng() & 0xffffff));
+  try {
+    fs::create_directories(tmp);
+    for (size_t vi = 0; vi < views.size(); ++vi) {
+      for (size_t f = 0; f < rendered[vi].exposures.size(); ++f) {
+        const uint64_t noise_seed = render::mix_seed(req.seed, vi * 1000 + f + 1);
+        const cv::Mat dn = render::expose(rendered[vi].irradiance, {0, 0}, icd.camera, rendered[vi].exposures[f], noise_seed, eo);
+        const fs::path file = tmp / m.views[vi].frames[f].file;
+        if (!cv::imwrite(file.string(), dn)) throw std::runtime_error("cannot write " + file.string());
+      }
+      if (req.write_irradiance) {
+        const fs::path file = tmp / ("v" + std::to_string(vi) + "_irradiance.tiff");
+        if (!cv::imwrite(file.string(), rendered[vi].irradiance)) throw std::runtime_error("cannot write " + file.string());
+      }
+    }
+    if (req.flat) {
+      // The flat is the mean of many frames (its noise-free expectation, quantised), centre
+      // pixel at half of saturation: vignetting x PRNU.
+      const double t_us = 0.5 * render::saturation_electrons(icd.camera) / icd.camera.sun_albedo1_e_per_s * 1e6;
+      render::ExposeOptions flat_eo = eo;
+      flat_eo.noise = false;
+      const cv::Mat flat = render::expose(render::render_flat_irradiance(icd.camera, 1.0).e_per_s, {0, 0}, icd.camera,
+                                          t_us, 0, flat_eo);
+      if (!cv::imwrite((tmp / "flat.png").string(), flat)) throw std::runtime_error("cannot write flat.png");
+      m.truth["flat_exposure_us"] = t_us;
+    }
+    if (req.write_irradiance) m.truth["irradiance_note"] = "v*_irradiance.tiff: noise-free e/s per pixel, vignetting included, PRNU excluded";
+    fs::copy_file(ctx.camera_file, tmp / ctx.camera_file.filename());
+    write_file_atomic(tmp / "capture.json", capture_manifest_to_json(m).dump(2) + "\n");
+    fs::rename(tmp, out);
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(tmp, ec);
+    throw;
+  }
+  summary.dir = out;
+  summary.sun_azimuth_deg = spec.sun_azimuth_deg;
+  summary.sun_elevation_deg = spec.sun_elevation_deg;
+  summary.render_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_start).count();
+  return summary;
+}
+
+}  // namespace sta::sim

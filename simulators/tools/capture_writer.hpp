@@ -1,0 +1,59 @@
+// Writes one simulated capture (sta-capture/1) with its ground truth: the work behind
+// `sta-sim capture` and each case of `sta-sim dataset`.
+#pragma once
+
+#include "algorithms/model/icd_types.hpp"
+#include "simulators/render/renderer.hpp"
+#include "simulators/tools/sim_config.hpp"
+
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace sta::sim {
+
+// Bad request (unknown target or viewpoint, impossible pose, ...): nothing was written.
+class SimInputError : public std::invalid_argument {
+ public:
+  using std::invalid_argument::invalid_argument;
+};
+
+struct CaptureRequest {
+  std::string target;
+  std::string viewpoint;                // far / intermediate / close (not for rga or --pose)
+  std::optional<Pose> T_cam_target;     // explicit camera pose instead of a viewpoint
+  std::optional<int> slot;              // os_container: served slot (default: drawn from the seed)
+  uint64_t seed = 1;
+  std::optional<double> sun_azimuth_deg, sun_elevation_deg;  // default: drawn from the seed
+  std::vector<double> exposures_us;     // empty: the automatic oracle bracket
+  bool noise = true;
+  bool blur = true;
+  bool flat = true;                     // also write flat.png
+  bool write_irradiance = false;        // also write the noise-free irradiance (32-bit TIFF)
+  int supersample = 8;
+  int threads = 1;
+};
+
+struct CaptureSummary {
+  std::filesystem::path dir;
+  std::vector<std::vector<double>> exposures_us;  // per view
+  double render_ms = 0;
+  double sun_azimuth_deg = 0, sun_elevation_deg = 0;
+};
+
+struct SimContext {
+  Icd icd;
+  std::filesystem::path camera_file;  // copied into every capture
+  SimConfig config;
+  std::shared_ptr<const render::RayTable> rays;
+};
+
+// Renders and writes the capture folder `out` atomically (a temporary sibling folder, then a
+// rename). Throws SimInputError for a bad request and std::runtime_error for I/O failures;
+// either way no folder named `out` appears.
+CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& request, const std::filesystem::path& out);
+
+}  // namespace sta::sim
