@@ -4,6 +4,7 @@ add_library(sta_tools
   icd_tool.cpp)
 target_include_directories(sta_tools PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_tools PUBLIC sta_icd sta_capture CLI11::CLI11 fmt::fmt PRIVATE sta_warnings)
+target_link_libraries(sta_tools PRIVATE sta_arm_tools)
 target_link_libraries(sta_tools PRIVATE sta_sim_tools)
 add_subdirectory(localize)
 target_link_libraries(sta_tools PRIVATE sta_localize_tools)
@@ -13,7 +14,7 @@ add_executable(sta main.cpp)
 target_link_libraries(sta PRIVATE sta_tools sta_warnings)
 
 # Tool names as symlinks next to the binary (sta-localize, sta-sim, ...).
-set(STA_TOOL_NAMES icd localize eval bench-localize bench-camera sim bench-render CACHE INTERNAL "")
+set(STA_TOOL_NAMES icd localize eval bench-localize bench-camera sim bench-render arm-sim bench-can CACHE INTERNAL "")
 foreach(tool ${STA_TOOL_NAMES})
   add_custom_command(TARGET sta POST_BUILD
     COMMAND ${CMAKE_COMMAND} -E create_symlink sta ${CMAKE_CURRENT_BINARY_DIR}/sta-${tool})

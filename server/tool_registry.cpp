@@ -10,6 +10,8 @@ std::span<const ToolEntry> tools() {
   // One line per tool; each module owns its entry point.
   static const std::array kTools = {
       ToolEntry{"icd", "check an ICD folder and print its models (sta icd [DIR])", &icd_tool_main},
+      ToolEntry{"arm-sim", "arm controller simulator on a Unix socket (sta arm-sim --socket PATH)", &arm_sim_tool_main},
+      ToolEntry{"bench-can", "CAN command round-trip latency to the arm simulator", &bench_can_tool_main},
       ToolEntry{"sim", "simulated captures, datasets and flat fields (sta-sim capture --target T --viewpoint V --out DIR)", &sim_tool_main},
       ToolEntry{"bench-render", "render time of one 2448x2048 frame per target, one thread and all cores", &bench_render_tool_main},
       ToolEntry{"localize", "localize the target of a capture folder, write result.json (sta-localize DIR [--out FILE] [--overlay PNG])", &localize_tool_main},

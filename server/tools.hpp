@@ -4,6 +4,8 @@
 namespace sta {
 
 int icd_tool_main(int argc, char** argv);
+int arm_sim_tool_main(int argc, char** argv);
+int bench_can_tool_main(int argc, char** argv);
 int sim_tool_main(int argc, char** argv);
 int bench_render_tool_main(int argc, char** argv);
 int localize_tool_main(int argc, char** argv);

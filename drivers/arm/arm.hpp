@@ -24,7 +24,8 @@ enum class ArmErrorKind {
   heartbeat_lost,       // the controller stopped talking
   final_pose_mismatch,  // the move completed away from the commanded pose
   transport,            // socket error
-  estop                 // emergency stop active
+  estop,                // emergency stop active
+  rejected              // the controller refused the command (e.g. busy: still moving)
 };
 const char* to_string(ArmErrorKind k);
 

@@ -1,0 +1,10 @@
+# Workspace limits checked by the client (CanArm) before any move is sent.
+# Base frame: x ahead of the arm toward the bench targets, z up. The targets stand about
+# 0.3-1.2 m ahead (the daemon's default world puts the Bit Carousel face at x = 1.2 m,
+# facing the arm), and the RGA lies on the terrain below the base; the box and the cone
+# admit every ICD viewpoint of targets placed there (tests/drivers/arm/workspace_test.cpp).
+min_m: [-0.30, -1.00, -0.60]        # flange origin, base frame
+max_m: [1.40, 1.00, 1.20]
+approach_axis_base: [1.0, 0.0, 0.0] # the tool points ahead...
+max_tilt_deg: 120.0                 # ...or down at the terrain, never back at the lander
+max_speed_m_s: 0.25

@@ -1,0 +1,265 @@
+// CanArm against the in-process arm simulator over a socket pair: the move round trip,
+// telemetry rate, each injected fault as its typed error, workspace refusal (checked on
+// the wire), e-stop and stop during motion, lost heartbeats both ways.
+#include "algorithms/geometry/pose.hpp"
+#include "drivers/arm/can_arm.hpp"
+#include "simulators/arm/arm_sim.hpp"
+
+#include <gtest/gtest.h>
+
+#include <regex>
+#include <thread>
+
+namespace sta {
+namespace {
+
+using namespace std::chrono_literals;
+using std::chrono::milliseconds;
+
+CanArmOptions options() {
+  CanArmOptions o;
+  o.limits.min_m = {-0.5, -1.0, -0.6};
+  o.limits.max_m = {1.4, 1.0, 1.2};
+  o.limits.approach_axis_base = {1, 0, 0};
+  o.limits.max_tilt_deg = 120;
+  o.limits.max_speed_m_s = 0.25;
+  return o;
+}
+
+ArmSimConfig fast_sim() {
+  ArmSimConfig c;
+  c.motion = {0.25, 2.0, deg2rad(60), deg2rad(240)};
+  return c;
+}
+
+// A simulator thread and a connected client on the two ends of a socket pair.
+struct Rig {
+  explicit Rig(ArmSimConfig config = fast_sim(), CanArmOptions o = options()) : sim(config) {
+    auto [client_end, sim_end] = can::SeqPacketTransport::make_pair();
+    sim.add_port(std::move(sim_end));
+    sim.start();
+    arm = std::make_unique<CanArm>(std::move(client_end), o);
+    arm->connect();
+  }
+  ArmSimulator sim;
+  std::unique_ptr<CanArm> arm;
+};
+
+Pose home() { return ArmSimConfig::default_home(); }
+
+Pose offset(const Pose& T, const Eigen::Vector3d& dt, double rot_deg = 0) {
+  Pose out = T;
+  out.translation() += dt;
+  out.linear() = T.linear() * rot_z(deg2rad(rot_deg));
+  return out;
+}
+
+ArmError expect_arm_error(const std::function<void()>& f, ArmErrorKind kind) {
+  try {
+    f();
+  } catch (const ArmError& e) {
+    EXPECT_EQ(e.kind(), kind) << e.what();
+    return e;
+  }
+  ADD_FAILURE() << "expected ArmError " << to_string(kind);
+  return ArmError(kind, "not thrown");
+}
+
+TEST(CanArm, MoveRoundTripSettlesAtTheCommandedPose) {
+  Rig rig;
+  const Pose target = offset(home(), {0.05, -0.03, 0.02}, 10.0);
+  rig.arm->move_to(target, 0.2);
+  const ArmTelemetry t = rig.arm->wait_until_settled(3000ms);
+  EXPECT_EQ(t.state, ArmState::idle);
+  // Telemetry: quantisation (< 1 µm) plus noise (5 µm, 5e-4 deg, 1 sigma) at 6 sigma.
+  const auto e = pose_error(t.T_base_flange, target);
+  EXPECT_LT(e.translation_m.norm(), 6 * 5e-6 * std::sqrt(3.0) + can::kMaxPositionQuantisationM);
+  EXPECT_LT(rad2deg(e.rotation_rad.norm()), 6 * 5e-4 * std::sqrt(3.0) + rad2deg(can::kMaxRotationQuantisationRad));
+  // The true pose (what the camera renders): quantisation plus the settle tolerance only.
+  const auto et = pose_error(rig.sim.T_base_flange(), target);
+  EXPECT_LT(et.translation_m.norm(), can::kMaxPositionQuantisationM + 2e-6 + 1e-9);
+  EXPECT_LT(et.rotation_rad.norm(), 2 * can::kMaxRotationQuantisationRad);
+  EXPECT_EQ(rig.arm->stats().torn_transfers, 0u);
+}
+
+TEST(CanArm, TelemetryArrivesAtTheAdvertisedRate) {
+  ArmSimConfig c = fast_sim();
+  c.telemetry_rate_hz = 100;
+  Rig rig(c);
+  EXPECT_EQ(rig.arm->advertised_telemetry_rate_hz(), 100);
+  const auto n0 = rig.arm->stats().telemetry_received;
+  const auto t0 = std::chrono::steady_clock::now();
+  std::this_thread::sleep_for(1000ms);
+  const auto n1 = rig.arm->stats().telemetry_received;
+  const double window_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double rate = static_cast<double>(n1 - n0) / window_s;
+  // A tolerant band: a loaded 2-core CI machine may delay the simulator thread.
+  EXPECT_GT(rate, 0.6 * 100) << rate;
+  EXPECT_LT(rate, 1.15 * 100) << rate;
+  EXPECT_GT(rig.arm->telemetry().sequence, 0u);
+}
+
+TEST(CanArm, WorkspaceRefusalSendsNothing) {
+  // The test is the controller here, so that it sees every frame the client sends.
+  auto [client_end, wire] = can::SeqPacketTransport::make_pair();
+  wire->send(can::encode(can::Heartbeat{0, can::WireState::idle, 0, 50}, can::kIdControllerHeartbeat));
+  CanArm arm(std::move(client_end), options());
+  arm.connect();
+  const auto e = expect_arm_error([&] { arm.move_to(offset(home(), {1.2, 0, 0}), 0.1); }, ArmErrorKind::workspace_violation);
+  EXPECT_NE(std::string(e.what()).find("max_m.x = 1.4000"), std::string::npos) << e.what();
+  expect_arm_error([&] { arm.move_to(home(), 0.3); }, ArmErrorKind::workspace_violation);  // above max_speed_m_s
+  Pose backwards = home();
+  backwards.linear() = rot_z(deg2rad(180)) * home().linear();  // tool pointing back at the lander
+  expect_arm_error([&] { arm.move_to(backwards, 0.1); }, ArmErrorKind::workspace_violation);
+  int heartbeats = 0;
+  const auto deadline = std::chrono::steady_clock::now() + 250ms;
+  while (std::chrono::steady_clock::now() < deadline)
+    if (const auto f = wire->receive(20ms)) {
+      EXPECT_EQ(f->can_id, can::kIdClientHeartbeat) << can::describe(*f);
+      ++heartbeats;
+    }
+  EXPECT_GE(heartbeats, 1);  // the wire was live; only heartbeats crossed it
+}
+
+TEST(CanArm, NoReplyIsATimeout) {
+  Rig rig;
+  ArmSimFaults f;
+  f.no_reply = true;
+  rig.sim.set_faults(f);
+  const auto e = expect_arm_error([&] { rig.arm->move_to(offset(home(), {0.01, 0, 0}), 0.1); }, ArmErrorKind::timeout);
+  EXPECT_NE(std::string(e.what()).find("no reply"), std::string::npos) << e.what();
+  expect_arm_error([&] { (void)rig.arm->ping(); }, ArmErrorKind::timeout);
+}
+
+TEST(CanArm, InjectedFaultCodeSurfacesWithTheCode) {
+  Rig rig;
+  ArmSimFaults f;
+  f.fault_code = 0x42;
+  f.fault_after_s = 0.05;
+  rig.sim.set_faults(f);
+  rig.arm->move_to(offset(home(), {0.1, 0, 0}), 0.2);
+  const auto e = expect_arm_error([&] { rig.arm->wait_until_settled(3000ms); }, ArmErrorKind::fault);
+  EXPECT_EQ(e.fault_code(), 0x42);
+  EXPECT_EQ(rig.arm->telemetry().state, ArmState::fault);
+  // A faulted controller refuses moves until reset.
+  expect_arm_error([&] { rig.arm->move_to(home(), 0.1); }, ArmErrorKind::fault);
+  rig.sim.set_faults({});
+  rig.arm->reset_fault();
+  rig.arm->move_to(home(), 0.2);
+  EXPECT_EQ(rig.arm->wait_until_settled(3000ms).state, ArmState::idle);
+}
+
+TEST(CanArm, ControllerSilenceIsHeartbeatLost) {
+  Rig rig;
+  ArmSimFaults f;
+  f.heartbeat_loss = true;
+  rig.sim.set_faults(f);
+  rig.arm->move_to(offset(home(), {0.05, 0, 0}), 0.2);  // acked, then the controller goes silent
+  expect_arm_error([&] { rig.arm->wait_until_settled(3000ms); }, ArmErrorKind::heartbeat_lost);
+  EXPECT_EQ(rig.arm->telemetry().state, ArmState::disconnected);
+  expect_arm_error([&] { rig.arm->move_to(home(), 0.1); }, ArmErrorKind::heartbeat_lost);
+}
+
+TEST(CanArm, WrongFinalPoseIsAMismatch) {
+  Rig rig;
+  ArmSimFaults f;
+  f.final_offset_m = {0.002, 0, 0};
+  rig.sim.set_faults(f);
+  rig.arm->move_to(offset(home(), {0.03, 0, 0}), 0.2);
+  const auto e = expect_arm_error([&] { rig.arm->wait_until_settled(3000ms); }, ArmErrorKind::final_pose_mismatch);
+  std::smatch m;
+  const std::string what = e.what();
+  ASSERT_TRUE(std::regex_search(what, m, std::regex("settled ([0-9.]+) mm"))) << what;
+  EXPECT_NEAR(std::stod(m[1].str()), 2.0, 0.05) << what;  // 2 mm off, give or take the telemetry noise
+}
+
+TEST(CanArm, EmergencyStopDuringMotionHaltsTheArm) {
+  Rig rig;
+  const Pose start = rig.sim.T_base_flange();
+  rig.arm->move_to(offset(home(), {0.3, 0, 0}), 0.1);
+  std::this_thread::sleep_for(300ms);
+  rig.arm->emergency_stop();
+  const Pose halted = rig.sim.T_base_flange();
+  std::this_thread::sleep_for(200ms);
+  const Pose later = rig.sim.T_base_flange();
+  EXPECT_GT((halted.translation() - start.translation()).norm(), 0.005);  // it had been moving
+  EXPECT_LT((later.translation() - halted.translation()).norm(), 1e-12);  // and now it does not
+  EXPECT_EQ(rig.arm->telemetry().state, ArmState::estopped);
+  expect_arm_error([&] { rig.arm->wait_until_settled(1000ms); }, ArmErrorKind::estop);
+  expect_arm_error([&] { rig.arm->move_to(home(), 0.1); }, ArmErrorKind::estop);  // latched
+  rig.arm->reset_fault();
+  rig.arm->move_to(home(), 0.25);
+  EXPECT_EQ(rig.arm->wait_until_settled(5000ms).state, ArmState::idle);
+}
+
+TEST(CanArm, StopDuringMotionComesToRestShortOfTheTarget) {
+  Rig rig;
+  const Pose target = offset(home(), {0.3, 0, 0});
+  rig.arm->move_to(target, 0.1);
+  std::this_thread::sleep_for(200ms);
+  rig.arm->stop();
+  const ArmTelemetry t = rig.arm->wait_until_settled(2000ms);
+  EXPECT_EQ(t.state, ArmState::idle);
+  EXPECT_GT((t.T_base_flange.translation() - target.translation()).norm(), 0.1);
+}
+
+TEST(CanArm, MoveWhileMovingIsRejectedAsBusy) {
+  Rig rig;
+  rig.arm->move_to(offset(home(), {0.2, 0, 0}), 0.1);
+  expect_arm_error([&] { rig.arm->move_to(home(), 0.1); }, ArmErrorKind::rejected);
+  rig.arm->stop();
+  rig.arm->wait_until_settled(2000ms);
+}
+
+TEST(CanArm, ControllerReachLimitRejectsWithTheReason) {
+  CanArmOptions o = options();
+  o.limits.min_m = {-5, -5, -5};
+  o.limits.max_m = {5, 5, 5};
+  Rig rig(fast_sim(), o);
+  const auto e = expect_arm_error([&] { rig.arm->move_to(offset(home(), {2.5, 0, 0}), 0.1); }, ArmErrorKind::workspace_violation);
+  EXPECT_NE(std::string(e.what()).find("out_of_reach"), std::string::npos) << e.what();
+}
+
+TEST(CanArm, LostClientHeartbeatStopsTheArmAndLatchesAFault) {
+  Rig rig;
+  rig.arm->move_to(offset(home(), {0.3, 0, 0}), 0.1);
+  std::this_thread::sleep_for(150ms);
+  rig.arm->disconnect();  // our heartbeat stops
+  std::this_thread::sleep_for(900ms);  // timeout 0.5 s plus the controlled stop
+  const auto st = rig.sim.status();
+  EXPECT_EQ(st.state, can::WireState::fault);
+  EXPECT_EQ(st.fault, can::fault_code::heartbeat_lost);
+  const Pose a = rig.sim.T_base_flange();
+  std::this_thread::sleep_for(100ms);
+  EXPECT_LT((rig.sim.T_base_flange().translation() - a.translation()).norm(), 1e-12);
+  EXPECT_LT(a.translation().x() - home().translation().x(), 0.2);  // stopped well short of the target
+  // Reconnected, the client sees the latched fault; reset_fault clears it.
+  rig.arm->connect();
+  std::this_thread::sleep_for(100ms);
+  EXPECT_EQ(rig.arm->telemetry().state, ArmState::fault);
+  EXPECT_EQ(rig.arm->telemetry().fault_code, can::fault_code::heartbeat_lost);
+  rig.arm->reset_fault();
+  rig.arm->move_to(home(), 0.25);
+  EXPECT_EQ(rig.arm->wait_until_settled(5000ms).state, ArmState::idle);
+}
+
+TEST(CanArm, ConnectWithoutAControllerIsHeartbeatLost) {
+  auto [client_end, silent] = can::SeqPacketTransport::make_pair();
+  CanArmOptions o = options();
+  o.connect_timeout = 200ms;
+  CanArm arm(std::move(client_end), o);
+  const auto e = expect_arm_error([&] { arm.connect(); }, ArmErrorKind::heartbeat_lost);
+  EXPECT_NE(std::string(e.what()).find("no heartbeat"), std::string::npos);
+}
+
+TEST(CanArm, ControllerGoneIsATransportError) {
+  Rig rig;
+  rig.sim.stop();  // closes the simulator's end of the socket pair
+  std::this_thread::sleep_for(100ms);
+  EXPECT_EQ(rig.arm->telemetry().state, ArmState::disconnected);
+  const auto e = expect_arm_error([&] { rig.arm->move_to(home(), 0.1); }, ArmErrorKind::transport);
+  EXPECT_NE(std::string(e.what()).find("peer closed"), std::string::npos) << e.what();
+}
+
+}  // namespace
+}  // namespace sta
