@@ -9,12 +9,17 @@ target_link_libraries(sta_tools PRIVATE sta_sim_tools)
 add_subdirectory(localize)
 target_link_libraries(sta_tools PRIVATE sta_localize_tools)
 target_link_libraries(sta_tools PRIVATE sta_camera_bench)
+add_subdirectory(acquisition)
+add_subdirectory(daemon)
+target_link_libraries(sta_tools PRIVATE sta_daemon)
+add_subdirectory(console)
+target_link_libraries(sta_tools PRIVATE sta_console)
 
 add_executable(sta main.cpp)
 target_link_libraries(sta PRIVATE sta_tools sta_warnings)
 
 # Tool names as symlinks next to the binary (sta-localize, sta-sim, ...).
-set(STA_TOOL_NAMES icd localize eval bench-localize bench-camera sim bench-render arm-sim bench-can CACHE INTERNAL "")
+set(STA_TOOL_NAMES icd localize eval bench-localize bench-camera sim bench-render arm-sim bench-can egsed console CACHE INTERNAL "")
 foreach(tool ${STA_TOOL_NAMES})
   add_custom_command(TARGET sta POST_BUILD
     COMMAND ${CMAKE_COMMAND} -E create_symlink sta ${CMAKE_CURRENT_BINARY_DIR}/sta-${tool})

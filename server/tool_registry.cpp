@@ -18,6 +18,8 @@ std::span<const ToolEntry> tools() {
       ToolEntry{"eval", "evaluate localization on a dataset against truth, Table 1 layout (sta-eval DATASET_DIR [-j N])", &eval_tool_main},
       ToolEntry{"bench-localize", "Bit Carousel detection-to-pose time on one thread, with the preprocessing time", &bench_localize_tool_main},
       ToolEntry{"bench-camera", "Aravis streaming rate, lost packets and CPU at 2048x2048 Mono16 on the fake GigE camera [--json]", &bench_camera_tool_main},
+      ToolEntry{"egsed", "the EGSE server: camera, arm, archive, DDS (sta-egsed --config FILE)", &egsed_tool_main},
+      ToolEntry{"console", "EGSE console: send commands, watch, run sequences (sta-console send ping)", &console_tool_main},
   };
   return kTools;
 }

@@ -13,4 +13,6 @@ int eval_tool_main(int argc, char** argv);
 int bench_localize_tool_main(int argc, char** argv);
 int bench_camera_tool_main(int argc, char** argv);
 
+int egsed_tool_main(int argc, char** argv);
+int console_tool_main(int argc, char** argv);
 }  // namespace sta

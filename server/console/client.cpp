@@ -1,0 +1,111 @@
+#include "server/console/client.hpp"
+
+#include <fmt/core.h>
+#include <unistd.h>
+
+#include <thread>
+
+namespace sta::console {
+
+using namespace std::chrono_literals;
+
+int Outcome::exit_code() const {
+  if (timed_out || !ack) return kTimeout;
+  if (!ack->accepted) return kRejected;
+  if (!result) return kSucceeded;  // only the ack was asked for
+  if (result->outcome == "succeeded") return kSucceeded;
+  if (result->outcome == "aborted") return kAborted;
+  return kFailed;
+}
+
+nlohmann::json Outcome::to_json() const {
+  nlohmann::json j = {{"command_id", command_id}, {"elapsed_s", elapsed_s}, {"timed_out", timed_out}};
+  if (ack)
+    j["ack"] = {{"accepted", ack->accepted}, {"reason", ack->reason}, {"queue_position", ack->queue_position},
+                {"duplicate", ack->duplicate}};
+  if (result) {
+    j["outcome"] = result->outcome;
+    j["error"] = result->error;
+    j["kind"] = result->kind;
+    j["result"] = nlohmann::json::parse(result->result_json, nullptr, false);
+    j["archive_path"] = result->archive_path;
+    j["duplicate"] = result->duplicate;
+    j["server_s"] = static_cast<double>(result->finished_ns - result->started_ns) / 1e9;
+  } else if (ack && !ack->accepted) {
+    j["outcome"] = "rejected";
+    j["error"] = ack->reason;
+  }
+  return j;
+}
+
+namespace {
+std::string host() {
+  char buf[256] = {0};
+  gethostname(buf, sizeof buf - 1);
+  return buf;
+}
+}  // namespace
+
+Client::Client(uint32_t domain, const std::string& dds_config)
+    : participant_(domain, dds_config),
+      console_id_(fmt::format("console-{}-{}", host(), ::getpid())),
+      epoch_ns_(dds::now_ns()),
+      commands_(participant_),
+      acks_(participant_),
+      results_(participant_),
+      status_(participant_) {}
+
+std::string Client::next_command_id() { return fmt::format("{}:{}:{}", console_id_, epoch_ns_, ++counter_); }
+
+bool Client::wait_for_server(std::chrono::milliseconds timeout) {
+  if (!commands_.wait_for_readers(1, timeout)) return false;
+  // The server's answer writers must match our readers too, or the first answer is lost.
+  return dds::wait_for_publication_match(commands_.handle(), 1, timeout);
+}
+
+std::string Client::send(const std::string& kind, const nlohmann::json& params, const std::string& command_id) {
+  dds::Command c;
+  c.command_id = command_id.empty() ? next_command_id() : command_id;
+  c.console_id = console_id_;
+  c.kind = kind;
+  c.params_json = params.dump();
+  c.sent_ns = dds::now_ns();
+  commands_.write(c);
+  return c.command_id;
+}
+
+void Client::drain() {
+  for (auto& a : acks_.take(256))
+    if (!seen_acks_.count(a.command_id)) seen_acks_.emplace(a.command_id, a);  // the first ack counts
+  for (auto& r : results_.take(256))
+    if (!seen_results_.count(r.command_id)) seen_results_.emplace(r.command_id, r);
+  for (auto& s : status_.take(16)) last_status_ = s;
+}
+
+Outcome Client::await(const std::string& command_id, std::chrono::milliseconds timeout, bool wait_result) {
+  Outcome o;
+  o.command_id = command_id;
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto deadline = t0 + timeout;
+  for (;;) {
+    drain();
+    if (auto a = seen_acks_.find(command_id); a != seen_acks_.end()) o.ack = a->second;
+    if (auto r = seen_results_.find(command_id); r != seen_results_.end()) o.result = r->second;
+    const bool done = o.ack && (!o.ack->accepted || !wait_result || o.result);
+    if (done || std::chrono::steady_clock::now() >= deadline) break;
+    std::this_thread::sleep_for(20ms);
+  }
+  o.timed_out = !(o.ack && (!o.ack->accepted || !wait_result || o.result));
+  o.elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return o;
+}
+
+std::optional<dds::Status> Client::latest_status(std::chrono::milliseconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  for (auto& s : status_.take(16)) last_status_ = s;
+  while (!last_status_ && std::chrono::steady_clock::now() < deadline)
+    for (auto& s : status_.wait_take(50ms)) last_status_ = s;
+  return last_status_;
+}
+
+}  // namespace sta::console

@@ -1,0 +1,68 @@
+// The console's side of the protocol: send a command, collect its one ack and its one result.
+#pragma once
+
+#include "protocol/dds/messages.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <optional>
+#include <string>
+
+namespace sta::console {
+
+// Exit codes of sta-console (docs/daemon.md): scripts rely on them.
+enum ExitCode : int {
+  kSucceeded = 0,
+  kFailed = 1,       // the command ran and failed, or a sequence step did not meet its expectation
+  kUsage = 2,        // bad command line or sequence file
+  kRejected = 3,     // the server refused the command (the reason says why)
+  kAborted = 4,
+  kTimeout = 5,      // no server, or no answer in time
+  kDdsError = 6,
+};
+
+struct Outcome {
+  std::string command_id;
+  std::optional<dds::CommandAck> ack;
+  std::optional<dds::CommandResult> result;
+  bool timed_out = false;
+  double elapsed_s = 0.0;
+  [[nodiscard]] int exit_code() const;
+  [[nodiscard]] nlohmann::json to_json() const;
+};
+
+class Client {
+ public:
+  Client(uint32_t domain, const std::string& dds_config);
+
+  [[nodiscard]] const std::string& console_id() const { return console_id_; }
+  std::string next_command_id();
+
+  // Waits until a server's Command reader matches (false on timeout).
+  bool wait_for_server(std::chrono::milliseconds timeout);
+  // Sends (wait_for_server first) and returns the command id.
+  std::string send(const std::string& kind, const nlohmann::json& params, const std::string& command_id = "");
+  // Waits for the ack, then (when accepted and wait_result) for the result.
+  Outcome await(const std::string& command_id, std::chrono::milliseconds timeout, bool wait_result = true);
+
+  std::optional<dds::Status> latest_status(std::chrono::milliseconds timeout);
+  [[nodiscard]] const dds::Participant& participant() const { return participant_; }
+
+ private:
+  void drain();
+
+  dds::Participant participant_;
+  std::string console_id_;
+  int64_t epoch_ns_;
+  uint64_t counter_ = 0;
+  dds::Writer<dds::Command> commands_;
+  dds::Reader<dds::CommandAck> acks_;
+  dds::Reader<dds::CommandResult> results_;
+  dds::Reader<dds::Status> status_;
+  std::map<std::string, dds::CommandAck> seen_acks_;
+  std::map<std::string, dds::CommandResult> seen_results_;
+  std::optional<dds::Status> last_status_;
+};
+
+}  // namespace sta::console

@@ -1,0 +1,273 @@
+// `sta-console`: the operator's and the scripts' console to sta-egsed.
+//   sta-console send KIND [--key value ...] [--params JSON] [--id ID] [--timeout S] [--no-wait]
+//   sta-console status | watch [--duration S] [--telemetry] | result ID | run SEQUENCE.yaml
+// Global: --domain N (or STA_DDS_DOMAIN), --dds-config FILE (or STA_DDS_CONFIG), --json.
+// Exit codes (server/console/client.hpp): 0 succeeded, 1 failed, 2 usage, 3 rejected,
+// 4 aborted, 5 timeout / no server, 6 DDS error.
+#include "server/console/client.hpp"
+#include "server/console/sequence.hpp"
+#include "server/tools.hpp"
+
+#include <CLI/CLI.hpp>
+#include <fmt/core.h>
+
+#include <csignal>
+#include <cstdlib>
+#include <thread>
+
+namespace sta {
+
+namespace {
+
+using json = nlohmann::json;
+using namespace std::chrono_literals;
+using console::ExitCode;
+
+std::atomic<bool> g_interrupted{false};
+extern "C" void on_interrupt(int) { g_interrupted.store(true); }
+
+std::chrono::milliseconds seconds(double s) { return std::chrono::milliseconds(static_cast<int64_t>(s * 1000)); }
+
+// --key value pairs: a value that parses as JSON (number, bool, list, object) is taken as such,
+// anything else as a string.
+json params_from_extras(const std::vector<std::string>& extras, std::string& error) {
+  json p = json::object();
+  for (size_t i = 0; i < extras.size(); ++i) {
+    const auto& a = extras[i];
+    if (a.rfind("--", 0) != 0 || a.size() < 3) {
+      error = "unexpected argument '" + a + "' (parameters are --key value)";
+      return p;
+    }
+    std::string key = a.substr(2), value;
+    if (const auto eq = key.find('='); eq != std::string::npos) {
+      value = key.substr(eq + 1);
+      key = key.substr(0, eq);
+    } else if (i + 1 < extras.size()) {
+      value = extras[++i];
+    } else {
+      error = "parameter --" + key + " needs a value";
+      return p;
+    }
+    for (auto& ch : key)
+      if (ch == '-') ch = '_';
+    json v = json::parse(value, nullptr, false);
+    p[key] = v.is_discarded() ? json(value) : v;
+  }
+  return p;
+}
+
+void print_outcome(const console::Outcome& o, bool as_json) {
+  const json j = o.to_json();
+  if (as_json) {
+    fmt::print("{}\n", j.dump());
+    return;
+  }
+  if (o.timed_out && !o.ack) {
+    fmt::print("{}: no acknowledgement (timeout)\n", o.command_id);
+    return;
+  }
+  if (!o.ack->accepted) {
+    fmt::print("{}: REJECTED: {}\n", o.command_id, o.ack->reason);
+    return;
+  }
+  if (!o.result) {
+    fmt::print("{}: accepted (queue position {}){}\n", o.command_id, o.ack->queue_position,
+               o.timed_out ? ", no result before the timeout" : "");
+    return;
+  }
+  fmt::print("{}: {} {}{} in {:.2f} s{}\n", o.command_id, o.result->kind, o.result->outcome,
+             o.result->error.empty() ? "" : " (" + o.result->error + ")", j.value("server_s", 0.0),
+             o.result->duplicate ? " [answered from the record: duplicate id]" : "");
+  const json r = j.value("result", json());
+  if (!r.is_null()) fmt::print("{}\n", r.dump(2));
+  if (!o.result->archive_path.empty()) fmt::print("archive: {}\n", o.result->archive_path);
+}
+
+}  // namespace
+
+int console_tool_main(int argc, char** argv) {
+  CLI::App app{"STA EGSE console: commands, live status and acceptance sequences over DDS"};
+  app.require_subcommand(1);
+  int domain = std::getenv("STA_DDS_DOMAIN") ? std::atoi(std::getenv("STA_DDS_DOMAIN")) : 0;
+  std::string dds_config = std::getenv("STA_DDS_CONFIG") ? std::getenv("STA_DDS_CONFIG") : STA_DEFAULT_DDS_CONFIG;
+  bool as_json = false;
+  double wait_server_s = 10.0;
+  app.add_option("--domain", domain, "DDS domain id (STA_DDS_DOMAIN)")->capture_default_str();
+  app.add_option("--dds-config", dds_config, "Cyclone DDS configuration (STA_DDS_CONFIG)")->capture_default_str();
+  app.add_flag("--json", as_json, "machine-readable output, one JSON object per line");
+  app.add_option("--wait-server", wait_server_s, "seconds to wait for a server")->capture_default_str();
+
+  auto* send = app.add_subcommand("send", "send a command and wait for its result");
+  std::string kind, params_text, id;
+  double timeout_s = 120.0;
+  bool no_wait = false;
+  send->add_option("kind", kind, "command kind (ping, get_status, move, localize, approach, abort, ...)")->required();
+  send->add_option("--params", params_text, "parameters as one JSON object");
+  send->add_option("--id", id, "command id (default: unique per console)");
+  send->add_option("--timeout", timeout_s, "seconds to wait for the result")->capture_default_str();
+  send->add_flag("--no-wait", no_wait, "return after the acknowledgement");
+  send->allow_extras();
+
+  auto* status = app.add_subcommand("status", "print the server's current status");
+  auto* watch = app.add_subcommand("watch", "print status, progress, events and results live");
+  double duration_s = 0;
+  bool telemetry = false;
+  watch->add_option("--duration", duration_s, "stop after this many seconds (0 = until interrupted)");
+  watch->add_flag("--telemetry", telemetry, "also print telemetry");
+  auto* result = app.add_subcommand("result", "collect the answer of a command sent earlier (from the history)");
+  std::string result_id;
+  result->add_option("id", result_id, "command id")->required();
+  auto* run = app.add_subcommand("run", "run an acceptance sequence; writes JUnit XML and an HTML report");
+  std::string sequence_file, junit_file, report_dir = "sta-report";
+  run->add_option("sequence", sequence_file, "sequence YAML")->required()->check(CLI::ExistingFile);
+  run->add_option("--junit", junit_file, "JUnit XML file (default REPORT_DIR/junit.xml)");
+  run->add_option("--report", report_dir, "report folder (index.html, overlays)")->capture_default_str();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : ExitCode::kUsage;
+  }
+
+  std::signal(SIGINT, on_interrupt);
+  std::signal(SIGTERM, on_interrupt);
+  try {
+    if (*run) {
+      console::Sequence seq;
+      try {
+        seq = console::load_sequence(sequence_file);
+      } catch (const std::exception& e) {
+        fmt::print(stderr, "sta-console: {}\n", e.what());
+        return ExitCode::kUsage;
+      }
+      console::Client client(static_cast<uint32_t>(domain), dds_config);
+      if (!client.wait_for_server(seconds(wait_server_s))) {
+        fmt::print(stderr, "sta-console: no server on DDS domain {} within {} s\n", domain, wait_server_s);
+        return ExitCode::kTimeout;
+      }
+      const auto report = console::run_sequence(client, seq, !as_json);
+      if (junit_file.empty()) junit_file = (std::filesystem::path(report_dir) / "junit.xml").string();
+      console::write_junit(report, junit_file);
+      console::write_html(report, report_dir);
+      if (as_json) {
+        json steps = json::array();
+        for (const auto& s : report.steps)
+          steps.push_back({{"phase", s.phase}, {"name", s.name}, {"passed", s.passed}, {"skipped", s.skipped},
+                           {"message", s.message}, {"elapsed_s", s.elapsed_s}, {"outcome", s.outcome}, {"errors", s.errors}});
+        fmt::print("{}\n", json({{"sequence", report.name}, {"passed", report.passed()}, {"failures", report.failures()},
+                                 {"steps", steps}, {"report", report_dir}, {"junit", junit_file}})
+                               .dump());
+      } else {
+        fmt::print("\n{}\n{}", report.name, console::error_table_text(report));
+        fmt::print("\nsequence {}: {} ({} failure(s), {:.1f} s)\nreport: {}/index.html\njunit: {}\n", report.name,
+                   report.passed() ? "PASSED" : "FAILED", report.failures(), report.elapsed_s, report_dir, junit_file);
+      }
+      return report.passed() ? ExitCode::kSucceeded : ExitCode::kFailed;
+    }
+
+    console::Client client(static_cast<uint32_t>(domain), dds_config);
+    if (*send) {
+      std::string err;
+      json params = params_from_extras(send->remaining(), err);
+      if (!err.empty()) {
+        fmt::print(stderr, "sta-console send: {}\n", err);
+        return ExitCode::kUsage;
+      }
+      if (!params_text.empty()) {
+        json p = json::parse(params_text, nullptr, false);
+        if (p.is_discarded() || !p.is_object()) {
+          fmt::print(stderr, "sta-console send: --params: expected a JSON object\n");
+          return ExitCode::kUsage;
+        }
+        p.update(params);
+        params = p;
+      }
+      if (!client.wait_for_server(seconds(wait_server_s))) {
+        fmt::print(stderr, "sta-console: no server on DDS domain {} within {} s\n", domain, wait_server_s);
+        return ExitCode::kTimeout;
+      }
+      const auto cid = client.send(kind, params, id);
+      if (!as_json) fmt::print(stderr, "sent {} as {}\n", kind, cid);
+      const auto o = client.await(cid, seconds(timeout_s), !no_wait);
+      print_outcome(o, as_json);
+      return o.exit_code();
+    }
+    if (*result) {
+      const auto o = client.await(result_id, seconds(wait_server_s), true);
+      print_outcome(o, as_json);
+      return o.exit_code();
+    }
+    if (*status) {
+      const auto st = client.latest_status(seconds(wait_server_s));
+      if (!st) {
+        fmt::print(stderr, "sta-console: no status from a server on DDS domain {} within {} s\n", domain, wait_server_s);
+        return ExitCode::kTimeout;
+      }
+      const json j = {{"server_id", st->server_id},         {"state", st->state},
+                      {"active_command", st->active_command}, {"active_kind", st->active_kind},
+                      {"queued_commands", st->queued_commands}, {"camera_health", st->camera_health},
+                      {"arm_health", st->arm_health},       {"arm_state", st->arm_state},
+                      {"config_digest", st->config_digest}, {"archive_dir", st->archive_dir},
+                      {"uptime_s", st->uptime_s},           {"heartbeat_seq", st->heartbeat_seq},
+                      {"commands_executed", st->commands_executed}};
+      fmt::print("{}\n", as_json ? j.dump() : j.dump(2));
+      return ExitCode::kSucceeded;
+    }
+    if (*watch) {
+      dds::Reader<dds::Status> st(client.participant());
+      dds::Reader<dds::Progress> pr(client.participant());
+      dds::Reader<dds::Event> ev(client.participant());
+      dds::Reader<dds::CommandResult> rs(client.participant());
+      dds::Reader<dds::Telemetry> tl(client.participant());
+      dds::WaitSet ws(client.participant());
+      ws.attach(st.condition(), 1);
+      ws.attach(pr.condition(), 2);
+      ws.attach(ev.condition(), 3);
+      ws.attach(rs.condition(), 4);
+      if (telemetry) ws.attach(tl.condition(), 5);
+      const auto end = std::chrono::steady_clock::now() + seconds(duration_s);
+      while (!g_interrupted.load() && (duration_s <= 0 || std::chrono::steady_clock::now() < end)) {
+        ws.wait(200ms);
+        for (const auto& s : st.take())
+          fmt::print("{}\n", as_json ? json({{"topic", "status"}, {"state", s.state}, {"active", s.active_command},
+                                             {"queued", s.queued_commands}, {"seq", s.heartbeat_seq}, {"arm", s.arm_state}})
+                                           .dump()
+                                     : fmt::format("status  {} {} active={} queued={} arm={} hb={}", s.server_id, s.state,
+                                                   s.active_command, s.queued_commands.size(), s.arm_state, s.heartbeat_seq));
+        for (const auto& p : pr.take())
+          fmt::print("{}\n", as_json ? json({{"topic", "progress"}, {"command_id", p.command_id}, {"stage", p.stage},
+                                             {"fraction", p.fraction}, {"message", p.message}})
+                                           .dump()
+                                     : fmt::format("progress {} {} {:5.1f}% {}", p.command_id, p.stage, p.fraction * 100,
+                                                   p.message));
+        for (const auto& e : ev.take())
+          fmt::print("{}\n", as_json ? json({{"topic", "event"}, {"severity", e.severity}, {"source", e.source}, {"text", e.text}})
+                                           .dump()
+                                     : fmt::format("event   [{}] {}: {}", e.severity, e.source, e.text));
+        for (const auto& r : rs.take())
+          fmt::print("{}\n", as_json ? json({{"topic", "result"}, {"command_id", r.command_id}, {"kind", r.kind},
+                                             {"outcome", r.outcome}, {"error", r.error}})
+                                           .dump()
+                                     : fmt::format("result  {} {} {} {}", r.command_id, r.kind, r.outcome, r.error));
+        if (telemetry)
+          for (const auto& t : tl.take())
+            fmt::print("{}\n", as_json ? json({{"topic", "telemetry"}, {"seq", t.seq}, {"arm_state", t.arm_state},
+                                               {"x", t.T_base_flange[3]}, {"y", t.T_base_flange[7]}, {"z", t.T_base_flange[11]}})
+                                             .dump()
+                                       : fmt::format("telem   {} arm={} flange=({:.4f}, {:.4f}, {:.4f})", t.seq, t.arm_state,
+                                                     t.T_base_flange[3], t.T_base_flange[7], t.T_base_flange[11]));
+        std::fflush(stdout);
+      }
+      return ExitCode::kSucceeded;
+    }
+  } catch (const dds::DdsError& e) {
+    fmt::print(stderr, "sta-console: DDS: {}\n", e.what());
+    return ExitCode::kDdsError;
+  } catch (const std::exception& e) {
+    fmt::print(stderr, "sta-console: {}\n", e.what());
+    return ExitCode::kFailed;
+  }
+  return ExitCode::kUsage;
+}
+
+}  // namespace sta

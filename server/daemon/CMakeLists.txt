@@ -1,0 +1,14 @@
+# sta-egsed: the EGSE server library (config, archive, command execution, DDS front end).
+add_library(sta_daemon
+  config.cpp
+  archive.cpp
+  event_log.cpp
+  daemon.cpp
+  backends.cpp
+  pipelines.cpp
+  egsed_tool.cpp)
+target_include_directories(sta_daemon PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(sta_daemon
+  PUBLIC sta_dds sta_capture sta_icd sta_model sta_camera sta_arm sta_arm_sim sta_render sta_preprocess sta_acquisition sta_localize
+         opencv_core opencv_imgproc opencv_imgcodecs spdlog::spdlog fmt::fmt CLI11::CLI11 nlohmann_json::nlohmann_json
+  PRIVATE sta_warnings)

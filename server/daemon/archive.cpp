@@ -1,0 +1,253 @@
+#include "server/daemon/archive.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <fmt/core.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <ctime>
+#include <fstream>
+#include <set>
+#include <sstream>
+
+namespace sta::daemon {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+
+constexpr const char* kTmpPrefix = ".tmp-";
+constexpr const char* kIndex = "index.jsonl";
+
+void fsync_path(const fs::path& p, int flags) {
+  const int fd = ::open(p.c_str(), flags | O_CLOEXEC);
+  if (fd < 0) throw std::runtime_error("cannot open '" + p.string() + "' to sync: " + std::strerror(errno));
+  const int rc = ::fsync(fd);
+  ::close(fd);
+  if (rc != 0) throw std::runtime_error("cannot fsync '" + p.string() + "': " + std::strerror(errno));
+}
+
+std::string utc_stamp() {
+  const auto now = std::chrono::system_clock::now();
+  const std::time_t t = std::chrono::system_clock::to_time_t(now);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y%m%dT%H%M%SZ", &tm);
+  return buf;
+}
+
+std::string safe(std::string s) {
+  for (auto& ch : s)
+    if (!(std::isalnum(static_cast<unsigned char>(ch)) || ch == '-' || ch == '_')) ch = '_';
+  return s;
+}
+
+}  // namespace
+
+void write_file_synced(const fs::path& path, const std::vector<uint8_t>& bytes) {
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) throw std::runtime_error("cannot create '" + path.string() + "': " + std::strerror(errno));
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) {
+      const int err = errno;
+      ::close(fd);
+      throw std::runtime_error("cannot write '" + path.string() + "': " + std::strerror(err));
+    }
+    done += static_cast<size_t>(n);
+  }
+  if (::fsync(fd) != 0) {
+    const int err = errno;
+    ::close(fd);
+    throw std::runtime_error("cannot fsync '" + path.string() + "': " + std::strerror(err));
+  }
+  ::close(fd);
+}
+
+std::string camera_model_yaml(const CameraModel& c) {
+  // max_digits10 so that the model read back is bit-identical to the one used live.
+  auto n = [](double v) { return fmt::format("{:.17g}", v); };
+  std::ostringstream o;
+  o << "# The camera model these frames were taken with (written by sta-egsed).\n"
+    << "name: " << c.name << "\nmodel: pinhole_brown_conrady\n"
+    << "resolution: {width: " << c.width << ", height: " << c.height << "}\n"
+    << "pixel_pitch_um: " << n(c.pixel_pitch_um) << "\n"
+    << "intrinsics: {fx: " << n(c.fx) << ", fy: " << n(c.fy) << ", cx: " << n(c.cx) << ", cy: " << n(c.cy) << "}\n"
+    << "distortion: {k1: " << n(c.k1) << ", k2: " << n(c.k2) << ", p1: " << n(c.p1) << ", p2: " << n(c.p2)
+    << ", k3: " << n(c.k3) << "}\n"
+    << "optics: {focal_length_mm: " << n(c.focal_length_mm) << ", f_number: " << n(c.f_number)
+    << ", focus_distance_m: " << n(c.focus_distance_m) << ", diffraction_psf_sigma_px: " << n(c.diffraction_psf_sigma_px)
+    << "}\n"
+    << "sensor: {bit_depth: " << c.bit_depth << ", black_level_dn: " << n(c.black_level_dn)
+    << ", full_well_e: " << n(c.full_well_e) << ", gain_e_per_dn: " << n(c.gain_e_per_dn)
+    << ", read_noise_e: " << n(c.read_noise_e) << ", dark_current_e_per_s: " << n(c.dark_current_e_per_s)
+    << ", prnu_rms: " << n(c.prnu_rms) << ", exposure_us: {min: " << n(c.exposure_min_us)
+    << ", max: " << n(c.exposure_max_us) << "}}\n"
+    << "vignetting: {a1: " << n(c.vignetting_a1) << ", a2: " << n(c.vignetting_a2) << "}\n"
+    << "photometry: {sun_albedo1_e_per_s: " << n(c.sun_albedo1_e_per_s) << ", sky_fraction: " << n(c.sky_fraction)
+    << "}\n";
+  return o.str();
+}
+
+Archive::Archive(fs::path dir) : dir_(std::move(dir)) {
+  fs::create_directories(dir_);
+  recover();
+}
+
+void Archive::recover() {
+  std::lock_guard lock(mutex_);
+  // 1. Interrupted captures never got their final name: delete them.
+  for (const auto& e : fs::directory_iterator(dir_)) {
+    if (e.is_directory() && e.path().filename().string().rfind(kTmpPrefix, 0) == 0) {
+      fs::remove_all(e.path());
+      ++recovery_.removed_partial;
+    }
+  }
+  // 2. The index keeps only lines whose folder exists (a torn last line is dropped).
+  std::vector<json> kept;
+  std::set<std::string> indexed;
+  bool changed = false;
+  if (std::ifstream in(dir_ / kIndex); in) {
+    std::string line;
+    while (std::getline(in, line)) {
+      if (line.empty()) continue;
+      json j = json::parse(line, nullptr, false);
+      if (j.is_discarded() || !j.contains("capture") || !fs::exists(dir_ / j["capture"].get<std::string>() / "capture.json")) {
+        ++recovery_.dropped_stale;
+        changed = true;
+        continue;
+      }
+      indexed.insert(j["capture"].get<std::string>());
+      kept.push_back(std::move(j));
+    }
+  }
+  // 3. A whole capture renamed just before a crash may lack its index line.
+  std::vector<fs::path> unindexed;
+  for (const auto& e : fs::directory_iterator(dir_)) {
+    const auto name = e.path().filename().string();
+    if (e.is_directory() && name[0] != '.' && fs::exists(e.path() / "capture.json") && !indexed.count(name))
+      unindexed.push_back(e.path());
+  }
+  std::sort(unindexed.begin(), unindexed.end());
+  for (const auto& p : unindexed) {
+    json line = {{"capture", p.filename().string()}, {"recovered", true}};
+    try {
+      const auto cap = read_capture(p);
+      line["target"] = cap.manifest.target;
+      line["command_id"] = cap.manifest.extra.value("command_id", "");
+    } catch (const std::exception& e) {
+      line["error"] = e.what();
+    }
+    kept.push_back(line);
+    ++recovery_.indexed_missing;
+    changed = true;
+  }
+  if (changed) {
+    std::string text;
+    for (const auto& j : kept) text += j.dump() + "\n";
+    write_file_atomic(dir_ / kIndex, text);
+  }
+  sequence_ = kept.size();
+}
+
+PendingCapture Archive::begin(const CaptureToArchive& c) {
+  PendingCapture p;
+  {
+    std::lock_guard lock(mutex_);
+    p.name = fmt::format("{}-{:05d}-{}-{}", utc_stamp(), ++sequence_, safe(c.target), safe(c.label));
+  }
+  p.target = c.target;
+  p.command_id = c.command_id;
+  p.tmp_dir = dir_ / (kTmpPrefix + p.name);
+  fs::create_directories(p.tmp_dir);
+  try {
+    CaptureManifest m;
+    m.target = c.target;
+    m.camera_file = "camera.yaml";
+    const auto yaml = camera_model_yaml(c.camera);
+    write_file_synced(p.tmp_dir / "camera.yaml", std::vector<uint8_t>(yaml.begin(), yaml.end()));
+    std::vector<uint8_t> png;
+    if (c.flat_field) {
+      cv::imencode(".png", *c.flat_field, png);
+      write_file_synced(p.tmp_dir / "flat.png", png);
+      m.flat_field_file = "flat.png";
+    }
+    CaptureView view;
+    view.T_base_flange = c.T_base_flange;
+    for (size_t i = 0; i < c.frames.size(); ++i) {
+      const auto& f = c.frames[i];
+      if (f.image.type() != CV_16UC1) throw std::runtime_error("archive: frames must be 16-bit (CV_16UC1)");
+      const std::string file = fmt::format("v0_f{}.png", i);
+      if (!cv::imencode(".png", f.image, png)) throw std::runtime_error("archive: PNG encoding failed for " + file);
+      write_file_synced(p.tmp_dir / file, png);
+      view.frames.push_back({file, f.exposure_us});
+    }
+    m.views.push_back(view);
+    m.prior_T_cam_target = c.prior_T_cam_target;
+    m.truth = c.truth;
+    m.extra = json::object();
+    m.extra["command_id"] = c.command_id;
+    const auto text = capture_manifest_to_json(m).dump(2);
+    write_file_synced(p.tmp_dir / "capture.json", std::vector<uint8_t>(text.begin(), text.end()));
+    fsync_path(p.tmp_dir, O_RDONLY | O_DIRECTORY);
+  } catch (...) {
+    fs::remove_all(p.tmp_dir);
+    throw;
+  }
+  return p;
+}
+
+fs::path Archive::commit(const PendingCapture& p, const std::optional<LocalizationResult>& result, const cv::Mat& overlay) {
+  if (result) {
+    const auto text = result_to_json(*result).dump(2);
+    write_file_synced(p.tmp_dir / "result.json", std::vector<uint8_t>(text.begin(), text.end()));
+  }
+  if (!overlay.empty()) {
+    std::vector<uint8_t> png;
+    cv::imencode(".png", overlay, png);
+    write_file_synced(p.tmp_dir / "overlay.png", png);
+  }
+  fsync_path(p.tmp_dir, O_RDONLY | O_DIRECTORY);
+  const auto final_dir = dir_ / p.name;
+  std::lock_guard lock(mutex_);
+  if (::rename(p.tmp_dir.c_str(), final_dir.c_str()) != 0)
+    throw std::runtime_error("cannot rename '" + p.tmp_dir.string() + "' into the archive: " + std::strerror(errno));
+  fsync_path(dir_, O_RDONLY | O_DIRECTORY);
+  json line = {{"capture", p.name}, {"target", p.target}, {"command_id", p.command_id}};
+  if (result) line["status"] = result->status;
+  append_index(line);
+  return final_dir;
+}
+
+void Archive::discard(const PendingCapture& p) { fs::remove_all(p.tmp_dir); }
+
+void Archive::append_index(const json& line) {
+  const auto path = dir_ / kIndex;
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  if (fd < 0) throw std::runtime_error("cannot open '" + path.string() + "': " + std::strerror(errno));
+  const std::string text = line.dump() + "\n";
+  const ssize_t n = ::write(fd, text.data(), text.size());
+  const int rc = ::fsync(fd);
+  ::close(fd);
+  if (n != static_cast<ssize_t>(text.size()) || rc != 0)
+    throw std::runtime_error("cannot append to '" + path.string() + "': " + std::strerror(errno));
+}
+
+std::vector<json> Archive::index() const {
+  std::vector<json> out;
+  std::ifstream in(dir_ / kIndex);
+  std::string line;
+  while (std::getline(in, line))
+    if (!line.empty()) out.push_back(json::parse(line, nullptr, false));
+  return out;
+}
+
+}  // namespace sta::daemon

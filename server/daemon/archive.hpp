@@ -1,0 +1,84 @@
+// The capture archive: every acquisition becomes a capture folder in the ICD format
+// (sta-capture/1 manifest, 16-bit PNG frames, result.json, overlay.png), written under a
+// temporary hidden name with every file fsynced, then renamed into place, so that a crash
+// never leaves a half capture under a name that looks whole. index.jsonl (append-only,
+// one line per capture, fsynced) lists the archive; opening an archive removes leftover
+// temporary folders and reconciles the index with the folders on disk.
+#pragma once
+
+#include "algorithms/model/icd_types.hpp"
+#include "protocol/capture/capture_format.hpp"
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include <filesystem>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace sta::daemon {
+
+struct FrameToArchive {
+  cv::Mat image;  // CV_16UC1 DN values, written unchanged
+  double exposure_us = 0.0;
+};
+
+struct CaptureToArchive {
+  std::string target;
+  std::string label;       // folder name part: viewpoint or command kind
+  std::string command_id;
+  CameraModel camera;      // written as camera.yaml (the model the frames were taken with)
+  std::optional<cv::Mat> flat_field;  // 16-bit flat.png
+  std::vector<FrameToArchive> frames;
+  std::optional<Pose> T_base_flange;  // arm telemetry during the view
+  Pose prior_T_cam_target = Pose::Identity();
+  nlohmann::json truth;    // simulation only, null otherwise
+};
+
+// A capture written under its temporary name, not yet in the archive.
+struct PendingCapture {
+  std::filesystem::path tmp_dir;
+  std::string name;
+  std::string target, command_id;
+};
+
+struct ArchiveRecovery {
+  int removed_partial = 0;   // temporary folders of interrupted captures
+  int indexed_missing = 0;   // whole captures that the index lacked (crash between rename and index)
+  int dropped_stale = 0;     // index lines whose folder is gone, or a torn last line
+};
+
+class Archive {
+ public:
+  explicit Archive(std::filesystem::path dir);
+
+  [[nodiscard]] const std::filesystem::path& dir() const { return dir_; }
+  [[nodiscard]] const ArchiveRecovery& recovery() const { return recovery_; }
+
+  PendingCapture begin(const CaptureToArchive& c);
+  // Adds result.json (sta-result/1) and an optional overlay, renames into place, indexes.
+  std::filesystem::path commit(const PendingCapture& p, const std::optional<LocalizationResult>& result,
+                               const cv::Mat& overlay);
+  void discard(const PendingCapture& p);
+
+  [[nodiscard]] std::vector<nlohmann::json> index() const;
+
+ private:
+  void recover();
+  void append_index(const nlohmann::json& line);
+
+  std::filesystem::path dir_;
+  std::mutex mutex_;
+  uint64_t sequence_ = 0;
+  ArchiveRecovery recovery_;
+};
+
+// The camera model in the ICD's camera YAML layout (read back by load_camera_model).
+std::string camera_model_yaml(const CameraModel& c);
+
+// Writes bytes to a new file and fsyncs it (inside a temporary capture folder).
+void write_file_synced(const std::filesystem::path& path, const std::vector<uint8_t>& bytes);
+
+}  // namespace sta::daemon

@@ -1,0 +1,176 @@
+#include "server/daemon/config.hpp"
+
+#include "algorithms/geometry/pose.hpp"
+#include "drivers/arm/arm_config.hpp"
+#include "protocol/icd/icd_loader.hpp"
+#include "protocol/icd/yaml_reader.hpp"
+
+#include <fmt/core.h>
+
+#include <fstream>
+#include <functional>
+#include <sstream>
+
+namespace sta::daemon {
+
+namespace {
+
+std::filesystem::path resolve(const std::filesystem::path& base, const std::string& p) {
+  const std::filesystem::path path(p);
+  return path.is_absolute() ? path : (base / path).lexically_normal();
+}
+
+Pose parse_pose(const YamlNode& n) {
+  reject_unknown_keys(n, {"rotation", "translation_m", "rotation_rpy_deg"});
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  if (n.has("rotation") && n.has("rotation_rpy_deg")) n.fail("give either rotation or rotation_rpy_deg, not both");
+  if (n.has("rotation")) R = n["rotation"].as_rotation();
+  if (n.has("rotation_rpy_deg")) {
+    const auto rpy = n["rotation_rpy_deg"].as_vector<3>();
+    R = rot_z(deg2rad(rpy[2])) * rot_y(deg2rad(rpy[1])) * rot_x(deg2rad(rpy[0]));
+  }
+  return make_pose(R, n["translation_m"].as_vector<3>());
+}
+
+std::map<std::string, Pose> parse_target_poses(const YamlNode& n) {
+  std::map<std::string, Pose> out;
+  for (const auto& name : n.keys()) {
+    bool known = false;
+    for (const char* t : kTargetNames) known |= name == t;
+    if (!known) n[name].fail("unknown target (expected one of bit_carousel, os_container, rga, os_lid, workbench)");
+    const auto t = n[name];
+    reject_unknown_keys(t, {"T_base_target"});
+    out[name] = parse_pose(t["T_base_target"]);
+  }
+  return out;
+}
+
+bool is_sim(const std::string& backend) { return backend == "sim" || backend.rfind("sim:", 0) == 0; }
+
+std::string digest_of(const std::string& bytes) {
+  // FNV-1a 64: identifies the configuration a server runs, not a security measure.
+  uint64_t h = 1469598103934665603ull;
+  for (const unsigned char c : bytes) h = (h ^ c) * 1099511628211ull;
+  return fmt::format("{:016x}", h);
+}
+
+}  // namespace
+
+DaemonConfig load_daemon_config(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  if (!in) throw ConfigError(file.string(), "", "cannot read the configuration file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const auto root = YamlNode::load_string(ss.str(), file.string());
+  const auto base = std::filesystem::absolute(file).parent_path();
+  reject_unknown_keys(root, {"server_id", "icd_dir", "dds", "archive_dir", "camera", "arm", "acquisition", "targets",
+                             "simulation", "queue_depth", "heartbeat_s", "telemetry_hz", "images"});
+  DaemonConfig c;
+  c.file = std::filesystem::absolute(file);
+  c.digest = digest_of(ss.str());
+  if (root.has("server_id")) c.server_id = root["server_id"].as_string();
+  if (c.server_id.empty()) root["server_id"].fail("must not be empty");
+  c.icd_dir = root.has("icd_dir") ? resolve(base, root["icd_dir"].as_string()) : default_icd_dir();
+
+  const auto dds = root["dds"];
+  reject_unknown_keys(dds, {"domain", "config"});
+  const int domain = dds["domain"].as_int();
+  if (domain < 0 || domain > 232) dds["domain"].fail("expected a DDS domain id 0-232");
+  c.dds_domain = static_cast<uint32_t>(domain);
+  c.dds_config = resolve(base, dds["config"].as_string());
+  if (!std::filesystem::exists(c.dds_config)) dds["config"].fail("no such file '" + c.dds_config.string() + "'");
+
+  c.archive_dir = resolve(base, root["archive_dir"].as_string());
+
+  const auto cam = root["camera"];
+  reject_unknown_keys(cam, {"backend", "model", "flat_field", "sim_scale", "sim_real_time", "render_threads"});
+  c.camera.backend = cam["backend"].as_string();
+  if (!(c.camera.backend == "sim" || c.camera.backend.rfind("aravis:", 0) == 0 || c.camera.backend.rfind("v4l2:", 0) == 0))
+    cam["backend"].fail("expected sim, aravis:<address> or v4l2:/dev/videoN, got '" + c.camera.backend + "'");
+  c.camera.model_file =
+      cam.has("model") ? resolve(base, cam["model"].as_string()) : c.icd_dir / "camera" / "sta_reference_camera.yaml";
+  if (!std::filesystem::exists(c.camera.model_file)) cam["model"].fail("no such file '" + c.camera.model_file.string() + "'");
+  if (cam.has("flat_field")) {
+    c.camera.flat_field_file = resolve(base, cam["flat_field"].as_string());
+    if (!std::filesystem::exists(*c.camera.flat_field_file))
+      cam["flat_field"].fail("no such file '" + c.camera.flat_field_file->string() + "'");
+  }
+  if (cam.has("sim_scale")) {
+    c.camera.sim_scale = cam["sim_scale"].as_positive();
+    if (c.camera.sim_scale > 1.0) cam["sim_scale"].fail("expected a factor in (0, 1]");
+  }
+  if (cam.has("sim_real_time")) c.camera.sim_real_time = cam["sim_real_time"].as_bool();
+  if (cam.has("render_threads")) c.camera.render_threads = std::max(1, cam["render_threads"].as_int());
+
+  const auto arm = root["arm"];
+  reject_unknown_keys(arm, {"backend", "workspace", "speed_m_s", "settle_timeout_s", "T_base_flange_home"});
+  c.arm.backend = arm["backend"].as_string();
+  if (!(c.arm.backend == "sim" || c.arm.backend.rfind("sim:", 0) == 0 || c.arm.backend.rfind("socketcan:", 0) == 0))
+    arm["backend"].fail("expected sim, sim:<socket path> or socketcan:<interface>, got '" + c.arm.backend + "'");
+  c.arm.workspace = parse_workspace_limits(arm["workspace"]);
+  if (arm.has("speed_m_s")) c.arm.speed_m_s = arm["speed_m_s"].as_positive();
+  if (c.arm.speed_m_s > c.arm.workspace.max_speed_m_s)
+    arm["speed_m_s"].fail(fmt::format("{} m/s exceeds workspace.max_speed_m_s {}", c.arm.speed_m_s, c.arm.workspace.max_speed_m_s));
+  if (arm.has("settle_timeout_s")) c.arm.settle_timeout_s = arm["settle_timeout_s"].as_positive();
+  if (arm.has("T_base_flange_home")) c.arm.T_base_flange_home = parse_pose(arm["T_base_flange_home"]);
+
+  if (root.has("acquisition")) {
+    const auto a = root["acquisition"];
+    reject_unknown_keys(a, {"exposure_us", "bracket_frames", "bracket_ratio", "frame_timeout_s"});
+    if (a.has("exposure_us")) c.acquisition.exposure_us = a["exposure_us"].as_positive();
+    if (a.has("bracket_frames")) {
+      c.acquisition.bracket_frames = a["bracket_frames"].as_int();
+      if (c.acquisition.bracket_frames < 1 || c.acquisition.bracket_frames > 8) a["bracket_frames"].fail("expected 1-8");
+    }
+    if (a.has("bracket_ratio")) c.acquisition.bracket_ratio = a["bracket_ratio"].as_positive();
+    if (a.has("frame_timeout_s")) c.acquisition.frame_timeout_s = a["frame_timeout_s"].as_positive();
+  }
+
+  c.taught_T_base_target = parse_target_poses(root["targets"]);
+  if (c.taught_T_base_target.empty()) root["targets"].fail("configure at least one target");
+
+  if (root.has("simulation")) {
+    const auto s = root["simulation"];
+    reject_unknown_keys(s, {"seed", "sun", "world"});
+    SimulationConfig sim;
+    if (s.has("seed")) sim.seed = static_cast<uint64_t>(s["seed"].as_int());
+    if (s.has("sun")) {
+      const auto sun = s["sun"];
+      reject_unknown_keys(sun, {"azimuth_deg", "elevation_deg"});
+      sim.sun_azimuth_deg = sun["azimuth_deg"].as_double();
+      sim.sun_elevation_deg = sun["elevation_deg"].as_double();
+      if (sim.sun_elevation_deg < -90 || sim.sun_elevation_deg > 90) sun["elevation_deg"].fail("expected -90..90 degrees");
+    }
+    sim.world_T_base_target = parse_target_poses(s["world"]);
+    for (const auto& [name, pose] : c.taught_T_base_target)
+      if (!sim.world_T_base_target.count(name))
+        s["world"].fail("target '" + name + "' is configured but has no true pose in the simulated world");
+    c.simulation = sim;
+  }
+  if ((is_sim(c.camera.backend) || is_sim(c.arm.backend)) && !c.simulation)
+    root.fail("simulation: missing required key (a simulated camera or arm needs the simulated world)");
+  if (c.camera.backend == "sim" && !is_sim(c.arm.backend))
+    cam["backend"].fail("the simulated camera renders what the simulated arm sees: it needs arm.backend sim");
+
+  if (root.has("queue_depth")) {
+    c.queue_depth = root["queue_depth"].as_int();
+    if (c.queue_depth < 0 || c.queue_depth > 64) root["queue_depth"].fail("expected 0-64");
+  }
+  if (root.has("heartbeat_s")) c.heartbeat_s = root["heartbeat_s"].as_positive();
+  if (root.has("telemetry_hz")) {
+    c.telemetry_hz = root["telemetry_hz"].as_positive();
+    if (c.telemetry_hz < 1 || c.telemetry_hz > 100) root["telemetry_hz"].fail("expected 1-100 Hz");
+  }
+  if (root.has("images")) {
+    const auto im = root["images"];
+    reject_unknown_keys(im, {"publish", "downscale"});
+    if (im.has("publish")) c.publish_images = im["publish"].as_bool();
+    if (im.has("downscale")) {
+      c.image_downscale = im["downscale"].as_int();
+      if (c.image_downscale < 1 || c.image_downscale > 16) im["downscale"].fail("expected 1-16");
+    }
+  }
+  return c;
+}
+
+}  // namespace sta::daemon

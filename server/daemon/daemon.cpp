@@ -1,0 +1,817 @@
+#include "server/daemon/daemon.hpp"
+
+#include "algorithms/geometry/pose.hpp"
+#include "algorithms/geometry/viewpoint.hpp"
+#include "server/daemon/event_log.hpp"
+
+#include <fmt/core.h>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+
+namespace sta::daemon {
+
+using json = nlohmann::json;
+using namespace std::chrono_literals;
+
+namespace {
+
+struct KindSpec {
+  const char* name;
+  bool hardware;        // runs on the worker, one at a time
+  BusyPolicy when_busy; // default when a job is running; a command may override with on_busy
+};
+
+// Motion is rejected by default when busy: a move queued behind other work would start from
+// a pose the operator has not seen. Acquisitions and localizations queue by default.
+constexpr KindSpec kKinds[] = {
+    {"ping", false, BusyPolicy::queue},        {"get_status", false, BusyPolicy::queue},
+    {"abort", false, BusyPolicy::queue},       {"shutdown", false, BusyPolicy::queue},
+    {"set_exposure", true, BusyPolicy::queue}, {"acquire", true, BusyPolicy::queue},
+    {"acquire_hdr", true, BusyPolicy::queue},  {"localize", true, BusyPolicy::queue},
+    {"move", true, BusyPolicy::reject},        {"approach", true, BusyPolicy::reject},
+};
+
+const KindSpec* find_kind(const std::string& k) {
+  for (const auto& s : kKinds)
+    if (k == s.name) return &s;
+  return nullptr;
+}
+
+std::string known_kinds() {
+  std::string s;
+  for (const auto& k : kKinds) s += (s.empty() ? "" : ", ") + std::string(k.name);
+  return s;
+}
+
+void allow_only(const json& p, std::initializer_list<const char*> keys) {
+  for (auto it = p.begin(); it != p.end(); ++it) {
+    if (it.key() == "on_busy") continue;
+    bool ok = false;
+    for (const char* k : keys) ok |= it.key() == k;
+    if (!ok) {
+      std::string list;
+      for (const char* k : keys) list += (list.empty() ? "" : ", ") + std::string(k);
+      throw ParamError(it.key() + ": unknown parameter (expected " + (list.empty() ? "none" : list) + ", on_busy)");
+    }
+  }
+}
+
+double number_param(const json& p, const char* key, double lo, double hi) {
+  if (!p.contains(key)) throw ParamError(std::string(key) + ": missing required parameter");
+  if (!p[key].is_number()) throw ParamError(std::string(key) + ": expected a number");
+  const double v = p[key].get<double>();
+  if (!std::isfinite(v) || v < lo || v > hi)
+    throw ParamError(fmt::format("{}: {} is out of range [{}, {}]", key, v, lo, hi));
+  return v;
+}
+
+json error_json(const Pose& T_est, const Pose& T_true) {
+  const auto e = pose_error(T_est, T_true);
+  const Eigen::Vector3d r = e.rotation_rad * 180.0 / M_PI;
+  const Eigen::Vector3d t = e.translation_m * 1000.0;
+  return {{"rotation_deg", {r.x(), r.y(), r.z()}},
+          {"rotation_norm_deg", r.norm()},
+          {"translation_mm", {t.x(), t.y(), t.z()}},
+          {"translation_norm_mm", t.norm()}};
+}
+
+std::string ns_text(int64_t ns) { return fmt::format("{:.1f} ms", static_cast<double>(ns) / 1e6); }
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+void Daemon::JobContext::check_abort() const {
+  if (job->abort->load()) throw Aborted("aborted");
+}
+
+Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
+    : config_(std::move(config)),
+      icd_(std::move(icd)),
+      started_(std::chrono::steady_clock::now()),
+      participant_(config_.dds_domain, config_.dds_config.string()),
+      log_(make_event_logger(participant_, config_.server_id)),
+      hw_(std::move(hardware)),
+      archive_(config_.archive_dir),
+      commands_(participant_),
+      acks_(participant_),
+      results_(participant_),
+      progress_(participant_),
+      status_(participant_),
+      telemetry_(participant_),
+      images_(participant_) {
+  const auto& rec = archive_.recovery();
+  if (rec.removed_partial + rec.indexed_missing + rec.dropped_stale > 0)
+    log_->warn("archive {}: removed {} interrupted capture(s), indexed {} unindexed capture(s), dropped {} stale index line(s)",
+               archive_.dir().string(), rec.removed_partial, rec.indexed_missing, rec.dropped_stale);
+  exposure_us_ = hw_.camera->set_exposure_us(config_.acquisition.exposure_us);
+  {
+    std::lock_guard lock(mutex_);
+    state_ = "idle";
+  }
+  log_->info("sta-egsed {} up: domain {}, camera {}, arm {}, archive {}, config digest {}", config_.server_id,
+             config_.dds_domain, config_.camera.backend, config_.arm.backend, archive_.dir().string(), config_.digest);
+  worker_ = std::thread([this] { worker_loop(); });
+  status_thread_ = std::thread([this] { status_loop(); });
+  telemetry_thread_ = std::thread([this] { telemetry_loop(); });
+  publish_status();
+}
+
+Daemon::~Daemon() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+    if (active_) active_->abort->store(true);
+  }
+  cv_.notify_all();
+  for (auto* t : {&worker_, &status_thread_, &telemetry_thread_})
+    if (t->joinable()) t->join();
+}
+
+void Daemon::run(const std::atomic<bool>& stop) {
+  for (;;) {
+    {
+      std::lock_guard lock(mutex_);
+      if (stopping_) break;
+    }
+    if (stop.load()) {
+      log_->info("termination requested: aborting the running job and shutting down");
+      std::vector<std::string> aborted;
+      abort_all("SIGTERM", aborted);
+      std::lock_guard lock(mutex_);
+      stopping_ = true;
+      break;
+    }
+    for (const auto& c : commands_.wait_take(100ms)) {
+      try {
+        handle(c);
+      } catch (const std::exception& e) {
+        // A bug in handling one command must not take the server down.
+        log_->error("command {} ({}): internal error: {}", c.command_id, c.kind, e.what());
+      }
+    }
+  }
+  {
+    std::lock_guard lock(mutex_);
+    state_ = "shutting_down";
+  }
+  publish_status();
+  cv_.notify_all();
+  if (worker_.joinable()) worker_.join();
+  if (hw_.arm) {
+    try {
+      hw_.arm->stop();
+    } catch (const std::exception& e) {
+      log_->warn("arm stop at shutdown: {}", e.what());
+    }
+  }
+  log_->info("sta-egsed {} stopped", config_.server_id);
+}
+
+void Daemon::handle(const dds::Command& c) {
+  log_->info("command {} from {}: {} {}", c.command_id, c.console_id, c.kind, c.params_json);
+  if (c.command_id.empty()) {
+    log_->warn("command without command_id from '{}' ignored: nothing can answer it", c.console_id);
+    return;
+  }
+  {
+    std::unique_lock lock(mutex_);
+    if (auto it = records_.find(c.command_id); it != records_.end()) {
+      const Record r = it->second;
+      lock.unlock();
+      answer_duplicate(r);
+      return;
+    }
+  }
+  const KindSpec* spec = find_kind(c.kind);
+  if (spec == nullptr) return reject(c, "unknown command kind '" + c.kind + "' (known: " + known_kinds() + ")");
+  json params = json::parse(c.params_json.empty() ? "{}" : c.params_json, nullptr, false);
+  if (params.is_discarded() || !params.is_object()) return reject(c, "params_json: expected a JSON object");
+  BusyPolicy policy = spec->when_busy;
+  try {
+    if (params.contains("on_busy")) {
+      const auto& ob = params["on_busy"];
+      if (ob == "queue") policy = BusyPolicy::queue;
+      else if (ob == "reject") policy = BusyPolicy::reject;
+      else throw ParamError("on_busy: expected \"queue\" or \"reject\"");
+    }
+    validate(c.kind, params);
+  } catch (const std::exception& e) {
+    return reject(c, c.kind + ": " + e.what());
+  }
+
+  const int64_t t0 = dds::now_ns();
+  if (!spec->hardware) {
+    accept(c, 0);
+    JobOutput out;
+    if (c.kind == "ping") {
+      out.result = {{"pong", true}, {"server_id", config_.server_id}, {"server_time_ns", dds::now_ns()}};
+    } else if (c.kind == "get_status") {
+      out.result = status_json();
+    } else if (c.kind == "abort") {
+      std::vector<std::string> aborted;
+      abort_all(c.command_id, aborted);
+      out.result = {{"aborted", aborted}};
+    } else if (c.kind == "shutdown") {
+      std::vector<std::string> aborted;
+      abort_all(c.command_id, aborted);
+      out.result = {{"aborted", aborted}};
+      finish(c, "succeeded", "", out, t0);
+      std::lock_guard lock(mutex_);
+      stopping_ = true;
+      return;
+    }
+    return finish(c, "succeeded", "", out, t0);
+  }
+
+  std::unique_lock lock(mutex_);
+  if (stopping_) {
+    lock.unlock();
+    return reject(c, "server is shutting down");
+  }
+  const bool busy = active_.has_value() || !queue_.empty();
+  if (busy && policy == BusyPolicy::reject) {
+    const std::string running = active_ ? active_->command.command_id + " (" + active_->command.kind + ")" : "queued work";
+    lock.unlock();
+    return reject(c, "busy: running " + running + "; " + c.kind + " is not queued (on_busy=reject)");
+  }
+  if (busy && static_cast<int>(queue_.size()) >= config_.queue_depth) {
+    lock.unlock();
+    return reject(c, fmt::format("busy: the queue is full ({} waiting)", config_.queue_depth));
+  }
+  const auto position = static_cast<int32_t>(queue_.size() + (active_ ? 1 : 0));
+  Job job{c, params};
+  job.accepted_ns = t0;
+  // The ack goes out before the worker can see the job, so that it precedes the result.
+  lock.unlock();
+  accept(c, position);
+  lock.lock();
+  queue_.push_back(std::move(job));
+  lock.unlock();
+  cv_.notify_all();
+  publish_status();
+}
+
+void Daemon::answer_duplicate(const Record& r) {
+  log_->warn("command {} seen before: answered from the record, not executed again", r.ack.command_id);
+  auto ack = r.ack;
+  ack.duplicate = true;
+  acks_.write(ack);
+  if (r.result) {
+    auto res = *r.result;
+    res.duplicate = true;
+    results_.write(res);
+  }
+}
+
+void Daemon::reject(const dds::Command& c, const std::string& reason) {
+  dds::CommandAck ack{c.command_id, c.console_id, c.kind, false, reason, -1, false, dds::now_ns()};
+  {
+    std::lock_guard lock(mutex_);
+    if (!c.command_id.empty()) records_[c.command_id] = Record{ack, std::nullopt};
+  }
+  log_->warn("command {} rejected: {}", c.command_id, reason);
+  acks_.write(ack);
+}
+
+dds::CommandAck Daemon::accept(const dds::Command& c, int32_t position) {
+  dds::CommandAck ack{c.command_id, c.console_id, c.kind, true, "", position, false, dds::now_ns()};
+  {
+    std::lock_guard lock(mutex_);
+    records_[c.command_id].ack = ack;
+  }
+  acks_.write(ack);
+  return ack;
+}
+
+void Daemon::finish(const dds::Command& c, const std::string& outcome, const std::string& error, const JobOutput& out,
+                    int64_t started_ns) {
+  dds::CommandResult r;
+  r.command_id = c.command_id;
+  r.console_id = c.console_id;
+  r.kind = c.kind;
+  r.outcome = outcome;
+  r.error = error;
+  r.result_json = out.result.dump();
+  for (const auto& p : out.archive_paths) r.archive_path += (r.archive_path.empty() ? "" : ";") + p;
+  r.started_ns = started_ns;
+  r.finished_ns = dds::now_ns();
+  {
+    std::lock_guard lock(mutex_);
+    records_[c.command_id].result = r;
+  }
+  results_.write(r);
+  if (outcome == "succeeded")
+    log_->info("command {} ({}) succeeded in {}", c.command_id, c.kind, ns_text(r.finished_ns - started_ns));
+  else
+    log_->warn("command {} ({}) {}: {}", c.command_id, c.kind, outcome, error);
+}
+
+void Daemon::abort_all(const std::string& by, std::vector<std::string>& aborted) {
+  std::deque<Job> dropped;
+  {
+    std::lock_guard lock(mutex_);
+    if (active_) {
+      active_->abort->store(true);
+      aborted.push_back(active_->command.command_id);
+    }
+    dropped.swap(queue_);
+  }
+  // Stop the arm at once from this thread: the worker may be blocked waiting for a move.
+  if (hw_.arm) {
+    try {
+      hw_.arm->stop();
+    } catch (const std::exception& e) {
+      log_->error("abort: arm stop failed: {}", e.what());
+    }
+  }
+  for (const auto& j : dropped) {
+    aborted.push_back(j.command.command_id);
+    finish(j.command, "aborted", "aborted by " + by + " before it started", {}, j.accepted_ns);
+  }
+  if (!aborted.empty()) log_->warn("abort by {}: {} command(s) aborted", by, aborted.size());
+  publish_status();
+}
+
+void Daemon::worker_loop() {
+  for (;;) {
+    Job job;
+    {
+      std::unique_lock lock(mutex_);
+      cv_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+      if (queue_.empty()) return;  // stopping with nothing left
+      active_ = std::move(queue_.front());
+      queue_.pop_front();
+      job = *active_;
+      state_ = "busy";
+    }
+    publish_status();
+    const int64_t started = dds::now_ns();
+    JobContext ctx{&job, {}, [&](const std::string& stage, double fraction, const std::string& message) {
+                     progress_.write({job.command.command_id, stage, fraction, message, dds::now_ns()});
+                   }};
+    std::string outcome = "succeeded", error;
+    JobOutput out;
+    try {
+      ctx.check_abort();
+      out = execute(ctx);
+    } catch (const Aborted&) {
+      outcome = "aborted";
+      error = "aborted during " + job.command.kind;
+      out = ctx.partial;
+    } catch (const std::exception& e) {
+      // An abort that surfaces as a driver error (a stopped move) is still an abort.
+      outcome = job.abort->load() ? "aborted" : "failed";
+      error = e.what();
+      out = ctx.partial;
+    }
+    finish(job.command, outcome, error, out, started);
+    {
+      std::lock_guard lock(mutex_);
+      active_.reset();
+      ++executed_;
+      state_ = stopping_ ? "shutting_down" : (queue_.empty() ? "idle" : "busy");
+    }
+    publish_status();
+  }
+}
+
+void Daemon::status_loop() {
+  const auto period = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+      std::chrono::duration<double>(config_.heartbeat_s));
+  auto next = std::chrono::steady_clock::now() + period;
+  std::unique_lock lock(mutex_);
+  while (!cv_.wait_until(lock, next, [&] { return stopping_; })) {
+    lock.unlock();
+    publish_status();
+    lock.lock();
+    next += period;
+  }
+}
+
+void Daemon::telemetry_loop() {
+  const auto period = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+      std::chrono::duration<double>(1.0 / config_.telemetry_hz));
+  auto next = std::chrono::steady_clock::now();
+  uint64_t seq = 0;
+  std::unique_lock lock(mutex_);
+  for (;;) {
+    next += period;
+    if (cv_.wait_until(lock, next, [&] { return stopping_; })) return;
+    const double exposure = exposure_us_;
+    lock.unlock();
+    dds::Telemetry t;
+    t.server_id = config_.server_id;
+    const auto tel = hw_.arm->telemetry();
+    const Eigen::Matrix4d M = tel.T_base_flange.matrix();
+    for (int r = 0; r < 4; ++r)
+      for (int c = 0; c < 4; ++c) t.T_base_flange[static_cast<size_t>(r * 4 + c)] = M(r, c);
+    t.arm_state = to_string(tel.state);
+    t.arm_fault_code = tel.fault_code;
+    t.exposure_us = exposure;
+    t.seq = ++seq;
+    t.stamp_ns = dds::now_ns();
+    telemetry_.write(t);
+    lock.lock();
+    arm_health_ = (tel.state == ArmState::fault || tel.state == ArmState::disconnected || tel.state == ArmState::estopped)
+                      ? fmt::format("{} (fault code {})", to_string(tel.state), tel.fault_code)
+                      : "ok";
+  }
+}
+
+void Daemon::publish_status() {
+  dds::Status s;
+  {
+    std::lock_guard lock(mutex_);
+    s.server_id = config_.server_id;
+    s.state = state_;
+    if (active_) {
+      s.active_command = active_->command.command_id;
+      s.active_kind = active_->command.kind;
+    }
+    for (const auto& j : queue_) s.queued_commands.push_back(j.command.command_id);
+    s.camera_health = camera_health_;
+    s.arm_health = arm_health_;
+    s.config_digest = config_.digest;
+    s.archive_dir = archive_.dir().string();
+    s.heartbeat_seq = ++heartbeat_seq_;
+    s.commands_executed = executed_;
+  }
+  s.arm_state = to_string(hw_.arm->telemetry().state);
+  s.uptime_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
+  s.stamp_ns = dds::now_ns();
+  status_.write(s);
+}
+
+json Daemon::status_json() const {
+  std::lock_guard lock(mutex_);
+  json q = json::array();
+  for (const auto& j : queue_) q.push_back(j.command.command_id);
+  return {{"server_id", config_.server_id},
+          {"state", state_},
+          {"active_command", active_ ? active_->command.command_id : ""},
+          {"queued_commands", q},
+          {"camera", {{"backend", config_.camera.backend}, {"health", camera_health_}, {"exposure_us", exposure_us_}}},
+          {"arm", {{"backend", config_.arm.backend}, {"health", arm_health_}}},
+          {"archive_dir", archive_.dir().string()},
+          {"config_digest", config_.digest},
+          {"commands_executed", executed_},
+          {"uptime_s", std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count()}};
+}
+
+// ---- parameters -------------------------------------------------------------------------
+
+std::string Daemon::target_param(const json& p) const {
+  std::string target;
+  if (!p.contains("target")) {
+    if (config_.taught_T_base_target.size() != 1)
+      throw ParamError("target: missing required parameter (several targets are configured)");
+    return config_.taught_T_base_target.begin()->first;
+  }
+  if (!p["target"].is_string()) throw ParamError("target: expected a target name");
+  target = p["target"].get<std::string>();
+  if (!config_.taught_T_base_target.count(target)) {
+    std::string list;
+    for (const auto& [name, pose] : config_.taught_T_base_target) list += (list.empty() ? "" : ", ") + name;
+    throw ParamError("target: '" + target + "' is not configured (configured: " + list + ")");
+  }
+  return target;
+}
+
+double Daemon::speed_param(const json& p) const {
+  return p.contains("speed_m_s") ? number_param(p, "speed_m_s", 1e-4, hw_.arm->limits().max_speed_m_s)
+                                 : config_.arm.speed_m_s;
+}
+
+Pose Daemon::move_pose(const json& p) const {
+  Pose T;
+  if (p.contains("T_base_flange")) {
+    if (p.contains("viewpoint") || p.contains("target")) throw ParamError("T_base_flange: give a pose or a target viewpoint, not both");
+    try {
+      T = pose_from_json(p["T_base_flange"], "T_base_flange");
+    } catch (const CaptureError& e) {
+      throw ParamError(e.what());
+    }
+  } else {
+    const auto target = target_param(p);
+    if (!p.contains("viewpoint") || !p["viewpoint"].is_string())
+      throw ParamError("viewpoint: missing required parameter (a viewpoint name, or give T_base_flange)");
+    const auto vp = p["viewpoint"].get<std::string>();
+    try {
+      T = config_.taught_T_base_target.at(target) * viewpoint_T_target_flange(icd_, target, vp);
+    } catch (const std::invalid_argument& e) {
+      throw ParamError(std::string("viewpoint: ") + e.what());
+    }
+  }
+  if (const auto why = workspace_violation(hw_.arm->limits(), T); !why.empty())
+    throw ParamError("the pose is outside the arm workspace: " + why);
+  return T;
+}
+
+void Daemon::validate(const std::string& kind, const json& p) const {
+  if (kind == "ping" || kind == "get_status" || kind == "abort" || kind == "shutdown") {
+    allow_only(p, {});
+  } else if (kind == "set_exposure") {
+    allow_only(p, {"exposure_us"});
+    const auto info = hw_.camera->info();
+    number_param(p, "exposure_us", info.exposure_min_us, info.exposure_max_us);
+  } else if (kind == "acquire") {
+    allow_only(p, {"target", "exposure_us"});
+    (void)target_param(p);
+    if (p.contains("exposure_us")) {
+      const auto info = hw_.camera->info();
+      number_param(p, "exposure_us", info.exposure_min_us, info.exposure_max_us);
+    }
+  } else if (kind == "acquire_hdr") {
+    allow_only(p, {"target"});
+    (void)target_param(p);
+  } else if (kind == "move") {
+    allow_only(p, {"target", "viewpoint", "T_base_flange", "speed_m_s"});
+    (void)move_pose(p);
+    (void)speed_param(p);
+  } else if (kind == "localize" || kind == "approach") {
+    allow_only(p, kind == "localize" ? std::initializer_list<const char*>{"target"}
+                                     : std::initializer_list<const char*>{"target", "viewpoints", "speed_m_s"});
+    const auto target = target_param(p);
+    if (!hw_.localizers.count(target)) throw ParamError("target: no localizer for '" + target + "' in this build");
+    if (kind == "approach") {
+      (void)speed_param(p);
+      const auto& named = icd_.viewpoints.targets.at(target).named;
+      if (p.contains("viewpoints")) {
+        if (!p["viewpoints"].is_array() || p["viewpoints"].empty())
+          throw ParamError("viewpoints: expected a non-empty list of viewpoint names");
+        for (const auto& v : p["viewpoints"])
+          if (!v.is_string() || !named.count(v.get<std::string>()))
+            throw ParamError("viewpoints: '" + v.dump() + "' is not a viewpoint of " + target);
+      }
+      // The first viewpoint comes from the taught pose: it must be reachable.
+      const std::string first = p.contains("viewpoints") ? p["viewpoints"][0].get<std::string>() : "far";
+      (void)move_pose({{"target", target}, {"viewpoint", first}});
+    }
+  }
+}
+
+// ---- execution --------------------------------------------------------------------------
+
+Daemon::JobOutput Daemon::execute(JobContext& ctx) {
+  const auto& kind = ctx.job->command.kind;
+  if (kind == "set_exposure") return do_set_exposure(ctx);
+  if (kind == "acquire") return do_acquire(ctx, false);
+  if (kind == "acquire_hdr") return do_acquire(ctx, true);
+  if (kind == "move") return do_move(ctx);
+  if (kind == "localize") return do_localize(ctx);
+  if (kind == "approach") return do_approach(ctx);
+  throw std::logic_error("no executor for " + kind);
+}
+
+Daemon::JobOutput Daemon::do_set_exposure(JobContext& ctx) {
+  const double applied = hw_.camera->set_exposure_us(ctx.job->params["exposure_us"].get<double>());
+  {
+    std::lock_guard lock(mutex_);
+    exposure_us_ = applied;
+  }
+  return {{{"exposure_us", applied}}, {}};
+}
+
+std::vector<FrameToArchive> Daemon::acquire_frames(JobContext& ctx, bool hdr, double f0, double f1) {
+  std::vector<FrameToArchive> frames;
+  try {
+    if (hdr) {
+      AcquisitionRequest req{&config_.acquisition, ctx.job->abort.get(),
+                             [&](const std::string& stage, double f, const std::string& m) {
+                               ctx.progress(stage, f0 + (f1 - f0) * f, m);
+                             }};
+      frames = hw_.bracket(*hw_.camera, req);
+    } else {
+      ctx.progress("acquire", f0, "one frame");
+      const auto frame = hw_.camera->grab(std::chrono::milliseconds(static_cast<int>(config_.acquisition.frame_timeout_s * 1000)));
+      frames.push_back({frame.image, frame.exposure_us});
+    }
+    std::lock_guard lock(mutex_);
+    camera_health_ = "ok";
+  } catch (const CameraError& e) {
+    std::lock_guard lock(mutex_);
+    camera_health_ = e.what();
+    throw;
+  }
+  ctx.check_abort();
+  for (const auto& f : frames)
+    if (f.image.type() != CV_16UC1) throw std::runtime_error("camera delivered a frame that is not 16-bit; set Mono16/Mono12");
+  return frames;
+}
+
+void Daemon::publish_image(const std::string& command_id, const FrameToArchive& f) {
+  if (!config_.publish_images || f.image.empty()) return;
+  cv::Mat small = f.image;
+  if (config_.image_downscale > 1)
+    cv::resize(f.image, small, cv::Size(f.image.cols / config_.image_downscale, f.image.rows / config_.image_downscale), 0, 0,
+               cv::INTER_AREA);
+  dds::Image img;
+  img.server_id = config_.server_id;
+  img.command_id = command_id;
+  img.encoding = "mono16";
+  img.width = static_cast<uint32_t>(small.cols);
+  img.height = static_cast<uint32_t>(small.rows);
+  img.exposure_us = f.exposure_us;
+  img.stamp_ns = dds::now_ns();
+  const cv::Mat cont = small.isContinuous() ? small : small.clone();
+  img.data.assign(cont.datastart, cont.dataend);
+  try {
+    images_.write(img);
+  } catch (const dds::DdsError& e) {
+    log_->warn("image not published: {}", e.what());  // live display only: never fails a command
+  }
+}
+
+Daemon::JobOutput Daemon::do_acquire(JobContext& ctx, bool hdr) {
+  const auto& p = ctx.job->params;
+  const auto target = target_param(p);
+  if (!hdr && p.contains("exposure_us")) {
+    const double applied = hw_.camera->set_exposure_us(p["exposure_us"].get<double>());
+    std::lock_guard lock(mutex_);
+    exposure_us_ = applied;
+  }
+  const auto tel = hw_.arm->telemetry();
+  const Pose T_base_cam = tel.T_base_flange * hw_.hand_eye.T_flange_cam;
+  auto frames = acquire_frames(ctx, hdr, 0.0, 0.8);
+  CaptureToArchive c;
+  c.target = target;
+  c.label = hdr ? "hdr" : "frame";
+  c.command_id = ctx.job->command.command_id;
+  c.camera = hw_.camera_model;
+  c.flat_field = hw_.flat_field;
+  c.frames = frames;
+  c.T_base_flange = tel.T_base_flange;
+  c.prior_T_cam_target = T_base_cam.inverse() * config_.taught_T_base_target.at(target);
+  if (hw_.truth)
+    if (auto t = hw_.truth(target)) {
+      c.truth = *t;
+      c.truth["T_cam_target"] = pose_to_json(T_base_cam.inverse() * pose_from_json((*t)["T_base_target"], "truth"));
+    }
+  ctx.progress("archive", 0.9, "writing the capture");
+  const auto pending = archive_.begin(c);
+  const auto path = archive_.commit(pending, std::nullopt, {});
+  publish_image(ctx.job->command.command_id, frames.back());
+  json exposures = json::array();
+  for (const auto& f : frames) exposures.push_back(f.exposure_us);
+  return {{{"capture", path.string()}, {"exposures_us", exposures}, {"T_base_flange", pose_to_json(tel.T_base_flange)}},
+          {path.string()}};
+}
+
+void Daemon::move_and_settle(JobContext& ctx, const Pose& T_base_flange, double speed, double f0, double f1) {
+  ctx.check_abort();
+  const Eigen::Vector3d from = hw_.arm->telemetry().T_base_flange.translation();
+  const double distance = (T_base_flange.translation() - from).norm();
+  ctx.progress("move", f0, fmt::format("moving {:.3f} m at {:.3f} m/s", distance, speed));
+  hw_.arm->move_to(T_base_flange, speed);
+  const auto deadline = std::chrono::steady_clock::now() +
+                        std::chrono::milliseconds(static_cast<int>(config_.arm.settle_timeout_s * 1000));
+  for (;;) {
+    ctx.check_abort();
+    try {
+      // Short waits so that an abort is noticed while the arm moves (abort also stops the arm).
+      hw_.arm->wait_until_settled(200ms);
+      break;
+    } catch (const ArmError& e) {
+      if (ctx.job->abort->load()) throw Aborted("aborted during the move");
+      if (e.kind() != ArmErrorKind::timeout || std::chrono::steady_clock::now() > deadline) throw;
+    }
+    const double left = (T_base_flange.translation() - hw_.arm->telemetry().T_base_flange.translation()).norm();
+    ctx.progress("move", f0 + (f1 - f0) * std::clamp(1.0 - left / std::max(distance, 1e-9), 0.0, 1.0),
+                 fmt::format("{:.3f} m to go", left));
+  }
+  ctx.check_abort();
+  ctx.progress("move", f1, "settled");
+}
+
+Daemon::JobOutput Daemon::do_move(JobContext& ctx) {
+  const auto& p = ctx.job->params;
+  const Pose T = move_pose(p);
+  move_and_settle(ctx, T, speed_param(p), 0.0, 1.0);
+  const auto tel = hw_.arm->telemetry();
+  json r = {{"T_base_flange", pose_to_json(tel.T_base_flange)}, {"commanded_T_base_flange", pose_to_json(T)}};
+  if (p.contains("viewpoint")) r["viewpoint"] = p["viewpoint"];
+  return {r, {}};
+}
+
+Daemon::LocalizeOutput Daemon::localize_here(JobContext& ctx, const std::string& target, const std::string& label,
+                                             const Pose& prior_T_base_target, double f0, double f1) {
+  const auto tel = hw_.arm->telemetry();
+  const Pose T_base_cam = tel.T_base_flange * hw_.hand_eye.T_flange_cam;
+  const auto t_acq = std::chrono::steady_clock::now();
+  auto frames = acquire_frames(ctx, true, f0, f0 + (f1 - f0) * 0.6);
+  const double acquisition_ms = ms_since(t_acq);
+
+  CaptureToArchive c;
+  c.target = target;
+  c.label = label;
+  c.command_id = ctx.job->command.command_id;
+  c.camera = hw_.camera_model;
+  c.flat_field = hw_.flat_field;
+  c.frames = frames;
+  c.T_base_flange = tel.T_base_flange;
+  c.prior_T_cam_target = T_base_cam.inverse() * prior_T_base_target;
+  std::optional<Pose> truth_T_cam_target;
+  if (hw_.truth)
+    if (auto t = hw_.truth(target)) {
+      c.truth = *t;
+      truth_T_cam_target = T_base_cam.inverse() * pose_from_json((*t)["T_base_target"], "truth.T_base_target");
+      c.truth["T_cam_target"] = pose_to_json(*truth_T_cam_target);
+    }
+  ctx.progress("archive", f0 + (f1 - f0) * 0.65, "writing frames");
+  const auto t_arch = std::chrono::steady_clock::now();
+  const auto pending = archive_.begin(c);
+  const double archive_ms = ms_since(t_arch);
+  LocalizationResult result;
+  LocalizationTiming timing;
+  cv::Mat overlay;
+  try {
+    ctx.check_abort();
+    ctx.progress("localize", f0 + (f1 - f0) * 0.7, "localizing " + target);
+    // Localize from exactly the bytes archived, so that sta-localize reproduces it.
+    const Capture archived = read_capture(pending.tmp_dir);
+    result = hw_.localizers.at(target)(archived, timing, overlay);
+  } catch (...) {
+    archive_.discard(pending);
+    throw;
+  }
+  const auto path = archive_.commit(pending, result, overlay);
+  publish_image(ctx.job->command.command_id, frames.back());
+
+  LocalizeOutput out;
+  out.capture = path.string();
+  out.json = {{"viewpoint", label},
+              {"capture", path.string()},
+              {"result", result_to_json(result)},
+              {"T_base_flange", pose_to_json(tel.T_base_flange)},
+              {"timing_ms",
+               {{"acquisition", acquisition_ms},
+                {"archive", archive_ms},
+                {"preprocessing", timing.preprocessing_ms},
+                {"localization", timing.localization_ms}}}};
+  if (result.status == "ok" && result.T_cam_target) {
+    out.T_base_target_est = T_base_cam * *result.T_cam_target;
+    out.json["T_base_target_est"] = pose_to_json(*out.T_base_target_est);
+  }
+  if (truth_T_cam_target) {
+    json truth = {{"note", "simulation ground truth, never given to the localizer"},
+                  {"T_cam_target", pose_to_json(*truth_T_cam_target)}};
+    if (result.T_cam_target) truth["error"] = error_json(*result.T_cam_target, *truth_T_cam_target);
+    if (c.truth.contains("glove_offset_mm")) {
+      truth["glove_offset_mm"] = c.truth["glove_offset_mm"];
+      if (result.glove_offset_mm) {
+        const Eigen::Vector2d g(c.truth["glove_offset_mm"][0].get<double>(), c.truth["glove_offset_mm"][1].get<double>());
+        const Eigen::Vector2d d = *result.glove_offset_mm - g;
+        truth["glove_error_mm"] = {d.x(), d.y()};
+      }
+    }
+    out.json["truth"] = truth;
+  }
+  ctx.progress("localize", f1, fmt::format("{}: {}", label, result.status));
+  return out;
+}
+
+Daemon::JobOutput Daemon::do_localize(JobContext& ctx) {
+  const auto target = target_param(ctx.job->params);
+  auto out = localize_here(ctx, target, "here", config_.taught_T_base_target.at(target), 0.0, 1.0);
+  return {out.json, {out.capture}};
+}
+
+Daemon::JobOutput Daemon::do_approach(JobContext& ctx) {
+  const auto& p = ctx.job->params;
+  const auto target = target_param(p);
+  std::vector<std::string> stages;
+  if (p.contains("viewpoints"))
+    for (const auto& v : p["viewpoints"]) stages.push_back(v.get<std::string>());
+  else
+    stages = {"far", "intermediate", "close"};
+  const double speed = speed_param(p);
+  Pose best_T_base_target = config_.taught_T_base_target.at(target);  // the teach point, then each estimate
+  JobOutput& out = ctx.partial;  // what is done so far goes with a failed or aborted result
+  out.result["target"] = target;
+  out.result["stages"] = json::array();
+  const double per = 1.0 / static_cast<double>(stages.size());
+  for (size_t i = 0; i < stages.size(); ++i) {
+    const double f0 = per * static_cast<double>(i);
+    const Pose T_base_flange = best_T_base_target * viewpoint_T_target_flange(icd_, target, stages[i]);
+    if (const auto why = workspace_violation(hw_.arm->limits(), T_base_flange); !why.empty())
+      throw std::runtime_error(stages[i] + " viewpoint placed by the previous estimate is outside the workspace: " + why);
+    move_and_settle(ctx, T_base_flange, speed, f0, f0 + per * 0.3);
+    auto stage = localize_here(ctx, target, stages[i], best_T_base_target, f0 + per * 0.3, f0 + per);
+    out.archive_paths.push_back(stage.capture);
+    out.result["stages"].push_back(stage.json);
+    if (!stage.T_base_target_est) {
+      throw std::runtime_error(fmt::format("{} localization {}: {}", stages[i], stage.json["result"].value("status", "?"),
+                                           stage.json["result"].value("error", "")));
+    }
+    best_T_base_target = *stage.T_base_target_est;
+  }
+  out.result["T_base_target_est"] = pose_to_json(best_T_base_target);
+  return out;
+}
+
+}  // namespace sta::daemon

@@ -1,0 +1,140 @@
+// sta-egsed's core: takes commands from the DDS Command topic, answers each with exactly one
+// CommandAck and (when accepted) exactly one CommandResult, runs hardware jobs one at a time
+// with a bounded queue behind them, and publishes Status, Telemetry, Progress, Event and Image.
+//
+// Threads: the intake thread (run()) parses, validates and answers at once what needs no
+// hardware (ping, get_status, abort, shutdown), so that abort is never queued behind a job;
+// the worker thread runs hardware jobs; the status and telemetry threads publish periodically.
+#pragma once
+
+#include "algorithms/model/icd_types.hpp"
+#include "protocol/dds/messages.hpp"
+#include "server/daemon/archive.hpp"
+#include "server/daemon/config.hpp"
+#include "server/daemon/hardware.hpp"
+
+#include <nlohmann/json.hpp>
+#include <spdlog/logger.h>
+
+#include <atomic>
+#include <condition_variable>
+#include <deque>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <thread>
+
+namespace sta::daemon {
+
+// A parameter error: the message names the parameter.
+class ParamError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+enum class BusyPolicy { queue, reject };
+
+class Daemon {
+ public:
+  Daemon(DaemonConfig config, Icd icd, Hardware hardware);
+  ~Daemon();
+  Daemon(const Daemon&) = delete;
+  Daemon& operator=(const Daemon&) = delete;
+
+  // Serves until a shutdown command or until `stop` becomes true (SIGTERM); then aborts the
+  // running job, answers everything still queued, and returns.
+  void run(const std::atomic<bool>& stop);
+
+  [[nodiscard]] spdlog::logger& log() { return *log_; }
+
+ private:
+  struct Job {
+    dds::Command command;
+    nlohmann::json params;
+    std::shared_ptr<std::atomic<bool>> abort = std::make_shared<std::atomic<bool>>(false);
+    int64_t accepted_ns = 0;
+  };
+  struct Record {
+    dds::CommandAck ack;
+    std::optional<dds::CommandResult> result;
+  };
+  struct JobOutput {
+    nlohmann::json result = nlohmann::json::object();
+    std::vector<std::string> archive_paths;
+  };
+  struct JobContext {
+    Job* job;
+    JobOutput partial;  // stages completed so far, reported with a failed or aborted result
+    ProgressFn progress;
+    void check_abort() const;
+  };
+  // A localization at the arm's current pose: archived capture, result and truth errors.
+  struct LocalizeOutput {
+    nlohmann::json json;
+    std::string capture;
+    std::optional<Pose> T_base_target_est;
+  };
+
+  void handle(const dds::Command& c);
+  void answer_duplicate(const Record& r);
+  void reject(const dds::Command& c, const std::string& reason);
+  dds::CommandAck accept(const dds::Command& c, int32_t position);
+  void finish(const dds::Command& c, const std::string& outcome, const std::string& error, const JobOutput& out,
+              int64_t started_ns);
+  void abort_all(const std::string& by, std::vector<std::string>& aborted);
+  void worker_loop();
+  void status_loop();
+  void telemetry_loop();
+  void publish_status();
+
+  // Validation (intake thread; throws ParamError) and execution (worker thread).
+  void validate(const std::string& kind, const nlohmann::json& params) const;
+  JobOutput execute(JobContext& ctx);
+  JobOutput do_set_exposure(JobContext& ctx);
+  JobOutput do_acquire(JobContext& ctx, bool hdr);
+  JobOutput do_move(JobContext& ctx);
+  JobOutput do_localize(JobContext& ctx);
+  JobOutput do_approach(JobContext& ctx);
+  void move_and_settle(JobContext& ctx, const Pose& T_base_flange, double speed, double f0, double f1);
+  LocalizeOutput localize_here(JobContext& ctx, const std::string& target, const std::string& label,
+                               const Pose& prior_T_base_target, double f0, double f1);
+  std::vector<FrameToArchive> acquire_frames(JobContext& ctx, bool hdr, double f0, double f1);
+  void publish_image(const std::string& command_id, const FrameToArchive& f);
+
+  std::string target_param(const nlohmann::json& p) const;
+  Pose move_pose(const nlohmann::json& p) const;
+  double speed_param(const nlohmann::json& p) const;
+  [[nodiscard]] nlohmann::json status_json() const;
+
+  DaemonConfig config_;
+  Icd icd_;
+  std::chrono::steady_clock::time_point started_;
+  dds::Participant participant_;  // before the logger: its Event sink writes through it
+  std::shared_ptr<spdlog::logger> log_;
+  Hardware hw_;
+  Archive archive_;
+  dds::Reader<dds::Command> commands_;
+  dds::Writer<dds::CommandAck> acks_;
+  dds::Writer<dds::CommandResult> results_;
+  dds::Writer<dds::Progress> progress_;
+  dds::Writer<dds::Status> status_;
+  dds::Writer<dds::Telemetry> telemetry_;
+  dds::Writer<dds::Image> images_;
+
+  mutable std::mutex mutex_;  // guards everything below
+  std::condition_variable cv_;
+  std::deque<Job> queue_;
+  std::optional<Job> active_;
+  std::map<std::string, Record> records_;
+  std::string state_ = "starting";
+  bool stopping_ = false;
+  uint64_t heartbeat_seq_ = 0;
+  uint64_t executed_ = 0;
+  double exposure_us_ = 0.0;
+  std::string camera_health_ = "ok", arm_health_ = "ok";
+
+  std::thread worker_, status_thread_, telemetry_thread_;
+};
+
+}  // namespace sta::daemon

@@ -1,0 +1,57 @@
+// `sta-egsed --config FILE`: the EGSE server. Exit status: 0 after a clean shutdown (shutdown
+// command, SIGTERM or SIGINT), 2 for a configuration error (the message names the key), 1
+// when a device cannot be brought up or the server fails.
+#include "protocol/icd/icd_loader.hpp"
+#include "server/daemon/daemon.hpp"
+#include "server/tools.hpp"
+
+#include <CLI/CLI.hpp>
+#include <fmt/core.h>
+
+#include <csignal>
+
+namespace sta {
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+
+extern "C" void on_terminate(int) { g_stop.store(true); }
+
+}  // namespace
+
+int egsed_tool_main(int argc, char** argv) {
+  CLI::App app{"STA EGSE server: drives the camera and the arm, serves the consoles over DDS"};
+  std::string config_file;
+  app.add_option("--config", config_file, "daemon configuration (YAML)")->required();
+  CLI11_PARSE(app, argc, argv);
+
+  daemon::DaemonConfig config;
+  Icd icd;
+  try {
+    config = daemon::load_daemon_config(config_file);
+    icd = load_icd(config.icd_dir);
+  } catch (const std::exception& e) {
+    fmt::print(stderr, "sta-egsed: configuration error: {}\n", e.what());
+    return 2;
+  }
+  struct sigaction sa{};
+  sa.sa_handler = on_terminate;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGTERM, &sa, nullptr);
+  sigaction(SIGINT, &sa, nullptr);
+  try {
+    auto hw = daemon::make_hardware(config, icd);
+    daemon::Daemon server(config, icd, std::move(hw));
+    server.run(g_stop);
+    return 0;
+  } catch (const ConfigError& e) {
+    fmt::print(stderr, "sta-egsed: configuration error: {}\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    fmt::print(stderr, "sta-egsed: {}\n", e.what());
+    return 1;
+  }
+}
+
+}  // namespace sta

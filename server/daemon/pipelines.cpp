@@ -1,0 +1,45 @@
+#include "server/daemon/pipelines.hpp"
+
+#include "server/acquisition/exposure_sequencer.hpp"
+#include "server/localize/localize_capture.hpp"
+
+#include <fmt/core.h>
+
+namespace sta::daemon {
+
+void attach_pipelines(Hardware& hw, const DaemonConfig& config, const Icd& icd) {
+  const CameraModel model = hw.camera_model;
+  hw.bracket = [model](Camera& camera, const AcquisitionRequest& req) {
+    acquisition::AcquisitionOptions opt;
+    opt.exposure.step = req.config->bracket_ratio;
+    opt.exposure.max_bracket_frames = req.config->bracket_frames;
+    opt.start_exposure_us = req.config->exposure_us;
+    opt.grab_timeout = std::chrono::milliseconds(static_cast<int64_t>(req.config->frame_timeout_s * 1000));
+    acquisition::ExposureSequencer seq(camera, model, opt);
+    const auto result = seq.acquire([&](const acquisition::AcquisitionProgress& p) {
+      if (req.abort->load()) throw Aborted("aborted during acquisition");
+      req.progress(p.phase == preprocess::ExposurePhase::highlight ? "exposure" : "bracket",
+                   std::min(0.95, 0.1 * p.frame_number),
+                   fmt::format("frame {} at {:.1f} us{}", p.frame_number, p.planned_us, p.message.empty() ? "" : ": " + p.message));
+    });
+    std::vector<FrameToArchive> frames;
+    for (const auto& f : result.bracket) frames.push_back({f.frame.image, f.applied_us});
+    return frames;
+  };
+  const auto options = localize_options_from_icd(icd);
+  auto icd_copy = std::make_shared<const Icd>(icd);
+  for (const auto& [target, pose] : config.taught_T_base_target) {
+    hw.localizers[target] = [icd_copy, options](const Capture& capture, LocalizationTiming& timing, cv::Mat& overlay) {
+      LocalizeDetail detail;
+      PreprocessedCapture pre;
+      auto result = localize_capture(capture, *icd_copy, options, &detail, &pre);
+      timing.preprocessing_ms = pre.load_ms + pre.preprocess_ms;
+      timing.localization_ms = detail.localize_ms;
+      if (detail.bit_carousel)
+        overlay = bit_carousel_overlay(pre, capture.camera, icd_copy->bit_carousel, *detail.bit_carousel);
+      return result;
+    };
+  }
+}
+
+}  // namespace sta::daemon
