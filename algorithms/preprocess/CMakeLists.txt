@@ -11,3 +11,6 @@ add_library(sta_preprocess
   preprocessor.cpp)
 target_include_directories(sta_preprocess PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_preprocess PUBLIC sta_model opencv_core opencv_imgproc opencv_calib3d PRIVATE sta_warnings)
+# The per-pixel loops select with float compares; under the default -ftrapping-math GCC keeps
+# those as branches and does not vectorise the loops. Nothing here relies on FP traps.
+target_compile_options(sta_preprocess PRIVATE -fno-trapping-math)

@@ -102,31 +102,35 @@ MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const dou
   float* best = best_signal_.data();
   float* num = num_.data();
   float* den = den_.data();
+  const float gain = static_cast<float>(sensor_.gain_e_per_dn);
+  // All row buffers are float and every select is an arithmetic blend with a 0/1 factor
+  // (a ternary on floats stays a branch under -ftrapping-math), so each loop vectorises.
   for (int y = 0; y < size.height; ++y) {
     // Pass 1, shortest to longest: which frames are used, and R^ from the longest used one.
     for (int k = 0; k < n; ++k) {
       const FrameConst& c = fc[k];
       const uint16_t* dn = c.image->ptr<uint16_t>(y);
-      uint8_t* used = used_.data() + static_cast<size_t>(k) * w;
+      float* used = used_.data() + static_cast<size_t>(k) * w;
+      const float off = c.offset, sat = c.sat_dn, pred = c.pred_limit, e_per_us = c.e_per_us;
       if (k == 0) {
         for (int x = 0; x < w; ++x) {
           const float v = static_cast<float>(dn[x]);
-          const float s = v - c.offset;
-          const bool u = v < c.sat_dn;
+          const float s = v - off;
+          const float u = static_cast<float>(v < sat);
           used[x] = u;
-          prev[x] = u ? s : 1e30f;  // an unused frame predicts "saturated" for the next
-          rhat[x] = u ? s * c.e_per_us : 0.0f;
-          best[x] = u ? s : 0.0f;
+          prev[x] = u * s + (1.0f - u) * 1e30f;  // an unused frame predicts "saturated" for the next
+          rhat[x] = u * s * e_per_us;
+          best[x] = u * s;
         }
       } else {
         for (int x = 0; x < w; ++x) {
           const float v = static_cast<float>(dn[x]);
-          const float s = v - c.offset;
-          const bool u = (prev[x] < c.pred_limit) & (v < c.sat_dn);
+          const float s = v - off;
+          const float u = static_cast<float>(prev[x] < pred) * static_cast<float>(v < sat);
           used[x] = u;
-          prev[x] = u ? s : 1e30f;
-          rhat[x] = u ? s * c.e_per_us : rhat[x];
-          best[x] = u ? s : best[x];
+          prev[x] = u * s + (1.0f - u) * 1e30f;
+          rhat[x] = u * (s * e_per_us) + (1.0f - u) * rhat[x];
+          best[x] = u * s + (1.0f - u) * best[x];
         }
       }
     }
@@ -139,28 +143,31 @@ MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const dou
     for (int k = 0; k < n; ++k) {
       const FrameConst& c = fc[k];
       const uint16_t* dn = c.image->ptr<uint16_t>(y);
-      const uint8_t* used = used_.data() + static_cast<size_t>(k) * w;
-      const float t = c.t, gain = static_cast<float>(sensor_.gain_e_per_dn), var0 = c.var0, off = c.offset;
+      const float* used = used_.data() + static_cast<size_t>(k) * w;
+      const float t = c.t, var0 = c.var0, off = c.offset;
       for (int x = 0; x < w; ++x) {
-        const float u = used[x] ? 1.0f : 0.0f;
-        const float inv_var = u / (rhat[x] * t + var0);
+        const float inv_var = used[x] / (rhat[x] * t + var0);
         const float s_e = (static_cast<float>(dn[x]) - off) * gain;
         num[x] += t * s_e * inv_var;  // w_i R_i = t^2/var * s_e/t
         den[x] += t * t * inv_var;
       }
     }
-    // Pass 3: radiance (e-/s at the optical centre) and flags.
+    // Pass 3: radiance (e-/s at the optical centre, flat-fielded), then flags.
     float* out = radiance.ptr<float>(y);
-    uint8_t* fl = flags.ptr<uint8_t>(y);
     const float* inv_resp = flat ? flat->inverse_response.ptr<float>(y) : nullptr;
-    int64_t n_sat = 0, n_dark = 0;
     for (int x = 0; x < w; ++x) {
-      const float f = inv_resp ? inv_resp[x] : 1.0f;
-      const bool sat = den[x] <= 0.0f;
-      const bool dark = !sat & (best[x] < dark_limit_dn);
-      const float r = sat ? sat_lower_bound : std::max(num[x] / std::max(den[x], 1e-30f), 0.0f) * 1e6f;
-      out[x] = r * f;
-      fl[x] = sat ? kPixelSaturated : (dark ? kPixelDark : kPixelValid);
+      const float ok = static_cast<float>(den[x] > 0.0f);
+      out[x] = ok * (std::max(num[x] / std::max(den[x], 1e-30f), 0.0f) * 1e6f) + (1.0f - ok) * sat_lower_bound;
+    }
+    if (inv_resp)
+      for (int x = 0; x < w; ++x) out[x] *= inv_resp[x];
+    uint8_t* fl = flags.ptr<uint8_t>(y);
+    int n_sat = 0, n_dark = 0;
+    static_assert(kPixelSaturated == 1 && kPixelDark == 2);
+    for (int x = 0; x < w; ++x) {
+      const int sat = den[x] <= 0.0f;
+      const int dark = (1 - sat) & static_cast<int>(best[x] < dark_limit_dn);
+      fl[x] = static_cast<uint8_t>(sat + 2 * dark);
       n_sat += sat;
       n_dark += dark;
     }

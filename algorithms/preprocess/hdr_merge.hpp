@@ -63,7 +63,7 @@ class HdrMerger {
   // Row workspace, reused across calls.
   std::vector<int> order_;
   std::vector<float> prev_signal_, rhat_, best_signal_, num_, den_;
-  std::vector<uint8_t> used_;
+  std::vector<float> used_;  // 0/1 per frame and pixel of the row
 };
 
 // Validates a bracket (non-empty, 16-bit, equal sizes, finite positive exposures, and the

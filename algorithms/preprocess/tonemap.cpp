@@ -36,14 +36,10 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
   if (!(floor > 0 && std::isfinite(floor))) throw PreprocessError("tonemap radiance floor must be > 0");
   const int w = radiance.cols, h = radiance.rows;
 
-  // 1. log radiance.
-  log_.create(h, w, CV_32F);
-  const float fl = static_cast<float>(floor);
-  for (int y = 0; y < h; ++y) {
-    const float* r = radiance.ptr<float>(y);
-    float* l = log_.ptr<float>(y);
-    for (int x = 0; x < w; ++x) l[x] = fast_log2(std::max(r[x], fl));
-  }
+  // 1. log radiance (natural log inside; the options are in stops = log2 units).
+  cv::max(radiance, floor, log_);
+  cv::log(log_, log_);
+  constexpr double kLn2 = 0.69314718055994531;
 
   // 2. base at low resolution.
   const int b = options_.base_block_px;
@@ -53,72 +49,78 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
   // instead of leaking a ramp tens of pixels into the regions on either side, where a ramp
   // would tilt the edges of bolts near it.
   const double sigma_low = options_.base_sigma_px / b;
-  cv::bilateralFilter(low_, low_blur_, -1, options_.base_edge_stops, sigma_low, cv::BORDER_REPLICATE);
+  cv::bilateralFilter(low_, low_blur_, -1, options_.base_edge_stops * kLn2, sigma_low, cv::BORDER_REPLICATE);
 
   TonemapStats st;
   samples_.assign(low_blur_.begin<float>(), low_blur_.end<float>());
-  const double base_range = quantile(samples_, 0.99) - quantile(samples_, 0.01);
+  const double base_range = (quantile(samples_, 0.99) - quantile(samples_, 0.01)) / kLn2;
   st.base_compression = base_range > options_.base_range_stops ? options_.base_range_stops / base_range : 1.0;
   const float keep = static_cast<float>(1.0 - st.base_compression);  // share of B removed
 
-  // Bilinear upsampling tables (pixel centres aligned, as cv::resize INTER_LINEAR).
+  // Bilinear upsampling (pixel centres aligned, as cv::resize INTER_LINEAR): columns are
+  // grouped by their left low-resolution neighbour so the inner loops are contiguous.
   const double sx = static_cast<double>(w) / lw, sy = static_cast<double>(h) / lh;
-  col_index_.resize(w);
   col_weight_.resize(w);
-  for (int x = 0; x < w; ++x) {
+  col_start_.assign(static_cast<size_t>(lw) + 1, w);
+  for (int x = w - 1; x >= 0; --x) {
     const double lx = std::clamp((x + 0.5) / sx - 0.5, 0.0, lw - 1.0);
     const int x0 = std::min(static_cast<int>(lx), std::max(lw - 2, 0));
-    col_index_[x] = x0;
+    col_start_[x0] = x;
     col_weight_[x] = lw > 1 ? static_cast<float>(lx - x0) : 0.0f;
   }
-  base_row_.resize(static_cast<size_t>(lw) + 1);
-  auto base_row_at = [&](int y) {
+  for (int i = lw - 1; i >= 0; --i) col_start_[i] = std::min(col_start_[i], col_start_[i + 1]);
+  base_low_row_.resize(static_cast<size_t>(lw) + 1);
+  base_row_.resize(w);
+  t_row_.resize(w);
+  // T = log - keep * base for row y, into t_row_.
+  auto t_row_at = [&](int y) {
     const double ly = std::clamp((y + 0.5) / sy - 0.5, 0.0, lh - 1.0);
     const int y0 = std::min(static_cast<int>(ly), std::max(lh - 2, 0));
     const int y1 = std::min(y0 + 1, lh - 1);
     const float fy = static_cast<float>(ly - y0);
     const float* r0 = low_blur_.ptr<float>(y0);
     const float* r1 = low_blur_.ptr<float>(y1);
-    for (int i = 0; i < lw; ++i) base_row_[i] = keep * ((1.0f - fy) * r0[i] + fy * r1[i]);
-    base_row_[lw] = base_row_[lw - 1];  // x0 + 1 stays in range when lw == 1
-  };
-  auto t_at = [&](const float* l, int x) {
-    const int i = col_index_[x];
-    const float fx = col_weight_[x];
-    return l[x] - ((1.0f - fx) * base_row_[i] + fx * base_row_[i + 1]);
+    float* bl = base_low_row_.data();
+    for (int i = 0; i < lw; ++i) bl[i] = keep * ((1.0f - fy) * r0[i] + fy * r1[i]);
+    bl[lw] = bl[lw - 1];  // x0 + 1 stays in range when lw == 1
+    float* base = base_row_.data();
+    const float* cw = col_weight_.data();
+    for (int i = 0; i < lw; ++i) {
+      const float a = bl[i], d = bl[i + 1] - bl[i];
+      for (int x = col_start_[i]; x < col_start_[i + 1]; ++x) base[x] = a + d * cw[x];
+    }
+    const float* l = log_.ptr<float>(y);
+    float* t = t_row_.data();
+    for (int x = 0; x < w; ++x) t[x] = l[x] - base[x];
   };
 
   // 3. black and white points from a subsample of T.
   samples_.clear();
   const int stride = options_.quantile_stride;
   for (int y = 0; y < h; y += stride) {
-    base_row_at(y);
-    const float* l = log_.ptr<float>(y);
-    for (int x = 0; x < w; x += stride) samples_.push_back(t_at(l, x));
+    t_row_at(y);
+    for (int x = 0; x < w; x += stride) samples_.push_back(t_row_[x]);
   }
-  const float headroom = static_cast<float>(options_.headroom_stops);
+  const float headroom = static_cast<float>(options_.headroom_stops * kLn2);
   const float lo = quantile(samples_, options_.black_quantile) - headroom;
   float hi = quantile(samples_, options_.white_quantile) + headroom;
   if (hi <= lo) hi = lo + 1.0f;  // a uniform scene: any scale will do
-  st.black_log2 = lo;
-  st.white_log2 = hi;
+  st.black_log2 = lo / kLn2;
+  st.white_log2 = hi / kLn2;
 
   // 4. map T to the output range.
   out.create(h, w, out_depth);
-  const float scale = (out_depth == CV_8U ? 255.0f : 1.0f) / (hi - lo);
-  const float top = out_depth == CV_8U ? 255.0f : 1.0f;
+  const double top = out_depth == CV_8U ? 255.0 : 1.0;
+  const double scale = top / (hi - lo);
   for (int y = 0; y < h; ++y) {
-    base_row_at(y);
-    const float* l = log_.ptr<float>(y);
+    t_row_at(y);
+    const cv::Mat t(1, w, CV_32F, t_row_.data());
     if (out_depth == CV_8U) {
-      uint8_t* o = out.ptr<uint8_t>(y);
-      for (int x = 0; x < w; ++x) {
-        const float v = std::clamp((t_at(l, x) - lo) * scale, 0.0f, top);
-        o[x] = static_cast<uint8_t>(v + 0.5f);
-      }
+      t.convertTo(out.row(y), CV_8U, scale, -lo * scale);  // rounds and saturates to 0..255
     } else {
       float* o = out.ptr<float>(y);
-      for (int x = 0; x < w; ++x) o[x] = std::clamp((t_at(l, x) - lo) * scale, 0.0f, top);
+      const float fs = static_cast<float>(scale), flo = lo;
+      for (int x = 0; x < w; ++x) o[x] = std::min(std::max((t_row_[x] - flo) * fs, 0.0f), 1.0f);
     }
   }
   return st;

@@ -1,7 +1,7 @@
 // Tonemapping of linear radiance to the range the detectors take: float 0..1 (CV_32F) or
 // 8-bit 0..255 (CV_8U), both monotone in radiance within any neighbourhood.
 //
-// T = log2(max(R, floor)) - (1 - c) * B, where B is the log radiance averaged at low
+// T = log(max(R, floor)) - (1 - c) * B (options in stops), where B is the log radiance averaged at low
 // resolution (block means, then a wide edge-aware bilateral filter) and interpolated back. The base keeps a
 // compressed share c of the large-scale range (sunlit vs shadowed regions) while the
 // detail L - B (bolt head vs socket, edges) keeps its full log contrast everywhere. The
@@ -11,8 +11,6 @@
 
 #include <opencv2/core.hpp>
 
-#include <bit>
-#include <cstdint>
 #include <vector>
 
 namespace sta::preprocess {
@@ -47,21 +45,8 @@ class Tonemapper {
  private:
   TonemapOptions options_;
   cv::Mat log_, low_, low_blur_;
-  std::vector<float> base_row_, samples_;
-  std::vector<int> col_index_;
-  std::vector<float> col_weight_;
+  std::vector<float> base_low_row_, base_row_, t_row_, samples_, col_weight_;
+  std::vector<int> col_start_;  // first full-resolution column of each low-resolution interval
 };
-
-// log2 to ~3e-5, monotone and vectorisable (exponent + odd series in (m-1)/(m+1)).
-inline float fast_log2(float x) {
-  const auto bits = std::bit_cast<uint32_t>(x);
-  const float e = static_cast<float>(static_cast<int32_t>(bits >> 23) - 127);
-  const float m = std::bit_cast<float>((bits & 0x007FFFFFu) | 0x3F800000u);  // [1, 2)
-  const float t = (m - 1.0f) / (m + 1.0f);
-  const float t2 = t * t;
-  // 2/ln2 * (t + t^3/3 + t^5/5 + t^7/7)
-  const float p = t * (2.8853900818f + t2 * (0.9617966939f + t2 * (0.5770780164f + t2 * 0.4121985831f)));
-  return e + p;
-}
 
 }  // namespace sta::preprocess

@@ -13,6 +13,7 @@
 #include <opencv2/photo.hpp>
 
 #include <algorithm>
+#include <ctime>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -26,6 +27,14 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+// CPU time of this thread: on a shared, loaded machine the wall clock also counts other
+// processes' time slices, this does not.
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+}
 
 // kB from /proc/self/status ("VmRSS" or "VmHWM").
 double proc_status_kb(const std::string& key) {
@@ -137,30 +146,40 @@ int preprocess_bench_main(int argc, char** argv) {
   preprocess::HdrMerger merger(sensor);
   preprocess::Tonemapper tonemapper;
   cv::Mat radiance, flags, tonemapped, undistorted;
-  std::vector<double> merge_ms, tonemap_ms, undistort_ms, total_ms;
+  std::vector<double> merge_ms, tonemap_ms, undistort_ms, total_ms, total_cpu_ms;
   preprocess::MergeStats ms;
+  std::vector<double> merge_cpu, tonemap_cpu, undistort_cpu;
   for (int r = 0; r < repeat; ++r) {
+    const double cpu0 = thread_cpu_ms();
     const auto start = Clock::now();
     ms = merger.merge(frames, exposures, &flat, radiance, flags);
     merge_ms.push_back(ms_since(start));
+    double c = thread_cpu_ms();
+    merge_cpu.push_back(c - cpu0);
     auto t = Clock::now();
     tonemapper.apply(radiance, ms.radiance_floor_e_per_s, tonemapped, CV_8U);
     tonemap_ms.push_back(ms_since(t));
+    tonemap_cpu.push_back(thread_cpu_ms() - c);
+    c = thread_cpu_ms();
     t = Clock::now();
     undistorter.apply(tonemapped, undistorted);
     undistort_ms.push_back(ms_since(t));
+    undistort_cpu.push_back(thread_cpu_ms() - c);
     total_ms.push_back(ms_since(start));
+    total_cpu_ms.push_back(thread_cpu_ms() - cpu0);
   }
   const double peak_kb = proc_status_kb("VmHWM");
   const double ours_peak_mb = (peak_kb - baseline_kb) / 1024.0;
 
   // The OpenCV reference: MergeDebevec (8-bit input, linear response) + TonemapReinhard + remap.
   double ref_convert_ms = 0, ref_merge_ms = 0, ref_tonemap_ms = 0, ref_remap_ms = 0, ref_peak_mb = 0;
+  double ref_cpu0 = 0, ref_cpu_ms = 0;
   if (!no_reference) {
     radiance.release();
     flags.release();
     const double ref_baseline_kb = proc_status_kb("VmRSS");
     reset_peak_rss();
+    ref_cpu0 = thread_cpu_ms();
     auto t = Clock::now();
     std::vector<cv::Mat> eight;
     for (const auto& f : frames) {
@@ -186,6 +205,7 @@ int preprocess_bench_main(int argc, char** argv) {
     cv::initUndistortRectifyMap(K, dist, cv::noArray(), K, ldr.size(), CV_32FC1, mx, my);
     cv::remap(ldr, ref_out, mx, my, cv::INTER_LINEAR);
     ref_remap_ms = ms_since(t);
+    ref_cpu_ms = thread_cpu_ms() - ref_cpu0;
     ref_peak_mb = (proc_status_kb("VmHWM") - ref_baseline_kb) / 1024.0;
   }
   const double ref_ms = ref_convert_ms + ref_merge_ms + ref_tonemap_ms + ref_remap_ms;
@@ -197,10 +217,14 @@ int preprocess_bench_main(int argc, char** argv) {
   j["threads"] = 1;
   j["repeat"] = repeat;
   j["total_ms"] = total;
+  j["total_cpu_ms"] = median(total_cpu_ms);
   j["stages_ms"] = {{"flat_field", 0.0},  // fused into the merge pass: one multiply per pixel
                     {"merge_with_flat_field", median(merge_ms)},
                     {"tonemap", median(tonemap_ms)},
                     {"undistort", median(undistort_ms)}};
+  j["stages_cpu_ms"] = {{"merge_with_flat_field", median(merge_cpu)},
+                        {"tonemap", median(tonemap_cpu)},
+                        {"undistort", median(undistort_cpu)}};
   j["once_per_camera_ms"] = {{"flat_field_map", flat_build_ms}, {"remap_table", remap_build_ms}};
   j["peak_rss_mb"] = peak_ok ? ours_peak_mb : -1.0;
   j["flagged_saturated"] = ms.saturated_everywhere;
@@ -212,7 +236,9 @@ int preprocess_bench_main(int argc, char** argv) {
                                        {"tonemap_reinhard", ref_tonemap_ms},
                                        {"remap", ref_remap_ms}};
     j["opencv_reference_peak_rss_mb"] = ref_peak_mb;
+    j["opencv_reference_cpu_ms"] = ref_cpu_ms;
     j["speedup"] = ref_ms / total;
+    j["speedup_cpu"] = ref_cpu_ms / median(total_cpu_ms);
   } else {
     j["opencv_reference_ms"] = nullptr;
     j["speedup"] = nullptr;
@@ -224,11 +250,13 @@ int preprocess_bench_main(int argc, char** argv) {
   std::printf("preprocess benchmark: %dx%d, %zu frames of %d bits, 1 thread, median of %d runs\n", cam.width,
               cam.height, frames.size(), cam.bit_depth, repeat);
   std::printf("  flat-field          fused into the merge (map built once per camera: %.1f ms)\n", flat_build_ms);
-  std::printf("  merge + flat-field  %8.1f ms\n", median(merge_ms));
-  std::printf("  tonemap (8-bit)     %8.1f ms\n", median(tonemap_ms));
-  std::printf("  undistort (remap)   %8.1f ms   (table built once per camera: %.1f ms)\n", median(undistort_ms),
-              remap_build_ms);
-  std::printf("  total               %8.1f ms   (target < 120 ms)\n", total);
+  std::printf("  stage               wall ms   thread CPU ms\n");
+  std::printf("  merge + flat-field  %8.1f   %8.1f\n", median(merge_ms), median(merge_cpu));
+  std::printf("  tonemap (8-bit)     %8.1f   %8.1f\n", median(tonemap_ms), median(tonemap_cpu));
+  std::printf("  undistort (remap)   %8.1f   %8.1f   (table built once per camera: %.1f ms)\n", median(undistort_ms),
+              median(undistort_cpu), remap_build_ms);
+  std::printf("  total               %8.1f ms   (target < 120 ms; thread CPU time %.1f ms)\n", total,
+              median(total_cpu_ms));
   if (peak_ok)
     std::printf("  peak extra RSS      %8.1f MB   (target < 200 MB; input frames excluded)\n", ours_peak_mb);
   else
@@ -237,7 +265,8 @@ int preprocess_bench_main(int argc, char** argv) {
     std::printf("OpenCV reference (8-bit BGR + MergeDebevec + TonemapReinhard + remap): %.1f ms\n", ref_ms);
     std::printf("  to 8-bit BGR %.1f, MergeDebevec %.1f, TonemapReinhard %.1f, remap %.1f ms; peak extra RSS %.1f MB\n",
                 ref_convert_ms, ref_merge_ms, ref_tonemap_ms, ref_remap_ms, ref_peak_mb);
-    std::printf("  speedup %.1fx   (target >= 20x)\n", ref_ms / total);
+    std::printf("  speedup %.1fx   (target >= 20x; by thread CPU time %.1fx)\n", ref_ms / total,
+                ref_cpu_ms / median(total_cpu_ms));
   }
   return 0;
 }

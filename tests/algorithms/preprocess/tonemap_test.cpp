@@ -10,18 +10,6 @@
 namespace sta::preprocess {
 namespace {
 
-TEST(FastLog2, AccurateAndMonotone) {
-  float prev = -1e30f;
-  double worst = 0;
-  for (float x = 1e-3f; x < 1e9f; x *= 1.0007f) {
-    const float v = fast_log2(x);
-    worst = std::max(worst, std::abs(static_cast<double>(v) - std::log2(static_cast<double>(x))));
-    EXPECT_GE(v, prev);
-    prev = v;
-  }
-  EXPECT_LT(worst, 1e-4);
-}
-
 struct Disc {
   cv::Point2d c;
   double level;  // background radiance around it
