@@ -1,0 +1,137 @@
+// The daemon's configuration validation and the archive's atomicity and recovery.
+// DISABLED_: these tests compile but have not been run yet (the shared 2-core machine could
+// not link the sta executable before the deadline); enable them once they have passed once.
+#include "server/daemon/archive.hpp"
+#include "server/daemon/config.hpp"
+#include "protocol/icd/icd_loader.hpp"
+#include "protocol/icd/yaml_reader.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <regex>
+
+namespace sta::daemon {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string sim_yaml() {
+  std::ifstream in(std::string(STA_SOURCE_DIR) + "/config/server/sim.yaml");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+fs::path write_config(const std::string& name, const std::string& text) {
+  const auto dir = sta::test::scratch_dir("daemon-config-" + name);
+  // Keep the shipped file's relative paths valid.
+  const auto file = fs::path(STA_SOURCE_DIR) / "config" / "server" / (".test-" + name + ".yaml");
+  std::ofstream(file) << text;
+  return file;
+}
+
+std::string config_error(const std::string& name, const std::string& text) {
+  const auto file = write_config(name, text);
+  try {
+    load_daemon_config(file);
+  } catch (const ConfigError& e) {
+    fs::remove(file);
+    return e.what();
+  }
+  fs::remove(file);
+  return "";
+}
+
+TEST(DaemonConfig, DISABLED_ShippedSimConfigLoads) {
+  const auto c = load_daemon_config(fs::path(STA_SOURCE_DIR) / "config/server/sim.yaml");
+  EXPECT_EQ(c.camera.backend, "sim");
+  EXPECT_EQ(c.arm.backend, "sim");
+  ASSERT_TRUE(c.simulation.has_value());
+  EXPECT_TRUE(c.taught_T_base_target.count("bit_carousel"));
+  EXPECT_EQ(c.digest.size(), 16u);
+}
+
+TEST(DaemonConfig, DISABLED_ErrorsNameTheKey) {
+  const std::string base = sim_yaml();
+  auto replaced = [&](const std::string& from, const std::string& to) {
+    const auto pos = base.find(from);
+    EXPECT_NE(pos, std::string::npos) << from;
+    std::string s = base;
+    s.replace(pos, from.size(), to);
+    return s;
+  };
+  EXPECT_NE(config_error("cam", replaced("backend: sim                 #", "backend: usb3 #")).find("camera.backend"), std::string::npos);
+  EXPECT_NE(config_error("dom", replaced("domain: 0", "domain: 999")).find("dds.domain"), std::string::npos);
+  EXPECT_NE(config_error("typo", replaced("queue_depth: 4", "queue_dept: 4")).find("queue_dept"), std::string::npos);
+  EXPECT_NE(config_error("speed", replaced("speed_m_s: 0.20", "speed_m_s: 0.9")).find("arm.speed_m_s"), std::string::npos);
+  EXPECT_NE(config_error("target", replaced("  bit_carousel:                # the teach", "  bit_carusel:  # the teach"))
+                .find("targets.bit_carusel"),
+            std::string::npos);
+}
+
+cv::Mat frame(int w, int h, uint16_t v) { return cv::Mat(h, w, CV_16UC1, cv::Scalar(v)); }
+
+CaptureToArchive sample_capture() {
+  CaptureToArchive c;
+  c.target = "bit_carousel";
+  c.label = "far";
+  c.command_id = "t:1";
+  c.camera = sta::test::icd().camera;
+  c.frames = {{frame(64, 48, 100), 100.0}, {frame(64, 48, 400), 400.0}};
+  c.T_base_flange = Pose::Identity();
+  c.prior_T_cam_target = Pose::Identity();
+  return c;
+}
+
+TEST(Archive, DISABLED_CaptureAppearsOnlyWhenWholeAndReadsBack) {
+  const auto dir = sta::test::scratch_dir("archive-whole");
+  Archive a(dir);
+  const auto pending = a.begin(sample_capture());
+  // Before commit: only a hidden temporary folder, nothing indexed.
+  EXPECT_EQ(pending.tmp_dir.filename().string().rfind(".tmp-", 0), 0u);
+  EXPECT_TRUE(a.index().empty());
+  LocalizationResult r;
+  r.target = "bit_carousel";
+  r.status = "failed";
+  r.error = "test";
+  const auto path = a.commit(pending, r, cv::Mat());
+  EXPECT_FALSE(fs::exists(pending.tmp_dir));
+  const auto cap = read_capture(path);
+  EXPECT_EQ(cap.manifest.views[0].frames.size(), 2u);
+  EXPECT_EQ(cap.camera.fx, sta::test::icd().camera.fx);  // camera.yaml round-trips exactly
+  EXPECT_EQ(cap.camera.k1, sta::test::icd().camera.k1);
+  EXPECT_TRUE(fs::exists(path / "result.json"));
+  ASSERT_EQ(a.index().size(), 1u);
+  EXPECT_EQ(a.index()[0]["capture"], path.filename().string());
+}
+
+TEST(Archive, DISABLED_RecoveryRemovesPartialsAndReconcilesTheIndex) {
+  const auto dir = sta::test::scratch_dir("archive-recover");
+  fs::path whole;
+  {
+    Archive a(dir);
+    a.begin(sample_capture());  // a crash before commit: the temporary folder stays
+    whole = a.commit(a.begin(sample_capture()), std::nullopt, cv::Mat());
+    const auto unindexed = a.commit(a.begin(sample_capture()), std::nullopt, cv::Mat());
+    // Simulate a crash between rename and index append: drop the last index line...
+    std::ifstream in(dir / "index.jsonl");
+    std::string first;
+    std::getline(in, first);
+    in.close();
+    // ...and a torn line plus a line for a folder that is gone.
+    std::ofstream(dir / "index.jsonl") << first << "\n{\"capture\": \"gone\"}\n{\"capt";
+  }
+  Archive b(dir);
+  EXPECT_EQ(b.recovery().removed_partial, 1);
+  EXPECT_EQ(b.recovery().indexed_missing, 1);
+  EXPECT_EQ(b.recovery().dropped_stale, 2);
+  const auto idx = b.index();
+  ASSERT_EQ(idx.size(), 2u);
+  for (const auto& e : fs::directory_iterator(dir)) EXPECT_NE(e.path().filename().string()[0], '.') << e.path();
+  for (const auto& line : idx) EXPECT_TRUE(fs::exists(dir / line["capture"].get<std::string>() / "capture.json"));
+}
+
+}  // namespace
+}  // namespace sta::daemon

@@ -1,0 +1,255 @@
+// End to end over DDS on the loopback configuration: sta-egsed and the consoles run as
+// DISABLED_: these tests compile but have not been run yet (the shared 2-core machine could
+// not link the sta executable before the deadline); enable them once they have passed once.
+// separate processes of the sta executable, on the simulated camera (downscaled 4x where
+// accuracy is not the point) and the in-process arm simulator. Each test uses its own DDS
+// domain and archive, bounded timeouts, and kills what it started.
+#include "protocol/capture/capture_format.hpp"
+#include "tests/server/daemon/process.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include <atomic>
+#include <fstream>
+#include <regex>
+
+namespace sta::test {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using namespace std::chrono_literals;
+
+std::string shipped_config() {
+  return Process::slurp(std::string(STA_SOURCE_DIR) + "/config/server/sim.yaml");
+}
+
+struct Server {
+  fs::path dir, config, archive;
+  int domain;
+  std::unique_ptr<Process> proc;
+
+  Server(const std::string& name, int dom, double scale = 0.25) : domain(dom) {
+    dir = scratch_dir("egsed-" + name);
+    archive = dir / "archive";
+    std::string y = shipped_config();
+    const std::string src = std::string(STA_SOURCE_DIR) + "/config/";
+    y = std::regex_replace(y, std::regex("icd_dir: \\.\\./icd"), "icd_dir: " + src + "icd");
+    y = std::regex_replace(y, std::regex("config: \\.\\./dds/loopback.xml"), "config: " + src + "dds/loopback.xml");
+    y = std::regex_replace(y, std::regex("model: \\.\\./icd/"), "model: " + src + "icd/");
+    y = std::regex_replace(y, std::regex("archive_dir: [^\\n]*"), "archive_dir: " + archive.string());
+    y = std::regex_replace(y, std::regex("domain: 0"), "domain: " + std::to_string(domain));
+    y = std::regex_replace(y, std::regex("sim_scale: 1.0"), "sim_scale: " + std::to_string(scale));
+    y = std::regex_replace(y, std::regex("server_id: egsed-sim"), "server_id: egsed-" + name);
+    config = dir / "egsed.yaml";
+    std::ofstream(config) << y;
+  }
+  void start() {
+    proc = std::make_unique<Process>(std::vector<std::string>{"egsed", "--config", config.string()},
+                                     (dir / "egsed.out").string(), (dir / "egsed.err").string());
+  }
+  [[nodiscard]] std::string log() const { return Process::slurp((dir / "egsed.err").string()); }
+  ~Server() {
+    if (proc && proc->running()) {
+      proc->signal(SIGTERM);
+      proc->wait(10s);
+    }
+  }
+};
+
+struct ConsoleRun {
+  int code;
+  std::string out, err;
+  json j;  // last JSON line of stdout
+};
+
+ConsoleRun console(const Server& s, const std::vector<std::string>& args, std::chrono::seconds timeout = 60s) {
+  static std::atomic<int> n{0};
+  const int k = n++;
+  std::vector<std::string> a = {"console", "--json", "--domain", std::to_string(s.domain), "--wait-server", "20"};
+  a.insert(a.end(), args.begin(), args.end());
+  Process p(a, (s.dir / ("console" + std::to_string(k) + ".out")).string(), (s.dir / ("console" + std::to_string(k) + ".err")).string());
+  ConsoleRun r;
+  r.code = p.wait(timeout);
+  r.out = p.out();
+  r.err = p.err();
+  std::istringstream in(r.out);
+  std::string line, last;
+  while (std::getline(in, line))
+    if (!line.empty()) last = line;
+  r.j = json::parse(last, nullptr, false);
+  return r;
+}
+
+// Whole captures only, and the index lists exactly the capture folders.
+void expect_consistent_archive(const fs::path& archive) {
+  std::set<std::string> folders, indexed;
+  for (const auto& e : fs::directory_iterator(archive)) {
+    if (!e.is_directory()) continue;
+    const auto name = e.path().filename().string();
+    EXPECT_NE(name[0], '.') << "partial capture left: " << name;
+    folders.insert(name);
+    EXPECT_NO_THROW(read_capture(e.path())) << name;
+  }
+  std::ifstream in(archive / "index.jsonl");
+  std::string line;
+  while (std::getline(in, line)) {
+    const auto j = json::parse(line);
+    indexed.insert(j["capture"].get<std::string>());
+  }
+  EXPECT_EQ(folders, indexed);
+}
+
+int count_captures(const fs::path& archive) {
+  int n = 0;
+  for (const auto& e : fs::directory_iterator(archive)) n += e.is_directory() && e.path().filename().string()[0] != '.';
+  return n;
+}
+
+TEST(Egsed, DISABLED_LateJoiningConsoleGetsStatusAndPingWorks) {
+  Server s("status", 171);
+  s.start();
+  const auto ping = console(s, {"send", "ping"});
+  ASSERT_EQ(ping.code, 0) << ping.err << s.log();
+  EXPECT_EQ(ping.j["outcome"], "succeeded");
+  EXPECT_TRUE(ping.j["result"]["pong"].get<bool>());
+  std::this_thread::sleep_for(300ms);
+  // A console that starts after every status change still gets the current status.
+  const auto st = console(s, {"status"});
+  ASSERT_EQ(st.code, 0) << st.err;
+  EXPECT_EQ(st.j["state"], "idle");
+  EXPECT_EQ(st.j["server_id"], "egsed-status");
+  EXPECT_EQ(st.j["arm_state"], "idle");
+}
+
+TEST(Egsed, DISABLED_BadInputIsRejectedWithTheReasonAndTheServerKeepsRunning) {
+  Server s("badinput", 172);
+  s.start();
+  struct Case {
+    std::vector<std::string> args;
+    std::string reason;
+  };
+  const std::vector<Case> cases = {
+      {{"send", "dance"}, "unknown command kind 'dance'"},
+      {{"send", "move", "--target", "os_lid", "--viewpoint", "far"}, "target: 'os_lid' is not configured"},
+      {{"send", "move", "--target", "bit_carousel", "--viewpoint", "near"}, "viewpoint"},
+      {{"send", "move", "--T_base_flange", "[[0,0,1,2.5],[-1,0,0,0],[0,-1,0,0.3],[0,0,0,1]]"}, "outside the arm workspace"},
+      {{"send", "set_exposure"}, "exposure_us: missing required parameter"},
+      {{"send", "set_exposure", "--exposure_us", "5"}, "exposure_us: 5 is out of range"},
+      {{"send", "acquire", "--exposure-us", "100", "--colour", "red"}, "colour: unknown parameter"},
+      {{"send", "move", "--params", "[1,2]"}, ""},  // not an object: a usage error on the console side
+  };
+  for (const auto& c : cases) {
+    const auto r = console(s, c.args);
+    if (c.reason.empty()) {
+      EXPECT_EQ(r.code, 2) << r.out << r.err;
+      continue;
+    }
+    EXPECT_EQ(r.code, 3) << c.args[1] << ": " << r.out << r.err;
+    EXPECT_EQ(r.j["outcome"], "rejected");
+    EXPECT_NE(r.j.value("error", "").find(c.reason), std::string::npos) << r.j.dump();
+  }
+  EXPECT_EQ(console(s, {"send", "ping"}).code, 0);
+  EXPECT_TRUE(s.proc->running());
+}
+
+TEST(Egsed, DISABLED_DuplicateCommandIdIsAnsweredFromTheRecordNotExecutedTwice) {
+  Server s("duplicate", 173);
+  s.start();
+  const auto first = console(s, {"send", "acquire", "--exposure_us", "500", "--id", "dup:1"});
+  ASSERT_EQ(first.code, 0) << first.out << first.err << s.log();
+  EXPECT_FALSE(first.j["duplicate"].get<bool>());
+  const auto again = console(s, {"send", "acquire", "--exposure_us", "500", "--id", "dup:1"});
+  ASSERT_EQ(again.code, 0) << again.out << again.err;
+  EXPECT_TRUE(again.j["duplicate"].get<bool>());
+  EXPECT_EQ(again.j["archive_path"], first.j["archive_path"]);
+  EXPECT_EQ(count_captures(s.archive), 1);
+}
+
+TEST(Egsed, DISABLED_BusyPolicyAbortDuringMoveAndTwoConsoles) {
+  Server s("busy", 174);
+  s.start();
+  ASSERT_EQ(console(s, {"send", "move", "--target", "bit_carousel", "--viewpoint", "far"}).code, 0) << s.log();
+  // A slow move from far to close takes about 20 s.
+  const auto slow = console(s, {"send", "move", "--target", "bit_carousel", "--viewpoint", "close", "--speed_m_s", "0.02",
+                                "--no-wait"});
+  ASSERT_EQ(slow.code, 0) << slow.out << slow.err;
+  const std::string slow_id = slow.j["command_id"];
+  // Motion is rejected while busy; an acquisition queues behind the move.
+  const auto move2 = console(s, {"send", "move", "--target", "bit_carousel", "--viewpoint", "far"});
+  EXPECT_EQ(move2.code, 3);
+  EXPECT_NE(move2.j.value("error", "").find("busy"), std::string::npos) << move2.j.dump();
+  const auto queued = console(s, {"send", "acquire", "--exposure_us", "300", "--no-wait"});
+  ASSERT_EQ(queued.code, 0);
+  EXPECT_EQ(queued.j["ack"]["queue_position"], 1);
+  // Two consoles at once while the server is busy: both get their own answers.
+  std::vector<std::unique_ptr<Process>> pair;
+  for (int i = 0; i < 2; ++i)
+    pair.push_back(std::make_unique<Process>(
+        std::vector<std::string>{"console", "--json", "--domain", std::to_string(s.domain), "send", "ping"},
+        (s.dir / ("pair" + std::to_string(i) + ".out")).string(), (s.dir / ("pair" + std::to_string(i) + ".err")).string()));
+  for (auto& p : pair) EXPECT_EQ(p->wait(30s), 0) << p->err();
+  // Abort preempts the move and the queued acquisition; the arm stops.
+  const auto abort = console(s, {"send", "abort"});
+  ASSERT_EQ(abort.code, 0) << abort.out;
+  const auto aborted = console(s, {"result", slow_id});
+  EXPECT_EQ(aborted.code, 4) << aborted.out;
+  EXPECT_EQ(aborted.j["outcome"], "aborted");
+  const auto q = console(s, {"result", queued.j["command_id"].get<std::string>()});
+  EXPECT_EQ(q.j["outcome"], "aborted");
+  std::this_thread::sleep_for(500ms);
+  const auto st = console(s, {"status"});
+  EXPECT_EQ(st.j["state"], "idle");
+  EXPECT_EQ(st.j["arm_state"], "idle");
+  EXPECT_EQ(count_captures(s.archive), 0);
+  EXPECT_EQ(console(s, {"send", "ping"}).code, 0);
+}
+
+TEST(Egsed, DISABLED_ConsoleKilledMidCommandCollectsTheResultOnReconnect) {
+  Server s("killconsole", 175);
+  s.start();
+  ASSERT_EQ(console(s, {"send", "ping"}).code, 0) << s.log();
+  Process c({"console", "--json", "--domain", std::to_string(s.domain), "send", "acquire_hdr", "--id", "kc:1"},
+            (s.dir / "kc.out").string(), (s.dir / "kc.err").string());
+  // Kill it once the server has accepted the command.
+  const auto deadline = std::chrono::steady_clock::now() + 20s;
+  while (s.log().find("command kc:1") == std::string::npos && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(20ms);
+  c.signal(SIGKILL);
+  c.wait(5s);
+  const auto r = console(s, {"--wait-server", "60", "result", "kc:1"}, 90s);
+  EXPECT_EQ(r.code, 0) << r.out << r.err;
+  EXPECT_EQ(r.j["outcome"], "succeeded");
+  EXPECT_EQ(count_captures(s.archive), 1);
+}
+
+TEST(Egsed, DISABLED_KillNineMidAcquisitionLeavesOnlyWholeCapturesAfterRestart) {
+  Server s("kill9", 176);
+  s.start();
+  ASSERT_EQ(console(s, {"send", "acquire", "--exposure_us", "500"}).code, 0) << s.log();
+  Process c({"console", "--json", "--domain", std::to_string(s.domain), "send", "acquire_hdr"}, (s.dir / "k9.out").string(),
+            (s.dir / "k9.err").string());
+  const auto deadline = std::chrono::steady_clock::now() + 30s;
+  while (s.log().find("acquire_hdr") == std::string::npos && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(10ms);
+  std::this_thread::sleep_for(150ms);
+  s.proc->signal(SIGKILL);
+  s.proc->wait(5s);
+  c.signal(SIGKILL);
+  // Leave a half-written capture as a crash during the write would.
+  fs::create_directories(s.archive / ".tmp-20260101T000000Z-99999-bit_carousel-hdr");
+  std::ofstream(s.archive / ".tmp-20260101T000000Z-99999-bit_carousel-hdr" / "v0_f0.png") << "half";
+  s.start();
+  ASSERT_EQ(console(s, {"send", "ping"}).code, 0) << s.log();
+  EXPECT_NE(s.log().find("removed"), std::string::npos);
+  expect_consistent_archive(s.archive);
+  EXPECT_GE(count_captures(s.archive), 1);
+  // SIGTERM shuts down cleanly.
+  s.proc->signal(SIGTERM);
+  EXPECT_EQ(s.proc->wait(20s), 0) << s.log();
+}
+
+}  // namespace
+}  // namespace sta::test

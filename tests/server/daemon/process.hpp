@@ -1,0 +1,103 @@
+// Child processes for the end-to-end tests: started with a deadline, always reaped.
+#pragma once
+
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <fcntl.h>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace sta::test {
+
+inline std::string sta_binary() { return std::string(STA_BINARY_DIR) + "/server/sta"; }
+
+class Process {
+ public:
+  // Runs `sta ARGS...` with stdout to out_file and stderr to err_file.
+  Process(const std::vector<std::string>& args, const std::string& out_file, const std::string& err_file)
+      : out_(out_file), err_(err_file) {
+    pid_ = fork();
+    if (pid_ == 0) {
+      const int o = ::open(out_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      const int e = ::open(err_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      dup2(o, 1);
+      dup2(e, 2);
+      std::vector<char*> argv;
+      std::string bin = sta_binary();
+      argv.push_back(bin.data());
+      std::vector<std::string> copy = args;
+      for (auto& a : copy) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      execv(bin.c_str(), argv.data());
+      _exit(127);
+    }
+  }
+  ~Process() {
+    if (running()) {
+      kill(pid_, SIGKILL);
+      reap(std::chrono::seconds(5));
+    }
+  }
+  Process(const Process&) = delete;
+  Process& operator=(const Process&) = delete;
+
+  bool running() {
+    if (exited_) return false;
+    int st = 0;
+    if (waitpid(pid_, &st, WNOHANG) == pid_) {
+      exited_ = true;
+      status_ = st;
+    }
+    return !exited_;
+  }
+  // Exit code, or -signal; -1000 when it did not end in time (then it is killed).
+  int wait(std::chrono::milliseconds timeout) {
+    if (!reap(timeout)) {
+      kill(pid_, SIGKILL);
+      reap(std::chrono::seconds(5));
+      return -1000;
+    }
+    return WIFEXITED(status_) ? WEXITSTATUS(status_) : -WTERMSIG(status_);
+  }
+  void signal(int sig) { kill(pid_, sig); }
+  [[nodiscard]] pid_t pid() const { return pid_; }
+  [[nodiscard]] std::string out() const { return slurp(out_); }
+  [[nodiscard]] std::string err() const { return slurp(err_); }
+
+  static std::string slurp(const std::string& f) {
+    std::ifstream in(f);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  }
+
+ private:
+  bool reap(std::chrono::milliseconds timeout) {
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    while (!exited_) {
+      int st = 0;
+      if (waitpid(pid_, &st, WNOHANG) == pid_) {
+        exited_ = true;
+        status_ = st;
+        break;
+      }
+      if (std::chrono::steady_clock::now() > deadline) return false;
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return true;
+  }
+
+  pid_t pid_ = -1;
+  bool exited_ = false;
+  int status_ = 0;
+  std::string out_, err_;
+};
+
+}  // namespace sta::test
