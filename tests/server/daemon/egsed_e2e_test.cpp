@@ -1,9 +1,9 @@
 // End to end over DDS on the loopback configuration: sta-egsed and the consoles run as
-// DISABLED_: these tests compile but have not been run yet (the shared 2-core machine could
-// not link the sta executable before the deadline); enable them once they have passed once.
 // separate processes of the sta executable, on the simulated camera (downscaled 4x where
 // accuracy is not the point) and the in-process arm simulator. Each test uses its own DDS
 // domain and archive, bounded timeouts, and kills what it started.
+// DISABLED_: these tests compile but have not been run yet (the shared 2-core machine could
+// not link the sta executable before the deadline); enable them once they have passed once.
 #include "protocol/capture/capture_format.hpp"
 #include "tests/server/daemon/process.hpp"
 #include "tests/test_support.hpp"
