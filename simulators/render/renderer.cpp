@@ -435,11 +435,13 @@ class Tracer {
       mat = best_sub ? tex.white_material : tex.black_material;
     } else if (p.texture == static_cast<int>(Texture::terrain)) {
       const uint64_t seed = scene_.terrain_seed;
-      albedo_override = std::clamp(0.25 + 0.11 * sand(seed + 17, x.x(), x.y()), 0.15, 0.35);
-      // Bump-mapped sand ripples and grains: the normal tilts with the height gradient.
+      // One noise field gives both the albedo (0.15-0.35) and, through its gradient, the
+      // bump-mapped normal of the sand ripples and grains.
+      const double h0 = sand(seed, x.x(), x.y());
+      albedo_override = std::clamp(0.25 + 0.11 * h0, 0.15, 0.35);
       constexpr double h = 2e-4, amp = 4e-4;
-      const double gx = (sand(seed, x.x() + h, x.y()) - sand(seed, x.x() - h, x.y())) / (2 * h) * amp;
-      const double gy = (sand(seed, x.x(), x.y() + h) - sand(seed, x.x(), x.y() - h)) / (2 * h) * amp;
+      const double gx = (sand(seed, x.x() + h, x.y()) - h0) / h * amp;
+      const double gy = (sand(seed, x.x(), x.y() + h) - h0) / h * amp;
       N = (N - gx * p.u - gy * p.n.cross(p.u)).normalized();
     }
     const MaterialParams& m = mats_[static_cast<size_t>(mat)];
@@ -522,17 +524,26 @@ class Tracer {
 cv::Mat defocus(const cv::Mat& radiance, const cv::Mat& depth, const CameraModel& cam) {
   cv::Mat sigma(radiance.size(), CV_32F);
   double smin = kInf, smax = 0;
+  // c(z) = K |z - s| / z with K = (f/N) f/(s-f) in pixels.
+  const double f = cam.focal_length_mm * 1e-3, fs = cam.focus_distance_m;
+  const double K = (f / cam.f_number) * f / (fs - f) / (cam.pixel_pitch_um * 1e-6);
+  const double sd2 = cam.diffraction_psf_sigma_px * cam.diffraction_psf_sigma_px;
   for (int y = 0; y < depth.rows; ++y) {
     const float* z = depth.ptr<float>(y);
     float* s = sigma.ptr<float>(y);
     for (int x = 0; x < depth.cols; ++x) {
-      const double c = cam.defocus_blur_px(std::max(0.01, static_cast<double>(z[x])));
-      const double v = std::sqrt(c * c / 16.0 + cam.diffraction_psf_sigma_px * cam.diffraction_psf_sigma_px);
+      const double zz = std::max(0.01, static_cast<double>(z[x]));
+      const double c = K * std::abs(zz - fs) / zz;
+      const double v = std::sqrt(c * c / 16.0 + sd2);
       s[x] = static_cast<float>(v);
-      smin = std::min(smin, v);
-      smax = std::max(smax, v);
+      // Rays that left the scene carry no light: they do not widen the range of levels.
+      if (z[x] < kFarDepth) {
+        smin = std::min(smin, v);
+        smax = std::max(smax, v);
+      }
     }
   }
+  if (smin > smax) smin = smax = std::sqrt(sd2);
   constexpr double kStep = 0.2;  // sigma spacing of the levels (px)
   const int levels = std::clamp(static_cast<int>(std::ceil((smax - smin) / kStep)) + 1, 1, 12);
   const double step = levels > 1 ? (smax - smin) / (levels - 1) : 1.0;
@@ -554,9 +565,9 @@ cv::Mat defocus(const cv::Mat& radiance, const cv::Mat& depth, const CameraModel
     std::vector<const float*> rows;
     for (const cv::Mat& b : blurred) rows.push_back(b.ptr<float>(y));
     for (int x = 0; x < out.cols; ++x) {
-      const double f = (s[x] - smin) / step;
-      const int k = std::clamp(static_cast<int>(f), 0, levels - 2);
-      const double w = std::clamp(f - k, 0.0, 1.0);
+      const double lf = (s[x] - smin) / step;
+      const int k = std::clamp(static_cast<int>(lf), 0, levels - 2);
+      const double w = std::clamp(lf - k, 0.0, 1.0);
       o[x] = static_cast<float>((1 - w) * rows[static_cast<size_t>(k)][x] + w * rows[static_cast<size_t>(k + 1)][x]);
     }
   }

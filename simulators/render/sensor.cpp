@@ -19,6 +19,9 @@ uint64_t splitmix(uint64_t x) {
   return x ^ (x >> 31);
 }
 
+// Below this many electrons shot noise is drawn exactly from the Poisson law.
+constexpr double kExactPoissonBelow = 64.0;
+
 double unit(uint64_t h) { return (static_cast<double>(h >> 11) + 0.5) / 9007199254740992.0; }  // (0, 1)
 
 double percentile(std::vector<float>& v, double q) {
@@ -72,13 +75,24 @@ cv::Mat expose(const cv::Mat& e_per_s, cv::Point origin, const CameraModel& cam,
       const double mean = (irr[x] * (g ? g[x] : 1.0f) + cam.dark_current_e_per_s) * t;
       double e = mean;
       if (opt.noise) {
-        // Exact Poisson for small counts; above 1000 e the normal approximation is exact to
-        // better than 1 % in every moment the tests and the merge look at.
-        if (mean < 1000.0) e = static_cast<double>(std::poisson_distribution<int>(mean)(rng));
-        else e = mean + std::sqrt(mean) * gauss(rng);
+        if (mean < kExactPoissonBelow) {
+          // Exact Poisson by inversion (O(mean) steps, cheap at these counts), then read noise.
+          const double u = unit(rng());
+          double p = std::exp(-mean), cdf = p;
+          int k = 0;
+          while (u > cdf && k < 4 * static_cast<int>(kExactPoissonBelow)) {
+            ++k;
+            p *= mean / k;
+            cdf += p;
+          }
+          e = k + cam.read_noise_e * gauss(rng);
+        } else {
+          // Shot and read noise in one Gaussian: mean and variance exact, skewness off by
+          // at most 1/sqrt(64) relative; the DN clip (10458 e) comes before the full well.
+          e = mean + std::sqrt(mean + cam.read_noise_e * cam.read_noise_e) * gauss(rng);
+        }
       }
-      e = std::min(std::max(e, 0.0), cam.full_well_e);
-      if (opt.noise) e += cam.read_noise_e * gauss(rng);
+      e = std::min(std::max(e, -4.0 * cam.read_noise_e), cam.full_well_e);
       const double dn = std::floor(cam.black_level_dn + e / e_per_dn + 0.5);
       o[x] = static_cast<uint16_t>(std::clamp(dn, 0.0, max_dn));
     }

@@ -13,11 +13,20 @@
 #include <opencv2/core.hpp>
 
 #include <chrono>
+#include <ctime>
 #include <thread>
 
 namespace sta {
 
 namespace {
+
+// CPU time of the calling thread: on a shared, loaded machine this is what one render costs
+// one core, whatever else runs.
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+}
 
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -52,9 +61,9 @@ int bench_render_tool_main(int argc, char** argv) {
     nlohmann::json j = {{"width", icd.camera.width}, {"height", icd.camera.height}, {"cores", all},
                         {"ray_table_ms", table_ms}, {"viewpoint", viewpoint}, {"targets", nlohmann::json::object()}};
     if (!as_json)
-      fmt::print("{}x{} frames, {} cores, ray table (once per camera) {:.0f} ms\n{:<14} {:>12} {:>12} {:>10} {:>12} {:>14}\n",
-                 icd.camera.width, icd.camera.height, all, table_ms, "target", "1 thread ms", "all cores ms", "blur ms",
-                 "expose ms", "supersampled px");
+      fmt::print("{}x{} frames, {} cores, ray table (once per camera) {:.0f} ms\n{:<14} {:>12} {:>12} {:>12} {:>10} {:>12} {:>14}\n",
+                 icd.camera.width, icd.camera.height, all, table_ms, "target", "1 thread ms", "1 thr CPU ms", "all cores ms",
+                 "blur ms", "expose ms", "supersampled px");
     for (const char* target : kTargetNames) {
       render::SceneSpec spec = render::random_scene_spec(icd, target, 1);
       spec.sun_azimuth_deg = 20;
@@ -64,15 +73,17 @@ int bench_render_tool_main(int argc, char** argv) {
       const Pose T_cam_scene = bench_pose(icd, target, vp, scene);
       render::RenderOptions ro;
       ro.arm.T_cam_flange = icd.hand_eye.T_flange_cam.inverse();
-      double best1 = 1e18, bestn = 1e18;
+      double best1 = 1e18, bestn = 1e18, best_cpu = 1e18;
       render::Irradiance irr;
       for (int threads : {1, all}) {
         ro.threads = threads;
         cv::setNumThreads(threads == 1 ? 1 : all);
         for (int r = 0; r < std::max(1, repeats); ++r) {
           t0 = std::chrono::steady_clock::now();
+          const double c0 = thread_cpu_ms();
           irr = render::render_irradiance(scene, icd.camera, *rays, T_cam_scene, ro);
           (threads == 1 ? best1 : bestn) = std::min(threads == 1 ? best1 : bestn, ms_since(t0));
+          if (threads == 1) best_cpu = std::min(best_cpu, thread_cpu_ms() - c0);
         }
       }
       render::ExposeOptions eo;
@@ -82,13 +93,13 @@ int bench_render_tool_main(int argc, char** argv) {
       t0 = std::chrono::steady_clock::now();
       render::expose(irr.e_per_s, {0, 0}, icd.camera, 1000.0, 7, eo, prnu);
       const double expose_ms = ms_since(t0);
-      j["targets"][target] = {{"render_1_thread_ms", best1}, {"render_all_cores_ms", bestn},
+      j["targets"][target] = {{"render_1_thread_ms", best1}, {"render_1_thread_cpu_ms", best_cpu}, {"render_all_cores_ms", bestn},
                               {"blur_ms", irr.stats.blur_ms}, {"expose_1_thread_ms", expose_ms},
                               {"prnu_pattern_ms", prnu_ms}, {"supersampled_pixels", irr.stats.supersampled_pixels},
                               {"viewpoint", target == std::string("rga") ? "0.40 m above" : vp}};
       if (!as_json)
-        fmt::print("{:<14} {:>12.0f} {:>12.0f} {:>10.0f} {:>12.0f} {:>14}\n", target, best1, bestn, irr.stats.blur_ms,
-                   expose_ms, irr.stats.supersampled_pixels);
+        fmt::print("{:<14} {:>12.0f} {:>12.0f} {:>12.0f} {:>10.0f} {:>12.0f} {:>14}\n", target, best1, best_cpu, bestn,
+                   irr.stats.blur_ms, expose_ms, irr.stats.supersampled_pixels);
     }
     if (as_json) fmt::print("{}\n", j.dump());
     return 0;

@@ -1,0 +1,63 @@
+// The sta-sim command line: exit codes, nothing written on bad input, dataset layout.
+#include "server/tools.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include <fstream>
+
+namespace sta {
+namespace {
+
+namespace fs = std::filesystem;
+
+int run(std::vector<std::string> args) {
+  args.insert(args.begin(), "sta-sim");
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  return sim_tool_main(static_cast<int>(argv.size()), argv.data());
+}
+
+TEST(SimCli, BadInputExitsWithStatus2AndWritesNothing) {
+  const fs::path dir = test::scratch_dir("sim_cli_bad");
+  const std::string icd = STA_TEST_ICD_DIR;
+  EXPECT_EQ(run({"--icd", icd, "capture", "--target", "bit_carusel", "--viewpoint", "close", "--out", (dir / "a").string()}), 2);
+  EXPECT_EQ(run({"--icd", icd, "capture", "--target", "bit_carousel", "--viewpoint", "nearby", "--out", (dir / "b").string()}), 2);
+  EXPECT_EQ(run({"--icd", icd, "capture", "--target", "bit_carousel", "--pose", "1,0,0,0,0,1,0,0,0,0,1,-0.4,0,0,0,1", "--out",
+                 (dir / "c").string()}),
+            2);
+  EXPECT_EQ(run({"--icd", icd, "capture", "--target", "bit_carousel", "--pose", "1,0,0,0,0,1,0,0,0,0,2,0.4,0,0,0,1", "--out",
+                 (dir / "d").string()}),
+            2);  // not a rotation
+  EXPECT_EQ(run({"--icd", icd, "capture", "--target", "bit_carousel", "--viewpoint", "far", "--exposures", "100,abc", "--out",
+                 (dir / "e").string()}),
+            2);
+  std::ofstream(dir.parent_path() / "sim_cli_broken.yaml") << "world: {bit_carousel: [\n";
+  EXPECT_EQ(run({"--icd", icd, "--config", (dir.parent_path() / "sim_cli_broken.yaml").string(), "capture", "--target",
+                 "bit_carousel", "--viewpoint", "far", "--out", (dir / "f").string()}),
+            2);
+  EXPECT_EQ(run({"--icd", (dir / "no_icd").string(), "capture", "--target", "bit_carousel", "--viewpoint", "far", "--out",
+                 (dir / "g").string()}),
+            2);
+  EXPECT_TRUE(fs::is_empty(dir));
+}
+
+TEST(SimCli, DatasetWritesOneCapturePerCaseAndAnIndex) {
+  const fs::path dir = test::scratch_dir("sim_cli_dataset") / "ds";
+  ASSERT_EQ(run({"--icd", STA_TEST_ICD_DIR, "dataset", "--target", "bit_carousel", "--viewpoints", "far", "--suns", "2",
+                 "--seeds", "1", "--seed", "5", "--supersample", "2", "--no-flat", "--exposures", "300,1200", "-j", "2",
+                 "--out", dir.string()}),
+            0);
+  std::ifstream in(dir / "index.json");
+  const auto index = nlohmann::json::parse(in);
+  ASSERT_EQ(index["cases"].size(), 2u);
+  for (const auto& c : index["cases"]) {
+    EXPECT_TRUE(fs::exists(dir / c["dir"].get<std::string>() / "capture.json"));
+    EXPECT_GE(c["sun_elevation_deg"].get<double>(), 0.0);
+  }
+  EXPECT_NE(index["cases"][0]["sun_azimuth_deg"], index["cases"][1]["sun_azimuth_deg"]);
+}
+
+}  // namespace
+}  // namespace sta
