@@ -4,15 +4,16 @@
 namespace sta {
 
 int icd_tool_main(int argc, char** argv);
-int arm_sim_tool_main(int argc, char** argv);
-int bench_can_tool_main(int argc, char** argv);
-int sim_tool_main(int argc, char** argv);
-int bench_render_tool_main(int argc, char** argv);
 int localize_tool_main(int argc, char** argv);
 int eval_tool_main(int argc, char** argv);
 int bench_localize_tool_main(int argc, char** argv);
+int hwcheck_tool_main(int argc, char** argv);
+int sim_tool_main(int argc, char** argv);
+int bench_render_tool_main(int argc, char** argv);
+int arm_sim_tool_main(int argc, char** argv);
+int bench_can_tool_main(int argc, char** argv);
+int bench_tool_main(int argc, char** argv);
 int bench_camera_tool_main(int argc, char** argv);
-
 int egsed_tool_main(int argc, char** argv);
 int console_tool_main(int argc, char** argv);
 }  // namespace sta

@@ -58,7 +58,9 @@ struct LocalizerOptions {
   CirclePnpOptions pnp;  // variant: centre model and distortion handling
   int ransac_max_iterations = 2000;
   std::uint64_t seed = 5;  // RANSAC is deterministic for a given input and seed
-  int min_static_ok = 6;   // fewer matched static bolts than this: alarm (< 4: failed)
+  // Fewer matched static bolts than this: alarm (< 4: failed). Five coplanar bolts leave four
+  // redundant measurements for the chi-square check; the close viewpoint sees only part of the ring.
+  int min_static_ok = 5;
 };
 
 struct GloveMarkMatch {

@@ -273,7 +273,7 @@ SequenceReport run_sequence(Client& client, const Sequence& seq, bool verbose) {
       rep.passed = rep.message.empty();
       if (verbose)
         fmt::print(stderr, "[{}] {} {} ({}): {} in {:.2f} s{}\n", phase, rep.passed ? "PASS" : "FAIL", step.name, rep.command,
-                   rep.outcome.value("outcome", "?"), rep.elapsed_s, rep.passed ? "" : " - " + rep.message);
+                   rep.outcome.is_object() ? rep.outcome.value("outcome", "?") : "no outcome", rep.elapsed_s, rep.passed ? "" : " - " + rep.message);
       if (!rep.passed && seq.stop_on_failure) stopped = true;
       report.steps.push_back(rep);
     }
@@ -347,7 +347,7 @@ void write_html(const SequenceReport& r, const fs::path& dir) {
   for (const auto& s : r.steps) {
     const char* cls = s.skipped ? "skip" : (s.passed ? "pass" : "fail");
     o << "<tr class=" << cls << "><td class=l>" << s.phase << "</td><td class=l>" << xml_escape(s.name) << "</td><td class=l>"
-      << xml_escape(s.command) << "</td><td class=l>" << xml_escape(s.outcome.value("outcome", s.skipped ? "skipped" : "?"))
+      << xml_escape(s.command) << "</td><td class=l>" << xml_escape(s.outcome.is_object() ? s.outcome.value("outcome", "?") : (s.skipped ? "skipped" : "?"))
       << "</td><td>" << fmt::format("{:.2f}", s.elapsed_s) << "</td><td class=l>"
       << xml_escape(s.message.empty() ? (s.passed ? "as expected" : "") : s.message) << "</td></tr>\n";
   }
