@@ -1,6 +1,5 @@
 // The daemon's configuration validation and the archive's atomicity and recovery.
-// DISABLED_: these tests compile but have not been run yet (the shared 2-core machine could
-// not link the sta executable before the deadline); enable them once they have passed once.
+// Tests still named DISABLED_ fail today: known defects, tracked in issue 6.
 #include "server/daemon/archive.hpp"
 #include "server/daemon/config.hpp"
 #include "protocol/icd/icd_loader.hpp"
@@ -44,7 +43,7 @@ std::string config_error(const std::string& name, const std::string& text) {
   return "";
 }
 
-TEST(DaemonConfig, DISABLED_ShippedSimConfigLoads) {
+TEST(DaemonConfig, ShippedSimConfigLoads) {
   const auto c = load_daemon_config(fs::path(STA_SOURCE_DIR) / "config/server/sim.yaml");
   EXPECT_EQ(c.camera.backend, "sim");
   EXPECT_EQ(c.arm.backend, "sim");
@@ -53,7 +52,7 @@ TEST(DaemonConfig, DISABLED_ShippedSimConfigLoads) {
   EXPECT_EQ(c.digest.size(), 16u);
 }
 
-TEST(DaemonConfig, DISABLED_ErrorsNameTheKey) {
+TEST(DaemonConfig, ErrorsNameTheKey) {
   const std::string base = sim_yaml();
   auto replaced = [&](const std::string& from, const std::string& to) {
     const auto pos = base.find(from);
@@ -85,7 +84,7 @@ CaptureToArchive sample_capture() {
   return c;
 }
 
-TEST(Archive, DISABLED_CaptureAppearsOnlyWhenWholeAndReadsBack) {
+TEST(Archive, CaptureAppearsOnlyWhenWholeAndReadsBack) {
   const auto dir = sta::test::scratch_dir("archive-whole");
   Archive a(dir);
   const auto pending = a.begin(sample_capture());
@@ -107,7 +106,7 @@ TEST(Archive, DISABLED_CaptureAppearsOnlyWhenWholeAndReadsBack) {
   EXPECT_EQ(a.index()[0]["capture"], path.filename().string());
 }
 
-TEST(Archive, DISABLED_RecoveryRemovesPartialsAndReconcilesTheIndex) {
+TEST(Archive, RecoveryRemovesPartialsAndReconcilesTheIndex) {
   const auto dir = sta::test::scratch_dir("archive-recover");
   fs::path whole;
   {

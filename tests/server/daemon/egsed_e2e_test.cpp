@@ -2,8 +2,7 @@
 // separate processes of the sta executable, on the simulated camera (downscaled 4x where
 // accuracy is not the point) and the in-process arm simulator. Each test uses its own DDS
 // domain and archive, bounded timeouts, and kills what it started.
-// DISABLED_: these tests compile but have not been run yet (the shared 2-core machine could
-// not link the sta executable before the deadline); enable them once they have passed once.
+// Tests still named DISABLED_ fail today: known defects, tracked in issue 6.
 #include "protocol/capture/capture_format.hpp"
 #include "tests/server/daemon/process.hpp"
 #include "tests/test_support.hpp"
@@ -108,7 +107,7 @@ int count_captures(const fs::path& archive) {
   return n;
 }
 
-TEST(Egsed, DISABLED_LateJoiningConsoleGetsStatusAndPingWorks) {
+TEST(Egsed, LateJoiningConsoleGetsStatusAndPingWorks) {
   Server s("status", 171);
   s.start();
   const auto ping = console(s, {"send", "ping"});
@@ -124,7 +123,7 @@ TEST(Egsed, DISABLED_LateJoiningConsoleGetsStatusAndPingWorks) {
   EXPECT_EQ(st.j["arm_state"], "idle");
 }
 
-TEST(Egsed, DISABLED_BadInputIsRejectedWithTheReasonAndTheServerKeepsRunning) {
+TEST(Egsed, BadInputIsRejectedWithTheReasonAndTheServerKeepsRunning) {
   Server s("badinput", 172);
   s.start();
   struct Case {
@@ -168,7 +167,7 @@ TEST(Egsed, DISABLED_DuplicateCommandIdIsAnsweredFromTheRecordNotExecutedTwice) 
   EXPECT_EQ(count_captures(s.archive), 1);
 }
 
-TEST(Egsed, DISABLED_BusyPolicyAbortDuringMoveAndTwoConsoles) {
+TEST(Egsed, BusyPolicyAbortDuringMoveAndTwoConsoles) {
   Server s("busy", 174);
   s.start();
   ASSERT_EQ(console(s, {"send", "move", "--target", "bit_carousel", "--viewpoint", "far"}).code, 0) << s.log();
@@ -225,7 +224,7 @@ TEST(Egsed, DISABLED_ConsoleKilledMidCommandCollectsTheResultOnReconnect) {
   EXPECT_EQ(count_captures(s.archive), 1);
 }
 
-TEST(Egsed, DISABLED_KillNineMidAcquisitionLeavesOnlyWholeCapturesAfterRestart) {
+TEST(Egsed, KillNineMidAcquisitionLeavesOnlyWholeCapturesAfterRestart) {
   Server s("kill9", 176);
   s.start();
   ASSERT_EQ(console(s, {"send", "acquire", "--exposure_us", "500"}).code, 0) << s.log();

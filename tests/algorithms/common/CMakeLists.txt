@@ -1,0 +1,3 @@
+sta_add_test_binary(sta_test_estimation
+  SOURCES hungarian_test.cpp conic_fit_test.cpp circle_pnp_test.cpp
+  LIBS sta_estimation sta_icd)

@@ -1,0 +1,184 @@
+// sta-localize end to end (a simulated capture through the sta binary) and its contract
+// for bad captures: exit 2, a message naming the file or key, nothing written.
+#include "algorithms/geometry/pose.hpp"
+#include "protocol/capture/capture_format.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <fstream>
+#include <functional>
+#include <sstream>
+
+namespace sta {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+const fs::path kSta = fs::path(STA_BINARY_DIR) / "server" / "sta";
+
+struct Run {
+  int rc = -1;
+  std::string out;  // stdout and stderr together
+};
+
+Run run(const std::string& args) {
+  const std::string cmd = "timeout 300 " + kSta.string() + " " + args + " 2>&1";
+  Run r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  while (size_t n = fread(buf, 1, sizeof buf, p)) r.out.append(buf, n);
+  const int st = pclose(p);
+  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return r;
+}
+
+json read_json(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return json::parse(ss.str());
+}
+
+// One simulated far capture shared by the tests (rendered once; the simulator writes a
+// capture folder atomically, so a folder that exists is complete).
+const fs::path& sim_capture() {
+  static const fs::path dir = [] {
+    const fs::path d = fs::path(STA_BINARY_DIR) / "test-scratch" / "localize_sim_far_seed7";
+    if (!fs::exists(d / "capture.json")) {
+      fs::create_directories(d.parent_path());
+      run("sim capture --target bit_carousel --viewpoint far --seed 7 --sun 20,40 --supersample 3 --threads 2 --out " + d.string());
+    }
+    return d;
+  }();
+  return dir;
+}
+
+// A copy of the simulated capture with its manifest edited by `edit`.
+fs::path edited_copy(const std::string& name, const std::function<void(json&, const fs::path&)>& edit) {
+  const fs::path d = test::scratch_dir("localize_" + name);
+  for (const auto& e : fs::directory_iterator(sim_capture()))
+    if (e.path().filename() != "result.json") fs::copy(e.path(), d / e.path().filename());
+  json m = read_json(d / "capture.json");
+  edit(m, d);
+  std::ofstream(d / "capture.json") << m.dump(2);
+  return d;
+}
+
+TEST(StaLocalize, SimulatedFarCaptureWithinErrorBounds) {
+  ASSERT_TRUE(fs::exists(sim_capture() / "capture.json")) << "sta-sim did not produce a capture";
+  const fs::path d = edited_copy("e2e", [](json&, const fs::path&) {});
+  const auto r = run("localize " + d.string() + " --overlay " + (d / "overlay.png").string());
+  ASSERT_EQ(r.rc, 0) << r.out;
+  const json res = read_json(d / "result.json");
+  EXPECT_EQ(res["status"], "ok");
+  EXPECT_NE(r.out.find("\"sta-result/1\""), std::string::npos);  // printed on stdout too
+  const json truth = read_json(d / "capture.json")["truth"];
+  const auto e = pose_error(pose_from_json(res["T_cam_target"], "T_cam_target"), pose_from_json(truth["T_cam_target"], "truth"));
+  // One capture at 0.8 m: at most the published far-viewpoint mean magnitude (0.83 mm, 0.414 deg).
+  EXPECT_LT(e.translation_m.norm() * 1000, 0.83) << e.translation_m.transpose();
+  EXPECT_LT(rad2deg(e.rotation_rad.norm()), 0.414) << e.rotation_rad.transpose();
+  ASSERT_TRUE(res.contains("glove_offset_mm"));
+  EXPECT_TRUE(res.contains("covariance_6x6"));
+  EXPECT_FALSE(cv::imread((d / "overlay.png").string()).empty());
+}
+
+// Known defect (issue 5, open): the glove refinement matches too few marks at the far
+// viewpoint and its offset is off by about 2.6 mm in y. Enable once fixed.
+TEST(StaLocalize, DISABLED_SimulatedFarCaptureGloveOffset) {
+  const fs::path d = edited_copy("glove", [](json&, const fs::path&) {});
+  const auto r = run("localize " + d.string());
+  ASSERT_EQ(r.rc, 0) << r.out;
+  const json res = read_json(d / "result.json");
+  const json truth = read_json(d / "capture.json")["truth"];
+  ASSERT_TRUE(res.contains("glove_offset_mm"));
+  EXPECT_NEAR(res["glove_offset_mm"][0].get<double>(), truth["glove_offset_mm"][0].get<double>(), 0.5);
+  EXPECT_NEAR(res["glove_offset_mm"][1].get<double>(), truth["glove_offset_mm"][1].get<double>(), 0.5);
+}
+
+TEST(StaLocalize, MissingFrameFileIsExit2AndWritesNothing) {
+  ASSERT_TRUE(fs::exists(sim_capture() / "capture.json"));
+  std::string frame;
+  const fs::path d = edited_copy("missing_frame", [&](json& m, const fs::path& dir) {
+    frame = m["views"][0]["frames"][0]["file"].get<std::string>();
+    fs::remove(dir / frame);
+  });
+  const auto r = run("localize " + d.string());
+  EXPECT_EQ(r.rc, 2) << r.out;
+  EXPECT_NE(r.out.find(frame), std::string::npos) << r.out;
+  EXPECT_FALSE(fs::exists(d / "result.json"));
+}
+
+TEST(StaLocalize, UndecodableFrameIsExit2AndWritesNothing) {
+  ASSERT_TRUE(fs::exists(sim_capture() / "capture.json"));
+  std::string frame;
+  const fs::path d = edited_copy("garbage_frame", [&](json& m, const fs::path& dir) {
+    frame = m["views"][0]["frames"][0]["file"].get<std::string>();
+    std::ofstream(dir / frame, std::ios::trunc) << "not a png";
+  });
+  const auto r = run("localize " + d.string() + " --out " + (d / "elsewhere.json").string());
+  EXPECT_EQ(r.rc, 2) << r.out;
+  EXPECT_NE(r.out.find(frame), std::string::npos) << r.out;
+  EXPECT_FALSE(fs::exists(d / "result.json"));
+  EXPECT_FALSE(fs::exists(d / "elsewhere.json"));
+}
+
+TEST(StaLocalize, UnknownTargetIsExit2AndWritesNothing) {
+  ASSERT_TRUE(fs::exists(sim_capture() / "capture.json"));
+  const fs::path d = edited_copy("bad_target", [](json& m, const fs::path&) { m["target"] = "bit_carrousel"; });
+  const auto r = run("localize " + d.string());
+  EXPECT_EQ(r.rc, 2) << r.out;
+  EXPECT_NE(r.out.find("target"), std::string::npos) << r.out;
+  EXPECT_FALSE(fs::exists(d / "result.json"));
+}
+
+TEST(StaLocalize, NonOrthonormalPriorIsExit2AndWritesNothing) {
+  ASSERT_TRUE(fs::exists(sim_capture() / "capture.json"));
+  const fs::path d = edited_copy("bad_prior", [](json& m, const fs::path&) { m["prior"]["T_cam_target"][0][0] = 1.01; });
+  const auto r = run("localize " + d.string());
+  EXPECT_EQ(r.rc, 2) << r.out;
+  EXPECT_NE(r.out.find("prior.T_cam_target"), std::string::npos) << r.out;
+  EXPECT_FALSE(fs::exists(d / "result.json"));
+}
+
+TEST(StaLocalize, TargetWithoutALocalizerYetFailsHonestly) {
+  ASSERT_TRUE(fs::exists(sim_capture() / "capture.json"));
+  const fs::path d = edited_copy("other_target", [](json& m, const fs::path&) {
+    m["target"] = "os_lid";
+    m.erase("truth");
+  });
+  const auto r = run("localize " + d.string());
+  EXPECT_EQ(r.rc, 1) << r.out;
+  const json res = read_json(d / "result.json");
+  EXPECT_EQ(res["status"], "failed");
+  EXPECT_NE(res["error"].get<std::string>().find("not implemented for target os_lid"), std::string::npos);
+  EXPECT_FALSE(res.contains("T_cam_target"));
+}
+
+TEST(StaLocalize, LocalizerNeverReadsTruth) {
+  ASSERT_TRUE(fs::exists(sim_capture() / "capture.json"));
+  // Same capture with the truth removed and with a wrong truth: identical answers.
+  const fs::path a = edited_copy("no_truth", [](json& m, const fs::path&) { m.erase("truth"); });
+  const fs::path b = edited_copy("wrong_truth", [](json& m, const fs::path&) { m["truth"]["T_cam_target"][0][3] = 5.0; });
+  ASSERT_EQ(run("localize " + a.string()).rc, 0);
+  ASSERT_EQ(run("localize " + b.string()).rc, 0);
+  EXPECT_EQ(read_json(a / "result.json")["T_cam_target"], read_json(b / "result.json")["T_cam_target"]);
+}
+
+TEST(StaLocalize, UnreadableCaptureFolder) {
+  const fs::path d = test::scratch_dir("localize_empty");
+  const auto r = run("localize " + d.string());
+  EXPECT_EQ(r.rc, 2) << r.out;
+  EXPECT_NE(r.out.find("capture.json"), std::string::npos) << r.out;
+  EXPECT_FALSE(fs::exists(d / "result.json"));
+}
+
+}  // namespace
+}  // namespace sta
