@@ -70,15 +70,24 @@ std::string Client::send(const std::string& kind, const nlohmann::json& params, 
   c.kind = kind;
   c.params_json = params.dump();
   c.sent_ns = dds::now_ns();
+  sent_ns_[c.command_id] = c.sent_ns;
+  seen_acks_.erase(c.command_id);
+  seen_results_.erase(c.command_id);
   commands_.write(c);
   return c.command_id;
 }
 
 void Client::drain() {
+  auto answers_this_send = [&](const std::string& id, bool duplicate, int64_t stamp_ns) {
+    const auto sent = sent_ns_.find(id);
+    return sent == sent_ns_.end() || duplicate || stamp_ns >= sent->second;
+  };
   for (auto& a : acks_.take(256))
-    if (!seen_acks_.count(a.command_id)) seen_acks_.emplace(a.command_id, a);  // the first ack counts
+    if (!seen_acks_.count(a.command_id) && answers_this_send(a.command_id, a.duplicate, a.stamp_ns))
+      seen_acks_.emplace(a.command_id, a);  // the first ack counts
   for (auto& r : results_.take(256))
-    if (!seen_results_.count(r.command_id)) seen_results_.emplace(r.command_id, r);
+    if (!seen_results_.count(r.command_id) && answers_this_send(r.command_id, r.duplicate, r.finished_ns))
+      seen_results_.emplace(r.command_id, r);
   for (auto& s : status_.take(16)) last_status_ = s;
 }
 

@@ -62,6 +62,9 @@ class Client {
   dds::Reader<dds::Status> status_;
   std::map<std::string, dds::CommandAck> seen_acks_;
   std::map<std::string, dds::CommandResult> seen_results_;
+  // When this console sent an id: answers older than the send (the transient-local history of
+  // an earlier execution under the same id) are not the answer to this send.
+  std::map<std::string, int64_t> sent_ns_;
   std::optional<dds::Status> last_status_;
 };
 

@@ -154,7 +154,7 @@ TEST(Egsed, BadInputIsRejectedWithTheReasonAndTheServerKeepsRunning) {
   EXPECT_TRUE(s.proc->running());
 }
 
-TEST(Egsed, DISABLED_DuplicateCommandIdIsAnsweredFromTheRecordNotExecutedTwice) {
+TEST(Egsed, DuplicateCommandIdIsAnsweredFromTheRecordNotExecutedTwice) {
   Server s("duplicate", 173);
   s.start();
   const auto first = console(s, {"send", "acquire", "--exposure_us", "500", "--id", "dup:1"});
