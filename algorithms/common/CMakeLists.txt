@@ -3,7 +3,8 @@ add_library(sta_estimation
   hungarian.cpp
   conic_fit.cpp
   circle_pnp.cpp
-  edge_circle.cpp)
+  edge_circle.cpp
+  blurred_edge_fit.cpp)
 target_include_directories(sta_estimation PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_estimation PUBLIC sta_model Eigen3::Eigen opencv_core opencv_imgproc opencv_calib3d Ceres::ceres
   PRIVATE sta_warnings)

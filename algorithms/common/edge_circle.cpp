@@ -1,5 +1,7 @@
 #include "algorithms/common/edge_circle.hpp"
 
+#include "algorithms/common/blurred_edge_fit.hpp"
+
 #include "algorithms/geometry/camera_projection.hpp"
 
 #include <algorithm>
@@ -109,8 +111,27 @@ std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat
     // A fit that wandered out of the search band found some other edge.
     if ((e->center - rough).norm() > opt.r_max_px || e->semi_minor < opt.r_min_px || e->semi_major > opt.r_max_px)
       return std::nullopt;
-    out = EdgeCircle{*e, std::nullopt, strong, med};
+    out = EdgeCircle{*e, Eigen::Matrix2d::Identity() * (e->center_sigma * e->center_sigma), std::nullopt, strong, med};
     c = e->center;
+  }
+  if (out && opt.model_fit) {
+    BlurredEdgeFitOptions mo;
+    mo.polarity = opt.polarity;
+    mo.band_inside_px = opt.model_band_inside * out->ellipse.semi_minor;
+    mo.band_outside_px = opt.model_band_outside * out->ellipse.semi_minor;
+    const auto m = fit_blurred_ellipse(image, invalid, out->ellipse, mo);
+    if (!m) return std::nullopt;  // the pixels do not show a clean step of this polarity
+    const double rms = out->ellipse.rms_residual;
+    out->ellipse = m->ellipse;
+    out->ellipse.rms_residual = rms;  // the ray fit's geometric scatter: shape checks use it
+    out->center_covariance = m->center_covariance;
+    out->edge_points.clear();
+    for (int k = 0; k < opt.rays; ++k) {
+      const double a = 2.0 * std::numbers::pi * k / opt.rays;
+      const double ca = std::cos(m->ellipse.angle_rad), sa = std::sin(m->ellipse.angle_rad);
+      const Eigen::Vector2d q(m->ellipse.semi_major * std::cos(a), m->ellipse.semi_minor * std::sin(a));
+      out->edge_points.push_back(m->ellipse.center + Eigen::Vector2d(ca * q.x() - sa * q.y(), sa * q.x() + ca * q.y()));
+    }
   }
   if (out && camera) {
     std::vector<Eigen::Vector2d> und;

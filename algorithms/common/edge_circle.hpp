@@ -25,17 +25,26 @@ struct EdgeCircleOptions {
   // A ray whose strongest edge is weaker than this fraction of the median ray's is shaded,
   // occluded or crosses another object: it is left out.
   double weak_edge_fraction = 0.5;
+  // Then fit a blurred-step image model to the pixels of the band (blurred_edge_fit.hpp):
+  // removes the ray method's pixel-locking bias and gives the centre's covariance. The band
+  // reaches inside the edge by `model_band_inside` and outside by `model_band_outside` times
+  // the fitted semi-minor axis.
+  bool model_fit = true;
+  double model_band_inside = 0.5;
+  double model_band_outside = 0.5;
 };
 
 struct EdgeCircle {
   Ellipse2 ellipse;                      // in image (distorted) pixels
+  Eigen::Matrix2d center_covariance = Eigen::Matrix2d::Zero();  // of ellipse.center
   std::optional<Ellipse2> undistorted;   // fitted on the undistorted edge points (undistorted pixels)
   std::vector<Eigen::Vector2d> edge_points;
   double edge_strength = 0.0;            // median gradient maximum (image units per pixel)
 };
 
 // `image` is CV_32F (linear radiance). `invalid` (CV_8U, non-zero = unusable) may be empty.
-// With `camera`, the edge points are also undistorted and fitted again (exact conic).
+// With `camera`, the edge (points on the final ellipse) is also undistorted and fitted again
+// (an exact conic under the pinhole model).
 std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat& invalid, const Eigen::Vector2d& rough,
                                              const EdgeCircleOptions& opt, const CameraModel* camera);
 

@@ -70,9 +70,9 @@ TEST(EllipseFit, RecoversParametersAndScalesItsSigma) {
   EXPECT_NEAR(e->rms_residual, s, 0.3 * s);
 }
 
-// Known defect (issue 5, open): on a dark disc inside a bright ring blurred by 1.3 px the
-// edge-circle centre is 0.10 px off (0.20 px for the head circle). Enable once fixed.
-TEST(EdgeCircle, DISABLED_SubPixelCentreOfABlurredDarkDiscInABrightRing) {
+// The ray method alone leaves this centre 0.10 px off (pixel locking of the interpolated
+// profiles); the blurred-step model fit brings it under 0.02 px.
+TEST(EdgeCircle, SubPixelCentreOfABlurredDarkDiscInABrightRing) {
   // Supersampled socket (dark, r = 7.3) inside a head (bright, r = 16) on a dark face.
   const Eigen::Vector2d c(60.37, 54.81);
   cv::Mat img(120, 120, CV_32F);

@@ -1,0 +1,223 @@
+#include "algorithms/common/blurred_edge_fit.hpp"
+
+#include <ceres/jet.h>
+
+#include <Eigen/Dense>
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <vector>
+
+namespace sta {
+
+namespace {
+
+// Parameters: ellipse (cx, cy, q11, q12, q22), log blur, A (3), B (3).
+constexpr int kP = 12;
+using Vec = Eigen::Matrix<double, kP, 1>;
+using Mat = Eigen::Matrix<double, kP, kP>;
+using Jet5 = ceres::Jet<double, 5>;
+
+struct Pixel {
+  double x, y, value, nx, ny;  // nx, ny: position relative to the initial centre / radius
+};
+
+double huber_cost(double r, double k) {
+  const double a = std::abs(r);
+  return a <= k ? 0.5 * r * r : k * (a - 0.5 * k);
+}
+
+double robust_sigma(std::vector<double> absr) {
+  if (absr.empty()) return 0.0;
+  const auto mid = absr.begin() + static_cast<std::ptrdiff_t>(absr.size() / 2);
+  std::nth_element(absr.begin(), mid, absr.end());
+  return 1.4826 * *mid;
+}
+
+struct Model {
+  double value;
+  Vec jac;
+};
+
+Model evaluate(const Vec& p, const Pixel& px) {
+  const Jet5 cx(p[0], 0), cy(p[1], 1), q11(p[2], 2), q12(p[3], 3), q22(p[4], 4);
+  const Jet5 qx = px.x - cx, qy = px.y - cy;
+  const Jet5 gx = q11 * qx + q12 * qy, gy = q12 * qx + q22 * qy;
+  const Jet5 rho = sqrt(qx * gx + qy * gy);
+  // d = (rho - 1) / |grad rho| with |grad rho| = |Q q| / rho.
+  const Jet5 d = (rho - 1.0) * rho / sqrt(gx * gx + gy * gy);
+  const double s = std::exp(p[5]);
+  const double u = d.a / s;
+  const double Phi = 0.5 * std::erfc(-u / std::numbers::sqrt2);
+  const double phi = std::exp(-0.5 * u * u) / std::sqrt(2.0 * std::numbers::pi);
+  const double A = p[6] + p[7] * px.nx + p[8] * px.ny, B = p[9] + p[10] * px.nx + p[11] * px.ny;
+  Model m;
+  m.value = A + B * Phi;
+  const double dM_du = B * phi;
+  for (int i = 0; i < 5; ++i) m.jac[i] = dM_du * d.v[i] / s;
+  m.jac[5] = -dM_du * u;
+  m.jac[6] = 1.0;
+  m.jac[7] = px.nx;
+  m.jac[8] = px.ny;
+  m.jac[9] = Phi;
+  m.jac[10] = Phi * px.nx;
+  m.jac[11] = Phi * px.ny;
+  return m;
+}
+
+}  // namespace
+
+std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv::Mat& invalid, const Ellipse2& initial,
+                                                  const BlurredEdgeFitOptions& opt) {
+  CV_Assert(image.type() == CV_32F);
+  if (!(initial.semi_major > 0 && initial.semi_minor > 0) || !(opt.band_inside_px > 0 && opt.band_outside_px > 0)) return std::nullopt;
+  const double r0 = std::sqrt(initial.semi_major * initial.semi_minor);
+  // Initial shape matrix: rho^2 = q^T Q q, Q = R diag(1/a^2, 1/b^2) R^T.
+  const double ca = std::cos(initial.angle_rad), sa = std::sin(initial.angle_rad);
+  const double ia = 1.0 / (initial.semi_major * initial.semi_major), ib = 1.0 / (initial.semi_minor * initial.semi_minor);
+  Vec p = Vec::Zero();
+  p[0] = initial.center.x();
+  p[1] = initial.center.y();
+  p[2] = ca * ca * ia + sa * sa * ib;
+  p[3] = ca * sa * (ia - ib);
+  p[4] = sa * sa * ia + ca * ca * ib;
+  p[5] = 0.0;  // blur sigma 1 px to start
+
+  // The band, chosen once with the initial ellipse so that the objective stays fixed.
+  std::vector<Pixel> px;
+  const double reach = initial.semi_major + opt.band_outside_px + 1.0;
+  const int x0 = std::max(0, static_cast<int>(std::floor(initial.center.x() - reach)));
+  const int x1 = std::min(image.cols - 1, static_cast<int>(std::ceil(initial.center.x() + reach)));
+  const int y0 = std::max(0, static_cast<int>(std::floor(initial.center.y() - reach)));
+  const int y1 = std::min(image.rows - 1, static_cast<int>(std::ceil(initial.center.y() + reach)));
+  for (int y = y0; y <= y1; ++y) {
+    const float* row = image.ptr<float>(y);
+    const unsigned char* bad = invalid.empty() ? nullptr : invalid.ptr<unsigned char>(y);
+    for (int x = x0; x <= x1; ++x) {
+      if (bad && bad[x]) continue;
+      const double qx = x - p[0], qy = y - p[1];
+      const double gx = p[2] * qx + p[3] * qy, gy = p[3] * qx + p[4] * qy;
+      const double rho = std::sqrt(qx * gx + qy * gy);
+      const double d = (rho - 1.0) * rho / std::max(1e-12, std::hypot(gx, gy));
+      if (d < -opt.band_inside_px || d > opt.band_outside_px || !std::isfinite(row[x])) continue;
+      px.push_back({static_cast<double>(x), static_cast<double>(y), row[x], qx / r0, qy / r0});
+    }
+  }
+  if (px.size() < 4 * kP) return std::nullopt;
+
+  // A and B by linear least squares for the initial edge.
+  {
+    Eigen::Matrix<double, 6, 6> N = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
+    for (const auto& q : px) {
+      const Model m = evaluate(p, q);
+      const Eigen::Matrix<double, 6, 1> j = m.jac.tail<6>();
+      N += j * j.transpose();
+      b += j * q.value;
+    }
+    p.tail<6>() = N.ldlt().solve(b);
+    if (!p.allFinite()) return std::nullopt;
+  }
+
+  auto residuals = [&](const Vec& params) {
+    std::vector<double> r(px.size());
+    for (size_t i = 0; i < px.size(); ++i) r[i] = px[i].value - evaluate(params, px[i]).value;
+    return r;
+  };
+  auto scale_of = [&](const std::vector<double>& r) {
+    std::vector<double> a(r.size());
+    for (size_t i = 0; i < r.size(); ++i) a[i] = std::abs(r[i]);
+    return std::max(robust_sigma(std::move(a)), 1e-12);
+  };
+  auto cost_of = [&](const std::vector<double>& r, double k) {
+    double c = 0;
+    for (const double v : r) c += huber_cost(v, k);
+    return c;
+  };
+
+  BlurredEdgeFit out;
+  std::vector<double> r = residuals(p);
+  double sigma = scale_of(r);
+  double lambda = 1e-3;
+  Mat JtWJ = Mat::Zero();
+  int it = 0;
+  // Two rounds: the noise scale of the Huber weights is re-measured once the edge sits
+  // where the pixels put it (the first scale includes the initial misplacement).
+  for (int round = 0; round < 2; ++round) {
+    double k = opt.huber_k * sigma;
+    double cost = cost_of(r, k);
+    for (int inner = 0; inner < opt.max_iterations; ++inner, ++it) {
+      JtWJ.setZero();
+      Vec JtWr = Vec::Zero();
+      for (size_t i = 0; i < px.size(); ++i) {
+        const Model m = evaluate(p, px[i]);
+        const double w = std::abs(r[i]) <= k ? 1.0 : k / std::abs(r[i]);
+        JtWJ.selfadjointView<Eigen::Lower>().rankUpdate(m.jac, w);
+        JtWr += w * r[i] * m.jac;
+      }
+      JtWJ = JtWJ.selfadjointView<Eigen::Lower>();
+      bool accepted = false;
+      Vec step = Vec::Zero();
+      for (int tries = 0; tries < 8 && !accepted; ++tries) {
+        Mat A = JtWJ;
+        A.diagonal() *= 1.0 + lambda;
+        step = A.ldlt().solve(JtWr);
+        if (!step.allFinite()) return std::nullopt;
+        const Vec trial = p + step;
+        const std::vector<double> rt = residuals(trial);
+        const double ct = cost_of(rt, k);
+        if (ct <= cost) {
+          p = trial;
+          r = rt;
+          cost = ct;
+          lambda = std::max(1e-7, lambda * 0.3);
+          accepted = true;
+        } else {
+          lambda *= 10.0;
+        }
+      }
+      if (!accepted || step.head<2>().norm() < 1e-4) break;
+    }
+    sigma = scale_of(r);
+  }
+
+  // Validity: the step has the expected polarity, the shape is an ellipse near the start.
+  const double contrast = p[9];
+  const Eigen::Matrix2d Q = (Eigen::Matrix2d() << p[2], p[3], p[3], p[4]).finished();
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(Q);
+  if (opt.polarity * contrast <= 0 || es.eigenvalues()[0] <= 0) return std::nullopt;
+  const Eigen::Vector2d c(p[0], p[1]);
+  if ((c - initial.center).norm() > opt.band_inside_px) return std::nullopt;
+  const double s = std::exp(p[5]);
+  if (!(s > 0.05 && s < opt.band_inside_px + opt.band_outside_px)) return std::nullopt;
+
+  // Covariance of all parameters with the final weights and noise scale; the centre block.
+  JtWJ.setZero();
+  const double k = opt.huber_k * sigma;
+  for (size_t i = 0; i < px.size(); ++i) {
+    const Model m = evaluate(p, px[i]);
+    const double w = std::abs(r[i]) <= k ? 1.0 : k / std::abs(r[i]);
+    JtWJ.selfadjointView<Eigen::Lower>().rankUpdate(m.jac, w);
+  }
+  JtWJ = JtWJ.selfadjointView<Eigen::Lower>();
+  const Mat cov = JtWJ.ldlt().solve(Mat::Identity()) * (sigma * sigma);
+  if (!cov.allFinite()) return std::nullopt;
+
+  out.ellipse.center = c;
+  // Smallest eigenvalue of Q belongs to the major axis.
+  out.ellipse.semi_major = 1.0 / std::sqrt(es.eigenvalues()[0]);
+  out.ellipse.semi_minor = 1.0 / std::sqrt(es.eigenvalues()[1]);
+  const Eigen::Vector2d major = es.eigenvectors().col(0);
+  out.ellipse.angle_rad = std::atan2(major.y(), major.x());
+  out.center_covariance = cov.topLeftCorner<2, 2>();
+  out.ellipse.center_sigma = std::sqrt(0.5 * out.center_covariance.trace());
+  out.blur_sigma_px = s;
+  out.noise_rms = sigma;
+  out.contrast = contrast;
+  out.pixels = static_cast<int>(px.size());
+  out.iterations = it;
+  return out;
+}
+
+}  // namespace sta
