@@ -28,11 +28,6 @@ double wrap_pi(double a) {
   return a;
 }
 
-double albedo(const BitCarouselModel& m, const std::string& name, double fallback) {
-  const auto it = m.materials.find(name);
-  return it == m.materials.end() ? fallback : it->second.albedo;
-}
-
 // The published 2D ring model: the prior projections of the bolt centres in polar
 // coordinates about the least-squares circle through the static ones, radii normalised by
 // that circle's radius. An instance is a circle (centre, radius) and a rotation.
@@ -249,43 +244,8 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
     g.problem = "the glove is out of the field of view";
     return g;
   }
-  // Bright marks on the dark glove face: local log contrast halfway between their albedos.
-  cv::Mat logi;
-  const cv::Mat patch = radiance(roi);
-  cv::add(patch, cv::Scalar(1e-3 * std::max(1e-12, cv::mean(patch)[0])), logi);
-  cv::log(logi, logi);
-  int block = static_cast<int>(std::lround(4.0 * mark_r)) | 1;
-  block = std::max(block, 3);
-  cv::Mat mean;
-  cv::boxFilter(logi, mean, CV_32F, cv::Size(block, block), cv::Point(-1, -1), true, cv::BORDER_REPLICATE);
-  const double c_mark = 0.5 * std::log(albedo(model, "glove_mark", 0.85) / albedo(model, "glove", 0.15));
-  const cv::Mat bright = (logi - mean) > c_mark;
-  cv::Mat labels, st, cent;
-  const int n = cv::connectedComponentsWithStats(bright, labels, st, cent, 8, CV_32S);
+  // The marks' nominal positions for the estimated pose.
   const double e = bolt_size.blur_px;
-  const double r_lo = std::max(0.5, mark_r * std::sqrt(bolt_size.min_axis_ratio) - e - 1.0), r_hi = mark_r + e + 1.0;
-  std::vector<Eigen::Vector2d> dets;
-  for (int i = 1; i < n; ++i) {
-    const double r_eq = std::sqrt(st.at<int>(i, cv::CC_STAT_AREA) / std::numbers::pi);
-    if (r_eq < r_lo || r_eq > r_hi) continue;
-    const Eigen::Vector2d rough(cent.at<double>(i, 0) + roi.x, cent.at<double>(i, 1) + roi.y);
-    EdgeCircleOptions eo;
-    eo.r_min_px = 0.4 * r_eq;
-    eo.r_max_px = 1.8 * r_eq;  // the next mark is at least 3.5 mark radii away
-    eo.polarity = -1;
-    eo.rays = std::clamp(static_cast<int>(std::lround(std::numbers::pi * r_eq)), 16, 64);
-    eo.min_edge_points = 8;
-    const auto ec = refine_edge_circle(radiance, invalid, rough, eo, nullptr);
-    if (ec) dets.push_back(ec->ellipse.center);
-  }
-  // Nominal marks for the estimated pose; each takes its nearest unused detection within
-  // the mechanical tolerance (both axes at their limit) plus the edge spread.
-  struct Cand {
-    double d;
-    int k, j;
-  };
-  std::vector<Cand> cands;
-  const double gate = std::sqrt(2.0) * model.glove_mechanical_error_m * px_per_m + mark_r + e;
   std::vector<Eigen::Vector3d> marks3;
   std::vector<Eigen::Vector2d> pred;
   CirclePnpOptions po;  // ellipse centre, distortion in the model
@@ -296,18 +256,48 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
     cf.radius_m = model.glove_mark_radius_m;
     pred.push_back(circle_feature_prediction(cam, cf, T, po));
   }
-  for (size_t k = 0; k < pred.size(); ++k)
-    for (size_t j = 0; j < dets.size(); ++j) {
-      const double d = (dets[j] - pred[k]).norm();
-      if (d < gate) cands.push_back({d, static_cast<int>(k), static_cast<int>(j)});
+  // A blob filter tuned to a mark (Laplacian of Gaussian at the mark's scale, sign flipped
+  // so bright marks respond positively) on the linear radiance. No albedo threshold: the
+  // glove's specular sheen and sky light change the mark/face ratio, not the blob shape.
+  const double blob_sigma = std::sqrt(0.5 * mark_r * mark_r + e * e);
+  cv::Mat smooth, response;
+  cv::GaussianBlur(radiance(roi), smooth, cv::Size(0, 0), blob_sigma, blob_sigma, cv::BORDER_REPLICATE);
+  cv::Laplacian(smooth, response, CV_32F, 3);
+  response = -response;
+  auto resp = [&](const Eigen::Vector2d& p) {
+    const auto v = sample_bilinear(response, p.x() - roi.x, p.y() - roi.y);
+    return v ? static_cast<double>(*v) : 0.0;
+  };
+  // The marks move together with the glove: the offset of the whole pattern that best
+  // explains the response, searched over the glove's mechanical tolerance (both axes at
+  // their limit) plus the edge spread. Each mark then refines on its own edges.
+  const double search = std::sqrt(2.0) * model.glove_mechanical_error_m * px_per_m + e;
+  const int ns = static_cast<int>(std::ceil(search));
+  double best_score = -1e300;
+  Eigen::Vector2d shift = Eigen::Vector2d::Zero();
+  for (int dy = -ns; dy <= ns; ++dy)
+    for (int dx = -ns; dx <= ns; ++dx) {
+      if (dx * dx + dy * dy > search * search) continue;
+      double sc = 0.0;
+      for (const auto& p : pred) sc += resp(p + Eigen::Vector2d(dx, dy));
+      if (sc > best_score) {
+        best_score = sc;
+        shift = Eigen::Vector2d(dx, dy);
+      }
     }
-  std::sort(cands.begin(), cands.end(), [](const Cand& a, const Cand& b) { return a.d < b.d; });
-  std::vector<char> used_k(pred.size(), 0), used_j(dets.size(), 0);
   std::vector<GloveMarkMatch> matches;
-  for (const auto& c : cands) {
-    if (used_k[static_cast<size_t>(c.k)] || used_j[static_cast<size_t>(c.j)]) continue;
-    used_k[static_cast<size_t>(c.k)] = used_j[static_cast<size_t>(c.j)] = 1;
-    matches.push_back({c.k, pred[static_cast<size_t>(c.k)], dets[static_cast<size_t>(c.j)]});
+  for (size_t k = 0; k < pred.size(); ++k) {
+    EdgeCircleOptions eo;
+    eo.r_min_px = 0.4 * mark_r;
+    eo.r_max_px = std::min(1.6 * mark_r + e, 1.7 * mark_r + 1.0);  // the next mark is 3.5 mark radii away
+    eo.polarity = -1;
+    eo.rays = std::clamp(static_cast<int>(std::lround(std::numbers::pi * mark_r)), 16, 64);
+    eo.min_edge_points = 8;
+    const auto ec = refine_edge_circle(radiance, invalid, pred[k] + shift, eo, nullptr);
+    if (!ec || (ec->ellipse.center - pred[k] - shift).norm() > mark_r) continue;
+    const double r_fit = std::sqrt(ec->ellipse.semi_major * ec->ellipse.semi_minor);
+    if (r_fit < 0.5 * mark_r * std::sqrt(bolt_size.min_axis_ratio) || r_fit > 1.5 * mark_r + e) continue;
+    matches.push_back({static_cast<int>(k), pred[k], ec->ellipse.center});
   }
   // All marks move together: a match whose shift disagrees with the median by more than a
   // mark radius belongs to something else.
@@ -326,8 +316,10 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
     matches = kept;
   }
   g.marks = matches;
-  if (matches.empty()) {
-    g.problem = "no glove mark was found near its expected position";
+  // One mark alone cannot be told from a glint: two or more that move together can.
+  if (matches.size() < 2) {
+    g.problem = "only " + std::to_string(matches.size()) + " of " + std::to_string(pred.size()) +
+                " glove marks were found near their expected positions";
     return g;
   }
   // Glove centre offset in the target's x/y (the glove face plane): Gauss-Newton on the
