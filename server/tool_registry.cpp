@@ -17,6 +17,7 @@ std::span<const ToolEntry> tools() {
       ToolEntry{"sim", "simulated captures, datasets and flat fields (sta-sim capture --target T --viewpoint V --out DIR)", &sim_tool_main},
       ToolEntry{"bench-render", "render time of one 2448x2048 frame per target, one thread and all cores", &bench_render_tool_main},
       ToolEntry{"arm-sim", "arm controller simulator on a Unix socket (sta arm-sim --socket PATH)", &arm_sim_tool_main},
+      ToolEntry{"sim-gige", "simulated GigE Vision camera on 127.0.0.1 rendering the world from a running arm-sim's pose (sta sim-gige --arm-socket PATH)", &sim_gige_tool_main},
       ToolEntry{"bench-can", "CAN command round-trip latency to the arm simulator", &bench_can_tool_main},
       ToolEntry{"bench", "benchmarks: sta-bench preprocess [--json], sta-bench NAME runs bench-NAME (sta-bench --help)", &bench_tool_main},
       ToolEntry{"bench-camera", "Aravis streaming rate, lost packets and CPU at 2048x2048 Mono16 on the fake GigE camera [--json]", &bench_camera_tool_main},

@@ -16,4 +16,5 @@ int bench_tool_main(int argc, char** argv);
 int bench_camera_tool_main(int argc, char** argv);
 int egsed_tool_main(int argc, char** argv);
 int console_tool_main(int argc, char** argv);
+int sim_gige_tool_main(int argc, char** argv);
 }  // namespace sta

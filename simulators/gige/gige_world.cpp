@@ -1,0 +1,71 @@
+#include "simulators/gige/gige_world.hpp"
+
+#include "protocol/icd/icd_loader.hpp"
+#include "simulators/tools/sim_config.hpp"
+
+#include <cmath>
+#include <stdexcept>
+
+namespace sta::gige {
+
+CameraModel scaled_camera(CameraModel c, double s) {
+  if (s == 1.0) return c;
+  c.width = static_cast<int>(std::lround(c.width * s));
+  c.height = static_cast<int>(std::lround(c.height * s));
+  c.fx *= s;
+  c.fy *= s;
+  c.cx = (c.cx + 0.5) * s - 0.5;
+  c.cy = (c.cy + 0.5) * s - 0.5;
+  c.pixel_pitch_um /= s;
+  c.diffraction_psf_sigma_px *= s;
+  c.name += "_x" + std::to_string(s);
+  return c;
+}
+
+GigeWorld make_gige_world(const GigeWorldRequest& r) {
+  if (!render::is_known_target(r.target))
+    throw std::invalid_argument("unknown target '" + r.target +
+                                "' (expected bit_carousel, os_container, rga, os_lid or workbench)");
+  if (!(r.scale > 0.0 && r.scale <= 1.0))
+    throw std::invalid_argument("--scale " + std::to_string(r.scale) + " must be in (0, 1]");
+  if (r.threads < 1) throw std::invalid_argument("--threads must be >= 1");
+  if (r.sun_elevation_deg && !(*r.sun_elevation_deg > 0.0 && *r.sun_elevation_deg <= 90.0))
+    throw std::invalid_argument("sun elevation " + std::to_string(*r.sun_elevation_deg) +
+                                " deg must be in (0, 90] (the upper hemisphere)");
+  GigeWorld w;
+  w.icd = load_icd(r.icd_dir.empty() ? default_icd_dir() : std::filesystem::path(r.icd_dir));
+  const sim::SimConfig cfg = r.config_file.empty() ? sim::default_sim_config() : sim::load_sim_config(r.config_file);
+  w.cam = scaled_camera(w.icd.camera, r.scale);
+  if (w.cam.width < 16 || w.cam.height < 16)
+    throw std::invalid_argument("--scale " + std::to_string(r.scale) + " leaves a sensor smaller than 16x16");
+  w.spec = render::random_scene_spec(w.icd, r.target, r.seed);
+  if (r.sun_azimuth_deg) w.spec.sun_azimuth_deg = *r.sun_azimuth_deg;
+  if (r.sun_elevation_deg) w.spec.sun_elevation_deg = *r.sun_elevation_deg;
+  w.scene = render::build_scene(w.icd, w.spec);
+  const auto it = cfg.T_base_target.find(r.target);
+  if (it == cfg.T_base_target.end())
+    throw std::invalid_argument("simulation configuration '" + (r.config_file.empty() ? "built-in" : r.config_file) +
+                                "' places no '" + r.target + "' in the world");
+  w.T_base_scene = it->second;
+  w.T_flange_cam = w.icd.hand_eye.T_flange_cam;
+  w.render_options.threads = r.threads;
+  w.render_options.blur = r.blur;
+  w.render_options.arm = cfg.arm;
+  w.render_options.arm.T_cam_flange = w.T_flange_cam.inverse();
+  w.expose_options.noise = r.noise;
+  w.expose_options.camera_seed = cfg.camera_seed;
+  w.expose_options.threads = r.threads;
+  w.noise_seed = r.seed;
+  return w;
+}
+
+cv::Mat expose_window(const GigeWorld& world, const cv::Mat& e_per_s_full, const cv::Mat& prnu_full, cv::Rect roi,
+                      double exposure_us, double gain, uint64_t frame_index) {
+  render::ExposeOptions eo = world.expose_options;
+  eo.gain = gain;
+  return render::expose(e_per_s_full(roi), roi.tl(), world.cam, exposure_us,
+                        render::mix_seed(world.noise_seed, frame_index), eo,
+                        eo.prnu ? prnu_full(roi) : cv::Mat());
+}
+
+}  // namespace sta::gige

@@ -1,0 +1,223 @@
+#include "simulators/gige/sim_gige_camera.hpp"
+
+#include "algorithms/geometry/pose.hpp"
+
+#include <arv.h>
+
+#include <cstdio>
+#include <cstring>
+#include <stdexcept>
+
+namespace sta::gige {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// GigE Vision bootstrap register "Heartbeat timeout" (ms); Aravis keeps its name private.
+constexpr guint32 kGevHeartbeatTimeoutRegister = 0x0938;
+
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+bool far_apart(const Pose& a, const Pose& b, double max_m, double max_deg) {
+  const Pose d = a.inverse() * b;
+  const double angle_deg = Eigen::AngleAxisd(d.rotation()).angle() * 180.0 / M_PI;
+  return d.translation().norm() > max_m || angle_deg > max_deg;
+}
+
+uint32_t reg(ArvFakeCamera* c, uint32_t address) {
+  guint32 v = 0;
+  arv_fake_camera_read_register(c, address, &v);
+  return v;
+}
+
+}  // namespace
+
+SimGigeCamera::SimGigeCamera(GigeWorld world, std::function<PoseSample()> sample_pose, SimGigeOptions options)
+    : world_(std::move(world)), sample_pose_(std::move(sample_pose)), options_(std::move(options)) {
+  if (!sample_pose_) throw std::invalid_argument("sim-gige: no pose source");
+  if (options_.heartbeat_timeout_ms < 500) throw std::invalid_argument("--heartbeat-timeout-ms must be >= 500");
+  rays_ = render::make_ray_table(world_.cam, world_.render_options.threads);
+  if (world_.expose_options.prnu)
+    prnu_ = render::prnu_gain(world_.cam, world_.expose_options.camera_seed, {0, 0, world_.cam.width, world_.cam.height});
+}
+
+SimGigeCamera::~SimGigeCamera() { stop(); }
+
+void SimGigeCamera::start() {
+  if (device_) return;
+  ArvGvFakeCamera* dev = arv_gv_fake_camera_new(options_.interface_address.c_str(), options_.serial.c_str());
+  if (!dev || !arv_gv_fake_camera_is_running(dev)) {
+    if (dev) g_object_unref(dev);
+    throw std::runtime_error("sim-gige: cannot serve a GigE Vision device on '" + options_.interface_address +
+                             "' (no such interface, or UDP port 3956 already taken by another camera)");
+  }
+  ArvFakeCamera* fake = arv_gv_fake_camera_get_fake_camera(dev);
+  // The ICD sensor (scaled), full frame by default, and a heartbeat timeout that outlasts a render.
+  arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_SENSOR_WIDTH, static_cast<guint32>(world_.cam.width));
+  arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_SENSOR_HEIGHT, static_cast<guint32>(world_.cam.height));
+  arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_X_OFFSET, 0);
+  arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_Y_OFFSET, 0);
+  arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_WIDTH, static_cast<guint32>(world_.cam.width));
+  arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_HEIGHT, static_cast<guint32>(world_.cam.height));
+  arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_PIXEL_FORMAT, ARV_PIXEL_FORMAT_MONO_16);
+  arv_fake_camera_write_register(fake, kGevHeartbeatTimeoutRegister, static_cast<guint32>(options_.heartbeat_timeout_ms));
+  {
+    std::lock_guard lock(mutex_);
+    stop_ = false;
+  }
+  worker_ = std::thread([this] { worker_loop(); });
+  arv_fake_camera_set_fill_pattern(fake, &SimGigeCamera::fill_trampoline, this);
+  device_ = dev;
+}
+
+void SimGigeCamera::stop() {
+  {
+    std::lock_guard lock(mutex_);
+    stop_ = true;
+  }
+  cv_.notify_all();  // a fill waiting for a render returns at once
+  if (device_) {
+    g_object_unref(device_);  // joins the device thread
+    device_ = nullptr;
+  }
+  if (worker_.joinable()) worker_.join();
+}
+
+bool SimGigeCamera::wait_first_render(std::chrono::milliseconds timeout) {
+  std::unique_lock lock(mutex_);
+  return cv_.wait_for(lock, timeout, [&] { return latest_ != nullptr || stop_; }) && latest_ != nullptr;
+}
+
+SimGigeStats SimGigeCamera::stats() const {
+  std::lock_guard lock(mutex_);
+  return stats_;
+}
+
+// A new settled pose starts a new epoch: at the first idle sample after a motion, or when
+// the idle pose jumped (a move that started and ended between two samples).
+void SimGigeCamera::observe_locked(const PoseSample& s) {
+  if (s.moving) {
+    moving_ = true;
+    return;
+  }
+  if (!epoch_pose_ || moving_ ||
+      far_apart(*epoch_pose_, s.T_base_cam, options_.settled_jump_m, options_.settled_jump_deg)) {
+    ++epoch_;
+    epoch_pose_ = s.T_base_cam;
+    moving_ = false;
+    cv_.notify_all();
+  }
+}
+
+void SimGigeCamera::worker_loop() {
+  std::unique_lock lock(mutex_);
+  while (!stop_) {
+    lock.unlock();
+    const PoseSample s = sample_pose_();
+    lock.lock();
+    observe_locked(s);
+    if (!moving_ && epoch_pose_ && (!latest_ || latest_->epoch != epoch_)) {
+      auto r = std::make_shared<Render>();
+      r->epoch = epoch_;
+      r->T_base_cam = *epoch_pose_;
+      lock.unlock();
+      const auto t0 = Clock::now();
+      try {
+        const Pose T_cam_scene = r->T_base_cam.inverse() * world_.T_base_scene;
+        r->e_per_s = render::render_irradiance(world_.scene, world_.cam, *rays_, T_cam_scene, world_.render_options).e_per_s;
+      } catch (const std::exception& e) {
+        // The target behind the camera: the camera sees the empty background.
+        std::fprintf(stderr, "sim-gige: render at the current pose failed (%s): serving a dark frame\n", e.what());
+        r->e_per_s = cv::Mat(world_.cam.height, world_.cam.width, CV_32F, cv::Scalar(0));
+      }
+      const double ms = ms_since(t0);
+      lock.lock();
+      latest_ = std::move(r);
+      ++stats_.renders;
+      stats_.last_render_ms = ms;
+      cv_.notify_all();
+      continue;
+    }
+    cv_.wait_for(lock, options_.poll_period);
+  }
+}
+
+void SimGigeCamera::fill_trampoline(ArvBuffer* buffer, void* self, unsigned exposure_us, unsigned gain_raw,
+                                    unsigned pixel_format) {
+  static_cast<SimGigeCamera*>(self)->fill(buffer, exposure_us, gain_raw, pixel_format);
+}
+
+// Runs on the device thread, once per frame.
+void SimGigeCamera::fill(ArvBuffer* buffer, unsigned exposure_us, unsigned gain_raw, unsigned pixel_format) {
+  ArvFakeCamera* fake = arv_gv_fake_camera_get_fake_camera(device_);
+  // arv_buffer_get_data reports the received size, still 0 here; the device checked before
+  // this call that the buffer holds the current payload.
+  auto* data = static_cast<uint8_t*>(const_cast<void*>(arv_buffer_get_data(buffer, nullptr)));
+  const size_t size = arv_fake_camera_get_payload(fake);
+  if (!data) return;
+  const PoseSample s = sample_pose_();
+  const auto t0 = Clock::now();
+  std::shared_ptr<const Render> r;
+  uint64_t frame_index = 0;
+  {
+    std::unique_lock lock(mutex_);
+    observe_locked(s);
+    bool waited = false;
+    if (!moving_) {
+      const auto current = [&] { return stop_ || moving_ || (latest_ && latest_->epoch == epoch_); };
+      waited = !current();
+      if (!cv_.wait_for(lock, options_.max_fill_wait, current)) ++stats_.late_frames;
+    } else {
+      ++stats_.motion_frames;
+      cv_.wait_for(lock, options_.max_fill_wait, [&] { return stop_ || latest_ != nullptr; });
+    }
+    if (waited) ++stats_.waited_frames;
+    stats_.max_fill_wait_ms = std::max(stats_.max_fill_wait_ms, ms_since(t0));
+    r = latest_;
+    frame_index = frame_index_++;
+  }
+
+  // The window the client asked for, clipped to the sensor.
+  const int sw = world_.cam.width, sh = world_.cam.height;
+  cv::Rect roi(static_cast<int>(reg(fake, ARV_FAKE_CAMERA_REGISTER_X_OFFSET)),
+               static_cast<int>(reg(fake, ARV_FAKE_CAMERA_REGISTER_Y_OFFSET)),
+               static_cast<int>(reg(fake, ARV_FAKE_CAMERA_REGISTER_WIDTH)),
+               static_cast<int>(reg(fake, ARV_FAKE_CAMERA_REGISTER_HEIGHT)));
+  roi &= cv::Rect(0, 0, sw, sh);
+  const bool mono8 = pixel_format == ARV_PIXEL_FORMAT_MONO_8;
+  const bool mono16 = pixel_format == ARV_PIXEL_FORMAT_MONO_16;
+  std::memset(data, 0, size);
+  if (!r || roi.empty()) return;
+  if (!mono8 && !mono16) {
+    std::lock_guard lock(mutex_);
+    if (!warned_format_)
+      std::fprintf(stderr, "sim-gige: pixel format 0x%08x is not served (Mono8, Mono16 only): frames are black\n",
+                   pixel_format);
+    warned_format_ = true;
+    return;
+  }
+  // Unity gain for GainRaw 0 (the device default) and 1; otherwise the raw value is the factor.
+  const double gain = std::max(1.0, static_cast<double>(gain_raw));
+  const auto t1 = Clock::now();
+  const cv::Mat dn = expose_window(world_, r->e_per_s, prnu_, roi, static_cast<double>(exposure_us), gain, frame_index);
+  const size_t bpp = mono8 ? 1 : 2;
+  if (size < static_cast<size_t>(roi.area()) * bpp) return;
+  if (mono8) {
+    // Mono8 is the 12-bit DN >> 4, as SimCamera serves it.
+    cv::Mat out(roi.height, roi.width, CV_8UC1, data);
+    for (int y = 0; y < roi.height; ++y) {
+      const auto* src = dn.ptr<uint16_t>(y);
+      auto* dst = out.ptr<uint8_t>(y);
+      for (int x = 0; x < roi.width; ++x) dst[x] = static_cast<uint8_t>(std::min<int>(255, src[x] >> 4));
+    }
+  } else {
+    // Mono16 carries the 12-bit DN unchanged (what AravisCamera and the pipelines expect).
+    cv::Mat out(roi.height, roi.width, CV_16UC1, data);
+    dn.copyTo(out);
+  }
+  std::lock_guard lock(mutex_);
+  ++stats_.frames_served;
+  stats_.last_expose_ms = ms_since(t1);
+}
+
+}  // namespace sta::gige
