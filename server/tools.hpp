@@ -16,5 +16,6 @@ int bench_tool_main(int argc, char** argv);
 int bench_camera_tool_main(int argc, char** argv);
 int egsed_tool_main(int argc, char** argv);
 int console_tool_main(int argc, char** argv);
+int bench_daemon_tool_main(int argc, char** argv);
 int sim_gige_tool_main(int argc, char** argv);
 }  // namespace sta

@@ -107,6 +107,7 @@ CSample<sta_dds_Status> TopicTraits<Status>::to_c(const Status& m) {
   s.c.uptime_s = m.uptime_s;
   s.c.heartbeat_seq = m.heartbeat_seq;
   s.c.commands_executed = m.commands_executed;
+  s.c.periodic = m.periodic;
   s.c.stamp_ns = m.stamp_ns;
   return s;
 }
@@ -125,6 +126,7 @@ Status TopicTraits<Status>::from_c(const C& c) {
   m.uptime_s = c.uptime_s;
   m.heartbeat_seq = c.heartbeat_seq;
   m.commands_executed = c.commands_executed;
+  m.periodic = c.periodic;
   m.stamp_ns = c.stamp_ns;
   return m;
 }

@@ -49,6 +49,7 @@ struct Status {
   std::string camera_health, arm_health, arm_state, config_digest, archive_dir;
   double uptime_s = 0.0;
   uint64_t heartbeat_seq = 0, commands_executed = 0;
+  bool periodic = false;  // the heartbeat publication (not a change): consoles time it
   int64_t stamp_ns = 0;
 };
 

@@ -3,7 +3,7 @@
 #include <fmt/core.h>
 #include <unistd.h>
 
-#include <thread>
+#include <algorithm>
 
 namespace sta::console {
 
@@ -53,7 +53,11 @@ Client::Client(uint32_t domain, const std::string& dds_config)
       commands_(participant_),
       acks_(participant_),
       results_(participant_),
-      status_(participant_) {}
+      status_(participant_),
+      answers_(participant_) {
+  answers_.attach(acks_.condition(), 1);
+  answers_.attach(results_.condition(), 2);
+}
 
 std::string Client::next_command_id() { return fmt::format("{}:{}:{}", console_id_, epoch_ns_, ++counter_); }
 
@@ -82,12 +86,13 @@ void Client::drain() {
     const auto sent = sent_ns_.find(id);
     return sent == sent_ns_.end() || duplicate || stamp_ns >= sent->second;
   };
+  const int64_t now = dds::now_ns();
   for (auto& a : acks_.take(256))
     if (!seen_acks_.count(a.command_id) && answers_this_send(a.command_id, a.duplicate, a.stamp_ns))
-      seen_acks_.emplace(a.command_id, a);  // the first ack counts
+      seen_acks_.emplace(a.command_id, Received<dds::CommandAck>{a, now});  // the first ack counts
   for (auto& r : results_.take(256))
     if (!seen_results_.count(r.command_id) && answers_this_send(r.command_id, r.duplicate, r.finished_ns))
-      seen_results_.emplace(r.command_id, r);
+      seen_results_.emplace(r.command_id, Received<dds::CommandResult>{r, now});
   for (auto& s : status_.take(16)) last_status_ = s;
 }
 
@@ -98,15 +103,29 @@ Outcome Client::await(const std::string& command_id, std::chrono::milliseconds t
   const auto deadline = t0 + timeout;
   for (;;) {
     drain();
-    if (auto a = seen_acks_.find(command_id); a != seen_acks_.end()) o.ack = a->second;
-    if (auto r = seen_results_.find(command_id); r != seen_results_.end()) o.result = r->second;
+    if (auto a = seen_acks_.find(command_id); a != seen_acks_.end()) {
+      o.ack = a->second.message;
+      o.ack_received_ns = a->second.received_ns;
+    }
+    if (auto r = seen_results_.find(command_id); r != seen_results_.end()) {
+      o.result = r->second.message;
+      o.result_received_ns = r->second.received_ns;
+    }
     const bool done = o.ack && (!o.ack->accepted || !wait_result || o.result);
-    if (done || std::chrono::steady_clock::now() >= deadline) break;
-    std::this_thread::sleep_for(20ms);
+    const auto now = std::chrono::steady_clock::now();
+    if (done || now >= deadline) break;
+    // The read conditions stay triggered while samples wait in the cache, and drain() takes
+    // them all, so this sleeps until the next answer arrives (bounded for the deadline).
+    answers_.wait(std::min<std::chrono::nanoseconds>(deadline - now, 200ms));
   }
   o.timed_out = !(o.ack && (!o.ack->accepted || !wait_result || o.result));
   o.elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return o;
+}
+
+int64_t Client::sent_ns(const std::string& command_id) const {
+  const auto it = sent_ns_.find(command_id);
+  return it == sent_ns_.end() ? 0 : it->second;
 }
 
 std::optional<dds::Status> Client::latest_status(std::chrono::milliseconds timeout) {

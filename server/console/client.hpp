@@ -28,6 +28,7 @@ struct Outcome {
   std::optional<dds::CommandResult> result;
   bool timed_out = false;
   double elapsed_s = 0.0;
+  int64_t ack_received_ns = 0, result_received_ns = 0;  // wall clock when this console got them
   [[nodiscard]] int exit_code() const;
   [[nodiscard]] nlohmann::json to_json() const;
 };
@@ -47,6 +48,8 @@ class Client {
   Outcome await(const std::string& command_id, std::chrono::milliseconds timeout, bool wait_result = true);
 
   std::optional<dds::Status> latest_status(std::chrono::milliseconds timeout);
+  // Wall clock at which this console sent command_id (0 if it did not).
+  [[nodiscard]] int64_t sent_ns(const std::string& command_id) const;
   [[nodiscard]] const dds::Participant& participant() const { return participant_; }
 
  private:
@@ -60,8 +63,14 @@ class Client {
   dds::Reader<dds::CommandAck> acks_;
   dds::Reader<dds::CommandResult> results_;
   dds::Reader<dds::Status> status_;
-  std::map<std::string, dds::CommandAck> seen_acks_;
-  std::map<std::string, dds::CommandResult> seen_results_;
+  dds::WaitSet answers_;  // wakes await() as soon as an ack or a result arrives
+  template <class M>
+  struct Received {
+    M message;
+    int64_t received_ns;
+  };
+  std::map<std::string, Received<dds::CommandAck>> seen_acks_;
+  std::map<std::string, Received<dds::CommandResult>> seen_results_;
   // When this console sent an id: answers older than the send (the transient-local history of
   // an earlier execution under the same id) are not the answer to this send.
   std::map<std::string, int64_t> sent_ns_;

@@ -116,6 +116,7 @@ Hardware make_hardware(const DaemonConfig& config, const Icd& icd) {
       if (t != target) return std::nullopt;
       return truth;
     };
+    hw.true_T_base_flange = pose;
   } else {
     hw.camera_model = icd_model;
     CameraFactoryContext ctx;

@@ -85,6 +85,10 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 
 }  // namespace
 
+Pose Daemon::true_T_base_cam(const Pose& telemetry_T_base_cam) const {
+  return hw_.true_T_base_flange ? Pose(hw_.true_T_base_flange() * hw_.hand_eye.T_flange_cam) : telemetry_T_base_cam;
+}
+
 void Daemon::JobContext::check_abort() const {
   if (job->abort->load()) throw Aborted("aborted");
 }
@@ -387,7 +391,7 @@ void Daemon::status_loop() {
   std::unique_lock lock(mutex_);
   while (!cv_.wait_until(lock, next, [&] { return stopping_; })) {
     lock.unlock();
-    publish_status();
+    publish_status(true);
     lock.lock();
     next += period;
   }
@@ -423,8 +427,9 @@ void Daemon::telemetry_loop() {
   }
 }
 
-void Daemon::publish_status() {
+void Daemon::publish_status(bool periodic) {
   dds::Status s;
+  s.periodic = periodic;
   {
     std::lock_guard lock(mutex_);
     s.server_id = config_.server_id;
@@ -650,7 +655,7 @@ Daemon::JobOutput Daemon::do_acquire(JobContext& ctx, bool hdr) {
   if (hw_.truth)
     if (auto t = hw_.truth(target)) {
       c.truth = *t;
-      c.truth["T_cam_target"] = pose_to_json(T_base_cam.inverse() * pose_from_json((*t)["T_base_target"], "truth"));
+      c.truth["T_cam_target"] = pose_to_json(true_T_base_cam(T_base_cam).inverse() * pose_from_json((*t)["T_base_target"], "truth"));
     }
   ctx.progress("archive", 0.9, "writing the capture");
   const auto pending = archive_.begin(c);
@@ -719,7 +724,8 @@ Daemon::LocalizeOutput Daemon::localize_here(JobContext& ctx, const std::string&
   if (hw_.truth)
     if (auto t = hw_.truth(target)) {
       c.truth = *t;
-      truth_T_cam_target = T_base_cam.inverse() * pose_from_json((*t)["T_base_target"], "truth.T_base_target");
+      truth_T_cam_target =
+          true_T_base_cam(T_base_cam).inverse() * pose_from_json((*t)["T_base_target"], "truth.T_base_target");
       c.truth["T_cam_target"] = pose_to_json(*truth_T_cam_target);
     }
   ctx.progress("archive", f0 + (f1 - f0) * 0.65, "writing frames");
@@ -756,6 +762,8 @@ Daemon::LocalizeOutput Daemon::localize_here(JobContext& ctx, const std::string&
   if (result.status == "ok" && result.T_cam_target) {
     out.T_base_target_est = T_base_cam * *result.T_cam_target;
     out.json["T_base_target_est"] = pose_to_json(*out.T_base_target_est);
+    std::lock_guard lock(mutex_);
+    estimated_T_base_target_[target] = *out.T_base_target_est;
   }
   if (truth_T_cam_target) {
     json truth = {{"note", "simulation ground truth, never given to the localizer"},
@@ -777,7 +785,15 @@ Daemon::LocalizeOutput Daemon::localize_here(JobContext& ctx, const std::string&
 
 Daemon::JobOutput Daemon::do_localize(JobContext& ctx) {
   const auto target = target_param(ctx.job->params);
-  auto out = localize_here(ctx, target, "here", config_.taught_T_base_target.at(target), 0.0, 1.0);
+  // The best prior is the newest estimate of this target (an approach before this), else
+  // the teach point: close up, the teach point can be off by more than the field of view.
+  std::optional<Pose> estimate;
+  {
+    std::lock_guard lock(mutex_);
+    if (auto it = estimated_T_base_target_.find(target); it != estimated_T_base_target_.end()) estimate = it->second;
+  }
+  auto out = localize_here(ctx, target, "here", estimate.value_or(config_.taught_T_base_target.at(target)), 0.0, 1.0);
+  out.json["prior"] = estimate ? "last estimate" : "teach point";
   return {out.json, {out.capture}};
 }
 

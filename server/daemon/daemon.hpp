@@ -86,7 +86,7 @@ class Daemon {
   void worker_loop();
   void status_loop();
   void telemetry_loop();
-  void publish_status();
+  void publish_status(bool periodic = false);
 
   // Validation (intake thread; throws ParamError) and execution (worker thread).
   void validate(const std::string& kind, const nlohmann::json& params) const;
@@ -106,6 +106,8 @@ class Daemon {
   Pose move_pose(const nlohmann::json& p) const;
   double speed_param(const nlohmann::json& p) const;
   [[nodiscard]] nlohmann::json status_json() const;
+  // In simulation the camera's true pose; otherwise the telemetry's.
+  [[nodiscard]] Pose true_T_base_cam(const Pose& telemetry_T_base_cam) const;
 
   DaemonConfig config_;
   Icd icd_;
@@ -127,6 +129,7 @@ class Daemon {
   std::deque<Job> queue_;
   std::optional<Job> active_;
   std::map<std::string, Record> records_;
+  std::map<std::string, Pose> estimated_T_base_target_;  // newest successful estimate per target
   std::string state_ = "starting";
   bool stopping_ = false;
   uint64_t heartbeat_seq_ = 0;

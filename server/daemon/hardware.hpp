@@ -56,6 +56,9 @@ struct Hardware {
   std::map<std::string, LocalizeFn> localizers;  // by target
   // Simulation only: the true T_base_target and scene parameters of a target, marked as truth.
   std::function<std::optional<nlohmann::json>(const std::string& target)> truth;
+  // Simulation only: where the flange really is (the pose the camera renders from), so that
+  // the error against truth is the localizer's, not the arm telemetry's noise.
+  std::function<Pose()> true_T_base_flange;
   // Releases simulator resources after the camera and arm are gone (in that order).
   std::vector<std::function<void()>> teardown;
 

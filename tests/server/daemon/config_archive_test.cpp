@@ -1,5 +1,4 @@
 // The daemon's configuration validation and the archive's atomicity and recovery.
-// Tests still named DISABLED_ fail today: known defects, tracked in issue 6.
 #include "server/daemon/archive.hpp"
 #include "server/daemon/config.hpp"
 #include "protocol/icd/icd_loader.hpp"

@@ -2,17 +2,19 @@
 // separate processes of the sta executable, on the simulated camera (downscaled 4x where
 // accuracy is not the point) and the in-process arm simulator. Each test uses its own DDS
 // domain and archive, bounded timeouts, and kills what it started.
-// Tests still named DISABLED_ fail today: known defects, tracked in issue 6.
 #include "protocol/capture/capture_format.hpp"
 #include "tests/server/daemon/process.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <yaml-cpp/yaml.h>
 
 #include <atomic>
 #include <fstream>
+#include <map>
 #include <regex>
+#include <set>
 
 namespace sta::test {
 namespace {
@@ -64,10 +66,14 @@ struct ConsoleRun {
   json j;  // last JSON line of stdout
 };
 
-ConsoleRun console(const Server& s, const std::vector<std::string>& args, std::chrono::seconds timeout = 60s) {
+// `sta console --json --domain D --wait-server W ARGS...` (a global option given twice is a
+// usage error, so the wait is a parameter here).
+ConsoleRun console(const Server& s, const std::vector<std::string>& args, std::chrono::seconds timeout = 60s,
+                   int wait_server_s = 20) {
   static std::atomic<int> n{0};
   const int k = n++;
-  std::vector<std::string> a = {"console", "--json", "--domain", std::to_string(s.domain), "--wait-server", "20"};
+  std::vector<std::string> a = {"console", "--json", "--domain", std::to_string(s.domain), "--wait-server",
+                                std::to_string(wait_server_s)};
   a.insert(a.end(), args.begin(), args.end());
   Process p(a, (s.dir / ("console" + std::to_string(k) + ".out")).string(), (s.dir / ("console" + std::to_string(k) + ".err")).string());
   ConsoleRun r;
@@ -206,7 +212,57 @@ TEST(Egsed, BusyPolicyAbortDuringMoveAndTwoConsoles) {
   EXPECT_EQ(console(s, {"send", "ping"}).code, 0);
 }
 
-TEST(Egsed, DISABLED_ConsoleKilledMidCommandCollectsTheResultOnReconnect) {
+// The README's main job as a test: the shipped approach sequence run by `sta console run`
+// against a full-size simulated camera and the simulated arm; the JUnit and HTML reports
+// say it passed, and every stage's error against truth is within the sequence's bounds.
+TEST(Egsed, FullProgressiveApproachSequencePassesWithinTheTruthBounds) {
+  Server s("approach", 177, 1.0);
+  s.start();
+  const fs::path report = s.dir / "report";
+  const std::string sequence = std::string(STA_SOURCE_DIR) + "/sequences/bit_carousel_approach.yaml";
+  const auto r = console(s, {"run", sequence, "--report", report.string()}, 180s, 60);
+  ASSERT_EQ(r.code, 0) << r.out << r.err << s.log();
+  ASSERT_TRUE(r.j.is_object()) << r.out;
+  EXPECT_TRUE(r.j["passed"].get<bool>());
+  EXPECT_EQ(r.j["failures"], 0);
+
+  // Bounds from the sequence file itself, so the test checks what the sequence promises.
+  const auto seq = YAML::LoadFile(sequence);
+  std::map<std::string, std::pair<double, double>> bounds;
+  for (const auto& step : seq["steps"])
+    if (step["expect"] && step["expect"]["stages"])
+      for (const auto& st : step["expect"]["stages"])
+        bounds[st.first.as<std::string>()] = {st.second["translation_norm_mm"].as<double>(),
+                                              st.second["rotation_norm_deg"].as<double>()};
+  ASSERT_EQ(bounds.size(), 3u);
+  std::set<std::string> seen;
+  for (const auto& step : r.j["steps"])
+    for (const auto& row : step["errors"]) {
+      const std::string vp = row["viewpoint"];
+      ASSERT_TRUE(row.contains("error")) << row.dump();
+      ASSERT_TRUE(bounds.count(vp)) << vp;
+      EXPECT_LE(row["error"]["translation_norm_mm"].get<double>(), bounds[vp].first) << vp;
+      EXPECT_LE(row["error"]["rotation_norm_deg"].get<double>(), bounds[vp].second) << vp;
+      EXPECT_EQ(row["status"], "ok") << vp;
+      seen.insert(vp);
+    }
+  EXPECT_EQ(seen, (std::set<std::string>{"far", "intermediate", "close"}));
+
+  // JUnit: one testcase per step (2 setup, 2 steps, 1 teardown), none failed or skipped.
+  const std::string junit = Process::slurp((report / "junit.xml").string());
+  EXPECT_NE(junit.find("tests=\"5\" failures=\"0\" skipped=\"0\""), std::string::npos) << junit;
+  EXPECT_EQ(junit.find("<failure"), std::string::npos) << junit;
+  const std::string html = Process::slurp((report / "index.html").string());
+  EXPECT_NE(html.find("PASSED"), std::string::npos);
+  for (const char* vp : {">far<", ">intermediate<", ">close<"}) EXPECT_NE(html.find(vp), std::string::npos) << vp;
+  int overlays = 0;
+  for (const auto& e : fs::directory_iterator(report / "overlays")) overlays += e.path().extension() == ".png";
+  EXPECT_EQ(overlays, 3);
+  EXPECT_EQ(count_captures(s.archive), 3);
+  expect_consistent_archive(s.archive);
+}
+
+TEST(Egsed, ConsoleKilledMidCommandCollectsTheResultOnReconnect) {
   Server s("killconsole", 175);
   s.start();
   ASSERT_EQ(console(s, {"send", "ping"}).code, 0) << s.log();
@@ -218,9 +274,13 @@ TEST(Egsed, DISABLED_ConsoleKilledMidCommandCollectsTheResultOnReconnect) {
     std::this_thread::sleep_for(20ms);
   c.signal(SIGKILL);
   c.wait(5s);
-  const auto r = console(s, {"--wait-server", "60", "result", "kc:1"}, 90s);
-  EXPECT_EQ(r.code, 0) << r.out << r.err;
+  // Killed mid-command: the server had not finished, and the console printed nothing.
+  ASSERT_EQ(s.log().find("command kc:1 (acquire_hdr) succeeded"), std::string::npos) << "killed too late" << s.log();
+  EXPECT_EQ(c.out(), "");
+  const auto r = console(s, {"result", "kc:1"}, 90s, 60);
+  ASSERT_EQ(r.code, 0) << r.out << r.err << s.log();
   EXPECT_EQ(r.j["outcome"], "succeeded");
+  EXPECT_FALSE(r.j["duplicate"].get<bool>());  // collected from the history, not re-sent
   EXPECT_EQ(count_captures(s.archive), 1);
 }
 
