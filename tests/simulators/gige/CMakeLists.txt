@@ -3,6 +3,6 @@
 # camera of the camera tests, hence the shared lock. Runs ${STA_BINARY_DIR}/server/sta.
 sta_add_test_binary(sta_test_sim_gige
   SOURCES sim_gige_test.cpp
-  LIBS sta_sim_gige sta_camera sta_arm sta_icd PkgConfig::ARAVIS
+  LIBS sta_sim_gige sta_acquisition sta_camera sta_arm sta_icd PkgConfig::ARAVIS
   TIMEOUT 180
   RESOURCE_LOCK gige_fake_camera)

@@ -7,6 +7,7 @@
 #include "algorithms/geometry/viewpoint.hpp"
 #include "drivers/arm/can_arm.hpp"
 #include "drivers/camera/aravis_camera.hpp"
+#include "server/acquisition/exposure_sequencer.hpp"
 #include "simulators/gige/gige_world.hpp"
 #include "tests/server/daemon/process.hpp"
 
@@ -14,6 +15,7 @@
 
 #include <arv.h>
 
+#include <atomic>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -304,6 +306,26 @@ TEST_F(SimGigeTest, StreamedFramesAcrossExposureChangesAreAtTheExposureTheyRepor
   EXPECT_GE(seen.size(), 3u);
 }
 
+// The daemon's exposure loop (auto-exposure search, bracket) through AravisCamera against
+// the simulated camera: every bracket frame is the render at the exposure it reports.
+TEST_F(SimGigeTest, ExposureSequencerBracketIsRenderedAtEachAppliedExposure) {
+  AravisCamera cam(kAddress);
+  cam.open();
+  cam.set_pixel_format(PixelFormat::mono16);
+  acquisition::ExposureSequencer sequencer(cam, reference_->world().cam);
+  const acquisition::AcquisitionResult result = sequencer.acquire();
+  ASSERT_GE(result.bracket.size(), 2u);
+  EXPECT_EQ(result.frames_rejected, 0);
+  const cv::Mat irr = reference_->irradiance(bench_->arm().telemetry().T_base_flange);
+  double previous = 0;
+  for (const auto& f : result.bracket) {
+    EXPECT_GT(f.applied_us, previous);
+    previous = f.applied_us;
+    const Stats d = diff_stats(f.frame.image, reference_->dn(irr, f.applied_us));
+    EXPECT_LT(d.mean_abs, 0.05) << "bracket frame at " << f.applied_us << " us, max " << d.max_abs;
+  }
+}
+
 TEST(SimGigeCli, BadArgumentsAreNamedAndExitWithStatusTwo) {
   const fs::path dir = fs::temp_directory_path() / ("sta-sim-gige-cli-" + std::to_string(::getpid()));
   fs::create_directories(dir);
@@ -349,16 +371,32 @@ TEST(SimGigeFullResolution, ServesTheIcdSensorAtFullResolution) {
   gige::GigeWorld w = gige::make_gige_world(r);
   const cv::Rect win(1024, 824, 400, 400);
   auto rays = render::make_ray_table(w.cam, 2);
-  const Pose T_cam_scene = (bench.arm().telemetry().T_base_flange * w.T_flange_cam).inverse() * w.T_base_scene;
-  w.render_options.roi = win;
-  const cv::Mat irr_win = render::render_irradiance(w.scene, w.cam, *rays, T_cam_scene, w.render_options).e_per_s;
-  cv::Mat irr(w.cam.height, w.cam.width, CV_32F, cv::Scalar(0));
-  irr_win.copyTo(irr(win));
   const cv::Mat prnu = render::prnu_gain(w.cam, w.expose_options.camera_seed, {0, 0, w.cam.width, w.cam.height});
-  const cv::Mat expected = gige::expose_window(w, irr, prnu, win, t, 1.0, 0);
-  const Stats d = diff_stats(f.image(win), expected);
+  auto expected_window = [&](const Pose& T_base_flange) {
+    render::RenderOptions ro = w.render_options;
+    ro.roi = win;
+    const Pose T_cam_scene = (T_base_flange * w.T_flange_cam).inverse() * w.T_base_scene;
+    cv::Mat irr(w.cam.height, w.cam.width, CV_32F, cv::Scalar(0));
+    render::render_irradiance(w.scene, w.cam, *rays, T_cam_scene, ro).e_per_s.copyTo(irr(win));
+    return gige::expose_window(w, irr, prnu, win, t, 1.0, 0);
+  };
+  const Stats d = diff_stats(f.image(win), expected_window(bench.arm().telemetry().T_base_flange));
   EXPECT_LT(d.mean_abs, 0.1) << "max " << d.max_abs;
-  std::printf("full-resolution grab (render + exposure + 10 MB over GVSP): %.0f ms\n", ms);
+  std::printf("full resolution: first grab %.0f ms after the device answered\n", ms);
+
+  // Latency of a new pose: from the arm settled to the first frame (render + exposure + transfer).
+  bench.move_to_viewpoint(w, "far");
+  const auto t1 = std::chrono::steady_clock::now();
+  const Frame g = cam.grab(60s);
+  const double pose_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count();
+  const Stats moved = diff_stats(g.image(win), expected_window(bench.arm().telemetry().T_base_flange));
+  EXPECT_LT(moved.mean_abs, 0.1) << "the view did not follow the arm: max " << moved.max_abs;
+  // Streaming at a fixed pose: one exposure of the sensor model per frame.
+  std::atomic<int> n{0};
+  cam.start_streaming(4, [&](Frame&&) { ++n; });
+  std::this_thread::sleep_for(3s);
+  cam.stop_streaming();
+  std::printf("full resolution: new pose to first frame %.0f ms; streaming %.2f fps\n", pose_ms, n / 3.0);
 }
 
 }  // namespace
