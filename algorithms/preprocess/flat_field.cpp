@@ -20,10 +20,31 @@ struct SmoothShape {
   Eigen::Matrix<double, kTerms, 1> coef;
   double cx, cy, inv_scale;
 
+  // Powers by products: std::pow here cost ~4 s per 5 MP flat (150 M calls).
   static void basis(double u, double v, double* out) {
+    double pu[kDegree + 1], pv[kDegree + 1];
+    pu[0] = pv[0] = 1.0;
+    for (int i = 1; i <= kDegree; ++i) {
+      pu[i] = pu[i - 1] * u;
+      pv[i] = pv[i - 1] * v;
+    }
     int k = 0;
     for (int d = 0; d <= kDegree; ++d)
-      for (int j = 0; j <= d; ++j) out[k++] = std::pow(u, d - j) * std::pow(v, j);
+      for (int j = 0; j <= d; ++j) out[k++] = pu[d - j] * pv[j];
+  }
+  // One image row: the polynomial in u with v fixed, by Horner (5 M pixels per flat).
+  void row(int y, int width, float* out) const {
+    const double v = (y - cy) * inv_scale;
+    double cu[kDegree + 1] = {};  // coefficient of u^i
+    double pv = 1.0;
+    for (int j = 0; j <= kDegree; ++j, pv *= v)
+      for (int d = j; d <= kDegree; ++d) cu[d - j] += coef[d * (d + 1) / 2 + j] * pv;
+    for (int x = 0; x < width; ++x) {
+      const double u = (x - cx) * inv_scale;
+      double acc = cu[kDegree];
+      for (int i = kDegree - 1; i >= 0; --i) acc = acc * u + cu[i];
+      out[x] = static_cast<float>(acc);
+    }
   }
   [[nodiscard]] double at(double x, double y) const {
     double b[kTerms];
@@ -103,8 +124,7 @@ FlatField flat_field_from_frame(const cv::Mat& flat_dn, const CameraModel& camer
   const double centre = shape.at(camera.cx, camera.cy);
   cv::Mat smooth(signal.size(), CV_32F);
   for (int y = 0; y < smooth.rows; ++y) {
-    auto* row = smooth.ptr<float>(y);
-    for (int x = 0; x < smooth.cols; ++x) row[x] = static_cast<float>(shape.at(x, y));
+    shape.row(y, smooth.cols, smooth.ptr<float>(y));
   }
   double smooth_min = 0;
   cv::minMaxLoc(smooth, &smooth_min);
