@@ -44,14 +44,20 @@ struct BoltDetection {
 
 struct DetectorStats {
   int pyramid_level = 0;
+  int region_x = 0, region_y = 0, region_width = 0, region_height = 0;  // the searched region
   int dark_blobs = 0, bright_blobs = 0, pairs = 0, refined = 0;
 };
 
+// Where the bolts can be for a prior off by up to three sigmas (image pixels, clipped).
+cv::Rect bolt_search_region(const CameraModel& cam, const BitCarouselModel& model, const Pose& prior,
+                            const PriorUncertainty& sigma, const ExpectedBoltSize& size);
+
 // Concentric dark-in-bright circles of bolt size. `radiance` is the linear CV_32F image
-// (distorted, as the camera saw it); `invalid` (CV_8U, non-zero = unusable) may be empty.
+// (distorted, as the camera saw it); `invalid` (CV_8U, non-zero = unusable) may be empty;
+// `region` (empty: the whole image) bounds the search.
 std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
                                         const BitCarouselModel& model, const ExpectedBoltSize& size,
-                                        DetectorStats* stats = nullptr);
+                                        DetectorStats* stats = nullptr, const cv::Rect& region = cv::Rect());
 
 struct LocalizerOptions {
   PriorUncertainty prior_sigma;

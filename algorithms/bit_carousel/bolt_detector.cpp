@@ -61,20 +61,52 @@ ExpectedBoltSize expected_bolt_size(const CameraModel& cam, const BitCarouselMod
   return s;
 }
 
+cv::Rect bolt_search_region(const CameraModel& cam, const BitCarouselModel& model, const Pose& prior,
+                            const PriorUncertainty& sigma, const ExpectedBoltSize& size) {
+  std::vector<Eigen::Vector3d> centers = model.static_bolt_centers();
+  for (const auto& c : model.dynamic_bolt_centers(model.hub_rotation_nominal_deg)) centers.push_back(c);
+  double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300, zmin = 1e300;
+  for (const auto& c : centers) {
+    const Eigen::Vector3d p = prior * c;
+    if (p.z() <= 0) continue;
+    zmin = std::min(zmin, p.z());
+    const Eigen::Vector2d q = project_point<double>(cam, p);
+    x0 = std::min(x0, q.x());
+    y0 = std::min(y0, q.y());
+    x1 = std::max(x1, q.x());
+    y1 = std::max(y1, q.y());
+  }
+  if (!(zmin < 1e300)) return {};
+  // Three sigmas of lateral translation, of roll and tilt swinging the ring about the
+  // target origin, a head radius and the detector's neighbourhood.
+  const double f = 0.5 * (cam.fx + cam.fy);
+  const double z_lo = std::max(0.5 * zmin, zmin - 3.0 * sigma.translation_m);
+  const double ring = model.static_bolts.ring_radius_m;
+  const double margin = f * (3.0 * sigma.translation_m + 3.0 * sigma.rotation_rad * ring) / z_lo +
+                        f * ring * (zmin / z_lo - 1.0) + 3.0 * size.head_nominal + size.blur_px;
+  const cv::Rect r(static_cast<int>(std::floor(x0 - margin)), static_cast<int>(std::floor(y0 - margin)),
+                   static_cast<int>(std::ceil(x1 - x0 + 2 * margin)) + 1, static_cast<int>(std::ceil(y1 - y0 + 2 * margin)) + 1);
+  return r & cv::Rect(0, 0, cam.width, cam.height);
+}
+
 std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
                                         const BitCarouselModel& model, const ExpectedBoltSize& size,
-                                        DetectorStats* stats) {
+                                        DetectorStats* stats, const cv::Rect& region) {
   CV_Assert(radiance.type() == CV_32F);
   std::vector<BoltDetection> out;
   if (!(size.socket_min > 0)) return out;
+  const cv::Rect full(0, 0, radiance.cols, radiance.rows);
+  const cv::Rect roi = region.empty() ? full : (region & full);
+  if (roi.width < 8 || roi.height < 8) return out;
+  const Eigen::Vector2d origin(roi.x, roi.y);
   // Detect at the coarsest pyramid level that keeps the socket about 4 pixels in radius:
   // enough for its area to mean something, and the labelling cost falls 4x per level.
   int level = 0;
   while (size.socket_min / std::pow(2.0, level + 1) >= 4.0 && level < 4) ++level;
   const double scale = std::pow(2.0, level);
   cv::Mat small;
-  if (level == 0) small = radiance;
-  else cv::resize(radiance, small, cv::Size(), 1.0 / scale, 1.0 / scale, cv::INTER_AREA);
+  if (level == 0) small = radiance(roi);
+  else cv::resize(radiance(roi), small, cv::Size(), 1.0 / scale, 1.0 / scale, cv::INTER_AREA);
 
   // Log radiance: a material boundary has the same contrast in sun and in shadow.
   const double floor = 1e-3 * std::max(1e-12, cv::mean(small)[0]);
@@ -112,7 +144,8 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
         const double lo = (r_lo / scale * size.min_axis_ratio - q) / (r_hi / scale + q);
         if (std::min(w, h) / std::max(w, h) < lo) continue;
       }
-      const Eigen::Vector2d c((cent.at<double>(i, 0) + 0.5) * scale - 0.5, (cent.at<double>(i, 1) + 0.5) * scale - 0.5);
+      const Eigen::Vector2d c = origin + Eigen::Vector2d((cent.at<double>(i, 0) + 0.5) * scale - 0.5,
+                                                         (cent.at<double>(i, 1) + 0.5) * scale - 0.5);
       keep.push_back({c, r_eq * scale});
     }
     return std::pair{keep, n - 1};
@@ -124,6 +157,35 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
     stats->dark_blobs = n_dark;
     stats->bright_blobs = n_bright;
   }
+  // A socket whose head merged with a neighbouring bright region (lit face, another head's
+  // glint) leaves no annulus blob of its own: then the head is checked around the socket
+  // directly, sector by sector, against the same log-albedo offset. Most sectors must be
+  // bright; a cast shadow or glint may take the rest.
+  const double head_over_socket = model.bolt_head_radius_m / model.bolt_socket_radius_m;
+  auto head_ring_present = [&](const Blob& d) {
+    constexpr int kSectors = 16;
+    const double r_ring = 0.5 * (1.0 + head_over_socket) * d.r_eq;
+    std::vector<double> inner;
+    for (int k = 0; k < 8; ++k) {
+      const double a = 2.0 * std::numbers::pi * k / 8.0;
+      if (auto v = sample_bilinear(radiance, d.c.x() + 0.35 * d.r_eq * std::cos(a), d.c.y() + 0.35 * d.r_eq * std::sin(a)))
+        inner.push_back(std::log(std::max(1e-12, static_cast<double>(*v)) + floor));
+    }
+    if (inner.size() < 6) return false;
+    std::nth_element(inner.begin(), inner.begin() + static_cast<std::ptrdiff_t>(inner.size() / 2), inner.end());
+    const double socket_level = inner[inner.size() / 2];
+    const double need = 0.5 * std::log(a_head / a_socket);
+    int bright_sectors = 0;
+    for (int k = 0; k < kSectors; ++k) {
+      const double a = 2.0 * std::numbers::pi * (k + 0.5) / kSectors;
+      const double x = d.c.x() + r_ring * std::cos(a), y = d.c.y() + r_ring * std::sin(a);
+      const auto v = sample_bilinear(radiance, x, y);
+      const bool glint = !invalid.empty() && x >= 0 && y >= 0 && x < invalid.cols && y < invalid.rows &&
+                         invalid.at<unsigned char>(static_cast<int>(std::lround(y)), static_cast<int>(std::lround(x))) != 0;
+      if (glint || (v && std::log(std::max(1e-12, static_cast<double>(*v)) + floor) - socket_level > need)) ++bright_sectors;
+    }
+    return bright_sectors >= (3 * kSectors) / 4;
+  };
   int pairs = 0;
   for (const auto& d : dark_blobs) {
     // Concentric: the annulus centroid must sit within half a socket radius of the socket's.
@@ -136,14 +198,15 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
         best = &b;
       }
     }
-    if (!best) continue;
+    if (!best && !head_ring_present(d)) continue;
     ++pairs;
-    const double head_r = std::sqrt(best->r_eq * best->r_eq + d.r_eq * d.r_eq);
+    const double head_r = best ? std::sqrt(best->r_eq * best->r_eq + d.r_eq * d.r_eq) : head_over_socket * d.r_eq;
     EdgeCircleOptions eo;
     eo.r_min_px = 0.5 * d.r_eq;
     eo.r_max_px = 0.5 * (d.r_eq + head_r);
     eo.polarity = +1;
     eo.rays = std::clamp(static_cast<int>(std::lround(std::numbers::pi * d.r_eq)), 24, 64);
+    eo.model_band_max_px = 3.0 * size.blur_px + 2.0;
     const auto ec = refine_edge_circle(radiance, invalid, d.c, eo, &cam);
     if (!ec || !ec->undistorted) continue;
     // Foreshortening bounds the axis ratio; the fit's own noise widens the bound.
@@ -153,9 +216,9 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
     det.rough_px = d.c;
     det.center_px = ec->ellipse.center;
     det.center_undist_px = ec->undistorted->center;
-    det.sigma_px = ec->ellipse.center_sigma;
+    det.sigma_px = std::sqrt(0.5 * ec->center_covariance.trace());
     det.socket_radius_px = d.r_eq;
-    det.annulus_radius_px = best->r_eq;
+    det.annulus_radius_px = best ? best->r_eq : std::sqrt(head_r * head_r - d.r_eq * d.r_eq);
     // The same bolt found twice (e.g. a socket split by a glint): keep the tighter fit.
     bool dup = false;
     for (auto& o : out)

@@ -123,22 +123,41 @@ std::optional<RansacResult> ransac_ring(const RingModel& m, const std::vector<Ei
   std::optional<RansacResult> best;
   double best_cost = 1e300;
   const int nm = static_cast<int>(m.rho.size());
+  // Hub bolts sit on a ring of known radius at an unknown angle: a detection there is
+  // explained too, so that an instance that lays the static ring over the hub bolts (and
+  // leaves the real static bolts unexplained) scores worse than the right one.
+  double rho_hub = 0.0;
+  for (const double r : m.rho_dyn) rho_hub += r / static_cast<double>(m.rho_dyn.size());
+  std::vector<double> det_cost(det.size());
   auto score = [&](const Circle2& c, double dphi, double& cost, double& mean_err) {
     int in = 0;
     cost = 0.0;
     double sum = 0.0;
+    for (size_t j = 0; j < det.size(); ++j) {
+      const double radial = std::abs((det[j] - c.center).norm() - rho_hub * c.radius);
+      det_cost[j] = m.rho_dyn.empty() ? tau * tau : std::min(tau * tau, radial * radial);
+    }
     for (int i = 0; i < nm; ++i) {
       const Eigen::Vector2d p = m.point(m.rho[static_cast<size_t>(i)], m.phi[static_cast<size_t>(i)], c, dphi);
       double dmin = 1e300;
-      for (const auto& d : det) dmin = std::min(dmin, (d - p).squaredNorm());
+      size_t jmin = 0;
+      for (size_t j = 0; j < det.size(); ++j) {
+        const double d2 = (det[j] - p).squaredNorm();
+        if (d2 < dmin) {
+          dmin = d2;
+          jmin = j;
+        }
+      }
       if (dmin < tau * tau) {
         ++in;
         cost += dmin;
         sum += std::sqrt(dmin);
+        det_cost[jmin] = std::min(det_cost[jmin], dmin);
       } else {
         cost += tau * tau;
       }
     }
+    for (const double dc : det_cost) cost += dc;
     mean_err = in > 0 ? sum / in : 1e300;
     return in;
   };
@@ -293,6 +312,7 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
     eo.polarity = -1;
     eo.rays = std::clamp(static_cast<int>(std::lround(std::numbers::pi * mark_r)), 16, 64);
     eo.min_edge_points = 8;
+    eo.model_band_max_px = 3.0 * e + 2.0;
     const auto ec = refine_edge_circle(radiance, invalid, pred[k] + shift, eo, nullptr);
     if (!ec || (ec->ellipse.center - pred[k] - shift).norm() > mark_r) continue;
     const double r_fit = std::sqrt(ec->ellipse.semi_major * ec->ellipse.semi_minor);
@@ -377,7 +397,12 @@ Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const Cam
     L.error = "the prior puts the Bit Carousel behind the camera";
     return L;
   }
-  L.detections = detect_bolts(radiance, invalid, cam, model, L.expected, &L.detector);
+  const cv::Rect region = bolt_search_region(cam, model, prior, opt.prior_sigma, L.expected);
+  L.detector.region_x = region.x;
+  L.detector.region_y = region.y;
+  L.detector.region_width = region.width;
+  L.detector.region_height = region.height;
+  L.detections = detect_bolts(radiance, invalid, cam, model, L.expected, &L.detector, region);
   L.detect_ms = ms_since(t0);
   t0 = Clock::now();
 

@@ -120,10 +120,20 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
     if (!p.allFinite()) return std::nullopt;
   }
 
-  auto residuals = [&](const Vec& params) {
-    std::vector<double> r(px.size());
-    for (size_t i = 0; i < px.size(); ++i) r[i] = px[i].value - evaluate(params, px[i]).value;
-    return r;
+  // One pass gives the residuals and the Jacobian rows: a trial point that is accepted
+  // already holds the Jacobian of the next iteration.
+  struct Eval {
+    std::vector<double> r;
+    std::vector<Vec, Eigen::aligned_allocator<Vec>> J;
+  };
+  auto evaluate_all = [&](const Vec& params, Eval& e) {
+    e.r.resize(px.size());
+    e.J.resize(px.size());
+    for (size_t i = 0; i < px.size(); ++i) {
+      const Model m = evaluate(params, px[i]);
+      e.r[i] = px[i].value - m.value;
+      e.J[i] = m.jac;
+    }
   };
   auto scale_of = [&](const std::vector<double>& r) {
     std::vector<double> a(r.size());
@@ -135,28 +145,32 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
     for (const double v : r) c += huber_cost(v, k);
     return c;
   };
+  auto normal_matrix = [&](const Eval& e, double k, Mat& N, Vec* g) {
+    N.setZero();
+    if (g) g->setZero();
+    for (size_t i = 0; i < px.size(); ++i) {
+      const double w = std::abs(e.r[i]) <= k ? 1.0 : k / std::abs(e.r[i]);
+      N.selfadjointView<Eigen::Lower>().rankUpdate(e.J[i], w);
+      if (g) *g += w * e.r[i] * e.J[i];
+    }
+    N = N.selfadjointView<Eigen::Lower>();
+  };
 
   BlurredEdgeFit out;
-  std::vector<double> r = residuals(p);
-  double sigma = scale_of(r);
+  Eval cur, trial_eval;
+  evaluate_all(p, cur);
+  double sigma = scale_of(cur.r);
   double lambda = 1e-3;
   Mat JtWJ = Mat::Zero();
   int it = 0;
   // Two rounds: the noise scale of the Huber weights is re-measured once the edge sits
   // where the pixels put it (the first scale includes the initial misplacement).
   for (int round = 0; round < 2; ++round) {
-    double k = opt.huber_k * sigma;
-    double cost = cost_of(r, k);
+    const double k = opt.huber_k * sigma;
+    double cost = cost_of(cur.r, k);
     for (int inner = 0; inner < opt.max_iterations; ++inner, ++it) {
-      JtWJ.setZero();
-      Vec JtWr = Vec::Zero();
-      for (size_t i = 0; i < px.size(); ++i) {
-        const Model m = evaluate(p, px[i]);
-        const double w = std::abs(r[i]) <= k ? 1.0 : k / std::abs(r[i]);
-        JtWJ.selfadjointView<Eigen::Lower>().rankUpdate(m.jac, w);
-        JtWr += w * r[i] * m.jac;
-      }
-      JtWJ = JtWJ.selfadjointView<Eigen::Lower>();
+      Vec JtWr;
+      normal_matrix(cur, k, JtWJ, &JtWr);
       bool accepted = false;
       Vec step = Vec::Zero();
       for (int tries = 0; tries < 8 && !accepted; ++tries) {
@@ -165,11 +179,11 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
         step = A.ldlt().solve(JtWr);
         if (!step.allFinite()) return std::nullopt;
         const Vec trial = p + step;
-        const std::vector<double> rt = residuals(trial);
-        const double ct = cost_of(rt, k);
+        evaluate_all(trial, trial_eval);
+        const double ct = cost_of(trial_eval.r, k);
         if (ct <= cost) {
           p = trial;
-          r = rt;
+          std::swap(cur, trial_eval);
           cost = ct;
           lambda = std::max(1e-7, lambda * 0.3);
           accepted = true;
@@ -177,9 +191,9 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
           lambda *= 10.0;
         }
       }
-      if (!accepted || step.head<2>().norm() < 1e-4) break;
+      if (!accepted || step.head<2>().norm() < 1e-3) break;  // a thousandth of a pixel
     }
-    sigma = scale_of(r);
+    sigma = scale_of(cur.r);
   }
 
   // Validity: the step has the expected polarity, the shape is an ellipse near the start.
@@ -193,14 +207,7 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
   if (!(s > 0.05 && s < opt.band_inside_px + opt.band_outside_px)) return std::nullopt;
 
   // Covariance of all parameters with the final weights and noise scale; the centre block.
-  JtWJ.setZero();
-  const double k = opt.huber_k * sigma;
-  for (size_t i = 0; i < px.size(); ++i) {
-    const Model m = evaluate(p, px[i]);
-    const double w = std::abs(r[i]) <= k ? 1.0 : k / std::abs(r[i]);
-    JtWJ.selfadjointView<Eigen::Lower>().rankUpdate(m.jac, w);
-  }
-  JtWJ = JtWJ.selfadjointView<Eigen::Lower>();
+  normal_matrix(cur, opt.huber_k * sigma, JtWJ, nullptr);
   const Mat cov = JtWJ.ldlt().solve(Mat::Identity()) * (sigma * sigma);
   if (!cov.allFinite()) return std::nullopt;
 

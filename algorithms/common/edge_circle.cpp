@@ -117,8 +117,8 @@ std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat
   if (out && opt.model_fit) {
     BlurredEdgeFitOptions mo;
     mo.polarity = opt.polarity;
-    mo.band_inside_px = opt.model_band_inside * out->ellipse.semi_minor;
-    mo.band_outside_px = opt.model_band_outside * out->ellipse.semi_minor;
+    mo.band_inside_px = std::min(opt.model_band_max_px, opt.model_band_inside * out->ellipse.semi_minor);
+    mo.band_outside_px = std::min(opt.model_band_max_px, opt.model_band_outside * out->ellipse.semi_minor);
     const auto m = fit_blurred_ellipse(image, invalid, out->ellipse, mo);
     if (!m) return std::nullopt;  // the pixels do not show a clean step of this polarity
     const double rms = out->ellipse.rms_residual;

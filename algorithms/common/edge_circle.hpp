@@ -32,6 +32,9 @@ struct EdgeCircleOptions {
   bool model_fit = true;
   double model_band_inside = 0.5;
   double model_band_outside = 0.5;
+  // Pixels further from the edge than a few blur widths tell nothing about it (only the
+  // shading): the caller caps the band there (pixels) to keep the fit cheap on big circles.
+  double model_band_max_px = 1e9;
 };
 
 struct EdgeCircle {

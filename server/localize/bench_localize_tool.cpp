@@ -12,8 +12,30 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <ctime>
+#include <fstream>
+#include <string>
 
 namespace sta {
+
+namespace {
+
+// CPU time of this thread: on a shared machine it is what the code costs, where wall time
+// also counts the other processes' turns.
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
+}
+
+std::string load_average() {
+  std::ifstream f("/proc/loadavg");
+  std::string one;
+  f >> one;
+  return one.empty() ? "unknown" : one;
+}
+
+}  // namespace
 
 int bench_localize_tool_main(int argc, char** argv) {
   CLI::App app{"Bit Carousel detection-to-pose time on one thread (excluding preprocessing), with the preprocessing time"};
@@ -29,8 +51,9 @@ int bench_localize_tool_main(int argc, char** argv) {
   cv::setNumThreads(1);
   const Icd icd = load_icd(default_icd_dir());
   const LocalizeOptions opt = localize_options_from_icd(icd);
-  fmt::print("| capture | frame | preprocess ms | detect ms | match ms | pose ms | glove ms | detection-to-pose ms | status |\n");
-  fmt::print("|---|---|---|---|---|---|---|---|---|\n");
+  fmt::print("Wall times are medians of {} runs; CPU is this thread's CPU time for the whole localization.\n", repeats);
+  fmt::print("| capture | frame | preprocess ms | detect ms | match ms | pose ms | glove ms | detection-to-result ms | CPU ms | status |\n");
+  fmt::print("|---|---|---|---|---|---|---|---|---|---|\n");
   int worst_rc = 0;
   for (const auto& d : dirs) {
     Capture c;
@@ -43,27 +66,29 @@ int bench_localize_tool_main(int argc, char** argv) {
       std::fprintf(stderr, "sta-bench-localize: %s\n", e.what());
       return 2;
     }
-    std::vector<double> det, match, pose, glove, total;
+    std::vector<double> det, match, pose, glove, total, cpu;
     std::string status;
     for (int r = 0; r < repeats; ++r) {
+      const double c0 = thread_cpu_ms();
       const auto L = bit_carousel::localize(pre.image.radiance, pre.invalid, c.camera, icd.bit_carousel,
                                             *c.manifest.prior_T_cam_target, opt.bit_carousel);
       det.push_back(L.detect_ms);
       match.push_back(L.match_ms);
       pose.push_back(L.pose_ms);
       glove.push_back(L.glove_ms);
-      total.push_back(L.detect_ms + L.match_ms + L.pose_ms);
+      total.push_back(L.detect_ms + L.match_ms + L.pose_ms + L.glove_ms);
+      cpu.push_back(thread_cpu_ms() - c0);
       status = L.status;
     }
     auto med = [](std::vector<double> v) {
       std::sort(v.begin(), v.end());
       return v[v.size() / 2];
     };
-    fmt::print("| {} | {}x{} | {:.1f} | {:.1f} | {:.2f} | {:.2f} | {:.2f} | {:.1f} | {} |\n", d, c.camera.width, c.camera.height,
-               pre.preprocess_ms, med(det), med(match), med(pose), med(glove), med(total), status);
+    fmt::print("| {} | {}x{} | {:.1f} | {:.1f} | {:.2f} | {:.2f} | {:.2f} | {:.1f} | {:.1f} | {} |\n", d, c.camera.width,
+               c.camera.height, pre.preprocess_ms, med(det), med(match), med(pose), med(glove), med(total), med(cpu), status);
     if (status != "ok") worst_rc = 1;
   }
-  fmt::print("budget: detection to pose < 80 ms on one thread for a 2448x2048 frame\n");
+  fmt::print("budget: detection to pose < 80 ms on one thread for a 2448x2048 frame; load average {}\n", load_average());
   return worst_rc;
 }
 
