@@ -113,7 +113,11 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
       sig_t = pe->second.translation_m;
       sig_r = pe->second.rotation_deg;
     }
-    m.prior_T_cam_target = random_motion(rng, sig_t, sig_r) * T_cam_target;
+    // Prior error as the ICD measures errors: rotation vector of R_prior R_true^T and
+    // t_prior - t_true, both in the camera frame (a rotation about the camera centre would
+    // also swing the target origin by z * angle, far beyond the stated translation sigma).
+    const Pose err = random_motion(rng, sig_t, sig_r);
+    m.prior_T_cam_target = make_pose(err.linear() * T_cam_target.linear(), T_cam_target.translation() + err.translation());
     truth["T_cam_target"] = pose_to_json(T_cam_target);
     truth["T_base_target"] = pose_to_json(T_base_world);
     truth["prior_sigma"] = {{"translation_m", sig_t}, {"rotation_deg", sig_r}};
