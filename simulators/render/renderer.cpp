@@ -193,21 +193,63 @@ double lattice(uint64_t seed, int64_t i, int64_t j) {
   return static_cast<double>(h >> 11) * (2.0 / 9007199254740992.0) - 1.0;  // [-1, 1)
 }
 
-double value_noise(uint64_t seed, double x, double y) {
+// Lattice values of one noise octave over the part of the terrain a render can see: shading
+// reads them instead of hashing. A cache of lattice() (same values, same bits), falling back
+// to the hash outside the window.
+struct LatticeTable {
+  uint64_t seed = 0;
+  int64_t i0 = 0, j0 = 0, w = 0, h = 0;
+  std::vector<double> v;
+  // The four values around cell (i, j): a, b along +i, then c, e one row up.
+  void cell(int64_t i, int64_t j, double& a, double& b, double& c, double& e) const {
+    const int64_t li = i - i0, lj = j - j0;
+    if (li >= 0 && lj >= 0 && li + 1 < w && lj + 1 < h) {
+      const double* r0 = &v[static_cast<size_t>(lj * w + li)];
+      const double* r1 = r0 + w;
+      a = r0[0];
+      b = r0[1];
+      c = r1[0];
+      e = r1[1];
+      return;
+    }
+    a = lattice(seed, i, j);
+    b = lattice(seed, i + 1, j);
+    c = lattice(seed, i, j + 1);
+    e = lattice(seed, i + 1, j + 1);
+  }
+};
+
+// Octave cell sizes (m) of the sand: from 20 mm ripples down to 2.5 mm grains.
+constexpr double kSandCell[3] = {0.020, 0.006, 0.0025};
+constexpr double kSandWeight[3] = {0.55, 0.30, 0.15};
+
+// The four lattice values around the last cell looked up: the three sand evaluations of a
+// shading point (value and two forward differences 0.2 mm away) nearly always share cells.
+struct NoiseCell {
+  int64_t i = std::numeric_limits<int64_t>::min(), j = 0;
+  double a = 0, b = 0, c = 0, e = 0;
+};
+
+double value_noise(const LatticeTable& table, double x, double y, NoiseCell& cell) {
   const double fx = std::floor(x), fy = std::floor(y);
   const auto i = static_cast<int64_t>(fx), j = static_cast<int64_t>(fy);
   double tx = x - fx, ty = y - fy;
   tx = tx * tx * (3 - 2 * tx);
   ty = ty * ty * (3 - 2 * ty);
-  const double a = lattice(seed, i, j), b = lattice(seed, i + 1, j);
-  const double c = lattice(seed, i, j + 1), e = lattice(seed, i + 1, j + 1);
+  if (i != cell.i || j != cell.j) {
+    cell.i = i;
+    cell.j = j;
+    table.cell(i, j, cell.a, cell.b, cell.c, cell.e);
+  }
+  const double a = cell.a, b = cell.b, c = cell.c, e = cell.e;
   return (a + (b - a) * tx) * (1 - ty) + (c + (e - c) * tx) * ty;
 }
 
-// Three octaves from 20 mm down to 2.5 mm grains.
-double sand(uint64_t seed, double x, double y) {
-  return 0.55 * value_noise(seed, x / 0.020, y / 0.020) + 0.30 * value_noise(seed + 1, x / 0.006, y / 0.006) +
-         0.15 * value_noise(seed + 2, x / 0.0025, y / 0.0025);
+// Three octaves of value noise; `cells` caches one lattice cell per octave.
+double sand(const LatticeTable (&tables)[3], double x, double y, NoiseCell (&cells)[3]) {
+  return kSandWeight[0] * value_noise(tables[0], x / kSandCell[0], y / kSandCell[0], cells[0]) +
+         kSandWeight[1] * value_noise(tables[1], x / kSandCell[1], y / kSandCell[1], cells[1]) +
+         kSandWeight[2] * value_noise(tables[2], x / kSandCell[2], y / kSandCell[2], cells[2]);
 }
 
 // --- shadow acceleration: primitives binned on a grid in the plane normal to the sun --------
@@ -400,6 +442,7 @@ class Tracer {
             list.push_back(static_cast<int>(k));
         }
       }
+    tabulate_sand(area);
   }
 
   // Shades the ray through undistorted normalised coordinates (nx, ny) with sun direction L.
@@ -434,14 +477,14 @@ class Tracer {
       const TagTexture& tex = scene_.tags[static_cast<size_t>(p.texture)];
       mat = best_sub ? tex.white_material : tex.black_material;
     } else if (p.texture == static_cast<int>(Texture::terrain)) {
-      const uint64_t seed = scene_.terrain_seed;
       // One noise field gives both the albedo (0.15-0.35) and, through its gradient, the
       // bump-mapped normal of the sand ripples and grains.
-      const double h0 = sand(seed, x.x(), x.y());
+      NoiseCell cells[3];
+      const double h0 = sand(sand_, x.x(), x.y(), cells);
       albedo_override = std::clamp(0.25 + 0.11 * h0, 0.15, 0.35);
       constexpr double h = 2e-4, amp = 4e-4;
-      const double gx = (sand(seed, x.x() + h, x.y()) - h0) / h * amp;
-      const double gy = (sand(seed, x.x(), x.y() + h) - h0) / h * amp;
+      const double gx = (sand(sand_, x.x() + h, x.y(), cells) - h0) / h * amp;
+      const double gy = (sand(sand_, x.x(), x.y() + h, cells) - h0) / h * amp;
       N = (N - gx * p.u - gy * p.n.cross(p.u)).normalized();
     }
     const MaterialParams& m = mats_[static_cast<size_t>(mat)];
@@ -471,9 +514,9 @@ class Tracer {
     return (lj / kTile) * ntx_ + li / kTile;
   }
 
-  Vec3 jittered_sun(int k, double rot) const {
+  // (c, s): cosine and sine of the pixel's rotation of the sun-disc pattern.
+  Vec3 jittered_sun(int k, double c, double s) const {
     const auto& o = sun_offsets_[static_cast<size_t>(k)];
-    const double c = std::cos(rot), s = std::sin(rot);
     return (L_ + (c * o.x() - s * o.y()) * grid_.e1 + (s * o.x() + c * o.y()) * grid_.e2).normalized();
   }
 
@@ -502,6 +545,74 @@ class Tracer {
     prims_.push_back(link);
   }
 
+  // Fills the sand lattice tables over the terrain the area's rays can hit: the scene-frame
+  // x, y box of the border rays' hits on each terrain plane (a plane's visible part is bounded
+  // by the image of the area's border while every border ray meets it in front of the camera;
+  // otherwise the whole rectangle), padded for the forward differences.
+  void tabulate_sand(const cv::Rect& area) {
+    double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf;
+    auto grow = [&](const Vec3& q) {
+      x0 = std::min(x0, q.x());
+      x1 = std::max(x1, q.x());
+      y0 = std::min(y0, q.y());
+      y1 = std::max(y1, q.y());
+    };
+    for (const Prim& p : prims_) {
+      if (p.texture != static_cast<int>(Texture::terrain) || !p.visible) continue;
+      Vec3 lo, hi;
+      prim_bounds(p, lo, hi);
+      double px0 = kInf, px1 = -kInf, py0 = kInf, py1 = -kInf;
+      bool horizon = false;
+      auto hit = [&](int i, int j) {
+        const float* n = rays_.corner(i, j);
+        const Vec3 d = R_ * Vec3(n[0], n[1], 1.0);
+        const double denom = d.dot(p.n), t = (p.c - origin_).dot(p.n) / denom;
+        if (!(std::abs(denom) > 1e-12 && t > 0)) {
+          horizon = true;
+          return;
+        }
+        const Vec3 q = origin_ + t * d;
+        px0 = std::min(px0, q.x());
+        px1 = std::max(px1, q.x());
+        py0 = std::min(py0, q.y());
+        py1 = std::max(py1, q.y());
+      };
+      const int i0 = area.x, i1 = area.x + area.width, j0 = area.y, j1 = area.y + area.height;
+      for (int i = i0; i <= i1; ++i) {
+        hit(i, j0);
+        hit(i, j1);
+      }
+      for (int j = j0; j <= j1; ++j) {
+        hit(i0, j);
+        hit(i1, j);
+      }
+      if (horizon) {
+        grow(lo);
+        grow(hi);
+      } else {
+        grow(Vec3(std::max(px0, lo.x()), std::max(py0, lo.y()), 0.0));
+        grow(Vec3(std::min(px1, hi.x()), std::min(py1, hi.y()), 0.0));
+      }
+    }
+    for (int k = 0; k < 3; ++k) {
+      LatticeTable& t = sand_[k];
+      t.seed = scene_.terrain_seed + static_cast<uint64_t>(k);
+      if (!(x0 <= x1 && y0 <= y1)) continue;
+      const double c = kSandCell[k];
+      t.i0 = static_cast<int64_t>(std::floor(x0 / c)) - 2;
+      t.j0 = static_cast<int64_t>(std::floor(y0 / c)) - 2;
+      const int64_t w = static_cast<int64_t>(std::floor(x1 / c)) + 4 - t.i0;
+      const int64_t h = static_cast<int64_t>(std::floor(y1 / c)) + 4 - t.j0;
+      constexpr int64_t kMaxEntries = int64_t{1} << 22;  // 32 MB; beyond, shading hashes
+      if (w * h > kMaxEntries) continue;
+      t.w = w;
+      t.h = h;
+      t.v.resize(static_cast<size_t>(w * h));
+      for (int64_t j = 0; j < h; ++j)
+        for (int64_t i = 0; i < w; ++i) t.v[static_cast<size_t>(j * w + i)] = lattice(t.seed, t.i0 + i, t.j0 + j);
+    }
+  }
+
   const Scene& scene_;
   const CameraModel& cam_;
   const RayTable& rays_;
@@ -512,6 +623,7 @@ class Tracer {
   Eigen::Matrix3d R_;
   Vec3 origin_, cam_z_, L_;
   ShadowGrid grid_;
+  LatticeTable sand_[3];
   std::vector<Eigen::Vector2d> sun_offsets_;
   cv::Rect area_;
   int ntx_ = 0, nty_ = 0;
@@ -520,17 +632,21 @@ class Tracer {
 
 // Depth-dependent blur: Gaussian stand-in for the defocus pillbox (sigma = c / 4, the
 // pillbox's own RMS radius) in quadrature with the diffraction sigma, evaluated at a few
-// sigma levels and interpolated per pixel between the two nearest levels.
-cv::Mat defocus(const cv::Mat& radiance, const cv::Mat& depth, const CameraModel& cam) {
+// sigma levels and interpolated per pixel between the two nearest levels. The levels are
+// global (one grid from the frame's minimum to maximum sigma), but each strip of rows is
+// blurred only at the levels its own pixels interpolate between, reading the rows around it
+// from the whole image: the result is the full-frame blur, at a fraction of its cost.
+cv::Mat defocus(const cv::Mat& radiance, const cv::Mat& depth, const CameraModel& cam, int threads) {
   cv::Mat sigma(radiance.size(), CV_32F);
-  double smin = kInf, smax = 0;
   // c(z) = K |z - s| / z with K = (f/N) f/(s-f) in pixels.
   const double f = cam.focal_length_mm * 1e-3, fs = cam.focus_distance_m;
   const double K = (f / cam.f_number) * f / (fs - f) / (cam.pixel_pitch_um * 1e-6);
   const double sd2 = cam.diffraction_psf_sigma_px * cam.diffraction_psf_sigma_px;
-  for (int y = 0; y < depth.rows; ++y) {
+  std::vector<double> row_min(static_cast<size_t>(depth.rows), kInf), row_max(static_cast<size_t>(depth.rows), 0.0);
+  parallel_for(depth.rows, threads, [&](int y) {
     const float* z = depth.ptr<float>(y);
     float* s = sigma.ptr<float>(y);
+    double lo = kInf, hi = 0;
     for (int x = 0; x < depth.cols; ++x) {
       const double zz = std::max(0.01, static_cast<double>(z[x]));
       const double c = K * std::abs(zz - fs) / zz;
@@ -538,50 +654,71 @@ cv::Mat defocus(const cv::Mat& radiance, const cv::Mat& depth, const CameraModel
       s[x] = static_cast<float>(v);
       // Rays that left the scene carry no light: they do not widen the range of levels.
       if (z[x] < kFarDepth) {
-        smin = std::min(smin, v);
-        smax = std::max(smax, v);
+        lo = std::min(lo, v);
+        hi = std::max(hi, v);
       }
     }
-  }
+    row_min[static_cast<size_t>(y)] = lo;
+    row_max[static_cast<size_t>(y)] = hi;
+  });
+  double smin = *std::min_element(row_min.begin(), row_min.end());
+  double smax = *std::max_element(row_max.begin(), row_max.end());
   if (smin > smax) smin = smax = std::sqrt(sd2);
   constexpr double kStep = 0.2;  // sigma spacing of the levels (px)
   const int levels = std::clamp(static_cast<int>(std::ceil((smax - smin) / kStep)) + 1, 1, 12);
   const double step = levels > 1 ? (smax - smin) / (levels - 1) : 1.0;
-  std::vector<cv::Mat> blurred(static_cast<size_t>(levels));
-  for (int k = 0; k < levels; ++k) {
+  auto blur_rows = [&](int k, int y0, int y1) -> cv::Mat {  // level k, rows y0..y1-1
     const double s = smin + k * step;
-    if (s < 0.05) {
-      blurred[static_cast<size_t>(k)] = radiance;
-      continue;
-    }
+    const cv::Rect rows(0, y0, radiance.cols, y1 - y0);
+    if (s < 0.05) return radiance(rows);
     const int ksize = 2 * static_cast<int>(std::ceil(3.5 * s)) + 1;
-    cv::GaussianBlur(radiance, blurred[static_cast<size_t>(k)], cv::Size(ksize, ksize), s, s, cv::BORDER_REPLICATE);
-  }
-  if (levels == 1) return blurred[0];
+    cv::Mat out;
+    // A sub-matrix: OpenCV takes the rows beyond it from the parent image, so the strip gets
+    // exactly the full-frame result; BORDER_REPLICATE applies at the image's own edges.
+    cv::GaussianBlur(radiance(rows), out, cv::Size(ksize, ksize), s, s, cv::BORDER_REPLICATE);
+    return out;
+  };
+  if (levels == 1) return blur_rows(0, 0, radiance.rows);
   cv::Mat out(radiance.size(), CV_32F);
-  for (int y = 0; y < out.rows; ++y) {
-    const float* s = sigma.ptr<float>(y);
-    float* o = out.ptr<float>(y);
-    std::vector<const float*> rows;
-    for (const cv::Mat& b : blurred) rows.push_back(b.ptr<float>(y));
-    for (int x = 0; x < out.cols; ++x) {
-      const double lf = (s[x] - smin) / step;
-      const int k = std::clamp(static_cast<int>(lf), 0, levels - 2);
-      const double w = std::clamp(lf - k, 0.0, 1.0);
-      o[x] = static_cast<float>((1 - w) * rows[static_cast<size_t>(k)][x] + w * rows[static_cast<size_t>(k + 1)][x]);
+  constexpr int kStrip = 32;
+  const int strips = (radiance.rows + kStrip - 1) / kStrip;
+  parallel_for(strips, threads, [&](int strip) {
+    const int y0 = strip * kStrip, y1 = std::min(radiance.rows, y0 + kStrip);
+    int klo = levels - 2, khi = 0;
+    for (int y = y0; y < y1; ++y) {
+      const float* s = sigma.ptr<float>(y);
+      for (int x = 0; x < radiance.cols; ++x) {
+        const int k = std::clamp(static_cast<int>((s[x] - smin) / step), 0, levels - 2);
+        klo = std::min(klo, k);
+        khi = std::max(khi, k);
+      }
     }
-  }
+    std::vector<cv::Mat> blurred(static_cast<size_t>(levels));
+    for (int k = klo; k <= khi + 1; ++k) blurred[static_cast<size_t>(k)] = blur_rows(k, y0, y1);
+    for (int y = y0; y < y1; ++y) {
+      const float* s = sigma.ptr<float>(y);
+      float* o = out.ptr<float>(y);
+      for (int x = 0; x < out.cols; ++x) {
+        const double lf = (s[x] - smin) / step;
+        const int k = std::clamp(static_cast<int>(lf), 0, levels - 2);
+        const double w = std::clamp(lf - k, 0.0, 1.0);
+        const float* b0 = blurred[static_cast<size_t>(k)].ptr<float>(y - y0);
+        const float* b1 = blurred[static_cast<size_t>(k + 1)].ptr<float>(y - y0);
+        o[x] = static_cast<float>((1 - w) * b0[x] + w * b1[x]);
+      }
+    }
+  });
   return out;
 }
 
-void apply_photometry(cv::Mat& img, const CameraModel& cam, const cv::Rect& roi, bool vignetting) {
-  for (int y = 0; y < img.rows; ++y) {
+void apply_photometry(cv::Mat& img, const CameraModel& cam, const cv::Rect& roi, bool vignetting, int threads = 1) {
+  parallel_for(img.rows, threads, [&](int y) {
     float* p = img.ptr<float>(y);
     for (int x = 0; x < img.cols; ++x) {
       const double v = vignetting ? cam.vignetting_at(roi.x + x, roi.y + y) : 1.0;
       p[x] = static_cast<float>(p[x] * cam.sun_albedo1_e_per_s * v);
     }
-  }
+  });
 }
 
 cv::Rect sensor_roi(const CameraModel& cam, cv::Rect roi) {
@@ -648,64 +785,71 @@ Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const R
   Tracer tracer(scene, cam, rays, T_cam_scene, opt);
   tracer.bin_tiles(area);
 
-  // Pass 1: shade every pixel corner once (shared by the four pixels around it).
-  const int cw = area.width + 1, ch = area.height + 1;
-  std::vector<Sample> corners(static_cast<size_t>(cw) * static_cast<size_t>(ch));
-  parallel_for(ch, opt.threads, [&](int lj) {
-    const int j = area.y + lj;
-    for (int li = 0; li < cw; ++li) {
-      const int i = area.x + li;
-      const float* n = rays.corner(i, j);
-      corners[static_cast<size_t>(lj) * static_cast<size_t>(cw) + static_cast<size_t>(li)] =
-          tracer.shade(n[0], n[1], tracer.tile_of(i, j), tracer.sun());
-    }
-  });
-
-  // Pass 2: a pixel whose corners see the same surface, material and sun visibility is the
-  // mean of its corners; any other pixel is supersampled on a stratified n x n grid, each
-  // sample with its own point on the sun disc (soft shadow edges).
+  // Bands of rows, each in two passes. Pass 1: shade every pixel corner of the band once
+  // (shared by the four pixels around it; a band's last corner row is shaded again as the
+  // next band's first, which keeps the bands independent). Pass 2: a pixel whose corners see
+  // the same surface, material and sun visibility is the mean of its corners; any other pixel
+  // is supersampled on a stratified n x n grid, each sample with its own point on the sun
+  // disc (soft shadow edges).
+  const int cw = area.width + 1;
   cv::Mat radiance(area.size(), CV_32F), depth(area.size(), CV_32F);
   std::vector<long> ss_count(static_cast<size_t>(area.height), 0);
   const int n = opt.supersample;
-  parallel_for(area.height, opt.threads, [&](int ly) {
-    float* rad = radiance.ptr<float>(ly);
-    float* dep = depth.ptr<float>(ly);
-    const int y = area.y + ly;
-    for (int lx = 0; lx < area.width; ++lx) {
-      const int x = area.x + lx;
-      const Sample& s00 = corners[static_cast<size_t>(ly) * static_cast<size_t>(cw) + static_cast<size_t>(lx)];
-      const Sample& s10 = (&s00)[1];
-      const Sample& s01 = (&s00)[cw];
-      const Sample& s11 = (&s00)[cw + 1];
-      if (s00.key == s10.key && s00.key == s01.key && s00.key == s11.key) {
-        rad[lx] = 0.25f * (s00.radiance + s10.radiance + s01.radiance + s11.radiance);
-        dep[lx] = 0.25f * (s00.depth + s10.depth + s01.depth + s11.depth);
-        continue;
+  constexpr int kBand = 32;
+  const int bands = (area.height + kBand - 1) / kBand;
+  parallel_for(bands, opt.threads, [&](int band) {
+    const int ly0 = band * kBand, ly1 = std::min(area.height, ly0 + kBand);
+    std::vector<Sample> corners(static_cast<size_t>(ly1 - ly0 + 1) * static_cast<size_t>(cw));
+    for (int lj = ly0; lj <= ly1; ++lj) {
+      const int j = area.y + lj;
+      Sample* row = &corners[static_cast<size_t>(lj - ly0) * static_cast<size_t>(cw)];
+      for (int li = 0; li < cw; ++li) {
+        const int i = area.x + li;
+        const float* nc = rays.corner(i, j);
+        row[li] = tracer.shade(nc[0], nc[1], tracer.tile_of(i, j), tracer.sun());
       }
-      ++ss_count[static_cast<size_t>(ly)];
-      const float* c00 = rays.corner(x, y);
-      const float* c10 = rays.corner(x + 1, y);
-      const float* c01 = rays.corner(x, y + 1);
-      const float* c11 = rays.corner(x + 1, y + 1);
-      const int tile = tracer.tile_of(x, y);
-      // Per-pixel rotation of the sun-disc pattern, from the pixel position (deterministic).
-      const double rot = static_cast<double>(mix64(static_cast<uint64_t>(y) * 100003ULL + static_cast<uint64_t>(x)) >> 11) *
-                         (2 * std::numbers::pi / 9007199254740992.0);
-      double acc = 0, dacc = 0;
-      for (int sy = 0; sy < n; ++sy) {
-        const double fy = (sy + 0.5) / n;
-        for (int sx = 0; sx < n; ++sx) {
-          const double fx = (sx + 0.5) / n;
-          const double w00 = (1 - fx) * (1 - fy), w10 = fx * (1 - fy), w01 = (1 - fx) * fy, w11 = fx * fy;
-          const double nx = w00 * c00[0] + w10 * c10[0] + w01 * c01[0] + w11 * c11[0];
-          const double ny = w00 * c00[1] + w10 * c10[1] + w01 * c01[1] + w11 * c11[1];
-          const Sample s = tracer.shade(nx, ny, tile, tracer.jittered_sun(sy * n + sx, rot));
-          acc += s.radiance;
-          dacc += s.depth;
+    }
+    for (int ly = ly0; ly < ly1; ++ly) {
+      float* rad = radiance.ptr<float>(ly);
+      float* dep = depth.ptr<float>(ly);
+      const int y = area.y + ly;
+      for (int lx = 0; lx < area.width; ++lx) {
+        const int x = area.x + lx;
+        const Sample& s00 = corners[static_cast<size_t>(ly - ly0) * static_cast<size_t>(cw) + static_cast<size_t>(lx)];
+        const Sample& s10 = (&s00)[1];
+        const Sample& s01 = (&s00)[cw];
+        const Sample& s11 = (&s00)[cw + 1];
+        if (s00.key == s10.key && s00.key == s01.key && s00.key == s11.key) {
+          rad[lx] = 0.25f * (s00.radiance + s10.radiance + s01.radiance + s11.radiance);
+          dep[lx] = 0.25f * (s00.depth + s10.depth + s01.depth + s11.depth);
+          continue;
         }
+        ++ss_count[static_cast<size_t>(ly)];
+        const float* c00 = rays.corner(x, y);
+        const float* c10 = rays.corner(x + 1, y);
+        const float* c01 = rays.corner(x, y + 1);
+        const float* c11 = rays.corner(x + 1, y + 1);
+        const int tile = tracer.tile_of(x, y);
+        // Per-pixel rotation of the sun-disc pattern, from the pixel position (deterministic).
+        const double rot = static_cast<double>(mix64(static_cast<uint64_t>(y) * 100003ULL + static_cast<uint64_t>(x)) >> 11) *
+                           (2 * std::numbers::pi / 9007199254740992.0);
+        const double rot_c = std::cos(rot), rot_s = std::sin(rot);
+        double acc = 0, dacc = 0;
+        for (int sy = 0; sy < n; ++sy) {
+          const double fy = (sy + 0.5) / n;
+          for (int sx = 0; sx < n; ++sx) {
+            const double fx = (sx + 0.5) / n;
+            const double w00 = (1 - fx) * (1 - fy), w10 = fx * (1 - fy), w01 = (1 - fx) * fy, w11 = fx * fy;
+            const double nx = w00 * c00[0] + w10 * c10[0] + w01 * c01[0] + w11 * c11[0];
+            const double ny = w00 * c00[1] + w10 * c10[1] + w01 * c01[1] + w11 * c11[1];
+            const Sample s = tracer.shade(nx, ny, tile, tracer.jittered_sun(sy * n + sx, rot_c, rot_s));
+            acc += s.radiance;
+            dacc += s.depth;
+          }
+        }
+        rad[lx] = static_cast<float>(acc / (n * n));
+        dep[lx] = static_cast<float>(dacc / (n * n));
       }
-      rad[lx] = static_cast<float>(acc / (n * n));
-      dep[lx] = static_cast<float>(dacc / (n * n));
     }
   });
   Irradiance out;
@@ -713,13 +857,15 @@ Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const R
   out.stats.trace_ms = elapsed_ms(t0);
 
   const auto t1 = std::chrono::steady_clock::now();
-  cv::Mat img = opt.blur ? defocus(radiance, depth, cam) : radiance;
+  cv::Mat img = opt.blur ? defocus(radiance, depth, cam, opt.threads) : radiance;
   out.stats.blur_ms = elapsed_ms(t1);
   const cv::Rect inner(roi.x - area.x, roi.y - area.y, roi.width, roi.height);
-  out.e_per_s = img(inner).clone();
-  out.depth_m = depth(inner).clone();
+  // A full-sensor render has no margin: its images are the result as they are.
+  const bool whole = inner == cv::Rect(0, 0, area.width, area.height);
+  out.e_per_s = whole ? img : img(inner).clone();
+  out.depth_m = whole ? depth : depth(inner).clone();
   out.roi = roi;
-  apply_photometry(out.e_per_s, cam, roi, opt.vignetting);
+  apply_photometry(out.e_per_s, cam, roi, opt.vignetting, opt.threads);
   out.stats.total_ms = elapsed_ms(t0);
   return out;
 }

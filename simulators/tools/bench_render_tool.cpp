@@ -48,9 +48,11 @@ int bench_render_tool_main(int argc, char** argv) {
   bool as_json = false;
   std::string viewpoint = "far";
   int repeats = 1;
+  std::vector<std::string> targets(kTargetNames.begin(), kTargetNames.end());
   app.add_flag("--json", as_json, "print one JSON object");
   app.add_option("--viewpoint", viewpoint, "viewpoint of the vertical targets")->capture_default_str();
   app.add_option("--repeats", repeats, "renders per measurement (the best is kept)")->capture_default_str();
+  app.add_option("--target", targets, "targets to render (default: all five)");
   CLI11_PARSE(app, argc, argv);
   try {
     const Icd icd = load_icd(default_icd_dir());
@@ -64,7 +66,8 @@ int bench_render_tool_main(int argc, char** argv) {
       fmt::print("{}x{} frames, {} cores, ray table (once per camera) {:.0f} ms\n{:<14} {:>12} {:>12} {:>12} {:>10} {:>12} {:>14}\n",
                  icd.camera.width, icd.camera.height, all, table_ms, "target", "1 thread ms", "1 thr CPU ms", "all cores ms",
                  "blur ms", "expose ms", "supersampled px");
-    for (const char* target : kTargetNames) {
+    for (const std::string& target : targets) {
+      if (!render::is_known_target(target)) throw std::invalid_argument("unknown target '" + target + "'");
       render::SceneSpec spec = render::random_scene_spec(icd, target, 1);
       spec.sun_azimuth_deg = 20;
       spec.sun_elevation_deg = 40;
@@ -96,7 +99,7 @@ int bench_render_tool_main(int argc, char** argv) {
       j["targets"][target] = {{"render_1_thread_ms", best1}, {"render_1_thread_cpu_ms", best_cpu}, {"render_all_cores_ms", bestn},
                               {"blur_ms", irr.stats.blur_ms}, {"expose_1_thread_ms", expose_ms},
                               {"prnu_pattern_ms", prnu_ms}, {"supersampled_pixels", irr.stats.supersampled_pixels},
-                              {"viewpoint", target == std::string("rga") ? "0.40 m above" : vp}};
+                              {"viewpoint", target == "rga" ? "0.40 m above" : vp}};
       if (!as_json)
         fmt::print("{:<14} {:>12.0f} {:>12.0f} {:>12.0f} {:>10.0f} {:>12.0f} {:>14}\n", target, best1, best_cpu, bestn,
                    irr.stats.blur_ms, expose_ms, irr.stats.supersampled_pixels);
