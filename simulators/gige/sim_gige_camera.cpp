@@ -3,7 +3,12 @@
 #include "algorithms/geometry/pose.hpp"
 
 #include <arv.h>
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
+#include <cerrno>
 #include <cstdio>
 #include <cstring>
 #include <stdexcept>
@@ -30,11 +35,27 @@ uint32_t reg(ArvFakeCamera* c, uint32_t address) {
   return v;
 }
 
+// Aravis binds its GVCP port with address reuse, so a second device on the same address
+// would start and silently share the port with the first: probe it without reuse first.
+void require_free_gvcp_port(const std::string& address) {
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(3956);
+  if (inet_pton(AF_INET, address.c_str(), &a.sin_addr) != 1) return;  // an interface name: Aravis resolves it
+  const int fd = ::socket(AF_INET, SOCK_DGRAM, 0);
+  if (fd < 0) return;
+  const bool taken = ::bind(fd, reinterpret_cast<const sockaddr*>(&a), sizeof a) != 0 && errno == EADDRINUSE;
+  ::close(fd);
+  if (taken)
+    throw std::runtime_error("UDP port 3956 on " + address +
+                             " is already taken (another GigE camera or sim-gige is serving there)");
+}
+
 }  // namespace
 
 SimGigeCamera::SimGigeCamera(GigeWorld world, std::function<PoseSample()> sample_pose, SimGigeOptions options)
     : world_(std::move(world)), sample_pose_(std::move(sample_pose)), options_(std::move(options)) {
-  if (!sample_pose_) throw std::invalid_argument("sim-gige: no pose source");
+  if (!sample_pose_) throw std::invalid_argument("no pose source");
   if (options_.heartbeat_timeout_ms < 500) throw std::invalid_argument("--heartbeat-timeout-ms must be >= 500");
   rays_ = render::make_ray_table(world_.cam, world_.render_options.threads);
   if (world_.expose_options.prnu)
@@ -45,11 +66,12 @@ SimGigeCamera::~SimGigeCamera() { stop(); }
 
 void SimGigeCamera::start() {
   if (device_) return;
+  require_free_gvcp_port(options_.interface_address);
   ArvGvFakeCamera* dev = arv_gv_fake_camera_new(options_.interface_address.c_str(), options_.serial.c_str());
   if (!dev || !arv_gv_fake_camera_is_running(dev)) {
     if (dev) g_object_unref(dev);
-    throw std::runtime_error("sim-gige: cannot serve a GigE Vision device on '" + options_.interface_address +
-                             "' (no such interface, or UDP port 3956 already taken by another camera)");
+    throw std::runtime_error("cannot serve a GigE Vision device on '" + options_.interface_address +
+                             "' (no such interface or address)");
   }
   ArvFakeCamera* fake = arv_gv_fake_camera_get_fake_camera(dev);
   // The ICD sensor (scaled), full frame by default, and a heartbeat timeout that outlasts a render.

@@ -83,6 +83,7 @@ class SimBench {
   SimBench& operator=(const SimBench&) = delete;
 
   CanArm& arm() { return *arm_; }
+  [[nodiscard]] const std::string& arm_socket() const { return socket_; }
   test::Process& gige() { return *gige_; }
 
   void move_to_viewpoint(const gige::GigeWorld& w, const std::string& viewpoint) {
@@ -324,6 +325,20 @@ TEST_F(SimGigeTest, ExposureSequencerBracketIsRenderedAtEachAppliedExposure) {
     const Stats d = diff_stats(f.frame.image, reference_->dn(irr, f.applied_us));
     EXPECT_LT(d.mean_abs, 0.05) << "bracket frame at " << f.applied_us << " us, max " << d.max_abs;
   }
+}
+
+// Aravis binds the GVCP port with address reuse: a second device must refuse, not share it.
+TEST_F(SimGigeTest, ASecondDeviceOnTheSameAddressIsRefused) {
+  const fs::path out = fs::temp_directory_path() / ("sta-sim-gige-second-" + std::to_string(::getpid()));
+  test::Process second({"sim-gige", "--arm-socket", bench_->arm_socket(), "--scale", "0.1"}, out.string() + ".out",
+                       out.string() + ".err");
+  EXPECT_EQ(second.wait(30s), 2);
+  EXPECT_NE(second.err().find("UDP port 3956 on 127.0.0.1 is already taken"), std::string::npos) << second.err();
+  fs::remove(out.string() + ".out");
+  fs::remove(out.string() + ".err");
+  AravisCamera cam(kAddress);
+  cam.open();
+  EXPECT_EQ(cam.info().sensor_width, reference_->world().cam.width) << "the first device must still answer";
 }
 
 TEST(SimGigeCli, BadArgumentsAreNamedAndExitWithStatusTwo) {
