@@ -412,6 +412,10 @@ TEST(SimGigeFullResolution, ServesTheIcdSensorAtFullResolution) {
   std::this_thread::sleep_for(3s);
   cam.stop_streaming();
   std::printf("full resolution: new pose to first frame %.0f ms; streaming %.2f fps\n", pose_ms, n / 3.0);
+  cam.close();
+  bench.gige().signal(SIGTERM);
+  EXPECT_EQ(bench.gige().wait(10s), 0) << "SIGTERM must stop sim-gige cleanly";
+  std::printf("%s", bench.gige().out().c_str());  // its summary: renders, render and exposure times
 }
 
 }  // namespace
