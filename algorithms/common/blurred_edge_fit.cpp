@@ -105,6 +105,14 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
     }
   }
   if (px.size() < 4 * kP) return std::nullopt;
+  if (opt.max_pixels > 0 && px.size() > static_cast<size_t>(opt.max_pixels)) {
+    // Every k-th pixel in scan order of the band: an even spread over it.
+    const double stride = static_cast<double>(px.size()) / opt.max_pixels;
+    std::vector<Pixel> subset;
+    subset.reserve(static_cast<size_t>(opt.max_pixels));
+    for (int i = 0; i < opt.max_pixels; ++i) subset.push_back(px[static_cast<size_t>(i * stride)]);
+    px = std::move(subset);
+  }
 
   // A and B by linear least squares for the initial edge.
   {

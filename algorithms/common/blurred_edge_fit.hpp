@@ -33,6 +33,10 @@ struct BlurredEdgeFitOptions {
   int polarity = +1;           // +1: dark inside, bright outside; -1: bright inside
   int max_iterations = 15;
   double huber_k = 2.0;        // residuals beyond k robust sigmas are down-weighted
+  // A big circle's band holds thousands of pixels while a few hundred already put its centre
+  // far below a hundredth of a pixel: beyond this many, an even subset is used (the reported
+  // covariance is that of the subset, so it stays honest).
+  int max_pixels = 800;
 };
 
 struct BlurredEdgeFit {
