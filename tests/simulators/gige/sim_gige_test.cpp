@@ -327,6 +327,35 @@ TEST_F(SimGigeTest, ExposureSequencerBracketIsRenderedAtEachAppliedExposure) {
   }
 }
 
+// During a motion a frame shows the last settled pose (no render can keep up); once the arm
+// has settled, the next frame shows the new pose.
+TEST_F(SimGigeTest, FramesDuringAMotionShowTheLastSettledPoseAndTheNextSettledPoseAfterIt) {
+  AravisCamera cam(kAddress);
+  cam.open();
+  cam.set_pixel_format(PixelFormat::mono16);
+  const double t = cam.set_exposure_us(2000);
+  const Pose start = bench_->arm().telemetry().T_base_flange;
+  const cv::Mat at_start = reference_->dn(reference_->irradiance(start), t);
+  Pose shifted = start;
+  shifted.translation() += Eigen::Vector3d(0.0, 0.02, 0.0);  // 20 mm sideways, slowly
+  bench_->arm().move_to(shifted, 0.01);
+  const auto deadline = std::chrono::steady_clock::now() + 2s;
+  while (bench_->arm().telemetry().state != ArmState::moving && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(5ms);
+  ASSERT_EQ(bench_->arm().telemetry().state, ArmState::moving);
+  const Frame during = cam.grab(30s);
+  ASSERT_EQ(bench_->arm().telemetry().state, ArmState::moving) << "the move ended before the grab: slow it down";
+  EXPECT_LE(diff_stats(during.image, at_start).max_abs, 1.0) << "a frame during motion must show the last settled pose";
+  bench_->arm().wait_until_settled(20s);
+  const Pose end = bench_->arm().telemetry().T_base_flange;
+  const Frame after = cam.grab(30s);
+  const Stats d = diff_stats(after.image, reference_->dn(reference_->irradiance(end), t));
+  EXPECT_LE(d.max_abs, 1.0) << "mean " << d.mean_abs;
+  EXPECT_GT(diff_stats(after.image, at_start).max_abs, 50.0) << "the view did not follow the 20 mm move";
+  bench_->arm().move_to(start, 0.25);
+  bench_->arm().wait_until_settled(20s);
+}
+
 // Aravis binds the GVCP port with address reuse: a second device must refuse, not share it.
 TEST_F(SimGigeTest, ASecondDeviceOnTheSameAddressIsRefused) {
   const fs::path out = fs::temp_directory_path() / ("sta-sim-gige-second-" + std::to_string(::getpid()));
