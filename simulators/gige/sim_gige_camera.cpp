@@ -105,11 +105,6 @@ void SimGigeCamera::stop() {
   if (worker_.joinable()) worker_.join();
 }
 
-bool SimGigeCamera::wait_first_render(std::chrono::milliseconds timeout) {
-  std::unique_lock lock(mutex_);
-  return cv_.wait_for(lock, timeout, [&] { return latest_ != nullptr || stop_; }) && latest_ != nullptr;
-}
-
 SimGigeStats SimGigeCamera::stats() const {
   std::lock_guard lock(mutex_);
   return stats_;

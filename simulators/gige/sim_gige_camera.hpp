@@ -74,8 +74,6 @@ class SimGigeCamera {
   // interface when the device cannot start (e.g. port 3956 already taken).
   void start();
   void stop();
-  // Blocks until the first render exists (or the timeout passes); true when it does.
-  bool wait_first_render(std::chrono::milliseconds timeout);
   [[nodiscard]] SimGigeStats stats() const;
 
  private:
