@@ -11,6 +11,8 @@
 #include <numbers>
 #include <stdexcept>
 
+#include <sys/mman.h>
+
 namespace sta::render {
 
 namespace {
@@ -19,6 +21,18 @@ constexpr double kEps = 1e-9;           // ray start offset (m)
 constexpr double kFarDepth = 10.0;      // depth recorded for rays that leave the scene
 constexpr int kTile = 16;
 constexpr double kInf = std::numeric_limits<double>::infinity();
+
+// A new full-frame image whose pages the kernel may back with 2 MB pages: first-touch page
+// faults of fresh 4 KB pages cost a 5 MP render a tenth of its time. A hint only; the
+// image is the same if the kernel declines.
+cv::Mat frame_image(cv::Size size) {
+  cv::Mat m(size, CV_32F);
+  constexpr uintptr_t kHuge = uintptr_t{2} << 20;
+  const auto begin = reinterpret_cast<uintptr_t>(m.data);
+  const uintptr_t lo = (begin + kHuge - 1) & ~(kHuge - 1), hi = (begin + m.total() * m.elemSize()) & ~(kHuge - 1);
+  if (hi > lo) madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_HUGEPAGE);
+  return m;
+}
 
 double elapsed_ms(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -219,9 +233,16 @@ struct LatticeTable {
   }
 };
 
-// Octave cell sizes (m) of the sand: from 20 mm ripples down to 2.5 mm grains.
-constexpr double kSandCell[3] = {0.020, 0.006, 0.0025};
+// Inverse octave cell sizes (1/m) of the sand: from 20 mm ripples down to 2.5 mm grains (a
+// multiply, not a division: the sand is evaluated three times per terrain sample).
+constexpr double kSandInv[3] = {1 / 0.020, 1 / 0.006, 1 / 0.0025};
 constexpr double kSandWeight[3] = {0.55, 0.30, 0.15};
+
+// floor() for |x| < 2^62 as an integer, without the library call's generic code path.
+int64_t floor_int(double x) {
+  const auto i = static_cast<int64_t>(x);
+  return i - (x < static_cast<double>(i) ? 1 : 0);
+}
 
 // The four lattice values around the last cell looked up: the three sand evaluations of a
 // shading point (value and two forward differences 0.2 mm away) nearly always share cells.
@@ -231,9 +252,8 @@ struct NoiseCell {
 };
 
 double value_noise(const LatticeTable& table, double x, double y, NoiseCell& cell) {
-  const double fx = std::floor(x), fy = std::floor(y);
-  const auto i = static_cast<int64_t>(fx), j = static_cast<int64_t>(fy);
-  double tx = x - fx, ty = y - fy;
+  const int64_t i = floor_int(x), j = floor_int(y);
+  double tx = x - static_cast<double>(i), ty = y - static_cast<double>(j);
   tx = tx * tx * (3 - 2 * tx);
   ty = ty * ty * (3 - 2 * ty);
   if (i != cell.i || j != cell.j) {
@@ -247,16 +267,16 @@ double value_noise(const LatticeTable& table, double x, double y, NoiseCell& cel
 
 // Three octaves of value noise; `cells` caches one lattice cell per octave.
 double sand(const LatticeTable (&tables)[3], double x, double y, NoiseCell (&cells)[3]) {
-  return kSandWeight[0] * value_noise(tables[0], x / kSandCell[0], y / kSandCell[0], cells[0]) +
-         kSandWeight[1] * value_noise(tables[1], x / kSandCell[1], y / kSandCell[1], cells[1]) +
-         kSandWeight[2] * value_noise(tables[2], x / kSandCell[2], y / kSandCell[2], cells[2]);
+  return kSandWeight[0] * value_noise(tables[0], x * kSandInv[0], y * kSandInv[0], cells[0]) +
+         kSandWeight[1] * value_noise(tables[1], x * kSandInv[1], y * kSandInv[1], cells[1]) +
+         kSandWeight[2] * value_noise(tables[2], x * kSandInv[2], y * kSandInv[2], cells[2]);
 }
 
 // --- shadow acceleration: primitives binned on a grid in the plane normal to the sun --------
 
 struct ShadowGrid {
   Vec3 e1, e2;
-  double u0 = 0, v0 = 0, cell = 1;
+  double u0 = 0, v0 = 0, cell = 1, inv_cell = 1;
   int nu = 0, nv = 0;
   std::vector<int> start;  // CSR
   std::vector<int> items;
@@ -295,16 +315,17 @@ struct ShadowGrid {
     }
     constexpr int kCells = 192;
     cell = std::max(uhi - ulo, vhi - vlo) / kCells + 1e-9;
+    inv_cell = 1 / cell;
     u0 = ulo;
     v0 = vlo;
     nu = static_cast<int>((uhi - ulo) / cell) + 1;
     nv = static_cast<int>((vhi - vlo) / cell) + 1;
     std::vector<int> count(static_cast<size_t>(nu * nv) + 1, 0);
     auto for_cells = [&](const Box2& b, auto&& fn) {
-      const int i0 = std::clamp(static_cast<int>((b.u_lo - u0) / cell), 0, nu - 1);
-      const int i1 = std::clamp(static_cast<int>((b.u_hi - u0) / cell), 0, nu - 1);
-      const int j0 = std::clamp(static_cast<int>((b.v_lo - v0) / cell), 0, nv - 1);
-      const int j1 = std::clamp(static_cast<int>((b.v_hi - v0) / cell), 0, nv - 1);
+      const int i0 = std::clamp(static_cast<int>((b.u_lo - u0) * inv_cell), 0, nu - 1);
+      const int i1 = std::clamp(static_cast<int>((b.u_hi - u0) * inv_cell), 0, nu - 1);
+      const int j0 = std::clamp(static_cast<int>((b.v_lo - v0) * inv_cell), 0, nv - 1);
+      const int j1 = std::clamp(static_cast<int>((b.v_hi - v0) * inv_cell), 0, nv - 1);
       for (int j = j0; j <= j1; ++j)
         for (int i = i0; i <= i1; ++i) fn(j * nu + i);
     };
@@ -318,8 +339,8 @@ struct ShadowGrid {
 
   bool occluded(const std::vector<Prim>& prims, const Scene& scene, const Vec3& x, const Vec3& L, int self) const {
     if (nu == 0) return false;
-    const int i = static_cast<int>(std::floor((x.dot(e1) - u0) / cell));
-    const int j = static_cast<int>(std::floor((x.dot(e2) - v0) / cell));
+    const int i = static_cast<int>(std::floor((x.dot(e1) - u0) * inv_cell));
+    const int j = static_cast<int>(std::floor((x.dot(e2) - v0) * inv_cell));
     if (i < 0 || j < 0 || i >= nu || j >= nv) return false;
     const size_t c = static_cast<size_t>(j * nu + i);
     int sub = 0;
@@ -483,8 +504,8 @@ class Tracer {
       const double h0 = sand(sand_, x.x(), x.y(), cells);
       albedo_override = std::clamp(0.25 + 0.11 * h0, 0.15, 0.35);
       constexpr double h = 2e-4, amp = 4e-4;
-      const double gx = (sand(sand_, x.x() + h, x.y(), cells) - h0) / h * amp;
-      const double gy = (sand(sand_, x.x(), x.y() + h, cells) - h0) / h * amp;
+      const double gx = (sand(sand_, x.x() + h, x.y(), cells) - h0) * (amp / h);
+      const double gy = (sand(sand_, x.x(), x.y() + h, cells) - h0) * (amp / h);
       N = (N - gx * p.u - gy * p.n.cross(p.u)).normalized();
     }
     const MaterialParams& m = mats_[static_cast<size_t>(mat)];
@@ -598,11 +619,10 @@ class Tracer {
       LatticeTable& t = sand_[k];
       t.seed = scene_.terrain_seed + static_cast<uint64_t>(k);
       if (!(x0 <= x1 && y0 <= y1)) continue;
-      const double c = kSandCell[k];
-      t.i0 = static_cast<int64_t>(std::floor(x0 / c)) - 2;
-      t.j0 = static_cast<int64_t>(std::floor(y0 / c)) - 2;
-      const int64_t w = static_cast<int64_t>(std::floor(x1 / c)) + 4 - t.i0;
-      const int64_t h = static_cast<int64_t>(std::floor(y1 / c)) + 4 - t.j0;
+      t.i0 = floor_int(x0 * kSandInv[k]) - 2;
+      t.j0 = floor_int(y0 * kSandInv[k]) - 2;
+      const int64_t w = floor_int(x1 * kSandInv[k]) + 4 - t.i0;
+      const int64_t h = floor_int(y1 * kSandInv[k]) + 4 - t.j0;
       constexpr int64_t kMaxEntries = int64_t{1} << 22;  // 32 MB; beyond, shading hashes
       if (w * h > kMaxEntries) continue;
       t.w = w;
@@ -637,7 +657,7 @@ class Tracer {
 // blurred only at the levels its own pixels interpolate between, reading the rows around it
 // from the whole image: the result is the full-frame blur, at a fraction of its cost.
 cv::Mat defocus(const cv::Mat& radiance, const cv::Mat& depth, const CameraModel& cam, int threads) {
-  cv::Mat sigma(radiance.size(), CV_32F);
+  cv::Mat sigma = frame_image(radiance.size());
   // c(z) = K |z - s| / z with K = (f/N) f/(s-f) in pixels.
   const double f = cam.focal_length_mm * 1e-3, fs = cam.focus_distance_m;
   const double K = (f / cam.f_number) * f / (fs - f) / (cam.pixel_pitch_um * 1e-6);
@@ -679,7 +699,7 @@ cv::Mat defocus(const cv::Mat& radiance, const cv::Mat& depth, const CameraModel
     return out;
   };
   if (levels == 1) return blur_rows(0, 0, radiance.rows);
-  cv::Mat out(radiance.size(), CV_32F);
+  cv::Mat out = frame_image(radiance.size());
   constexpr int kStrip = 32;
   const int strips = (radiance.rows + kStrip - 1) / kStrip;
   parallel_for(strips, threads, [&](int strip) {
@@ -792,7 +812,7 @@ Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const R
   // is supersampled on a stratified n x n grid, each sample with its own point on the sun
   // disc (soft shadow edges).
   const int cw = area.width + 1;
-  cv::Mat radiance(area.size(), CV_32F), depth(area.size(), CV_32F);
+  cv::Mat radiance = frame_image(area.size()), depth = frame_image(area.size());
   std::vector<long> ss_count(static_cast<size_t>(area.height), 0);
   const int n = opt.supersample;
   constexpr int kBand = 32;
