@@ -267,7 +267,8 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
   const double e = bolt_size.blur_px;
   std::vector<Eigen::Vector3d> marks3;
   std::vector<Eigen::Vector2d> pred;
-  CirclePnpOptions po;  // ellipse centre, distortion in the model
+  CirclePnpOptions po;  // ellipse centre
+  po.distortion = DistortionHandling::kInModel;  // the marks are measured in distorted pixels
   for (const auto& o : model.glove_mark_offsets_m) {
     marks3.emplace_back(g0.x() + o.x(), g0.y() + o.y(), g0.z());
     CircleFeature cf;
@@ -506,7 +507,8 @@ Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const Cam
   // Re-associate with the exact projection of the pose: a detection further than half a
   // socket radius from a predicted socket centre is some other object.
   {
-    CirclePnpOptions exact;
+    CirclePnpOptions exact;  // predicted in distorted pixels, where the detections are
+    exact.distortion = DistortionHandling::kInModel;
     Eigen::MatrixXd c2(static_cast<Eigen::Index>(stat3.size()), static_cast<Eigen::Index>(det.size()));
     for (size_t i = 0; i < stat3.size(); ++i) {
       CircleFeature f;

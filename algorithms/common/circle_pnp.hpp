@@ -42,7 +42,11 @@ struct CircleFeature {
 
 struct CirclePnpOptions {
   CenterModel center_model = CenterModel::kEllipseCenter;
-  DistortionHandling distortion = DistortionHandling::kInModel;
+  // Undistorted points by default: the distorted image of a circle is not an ellipse, so an
+  // ellipse fitted in distorted pixels is off the distorted conic centre by a few thousandths
+  // of a pixel at 24 px radius, which the evaluation shows as a 6 um depth bias at the close
+  // viewpoint (docs/figures.md). Edge points undistorted first lie on an exact conic.
+  DistortionHandling distortion = DistortionHandling::kUndistortedPoints;
   int max_iterations = 50;
 };
 

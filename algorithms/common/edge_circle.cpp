@@ -66,36 +66,44 @@ std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat
   const int n_samples = static_cast<int>((opt.r_max_px - opt.r_min_px) / opt.step_px) + 1;
   if (n_samples < 5) return std::nullopt;
   std::vector<float> prof(static_cast<size_t>(n_samples));
+  std::vector<char> usable(static_cast<size_t>(n_samples));
   for (int iter = 0; iter < opt.iterations; ++iter) {
     std::vector<Eigen::Vector2d> pts;
     std::vector<double> strength;
     for (int k = 0; k < opt.rays; ++k) {
       const double a = 2.0 * std::numbers::pi * (k + 0.5) / opt.rays;
       const Eigen::Vector2d dir(std::cos(a), std::sin(a));
-      bool ok = true;
-      for (int s = 0; s < n_samples && ok; ++s) {
+      for (int s = 0; s < n_samples; ++s) {
         const Eigen::Vector2d p = c + (opt.r_min_px + s * opt.step_px) * dir;
         const auto v = sample_bilinear(image, p.x(), p.y());
-        if (!v || invalid_at(invalid, p.x(), p.y())) ok = false;
-        else prof[static_cast<size_t>(s)] = *v;
+        usable[static_cast<size_t>(s)] = v && !invalid_at(invalid, p.x(), p.y());
+        prof[static_cast<size_t>(s)] = v ? *v : 0.0F;
       }
-      if (!ok) continue;
+      // The derivative where its stencil and the parabola's neighbours are all measured: a
+      // saturated core or a glint takes part of a ray, not the whole of it.
+      auto deriv = [&](int s) {
+        return opt.polarity * (prof[static_cast<size_t>(s + 1)] - prof[static_cast<size_t>(s - 1)]) / (2.0 * opt.step_px);
+      };
+      auto measured = [&](int s) {
+        for (int q = s - 2; q <= s + 2; ++q)
+          if (!usable[static_cast<size_t>(q)]) return false;
+        return true;
+      };
       int best = -1;
       double best_d = 0.0;
-      for (int s = 1; s + 1 < n_samples; ++s) {
-        const double d = opt.polarity * (prof[static_cast<size_t>(s + 1)] - prof[static_cast<size_t>(s - 1)]) /
-                         (2.0 * opt.step_px);
+      for (int s = 2; s + 2 < n_samples; ++s) {
+        if (!measured(s)) continue;
+        const double d = deriv(s);
         if (d > best_d) {
           best_d = d;
           best = s;
         }
       }
-      // The maximum must be interior so that the parabola has both neighbours.
-      if (best < 2 || best > n_samples - 3) continue;
-      auto deriv = [&](int s) {
-        return opt.polarity * (prof[static_cast<size_t>(s + 1)] - prof[static_cast<size_t>(s - 1)]) / (2.0 * opt.step_px);
-      };
+      if (best < 0) continue;
       const double dm = deriv(best - 1), d0 = deriv(best), dp = deriv(best + 1);
+      // A true maximum, not the rim of the measured part (a clipped edge keeps rising into
+      // the saturated core: that ray says nothing about where the edge is).
+      if (!(dm < d0 && dp <= d0)) continue;
       const double den = dm - 2 * d0 + dp;
       const double off = den < 0 ? std::clamp(0.5 * (dm - dp) / den, -0.5, 0.5) : 0.0;
       pts.push_back(c + (opt.r_min_px + (best + off) * opt.step_px) * dir);

@@ -52,7 +52,8 @@ TEST(BitCarouselDetector, FindsEveryVisibleBoltWithSubPixelCentres) {
   // Truth: ellipse centres of every socket rim (12 static, 6 hub bolts).
   const auto& m = icd().bit_carousel;
   std::vector<Eigen::Vector2d> truth;
-  CirclePnpOptions exact;
+  CirclePnpOptions exact;  // predictions in distorted pixels
+  exact.distortion = DistortionHandling::kInModel;
   for (const auto& c : m.static_bolt_centers()) {
     CircleFeature f{c, Eigen::Vector3d::UnitZ(), m.bolt_socket_radius_m, {}, {}, 0.1};
     truth.push_back(circle_feature_prediction(s.cam, f, s.truth, exact));

@@ -26,7 +26,8 @@ struct PnpCase {
       c.center_target = Eigen::Vector3d(0.125 * std::cos(a), 0.125 * std::sin(a), 0.0);
       c.radius_m = radius;
       c.sigma_px = sigma;
-      CirclePnpOptions exact;
+      CirclePnpOptions exact;  // predictions in distorted pixels
+      exact.distortion = DistortionHandling::kInModel;
       const Eigen::Vector2d p = circle_feature_prediction(cam, c, truth, exact);
       c.measured_px = p + (rng ? Eigen::Vector2d(n(*rng), n(*rng)) : Eigen::Vector2d::Zero());
       c.measured_undist_px = undistort_pixel(cam, c.measured_px);
