@@ -16,6 +16,10 @@ mkdir -p "$out"
 sed -e "s|archive_dir: .*|archive_dir: $out/archive|" -e "s|domain: 0|domain: $domain|" \
     -e "s|icd_dir: ../icd|icd_dir: $root/config/icd|" -e "s|config: ../dds/|config: $root/config/dds/|" \
     -e "s|model: ../icd/|model: $root/config/icd/|" config/server/sim.yaml > "$out/egsed.yaml"
+# STA_MAIN_EXACT=1: no arm telemetry noise, so that two runs are bit-identical (docs/daemon.md).
+if [ "${STA_MAIN_EXACT:-0}" = 1 ]; then
+  sed -i "s|arm_telemetry_noise: .*|arm_telemetry_noise: {position_m: 0, rotation_deg: 0}|" "$out/egsed.yaml"
+fi
 
 "$sta" egsed --config "$out/egsed.yaml" 2> "$out/egsed.log" &
 server=$!

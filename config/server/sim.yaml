@@ -40,6 +40,10 @@ targets:
       translation_m: [0.812, -0.009, 0.307]
 simulation:
   seed: 7
+  # Arm telemetry noise (1 sigma). Drawn per telemetry frame at wall-clock ticks, so with noise
+  # the intermediate and close stages differ run to run at the micrometre level; 0 and 0 make
+  # a whole approach bit-identical (docs/daemon.md, "Reproducibility").
+  arm_telemetry_noise: {position_m: 5.0e-6, rotation_deg: 5.0e-4}
   sun: {azimuth_deg: 25, elevation_deg: 35}
   world:                       # where the target really is (the teach point is 1.7 deg, 16 mm off)
     bit_carousel:

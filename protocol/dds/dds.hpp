@@ -1,6 +1,7 @@
 // A thin C++ layer over the Cyclone DDS C API: RAII handles, typed errors, typed topics.
 // Each message type M has a TopicTraits<M> (protocol/dds/messages.hpp) that names its
-// generated C type, its topic name and its QoS, and converts between the two forms.
+// generated C type, its topic name, its QoS (qos() for readers, writer_qos() for writers)
+// and converts between the two forms.
 #pragma once
 
 #include <dds/dds.h>
@@ -120,7 +121,7 @@ struct PublicationMatch {
 template <class M>
 class Writer {
  public:
-  explicit Writer(const Participant& p) : Writer(p, TopicTraits<M>::qos()) {}
+  explicit Writer(const Participant& p) : Writer(p, TopicTraits<M>::writer_qos()) {}
   Writer(const Participant& p, const Qos& qos)
       : topic_(p), writer_(check(dds_create_writer(p.handle(), topic_.handle(), qos.get(), nullptr),
                                  std::string("dds_create_writer ") + TopicTraits<M>::name)) {}

@@ -1,215 +1,201 @@
 #include "protocol/dds/messages.hpp"
 
 #include <cstring>
+#include <tuple>
 
 namespace sta::dds {
 
 namespace {
 
-// dds_write only reads the sample, so pointing the C strings at the C++ ones is safe.
-char* cstr(const std::string& s) { return const_cast<char*>(s.c_str()); }
-std::string str(const char* s) { return s == nullptr ? std::string() : std::string(s); }
+// Each topic lists its fields once, as (C++ member, generated C member) pairs; to_c and from_c
+// are both derived from that list, so a field added to the IDL and the message cannot be
+// converted in one direction only.
+template <class MM, class CM>
+struct Field {
+  MM m;
+  CM c;
+};
+template <class MM, class CM>
+constexpr Field<MM, CM> field(MM m, CM c) {
+  return {m, c};
+}
+
+// C++ -> C. dds_write only reads the sample, so the C pointers point into the C++ message.
+template <class C>
+void put(char*& c, const std::string& m, CSample<C>&) {
+  c = const_cast<char*>(m.c_str());
+}
+template <class C>
+void put(dds_sequence_string& c, const std::vector<std::string>& m, CSample<C>& s) {
+  for (const auto& q : m) s.strings.push_back(const_cast<char*>(q.c_str()));
+  c._length = c._maximum = static_cast<uint32_t>(s.strings.size());
+  c._buffer = s.strings.data();
+  c._release = false;
+}
+template <class C>
+void put(dds_sequence_octet& c, const std::vector<uint8_t>& m, CSample<C>&) {
+  c._length = c._maximum = static_cast<uint32_t>(m.size());
+  c._buffer = const_cast<uint8_t*>(m.data());
+  c._release = false;
+}
+template <class C, size_t N>
+void put(double (&c)[N], const std::array<double, N>& m, CSample<C>&) {
+  std::memcpy(c, m.data(), sizeof c);
+}
+template <class C, class TC, class TM>
+  requires std::is_arithmetic_v<TC> && std::is_arithmetic_v<TM>
+void put(TC& c, const TM& m, CSample<C>&) {
+  c = static_cast<TC>(m);
+}
+
+// C -> C++.
+void get(std::string& m, const char* c) { m = c == nullptr ? std::string() : std::string(c); }
+void get(std::vector<std::string>& m, const dds_sequence_string& c) {
+  m.clear();
+  for (uint32_t i = 0; i < c._length; ++i) m.emplace_back(c._buffer[i] == nullptr ? "" : c._buffer[i]);
+}
+void get(std::vector<uint8_t>& m, const dds_sequence_octet& c) { m.assign(c._buffer, c._buffer + c._length); }
+template <size_t N>
+void get(std::array<double, N>& m, const double (&c)[N]) {
+  std::memcpy(m.data(), c, sizeof c);
+}
+template <class TM, class TC>
+  requires std::is_arithmetic_v<TC> && std::is_arithmetic_v<TM>
+void get(TM& m, const TC& c) {
+  m = static_cast<TM>(c);
+}
+
+template <class M>
+constexpr auto fields();
+
+template <class M>
+CSample<typename TopicTraits<M>::C> to_c_fields(const M& m) {
+  CSample<typename TopicTraits<M>::C> s;
+  std::apply([&](const auto&... f) { (put(s.c.*(f.c), m.*(f.m), s), ...); }, fields<M>());
+  return s;
+}
+template <class M>
+M from_c_fields(const typename TopicTraits<M>::C& c) {
+  M m;
+  std::apply([&](const auto&... f) { (get(m.*(f.m), c.*(f.c)), ...); }, fields<M>());
+  return m;
+}
+
+#define STA_F(M, name) field(&M::name, &sta_dds_##M::name)
+
+template <>
+constexpr auto fields<Command>() {
+  return std::tuple{STA_F(Command, command_id), STA_F(Command, console_id), STA_F(Command, kind),
+                    STA_F(Command, params_json), STA_F(Command, sent_ns)};
+}
+template <>
+constexpr auto fields<CommandAck>() {
+  return std::tuple{STA_F(CommandAck, command_id), STA_F(CommandAck, console_id), STA_F(CommandAck, kind),
+                    STA_F(CommandAck, accepted),   STA_F(CommandAck, reason),     STA_F(CommandAck, queue_position),
+                    STA_F(CommandAck, duplicate),  STA_F(CommandAck, stamp_ns)};
+}
+template <>
+constexpr auto fields<CommandResult>() {
+  return std::tuple{STA_F(CommandResult, command_id),  STA_F(CommandResult, console_id),  STA_F(CommandResult, kind),
+                    STA_F(CommandResult, outcome),     STA_F(CommandResult, error),       STA_F(CommandResult, result_json),
+                    STA_F(CommandResult, archive_path), STA_F(CommandResult, duplicate), STA_F(CommandResult, started_ns),
+                    STA_F(CommandResult, finished_ns)};
+}
+template <>
+constexpr auto fields<Progress>() {
+  return std::tuple{STA_F(Progress, command_id), STA_F(Progress, stage), STA_F(Progress, fraction),
+                    STA_F(Progress, message), STA_F(Progress, stamp_ns)};
+}
+template <>
+constexpr auto fields<Status>() {
+  return std::tuple{STA_F(Status, server_id),     STA_F(Status, state),           STA_F(Status, active_command),
+                    STA_F(Status, active_kind),   STA_F(Status, queued_commands), STA_F(Status, camera_health),
+                    STA_F(Status, arm_health),    STA_F(Status, arm_state),       STA_F(Status, config_digest),
+                    STA_F(Status, archive_dir),   STA_F(Status, uptime_s),        STA_F(Status, heartbeat_seq),
+                    STA_F(Status, commands_executed), STA_F(Status, periodic),    STA_F(Status, stamp_ns)};
+}
+template <>
+constexpr auto fields<Telemetry>() {
+  return std::tuple{STA_F(Telemetry, server_id),   STA_F(Telemetry, T_base_flange), STA_F(Telemetry, arm_state),
+                    STA_F(Telemetry, arm_fault_code), STA_F(Telemetry, exposure_us), STA_F(Telemetry, temperature_valid),
+                    STA_F(Telemetry, temperature_c), STA_F(Telemetry, seq),        STA_F(Telemetry, stamp_ns)};
+}
+template <>
+constexpr auto fields<Event>() {
+  return std::tuple{STA_F(Event, server_id), STA_F(Event, severity), STA_F(Event, source),
+                    STA_F(Event, text),      STA_F(Event, seq),      STA_F(Event, stamp_ns)};
+}
+template <>
+constexpr auto fields<Image>() {
+  return std::tuple{STA_F(Image, server_id), STA_F(Image, command_id), STA_F(Image, encoding),
+                    STA_F(Image, width),     STA_F(Image, height),     STA_F(Image, exposure_us),
+                    STA_F(Image, frame_id),  STA_F(Image, stamp_ns),   STA_F(Image, data)};
+}
+#undef STA_F
 
 }  // namespace
+
+#define STA_DDS_CONVERSIONS(M)                                                                          \
+  CSample<TopicTraits<M>::C> TopicTraits<M>::to_c(const M& m) { return to_c_fields<M>(m); }            \
+  M TopicTraits<M>::from_c(const C& c) { return from_c_fields<M>(c); }
+
+STA_DDS_CONVERSIONS(Command)
+STA_DDS_CONVERSIONS(CommandAck)
+STA_DDS_CONVERSIONS(CommandResult)
+STA_DDS_CONVERSIONS(Progress)
+STA_DDS_CONVERSIONS(Status)
+STA_DDS_CONVERSIONS(Telemetry)
+STA_DDS_CONVERSIONS(Event)
+STA_DDS_CONVERSIONS(Image)
+#undef STA_DDS_CONVERSIONS
+
+// ---- QoS (docs/protocol.md) ---------------------------------------------------------------
 
 // Command: reliable so no command is lost; volatile because a command sent before the
 // server exists must not run when it starts later; keep-last 64 absorbs a burst from
 // many consoles while the server's reader thread drains it within milliseconds.
 Qos TopicTraits<Command>::qos() { return std::move(Qos().reliable().volatile_durability().keep_last(64)); }
-CSample<sta_dds_Command> TopicTraits<Command>::to_c(const Command& m) {
-  CSample<C> s;
-  s.c.command_id = cstr(m.command_id);
-  s.c.console_id = cstr(m.console_id);
-  s.c.kind = cstr(m.kind);
-  s.c.params_json = cstr(m.params_json);
-  s.c.sent_ns = m.sent_ns;
-  return s;
-}
-Command TopicTraits<Command>::from_c(const C& c) {
-  return {str(c.command_id), str(c.console_id), str(c.kind), str(c.params_json), c.sent_ns};
-}
 
 // Answers: reliable + transient-local with a deep keep-last history, so a console that
 // starts (or restarts) after its command was answered still collects the answer.
 Qos TopicTraits<CommandAck>::qos() { return std::move(Qos().reliable().transient_local().keep_last(kAnswerHistory)); }
-CSample<sta_dds_CommandAck> TopicTraits<CommandAck>::to_c(const CommandAck& m) {
-  CSample<C> s;
-  s.c.command_id = cstr(m.command_id);
-  s.c.console_id = cstr(m.console_id);
-  s.c.kind = cstr(m.kind);
-  s.c.accepted = m.accepted;
-  s.c.reason = cstr(m.reason);
-  s.c.queue_position = m.queue_position;
-  s.c.duplicate = m.duplicate;
-  s.c.stamp_ns = m.stamp_ns;
-  return s;
-}
-CommandAck TopicTraits<CommandAck>::from_c(const C& c) {
-  return {str(c.command_id), str(c.console_id), str(c.kind), c.accepted, str(c.reason), c.queue_position, c.duplicate,
-          c.stamp_ns};
-}
-
 Qos TopicTraits<CommandResult>::qos() { return std::move(Qos().reliable().transient_local().keep_last(kAnswerHistory)); }
-CSample<sta_dds_CommandResult> TopicTraits<CommandResult>::to_c(const CommandResult& m) {
-  CSample<C> s;
-  s.c.command_id = cstr(m.command_id);
-  s.c.console_id = cstr(m.console_id);
-  s.c.kind = cstr(m.kind);
-  s.c.outcome = cstr(m.outcome);
-  s.c.error = cstr(m.error);
-  s.c.result_json = cstr(m.result_json);
-  s.c.archive_path = cstr(m.archive_path);
-  s.c.duplicate = m.duplicate;
-  s.c.started_ns = m.started_ns;
-  s.c.finished_ns = m.finished_ns;
-  return s;
-}
-CommandResult TopicTraits<CommandResult>::from_c(const C& c) {
-  return {str(c.command_id), str(c.console_id), str(c.kind),        str(c.outcome), str(c.error),
-          str(c.result_json), str(c.archive_path), c.duplicate, c.started_ns,  c.finished_ns};
-}
 
 // Progress: reliable so a console sees every stage in order; volatile: stale progress of a
 // finished command is noise for a late joiner (its result carries the outcome).
 Qos TopicTraits<Progress>::qos() { return std::move(Qos().reliable().volatile_durability().keep_last(32)); }
-CSample<sta_dds_Progress> TopicTraits<Progress>::to_c(const Progress& m) {
-  CSample<C> s;
-  s.c.command_id = cstr(m.command_id);
-  s.c.stage = cstr(m.stage);
-  s.c.fraction = m.fraction;
-  s.c.message = cstr(m.message);
-  s.c.stamp_ns = m.stamp_ns;
-  return s;
-}
-Progress TopicTraits<Progress>::from_c(const C& c) {
-  return {str(c.command_id), str(c.stage), c.fraction, str(c.message), c.stamp_ns};
-}
 
 // Status: one instance per server, the newest value is the only one that matters, and a
 // late joiner must get it at once: reliable, transient-local, keep-last 1.
 Qos TopicTraits<Status>::qos() { return std::move(Qos().reliable().transient_local().keep_last(1)); }
-CSample<sta_dds_Status> TopicTraits<Status>::to_c(const Status& m) {
-  CSample<C> s;
-  s.c.server_id = cstr(m.server_id);
-  s.c.state = cstr(m.state);
-  s.c.active_command = cstr(m.active_command);
-  s.c.active_kind = cstr(m.active_kind);
-  for (const auto& q : m.queued_commands) s.strings.push_back(cstr(q));
-  s.c.queued_commands._length = static_cast<uint32_t>(s.strings.size());
-  s.c.queued_commands._maximum = s.c.queued_commands._length;
-  s.c.queued_commands._buffer = s.strings.data();
-  s.c.queued_commands._release = false;
-  s.c.camera_health = cstr(m.camera_health);
-  s.c.arm_health = cstr(m.arm_health);
-  s.c.arm_state = cstr(m.arm_state);
-  s.c.config_digest = cstr(m.config_digest);
-  s.c.archive_dir = cstr(m.archive_dir);
-  s.c.uptime_s = m.uptime_s;
-  s.c.heartbeat_seq = m.heartbeat_seq;
-  s.c.commands_executed = m.commands_executed;
-  s.c.periodic = m.periodic;
-  s.c.stamp_ns = m.stamp_ns;
-  return s;
-}
-Status TopicTraits<Status>::from_c(const C& c) {
-  Status m;
-  m.server_id = str(c.server_id);
-  m.state = str(c.state);
-  m.active_command = str(c.active_command);
-  m.active_kind = str(c.active_kind);
-  for (uint32_t i = 0; i < c.queued_commands._length; ++i) m.queued_commands.push_back(str(c.queued_commands._buffer[i]));
-  m.camera_health = str(c.camera_health);
-  m.arm_health = str(c.arm_health);
-  m.arm_state = str(c.arm_state);
-  m.config_digest = str(c.config_digest);
-  m.archive_dir = str(c.archive_dir);
-  m.uptime_s = c.uptime_s;
-  m.heartbeat_seq = c.heartbeat_seq;
-  m.commands_executed = c.commands_executed;
-  m.periodic = c.periodic;
-  m.stamp_ns = c.stamp_ns;
-  return m;
-}
 
 // Telemetry: periodic and superseded by the next sample within 50 ms: best effort,
 // volatile, keep-last 1 (a repair of an old pose is worth less than the next one).
 Qos TopicTraits<Telemetry>::qos() { return std::move(Qos().best_effort().volatile_durability().keep_last(1)); }
-CSample<sta_dds_Telemetry> TopicTraits<Telemetry>::to_c(const Telemetry& m) {
-  CSample<C> s;
-  s.c.server_id = cstr(m.server_id);
-  std::memcpy(s.c.T_base_flange, m.T_base_flange.data(), sizeof(s.c.T_base_flange));
-  s.c.arm_state = cstr(m.arm_state);
-  s.c.arm_fault_code = m.arm_fault_code;
-  s.c.exposure_us = m.exposure_us;
-  s.c.temperature_valid = m.temperature_valid;
-  s.c.temperature_c = m.temperature_c;
-  s.c.seq = m.seq;
-  s.c.stamp_ns = m.stamp_ns;
-  return s;
-}
-Telemetry TopicTraits<Telemetry>::from_c(const C& c) {
-  Telemetry m;
-  m.server_id = str(c.server_id);
-  std::memcpy(m.T_base_flange.data(), c.T_base_flange, sizeof(c.T_base_flange));
-  m.arm_state = str(c.arm_state);
-  m.arm_fault_code = c.arm_fault_code;
-  m.exposure_us = c.exposure_us;
-  m.temperature_valid = c.temperature_valid;
-  m.temperature_c = c.temperature_c;
-  m.seq = c.seq;
-  m.stamp_ns = c.stamp_ns;
-  return m;
-}
 
 // Event: reliable (a log with holes misleads), transient-local keep-last 200 so a console
 // that joins sees the recent log.
 Qos TopicTraits<Event>::qos() { return std::move(Qos().reliable().transient_local().keep_last(kEventHistory)); }
-CSample<sta_dds_Event> TopicTraits<Event>::to_c(const Event& m) {
-  CSample<C> s;
-  s.c.server_id = cstr(m.server_id);
-  s.c.severity = m.severity;
-  s.c.source = cstr(m.source);
-  s.c.text = cstr(m.text);
-  s.c.seq = m.seq;
-  s.c.stamp_ns = m.stamp_ns;
-  return s;
-}
-Event TopicTraits<Event>::from_c(const C& c) {
-  return {str(c.server_id), c.severity, str(c.source), str(c.text), c.seq, c.stamp_ns};
-}
 
-// Image: 10 MB samples. Reliable, because best effort loses the whole sample with any one
-// of its ~170 fragments; keep-last 2 so a slow display gets the newest frames instead of
-// stalling the server behind a backlog; volatile: an old frame is not state.
+// Image: 10 MB samples, reliable, because best effort loses the whole sample with any one of
+// its ~165 fragments. Readers keep the last 2 (a slow display gets the newest frames and
+// never holds samples back); the writer keeps all it has not delivered, so Cyclone's
+// write throttling (WhcHigh) paces it to what the readers take instead of replacing a
+// sample in the middle of its transfer (keep-last 2 on the writer delivered about a third
+// of ddsperf's rate, most samples lost half-sent). A writer blocked longer than 2 s gets a
+// timeout; the server publishes from its own thread, so that never delays a job.
 Qos TopicTraits<Image>::qos() { return std::move(Qos().reliable(std::chrono::milliseconds(2000)).volatile_durability().keep_last(2)); }
-CSample<sta_dds_Image> TopicTraits<Image>::to_c(const Image& m) {
-  CSample<C> s;
-  s.c.server_id = cstr(m.server_id);
-  s.c.command_id = cstr(m.command_id);
-  s.c.encoding = cstr(m.encoding);
-  s.c.width = m.width;
-  s.c.height = m.height;
-  s.c.exposure_us = m.exposure_us;
-  s.c.frame_id = m.frame_id;
-  s.c.stamp_ns = m.stamp_ns;
-  s.c.data._length = static_cast<uint32_t>(m.data.size());
-  s.c.data._maximum = s.c.data._length;
-  s.c.data._buffer = const_cast<uint8_t*>(m.data.data());
-  s.c.data._release = false;
-  return s;
-}
-Image TopicTraits<Image>::from_c(const C& c) {
-  Image m;
-  m.server_id = str(c.server_id);
-  m.command_id = str(c.command_id);
-  m.encoding = str(c.encoding);
-  m.width = c.width;
-  m.height = c.height;
-  m.exposure_us = c.exposure_us;
-  m.frame_id = c.frame_id;
-  m.stamp_ns = c.stamp_ns;
-  m.data.assign(c.data._buffer, c.data._buffer + c.data._length);
-  return m;
-}
+// Every other writer uses its topic's QoS.
+#define STA_DDS_SAME_WRITER_QOS(M) \
+  Qos TopicTraits<M>::writer_qos() { return qos(); }
+STA_DDS_SAME_WRITER_QOS(Command)
+STA_DDS_SAME_WRITER_QOS(CommandAck)
+STA_DDS_SAME_WRITER_QOS(CommandResult)
+STA_DDS_SAME_WRITER_QOS(Progress)
+STA_DDS_SAME_WRITER_QOS(Status)
+STA_DDS_SAME_WRITER_QOS(Telemetry)
+STA_DDS_SAME_WRITER_QOS(Event)
+#undef STA_DDS_SAME_WRITER_QOS
+Qos TopicTraits<Image>::writer_qos() { return std::move(Qos().reliable(std::chrono::milliseconds(2000)).volatile_durability().keep_all()); }
 
 }  // namespace sta::dds

@@ -100,6 +100,7 @@ struct CSample {
     static constexpr const char* name = "sta_" #M;                  \
     static const dds_topic_descriptor_t* descriptor() { return &sta_dds_##M##_desc; } \
     static Qos qos();                                               \
+    static Qos writer_qos(); /* the topic's QoS, except Image */   \
     static CSample<C> to_c(const M& m);                             \
     static M from_c(const C& c);                                    \
   };

@@ -62,6 +62,8 @@ Hardware make_hardware(const DaemonConfig& config, const Icd& icd) {
     sc.initial_T_base_flange = config.arm.T_base_flange_home;
     sc.motion.max_speed_m_s = std::max(sc.motion.max_speed_m_s, config.arm.workspace.max_speed_m_s);
     sc.seed = config.simulation->seed;
+    sc.noise_position_m = config.simulation->arm_noise_position_m;
+    sc.noise_rotation_deg = config.simulation->arm_noise_rotation_deg;
     auto simulator = std::make_shared<ArmSimulator>(sc);
     auto [client, server] = can::SeqPacketTransport::make_pair();
     simulator->add_port(std::move(server));

@@ -25,6 +25,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <mutex>
 #include <numeric>
 #include <regex>
@@ -209,9 +210,11 @@ struct Throughput {
 
 // The receiving side, run as `sta bench-daemon --image-sink`: a console's Image reader
 // (typed take, converted to the C++ message as a display would get it).
-int image_sink(uint32_t domain, const std::string& dds_config, double warmup_s, double window_s) {
+// keep_all: the reader history ddsperf uses (every sample reaches the application, the
+// writer is paced by the slowest take); otherwise the product's keep-last-2 display reader.
+int image_sink(uint32_t domain, const std::string& dds_config, double warmup_s, double window_s, bool keep_all) {
   dds::Participant p(domain, dds_config);
-  dds::Reader<dds::Image> reader(p);
+  dds::Reader<dds::Image> reader(p, keep_all ? dds::TopicTraits<dds::Image>::writer_qos() : dds::TopicTraits<dds::Image>::qos());
   std::optional<std::chrono::steady_clock::time_point> first;
   std::chrono::steady_clock::time_point t0, t_last;
   long counted = 0, lost = 0;
@@ -248,10 +251,12 @@ int image_sink(uint32_t domain, const std::string& dds_config, double warmup_s, 
 }
 
 Throughput sta_image_throughput(const std::string& dds_config, uint32_t domain, int width, int height, double warmup_s,
-                                double window_s, const fs::path& dir) {
-  Child sink({self_exe(), "bench-daemon", "--image-sink", "--domain", std::to_string(domain), "--dds-config", dds_config,
-              "--warmup-s", std::to_string(warmup_s), "--window-s", std::to_string(window_s)},
-             dir / "sink.out", dir / "sink.err");
+                                double window_s, bool keep_all, const fs::path& dir) {
+  std::vector<std::string> args = {self_exe(), "bench-daemon", "--image-sink", "--domain", std::to_string(domain),
+                                   "--dds-config", dds_config, "--warmup-s", std::to_string(warmup_s),
+                                   "--window-s", std::to_string(window_s)};
+  if (keep_all) args.emplace_back("--sink-keep-all");
+  Child sink(args, dir / "sink.out", dir / "sink.err");
   dds::Participant p(domain, dds_config);
   dds::Writer<dds::Image> writer(p);
   if (!writer.wait_for_readers(1, 30s)) throw std::runtime_error("image sink did not match within 30 s");
@@ -341,10 +346,10 @@ int bench_daemon_tool_main(int argc, char** argv) {
   std::string config = STA_DEFAULT_SERVER_CONFIG, dds_config = STA_DEFAULT_DDS_CONFIG, ddsperf = "ddsperf";
   int domain = 97, repeats = 5, width = 2448, height = 2048;
   double heartbeat_s = 0.2, idle_s = 6.0, warmup_s = 2.0, window_s = 8.0, sim_scale = 1.0;
-  bool as_json = false, image_sink_mode = false, skip_latency = false, skip_images = false;
+  bool as_json = false, image_sink_mode = false, sink_keep_all = false, skip_latency = false, skip_images = false;
   app.add_option("--config", config, "server configuration to copy (simulated camera and arm)")->capture_default_str();
   app.add_option("--dds-config", dds_config, "Cyclone configuration (also given to ddsperf)")->capture_default_str();
-  app.add_option("--domain", domain, "first of the three DDS domain ids used")->capture_default_str();
+  app.add_option("--domain", domain, "first of the four DDS domain ids used")->capture_default_str();
   app.add_option("--repeats", repeats, "localizations at the close viewpoint")->capture_default_str()->check(CLI::Range(1, 100));
   app.add_option("--heartbeat-s", heartbeat_s, "server heartbeat period for the jitter figure")->capture_default_str();
   app.add_option("--idle-s", idle_s, "seconds of idle heartbeats measured")->capture_default_str();
@@ -358,9 +363,10 @@ int bench_daemon_tool_main(int argc, char** argv) {
   app.add_flag("--skip-images", skip_images, "only latency and jitter");
   app.add_flag("--json", as_json, "one JSON object on stdout");
   app.add_flag("--image-sink", image_sink_mode)->group("");  // the receiving process of (c)
+  app.add_flag("--sink-keep-all", sink_keep_all)->group("");
   CLI11_PARSE(app, argc, argv);
 
-  if (image_sink_mode) return image_sink(static_cast<uint32_t>(domain), dds_config, warmup_s, window_s);
+  if (image_sink_mode) return image_sink(static_cast<uint32_t>(domain), dds_config, warmup_s, window_s, sink_keep_all);
 
   char tmpl[] = "/tmp/sta-bench-daemon-XXXXXX";
   if (mkdtemp(tmpl) == nullptr) {
@@ -433,11 +439,14 @@ int bench_daemon_tool_main(int argc, char** argv) {
     }
     if (!skip_images) {
       const size_t size = static_cast<size_t>(width) * static_cast<size_t>(height) * 2;
-      const auto ours = sta_image_throughput(dds_config, static_cast<uint32_t>(domain + 1), width, height, warmup_s, window_s, dir);
-      const auto ref = ddsperf_throughput(ddsperf, dds_config, static_cast<uint32_t>(domain + 2), size, warmup_s, window_s, dir);
-      out["image"] = {{"width", width}, {"height", height}, {"bytes", size}, {"sta", throughput_json(ours)},
-                      {"ddsperf", throughput_json(ref)},
-                      {"ratio", ref.samples_per_s > 0 ? ours.samples_per_s / ref.samples_per_s : 0.0}};
+      const auto d = static_cast<uint32_t>(domain + 1);
+      const auto ours = sta_image_throughput(dds_config, d, width, height, warmup_s, window_s, true, dir);
+      const auto ref = ddsperf_throughput(ddsperf, dds_config, d + 1, size, warmup_s, window_s, dir);
+      const auto display = sta_image_throughput(dds_config, d + 2, width, height, warmup_s, window_s, false, dir);
+      out["image"] = {{"width", width}, {"height", height}, {"bytes", size}, {"sta_display", throughput_json(display)},
+                      {"sta", throughput_json(ours)}, {"ddsperf", throughput_json(ref)},
+                      {"ratio", ref.samples_per_s > 0 ? display.samples_per_s / ref.samples_per_s : 0.0},
+                      {"ratio_keep_all_reader", ref.samples_per_s > 0 ? ours.samples_per_s / ref.samples_per_s : 0.0}};
     }
   } catch (const std::exception& e) {
     fmt::print(stderr, "sta-bench-daemon: {}\n", e.what());
@@ -474,13 +483,19 @@ int bench_daemon_tool_main(int argc, char** argv) {
     const auto& im = out["image"];
     fmt::print("\n(c) Image {}x{} mono16 ({} B), two processes, {}\n", width, height, im["bytes"].get<size_t>(), dds_config);
     fmt::print("{:<22} {:>10} {:>10} {:>8} {:>6} {:>8}\n", "", "samples/s", "MB/s", "samples", "lost", "window s");
-    for (const char* k : {"sta", "ddsperf"}) {
+    const std::map<std::string, std::string> label = {{"sta_display", "sta_Image keep-last-2"},
+                                                      {"sta", "sta_Image keep-all"},
+                                                      {"ddsperf", "ddsperf KS keep-all"}};
+    for (const char* k : {"sta_display", "sta", "ddsperf"}) {
       const auto& t = im[k];
-      fmt::print("{:<22} {:>10.2f} {:>10.1f} {:>8} {:>6} {:>8.2f}\n", k == std::string("sta") ? "sta_Image (sta)" : "ddsperf KS",
+      fmt::print("{:<22} {:>10.2f} {:>10.1f} {:>8} {:>6} {:>8.2f}\n", label.at(k),
                  t["samples_per_s"].get<double>(), t["mbyte_per_s"].get<double>(), t["samples"].get<long>(),
                  t["lost"].get<long>(), t["window_s"].get<double>());
     }
-    fmt::print("ratio sta / ddsperf: {:.0f} %\n", im["ratio"].get<double>() * 100);
+    fmt::print("ratio sta_Image (product QoS: keep-all writer, keep-last-2 display reader) / ddsperf: {:.0f} %\n"
+               "ratio with a keep-all reader (ddsperf's reader QoS): {:.0f} %\n"
+               "(the keep-last-2 display reader skips to the newest frame: its 'lost' are frames it skipped)\n",
+               im["ratio"].get<double>() * 100, im["ratio_keep_all_reader"].get<double>() * 100);
   }
   return 0;
 }

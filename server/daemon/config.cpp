@@ -131,7 +131,7 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
 
   if (root.has("simulation")) {
     const auto s = root["simulation"];
-    reject_unknown_keys(s, {"seed", "sun", "world"});
+    reject_unknown_keys(s, {"seed", "sun", "world", "arm_telemetry_noise"});
     SimulationConfig sim;
     if (s.has("seed")) sim.seed = static_cast<uint64_t>(s["seed"].as_int());
     if (s.has("sun")) {
@@ -140,6 +140,12 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
       sim.sun_azimuth_deg = sun["azimuth_deg"].as_double();
       sim.sun_elevation_deg = sun["elevation_deg"].as_double();
       if (sim.sun_elevation_deg < -90 || sim.sun_elevation_deg > 90) sun["elevation_deg"].fail("expected -90..90 degrees");
+    }
+    if (s.has("arm_telemetry_noise")) {
+      const auto n = s["arm_telemetry_noise"];
+      reject_unknown_keys(n, {"position_m", "rotation_deg"});
+      if (n.has("position_m")) sim.arm_noise_position_m = n["position_m"].as_non_negative();
+      if (n.has("rotation_deg")) sim.arm_noise_rotation_deg = n["rotation_deg"].as_non_negative();
     }
     sim.world_T_base_target = parse_target_poses(s["world"]);
     for (const auto& [name, pose] : c.taught_T_base_target)

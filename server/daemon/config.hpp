@@ -41,6 +41,11 @@ struct SimulationConfig {
   double sun_azimuth_deg = 20.0;
   double sun_elevation_deg = 40.0;
   std::map<std::string, Pose> world_T_base_target;  // the true poses (the simulator's world)
+  // The in-process arm simulator's telemetry noise (1 sigma). It is drawn once per telemetry
+  // frame at wall-clock ticks, so which draw a capture records depends on timing: only with
+  // zero noise is a whole approach bit-identical run to run (docs/daemon.md).
+  double arm_noise_position_m = 5e-6;
+  double arm_noise_rotation_deg = 5e-4;
 };
 
 struct DaemonConfig {

@@ -122,6 +122,7 @@ Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
   worker_ = std::thread([this] { worker_loop(); });
   status_thread_ = std::thread([this] { status_loop(); });
   telemetry_thread_ = std::thread([this] { telemetry_loop(); });
+  image_thread_ = std::thread([this] { image_loop(); });
   publish_status();
 }
 
@@ -132,7 +133,12 @@ Daemon::~Daemon() {
     if (active_) active_->abort->store(true);
   }
   cv_.notify_all();
-  for (auto* t : {&worker_, &status_thread_, &telemetry_thread_})
+  {
+    std::lock_guard lock(image_mutex_);
+    image_stop_ = true;
+  }
+  image_cv_.notify_all();
+  for (auto* t : {&worker_, &status_thread_, &telemetry_thread_, &image_thread_})
     if (t->joinable()) t->join();
 }
 
@@ -625,10 +631,28 @@ void Daemon::publish_image(const std::string& command_id, const FrameToArchive& 
   img.stamp_ns = dds::now_ns();
   const cv::Mat cont = small.isContinuous() ? small : small.clone();
   img.data.assign(cont.datastart, cont.dataend);
-  try {
-    images_.write(img);
-  } catch (const dds::DdsError& e) {
-    log_->warn("image not published: {}", e.what());  // live display only: never fails a command
+  {
+    std::lock_guard lock(image_mutex_);
+    img.frame_id = ++image_frame_id_;
+    pending_image_ = std::move(img);
+  }
+  image_cv_.notify_one();
+}
+
+void Daemon::image_loop() {
+  std::unique_lock lock(image_mutex_);
+  for (;;) {
+    image_cv_.wait(lock, [&] { return image_stop_ || pending_image_.has_value(); });
+    if (image_stop_) return;
+    const dds::Image img = std::move(*pending_image_);
+    pending_image_.reset();
+    lock.unlock();
+    try {
+      images_.write(img);
+    } catch (const dds::DdsError& e) {
+      log_->warn("image not published: {}", e.what());  // live display only: never fails a command
+    }
+    lock.lock();
   }
 }
 

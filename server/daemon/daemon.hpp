@@ -101,6 +101,7 @@ class Daemon {
                                const Pose& prior_T_base_target, double f0, double f1);
   std::vector<FrameToArchive> acquire_frames(JobContext& ctx, bool hdr, double f0, double f1);
   void publish_image(const std::string& command_id, const FrameToArchive& f);
+  void image_loop();
 
   std::string target_param(const nlohmann::json& p) const;
   Pose move_pose(const nlohmann::json& p) const;
@@ -137,7 +138,15 @@ class Daemon {
   double exposure_us_ = 0.0;
   std::string camera_health_ = "ok", arm_health_ = "ok";
 
-  std::thread worker_, status_thread_, telemetry_thread_;
+  // Live frames go out from their own thread: a slow display throttles the Image writer,
+  // never a job. A newer frame replaces one still waiting (the display wants the newest).
+  std::mutex image_mutex_;
+  std::condition_variable image_cv_;
+  std::optional<dds::Image> pending_image_;
+  bool image_stop_ = false;
+  uint64_t image_frame_id_ = 0;
+
+  std::thread worker_, status_thread_, telemetry_thread_, image_thread_;
 };
 
 }  // namespace sta::daemon
