@@ -244,32 +244,30 @@ int64_t floor_int(double x) {
   return i - (x < static_cast<double>(i) ? 1 : 0);
 }
 
-// The four lattice values around the last cell looked up: the three sand evaluations of a
-// shading point (value and two forward differences 0.2 mm away) nearly always share cells.
-struct NoiseCell {
-  int64_t i = std::numeric_limits<int64_t>::min(), j = 0;
-  double a = 0, b = 0, c = 0, e = 0;
-};
-
-double value_noise(const LatticeTable& table, double x, double y, NoiseCell& cell) {
+// Value noise at lattice coordinates (x, y) and its gradient there (per lattice unit).
+double value_noise(const LatticeTable& table, double x, double y, double& dx, double& dy) {
   const int64_t i = floor_int(x), j = floor_int(y);
-  double tx = x - static_cast<double>(i), ty = y - static_cast<double>(j);
-  tx = tx * tx * (3 - 2 * tx);
-  ty = ty * ty * (3 - 2 * ty);
-  if (i != cell.i || j != cell.j) {
-    cell.i = i;
-    cell.j = j;
-    table.cell(i, j, cell.a, cell.b, cell.c, cell.e);
-  }
-  const double a = cell.a, b = cell.b, c = cell.c, e = cell.e;
-  return (a + (b - a) * tx) * (1 - ty) + (c + (e - c) * tx) * ty;
+  const double fx = x - static_cast<double>(i), fy = y - static_cast<double>(j);
+  const double tx = fx * fx * (3 - 2 * fx), ty = fy * fy * (3 - 2 * fy);
+  double a, b, c, e;
+  table.cell(i, j, a, b, c, e);
+  const double lo = a + (b - a) * tx, hi = c + (e - c) * tx;
+  dx = ((b - a) * (1 - ty) + (e - c) * ty) * 6 * fx * (1 - fx);
+  dy = (hi - lo) * 6 * fy * (1 - fy);
+  return lo * (1 - ty) + hi * ty;
 }
 
-// Three octaves of value noise; `cells` caches one lattice cell per octave.
-double sand(const LatticeTable (&tables)[3], double x, double y, NoiseCell (&cells)[3]) {
-  return kSandWeight[0] * value_noise(tables[0], x * kSandInv[0], y * kSandInv[0], cells[0]) +
-         kSandWeight[1] * value_noise(tables[1], x * kSandInv[1], y * kSandInv[1], cells[1]) +
-         kSandWeight[2] * value_noise(tables[2], x * kSandInv[2], y * kSandInv[2], cells[2]);
+// Three octaves of value noise, with the gradient (per metre) in (gx, gy).
+double sand(const LatticeTable (&tables)[3], double x, double y, double& gx, double& gy) {
+  double h = 0;
+  gx = gy = 0;
+  for (int k = 0; k < 3; ++k) {
+    double dx, dy;
+    h += kSandWeight[k] * value_noise(tables[k], x * kSandInv[k], y * kSandInv[k], dx, dy);
+    gx += kSandWeight[k] * kSandInv[k] * dx;
+    gy += kSandWeight[k] * kSandInv[k] * dy;
+  }
+  return h;
 }
 
 // --- shadow acceleration: primitives binned on a grid in the plane normal to the sun --------
@@ -500,12 +498,12 @@ class Tracer {
     } else if (p.texture == static_cast<int>(Texture::terrain)) {
       // One noise field gives both the albedo (0.15-0.35) and, through its gradient, the
       // bump-mapped normal of the sand ripples and grains.
-      NoiseCell cells[3];
-      const double h0 = sand(sand_, x.x(), x.y(), cells);
+      double gx, gy;
+      const double h0 = sand(sand_, x.x(), x.y(), gx, gy);
       albedo_override = std::clamp(0.25 + 0.11 * h0, 0.15, 0.35);
-      constexpr double h = 2e-4, amp = 4e-4;
-      const double gx = (sand(sand_, x.x() + h, x.y(), cells) - h0) * (amp / h);
-      const double gy = (sand(sand_, x.x(), x.y() + h, cells) - h0) * (amp / h);
+      constexpr double amp = 4e-4;  // bump height scale (m per unit of noise)
+      gx *= amp;
+      gy *= amp;
       N = (N - gx * p.u - gy * p.n.cross(p.u)).normalized();
     }
     const MaterialParams& m = mats_[static_cast<size_t>(mat)];
@@ -569,7 +567,7 @@ class Tracer {
   // Fills the sand lattice tables over the terrain the area's rays can hit: the scene-frame
   // x, y box of the border rays' hits on each terrain plane (a plane's visible part is bounded
   // by the image of the area's border while every border ray meets it in front of the camera;
-  // otherwise the whole rectangle), padded for the forward differences.
+  // otherwise the whole rectangle), padded by two cells.
   void tabulate_sand(const cv::Rect& area) {
     double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf;
     auto grow = [&](const Vec3& q) {
