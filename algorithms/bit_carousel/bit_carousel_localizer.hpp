@@ -67,6 +67,12 @@ struct LocalizerOptions {
   // Fewer matched static bolts than this: alarm (< 4: failed). Five coplanar bolts leave four
   // redundant measurements for the chi-square check; the close viewpoint sees only part of the ring.
   int min_static_ok = 5;
+  // Added in quadrature to each centre's noise sigma: what the noise-only covariance of the
+  // edge fit cannot see (defocus PSF not Gaussian, decal and rim-height assumptions, the
+  // calibration's own sub-pixel error). Without it the pose sigmas of sharp close-range
+  // bolts fell to a few thousandths of a pixel's worth and a 0.0003 deg roll error read as
+  // a 5-sigma confident wrong answer.
+  double feature_sigma_floor_px = 0.01;
 };
 
 struct GloveMarkMatch {
@@ -101,8 +107,5 @@ struct Localization {
 // The whole chain on one preprocessed image.
 Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
                       const BitCarouselModel& model, const Pose& prior_T_cam_target, const LocalizerOptions& opt);
-
-// Circle features of the static bolts for PnP (socket rim: bolt centre, target +z, socket radius).
-CircleFeature static_bolt_feature(const BitCarouselModel& model, int bolt, const BoltDetection& d);
 
 }  // namespace sta::bit_carousel

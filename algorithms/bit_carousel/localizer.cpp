@@ -222,14 +222,14 @@ std::optional<RansacResult> ransac_ring(const RingModel& m, const std::vector<Ei
   return best;
 }
 
-CircleFeature bolt_feature(const Eigen::Vector3d& center, double socket_r, const BoltDetection& d) {
+CircleFeature bolt_feature(const Eigen::Vector3d& center, double socket_r, const BoltDetection& d, double sigma_floor_px) {
   CircleFeature f;
   f.center_target = center;
   f.normal_target = Eigen::Vector3d::UnitZ();
   f.radius_m = socket_r;
   f.measured_px = d.center_px;
   f.measured_undist_px = d.center_undist_px;
-  f.sigma_px = std::max(d.sigma_px, 1e-3);
+  f.sigma_px = std::hypot(d.sigma_px, sigma_floor_px);
   return f;
 }
 
@@ -385,10 +385,6 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
 
 }  // namespace
 
-CircleFeature static_bolt_feature(const BitCarouselModel& model, int bolt, const BoltDetection& d) {
-  return bolt_feature(model.static_bolt_centers()[static_cast<size_t>(bolt)], model.bolt_socket_radius_m, d);
-}
-
 Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
                       const BitCarouselModel& model, const Pose& prior, const LocalizerOptions& opt) {
   Localization L;
@@ -487,7 +483,7 @@ Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const Cam
   auto features_of = [&](const std::vector<int>& assoc) {
     std::vector<CircleFeature> f;
     for (size_t i = 0; i < assoc.size(); ++i)
-      if (assoc[i] >= 0) f.push_back(bolt_feature(stat3[i], model.bolt_socket_radius_m, L.detections[static_cast<size_t>(assoc[i])]));
+      if (assoc[i] >= 0) f.push_back(bolt_feature(stat3[i], model.bolt_socket_radius_m, L.detections[static_cast<size_t>(assoc[i])], opt.feature_sigma_floor_px));
     return f;
   };
   auto count = [](const std::vector<int>& v) { return static_cast<int>(std::count_if(v.begin(), v.end(), [](int x) { return x >= 0; })); };
