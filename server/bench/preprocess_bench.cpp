@@ -18,6 +18,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <malloc.h>
 #include <string>
 #include <vector>
 
@@ -133,6 +134,10 @@ int preprocess_bench_main(int argc, char** argv) {
   }
   response.release();
 
+  // Give freed heap pages back first: glibc keeps the scene's and the response's freed
+  // buffers resident, later allocations reuse them, and the peak then missed our buffers
+  // (it read 1.1 MB).
+  malloc_trim(0);
   const double baseline_kb = proc_status_kb("VmRSS");
   const bool peak_ok = reset_peak_rss();
 
@@ -177,6 +182,7 @@ int preprocess_bench_main(int argc, char** argv) {
   if (!no_reference) {
     radiance.release();
     flags.release();
+    malloc_trim(0);
     const double ref_baseline_kb = proc_status_kb("VmRSS");
     reset_peak_rss();
     ref_cpu0 = thread_cpu_ms();
