@@ -149,6 +149,8 @@ json summary_json(const Summary& s) {
 }
 
 std::string fmt3(double v) { return std::isnan(v) ? "-" : fmt::format("{:.3f}", v); }
+// Error cells carry one decimal more than the published table: our errors reach 0.1 um.
+std::string fmt4(double v) { return std::isnan(v) ? "-" : fmt::format("{:.4f}", v); }
 
 // The published layout: X/Y/Z on one row, magnitude on the next.
 std::string table1(const std::map<std::string, Summary>& by_view, bool p95s) {
@@ -167,7 +169,7 @@ std::string table1(const std::map<std::string, Summary>& by_view, bool p95s) {
     for (const auto& v : views) {
       const auto& a = p95s ? by_view.at(v).p95_err : by_view.at(v).mean_err;
       std::string cell;
-      for (size_t k : ks) cell += (cell.empty() ? "" : " / ") + fmt3(a[k]);
+      for (size_t k : ks) cell += (cell.empty() ? "" : " / ") + fmt4(a[k]);
       md += " " + cell + " |";
     }
     md += "\n";
