@@ -69,6 +69,27 @@ TEST(RenderScene, SameSeedGivesTheSameBytesWhateverTheThreadCount) {
   EXPECT_GT(cv::norm(f1, f3, cv::NORM_INF), 0.0);  // another frame, other noise
 }
 
+TEST(RenderScene, TerrainIsTheSameWhateverTheThreadCountAndTheRenderWindow) {
+  // The sand's lattice table covers only the terrain a render's window sees: a small window
+  // and a larger one around it, on one or two threads, must agree on every common pixel.
+  const Icd& icd = test::icd();
+  const Scene scene = build_scene(icd, random_scene_spec(icd, "rga", 5));
+  Eigen::Matrix3d R;
+  R << 1, 0, 0, 0, -1, 0, 0, 0, -1;  // looking down the terrain normal from 0.40 m
+  const Pose T = make_pose(R, scene.T_scene_target.translation() + Vec3(0, 0, 0.40)).inverse();
+  RenderOptions small = options({1100, 900, 96, 96});
+  small.blur = false;
+  small.threads = 1;
+  RenderOptions large = options({1000, 800, 320, 320});
+  large.blur = false;
+  const Irradiance a = render_irradiance(scene, icd.camera, rays(), T, small);
+  const Irradiance b = render_irradiance(scene, icd.camera, rays(), T, large);
+  EXPECT_EQ(cv::norm(a.e_per_s, b.e_per_s(cv::Rect(100, 100, 96, 96)), cv::NORM_INF), 0.0);
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(a.e_per_s, mean, stddev);
+  EXPECT_GT(stddev[0], 0.02 * mean[0]);  // textured sand, not a flat plane
+}
+
 TEST(RenderScene, TagBoardsCarryRealTag36h11CodesThatTheDetectorDecodes) {
   const Icd& icd = test::icd();
   for (const std::string target : {"os_lid", "workbench"}) {
