@@ -90,17 +90,18 @@ TEST(StaLocalize, SimulatedFarCaptureWithinErrorBounds) {
   EXPECT_FALSE(cv::imread((d / "overlay.png").string()).empty());
 }
 
-// Known defect (issue 5, open): the glove refinement matches too few marks at the far
-// viewpoint and its offset is off by about 2.6 mm in y. Enable once fixed.
-TEST(StaLocalize, DISABLED_SimulatedFarCaptureGloveOffset) {
+// The glove offset from the simulated far capture, against its truth.
+TEST(StaLocalize, SimulatedFarCaptureGloveOffset) {
   const fs::path d = edited_copy("glove", [](json&, const fs::path&) {});
   const auto r = run("localize " + d.string());
   ASSERT_EQ(r.rc, 0) << r.out;
   const json res = read_json(d / "result.json");
   const json truth = read_json(d / "capture.json")["truth"];
   ASSERT_TRUE(res.contains("glove_offset_mm"));
-  EXPECT_NEAR(res["glove_offset_mm"][0].get<double>(), truth["glove_offset_mm"][0].get<double>(), 0.5);
-  EXPECT_NEAR(res["glove_offset_mm"][1].get<double>(), truth["glove_offset_mm"][1].get<double>(), 0.5);
+  // The acceptance bound is 0.3 mm mean at the close viewpoint; far is the hardest view.
+  EXPECT_NEAR(res["glove_offset_mm"][0].get<double>(), truth["glove_offset_mm"][0].get<double>(), 0.3);
+  EXPECT_NEAR(res["glove_offset_mm"][1].get<double>(), truth["glove_offset_mm"][1].get<double>(), 0.3);
+  EXPECT_EQ(res["diagnostics"]["glove_marks_matched"].get<int>(), 5);
 }
 
 TEST(StaLocalize, MissingFrameFileIsExit2AndWritesNothing) {
