@@ -59,4 +59,18 @@ Eigen::Vector2d projected_circle_center_normalized(const Eigen::Vector3d& center
   return -M22.ldlt().solve(m);
 }
 
+CameraModel scaled_camera(CameraModel c, double s) {
+  if (s == 1.0) return c;
+  c.width = static_cast<int>(std::lround(c.width * s));
+  c.height = static_cast<int>(std::lround(c.height * s));
+  c.fx *= s;
+  c.fy *= s;
+  c.cx = (c.cx + 0.5) * s - 0.5;
+  c.cy = (c.cy + 0.5) * s - 0.5;
+  c.pixel_pitch_um /= s;
+  c.diffraction_psf_sigma_px *= s;
+  c.name += "_x" + std::to_string(s);
+  return c;
+}
+
 }  // namespace sta

@@ -51,4 +51,9 @@ Eigen::Vector3d pixel_ray(const CameraModel& cam, const Eigen::Vector2d& px);
 Eigen::Vector2d projected_circle_center_normalized(const Eigen::Vector3d& center_cam,
                                                    const Eigen::Vector3d& normal_cam, double radius);
 
+// The camera with its sensor scaled by `s` (0.5: half resolution; tests and fast
+// simulation): the same field of view, pixel (0,0) still centred at 0 (the ICD convention),
+// the diffraction PSF and the pixel pitch scaled with it.
+CameraModel scaled_camera(CameraModel cam, double s);
+
 }  // namespace sta

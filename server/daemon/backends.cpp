@@ -2,6 +2,7 @@
 // renders the configured world seen from the simulated arm's true pose, so every frame
 // shows what the arm's camera would see; the truth (target pose, scene parameters) is
 // kept for results marked as such and never reaches the localizer.
+#include "algorithms/geometry/camera_projection.hpp"
 #include "algorithms/geometry/pose.hpp"
 #include "drivers/arm/can_arm.hpp"
 #include "drivers/arm/can_transport.hpp"
@@ -24,22 +25,6 @@ Hardware::~Hardware() {
 }
 
 namespace {
-
-// The sensor downscaled by `s` (tests): same field of view, pixel centres kept consistent
-// with the ICD convention (pixel (0,0) centred at 0).
-CameraModel scaled_camera(CameraModel c, double s) {
-  if (s == 1.0) return c;
-  c.width = static_cast<int>(std::lround(c.width * s));
-  c.height = static_cast<int>(std::lround(c.height * s));
-  c.fx *= s;
-  c.fy *= s;
-  c.cx = (c.cx + 0.5) * s - 0.5;
-  c.cy = (c.cy + 0.5) * s - 0.5;
-  c.pixel_pitch_um /= s;
-  c.diffraction_psf_sigma_px *= s;
-  c.name += "_x" + std::to_string(s);
-  return c;
-}
 
 struct SimArm {
   std::shared_ptr<ArmSimulator> simulator;  // in-process only

@@ -1,5 +1,6 @@
 #include "simulators/gige/gige_world.hpp"
 
+#include "algorithms/geometry/camera_projection.hpp"
 #include "protocol/icd/icd_loader.hpp"
 #include "simulators/tools/sim_config.hpp"
 
@@ -7,20 +8,6 @@
 #include <stdexcept>
 
 namespace sta::gige {
-
-CameraModel scaled_camera(CameraModel c, double s) {
-  if (s == 1.0) return c;
-  c.width = static_cast<int>(std::lround(c.width * s));
-  c.height = static_cast<int>(std::lround(c.height * s));
-  c.fx *= s;
-  c.fy *= s;
-  c.cx = (c.cx + 0.5) * s - 0.5;
-  c.cy = (c.cy + 0.5) * s - 0.5;
-  c.pixel_pitch_um /= s;
-  c.diffraction_psf_sigma_px *= s;
-  c.name += "_x" + std::to_string(s);
-  return c;
-}
 
 GigeWorld make_gige_world(const GigeWorldRequest& r) {
   if (!render::is_known_target(r.target))

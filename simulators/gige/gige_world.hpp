@@ -41,10 +41,6 @@ struct GigeWorld {
 // Throws std::invalid_argument naming a bad parameter, ConfigError for bad files.
 GigeWorld make_gige_world(const GigeWorldRequest& request);
 
-// The ICD camera with its sensor scaled by `s`: the same field of view, pixel (0,0) still
-// centred at 0 (the ICD convention), the diffraction PSF and pixel pitch scaled with it.
-CameraModel scaled_camera(CameraModel cam, double s);
-
 // Noise-free-or-not DN (CV_16U, 12-bit) of the sensor window `roi` from a full-sensor
 // irradiance and PRNU, for one frame: the one exposure path of the server and the tests.
 cv::Mat expose_window(const GigeWorld& world, const cv::Mat& e_per_s_full, const cv::Mat& prnu_full, cv::Rect roi,

@@ -25,7 +25,7 @@ const Scene& scene(const std::string& viewpoint, double hub_deg = 17.0, Eigen::V
   const std::string key = viewpoint + std::to_string(hub_deg) + std::to_string(glove.x()) + std::to_string(glove.y());
   if (auto it = cache.find(key); it != cache.end()) return it->second;
   Scene s;
-  s.cam = test::scaled_camera(icd().camera, 0.5);
+  s.cam = scaled_camera(icd().camera, 0.5);
   // The truth is the viewpoint with a small extra rotation and offset, so nothing is aligned.
   const Pose vp = viewpoint_T_cam_target(icd(), "bit_carousel", viewpoint);
   s.truth = pose_from_rotvec(Eigen::Vector3d(0.02, -0.015, 0.03), Eigen::Vector3d(0.004, -0.003, 0.006)) * vp;
@@ -124,7 +124,7 @@ TEST(BitCarouselLocalize, DeterministicForAGivenInputAndSeed) {
 }
 
 TEST(BitCarouselLocalize, BlankImageFailsWithAReason) {
-  const CameraModel cam = test::scaled_camera(icd().camera, 0.25);
+  const CameraModel cam = scaled_camera(icd().camera, 0.25);
   const cv::Mat blank(cam.height, cam.width, CV_32F, cv::Scalar(300.0f));
   const auto L = localize(blank, cv::Mat(), cam, icd().bit_carousel,
                           viewpoint_T_cam_target(icd(), "bit_carousel", "far"), LocalizerOptions{});

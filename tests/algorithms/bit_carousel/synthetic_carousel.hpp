@@ -24,19 +24,6 @@ struct SynthCarousel {
   unsigned seed = 1;
 };
 
-// The reference camera scaled by `s` (0.5: half resolution), same field of view.
-inline CameraModel scaled_camera(const CameraModel& cam, double s) {
-  CameraModel c = cam;
-  c.width = static_cast<int>(cam.width * s);
-  c.height = static_cast<int>(cam.height * s);
-  c.fx *= s;
-  c.fy *= s;
-  c.cx = (cam.cx + 0.5) * s - 0.5;
-  c.cy = (cam.cy + 0.5) * s - 0.5;
-  c.pixel_pitch_um /= s;
-  return c;
-}
-
 // The model's layers flattened for fast ray casting.
 struct SynthLayers {
   const BitCarouselModel* m = nullptr;
