@@ -5,6 +5,7 @@
 #include "server/localize/localize_capture.hpp"
 #include "server/tools.hpp"
 
+#include "algorithms/geometry/camera_projection.hpp"
 #include "algorithms/geometry/pose.hpp"
 #include "protocol/icd/icd_loader.hpp"
 
@@ -43,6 +44,7 @@ struct Outcome {
   Eigen::Vector3d rot_crb_deg = Eigen::Vector3d::Zero(), trans_crb_mm = Eigen::Vector3d::Zero();
   bool has_glove = false;
   Eigen::Vector2d glove_err_mm = Eigen::Vector2d::Zero();
+  int static_in_view = 0, static_matched = 0;  // static bolts whole in the frame (truth) / used by PnP
   double ms = 0;
   [[nodiscard]] bool confident_wrong() const {
     for (int i = 0; i < 3; ++i)
@@ -78,6 +80,7 @@ struct Summary {
   double norm_rms_sigma = NAN, norm_max_sigma = NAN, norm_rms_crb = NAN;
   double glove_mean_mm = NAN, glove_p95_mm = NAN;
   int glove_n = 0;
+  int static_in_view = 0, static_matched = 0;
   double mean_ms = NAN;
 };
 
@@ -88,6 +91,8 @@ Summary summarize(const std::vector<const Outcome*>& os) {
   std::vector<double> ns, nc, glove, ms;
   for (const auto* o : os) {
     ms.push_back(o->ms);
+    s.static_in_view += o->static_in_view;
+    s.static_matched += std::min(o->static_matched, o->static_in_view);
     if (o->status == "ok") ++s.ok;
     else if (o->status == "alarm") ++s.alarm;
     else ++s.failed;
@@ -144,6 +149,8 @@ json summary_json(const Summary& s) {
   j["glove_error_mean_mm"] = s.glove_mean_mm;
   j["glove_error_p95_mm"] = s.glove_p95_mm;
   j["glove_measured"] = s.glove_n;
+  j["static_bolts_in_view"] = s.static_in_view;
+  j["static_bolts_matched"] = s.static_matched;
   j["mean_time_ms"] = s.mean_ms;
   return j;
 }
@@ -259,7 +266,21 @@ std::vector<std::filesystem::path> find_captures(const std::filesystem::path& ro
   return out;
 }
 
-Outcome evaluate(const Capture& c, const LocalizationResult& r, double ms) {
+// Static bolts whose whole head lies inside the frame at the true pose: what a detector that
+// misses nothing would find (a bolt in shadow still counts: it must be found there too).
+int static_bolts_in_view(const CameraModel& cam, const BitCarouselModel& m, const Pose& truth) {
+  int n = 0;
+  for (const auto& c : m.static_bolt_centers()) {
+    const Eigen::Vector3d p = truth * c;
+    if (p.z() <= 0) continue;
+    const double r = cam.fx * m.bolt_head_radius_m / p.z();
+    const Eigen::Vector2d q = project_point<double>(cam, p);
+    n += q.x() >= r && q.y() >= r && q.x() <= cam.width - 1 - r && q.y() <= cam.height - 1 - r;
+  }
+  return n;
+}
+
+Outcome evaluate(const Capture& c, const Icd& icd, const LocalizationResult& r, double ms) {
   Outcome o;
   o.capture = c.dir.filename().string();
   o.status = r.status;
@@ -283,6 +304,10 @@ Outcome evaluate(const Capture& c, const LocalizationResult& r, double ms) {
       o.rot_crb_deg[i] = crb[static_cast<size_t>(i)].get<double>() * 180.0 / M_PI;
       o.trans_crb_mm[i] = crb[static_cast<size_t>(3 + i)].get<double>() * 1000.0;
     }
+  }
+  if (t.contains("T_cam_target") && c.manifest.target == "bit_carousel") {
+    o.static_in_view = static_bolts_in_view(c.camera, icd.bit_carousel, pose_from_json(t["T_cam_target"], "truth.T_cam_target"));
+    if (r.diagnostics.contains("inliers")) o.static_matched = r.diagnostics["inliers"].get<int>();
   }
   if (r.glove_offset_mm && t.contains("glove_offset_mm")) {
     o.has_glove = true;
@@ -338,7 +363,7 @@ int eval_tool_main(int argc, char** argv) {
           o.bit_carousel.pnp.distortion = vs[v].distortion;
           LocalizeDetail det;
           const auto r = localize_preprocessed(c, icd, pre, o, &det);
-          results[v][i] = evaluate(c, r, det.localize_ms);
+          results[v][i] = evaluate(c, icd, r, det.localize_ms);
         }
       } catch (const CaptureError& e) {
         std::lock_guard lock(mu);
@@ -372,11 +397,12 @@ int eval_tool_main(int argc, char** argv) {
     j["variants"][vs[v].name()] = jv;
     md += "## " + std::string(v == 0 ? "Default variant: " : "Variant: ") + vs[v].name() + "\n\nMean absolute error (ICD definitions):\n\n" +
           table1(sums, false) + "\n95th percentile:\n\n" + table1(sums, true) + "\n";
-    md += "| viewpoint | captures | ok | alarm | failed | success rate | confident wrong (>5 sigma) | RMS err/sigma | max err/sigma | RMS err/CRB | glove err mean / p95 [mm] | mean time ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    md += "| viewpoint | captures | ok | alarm | failed | success rate | confident wrong (>5 sigma) | RMS err/sigma | max err/sigma | RMS err/CRB | glove err mean / p95 [mm] | static bolts matched / in view | mean time ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for (const auto& [name, s] : sums) {
-      md += fmt::format("| {} | {} | {} | {} | {} | {:.1f} % | {} | {} | {} | {} | {} / {} | {:.0f} |\n", name, s.n, s.ok, s.alarm, s.failed,
-                        s.n ? 100.0 * s.successes / s.n : 0.0, s.confident_wrong, fmt3(s.norm_rms_sigma), fmt3(s.norm_max_sigma),
-                        fmt3(s.norm_rms_crb), fmt3(s.glove_mean_mm), fmt3(s.glove_p95_mm), s.mean_ms);
+      md += fmt::format("| {} | {} | {} | {} | {} | {:.1f} % | {} | {} | {} | {} | {} / {} | {} / {} | {:.0f} |\n", name, s.n, s.ok,
+                        s.alarm, s.failed, s.n ? 100.0 * s.successes / s.n : 0.0, s.confident_wrong, fmt3(s.norm_rms_sigma),
+                        fmt3(s.norm_max_sigma), fmt3(s.norm_rms_crb), fmt3(s.glove_mean_mm), fmt3(s.glove_p95_mm),
+                        s.static_matched, s.static_in_view, s.mean_ms);
       if (v == 0) confident_wrong_default += s.confident_wrong;
     }
     md += "\n";
@@ -412,6 +438,8 @@ int eval_tool_main(int argc, char** argv) {
       e["trans_sigma_mm"] = {o.trans_sigma_mm.x(), o.trans_sigma_mm.y(), o.trans_sigma_mm.z()};
     }
     if (o.has_glove) e["glove_err_mm"] = {o.glove_err_mm.x(), o.glove_err_mm.y()};
+    e["static_bolts_in_view"] = o.static_in_view;
+    e["static_bolts_matched"] = o.static_matched;
     per.push_back(e);
   }
   j["per_capture"] = per;
