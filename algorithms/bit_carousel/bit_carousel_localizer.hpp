@@ -44,7 +44,7 @@ struct BoltDetection {
 
 struct DetectorStats {
   int pyramid_level = 0;
-  int region_x = 0, region_y = 0, region_width = 0, region_height = 0;  // the searched region
+  cv::Rect region;  // the image region searched (full-resolution pixels)
   int dark_blobs = 0, bright_blobs = 0, pairs = 0, refined = 0;
 };
 

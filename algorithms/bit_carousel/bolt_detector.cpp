@@ -154,6 +154,7 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
   const auto [bright_blobs, n_bright] = blobs(bright, size.annulus_min, size.annulus_max, false);
   if (stats) {
     stats->pyramid_level = level;
+    stats->region = roi;
     stats->dark_blobs = n_dark;
     stats->bright_blobs = n_bright;
   }

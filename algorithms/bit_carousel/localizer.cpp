@@ -394,12 +394,8 @@ Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const Cam
     L.error = "the prior puts the Bit Carousel behind the camera";
     return L;
   }
-  const cv::Rect region = bolt_search_region(cam, model, prior, opt.prior_sigma, L.expected);
-  L.detector.region_x = region.x;
-  L.detector.region_y = region.y;
-  L.detector.region_width = region.width;
-  L.detector.region_height = region.height;
-  L.detections = detect_bolts(radiance, invalid, cam, model, L.expected, &L.detector, region);
+  L.detections = detect_bolts(radiance, invalid, cam, model, L.expected, &L.detector,
+                              bolt_search_region(cam, model, prior, opt.prior_sigma, L.expected));
   L.detect_ms = ms_since(t0);
   t0 = Clock::now();
 

@@ -95,6 +95,7 @@ LocalizationResult localize_preprocessed(const Capture& c, const Icd& icd, const
   d["hub_rotation_deg_mod_spacing"] = L.hub_rotation_deg;
   d["ransac_iterations"] = L.ransac_iterations;
   d["pyramid_level"] = L.detector.pyramid_level;
+  d["search_region_px"] = {L.detector.region.x, L.detector.region.y, L.detector.region.width, L.detector.region.height};
   d["pnp_variant"] = to_string(opt.bit_carousel.pnp.center_model) + ", " + to_string(opt.bit_carousel.pnp.distortion);
   if (L.T_cam_target) {
     nlohmann::json crb = nlohmann::json::array();
