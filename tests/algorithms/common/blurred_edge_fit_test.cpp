@@ -1,5 +1,6 @@
 #include "algorithms/common/blurred_edge_fit.hpp"
 #include "algorithms/common/edge_circle.hpp"
+#include "tests/algorithms/common/bolt_image.hpp"
 
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
@@ -9,32 +10,6 @@
 
 namespace sta {
 namespace {
-
-// A dark socket (radius rs) in a bright head (radius R) on a face, 8x8 supersampled, squashed
-// to `axis_ratio` along y, lit by `light` that falls off linearly across x, Gaussian blur
-// and noise: the bolt the detector sees.
-cv::Mat bolt_image(const Eigen::Vector2d& c, double rs, double R, double axis_ratio, double blur, double noise,
-                   double light_slope, unsigned seed) {
-  cv::Mat img(96, 96, CV_32F);
-  constexpr int ss = 8;
-  for (int y = 0; y < img.rows; ++y)
-    for (int x = 0; x < img.cols; ++x) {
-      double acc = 0;
-      for (int sy = 0; sy < ss; ++sy)
-        for (int sx = 0; sx < ss; ++sx) {
-          const double dx = x - 0.5 + (sx + 0.5) / ss - c.x(), dy = (y - 0.5 + (sy + 0.5) / ss - c.y()) / axis_ratio;
-          const double r = std::hypot(dx, dy);
-          acc += r < rs ? 0.04 : (r < R ? 0.8 : 0.22);
-        }
-      img.at<float>(y, x) = static_cast<float>(1000.0 * (1.0 + light_slope * (x - c.x())) * acc / (ss * ss));
-    }
-  if (blur > 0) cv::GaussianBlur(img, img, cv::Size(0, 0), blur);
-  std::mt19937 rng(seed);
-  std::normal_distribution<float> n(0.0F, static_cast<float>(noise));
-  for (int y = 0; y < img.rows; ++y)
-    for (int x = 0; x < img.cols; ++x) img.at<float>(y, x) += n(rng);
-  return img;
-}
 
 struct Scatter {
   double rms_error = 0, mean_sigma = 0;
@@ -48,7 +23,13 @@ Scatter monte_carlo(double axis_ratio, double blur, double noise, double light_s
   double se = 0;
   for (int t = 0; t < 30; ++t) {
     const Eigen::Vector2d c(48 + u(rng), 47 + u(rng));
-    const cv::Mat img = bolt_image(c, 7.3, 16.0, axis_ratio, blur, noise, light_slope, static_cast<unsigned>(t));
+    test::BoltImageSpec spec;
+    spec.axis_ratio = axis_ratio;
+    spec.blur = blur;
+    spec.noise = noise;
+    spec.light_slope = light_slope;
+    spec.seed = static_cast<unsigned>(t);
+    const cv::Mat img = test::bolt_image(c, spec);
     EdgeCircleOptions o;
     o.r_min_px = 3.5;
     o.r_max_px = 11.5;
@@ -94,7 +75,9 @@ TEST(BlurredEdgeFit, ReportedSigmaMatchesTheScatterUnderNoise) {
 
 TEST(BlurredEdgeFit, WrongPolarityAndEmptyBandAreRejected) {
   const Eigen::Vector2d c(48.2, 47.6);
-  const cv::Mat img = bolt_image(c, 7.3, 16.0, 1.0, 1.3, 0.0, 0.0, 1);
+  test::BoltImageSpec spec;
+  spec.blur = 1.3;
+  const cv::Mat img = test::bolt_image(c, spec);
   Ellipse2 e;
   e.center = c;
   e.semi_major = e.semi_minor = 7.3;

@@ -1,5 +1,6 @@
 #include "algorithms/common/conic_fit.hpp"
 #include "algorithms/common/edge_circle.hpp"
+#include "tests/algorithms/common/bolt_image.hpp"
 
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
@@ -75,19 +76,10 @@ TEST(EllipseFit, RecoversParametersAndScalesItsSigma) {
 TEST(EdgeCircle, SubPixelCentreOfABlurredDarkDiscInABrightRing) {
   // Supersampled socket (dark, r = 7.3) inside a head (bright, r = 16) on a dark face.
   const Eigen::Vector2d c(60.37, 54.81);
-  cv::Mat img(120, 120, CV_32F);
-  const int ss = 8;
-  for (int y = 0; y < img.rows; ++y)
-    for (int x = 0; x < img.cols; ++x) {
-      double acc = 0;
-      for (int sy = 0; sy < ss; ++sy)
-        for (int sx = 0; sx < ss; ++sx) {
-          const double r = std::hypot(x - 0.5 + (sx + 0.5) / ss - c.x(), y - 0.5 + (sy + 0.5) / ss - c.y());
-          acc += r < 7.3 ? 0.04 : (r < 16 ? 0.8 : 0.22);
-        }
-      img.at<float>(y, x) = static_cast<float>(1000 * acc / (ss * ss));
-    }
-  cv::GaussianBlur(img, img, cv::Size(0, 0), 1.3);
+  test::BoltImageSpec spec;
+  spec.size = 120;
+  spec.blur = 1.3;
+  const cv::Mat img = test::bolt_image(c, spec);
   EdgeCircleOptions o;
   o.r_min_px = 3.5;
   o.r_max_px = 11.5;
