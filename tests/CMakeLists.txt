@@ -20,10 +20,11 @@ function(sta_add_test_binary name)
     STA_BINARY_DIR="${CMAKE_BINARY_DIR}"
     STA_TEST_ICD_DIR="${STA_ICD_DIR}"
     STA_SHARED_ICD_DIR="${STA_SHARED_ICD_DIR}")
-  # An empty LABELS value would vanish from the list and swallow the next key.
   set(properties TIMEOUT ${T_TIMEOUT})
+  # Labels go on the folder (one binary per folder): gtest_discover_tests flattens a list-valued
+  # property, so LABELS "a;b" would give every case the label a only.
   if(T_LABELS)
-    list(APPEND properties LABELS "${T_LABELS}")
+    set_property(DIRECTORY APPEND PROPERTY LABELS ${T_LABELS})
   endif()
   if(T_RESOURCE_LOCK)
     list(APPEND properties RESOURCE_LOCK "${T_RESOURCE_LOCK}")

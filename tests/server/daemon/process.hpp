@@ -2,6 +2,7 @@
 #pragma once
 
 #include <signal.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -25,6 +26,9 @@ class Process {
       : out_(out_file), err_(err_file) {
     pid_ = fork();
     if (pid_ == 0) {
+      // Dies with the test: a test binary killed on its CTest timeout leaves no server behind
+      // holding a port (sim-gige's 3956) or a DDS domain.
+      prctl(PR_SET_PDEATHSIG, SIGKILL);
       const int o = ::open(out_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
       const int e = ::open(err_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
       dup2(o, 1);

@@ -1,0 +1,313 @@
+// sta-egsed through the bench camera driver, end to end: `sta arm-sim` (the arm over its CAN
+// protocol), `sta sim-gige` (a GigE Vision device on 127.0.0.1 rendering the world from the
+// arm's pose) and `sta egsed` (camera backend aravis:127.0.0.1, so every frame goes through
+// AravisCamera) run as separate processes; the consoles send commands over DDS on the
+// loopback configuration. The daemon has no ground truth on this backend (only the simulator
+// knows where the target is), so the test computes it from the same world sim-gige builds
+// (gige::make_gige_world on the same request) and the flange pose the arm reported.
+#include "algorithms/geometry/pose.hpp"
+#include "protocol/capture/capture_format.hpp"
+#include "simulators/gige/gige_world.hpp"
+#include "tests/server/daemon/process.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include <atomic>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <set>
+
+namespace sta::test {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using namespace std::chrono_literals;
+
+constexpr int kDomain = 181;
+constexpr uint64_t kSeed = 7;
+constexpr double kSunAzimuthDeg = 25, kSunElevationDeg = 35;
+
+std::string source_path(const std::string& rel) { return std::string(STA_SOURCE_DIR) + "/" + rel; }
+
+// The world exactly as sim-gige is asked to build it below.
+gige::GigeWorldRequest world_request() {
+  gige::GigeWorldRequest r;
+  r.icd_dir = STA_TEST_ICD_DIR;
+  r.config_file = source_path("config/sim/sim.yaml");
+  r.target = "bit_carousel";
+  r.seed = kSeed;
+  r.sun_azimuth_deg = kSunAzimuthDeg;
+  r.sun_elevation_deg = kSunElevationDeg;
+  return r;
+}
+
+bool wait_until(const std::function<bool()>& ready, std::chrono::milliseconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (!ready()) {
+    if (std::chrono::steady_clock::now() > deadline) return false;
+    std::this_thread::sleep_for(50ms);
+  }
+  return true;
+}
+
+// The three processes; every one is stopped (SIGTERM, then SIGKILL by ~Process) whatever
+// happens in the test.
+class AravisBench {
+ public:
+  AravisBench() {
+    dir_ = scratch_dir("egsed-aravis");
+    archive_ = dir_ / "archive";
+    // A short path of its own (sun_path holds 108 bytes; build trees can be deep).
+    socket_ = (fs::temp_directory_path() / ("sta-e2e-aravis-" + std::to_string(::getpid()) + ".sock")).string();
+    fs::remove(socket_);
+    // No telemetry noise: sim-gige renders from the pose the daemon archives.
+    std::ofstream(dir_ / "arm_sim.yaml") << "noise_position_m: 0\nnoise_rotation_deg: 0\n";
+  }
+  ~AravisBench() {
+    for (auto* p : {&egsed_, &gige_, &arm_})
+      if (*p && (*p)->running()) {
+        (*p)->signal(SIGTERM);
+        (*p)->wait(10s);
+      }
+    fs::remove(socket_);
+  }
+  AravisBench(const AravisBench&) = delete;
+  AravisBench& operator=(const AravisBench&) = delete;
+
+  // Starts arm-sim, then sim-gige once the arm listens, then egsed once the camera serves.
+  void start() {
+    arm_ = std::make_unique<Process>(
+        std::vector<std::string>{"arm-sim", "--socket", socket_, "--config", (dir_ / "arm_sim.yaml").string()},
+        file("arm.out"), file("arm.err"));
+    if (!wait_until([&] { return fs::exists(socket_) || !arm_->running(); }, 10s) || !arm_->running())
+      throw std::runtime_error("sta arm-sim did not listen on " + socket_ + ": " + arm_->err());
+    const auto w = world_request();
+    gige_ = std::make_unique<Process>(
+        std::vector<std::string>{"sim-gige", "--arm-socket", socket_, "--icd", w.icd_dir, "--config", w.config_file,
+                                 "--target", w.target, "--seed", std::to_string(w.seed), "--sun",
+                                 std::to_string(kSunAzimuthDeg) + "," + std::to_string(kSunElevationDeg), "--threads",
+                                 "2"},
+        file("gige.out"), file("gige.err"));
+    // It prints "serving" once the device answers on 127.0.0.1.
+    if (!wait_until([&] { return gige_->out().find("serving") != std::string::npos || !gige_->running(); }, 60s) ||
+        !gige_->running())
+      throw std::runtime_error("sta sim-gige did not start serving: " + gige_->err());
+    config_ = dir_ / "egsed.yaml";
+    std::ofstream(config_) << egsed_config();
+    egsed_ = std::make_unique<Process>(std::vector<std::string>{"egsed", "--config", config_.string()}, file("egsed.out"),
+                                       file("egsed.err"));
+  }
+
+  struct ConsoleRun {
+    int code;
+    std::string out, err;
+    json j;  // last JSON line of stdout
+  };
+  ConsoleRun console(const std::vector<std::string>& args, std::chrono::seconds timeout) {
+    const int k = consoles_++;
+    std::vector<std::string> a = {"console", "--json", "--domain", std::to_string(kDomain), "--wait-server", "60"};
+    a.insert(a.end(), args.begin(), args.end());
+    Process p(a, file("console" + std::to_string(k) + ".out"), file("console" + std::to_string(k) + ".err"));
+    ConsoleRun r;
+    r.code = p.wait(timeout);
+    r.out = p.out();
+    r.err = p.err();
+    std::istringstream in(r.out);
+    std::string line, last;
+    while (std::getline(in, line))
+      if (!line.empty()) last = line;
+    r.j = json::parse(last, nullptr, false);
+    return r;
+  }
+
+  [[nodiscard]] std::string logs() const {
+    return "\n--- egsed stderr:\n" + Process::slurp(file("egsed.err")) + "\n--- sim-gige stderr:\n" +
+           Process::slurp(file("gige.err")) + "\n--- arm-sim stderr:\n" + Process::slurp(file("arm.err"));
+  }
+  [[nodiscard]] const fs::path& dir() const { return dir_; }
+  [[nodiscard]] const fs::path& archive() const { return archive_; }
+  Process& egsed() { return *egsed_; }
+  Process& gige() { return *gige_; }
+
+ private:
+  [[nodiscard]] std::string file(const std::string& name) const { return (dir_ / name).string(); }
+
+  // config/server/sim-gige.yaml with absolute paths, this test's socket, domain and archive.
+  [[nodiscard]] std::string egsed_config() const {
+    std::string y = Process::slurp(source_path("config/server/sim-gige.yaml"));
+    const std::string src = source_path("config/");
+    const std::pair<const char*, std::string> edits[] = {
+        {"icd_dir: \\.\\./icd", "icd_dir: " + src + "icd"},
+        {"config: \\.\\./dds/loopback.xml", "config: " + src + "dds/loopback.xml"},
+        {"model: \\.\\./icd/", "model: " + src + "icd/"},
+        {"archive_dir: [^\\n]*", "archive_dir: " + archive_.string()},
+        {"domain: 0", "domain: " + std::to_string(kDomain)},
+        {"backend: sim:[^ ]*", "backend: sim:" + socket_},
+        {"server_id: [^\\n]*", "server_id: egsed-aravis-e2e"},
+    };
+    for (const auto& [pattern, replacement] : edits) {
+      const std::string before = y;
+      y = std::regex_replace(y, std::regex(pattern), replacement);
+      if (y == before) throw std::runtime_error(std::string("config/server/sim-gige.yaml: no '") + pattern + "' to replace");
+    }
+    return y;
+  }
+
+  fs::path dir_, archive_, config_;
+  std::string socket_;
+  std::unique_ptr<Process> arm_, gige_, egsed_;
+  int consoles_ = 0;
+};
+
+std::array<double, 16> pose_numbers(const json& j) {
+  std::array<double, 16> a{};
+  for (size_t r = 0; r < 4; ++r)
+    for (size_t c = 0; c < 4; ++c) a[r * 4 + c] = j.at(r).at(c).get<double>();
+  return a;
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// One localization (a stage of the approach) against the simulator's truth and the archive:
+// the truth is where sim-gige's world puts the target, seen from the camera at the flange pose
+// the arm reported for this view (noise-free telemetry: the pose sim-gige rendered from).
+struct StageErrors {
+  double translation_mm = NAN, rotation_deg = NAN, glove_mm = NAN, prior_mm = NAN;
+};
+StageErrors check_stage(const json& stage, const gige::GigeWorld& world, const fs::path& archive) {
+  StageErrors out;
+  const std::string vp = stage.value("viewpoint", "?");
+  SCOPED_TRACE(vp);
+  if (stage["result"].value("status", "") != "ok") {
+    ADD_FAILURE() << stage.dump(2);
+    return out;
+  }
+  EXPECT_FALSE(stage.contains("truth")) << "the daemon has no truth on the aravis backend";
+  const Pose T_base_flange = pose_from_json(stage["T_base_flange"], "T_base_flange");
+  const Pose truth_T_cam_target = (T_base_flange * world.T_flange_cam).inverse() * world.T_base_scene;
+  const PoseError e = pose_error(pose_from_json(stage["result"]["T_cam_target"], "result.T_cam_target"), truth_T_cam_target);
+  out.translation_mm = e.translation_m.norm() * 1000.0;
+  out.rotation_deg = rad2deg(e.rotation_rad.norm());
+  EXPECT_LT(out.translation_mm, 1.0) << "estimate " << stage["result"]["T_cam_target"].dump();
+  EXPECT_LT(out.rotation_deg, 0.25);
+  const PoseError eb = pose_error(pose_from_json(stage["T_base_target_est"], "T_base_target_est"), world.T_base_scene);
+  EXPECT_LT(eb.translation_m.norm() * 1000.0, 1.0);
+  if (!stage["result"].contains("glove_offset_mm")) {
+    ADD_FAILURE() << "no glove offset: " << stage["result"].dump(2);
+  } else {
+    const Eigen::Vector2d glove(stage["result"]["glove_offset_mm"][0].get<double>(),
+                                stage["result"]["glove_offset_mm"][1].get<double>());
+    out.glove_mm = (glove - world.spec.glove_offset_m * 1000.0).norm();
+    EXPECT_LT(out.glove_mm, 0.3) << "glove " << glove.transpose();
+  }
+
+  // The capture: whole, in this archive, at the ICD resolution, with the pose and no truth.
+  const std::string capture_path = stage.value("capture", "");
+  if (!fs::is_directory(capture_path)) {
+    ADD_FAILURE() << "no capture folder '" << capture_path << "'";
+    return out;
+  }
+  EXPECT_EQ(fs::path(capture_path).parent_path(), archive);
+  const Capture capture = read_capture(capture_path);
+  EXPECT_EQ(capture.camera.width, 2448);
+  EXPECT_EQ(capture.camera.height, 2048);
+  if (capture.manifest.views.size() != 1u) {
+    ADD_FAILURE() << capture.manifest.views.size() << " views";
+    return out;
+  }
+  const CaptureView& view = capture.manifest.views[0];
+  EXPECT_GE(view.frames.size(), 2u) << "an HDR bracket";
+  const cv::Mat frame = cv::imread((fs::path(capture_path) / view.frames.back().file).string(), cv::IMREAD_UNCHANGED);
+  EXPECT_EQ(frame.type(), CV_16UC1);
+  EXPECT_EQ(frame.size(), cv::Size(2448, 2048));
+  EXPECT_TRUE(view.T_base_flange && pose_numbers(pose_to_json(*view.T_base_flange)) == pose_numbers(stage["T_base_flange"]));
+  EXPECT_TRUE(capture.manifest.truth.is_null() || capture.manifest.truth.empty()) << capture.manifest.truth.dump();
+  if (capture.manifest.prior_T_cam_target)
+    out.prior_mm = pose_error(*capture.manifest.prior_T_cam_target, truth_T_cam_target).translation_m.norm() * 1000.0;
+  const json archived = json::parse(Process::slurp(capture_path + "/result.json"));
+  EXPECT_EQ(pose_numbers(archived["T_cam_target"]), pose_numbers(stage["result"]["T_cam_target"]));
+  return out;
+}
+
+// The progressive approach (far, intermediate, close; each estimate places the next
+// viewpoint), every frame through AravisCamera at the ICD resolution: each stage within
+// 1 mm and 0.25 deg of the simulator's truth, the three captures archived whole and indexed,
+// and sta-localize on the close capture reproduces the live result exactly.
+TEST(EgsedAravis, ProgressiveApproachThroughAravisCameraMatchesTheSimulatorTruthAndIsArchived) {
+  const auto t_start = std::chrono::steady_clock::now();
+  AravisBench bench;
+  bench.start();
+
+  const auto t_approach = std::chrono::steady_clock::now();
+  const auto run = bench.console({"send", "approach", "--target", "bit_carousel", "--timeout", "200"}, 240s);
+  const double approach_s = seconds_since(t_approach);
+  ASSERT_EQ(run.code, 0) << run.out << run.err << bench.logs();
+  ASSERT_EQ(run.j.value("outcome", ""), "succeeded") << run.out;
+  const json& stages = run.j["result"]["stages"];
+  ASSERT_EQ(stages.size(), 3u) << run.out;
+
+  const gige::GigeWorld world = gige::make_gige_world(world_request());
+  std::vector<std::string> viewpoints, captures;
+  std::vector<StageErrors> errors;
+  for (const auto& stage : stages) {
+    viewpoints.push_back(stage.value("viewpoint", ""));
+    captures.push_back(stage.value("capture", ""));
+    errors.push_back(check_stage(stage, world, bench.archive()));
+  }
+  EXPECT_EQ(viewpoints, (std::vector<std::string>{"far", "intermediate", "close"}));
+  // The estimate is not the prior: the far view starts from the teach point, 16 mm and
+  // 1.7 deg off the truth.
+  EXPECT_GT(errors[0].prior_mm, 10.0);
+  const PoseError final_error =
+      pose_error(pose_from_json(run.j["result"]["T_base_target_est"], "T_base_target_est"), world.T_base_scene);
+  EXPECT_LT(final_error.translation_m.norm() * 1000.0, 1.0);
+
+  // The archive: exactly these three captures, all indexed, nothing left half-written.
+  EXPECT_EQ(run.j.value("archive_path", ""), captures[0] + ";" + captures[1] + ";" + captures[2]);
+  std::set<std::string> folders, indexed, expected;
+  for (const auto& c : captures) expected.insert(fs::path(c).filename().string());
+  for (const auto& e : fs::directory_iterator(bench.archive()))
+    if (e.is_directory()) folders.insert(e.path().filename().string());
+  std::ifstream index(bench.archive() / "index.jsonl");
+  for (std::string line; std::getline(index, line);) indexed.insert(json::parse(line)["capture"].get<std::string>());
+  EXPECT_EQ(folders, expected);
+  EXPECT_EQ(indexed, expected);
+
+  // sta-localize on the archived close capture reproduces the live result exactly.
+  const fs::path replay = bench.dir() / "replay.json";
+  Process offline({"localize", captures[2], "--out", replay.string()}, (bench.dir() / "replay.out").string(),
+                  (bench.dir() / "replay.err").string());
+  ASSERT_EQ(offline.wait(120s), 0) << offline.err();
+  const json replayed = json::parse(Process::slurp(replay.string()));
+  const json archived = json::parse(Process::slurp(captures[2] + "/result.json"));
+  EXPECT_EQ(replayed.value("status", ""), "ok");
+  EXPECT_EQ(pose_numbers(replayed["T_cam_target"]), pose_numbers(archived["T_cam_target"]));
+  EXPECT_EQ(replayed["glove_offset_mm"], archived["glove_offset_mm"]);
+
+  // Both servers stop cleanly on SIGTERM.
+  bench.egsed().signal(SIGTERM);
+  EXPECT_EQ(bench.egsed().wait(20s), 0) << bench.logs();
+  bench.gige().signal(SIGTERM);
+  EXPECT_EQ(bench.gige().wait(20s), 0) << bench.logs();
+
+  std::printf("aravis e2e: approach %.1f s command to result; test %.1f s\n", approach_s, seconds_since(t_start));
+  for (size_t i = 0; i < stages.size() && i < errors.size(); ++i) {
+    const auto& t = stages[i]["timing_ms"];
+    std::printf("  %-12s error vs truth %.4f mm %.4f deg, glove %.4f mm; acquisition %.0f ms, preprocessing %.0f ms, "
+                "localization %.0f ms\n",
+                viewpoints[i].c_str(), errors[i].translation_mm, errors[i].rotation_deg, errors[i].glove_mm,
+                t.value("acquisition", 0.0), t.value("preprocessing", 0.0), t.value("localization", 0.0));
+  }
+  std::printf("%s", bench.gige().out().c_str());
+}
+
+}  // namespace
+}  // namespace sta::test
