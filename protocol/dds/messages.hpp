@@ -8,6 +8,7 @@
 #include <array>
 #include <cstdint>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace sta::dds {
@@ -85,6 +86,11 @@ struct Image {
 // Depth of the answer histories kept for consoles that (re)connect late.
 inline constexpr int kAnswerHistory = 256;
 inline constexpr int kEventHistory = 200;
+
+// Command.kind values the server executes (sta.idl): sta-console checks sequence files against
+// this list, and the daemon's command table must name the same kinds in this order.
+inline constexpr std::array<std::string_view, 10> kCommandKinds = {
+    "ping", "get_status", "abort", "shutdown", "set_exposure", "acquire", "acquire_hdr", "localize", "move", "approach"};
 
 // A C sample that points into the C++ message it was made from (valid while that lives).
 template <class C>

@@ -4,6 +4,7 @@
 
 #include <fmt/core.h>
 
+#include <algorithm>
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -58,12 +59,20 @@ Step parse_step(const YamlNode& n, const std::set<std::string>& earlier_backgrou
   Step s;
   s.name = n["name"].as_string();
   if (n.has("command") == n.has("await")) n.fail("give either command or await");
-  if (n.has("command")) s.command = n["command"].as_string();
+  if (n.has("command")) {
+    s.command = n["command"].as_string();
+    if (std::find(dds::kCommandKinds.begin(), dds::kCommandKinds.end(), s.command) == dds::kCommandKinds.end()) {
+      std::string list;
+      for (const auto k : dds::kCommandKinds) list += (list.empty() ? "" : ", ") + std::string(k);
+      n["command"].fail("unknown command kind '" + s.command + "' (expected one of: " + list + ")");
+    }
+  }
   if (n.has("await")) {
     s.await = n["await"].as_string();
     if (!earlier_background.count(s.await)) n["await"].fail("no earlier background step named '" + s.await + "'");
   }
   if (n.has("params")) {
+    if (!s.await.empty()) n["params"].fail("an await step sends no command");
     if (!n["params"].raw().IsMap()) n["params"].fail("expected a map of command parameters");
     s.params = yaml_to_json(n["params"].raw());
   }
@@ -72,6 +81,8 @@ Step parse_step(const YamlNode& n, const std::set<std::string>& earlier_backgrou
   if (n.has("background")) s.background = n["background"].as_bool();
   if (s.background && !s.await.empty()) n["background"].fail("an await step cannot run in the background");
   if (n.has("expect")) {
+    // Only the ack of a background step is judged when it is sent: its await step checks the result.
+    if (s.background) n["expect"].fail("a background step's result is checked by its await step: put expect there");
     const auto e = n["expect"];
     only_keys(e, {"outcome", "error_contains", "result_status", "truth_error", "stages", "status_state", "archive_captures"});
     if (e.has("outcome")) {
@@ -85,7 +96,10 @@ Step parse_step(const YamlNode& n, const std::set<std::string>& earlier_backgrou
     if (e.has("stages"))
       for (const auto& k : e["stages"].keys()) s.expect.stage_error[k] = parse_bound(e["stages"][k]);
     if (e.has("status_state")) s.expect.status_state = e["status_state"].as_string();
-    if (e.has("archive_captures")) s.expect.archive_captures = e["archive_captures"].as_int();
+    if (e.has("archive_captures")) {
+      s.expect.archive_captures = e["archive_captures"].as_int();
+      if (*s.expect.archive_captures < 0) e["archive_captures"].fail("expected a count >= 0");
+    }
   }
   return s;
 }
@@ -126,11 +140,44 @@ std::string check_bound(const std::string& what, const json& error, const ErrorB
   return msg;
 }
 
-// Compares one outcome with the step's expectation; fills the report's error rows.
+// check_outcome, then the server's state after the step.
 std::string evaluate(const Step& step, const Outcome& o, Client& client, StepReport& rep) {
+  std::string msg = check_outcome(step, o, rep);
+  if (o.timed_out) return msg;
+  if (!step.expect.status_state.empty()) {
+    // The state after the step: wait (bounded) for the server to report it.
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    std::string state;
+    do {
+      if (auto st = client.latest_status(std::chrono::milliseconds(1500))) state = st->state;
+      if (state == step.expect.status_state) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    } while (std::chrono::steady_clock::now() < deadline);
+    if (state != step.expect.status_state) msg += fmt::format("server state {} (expected {}); ", state, step.expect.status_state);
+  }
+  return msg;
+}
+
+std::string xml_escape(const std::string& s) {
+  std::string o;
+  for (char c : s) {
+    switch (c) {
+      case '&': o += "&amp;"; break;
+      case '<': o += "&lt;"; break;
+      case '>': o += "&gt;"; break;
+      case '"': o += "&quot;"; break;
+      default: o += c;
+    }
+  }
+  return o;
+}
+
+}  // namespace
+
+std::string check_outcome(const Step& step, const Outcome& o, StepReport& rep) {
   const json oj = o.to_json();
   std::string msg;
-  if (o.timed_out) return fmt::format("no {} within {:.0f} s", o.ack ? "result" : "ack", step.timeout_s);
+  if (o.timed_out) return fmt::format("no {} within {:g} s", o.ack ? "result" : "ack", step.timeout_s);
   const std::string outcome = oj.value("outcome", "");
   if (outcome != step.expect.outcome)
     msg += fmt::format("outcome {} (expected {}){}; ", outcome, step.expect.outcome,
@@ -175,35 +222,8 @@ std::string evaluate(const Step& step, const Outcome& o, Client& client, StepRep
     }
   if (step.expect.archive_captures && captures != *step.expect.archive_captures)
     msg += fmt::format("{} capture(s) archived (expected {}); ", captures, *step.expect.archive_captures);
-  if (!step.expect.status_state.empty()) {
-    // The state after the step: wait (bounded) for the server to report it.
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
-    std::string state;
-    do {
-      if (auto st = client.latest_status(std::chrono::milliseconds(1500))) state = st->state;
-      if (state == step.expect.status_state) break;
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    } while (std::chrono::steady_clock::now() < deadline);
-    if (state != step.expect.status_state) msg += fmt::format("server state {} (expected {}); ", state, step.expect.status_state);
-  }
   return msg;
 }
-
-std::string xml_escape(const std::string& s) {
-  std::string o;
-  for (char c : s) {
-    switch (c) {
-      case '&': o += "&amp;"; break;
-      case '<': o += "&lt;"; break;
-      case '>': o += "&gt;"; break;
-      case '"': o += "&quot;"; break;
-      default: o += c;
-    }
-  }
-  return o;
-}
-
-}  // namespace
 
 Sequence load_sequence(const fs::path& file) {
   const auto root = YamlNode::load_file(file.string(), file.string());
@@ -216,7 +236,7 @@ Sequence load_sequence(const fs::path& file) {
   s.setup = parse_steps(root, "setup", background);
   s.steps = parse_steps(root, "steps", background);
   s.teardown = parse_steps(root, "teardown", background);
-  if (s.steps.empty()) root.fail("steps: a sequence needs at least one step");
+  if (s.steps.empty()) throw ConfigError(root.file(), "steps", "a sequence needs at least one step");
   return s;
 }
 

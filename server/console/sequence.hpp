@@ -68,6 +68,12 @@ struct SequenceReport {
   [[nodiscard]] int failures() const;
 };
 
+// Judges one outcome against the step's expectation: outcome, error text, localization status,
+// truth-error bounds, archived capture count. Fills rep.errors (the error table rows) and
+// rep.overlays; returns what failed ("" when all held). The server state after the step
+// (expect.status_state) needs the server and is checked by run_sequence.
+std::string check_outcome(const Step& step, const Outcome& outcome, StepReport& rep);
+
 SequenceReport run_sequence(Client& client, const Sequence& seq, bool verbose);
 void write_junit(const SequenceReport& r, const std::filesystem::path& file);
 // Copies the overlays next to the report and writes index.html there.

@@ -33,6 +33,15 @@ constexpr KindSpec kKinds[] = {
     {"move", true, BusyPolicy::reject},        {"approach", true, BusyPolicy::reject},
 };
 
+// The console validates sequences against the dictionary's list: keep the two in step.
+constexpr bool kinds_match_dictionary() {
+  if (std::size(kKinds) != dds::kCommandKinds.size()) return false;
+  for (size_t i = 0; i < dds::kCommandKinds.size(); ++i)
+    if (dds::kCommandKinds[i] != kKinds[i].name) return false;
+  return true;
+}
+static_assert(kinds_match_dictionary(), "kKinds must name dds::kCommandKinds (protocol/dds/messages.hpp), in order");
+
 const KindSpec* find_kind(const std::string& k) {
   for (const auto& s : kKinds)
     if (k == s.name) return &s;
