@@ -1,5 +1,6 @@
 #include "protocol/dds/dds.hpp"
 
+#include <cstring>
 #include <fstream>
 #include <map>
 #include <mutex>
@@ -108,15 +109,20 @@ Participant::Participant(uint32_t domain_id, const std::string& config_file)
                               "dds_create_participant on domain " + std::to_string(domain_id)));
 }
 
-Loan::Loan(dds_entity_t reader, size_t max) : reader_(reader), samples_(max, nullptr), infos_(max) {
-  // Null buffers ask Cyclone to lend its own samples: no copy into caller memory.
-  const dds_return_t n = dds_take(reader, samples_.data(), infos_.data(), max, static_cast<uint32_t>(max));
-  check(n, "dds_take");
-  count_ = static_cast<size_t>(n);
+SampleStore::~SampleStore() {
+  for (void* s : samples_) dds_sample_free(s, desc_, DDS_FREE_ALL);
 }
 
-Loan::~Loan() {
-  if (count_ > 0) dds_return_loan(reader_, samples_.data(), static_cast<int32_t>(count_));
+size_t SampleStore::take_locked(dds_entity_t reader, size_t max) {
+  while (samples_.size() < max) {
+    void* s = dds_alloc(desc_->m_size);
+    std::memset(s, 0, desc_->m_size);
+    samples_.push_back(s);
+  }
+  infos_.resize(samples_.size());
+  // Caller-owned buffers: Cyclone reuses their strings and sequences when they are large enough.
+  const dds_return_t n = check(dds_take(reader, samples_.data(), infos_.data(), max, static_cast<uint32_t>(max)), "dds_take");
+  return static_cast<size_t>(n);
 }
 
 WaitSet::WaitSet(const Participant& p) : ws_(check(dds_create_waitset(p.handle()), "dds_create_waitset")) {}

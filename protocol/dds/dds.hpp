@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cstdint>
 #include <memory>
+#include <mutex>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -145,23 +146,35 @@ class Writer {
   Entity writer_;
 };
 
-// Samples taken on loan from the reader cache, returned on destruction.
-class Loan {
+// The C samples a reader takes into, kept for the reader's life, so that Cyclone deserialises
+// each sample into memory it has used before. A loan (dds_take with null buffers) has its
+// contents freed when it is returned: every 10 MB image then landed in fresh pages, and their
+// first-touch faults made one take cost about 50 times the copy itself on these machines
+// (docs/protocol.md, sta_Image). One mutex: a reader may be taken from several threads.
+class SampleStore {
  public:
-  Loan(dds_entity_t reader, size_t max);
-  ~Loan();
-  Loan(const Loan&) = delete;
-  Loan& operator=(const Loan&) = delete;
-  [[nodiscard]] size_t size() const { return count_; }
-  [[nodiscard]] bool valid(size_t i) const { return infos_[i].valid_data; }
-  [[nodiscard]] const void* sample(size_t i) const { return samples_[i]; }
-  [[nodiscard]] const dds_sample_info_t& info(size_t i) const { return infos_[i]; }
+  explicit SampleStore(const dds_topic_descriptor_t* desc) : desc_(desc) {}
+  ~SampleStore();
+  SampleStore(const SampleStore&) = delete;
+  SampleStore& operator=(const SampleStore&) = delete;
+
+  // Takes up to `max` samples and calls f(const void* c_sample) for each valid one (not for
+  // disposals); returns how many were taken, valid or not.
+  template <class F>
+  size_t take(dds_entity_t reader, size_t max, F&& f) {
+    std::lock_guard lock(mutex_);
+    const size_t n = take_locked(reader, max);
+    for (size_t i = 0; i < n; ++i)
+      if (infos_[i].valid_data) f(static_cast<const void*>(samples_[i]));
+    return n;
+  }
 
  private:
-  dds_entity_t reader_;
+  size_t take_locked(dds_entity_t reader, size_t max);
+  const dds_topic_descriptor_t* desc_;
+  std::mutex mutex_;
   std::vector<void*> samples_;
   std::vector<dds_sample_info_t> infos_;
-  size_t count_ = 0;
 };
 
 class WaitSet {
@@ -196,24 +209,37 @@ class Reader {
         reader_(check(dds_create_reader(p.handle(), topic_.handle(), qos.get(), nullptr),
                       std::string("dds_create_reader ") + TopicTraits<M>::name)),
         condition_(check(dds_create_readcondition(reader_.handle(), DDS_ANY_STATE), "dds_create_readcondition")),
-        waitset_(p) {
+        waitset_(p),
+        store_(std::make_unique<SampleStore>(TopicTraits<M>::descriptor())) {
     waitset_.attach(condition_.handle(), 0);
   }
 
   // Everything in the cache now, converted; invalid samples (disposals) are skipped.
   std::vector<M> take(size_t max = 64) {
-    Loan loan(reader_.handle(), max);
     std::vector<M> out;
-    out.reserve(loan.size());
-    for (size_t i = 0; i < loan.size(); ++i)
-      if (loan.valid(i)) out.push_back(TopicTraits<M>::from_c(*static_cast<const typename TopicTraits<M>::C*>(loan.sample(i))));
+    store_->take(reader_.handle(), max, [&](const void* c) { out.push_back(TopicTraits<M>::from_c(*static_cast<const C*>(c))); });
     return out;
   }
+  // Takes the oldest sample into `m`, reusing m's buffers (strings, image bytes): a consumer
+  // that keeps `m` between calls copies each frame into warm memory. False when none is left.
+  bool take_one(M& m) {
+    for (;;) {
+      bool got = false;
+      if (store_->take(reader_.handle(), 1, [&](const void* c) {
+            TopicTraits<M>::from_c(*static_cast<const C*>(c), m);
+            got = true;
+          }) == 0)
+        return false;
+      if (got) return true;  // otherwise a disposal was taken: look further
+    }
+  }
+  // Blocks until the cache holds data (or the timeout).
+  void wait(std::chrono::nanoseconds timeout) { waitset_.wait(timeout); }
   // Blocks until data arrives (or the timeout), then takes it.
   std::vector<M> wait_take(std::chrono::nanoseconds timeout, size_t max = 64) {
     auto got = take(max);
     if (!got.empty()) return got;
-    waitset_.wait(timeout);
+    wait(timeout);
     return take(max);
   }
   [[nodiscard]] dds_entity_t handle() const { return reader_.handle(); }
@@ -221,10 +247,12 @@ class Reader {
   [[nodiscard]] dds_entity_t condition() const { return condition_.handle(); }
 
  private:
+  using C = typename TopicTraits<M>::C;
   Topic<M> topic_;
   Entity reader_;
   Entity condition_;
   WaitSet waitset_;
+  std::unique_ptr<SampleStore> store_;  // on the heap: the Reader stays movable
 };
 
 bool wait_for_publication_match(dds_entity_t writer, uint32_t n, std::chrono::milliseconds timeout);

@@ -49,10 +49,14 @@ void put(TC& c, const TM& m, CSample<C>&) {
 }
 
 // C -> C++.
-void get(std::string& m, const char* c) { m = c == nullptr ? std::string() : std::string(c); }
+// Assignments into the existing members, so that a message converted into again keeps its buffers.
+void get(std::string& m, const char* c) {
+  if (c == nullptr) m.clear();
+  else m.assign(c);
+}
 void get(std::vector<std::string>& m, const dds_sequence_string& c) {
-  m.clear();
-  for (uint32_t i = 0; i < c._length; ++i) m.emplace_back(c._buffer[i] == nullptr ? "" : c._buffer[i]);
+  m.resize(c._length);
+  for (uint32_t i = 0; i < c._length; ++i) get(m[i], c._buffer[i]);
 }
 void get(std::vector<uint8_t>& m, const dds_sequence_octet& c) { m.assign(c._buffer, c._buffer + c._length); }
 template <size_t N>
@@ -75,10 +79,8 @@ CSample<typename TopicTraits<M>::C> to_c_fields(const M& m) {
   return s;
 }
 template <class M>
-M from_c_fields(const typename TopicTraits<M>::C& c) {
-  M m;
+void from_c_fields(const typename TopicTraits<M>::C& c, M& m) {
   std::apply([&](const auto&... f) { (get(m.*(f.m), c.*(f.c)), ...); }, fields<M>());
-  return m;
 }
 
 #define STA_F(M, name) field(&M::name, &sta_dds_##M::name)
@@ -137,7 +139,12 @@ constexpr auto fields<Image>() {
 
 #define STA_DDS_CONVERSIONS(M)                                                                          \
   CSample<TopicTraits<M>::C> TopicTraits<M>::to_c(const M& m) { return to_c_fields<M>(m); }            \
-  M TopicTraits<M>::from_c(const C& c) { return from_c_fields<M>(c); }
+  void TopicTraits<M>::from_c(const C& c, M& into) { from_c_fields<M>(c, into); }                     \
+  M TopicTraits<M>::from_c(const C& c) {                                                               \
+    M m;                                                                                                \
+    from_c(c, m);                                                                                       \
+    return m;                                                                                           \
+  }
 
 STA_DDS_CONVERSIONS(Command)
 STA_DDS_CONVERSIONS(CommandAck)

@@ -12,6 +12,7 @@
 #include "server/tools.hpp"
 
 #include <CLI/CLI.hpp>
+#include <dds/ddsc/dds_statistics.h>
 #include <fmt/core.h>
 #include <nlohmann/json.hpp>
 
@@ -206,6 +207,26 @@ struct Throughput {
   double samples_per_s = 0, mbyte_per_s = 0;
   long samples = 0, lost = 0;
   double window_s = 0;
+  std::string load_average;  // at the start of this run
+  json diagnostics = json::object();
+};
+
+// Cyclone's statistics of one entity (dds_statistics.h) by name; 0 when the key is absent.
+class EntityStats {
+ public:
+  explicit EntityStats(dds_entity_t e) : s_(dds_create_statistics(e)) {}
+  ~EntityStats() { dds_delete_statistics(s_); }
+  EntityStats(const EntityStats&) = delete;
+  EntityStats& operator=(const EntityStats&) = delete;
+  double get(const char* name) {
+    if (s_ == nullptr || dds_refresh_statistics(s_) != DDS_RETCODE_OK) return 0;
+    const auto* kv = dds_lookup_statistic(s_, name);
+    if (kv == nullptr) return 0;
+    return kv->kind == DDS_STAT_KIND_UINT32 ? kv->u.u32 : static_cast<double>(kv->u.u64);
+  }
+
+ private:
+  dds_statistics* s_;
 };
 
 // The receiving side, run as `sta bench-daemon --image-sink`: a console's Image reader
@@ -215,50 +236,62 @@ struct Throughput {
 int image_sink(uint32_t domain, const std::string& dds_config, double warmup_s, double window_s, bool keep_all) {
   dds::Participant p(domain, dds_config);
   dds::Reader<dds::Image> reader(p, keep_all ? dds::TopicTraits<dds::Image>::writer_qos() : dds::TopicTraits<dds::Image>::qos());
+  EntityStats rd_stats(reader.handle());
   std::optional<std::chrono::steady_clock::time_point> first;
   std::chrono::steady_clock::time_point t0, t_last;
   long counted = 0, lost = 0;
   uint64_t last_id = 0;
   double bytes = 0;
+  std::vector<double> take_ms;  // per sample, in the window
+  dds::Image img;  // kept between takes: each frame is copied into the same buffer, as a display would
   const auto give_up = std::chrono::steady_clock::now() + 60s;
   for (;;) {
-    const auto got = reader.wait_take(200ms, 4);
+    const auto t_take = std::chrono::steady_clock::now();
+    const bool got = reader.take_one(img);
     const auto now = std::chrono::steady_clock::now();
-    if (!first && now > give_up) break;
-    for (const auto& img : got) {
-      if (!first) {
-        first = now;
-        t0 = now + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(warmup_s));
-      }
-      if (now < t0) {
-        last_id = img.frame_id;
-        continue;
-      }
-      if (counted > 0 && img.frame_id > last_id + 1) lost += static_cast<long>(img.frame_id - last_id - 1);
-      if (counted == 0) t_last = now;  // the window opens at the first counted sample
-      ++counted;
-      bytes += static_cast<double>(img.data.size());
-      last_id = img.frame_id;
-      t_last = now;
+    if (!got) {
+      if (!first && now > give_up) break;
+      reader.wait(200ms);
+      continue;
     }
-    if (first && now > t0 + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(window_s)))
+    if (!first) {
+      first = now;
+      t0 = now + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(warmup_s));
+    }
+    if (now < t0) {
+      last_id = img.frame_id;
+      continue;
+    }
+    take_ms.push_back(std::chrono::duration<double, std::milli>(now - t_take).count());
+    if (counted > 0 && img.frame_id > last_id + 1) lost += static_cast<long>(img.frame_id - last_id - 1);
+    ++counted;
+    bytes += static_cast<double>(img.data.size());
+    last_id = img.frame_id;
+    t_last = now;
+    if (now > t0 + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(window_s)))
       break;
   }
   fmt::print("{}\n", json({{"counted", counted}, {"lost", lost}, {"bytes", bytes},
-                           {"span_s", counted > 1 ? std::chrono::duration<double>(t_last - t0).count() : 0.0}})
+                           {"span_s", counted > 1 ? std::chrono::duration<double>(t_last - t0).count() : 0.0},
+                           {"take_ms_per_sample", to_json(stats(take_ms))},
+                           {"discarded_bytes", rd_stats.get("discarded_bytes")}})
                          .dump());
   return counted > 1 ? 0 : 1;
 }
 
 Throughput sta_image_throughput(const std::string& dds_config, uint32_t domain, int width, int height, double warmup_s,
                                 double window_s, bool keep_all, const fs::path& dir) {
+  Throughput t;
+  t.load_average = load_average();
+  const std::string tag = keep_all ? "keep-all" : "display";
   std::vector<std::string> args = {self_exe(), "bench-daemon", "--image-sink", "--domain", std::to_string(domain),
                                    "--dds-config", dds_config, "--warmup-s", std::to_string(warmup_s),
                                    "--window-s", std::to_string(window_s)};
   if (keep_all) args.emplace_back("--sink-keep-all");
-  Child sink(args, dir / "sink.out", dir / "sink.err");
+  Child sink(args, dir / ("sink-" + tag + ".out"), dir / ("sink-" + tag + ".err"));
   dds::Participant p(domain, dds_config);
   dds::Writer<dds::Image> writer(p);
+  EntityStats wr_stats(writer.handle());
   if (!writer.wait_for_readers(1, 30s)) throw std::runtime_error("image sink did not match within 30 s");
   dds::Image img;
   img.server_id = "bench";
@@ -270,6 +303,7 @@ Throughput sta_image_throughput(const std::string& dds_config, uint32_t domain, 
   for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = static_cast<uint8_t>(i * 31 + (i >> 12));
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(warmup_s + window_s + 30.0);
   uint64_t id = 0;
+  long timeouts = 0;
   while (sink.running() && std::chrono::steady_clock::now() < deadline) {
     img.frame_id = ++id;
     img.stamp_ns = dds::now_ns();
@@ -277,12 +311,12 @@ Throughput sta_image_throughput(const std::string& dds_config, uint32_t domain, 
       writer.write(img);
     } catch (const dds::DdsError& e) {
       if (e.code() != DDS_RETCODE_TIMEOUT) throw;  // a reader that falls behind: try again
+      ++timeouts;
     }
   }
   sink.wait(10s);
-  const json r = json::parse(slurp(dir / "sink.out"), nullptr, false);
-  if (r.is_discarded()) throw std::runtime_error("image sink gave no result: " + slurp(dir / "sink.err"));
-  Throughput t;
+  const json r = json::parse(slurp(dir / ("sink-" + tag + ".out")), nullptr, false);
+  if (r.is_discarded()) throw std::runtime_error("image sink gave no result: " + slurp(dir / ("sink-" + tag + ".err")));
   t.samples = r["counted"].get<long>();
   t.lost = r["lost"].get<long>();
   t.window_s = r["span_s"].get<double>();
@@ -290,6 +324,14 @@ Throughput sta_image_throughput(const std::string& dds_config, uint32_t domain, 
     t.samples_per_s = static_cast<double>(t.samples - 1) / t.window_s;
     t.mbyte_per_s = t.samples_per_s * static_cast<double>(img.data.size()) / 1e6;
   }
+  t.diagnostics = {{"written", id},
+                   {"write_timeouts", timeouts},
+                   {"rexmit_mbyte", wr_stats.get("rexmit_bytes") / 1e6},
+                   {"throttle_count", wr_stats.get("throttle_count")},
+                   {"time_throttle_s", wr_stats.get("time_throttle") / 1e9},
+                   {"time_rexmit_s", wr_stats.get("time_rexmit") / 1e9},
+                   {"reader_discarded_mbyte", r["discarded_bytes"].get<double>() / 1e6},
+                   {"take_ms_per_sample", r["take_ms_per_sample"]}};
   return t;
 }
 
@@ -297,12 +339,14 @@ Throughput sta_image_throughput(const std::string& dds_config, uint32_t domain, 
 // per-second totals over the same window.
 Throughput ddsperf_throughput(const std::string& ddsperf, const std::string& dds_config, uint32_t domain, size_t size,
                               double warmup_s, double window_s, const fs::path& dir) {
+  Throughput t;
+  t.load_average = load_average();
   const std::string env = "CYCLONEDDS_URI=file://" + fs::absolute(dds_config).string();
   const int duration = static_cast<int>(std::ceil(warmup_s + window_s)) + 4;
   Child sub({ddsperf, "-i", std::to_string(domain), "-D", std::to_string(duration + 2), "sub", "waitset"},
             dir / "ddsperf-sub.out", dir / "ddsperf-sub.err", env);
   std::this_thread::sleep_for(300ms);
-  Child pub({ddsperf, "-i", std::to_string(domain), "-D", std::to_string(duration), "pub", "size", std::to_string(size)},
+  Child pub({ddsperf, "-X", "-i", std::to_string(domain), "-D", std::to_string(duration), "pub", "size", std::to_string(size)},
             dir / "ddsperf-pub.out", dir / "ddsperf-pub.err", env);
   pub.wait(std::chrono::seconds(duration + 20));
   sub.wait(std::chrono::seconds(10));
@@ -315,7 +359,6 @@ Throughput ddsperf_throughput(const std::string& ddsperf, const std::string& dds
     std::smatch m;
     if (std::regex_search(line, m, re)) rows.emplace_back(std::stod(m[1]), std::stol(m[3]), std::stol(m[4]));
   }
-  Throughput t;
   const auto first = std::find_if(rows.begin(), rows.end(), [](const auto& r) { return std::get<1>(r) > 0; });
   if (first == rows.end()) throw std::runtime_error("ddsperf sub received nothing: " + slurp(dir / "ddsperf-sub.err"));
   const double t_first = std::get<0>(*first);
@@ -331,20 +374,43 @@ Throughput ddsperf_throughput(const std::string& ddsperf, const std::string& dds
     t.samples_per_s = static_cast<double>(t.samples) / t.window_s;
     t.mbyte_per_s = t.samples_per_s * static_cast<double>(size) / 1e6;
   }
+  // -X: the publisher's cumulative writer statistics, the same keys as ours
+  // ("discarded N rexmit N Trexmit N Tthrottle N Nthrottle N"); the last line is the total.
+  std::istringstream pin(slurp(dir / "ddsperf-pub.out"));
+  const std::regex rx(R"(rexmit\s+(\d+)\s+Trexmit\s+(\d+)\s+Tthrottle\s+(\d+)\s+Nthrottle\s+(\d+))");
+  while (std::getline(pin, line)) {
+    std::smatch m;
+    if (std::regex_search(line, m, rx))
+      t.diagnostics = {{"rexmit_mbyte", std::stod(m[1]) / 1e6}, {"time_rexmit_s", std::stod(m[2]) / 1e9},
+                       {"time_throttle_s", std::stod(m[3]) / 1e9}, {"throttle_count", std::stod(m[4])}};
+  }
   return t;
 }
 
 json throughput_json(const Throughput& t) {
   return {{"samples_per_s", t.samples_per_s}, {"mbyte_per_s", t.mbyte_per_s}, {"samples", t.samples},
-          {"lost", t.lost}, {"window_s", t.window_s}};
+          {"lost", t.lost},   {"window_s", t.window_s},         {"load_average", t.load_average},
+          {"diagnostics", t.diagnostics}};
 }
+
+double median(const std::vector<double>& sorted) {
+  const size_t n = sorted.size();
+  return n == 0 ? 0.0 : n % 2 == 1 ? sorted[n / 2] : 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]);
+}
+
+// The three throughput variants of (c), in the order of the first repetition.
+const std::vector<std::string> kImageVariants = {"ddsperf", "sta_keep_all", "sta_display"};
+const std::map<std::string, std::string> kImageLabels = {
+    {"ddsperf", "ddsperf KS keep-all"},
+    {"sta_keep_all", "sta_Image keep-all reader"},
+    {"sta_display", "sta_Image keep-last-2 display reader"}};
 
 }  // namespace
 
 int bench_daemon_tool_main(int argc, char** argv) {
   CLI::App app{"sta-egsed speed from a console: localization latency split, heartbeat jitter, Image throughput vs ddsperf"};
   std::string config = STA_DEFAULT_SERVER_CONFIG, dds_config = STA_DEFAULT_DDS_CONFIG, ddsperf = "ddsperf";
-  int domain = 97, repeats = 5, width = 2448, height = 2048;
+  int domain = 97, repeats = 5, width = 2448, height = 2048, image_reps = 3;
   double heartbeat_s = 0.2, idle_s = 6.0, warmup_s = 2.0, window_s = 8.0, sim_scale = 1.0;
   bool as_json = false, image_sink_mode = false, sink_keep_all = false, skip_latency = false, skip_images = false;
   app.add_option("--config", config, "server configuration to copy (simulated camera and arm)")->capture_default_str();
@@ -358,6 +424,9 @@ int bench_daemon_tool_main(int argc, char** argv) {
   app.add_option("--image-height", height, "Image sample height")->capture_default_str();
   app.add_option("--warmup-s", warmup_s, "Image throughput: seconds before counting")->capture_default_str();
   app.add_option("--window-s", window_s, "Image throughput: seconds counted")->capture_default_str();
+  app.add_option("--image-reps", image_reps, "Image throughput: interleaved repetitions of each variant")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 50));
   app.add_option("--ddsperf", ddsperf, "ddsperf executable")->capture_default_str();
   app.add_flag("--skip-latency", skip_latency, "only the Image throughput");
   app.add_flag("--skip-images", skip_images, "only latency and jitter");
@@ -439,14 +508,44 @@ int bench_daemon_tool_main(int argc, char** argv) {
     }
     if (!skip_images) {
       const size_t size = static_cast<size_t>(width) * static_cast<size_t>(height) * 2;
-      const auto d = static_cast<uint32_t>(domain + 1);
-      const auto ours = sta_image_throughput(dds_config, d, width, height, warmup_s, window_s, true, dir);
-      const auto ref = ddsperf_throughput(ddsperf, dds_config, d + 1, size, warmup_s, window_s, dir);
-      const auto display = sta_image_throughput(dds_config, d + 2, width, height, warmup_s, window_s, false, dir);
-      out["image"] = {{"width", width}, {"height", height}, {"bytes", size}, {"sta_display", throughput_json(display)},
-                      {"sta", throughput_json(ours)}, {"ddsperf", throughput_json(ref)},
-                      {"ratio", ref.samples_per_s > 0 ? display.samples_per_s / ref.samples_per_s : 0.0},
-                      {"ratio_keep_all_reader", ref.samples_per_s > 0 ? ours.samples_per_s / ref.samples_per_s : 0.0}};
+      // Interleaved repetitions, the order rotated each time, so that load from other work on
+      // the host falls on all three alike; each variant keeps its own domain.
+      std::map<std::string, std::vector<Throughput>> runs;
+      json run_list = json::array();
+      for (int rep = 0; rep < image_reps; ++rep)
+        for (size_t k = 0; k < kImageVariants.size(); ++k) {
+          const size_t v = (static_cast<size_t>(rep) + k) % kImageVariants.size();
+          const std::string name = kImageVariants[v];
+          const auto d = static_cast<uint32_t>(domain + 1) + static_cast<uint32_t>(v);
+          const fs::path run_dir = dir / fmt::format("image-{}-{}", rep, name);
+          fs::create_directories(run_dir);
+          const Throughput t = name == "ddsperf" ? ddsperf_throughput(ddsperf, dds_config, d, size, warmup_s, window_s, run_dir)
+                                                 : sta_image_throughput(dds_config, d, width, height, warmup_s, window_s,
+                                                                        name == "sta_keep_all", run_dir);
+          runs[name].push_back(t);
+          json j = throughput_json(t);
+          j["variant"] = name;
+          j["rep"] = rep;
+          run_list.push_back(j);
+          if (!as_json)
+            fmt::print(stderr, "image rep {} {:<13} {:7.2f} samples/s (load {})\n", rep, name, t.samples_per_s, t.load_average);
+        }
+      json summary;
+      for (const auto& [name, ts] : runs) {
+        std::vector<double> r;
+        for (const auto& t : ts) r.push_back(t.samples_per_s);
+        std::sort(r.begin(), r.end());
+        summary[name] = {{"median", median(r)}, {"min", r.front()}, {"max", r.back()}, {"n", r.size()}};
+      }
+      const double ref = summary["ddsperf"]["median"].get<double>();
+      out["image"] = {{"width", width},
+                      {"height", height},
+                      {"bytes", size},
+                      {"reps", image_reps},
+                      {"runs", run_list},
+                      {"samples_per_s", summary},
+                      {"ratio_keep_all_reader", ref > 0 ? summary["sta_keep_all"]["median"].get<double>() / ref : 0.0},
+                      {"ratio_display", ref > 0 ? summary["sta_display"]["median"].get<double>() / ref : 0.0}};
     }
   } catch (const std::exception& e) {
     fmt::print(stderr, "sta-bench-daemon: {}\n", e.what());
@@ -481,21 +580,26 @@ int bench_daemon_tool_main(int argc, char** argv) {
   }
   if (out.contains("image")) {
     const auto& im = out["image"];
-    fmt::print("\n(c) Image {}x{} mono16 ({} B), two processes, {}\n", width, height, im["bytes"].get<size_t>(), dds_config);
-    fmt::print("{:<22} {:>10} {:>10} {:>8} {:>6} {:>8}\n", "", "samples/s", "MB/s", "samples", "lost", "window s");
-    const std::map<std::string, std::string> label = {{"sta_display", "sta_Image keep-last-2"},
-                                                      {"sta", "sta_Image keep-all"},
-                                                      {"ddsperf", "ddsperf KS keep-all"}};
-    for (const char* k : {"sta_display", "sta", "ddsperf"}) {
-      const auto& t = im[k];
-      fmt::print("{:<22} {:>10.2f} {:>10.1f} {:>8} {:>6} {:>8.2f}\n", label.at(k),
-                 t["samples_per_s"].get<double>(), t["mbyte_per_s"].get<double>(), t["samples"].get<long>(),
-                 t["lost"].get<long>(), t["window_s"].get<double>());
+    fmt::print("\n(c) Image {}x{} mono16 ({} B), two processes, {}\n"
+               "    {} interleaved repetitions (order rotated), {} s counted after {} s warm-up each\n",
+               width, height, im["bytes"].get<size_t>(), dds_config, im["reps"].get<int>(), window_s, warmup_s);
+    fmt::print("{:<5} {:<34} {:>10} {:>8} {:>6} {:>8}  {}\n", "rep", "", "samples/s", "samples", "lost", "window s",
+               "load average at start");
+    for (const auto& r : im["runs"])
+      fmt::print("{:<5} {:<34} {:>10.2f} {:>8} {:>6} {:>8.2f}  {}\n", r["rep"].get<int>(),
+                 kImageLabels.at(r["variant"].get<std::string>()), r["samples_per_s"].get<double>(),
+                 r["samples"].get<long>(), r["lost"].get<long>(), r["window_s"].get<double>(),
+                 r["load_average"].get<std::string>());
+    fmt::print("\n{:<40} {:>10} {:>10} {:>10}\n", "samples/s", "median", "min", "max");
+    for (const auto& name : kImageVariants) {
+      const auto& m = im["samples_per_s"][name];
+      fmt::print("{:<40} {:>10.2f} {:>10.2f} {:>10.2f}\n", kImageLabels.at(name), m["median"].get<double>(),
+                 m["min"].get<double>(), m["max"].get<double>());
     }
-    fmt::print("ratio sta_Image (product QoS: keep-all writer, keep-last-2 display reader) / ddsperf: {:.0f} %\n"
-               "ratio with a keep-all reader (ddsperf's reader QoS): {:.0f} %\n"
+    fmt::print("ratio of medians, sta_Image keep-all reader (ddsperf's QoS) / ddsperf: {:.0f} %\n"
+               "ratio of medians, sta_Image display reader (product QoS) / ddsperf:    {:.0f} %\n"
                "(the keep-last-2 display reader skips to the newest frame: its 'lost' are frames it skipped)\n",
-               im["ratio"].get<double>() * 100, im["ratio_keep_all_reader"].get<double>() * 100);
+               im["ratio_keep_all_reader"].get<double>() * 100, im["ratio_display"].get<double>() * 100);
   }
   return 0;
 }

@@ -139,6 +139,61 @@ TEST(Dds, FullSize16BitImageArrivesIntact) {
   EXPECT_TRUE(got.data == img.data);
 }
 
+// The reader takes into C samples it keeps and take_one converts into the caller's message:
+// every value must still be the newest sample's (shorter strings, fewer elements, a smaller
+// image after larger ones), and the image bytes land in the buffer the message already had.
+TEST(Dds, TakeOneReusesTheMessageAndGetsEveryValueRight) {
+  Participant a(kDomainInProcess, kConfig);
+  Participant b(kDomainInProcess, kConfig);
+  Reader<Image> images(b, TopicTraits<Image>::writer_qos());  // keep-all: all three arrive
+  Writer<Image> image_writer(a);
+  Reader<Status> statuses(b, Qos().reliable().keep_all());
+  Writer<Status> status_writer(a, Qos().reliable().keep_all());
+  ASSERT_TRUE(image_writer.wait_for_readers(1, 5000ms));
+  ASSERT_TRUE(status_writer.wait_for_readers(1, 5000ms));
+  const std::vector<size_t> sizes = {64 * 64 * 2, 64 * 64 * 2, 32 * 16 * 2};
+  for (size_t k = 0; k < sizes.size(); ++k) {
+    Image img;
+    img.server_id = "egsed-test";
+    img.command_id = k == 0 ? "a-long-command-id" : "c";
+    img.encoding = "mono16";
+    img.frame_id = k + 1;
+    img.data.resize(sizes[k]);
+    for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = static_cast<uint8_t>(i * 7 + k);
+    image_writer.write(img);
+  }
+  auto s = sample_status();
+  status_writer.write(s);
+  s.queued_commands = {"x"};
+  s.camera_health = "";
+  s.state = "idle";
+  status_writer.write(s);
+
+  Image got;
+  const uint8_t* buffer = nullptr;
+  for (size_t k = 0; k < sizes.size(); ++k) {
+    const auto deadline = std::chrono::steady_clock::now() + 5000ms;
+    while (!images.take_one(got) && std::chrono::steady_clock::now() < deadline) images.wait(100ms);
+    ASSERT_EQ(got.frame_id, k + 1);
+    EXPECT_EQ(got.command_id, k == 0 ? "a-long-command-id" : "c");
+    ASSERT_EQ(got.data.size(), sizes[k]);
+    for (size_t i = 0; i < got.data.size(); ++i) ASSERT_EQ(got.data[i], static_cast<uint8_t>(i * 7 + k)) << "byte " << i;
+    if (k == 0) buffer = got.data.data();
+    else EXPECT_EQ(got.data.data(), buffer) << "frame " << k + 1 << " was copied into a new buffer";
+  }
+  EXPECT_FALSE(images.take_one(got));
+
+  Status st;
+  for (int k = 0; k < 2; ++k) {
+    const auto deadline = std::chrono::steady_clock::now() + 5000ms;
+    while (!statuses.take_one(st) && std::chrono::steady_clock::now() < deadline) statuses.wait(100ms);
+  }
+  EXPECT_EQ(st.queued_commands, std::vector<std::string>{"x"});
+  EXPECT_EQ(st.camera_health, "");
+  EXPECT_EQ(st.state, "idle");
+  EXPECT_EQ(st.server_id, "egsed-test");
+}
+
 TEST(Dds, LateJoinerGetsTheCurrentStatusOnly) {
   Participant server(kDomainInProcess, kConfig);
   Writer<Status> writer(server);
