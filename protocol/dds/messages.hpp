@@ -109,6 +109,7 @@ struct CSample {
     static Qos writer_qos(); /* the topic's QoS, except Image */   \
     static CSample<C> to_c(const M& m);                             \
     static M from_c(const C& c);                                    \
+    static void from_c(const C& c, M& into); /* reuses into's buffers */ \
   };
 
 STA_DDS_TOPIC_TRAITS(Command)
