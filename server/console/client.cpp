@@ -9,6 +9,38 @@ namespace sta::console {
 
 using namespace std::chrono_literals;
 
+// --key value pairs: a value that parses as JSON (number, bool, list, object) is taken as such,
+// anything else as a string.
+nlohmann::json params_from_extras(const std::vector<std::string>& extras, std::string& error) {
+  nlohmann::json p = nlohmann::json::object();
+  for (size_t i = 0; i < extras.size(); ++i) {
+    const auto& a = extras[i];
+    if (a.rfind("--", 0) != 0 || a.size() < 3) {
+      error = "unexpected argument '" + a + "' (parameters are --key value)";
+      return p;
+    }
+    std::string key = a.substr(2), value;
+    if (const auto eq = key.find('='); eq != std::string::npos) {
+      value = key.substr(eq + 1);
+      key = key.substr(0, eq);
+      if (key.empty()) {
+        error = "argument '" + a + "' names no parameter (parameters are --key value)";
+        return p;
+      }
+    } else if (i + 1 < extras.size()) {
+      value = extras[++i];
+    } else {
+      error = "parameter --" + key + " needs a value";
+      return p;
+    }
+    for (auto& ch : key)
+      if (ch == '-') ch = '_';
+    nlohmann::json v = nlohmann::json::parse(value, nullptr, false);
+    p[key] = v.is_discarded() ? nlohmann::json(value) : v;
+  }
+  return p;
+}
+
 int Outcome::exit_code() const {
   if (timed_out || !ack) return kTimeout;
   if (!ack->accepted) return kRejected;

@@ -8,6 +8,7 @@
 #include <chrono>
 #include <optional>
 #include <string>
+#include <vector>
 
 namespace sta::console {
 
@@ -32,6 +33,10 @@ struct Outcome {
   [[nodiscard]] int exit_code() const;
   [[nodiscard]] nlohmann::json to_json() const;
 };
+
+// The command parameters of `sta-console send KIND --key value ...` (also --key=value; dashes
+// in keys become underscores). Sets `error` and returns what was parsed so far on bad input.
+nlohmann::json params_from_extras(const std::vector<std::string>& extras, std::string& error);
 
 class Client {
  public:

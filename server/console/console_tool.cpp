@@ -28,34 +28,6 @@ extern "C" void on_interrupt(int) { g_interrupted.store(true); }
 
 std::chrono::milliseconds seconds(double s) { return std::chrono::milliseconds(static_cast<int64_t>(s * 1000)); }
 
-// --key value pairs: a value that parses as JSON (number, bool, list, object) is taken as such,
-// anything else as a string.
-json params_from_extras(const std::vector<std::string>& extras, std::string& error) {
-  json p = json::object();
-  for (size_t i = 0; i < extras.size(); ++i) {
-    const auto& a = extras[i];
-    if (a.rfind("--", 0) != 0 || a.size() < 3) {
-      error = "unexpected argument '" + a + "' (parameters are --key value)";
-      return p;
-    }
-    std::string key = a.substr(2), value;
-    if (const auto eq = key.find('='); eq != std::string::npos) {
-      value = key.substr(eq + 1);
-      key = key.substr(0, eq);
-    } else if (i + 1 < extras.size()) {
-      value = extras[++i];
-    } else {
-      error = "parameter --" + key + " needs a value";
-      return p;
-    }
-    for (auto& ch : key)
-      if (ch == '-') ch = '_';
-    json v = json::parse(value, nullptr, false);
-    p[key] = v.is_discarded() ? json(value) : v;
-  }
-  return p;
-}
-
 void print_outcome(const console::Outcome& o, bool as_json) {
   const json j = o.to_json();
   if (as_json) {
@@ -150,13 +122,7 @@ int console_tool_main(int argc, char** argv) {
       console::write_junit(report, junit_file);
       console::write_html(report, report_dir);
       if (as_json) {
-        json steps = json::array();
-        for (const auto& s : report.steps)
-          steps.push_back({{"phase", s.phase}, {"name", s.name}, {"passed", s.passed}, {"skipped", s.skipped},
-                           {"message", s.message}, {"elapsed_s", s.elapsed_s}, {"outcome", s.outcome}, {"errors", s.errors}});
-        fmt::print("{}\n", json({{"sequence", report.name}, {"passed", report.passed()}, {"failures", report.failures()},
-                                 {"steps", steps}, {"report", report_dir}, {"junit", junit_file}})
-                               .dump());
+        fmt::print("{}\n", console::report_json(report, report_dir, junit_file).dump());
       } else {
         fmt::print("\n{}\n{}", report.name, console::error_table_text(report));
         fmt::print("\nsequence {}: {} ({} failure(s), {:.1f} s)\nreport: {}/index.html\njunit: {}\n", report.name,
@@ -168,7 +134,7 @@ int console_tool_main(int argc, char** argv) {
     console::Client client(static_cast<uint32_t>(domain), dds_config);
     if (*send) {
       std::string err;
-      json params = params_from_extras(send->remaining(), err);
+      json params = console::params_from_extras(send->remaining(), err);
       if (!err.empty()) {
         fmt::print(stderr, "sta-console send: {}\n", err);
         return ExitCode::kUsage;

@@ -330,6 +330,15 @@ void write_junit(const SequenceReport& r, const fs::path& file) {
   std::ofstream(file) << o.str();
 }
 
+json report_json(const SequenceReport& r, const std::string& report_dir, const std::string& junit_file) {
+  json steps = json::array();
+  for (const auto& s : r.steps)
+    steps.push_back({{"phase", s.phase}, {"name", s.name}, {"passed", s.passed}, {"skipped", s.skipped},
+                     {"message", s.message}, {"elapsed_s", s.elapsed_s}, {"outcome", s.outcome}, {"errors", s.errors}});
+  return {{"sequence", r.name}, {"passed", r.passed()}, {"failures", r.failures()},
+          {"steps", steps},     {"report", report_dir},  {"junit", junit_file}};
+}
+
 std::string error_table_text(const SequenceReport& r) {
   std::string t = fmt::format("{:<14} {:<13} {:<7} {:>9} {:>9} {:>9} {:>9}   {:>8} {:>8} {:>8} {:>8}\n", "step", "viewpoint",
                               "status", "dX mm", "dY mm", "dZ mm", "|dT| mm", "rX deg", "rY deg", "rZ deg", "|R| deg");

@@ -78,6 +78,8 @@ SequenceReport run_sequence(Client& client, const Sequence& seq, bool verbose);
 void write_junit(const SequenceReport& r, const std::filesystem::path& file);
 // Copies the overlays next to the report and writes index.html there.
 void write_html(const SequenceReport& r, const std::filesystem::path& dir);
+// What `sta-console --json run` prints: verdict, failure count, every step, where the reports are.
+nlohmann::json report_json(const SequenceReport& r, const std::string& report_dir, const std::string& junit_file);
 // The error table as text (far / intermediate / close errors against truth).
 std::string error_table_text(const SequenceReport& r);
 

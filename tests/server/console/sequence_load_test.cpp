@@ -14,8 +14,11 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// In a folder of the running test's own: CTest may run the cases side by side.
 fs::path write_sequence(const std::string& name, const std::string& text) {
-  static const fs::path dir = test::scratch_dir("console-sequence-load");
+  const std::string test_name = ::testing::UnitTest::GetInstance()->current_test_info()->name();
+  const fs::path dir = fs::path(STA_BINARY_DIR) / "test-scratch" / ("console-load-" + test_name);
+  fs::create_directories(dir);
   const fs::path file = dir / (name + ".yaml");
   std::ofstream(file) << text;
   return file;

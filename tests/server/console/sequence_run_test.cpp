@@ -4,114 +4,17 @@
 // stop_on_failure and skipped steps, teardown that always runs, background steps collected
 // by their await step, timeouts, the server state after a step, and the error rows.
 #include "server/console/sequence.hpp"
+#include "tests/server/console/stand_in_server.hpp"
 
 #include <gtest/gtest.h>
-
-#include <atomic>
-#include <mutex>
-#include <thread>
 
 namespace sta::console {
 namespace {
 
 using json = nlohmann::json;
 using namespace std::chrono_literals;
-
-constexpr uint32_t kDomain = 182;
-const std::string kDdsConfig = std::string(STA_SOURCE_DIR) + "/config/dds/loopback.xml";
-
-class StandInServer {
- public:
-  StandInServer()
-      : participant_(kDomain, kDdsConfig), commands_(participant_), acks_(participant_), results_(participant_),
-        status_(participant_) {
-    publish_status();
-    thread_ = std::thread([this] { loop(); });
-  }
-  ~StandInServer() {
-    stop_ = true;
-    thread_.join();
-  }
-  StandInServer(const StandInServer&) = delete;
-  StandInServer& operator=(const StandInServer&) = delete;
-
-  // Kind of every command received, in order.
-  std::vector<std::string> received() {
-    std::lock_guard lock(mutex_);
-    return received_;
-  }
-
- private:
-  struct Pending {
-    std::chrono::steady_clock::time_point due;
-    dds::CommandResult result;
-  };
-
-  void publish_status() {
-    dds::Status s;
-    s.server_id = "stand-in";
-    s.state = "idle";
-    s.stamp_ns = dds::now_ns();
-    status_.write(s);
-  }
-
-  void loop() {
-    while (!stop_) {
-      for (const auto& c : commands_.wait_take(20ms)) handle(c);
-      const auto now = std::chrono::steady_clock::now();
-      for (auto it = pending_.begin(); it != pending_.end();) {
-        if (it->due > now) {
-          ++it;
-          continue;
-        }
-        it->result.finished_ns = dds::now_ns();
-        results_.write(it->result);
-        it = pending_.erase(it);
-      }
-    }
-  }
-
-  void handle(const dds::Command& c) {
-    {
-      std::lock_guard lock(mutex_);
-      received_.push_back(c.kind);
-    }
-    const json p = json::parse(c.params_json);
-    const std::string how = p.value("stand_in", "succeed");
-    if (how == "silent") return;
-    dds::CommandAck a;
-    a.command_id = c.command_id;
-    a.console_id = c.console_id;
-    a.kind = c.kind;
-    a.accepted = how != "reject";
-    a.reason = a.accepted ? "" : "stand-in rejects " + c.kind;
-    a.queue_position = 0;
-    a.stamp_ns = dds::now_ns();
-    acks_.write(a);
-    if (!a.accepted) return;
-    dds::CommandResult r;
-    r.command_id = c.command_id;
-    r.console_id = c.console_id;
-    r.kind = c.kind;
-    r.outcome = p.value("outcome", how == "fail" ? "failed" : "succeeded");
-    r.error = r.outcome == "succeeded" ? "" : "stand-in " + r.outcome;
-    r.result_json = p.value("result", json::object()).dump();
-    r.started_ns = dds::now_ns();
-    const auto delay = std::chrono::milliseconds(p.value("delay_ms", 0));
-    pending_.push_back({std::chrono::steady_clock::now() + delay, r});
-  }
-
-  dds::Participant participant_;
-  dds::Reader<dds::Command> commands_;
-  dds::Writer<dds::CommandAck> acks_;
-  dds::Writer<dds::CommandResult> results_;
-  dds::Writer<dds::Status> status_;
-  std::vector<Pending> pending_;  // loop thread only
-  std::mutex mutex_;
-  std::vector<std::string> received_;
-  std::atomic<bool> stop_{false};
-  std::thread thread_;
-};
+using test::StandInServer;
+using test::kStandInDdsConfig;
 
 Step step(const std::string& name, const std::string& kind, json params = json::object(), Expectation e = {}) {
   Step s;
@@ -130,12 +33,14 @@ Expectation expect_outcome(const std::string& outcome, const std::string& error_
   return e;
 }
 
+// Each case on a DDS domain of its own: CTest may run cases side by side, and two stand-ins
+// on one domain would both answer.
 class SequenceRun : public ::testing::Test {
  protected:
-  void SetUp() override {
-    server_ = std::make_unique<StandInServer>();
-    client_ = std::make_unique<Client>(kDomain, kDdsConfig);
-    ASSERT_TRUE(client_->wait_for_server(10s));
+  void start(uint32_t domain) {
+    server_ = std::make_unique<StandInServer>(domain);
+    client_ = std::make_unique<Client>(domain, kStandInDdsConfig);
+    if (!client_->wait_for_server(10s)) throw std::runtime_error("the stand-in server did not match on domain " + std::to_string(domain));
   }
   void TearDown() override {
     client_.reset();
@@ -146,6 +51,7 @@ class SequenceRun : public ::testing::Test {
 };
 
 TEST_F(SequenceRun, StopOnFailureSkipsTheRemainingStepsAndTeardownStillRuns) {
+  start(182);
   Sequence seq;
   seq.name = "stop";
   seq.stop_on_failure = true;
@@ -170,6 +76,7 @@ TEST_F(SequenceRun, StopOnFailureSkipsTheRemainingStepsAndTeardownStillRuns) {
 }
 
 TEST_F(SequenceRun, WithoutStopOnFailureEveryStepRuns) {
+  start(185);
   Sequence seq;
   seq.name = "go-on";
   seq.stop_on_failure = false;
@@ -185,6 +92,7 @@ TEST_F(SequenceRun, WithoutStopOnFailureEveryStepRuns) {
 }
 
 TEST_F(SequenceRun, RejectionsAndSilenceAreJudged) {
+  start(186);
   Sequence seq;
   seq.name = "reject";
   seq.stop_on_failure = false;
@@ -204,6 +112,7 @@ TEST_F(SequenceRun, RejectionsAndSilenceAreJudged) {
 }
 
 TEST_F(SequenceRun, BackgroundStepIsJudgedOnItsAckAndItsAwaitStepOnTheResult) {
+  start(187);
   Sequence seq;
   seq.name = "background";
   Step slow = step("slow_move", "move", {{"stand_in", "later"}, {"delay_ms", 600}, {"outcome", "aborted"}});
@@ -240,6 +149,7 @@ TEST_F(SequenceRun, BackgroundStepIsJudgedOnItsAckAndItsAwaitStepOnTheResult) {
 }
 
 TEST_F(SequenceRun, ServerStateAfterAStepIsChecked) {
+  start(188);
   Expectation idle, busy;
   idle.status_state = "idle";
   busy.status_state = "busy";
@@ -254,6 +164,7 @@ TEST_F(SequenceRun, ServerStateAfterAStepIsChecked) {
 }
 
 TEST_F(SequenceRun, LocalizationsOfAResultBecomeErrorRows) {
+  start(189);
   const json stage = {{"viewpoint", "far"},
                       {"capture", "/nowhere/far"},
                       {"result", {{"format", "sta-result/1"}, {"status", "ok"}}},

@@ -1,0 +1,171 @@
+// The console tool's own pieces: `send` parameters from the command line, the `--json run`
+// summary, and `sta console run` as a process (exit codes, reports) against the in-process
+// stand-in server, a bad sequence file and no server at all.
+#include "server/console/client.hpp"
+#include "server/console/sequence.hpp"
+#include "tests/server/console/stand_in_server.hpp"
+#include "tests/server/daemon/process.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+namespace sta::console {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using namespace std::chrono_literals;
+
+constexpr uint32_t kDomain = 183;
+constexpr uint32_t kNoServerDomain = 184;
+
+TEST(ConsoleParams, KeyValuePairsKeepJsonTypes) {
+  std::string err;
+  const json p = params_from_extras({"--target", "bit_carousel", "--exposure-us", "500", "--hdr", "true", "--viewpoints",
+                                     "[\"far\",\"close\"]", "--speed_m_s=0.02", "--label", "\"42\""},
+                                    err);
+  EXPECT_EQ(err, "");
+  EXPECT_EQ(p, json({{"target", "bit_carousel"},
+                     {"exposure_us", 500},
+                     {"hdr", true},
+                     {"viewpoints", {"far", "close"}},
+                     {"speed_m_s", 0.02},
+                     {"label", "42"}}));
+  EXPECT_EQ(params_from_extras({}, err), json::object());
+}
+
+TEST(ConsoleParams, BadArgumentsAreNamed) {
+  struct Case {
+    std::vector<std::string> args;
+    std::string error;
+  };
+  for (const auto& c : std::vector<Case>{{{"far"}, "unexpected argument 'far' (parameters are --key value)"},
+                                         {{"--target", "a", "b"}, "unexpected argument 'b'"},
+                                         {{"--"}, "unexpected argument '--'"},
+                                         {{"--target"}, "parameter --target needs a value"},
+                                         {{"--=5"}, "argument '--=5' names no parameter"}}) {
+    std::string err;
+    params_from_extras(c.args, err);
+    EXPECT_NE(err.find(c.error), std::string::npos) << c.args[0] << ": " << err;
+  }
+}
+
+TEST(ConsoleRunJson, SummaryHasTheVerdictAndEveryStep) {
+  SequenceReport r;
+  r.name = "seq";
+  StepReport ok;
+  ok.phase = "setup";
+  ok.name = "alive";
+  ok.passed = true;
+  ok.elapsed_s = 0.5;
+  ok.outcome = {{"outcome", "succeeded"}};
+  StepReport bad = ok;
+  bad.phase = "step";
+  bad.name = "broken";
+  bad.passed = false;
+  bad.message = "outcome failed (expected succeeded); ";
+  bad.errors = json::array({{{"viewpoint", "far"}, {"status", "ok"}}});
+  r.steps = {ok, bad};
+  const json j = report_json(r, "out/report", "out/report/junit.xml");
+  EXPECT_EQ(j["sequence"], "seq");
+  EXPECT_EQ(j["passed"], false);
+  EXPECT_EQ(j["failures"], 1);
+  EXPECT_EQ(j["report"], "out/report");
+  EXPECT_EQ(j["junit"], "out/report/junit.xml");
+  ASSERT_EQ(j["steps"].size(), 2u);
+  EXPECT_EQ(j["steps"][0], json({{"phase", "setup"}, {"name", "alive"}, {"passed", true}, {"skipped", false},
+                                 {"message", ""}, {"elapsed_s", 0.5}, {"outcome", {{"outcome", "succeeded"}}},
+                                 {"errors", json::array()}}));
+  EXPECT_EQ(j["steps"][1]["message"], "outcome failed (expected succeeded); ");
+  EXPECT_EQ(j["steps"][1]["errors"][0]["viewpoint"], "far");
+}
+
+struct ConsoleRun {
+  int code;
+  std::string out, err;
+  json j;  // stdout as JSON (the --json summary)
+};
+
+ConsoleRun console_run(const fs::path& dir, uint32_t domain, const std::string& sequence, int wait_server_s = 10) {
+  test::Process p({"console", "--json", "--domain", std::to_string(domain), "--dds-config", test::kStandInDdsConfig,
+                   "--wait-server", std::to_string(wait_server_s), "run", sequence, "--report", (dir / "report").string()},
+                  (dir / "console.out").string(), (dir / "console.err").string());
+  ConsoleRun r;
+  r.code = p.wait(60s);
+  r.out = p.out();
+  r.err = p.err();
+  r.j = json::parse(r.out, nullptr, false);
+  return r;
+}
+
+fs::path write_file(const fs::path& dir, const std::string& name, const std::string& text) {
+  std::ofstream(dir / name) << text;
+  return dir / name;
+}
+
+TEST(ConsoleRunTool, PassingAndFailingSequencesGiveTheirExitCodesAndReports) {
+  test::StandInServer server(kDomain);
+  const fs::path dir = test::scratch_dir("console-run-tool");
+  const auto pass = write_file(dir, "pass.yaml", R"(name: passing
+description: every step as expected
+setup: [{name: alive, command: ping, timeout_s: 10}]
+steps:
+  - {name: refused, command: move, params: {stand_in: reject}, timeout_s: 10, expect: {outcome: rejected, error_contains: "rejects move"}}
+  - {name: state, command: get_status, timeout_s: 10, expect: {status_state: idle}}
+)");
+  const ConsoleRun ok = console_run(dir, kDomain, pass.string());
+  ASSERT_EQ(ok.code, 0) << ok.out << ok.err;
+  ASSERT_TRUE(ok.j.is_object()) << ok.out;
+  EXPECT_EQ(ok.j["sequence"], "passing");
+  EXPECT_EQ(ok.j["passed"], true);
+  EXPECT_EQ(ok.j["steps"].size(), 3u);
+  EXPECT_EQ(ok.j["junit"], (dir / "report" / "junit.xml").string());
+  const std::string junit = test::Process::slurp((dir / "report" / "junit.xml").string());
+  EXPECT_NE(junit.find("tests=\"3\" failures=\"0\" skipped=\"0\""), std::string::npos) << junit;
+  EXPECT_NE(test::Process::slurp((dir / "report" / "index.html").string()).find("passing: PASSED"), std::string::npos);
+
+  const auto fail = write_file(dir, "fail.yaml", R"(name: failing
+stop_on_failure: true
+steps:
+  - {name: broken, command: acquire, params: {stand_in: fail}, timeout_s: 10}
+  - {name: never, command: ping}
+teardown: [{name: cleanup, command: ping, timeout_s: 10}]
+)");
+  const ConsoleRun bad = console_run(dir, kDomain, fail.string());
+  EXPECT_EQ(bad.code, 1) << bad.out << bad.err;
+  ASSERT_TRUE(bad.j.is_object()) << bad.out;
+  EXPECT_EQ(bad.j["passed"], false);
+  EXPECT_EQ(bad.j["failures"], 2);
+  ASSERT_EQ(bad.j["steps"].size(), 3u);
+  EXPECT_TRUE(bad.j["steps"][1]["skipped"].get<bool>());
+  EXPECT_TRUE(bad.j["steps"][2]["passed"].get<bool>()) << "teardown runs after a failure";
+  const std::string junit2 = test::Process::slurp((dir / "report" / "junit.xml").string());
+  EXPECT_NE(junit2.find("tests=\"3\" failures=\"1\" skipped=\"1\""), std::string::npos) << junit2;
+  EXPECT_EQ(server.received(), (std::vector<std::string>{"ping", "move", "get_status", "acquire", "ping"}));
+}
+
+TEST(ConsoleRunTool, ABadSequenceIsAUsageErrorNamingFileAndKey) {
+  const fs::path dir = test::scratch_dir("console-run-tool-bad");
+  const auto seq = write_file(dir, "bad.yaml", "name: bad\nsteps:\n  - {name: d, command: dance}\n");
+  const ConsoleRun r = console_run(dir, kNoServerDomain, seq.string(), 1);
+  EXPECT_EQ(r.code, 2) << r.out << r.err;
+  EXPECT_NE(r.err.find(seq.string() + ": steps[0].command: unknown command kind 'dance'"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "report")) << "no report for a sequence that did not load";
+  const ConsoleRun missing = console_run(dir, kNoServerDomain, (dir / "absent.yaml").string(), 1);
+  EXPECT_EQ(missing.code, 2) << missing.err;
+  EXPECT_NE(missing.err.find("absent.yaml"), std::string::npos) << missing.err;
+}
+
+TEST(ConsoleRunTool, NoServerIsATimeout) {
+  const fs::path dir = test::scratch_dir("console-run-tool-noserver");
+  const auto seq = write_file(dir, "ping.yaml", "name: p\nsteps: [{name: p, command: ping}]\n");
+  const ConsoleRun r = console_run(dir, kNoServerDomain, seq.string(), 1);
+  EXPECT_EQ(r.code, 5) << r.out << r.err;
+  EXPECT_NE(r.err.find("no server on DDS domain " + std::to_string(kNoServerDomain) + " within 1 s"), std::string::npos)
+      << r.err;
+}
+
+}  // namespace
+}  // namespace sta::console
