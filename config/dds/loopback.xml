@@ -4,7 +4,11 @@
      indices (20, not the default 9, so a test host can run about twenty participants).
      Large samples (5 MP 16-bit images, 10 MB): 4 MB socket buffers (this kernel's rmem_max),
      62000-byte fragments and a 16 MB writer history high-water mark; with the defaults,
-     ddsperf moved 4 MB samples about 15 times slower (shared/FIELD-NOTES.md). -->
+     ddsperf moved 4 MB samples about 15 times slower (shared/FIELD-NOTES.md).
+     WhcAdaptive off: the adaptive mark starts at 30 KiB and drops on every retransmit, and
+     with it ddsperf moved 10 MB samples at a median 46/s against 73/s without (sta_Image about
+     the same either way); NackDelay 10 ms instead of 100 ms: a lost fragment on loopback is
+     asked for again at once instead of stalling the writer (docs/figures.md, bench-daemon). -->
 <CycloneDDS xmlns="https://cdds.io/config">
   <Domain id="any">
     <General>
@@ -27,7 +31,9 @@
       <SocketSendBufferSize min="4MB"/>
       <Watermarks>
         <WhcHigh>16MB</WhcHigh>
+        <WhcAdaptive>false</WhcAdaptive>
       </Watermarks>
+      <NackDelay>10ms</NackDelay>
     </Internal>
     <Tracing>
       <Verbosity>warning</Verbosity>

@@ -583,10 +583,10 @@ int bench_daemon_tool_main(int argc, char** argv) {
     fmt::print("\n(c) Image {}x{} mono16 ({} B), two processes, {}\n"
                "    {} interleaved repetitions (order rotated), {} s counted after {} s warm-up each\n",
                width, height, im["bytes"].get<size_t>(), dds_config, im["reps"].get<int>(), window_s, warmup_s);
-    fmt::print("{:<5} {:<34} {:>10} {:>8} {:>6} {:>8}  {}\n", "rep", "", "samples/s", "samples", "lost", "window s",
+    fmt::print("{:<5} {:<38} {:>10} {:>8} {:>6} {:>8}  {}\n", "rep", "", "samples/s", "samples", "lost", "window s",
                "load average at start");
     for (const auto& r : im["runs"])
-      fmt::print("{:<5} {:<34} {:>10.2f} {:>8} {:>6} {:>8.2f}  {}\n", r["rep"].get<int>(),
+      fmt::print("{:<5} {:<38} {:>10.2f} {:>8} {:>6} {:>8.2f}  {}\n", r["rep"].get<int>(),
                  kImageLabels.at(r["variant"].get<std::string>()), r["samples_per_s"].get<double>(),
                  r["samples"].get<long>(), r["lost"].get<long>(), r["window_s"].get<double>(),
                  r["load_average"].get<std::string>());
