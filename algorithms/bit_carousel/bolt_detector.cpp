@@ -113,18 +113,24 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
   cv::Mat logi;
   cv::add(small, cv::Scalar(floor), logi);
   cv::log(logi, logi);
-  // Neighbourhood: the bolt and a head radius of face around it.
-  int block = static_cast<int>(std::lround(4.0 * size.head_nominal / scale)) | 1;
-  block = std::max(block, 3);
-  cv::Mat local_mean;
-  cv::boxFilter(logi, local_mean, CV_32F, cv::Size(block, block), cv::Point(-1, -1), true, cv::BORDER_REPLICATE);
+  // Local references, sized by the bolt: the socket is compared with the bolt itself (a
+  // head diameter, mostly head), which shares its light even when a cast shadow's edge runs
+  // a head radius away; the head with the bolt and a head radius of face around it. A
+  // wider socket window straddles such an edge and lifts sockets on its sunlit side above
+  // the threshold (31 of 900 static bolts missed over 30 sun directions, 10 with this).
+  auto local_mean_over = [&](double head_radii) {
+    const int block = std::max(static_cast<int>(std::lround(head_radii * size.head_nominal / scale)) | 1, 3);
+    cv::Mat m;
+    cv::boxFilter(logi, m, CV_32F, cv::Size(block, block), cv::Point(-1, -1), true, cv::BORDER_REPLICATE);
+    return m;
+  };
+  const cv::Mat socket_reference = local_mean_over(2.0), head_reference = local_mean_over(4.0);
   // Offsets halfway between the materials' log albedos: the socket is darker than the
   // face around it, the head brighter, under any light that falls on both alike.
   const double a_face = albedo(model, "face", 0.22), a_head = albedo(model, "head", 0.8),
                a_socket = albedo(model, "socket", 0.04);
   const double c_dark = 0.5 * std::log(a_face / a_socket), c_bright = 0.5 * std::log(a_head / a_face);
-  cv::Mat diff = logi - local_mean;
-  cv::Mat dark = diff < -c_dark, bright = diff > c_bright;
+  const cv::Mat dark = (logi - socket_reference) < -c_dark, bright = (logi - head_reference) > c_bright;
 
   struct Blob {
     Eigen::Vector2d c;

@@ -6,7 +6,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <map>
+#include <numeric>
 
 namespace sta::bit_carousel {
 namespace {
@@ -75,6 +77,52 @@ TEST(BitCarouselDetector, FindsEveryVisibleBoltWithSubPixelCentres) {
   EXPECT_EQ(found, 18) << "detections: " << det.size() << " dark " << st.dark_blobs << " bright " << st.bright_blobs;
   EXPECT_LT(worst, 0.15);  // sub-pixel edges, not blob centroids
   EXPECT_LE(static_cast<int>(det.size()), 18 + 2);  // stations and glove marks are not bolts
+}
+
+// A cast shadow's edge a little over a head radius beside one bolt and through another: the
+// first's socket window once straddled the edge (too bright against its mean to count as
+// dark), the second is not a dark disc in a bright ring at all. Both must still be found,
+// and the pose must stay right.
+TEST(BitCarouselLocalize, FindsBoltsBesideAndAcrossACastShadowEdge) {
+  const auto& m = icd().bit_carousel;
+  const CameraModel cam = scaled_camera(icd().camera, 0.5);
+  const Pose vp = viewpoint_T_cam_target(icd(), "bit_carousel", "far");
+  const Pose truth = pose_from_rotvec(Eigen::Vector3d(0.02, -0.015, 0.03), Eigen::Vector3d(0.004, -0.003, 0.006)) * vp;
+  std::vector<Eigen::Vector2d> px;
+  for (const auto& c : m.static_bolt_centers()) px.push_back(project_point<double>(cam, truth * c));
+  std::vector<size_t> by_x(px.size());
+  std::iota(by_x.begin(), by_x.end(), 0);
+  std::sort(by_x.begin(), by_x.end(), [&](size_t a, size_t b) { return px[a].x() < px[b].x(); });
+  const double head_px = cam.fx * m.bolt_head_radius_m / (truth * m.static_bolt_centers()[by_x[0]]).z();
+  test::SynthCarousel opt;
+  opt.hub_rotation_deg = 17.0;
+  opt.blur_sigma_px = 0.5 * cam.defocus_blur_px(truth.translation().z()) / 2.0 + 0.3;
+  opt.shadow_from_x = px[by_x[0]].x() + 1.2 * head_px;  // beside the leftmost bolt
+  opt.shadow_to_x = px[by_x.back()].x();                 // through the rightmost one
+  opt.shadow_light = 0.25;                               // a shadow 4x darker than the sun
+  const cv::Mat image = test::render_carousel(cam, m, truth, opt);
+  const auto L = localize(image, cv::Mat(), cam, m, offset_prior(truth, 1.0), LocalizerOptions{});
+  CirclePnpOptions exact;
+  exact.distortion = DistortionHandling::kInModel;
+  int found = 0;
+  for (const auto& c : m.static_bolt_centers()) {
+    const CircleFeature f{c, Eigen::Vector3d::UnitZ(), m.bolt_socket_radius_m, {}, {}, 0.1};
+    const Eigen::Vector2d t = circle_feature_prediction(cam, f, truth, exact);
+    const double r_socket = cam.fx * m.bolt_socket_radius_m / (truth * c).z();
+    found += std::any_of(L.detections.begin(), L.detections.end(),
+                         [&](const BoltDetection& d) { return (d.center_px - t).norm() < 0.5 * r_socket; });
+  }
+  EXPECT_EQ(found, 12) << L.detections.size() << " detections, " << L.guided_detections << " by the guided search";
+  EXPECT_LE(L.guided_detections, 1);  // the bolt beside the edge is the blob stage's
+  ASSERT_TRUE(L.T_cam_target) << L.error;
+  EXPECT_EQ(L.status, "ok") << L.error;
+  const PoseError e = pose_error(*L.T_cam_target, truth);
+  EXPECT_LT(rad2deg(e.rotation_rad.norm()), 0.2) << e.rotation_rad.transpose();
+  EXPECT_LT(e.translation_m.norm() * 1000, 0.8) << e.translation_m.transpose();
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_LT(std::abs(e.rotation_rad[i]), 5.0 * std::sqrt(L.covariance(i, i)) + 1e-6);
+    EXPECT_LT(std::abs(e.translation_m[i]), 5.0 * std::sqrt(L.covariance(3 + i, 3 + i)) + 1e-6);
+  }
 }
 
 struct Case {

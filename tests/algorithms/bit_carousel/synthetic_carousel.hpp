@@ -21,6 +21,8 @@ struct SynthCarousel {
   double noise_rel = 0.01;          // Gaussian noise, relative to the head's radiance
   int supersample = 3;
   Eigen::Vector2d light_gradient = Eigen::Vector2d::Zero();  // relative change per image width
+  // A cast shadow: the columns [shadow_from_x, shadow_to_x) get this fraction of the light.
+  double shadow_from_x = 0, shadow_to_x = 0, shadow_light = 1.0;
   unsigned seed = 1;
 };
 
@@ -103,7 +105,8 @@ inline cv::Mat render_carousel(const CameraModel& cam, const BitCarouselModel& m
           const Eigen::Vector2d n = undist(x - 0.5 + (sx + 0.5) / ss, y - 0.5 + (sy + 0.5) / ss);
           acc += layers.albedo(o, Ti.linear() * Eigen::Vector3d(n.x(), n.y(), 1.0));
         }
-      const double light = 1.0 + opt.light_gradient.x() * (x - cam.cx) / cam.width + opt.light_gradient.y() * (y - cam.cy) / cam.width;
+      const double shade = x >= opt.shadow_from_x && x < opt.shadow_to_x ? opt.shadow_light : 1.0;
+      const double light = shade * (1.0 + opt.light_gradient.x() * (x - cam.cx) / cam.width + opt.light_gradient.y() * (y - cam.cy) / cam.width);
       img.at<float>(y, x) = static_cast<float>(1250.0 * light * acc / (ss * ss));
     }
   if (opt.blur_sigma_px > 0) cv::GaussianBlur(img, img, cv::Size(0, 0), opt.blur_sigma_px);
