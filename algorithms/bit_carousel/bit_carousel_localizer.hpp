@@ -37,7 +37,7 @@ struct BoltDetection {
   Eigen::Vector2d rough_px = Eigen::Vector2d::Zero();  // blob centroid (full-resolution pixels)
   Eigen::Vector2d center_px = Eigen::Vector2d::Zero();  // socket ellipse centre, image pixels
   Eigen::Vector2d center_undist_px = Eigen::Vector2d::Zero();  // from the undistorted edge points
-  double sigma_px = 0.0;          // 1-sigma per axis of center_px
+  double sigma_px = 0.0;          // 1-sigma per axis of center_px; infinite: found, centre not measured
   double socket_radius_px = 0.0;  // from the dark blob's area
   double annulus_radius_px = 0.0; // equivalent radius of the bright blob
 };
@@ -99,6 +99,7 @@ struct Localization {
   double reprojection_rms_px = 0.0;
   double chi2_per_dof = 0.0;
   int ransac_iterations = 0;
+  int guided_detections = 0;  // static bolts found only by the search where the pose put them
   DetectorStats detector;
   ExpectedBoltSize expected;
   double detect_ms = 0, match_ms = 0, pose_ms = 0, glove_ms = 0;

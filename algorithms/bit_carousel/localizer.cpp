@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <random>
 
@@ -515,6 +516,84 @@ Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const Cam
       auto f2 = features_of(assoc);
       if (auto s2 = circle_pnp_refine(cam, f2, sol->T_cam_target, opt.pnp)) {
         det_of_static = assoc;
+        feats = f2;
+        sol = s2;
+      }
+    }
+  }
+  // Static bolts in the frame that the detector missed are looked for where the pose puts
+  // them. The blob stage loses a socket whose light a cast shadow's edge splits (part of its
+  // floor sunlit, part of its head shaded): neither a dark blob of socket size nor a bright
+  // ring around it, yet its rim still shows. Seeded at the predicted centre with a band of a
+  // few blur widths about the predicted radius, the edge fit finds it; the pose takes it
+  // only when the blurred-step fit measures its centre, and the chi-square test below still
+  // judges it.
+  {
+    CirclePnpOptions exact;
+    exact.distortion = DistortionHandling::kInModel;
+    bool added = false;
+    for (size_t i = 0; i < stat3.size(); ++i) {
+      if (det_of_static[i] >= 0) continue;
+      const Eigen::Vector3d p_cam = sol->T_cam_target * stat3[i];
+      if (p_cam.z() <= 0) continue;
+      CircleFeature f;
+      f.center_target = stat3[i];
+      f.radius_m = model.bolt_socket_radius_m;
+      const Eigen::Vector2d q = circle_feature_prediction(cam, f, sol->T_cam_target, exact);
+      const double f_px = 0.5 * (cam.fx + cam.fy);
+      const double r_socket = f_px * model.bolt_socket_radius_m / p_cam.z(), r_head = f_px * model.bolt_head_radius_m / p_cam.z();
+      if (q.x() < r_head || q.y() < r_head || q.x() > cam.width - 1 - r_head || q.y() > cam.height - 1 - r_head) continue;
+      EdgeCircleOptions eo;
+      const double band = 2.0 * L.expected.blur_px + 1.0;
+      eo.r_min_px = std::max(1.0, r_socket - band);
+      eo.r_max_px = std::min(r_socket + band, 0.5 * (r_socket + r_head));
+      eo.polarity = +1;
+      eo.rays = std::clamp(static_cast<int>(std::lround(2.0 * std::numbers::pi * r_socket)), 24, 64);
+      eo.model_band_max_px = 3.0 * L.expected.blur_px + 2.0;
+      // On log radiance, where the rim's step is the same on both sides of a shadow edge
+      // (in linear radiance the shaded part's edges are many times weaker than the sunlit
+      // part's and the ray fit drops them). A local crop: the log of the whole frame would
+      // cost more than the search.
+      const int half = static_cast<int>(std::ceil(r_head + 4.0));
+      const cv::Rect roi = cv::Rect(static_cast<int>(std::lround(q.x())) - half, static_cast<int>(std::lround(q.y())) - half,
+                                    2 * half + 1, 2 * half + 1) & cv::Rect(0, 0, radiance.cols, radiance.rows);
+      cv::Mat logi;
+      cv::max(radiance(roi), 1e-6, logi);
+      cv::log(logi, logi);
+      const Eigen::Vector2d o(roi.x, roi.y);
+      EdgeCircleOptions rays = eo;
+      rays.model_fit = false;
+      auto found = refine_edge_circle(logi, invalid.empty() ? invalid : invalid(roi), q - o, rays, nullptr);
+      if (!found || (found->ellipse.center + o - q).norm() > 0.5 * r_socket) continue;
+      found->ellipse.center += o;
+      for (auto& e : found->edge_points) e += o;
+      // Then the blurred-step fit on the radiance itself. Where one light does not cover the
+      // whole rim that fit fails: the bolt is found but its centre is not trusted for the pose
+      // (a ray fit's centre carries pixel-locking bias its sigma does not show).
+      const auto ec = refine_edge_circle_model(radiance, invalid, *found, eo, &cam);
+      BoltDetection d;
+      d.rough_px = q;
+      d.center_px = found->ellipse.center;
+      d.socket_radius_px = r_socket;
+      d.annulus_radius_px = std::sqrt(std::max(0.0, r_head * r_head - r_socket * r_socket));
+      ++L.guided_detections;
+      if (!ec || !ec->undistorted) {
+        d.sigma_px = std::numeric_limits<double>::infinity();
+        L.detections.push_back(d);
+        det.push_back(d.center_px);
+        continue;
+      }
+      d.center_px = ec->ellipse.center;
+      d.center_undist_px = ec->undistorted->center;
+      d.sigma_px = std::sqrt(0.5 * ec->center_covariance.trace());
+      det_of_static[i] = static_cast<int>(L.detections.size());
+      L.detections.push_back(d);
+      det.push_back(d.center_px);
+      added = true;
+    }
+    if (added) {
+      auto f2 = features_of(det_of_static);
+      if (auto s2 = circle_pnp_refine(cam, f2, sol->T_cam_target, opt.pnp)) {
         feats = f2;
         sol = s2;
       }

@@ -58,6 +58,18 @@ std::optional<Ellipse2> robust_ellipse(std::vector<Eigen::Vector2d>& pts, int mi
 
 }  // namespace
 
+namespace {
+
+// The edge undistorted and fitted again: an exact conic under the pinhole model.
+void attach_undistorted(EdgeCircle& e, const CameraModel& camera) {
+  std::vector<Eigen::Vector2d> und;
+  und.reserve(e.edge_points.size());
+  for (const auto& p : e.edge_points) und.push_back(undistort_pixel(camera, p));
+  e.undistorted = fit_ellipse(und);
+}
+
+}  // namespace
+
 std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat& invalid, const Eigen::Vector2d& rough,
                                              const EdgeCircleOptions& opt, const CameraModel* camera) {
   CV_Assert(image.type() == CV_32F);
@@ -122,31 +134,34 @@ std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat
     out = EdgeCircle{*e, Eigen::Matrix2d::Identity() * (e->center_sigma * e->center_sigma), std::nullopt, strong, med};
     c = e->center;
   }
-  if (out && opt.model_fit) {
-    BlurredEdgeFitOptions mo;
-    mo.polarity = opt.polarity;
-    mo.band_inside_px = std::min(opt.model_band_max_px, opt.model_band_inside * out->ellipse.semi_minor);
-    mo.band_outside_px = std::min(opt.model_band_max_px, opt.model_band_outside * out->ellipse.semi_minor);
-    const auto m = fit_blurred_ellipse(image, invalid, out->ellipse, mo);
-    if (!m) return std::nullopt;  // the pixels do not show a clean step of this polarity
-    const double rms = out->ellipse.rms_residual;
-    out->ellipse = m->ellipse;
-    out->ellipse.rms_residual = rms;  // the ray fit's geometric scatter: shape checks use it
-    out->center_covariance = m->center_covariance;
-    out->edge_points.clear();
-    for (int k = 0; k < opt.rays; ++k) {
-      const double a = 2.0 * std::numbers::pi * k / opt.rays;
-      const double ca = std::cos(m->ellipse.angle_rad), sa = std::sin(m->ellipse.angle_rad);
-      const Eigen::Vector2d q(m->ellipse.semi_major * std::cos(a), m->ellipse.semi_minor * std::sin(a));
-      out->edge_points.push_back(m->ellipse.center + Eigen::Vector2d(ca * q.x() - sa * q.y(), sa * q.x() + ca * q.y()));
-    }
+  if (!out) return std::nullopt;
+  if (!opt.model_fit) {
+    if (camera) attach_undistorted(*out, *camera);
+    return out;
   }
-  if (out && camera) {
-    std::vector<Eigen::Vector2d> und;
-    und.reserve(out->edge_points.size());
-    for (const auto& p : out->edge_points) und.push_back(undistort_pixel(*camera, p));
-    out->undistorted = fit_ellipse(und);
+  return refine_edge_circle_model(image, invalid, *out, opt, camera);
+}
+
+std::optional<EdgeCircle> refine_edge_circle_model(const cv::Mat& image, const cv::Mat& invalid, const EdgeCircle& ray_fit,
+                                                   const EdgeCircleOptions& opt, const CameraModel* camera) {
+  BlurredEdgeFitOptions mo;
+  mo.polarity = opt.polarity;
+  mo.band_inside_px = std::min(opt.model_band_max_px, opt.model_band_inside * ray_fit.ellipse.semi_minor);
+  mo.band_outside_px = std::min(opt.model_band_max_px, opt.model_band_outside * ray_fit.ellipse.semi_minor);
+  const auto m = fit_blurred_ellipse(image, invalid, ray_fit.ellipse, mo);
+  if (!m) return std::nullopt;  // the pixels do not show a clean step of this polarity
+  EdgeCircle out = ray_fit;
+  out.ellipse = m->ellipse;
+  out.ellipse.rms_residual = ray_fit.ellipse.rms_residual;  // the ray fit's geometric scatter: shape checks use it
+  out.center_covariance = m->center_covariance;
+  out.edge_points.clear();
+  const double ca = std::cos(m->ellipse.angle_rad), sa = std::sin(m->ellipse.angle_rad);
+  for (int k = 0; k < opt.rays; ++k) {
+    const double a = 2.0 * std::numbers::pi * k / opt.rays;
+    const Eigen::Vector2d q(m->ellipse.semi_major * std::cos(a), m->ellipse.semi_minor * std::sin(a));
+    out.edge_points.push_back(m->ellipse.center + Eigen::Vector2d(ca * q.x() - sa * q.y(), sa * q.x() + ca * q.y()));
   }
+  if (camera) attach_undistorted(out, *camera);
   return out;
 }
 

@@ -51,6 +51,12 @@ struct EdgeCircle {
 std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat& invalid, const Eigen::Vector2d& rough,
                                              const EdgeCircleOptions& opt, const CameraModel* camera);
 
+// The blurred-step model fit alone (opt.model_* options), started from a ray fit made
+// elsewhere, e.g. on another rendering of the same pixels. nullopt when the pixels do not
+// show a clean step.
+std::optional<EdgeCircle> refine_edge_circle_model(const cv::Mat& image, const cv::Mat& invalid, const EdgeCircle& ray_fit,
+                                                   const EdgeCircleOptions& opt, const CameraModel* camera);
+
 // Bilinear sample of a CV_32F image; nullopt outside the image.
 std::optional<float> sample_bilinear(const cv::Mat& image, double x, double y);
 

@@ -6,6 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -37,6 +38,15 @@ LocalizeOptions localize_options_from_icd(const Icd& icd) {
       o.bit_carousel.prior_sigma.rotation_rad = deg2rad(pe->second.rotation_deg);
     }
   return o;
+}
+
+std::vector<std::filesystem::path> find_capture_dirs(const std::filesystem::path& root) {
+  std::vector<std::filesystem::path> out;
+  if (std::filesystem::exists(root / "capture.json")) out.push_back(root);
+  for (const auto& e : std::filesystem::recursive_directory_iterator(root))
+    if (e.is_directory() && std::filesystem::exists(e.path() / "capture.json")) out.push_back(e.path());
+  std::sort(out.begin(), out.end());
+  return out;
 }
 
 PreprocessedCapture preprocess_capture(const Capture& c) {
@@ -94,6 +104,7 @@ LocalizationResult localize_preprocessed(const Capture& c, const Icd& icd, const
   d["glove_marks_matched"] = L.glove_marks.size();
   d["hub_rotation_deg_mod_spacing"] = L.hub_rotation_deg;
   d["ransac_iterations"] = L.ransac_iterations;
+  d["guided_detections"] = L.guided_detections;
   d["pyramid_level"] = L.detector.pyramid_level;
   d["search_region_px"] = {L.detector.region.x, L.detector.region.y, L.detector.region.width, L.detector.region.height};
   d["pnp_variant"] = to_string(opt.bit_carousel.pnp.center_model) + ", " + to_string(opt.bit_carousel.pnp.distortion);
