@@ -11,6 +11,7 @@
 
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -44,7 +45,10 @@ struct Outcome {
   Eigen::Vector3d rot_crb_deg = Eigen::Vector3d::Zero(), trans_crb_mm = Eigen::Vector3d::Zero();
   bool has_glove = false;
   Eigen::Vector2d glove_err_mm = Eigen::Vector2d::Zero();
-  int static_in_view = 0, static_matched = 0;  // static bolts whole in the frame (truth) / used by PnP
+  // Static bolts whole in the frame at the true pose; of those, found by the detector (a
+  // detection within half the bolt's apparent socket radius of its true centre) and used by PnP.
+  int static_in_view = 0, static_detected = 0, static_used = 0;
+  std::vector<int> static_missed;  // indices in the ICD's static ring
   double ms = 0;
   [[nodiscard]] bool confident_wrong() const {
     for (int i = 0; i < 3; ++i)
@@ -80,7 +84,7 @@ struct Summary {
   double norm_rms_sigma = NAN, norm_max_sigma = NAN, norm_rms_crb = NAN;
   double glove_mean_mm = NAN, glove_p95_mm = NAN;
   int glove_n = 0;
-  int static_in_view = 0, static_matched = 0;
+  int static_in_view = 0, static_detected = 0, static_used = 0;
   double mean_ms = NAN;
 };
 
@@ -92,7 +96,8 @@ Summary summarize(const std::vector<const Outcome*>& os) {
   for (const auto* o : os) {
     ms.push_back(o->ms);
     s.static_in_view += o->static_in_view;
-    s.static_matched += std::min(o->static_matched, o->static_in_view);
+    s.static_detected += o->static_detected;
+    s.static_used += o->static_used;
     if (o->status == "ok") ++s.ok;
     else if (o->status == "alarm") ++s.alarm;
     else ++s.failed;
@@ -150,7 +155,8 @@ json summary_json(const Summary& s) {
   j["glove_error_p95_mm"] = s.glove_p95_mm;
   j["glove_measured"] = s.glove_n;
   j["static_bolts_in_view"] = s.static_in_view;
-  j["static_bolts_matched"] = s.static_matched;
+  j["static_bolts_detected"] = s.static_detected;
+  j["static_bolts_used"] = s.static_used;
   j["mean_time_ms"] = s.mean_ms;
   return j;
 }
@@ -257,30 +263,23 @@ void plot_vs_sun(const std::vector<Outcome>& outs, const std::string& path) {
   cv::imwrite(path, img);
 }
 
-std::vector<std::filesystem::path> find_captures(const std::filesystem::path& root) {
-  std::vector<std::filesystem::path> out;
-  if (std::filesystem::exists(root / "capture.json")) out.push_back(root);
-  for (const auto& e : std::filesystem::recursive_directory_iterator(root))
-    if (e.is_directory() && std::filesystem::exists(e.path() / "capture.json")) out.push_back(e.path());
-  std::sort(out.begin(), out.end());
-  return out;
-}
-
-// Static bolts whose whole head lies inside the frame at the true pose: what a detector that
-// misses nothing would find (a bolt in shadow still counts: it must be found there too).
-int static_bolts_in_view(const CameraModel& cam, const BitCarouselModel& m, const Pose& truth) {
-  int n = 0;
-  for (const auto& c : m.static_bolt_centers()) {
-    const Eigen::Vector3d p = truth * c;
+// Static bolts whose whole head lies inside the frame at the true pose, with their true image
+// centres: what a detector that misses nothing would find (a bolt in shadow still counts: it
+// must be found there too).
+std::vector<std::pair<int, Eigen::Vector2d>> static_bolts_in_view(const CameraModel& cam, const BitCarouselModel& m, const Pose& truth) {
+  std::vector<std::pair<int, Eigen::Vector2d>> in_view;
+  const auto centers = m.static_bolt_centers();
+  for (size_t i = 0; i < centers.size(); ++i) {
+    const Eigen::Vector3d p = truth * centers[i];
     if (p.z() <= 0) continue;
     const double r = cam.fx * m.bolt_head_radius_m / p.z();
     const Eigen::Vector2d q = project_point<double>(cam, p);
-    n += q.x() >= r && q.y() >= r && q.x() <= cam.width - 1 - r && q.y() <= cam.height - 1 - r;
+    if (q.x() >= r && q.y() >= r && q.x() <= cam.width - 1 - r && q.y() <= cam.height - 1 - r) in_view.emplace_back(static_cast<int>(i), q);
   }
-  return n;
+  return in_view;
 }
 
-Outcome evaluate(const Capture& c, const Icd& icd, const LocalizationResult& r, double ms) {
+Outcome evaluate(const Capture& c, const Icd& icd, const LocalizationResult& r, const LocalizeDetail& detail, double ms) {
   Outcome o;
   o.capture = c.dir.filename().string();
   o.status = r.status;
@@ -306,8 +305,25 @@ Outcome evaluate(const Capture& c, const Icd& icd, const LocalizationResult& r, 
     }
   }
   if (t.contains("T_cam_target") && c.manifest.target == "bit_carousel") {
-    o.static_in_view = static_bolts_in_view(c.camera, icd.bit_carousel, pose_from_json(t["T_cam_target"], "truth.T_cam_target"));
-    if (r.diagnostics.contains("inliers")) o.static_matched = r.diagnostics["inliers"].get<int>();
+    const auto in_view = static_bolts_in_view(c.camera, icd.bit_carousel, pose_from_json(t["T_cam_target"], "truth.T_cam_target"));
+    o.static_in_view = static_cast<int>(in_view.size());
+    if (const auto& loc = detail.bit_carousel) {
+      const Pose truth = pose_from_json(t["T_cam_target"], "truth.T_cam_target");
+      const auto centers = icd.bit_carousel.static_bolt_centers();
+      for (const auto& [i, q] : in_view) {
+        const double r_socket = c.camera.fx * icd.bit_carousel.bolt_socket_radius_m / (truth * centers[static_cast<size_t>(i)]).z();
+        const bool found = std::any_of(loc->detections.begin(), loc->detections.end(), [&](const bit_carousel::BoltDetection& d) {
+          return (d.center_px - q).norm() < 0.5 * r_socket;
+        });
+        const bool used = std::any_of(loc->static_matches.begin(), loc->static_matches.end(),
+                                      [&](const std::pair<int, int>& mj) { return mj.first == i; });
+        o.static_detected += found;
+        o.static_used += used;
+        if (!found) o.static_missed.push_back(i);
+      }
+    } else {
+      for (const auto& [i, q] : in_view) o.static_missed.push_back(i);
+    }
   }
   if (r.glove_offset_mm && t.contains("glove_offset_mm")) {
     o.has_glove = true;
@@ -343,7 +359,7 @@ int eval_tool_main(int argc, char** argv) {
     for (const auto cm : {CenterModel::kEllipseCenter, CenterModel::kPointProjection})
       for (const auto dh : {DistortionHandling::kInModel, DistortionHandling::kUndistortedPoints})
         if (!(cm == vs[0].center && dh == vs[0].distortion)) vs.push_back({cm, dh});
-  const auto caps = find_captures(dataset);
+  const auto caps = find_capture_dirs(dataset);
   if (caps.empty()) {
     std::fprintf(stderr, "sta-eval: %s: no capture folders (capture.json) found\n", dataset.c_str());
     return 2;
@@ -363,7 +379,7 @@ int eval_tool_main(int argc, char** argv) {
           o.bit_carousel.pnp.distortion = vs[v].distortion;
           LocalizeDetail det;
           const auto r = localize_preprocessed(c, icd, pre, o, &det);
-          results[v][i] = evaluate(c, icd, r, det.localize_ms);
+          results[v][i] = evaluate(c, icd, r, det, det.localize_ms);
         }
       } catch (const CaptureError& e) {
         std::lock_guard lock(mu);
@@ -397,12 +413,12 @@ int eval_tool_main(int argc, char** argv) {
     j["variants"][vs[v].name()] = jv;
     md += "## " + std::string(v == 0 ? "Default variant: " : "Variant: ") + vs[v].name() + "\n\nMean absolute error (ICD definitions):\n\n" +
           table1(sums, false) + "\n95th percentile:\n\n" + table1(sums, true) + "\n";
-    md += "| viewpoint | captures | ok | alarm | failed | success rate | confident wrong (>5 sigma) | RMS err/sigma | max err/sigma | RMS err/CRB | glove err mean / p95 [mm] | static bolts matched / in view | mean time ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    md += "| viewpoint | captures | ok | alarm | failed | success rate | confident wrong (>5 sigma) | RMS err/sigma | max err/sigma | RMS err/CRB | glove err mean / p95 [mm] | static bolts in view / detected / used by PnP | mean time ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for (const auto& [name, s] : sums) {
-      md += fmt::format("| {} | {} | {} | {} | {} | {:.1f} % | {} | {} | {} | {} | {} / {} | {} / {} | {:.0f} |\n", name, s.n, s.ok,
+      md += fmt::format("| {} | {} | {} | {} | {} | {:.1f} % | {} | {} | {} | {} | {} / {} | {} / {} / {} | {:.0f} |\n", name, s.n, s.ok,
                         s.alarm, s.failed, s.n ? 100.0 * s.successes / s.n : 0.0, s.confident_wrong, fmt3(s.norm_rms_sigma),
                         fmt3(s.norm_max_sigma), fmt3(s.norm_rms_crb), fmt3(s.glove_mean_mm), fmt3(s.glove_p95_mm),
-                        s.static_matched, s.static_in_view, s.mean_ms);
+                        s.static_in_view, s.static_detected, s.static_used, s.mean_ms);
       if (v == 0) confident_wrong_default += s.confident_wrong;
     }
     md += "\n";
@@ -424,6 +440,11 @@ int eval_tool_main(int argc, char** argv) {
         if (o.status != "ok" || (o.has_pose && o.confident_wrong()))
           bad += "| " + o.capture + " | " + o.viewpoint + " | " + o.status + " | " + fmt3(o.sun_el) + " | " + o.error + " |\n";
       if (!bad.empty()) md += "Captures not ok or confidently wrong:\n\n| capture | viewpoint | status | sun el | reason |\n|---|---|---|---|---|\n" + bad + "\n";
+      std::string missed;
+      for (const auto& o : results[0])
+        if (!o.static_missed.empty()) missed += fmt::format("| {} | {} | {} |\n", o.capture, fmt3(o.sun_el), fmt::join(o.static_missed, ", "));
+      if (!missed.empty())
+        md += "Static bolts whole in the frame that the detector did not find:\n\n| capture | sun el | static bolt |\n|---|---|---|\n" + missed + "\n";
     }
   }
   json per = json::array();
@@ -439,7 +460,9 @@ int eval_tool_main(int argc, char** argv) {
     }
     if (o.has_glove) e["glove_err_mm"] = {o.glove_err_mm.x(), o.glove_err_mm.y()};
     e["static_bolts_in_view"] = o.static_in_view;
-    e["static_bolts_matched"] = o.static_matched;
+    e["static_bolts_detected"] = o.static_detected;
+    e["static_bolts_used"] = o.static_used;
+    e["static_bolts_missed"] = o.static_missed;
     per.push_back(e);
   }
   j["per_capture"] = per;
