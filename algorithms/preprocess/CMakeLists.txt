@@ -8,7 +8,8 @@ add_library(sta_preprocess
   hdr_merge.cpp
   tonemap.cpp
   undistort.cpp
-  preprocessor.cpp)
+  preprocessor.cpp
+  rim_contrast.cpp)
 target_include_directories(sta_preprocess PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_preprocess PUBLIC sta_model opencv_core opencv_imgproc opencv_calib3d PRIVATE sta_warnings)
 # The per-pixel loops select with float compares; under the default -ftrapping-math GCC keeps

@@ -9,7 +9,9 @@
 
 #include <opencv2/core.hpp>
 
+#include <filesystem>
 #include <optional>
+#include <vector>
 
 namespace sta {
 
@@ -25,6 +27,9 @@ struct PreprocessedCapture {
   cv::Mat invalid;                      // CV_8U, non-zero where no frame measured the pixel
   double load_ms = 0, preprocess_ms = 0;
 };
+
+// Capture folders (holding capture.json) at or below `root`, sorted: a dataset.
+std::vector<std::filesystem::path> find_capture_dirs(const std::filesystem::path& root);
 
 // Decodes view 0's frames (and the flat field) and preprocesses them. Throws CaptureError
 // naming the file when a frame cannot be decoded or does not fit the camera model.

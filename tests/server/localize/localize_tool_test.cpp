@@ -1,5 +1,6 @@
 // sta-localize end to end (a simulated capture through the sta binary) and its contract
-// for bad captures: exit 2, a message naming the file or key, nothing written.
+// for bad captures: exit 2, a message naming the file or key, nothing written. And
+// sta-contrast, the preprocessing's feature-contrast figures, on the same capture.
 #include "algorithms/geometry/pose.hpp"
 #include "protocol/capture/capture_format.hpp"
 #include "tests/test_support.hpp"
@@ -179,6 +180,42 @@ TEST(StaLocalize, UnreadableCaptureFolder) {
   EXPECT_EQ(r.rc, 2) << r.out;
   EXPECT_NE(r.out.find("capture.json"), std::string::npos) << r.out;
   EXPECT_FALSE(fs::exists(d / "result.json"));
+}
+
+// sta-contrast over a one-capture dataset: every bolt wholly in view is measured, with the
+// strong socket contrast a sunlit far view has, and a capture without truth is named.
+TEST(StaContrast, MeasuresEveryBoltInViewOfASimulatedCapture) {
+  const fs::path ds = test::scratch_dir("contrast_dataset");
+  fs::copy(sim_capture(), ds / "far", fs::copy_options::recursive);
+  fs::remove(ds / "far" / "result.json");
+  const fs::path out = ds / "report";
+  const auto r = run("contrast " + ds.string() + " --out " + out.string());
+  ASSERT_EQ(r.rc, 0) << r.out;
+  const json j = read_json(out / "contrast.json");
+  int sockets = 0, shown = 0;
+  for (const auto& f : j["features"]) {
+    if (f["rim"] != "socket rim") continue;
+    ++sockets;
+    shown += f["shown"].get<bool>();
+    EXPECT_GT(f["median_cnr"].get<double>(), 20.0) << f.dump();
+  }
+  EXPECT_GE(sockets, 12);  // the static ring at least
+  EXPECT_EQ(shown, sockets);
+  EXPECT_TRUE(fs::exists(out / "contrast.md"));
+}
+
+TEST(StaContrast, CaptureWithoutTruthIsNamedAndExit1) {
+  const fs::path d = edited_copy("contrast_no_truth", [](json& m, const fs::path&) { m.erase("truth"); });
+  const auto r = run("contrast " + d.string() + " --out " + (d / "report").string());
+  EXPECT_EQ(r.rc, 1) << r.out;
+  EXPECT_NE(r.out.find("no truth.T_cam_target"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find(d.filename().string()), std::string::npos) << r.out;
+}
+
+TEST(StaContrast, NotAFolderIsExit2) {
+  const auto r = run("contrast /nonexistent/dataset");
+  EXPECT_EQ(r.rc, 2) << r.out;
+  EXPECT_NE(r.out.find("/nonexistent/dataset"), std::string::npos) << r.out;
 }
 
 }  // namespace
