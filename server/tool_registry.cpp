@@ -12,6 +12,7 @@ std::span<const ToolEntry> tools() {
       ToolEntry{"icd", "check an ICD folder and print its models (sta icd [DIR])", &icd_tool_main},
       ToolEntry{"localize", "localize the target of a capture folder, write result.json (sta-localize DIR [--out FILE] [--overlay PNG])", &localize_tool_main},
       ToolEntry{"eval", "evaluate localization on a dataset against truth, Table 1 layout (sta-eval DATASET_DIR [-j N])", &eval_tool_main},
+      ToolEntry{"contrast", "contrast of every bolt socket / OS slot in view in a dataset's tonemapped images (sta-contrast DATASET_DIR [-j N])", &contrast_tool_main},
       ToolEntry{"bench-localize", "Bit Carousel detection-to-pose time on one thread, with the preprocessing time", &bench_localize_tool_main},
       ToolEntry{"hwcheck", "hardware-layer check: camera exposure sweep, arm move over CAN (sta hwcheck [--camera SPEC])", &hwcheck_tool_main},
       ToolEntry{"sim", "simulated captures, datasets and flat fields (sta-sim capture --target T --viewpoint V --out DIR)", &sim_tool_main},

@@ -6,6 +6,7 @@ namespace sta {
 int icd_tool_main(int argc, char** argv);
 int localize_tool_main(int argc, char** argv);
 int eval_tool_main(int argc, char** argv);
+int contrast_tool_main(int argc, char** argv);
 int bench_localize_tool_main(int argc, char** argv);
 int hwcheck_tool_main(int argc, char** argv);
 int sim_tool_main(int argc, char** argv);
