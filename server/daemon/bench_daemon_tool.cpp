@@ -538,6 +538,15 @@ int bench_daemon_tool_main(int argc, char** argv) {
         summary[name] = {{"median", median(r)}, {"min", r.front()}, {"max", r.back()}, {"n", r.size()}};
       }
       const double ref = summary["ddsperf"]["median"].get<double>();
+      // Ratios within one repetition (runs next to each other in time): their spread says how
+      // much of the comparison is load.
+      auto paired = [&](const std::string& name) {
+        std::vector<double> r;
+        for (size_t i = 0; i < runs[name].size(); ++i)
+          if (runs["ddsperf"][i].samples_per_s > 0) r.push_back(runs[name][i].samples_per_s / runs["ddsperf"][i].samples_per_s);
+        std::sort(r.begin(), r.end());
+        return r.empty() ? json{{"min", 0.0}, {"max", 0.0}} : json{{"min", r.front()}, {"max", r.back()}};
+      };
       out["image"] = {{"width", width},
                       {"height", height},
                       {"bytes", size},
@@ -545,7 +554,9 @@ int bench_daemon_tool_main(int argc, char** argv) {
                       {"runs", run_list},
                       {"samples_per_s", summary},
                       {"ratio_keep_all_reader", ref > 0 ? summary["sta_keep_all"]["median"].get<double>() / ref : 0.0},
-                      {"ratio_display", ref > 0 ? summary["sta_display"]["median"].get<double>() / ref : 0.0}};
+                      {"ratio_display", ref > 0 ? summary["sta_display"]["median"].get<double>() / ref : 0.0},
+                      {"ratio_keep_all_reader_per_rep", paired("sta_keep_all")},
+                      {"ratio_display_per_rep", paired("sta_display")}};
     }
   } catch (const std::exception& e) {
     fmt::print(stderr, "sta-bench-daemon: {}\n", e.what());
@@ -596,10 +607,13 @@ int bench_daemon_tool_main(int argc, char** argv) {
       fmt::print("{:<40} {:>10.2f} {:>10.2f} {:>10.2f}\n", kImageLabels.at(name), m["median"].get<double>(),
                  m["min"].get<double>(), m["max"].get<double>());
     }
-    fmt::print("ratio of medians, sta_Image keep-all reader (ddsperf's QoS) / ddsperf: {:.0f} %\n"
-               "ratio of medians, sta_Image display reader (product QoS) / ddsperf:    {:.0f} %\n"
+    const auto pct = [&](const char* k, const char* m) { return im[k][m].get<double>() * 100; };
+    fmt::print("ratio of medians, sta_Image keep-all reader (ddsperf's QoS) / ddsperf: {:.0f} % (per repetition {:.0f}-{:.0f} %)\n"
+               "ratio of medians, sta_Image display reader (product QoS) / ddsperf:    {:.0f} % (per repetition {:.0f}-{:.0f} %)\n"
                "(the keep-last-2 display reader skips to the newest frame: its 'lost' are frames it skipped)\n",
-               im["ratio_keep_all_reader"].get<double>() * 100, im["ratio_display"].get<double>() * 100);
+               im["ratio_keep_all_reader"].get<double>() * 100, pct("ratio_keep_all_reader_per_rep", "min"),
+               pct("ratio_keep_all_reader_per_rep", "max"), im["ratio_display"].get<double>() * 100,
+               pct("ratio_display_per_rep", "min"), pct("ratio_display_per_rep", "max"));
   }
   return 0;
 }
