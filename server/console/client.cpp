@@ -104,7 +104,7 @@ std::string Client::send(const std::string& kind, const nlohmann::json& params, 
   c.command_id = command_id.empty() ? next_command_id() : command_id;
   c.console_id = console_id_;
   c.kind = kind;
-  c.params_json = params.dump();
+  c.params_json = params.dump(-1, ' ', false, kReplaceInvalidUtf8);
   c.sent_ns = dds::now_ns();
   sent_ns_[c.command_id] = c.sent_ns;
   seen_acks_.erase(c.command_id);

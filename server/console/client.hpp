@@ -12,6 +12,10 @@
 
 namespace sta::console {
 
+// For every dump of JSON that holds text from the wire or the command line: invalid UTF-8 is
+// replaced (U+FFFD) instead of thrown on, so one bad byte never loses a report or a line.
+inline constexpr auto kReplaceInvalidUtf8 = nlohmann::json::error_handler_t::replace;
+
 // Exit codes of sta-console (docs/daemon.md): scripts rely on them.
 enum ExitCode : int {
   kSucceeded = 0,

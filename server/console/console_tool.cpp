@@ -31,7 +31,7 @@ std::chrono::milliseconds seconds(double s) { return std::chrono::milliseconds(s
 void print_outcome(const console::Outcome& o, bool as_json) {
   const json j = o.to_json();
   if (as_json) {
-    fmt::print("{}\n", j.dump());
+    fmt::print("{}\n", j.dump(-1, ' ', false, console::kReplaceInvalidUtf8));
     return;
   }
   if (o.timed_out && !o.ack) {
@@ -51,7 +51,7 @@ void print_outcome(const console::Outcome& o, bool as_json) {
              o.result->error.empty() ? "" : " (" + o.result->error + ")", j.value("server_s", 0.0),
              o.result->duplicate ? " [answered from the record: duplicate id]" : "");
   const json r = j.value("result", json());
-  if (!r.is_null()) fmt::print("{}\n", r.dump(2));
+  if (!r.is_null()) fmt::print("{}\n", r.dump(2, ' ', false, console::kReplaceInvalidUtf8));
   if (!o.result->archive_path.empty()) fmt::print("archive: {}\n", o.result->archive_path);
 }
 
@@ -122,7 +122,7 @@ int console_tool_main(int argc, char** argv) {
       console::write_junit(report, junit_file);
       console::write_html(report, report_dir);
       if (as_json) {
-        fmt::print("{}\n", console::report_json(report, report_dir, junit_file).dump());
+        fmt::print("{}\n", console::report_json(report, report_dir, junit_file).dump(-1, ' ', false, console::kReplaceInvalidUtf8));
       } else {
         fmt::print("\n{}\n{}", report.name, console::error_table_text(report));
         fmt::print("\nsequence {}: {} ({} failure(s), {:.1f} s)\nreport: {}/index.html\njunit: {}\n", report.name,
@@ -176,7 +176,7 @@ int console_tool_main(int argc, char** argv) {
                       {"config_digest", st->config_digest}, {"archive_dir", st->archive_dir},
                       {"uptime_s", st->uptime_s},           {"heartbeat_seq", st->heartbeat_seq},
                       {"commands_executed", st->commands_executed}};
-      fmt::print("{}\n", as_json ? j.dump() : j.dump(2));
+      fmt::print("{}\n", as_json ? j.dump(-1, ' ', false, console::kReplaceInvalidUtf8) : j.dump(2, ' ', false, console::kReplaceInvalidUtf8));
       return ExitCode::kSucceeded;
     }
     if (*watch) {
@@ -197,29 +197,29 @@ int console_tool_main(int argc, char** argv) {
         for (const auto& s : st.take())
           fmt::print("{}\n", as_json ? json({{"topic", "status"}, {"state", s.state}, {"active", s.active_command},
                                              {"queued", s.queued_commands}, {"seq", s.heartbeat_seq}, {"arm", s.arm_state}})
-                                           .dump()
+                                           .dump(-1, ' ', false, console::kReplaceInvalidUtf8)
                                      : fmt::format("status  {} {} active={} queued={} arm={} hb={}", s.server_id, s.state,
                                                    s.active_command, s.queued_commands.size(), s.arm_state, s.heartbeat_seq));
         for (const auto& p : pr.take())
           fmt::print("{}\n", as_json ? json({{"topic", "progress"}, {"command_id", p.command_id}, {"stage", p.stage},
                                              {"fraction", p.fraction}, {"message", p.message}})
-                                           .dump()
+                                           .dump(-1, ' ', false, console::kReplaceInvalidUtf8)
                                      : fmt::format("progress {} {} {:5.1f}% {}", p.command_id, p.stage, p.fraction * 100,
                                                    p.message));
         for (const auto& e : ev.take())
           fmt::print("{}\n", as_json ? json({{"topic", "event"}, {"severity", e.severity}, {"source", e.source}, {"text", e.text}})
-                                           .dump()
+                                           .dump(-1, ' ', false, console::kReplaceInvalidUtf8)
                                      : fmt::format("event   [{}] {}: {}", e.severity, e.source, e.text));
         for (const auto& r : rs.take())
           fmt::print("{}\n", as_json ? json({{"topic", "result"}, {"command_id", r.command_id}, {"kind", r.kind},
                                              {"outcome", r.outcome}, {"error", r.error}})
-                                           .dump()
+                                           .dump(-1, ' ', false, console::kReplaceInvalidUtf8)
                                      : fmt::format("result  {} {} {} {}", r.command_id, r.kind, r.outcome, r.error));
         if (telemetry)
           for (const auto& t : tl.take())
             fmt::print("{}\n", as_json ? json({{"topic", "telemetry"}, {"seq", t.seq}, {"arm_state", t.arm_state},
                                                {"x", t.T_base_flange[3]}, {"y", t.T_base_flange[7]}, {"z", t.T_base_flange[11]}})
-                                             .dump()
+                                             .dump(-1, ' ', false, console::kReplaceInvalidUtf8)
                                        : fmt::format("telem   {} arm={} flange=({:.4f}, {:.4f}, {:.4f})", t.seq, t.arm_state,
                                                      t.T_base_flange[3], t.T_base_flange[7], t.T_base_flange[11]));
         std::fflush(stdout);

@@ -322,7 +322,7 @@ void write_junit(const SequenceReport& r, const fs::path& file) {
                      xml_escape(s.name), s.elapsed_s);
     if (s.skipped) o << "<skipped message=\"" << xml_escape(s.message) << "\"/>";
     else if (!s.passed)
-      o << "<failure message=\"" << xml_escape(s.message) << "\">" << xml_escape(s.outcome.dump(2)) << "</failure>";
+      o << "<failure message=\"" << xml_escape(s.message) << "\">" << xml_escape(s.outcome.dump(2, ' ', false, kReplaceInvalidUtf8)) << "</failure>";
     o << "<system-out>" << xml_escape(fmt::format("command {} id {}", s.command, s.command_id)) << "</system-out></testcase>\n";
   }
   o << "  </testsuite>\n</testsuites>\n";

@@ -237,5 +237,18 @@ TEST(SequenceReport, ErrorTableTextHasARowPerLocalization) {
   EXPECT_NE(lines[3].find("intermediate  failed  (no truth error)"), std::string::npos) << lines[3];
 }
 
+// A server's error text is bytes off the wire: invalid UTF-8 in it must not lose the report.
+TEST(SequenceReportXml, InvalidUtf8FromTheWireStillWritesTheReport) {
+  const fs::path dir = test::scratch_dir("console-report-utf8");
+  SequenceReport r = sample_report(dir / "overlays");
+  r.steps[1].outcome["error"] = std::string("glove \xff\xfe lost");
+  ASSERT_NO_THROW(write_junit(r, dir / "junit.xml"));
+  const std::string x = slurp(dir / "junit.xml");
+  EXPECT_EQ(xml_problem(x), "");
+  EXPECT_NE(x.find("glove \xEF\xBF\xBD\xEF\xBF\xBD lost"), std::string::npos) << x;  // U+FFFD twice
+  ASSERT_NO_THROW(write_html(r, dir / "html"));
+  EXPECT_NO_THROW(static_cast<void>(report_json(r, (dir / "html").string(), (dir / "junit.xml").string()).dump(-1, ' ', false, kReplaceInvalidUtf8)));
+}
+
 }  // namespace
 }  // namespace sta::console
