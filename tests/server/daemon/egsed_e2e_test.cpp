@@ -60,32 +60,9 @@ struct Server {
   }
 };
 
-struct ConsoleRun {
-  int code;
-  std::string out, err;
-  json j;  // last JSON line of stdout
-};
-
-// `sta console --json --domain D --wait-server W ARGS...` (a global option given twice is a
-// usage error, so the wait is a parameter here).
 ConsoleRun console(const Server& s, const std::vector<std::string>& args, std::chrono::seconds timeout = 60s,
                    int wait_server_s = 20) {
-  static std::atomic<int> n{0};
-  const int k = n++;
-  std::vector<std::string> a = {"console", "--json", "--domain", std::to_string(s.domain), "--wait-server",
-                                std::to_string(wait_server_s)};
-  a.insert(a.end(), args.begin(), args.end());
-  Process p(a, (s.dir / ("console" + std::to_string(k) + ".out")).string(), (s.dir / ("console" + std::to_string(k) + ".err")).string());
-  ConsoleRun r;
-  r.code = p.wait(timeout);
-  r.out = p.out();
-  r.err = p.err();
-  std::istringstream in(r.out);
-  std::string line, last;
-  while (std::getline(in, line))
-    if (!line.empty()) last = line;
-  r.j = json::parse(last, nullptr, false);
-  return r;
+  return run_console(s.dir.string(), s.domain, args, timeout, wait_server_s);
 }
 
 // Whole captures only, and the index lists exactly the capture folders.

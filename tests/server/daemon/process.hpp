@@ -6,7 +6,11 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <nlohmann/json.hpp>
+
+#include <atomic>
 #include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <fcntl.h>
 #include <fstream>
@@ -103,5 +107,33 @@ class Process {
   int status_ = 0;
   std::string out_, err_;
 };
+
+// `sta console --json --domain D --wait-server W ARGS...` as a process, its output in
+// DIR/consoleK.{out,err} (K counts the consoles started by this binary). A global option
+// given twice is a usage error, so the wait is a parameter here.
+struct ConsoleRun {
+  int code = -1;
+  std::string out, err;
+  nlohmann::json j;  // last JSON line of stdout (discarded value if none parses)
+};
+
+inline ConsoleRun run_console(const std::string& dir, uint32_t domain, const std::vector<std::string>& args,
+                              std::chrono::seconds timeout, int wait_server_s) {
+  static std::atomic<int> n{0};
+  const std::string k = std::to_string(n++);
+  std::vector<std::string> a = {"console", "--json", "--domain", std::to_string(domain), "--wait-server", std::to_string(wait_server_s)};
+  a.insert(a.end(), args.begin(), args.end());
+  Process p(a, dir + "/console" + k + ".out", dir + "/console" + k + ".err");
+  ConsoleRun r;
+  r.code = p.wait(timeout);
+  r.out = p.out();
+  r.err = p.err();
+  std::istringstream in(r.out);
+  std::string line, last;
+  while (std::getline(in, line))
+    if (!line.empty()) last = line;
+  r.j = nlohmann::json::parse(last, nullptr, false);
+  return r;
+}
 
 }  // namespace sta::test

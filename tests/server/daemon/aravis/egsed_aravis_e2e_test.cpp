@@ -104,26 +104,8 @@ class AravisBench {
                                        file("egsed.err"));
   }
 
-  struct ConsoleRun {
-    int code;
-    std::string out, err;
-    json j;  // last JSON line of stdout
-  };
-  ConsoleRun console(const std::vector<std::string>& args, std::chrono::seconds timeout) {
-    const int k = consoles_++;
-    std::vector<std::string> a = {"console", "--json", "--domain", std::to_string(kDomain), "--wait-server", "60"};
-    a.insert(a.end(), args.begin(), args.end());
-    Process p(a, file("console" + std::to_string(k) + ".out"), file("console" + std::to_string(k) + ".err"));
-    ConsoleRun r;
-    r.code = p.wait(timeout);
-    r.out = p.out();
-    r.err = p.err();
-    std::istringstream in(r.out);
-    std::string line, last;
-    while (std::getline(in, line))
-      if (!line.empty()) last = line;
-    r.j = json::parse(last, nullptr, false);
-    return r;
+  ConsoleRun console(const std::vector<std::string>& args, std::chrono::seconds timeout) const {
+    return run_console(dir_.string(), kDomain, args, timeout, 60);
   }
 
   [[nodiscard]] std::string logs() const {
@@ -162,7 +144,6 @@ class AravisBench {
   fs::path dir_, archive_, config_;
   std::string socket_;
   std::unique_ptr<Process> arm_, gige_, egsed_;
-  int consoles_ = 0;
 };
 
 std::array<double, 16> pose_numbers(const json& j) {
