@@ -108,14 +108,12 @@ int contrast_tool_main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;
   }
-  if (!std::filesystem::is_directory(dataset)) {
-    std::fprintf(stderr, "sta-contrast: %s: not a folder\n", dataset.c_str());
-    return 2;
-  }
   const Icd icd = load_icd(default_icd_dir());
-  const auto caps = find_capture_dirs(dataset);
-  if (caps.empty()) {
-    std::fprintf(stderr, "sta-contrast: %s: no capture folders (capture.json) found\n", dataset.c_str());
+  std::vector<std::filesystem::path> caps;
+  try {
+    caps = find_capture_dirs(dataset);
+  } catch (const CaptureError& e) {
+    std::fprintf(stderr, "sta-contrast: %s\n", e.what());
     return 2;
   }
   std::vector<Measured> all;

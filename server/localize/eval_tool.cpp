@@ -348,10 +348,6 @@ int eval_tool_main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;
   }
-  if (!std::filesystem::is_directory(dataset)) {
-    std::fprintf(stderr, "sta-eval: %s: not a folder\n", dataset.c_str());
-    return 2;
-  }
   const Icd icd = load_icd(default_icd_dir());
   const LocalizeOptions base = localize_options_from_icd(icd);
   std::vector<Variant> vs = {{base.bit_carousel.pnp.center_model, base.bit_carousel.pnp.distortion}};
@@ -359,9 +355,11 @@ int eval_tool_main(int argc, char** argv) {
     for (const auto cm : {CenterModel::kEllipseCenter, CenterModel::kPointProjection})
       for (const auto dh : {DistortionHandling::kInModel, DistortionHandling::kUndistortedPoints})
         if (!(cm == vs[0].center && dh == vs[0].distortion)) vs.push_back({cm, dh});
-  const auto caps = find_capture_dirs(dataset);
-  if (caps.empty()) {
-    std::fprintf(stderr, "sta-eval: %s: no capture folders (capture.json) found\n", dataset.c_str());
+  std::vector<std::filesystem::path> caps;
+  try {
+    caps = find_capture_dirs(dataset);
+  } catch (const CaptureError& e) {
+    std::fprintf(stderr, "sta-eval: %s\n", e.what());
     return 2;
   }
   std::vector<std::vector<Outcome>> results(vs.size(), std::vector<Outcome>(caps.size()));

@@ -41,10 +41,12 @@ LocalizeOptions localize_options_from_icd(const Icd& icd) {
 }
 
 std::vector<std::filesystem::path> find_capture_dirs(const std::filesystem::path& root) {
+  if (!std::filesystem::is_directory(root)) throw CaptureError(root.string() + ": not a folder");
   std::vector<std::filesystem::path> out;
   if (std::filesystem::exists(root / "capture.json")) out.push_back(root);
   for (const auto& e : std::filesystem::recursive_directory_iterator(root))
     if (e.is_directory() && std::filesystem::exists(e.path() / "capture.json")) out.push_back(e.path());
+  if (out.empty()) throw CaptureError(root.string() + ": no capture folders (capture.json) found");
   std::sort(out.begin(), out.end());
   return out;
 }

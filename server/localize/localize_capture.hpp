@@ -28,7 +28,8 @@ struct PreprocessedCapture {
   double load_ms = 0, preprocess_ms = 0;
 };
 
-// Capture folders (holding capture.json) at or below `root`, sorted: a dataset.
+// Capture folders (holding capture.json) at or below `root`, sorted: a dataset. Throws
+// CaptureError naming `root` when it is not a folder or holds no capture.
 std::vector<std::filesystem::path> find_capture_dirs(const std::filesystem::path& root);
 
 // Decodes view 0's frames (and the flat field) and preprocesses them. Throws CaptureError
