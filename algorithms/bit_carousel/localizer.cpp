@@ -497,17 +497,22 @@ Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const Cam
     L.pose_ms = ms_since(t0);
     return L;
   }
+  // Where the pose puts static bolt i's socket centre, in distorted pixels (where the
+  // detections are), by the exact projection.
+  auto predicted_socket = [&](size_t i, const Pose& T) {
+    CirclePnpOptions exact;
+    exact.distortion = DistortionHandling::kInModel;
+    CircleFeature f;
+    f.center_target = stat3[i];
+    f.radius_m = model.bolt_socket_radius_m;
+    return circle_feature_prediction(cam, f, T, exact);
+  };
   // Re-associate with the exact projection of the pose: a detection further than half a
   // socket radius from a predicted socket centre is some other object.
   {
-    CirclePnpOptions exact;  // predicted in distorted pixels, where the detections are
-    exact.distortion = DistortionHandling::kInModel;
     Eigen::MatrixXd c2(static_cast<Eigen::Index>(stat3.size()), static_cast<Eigen::Index>(det.size()));
     for (size_t i = 0; i < stat3.size(); ++i) {
-      CircleFeature f;
-      f.center_target = stat3[i];
-      f.radius_m = model.bolt_socket_radius_m;
-      const Eigen::Vector2d p = circle_feature_prediction(cam, f, sol->T_cam_target, exact);
+      const Eigen::Vector2d p = predicted_socket(i, sol->T_cam_target);
       for (size_t j = 0; j < det.size(); ++j) c2(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) = (p - det[j]).norm();
     }
     std::vector<int> assoc(stat3.size(), -1);
@@ -529,17 +534,12 @@ Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const Cam
   // only when the blurred-step fit measures its centre, and the chi-square test below still
   // judges it.
   {
-    CirclePnpOptions exact;
-    exact.distortion = DistortionHandling::kInModel;
     bool added = false;
     for (size_t i = 0; i < stat3.size(); ++i) {
       if (det_of_static[i] >= 0) continue;
       const Eigen::Vector3d p_cam = sol->T_cam_target * stat3[i];
       if (p_cam.z() <= 0) continue;
-      CircleFeature f;
-      f.center_target = stat3[i];
-      f.radius_m = model.bolt_socket_radius_m;
-      const Eigen::Vector2d q = circle_feature_prediction(cam, f, sol->T_cam_target, exact);
+      const Eigen::Vector2d q = predicted_socket(i, sol->T_cam_target);
       const double f_px = 0.5 * (cam.fx + cam.fy);
       const double r_socket = f_px * model.bolt_socket_radius_m / p_cam.z(), r_head = f_px * model.bolt_head_radius_m / p_cam.z();
       if (q.x() < r_head || q.y() < r_head || q.x() > cam.width - 1 - r_head || q.y() > cam.height - 1 - r_head) continue;
