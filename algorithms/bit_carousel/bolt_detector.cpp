@@ -125,8 +125,9 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
     return m;
   };
   const cv::Mat socket_reference = local_mean_over(2.0), head_reference = local_mean_over(4.0);
-  // Offsets halfway between the materials' log albedos: the socket is darker than the
-  // face around it, the head brighter, under any light that falls on both alike.
+  // Offsets halfway between the materials' log albedos: the socket is darker than the face
+  // (and darker still than the head that fills most of its window), the head brighter than
+  // the face, under any light that falls on both alike.
   const double a_face = albedo(model, "face", 0.22), a_head = albedo(model, "head", 0.8),
                a_socket = albedo(model, "socket", 0.04);
   const double c_dark = 0.5 * std::log(a_face / a_socket), c_bright = 0.5 * std::log(a_head / a_face);
