@@ -1,6 +1,7 @@
 // Benchmark of the preprocessing on a full-size synthetic bracket, one thread, against the
 // OpenCV photo module doing the same work in the same run. Prints figures; not a test.
 #include "server/bench/preprocess_bench.hpp"
+#include "server/bench/bench_clock.hpp"
 
 #include "algorithms/preprocess/preprocessor.hpp"
 #include "protocol/icd/icd_loader.hpp"
@@ -13,7 +14,6 @@
 #include <opencv2/photo.hpp>
 
 #include <algorithm>
-#include <ctime>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -26,16 +26,10 @@ namespace sta {
 
 namespace {
 
+using bench::thread_cpu_ms;
+
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
-
-// CPU time of this thread: on a shared, loaded machine the wall clock also counts other
-// processes' time slices, this does not.
-double thread_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-}
 
 // kB from /proc/self/status ("VmRSS" or "VmHWM").
 double proc_status_kb(const std::string& key) {

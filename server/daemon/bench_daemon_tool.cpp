@@ -8,6 +8,7 @@
 //      loopback configuration, against ddsperf in the same run, same configuration and size.
 // The server runs as a separate process (sta egsed) on a copy of the simulation config.
 #include "protocol/dds/messages.hpp"
+#include "server/bench/bench_clock.hpp"
 #include "server/console/client.hpp"
 #include "server/tools.hpp"
 
@@ -36,6 +37,8 @@
 namespace sta {
 
 namespace {
+
+using bench::load_average;
 
 using json = nlohmann::json;
 namespace fs = std::filesystem;
@@ -124,13 +127,6 @@ Stats stats(std::vector<double> v) {
   return s;
 }
 json to_json(const Stats& s) { return {{"n", s.n}, {"mean", s.mean}, {"p50", s.p50}, {"p95", s.p95}, {"max", s.max}}; }
-
-std::string load_average() {
-  std::ifstream in("/proc/loadavg");
-  std::string a, b, c;
-  in >> a >> b >> c;
-  return a + " " + b + " " + c;
-}
 
 // The shipped simulation config with absolute paths, this run's archive, domain and heartbeat.
 fs::path write_server_config(const fs::path& shipped, const fs::path& dir, int domain, double heartbeat_s, double sim_scale) {

@@ -1,6 +1,7 @@
 // sta bench-localize CAPTURE_DIR...: detection-to-pose time on one thread for full frames,
 // printed beside the preprocessing time of the same frames (the reference of the run).
 #include "server/localize/localize_capture.hpp"
+#include "server/bench/bench_clock.hpp"
 #include "server/tools.hpp"
 
 #include "protocol/icd/icd_loader.hpp"
@@ -12,30 +13,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
-#include <ctime>
-#include <fstream>
 #include <string>
 
 namespace sta {
 
-namespace {
-
-// CPU time of this thread: on a shared machine it is what the code costs, where wall time
-// also counts the other processes' turns.
-double thread_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
-}
-
-std::string load_average() {
-  std::ifstream f("/proc/loadavg");
-  std::string one;
-  f >> one;
-  return one.empty() ? "unknown" : one;
-}
-
-}  // namespace
+using bench::load_average;
+using bench::thread_cpu_ms;
 
 int bench_localize_tool_main(int argc, char** argv) {
   CLI::App app{"Bit Carousel detection-to-pose time on one thread (excluding preprocessing), with the preprocessing time"};

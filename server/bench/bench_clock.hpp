@@ -1,0 +1,27 @@
+// What every benchmark prints beside its figures on a shared machine: the CPU time the
+// measured thread itself used (wall time also counts other processes' turns on the cores)
+// and the load average the figure was taken at.
+#pragma once
+
+#include <ctime>
+#include <fstream>
+#include <string>
+
+namespace sta::bench {
+
+// CPU time of the calling thread, milliseconds.
+inline double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
+}
+
+// The 1, 5 and 15 minute load averages from /proc/loadavg, "unknown" if unreadable.
+inline std::string load_average() {
+  std::ifstream in("/proc/loadavg");
+  std::string a, b, c;
+  in >> a >> b >> c;
+  return a.empty() ? "unknown" : a + " " + b + " " + c;
+}
+
+}  // namespace sta::bench
