@@ -9,19 +9,18 @@
 
 #include "algorithms/preprocess/rim_contrast.hpp"
 #include "protocol/icd/icd_loader.hpp"
+#include "simulators/render/parallel.hpp"
 
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <map>
 #include <mutex>
 #include <set>
-#include <thread>
 
 namespace sta {
 
@@ -119,42 +118,37 @@ int contrast_tool_main(int argc, char** argv) {
   std::vector<Measured> all;
   std::vector<std::string> problems;
   std::mutex mu;
-  std::atomic<size_t> next{0};
-  auto worker = [&] {
-    for (size_t i = next++; i < caps.size(); i = next++) {
-      try {
-        const Capture c = read_capture(caps[i]);
-        const json& t = c.manifest.truth;
-        if (!t.contains("T_cam_target")) throw CaptureError(caps[i].string() + ": no truth.T_cam_target (not a simulated capture)");
-        const Pose T = pose_from_json(t["T_cam_target"], "truth.T_cam_target");
-        const auto features = features_of(c, icd, T);
-        if (features.empty()) throw CaptureError(caps[i].string() + ": target " + c.manifest.target + " has no circular features to measure");
-        const PreprocessedCapture pre = preprocess_capture(c);
-        cv::Mat tm = pre.image.tonemapped;
-        if (tm.depth() == CV_8U) tm.convertTo(tm, CV_32F, 1.0 / 255.0);
-        std::vector<Measured> local;
-        for (const auto& f : features) {
-          const double z = f.rim.center_cam.z();
-          const double b = c.camera.defocus_blur_px(z), psf = c.camera.diffraction_psf_sigma_px;
-          preprocess::RimContrastOptions o;
-          o.min_cnr = min_cnr;
-          o.margin_px = 1.5 * std::sqrt(0.25 * b * b + psf * psf) + 1.0;  // the blurred edge stays out of both bands
-          const auto rc = preprocess::measure_rim_contrast(tm, pre.invalid, c.camera, f.rim, o);
-          if (!rc) continue;  // not wholly in the frame, or too small to have bands
-          local.push_back({caps[i].filename().string(), t.value("viewpoint", "unknown"), f.name, f.rim_kind,
-                           t.value("sun_elevation_deg", NAN), *rc});
-        }
-        std::lock_guard lock(mu);
-        all.insert(all.end(), local.begin(), local.end());
-      } catch (const std::exception& e) {
-        std::lock_guard lock(mu);
-        problems.push_back(e.what());
+  render::parallel_for(static_cast<int>(caps.size()), jobs, [&](int k) {
+    const size_t i = static_cast<size_t>(k);
+    try {
+      const Capture c = read_capture(caps[i]);
+      const json& t = c.manifest.truth;
+      if (!t.contains("T_cam_target")) throw CaptureError(caps[i].string() + ": no truth.T_cam_target (not a simulated capture)");
+      const Pose T = pose_from_json(t["T_cam_target"], "truth.T_cam_target");
+      const auto features = features_of(c, icd, T);
+      if (features.empty()) throw CaptureError(caps[i].string() + ": target " + c.manifest.target + " has no circular features to measure");
+      const PreprocessedCapture pre = preprocess_capture(c);
+      cv::Mat tm = pre.image.tonemapped;
+      if (tm.depth() == CV_8U) tm.convertTo(tm, CV_32F, 1.0 / 255.0);
+      std::vector<Measured> local;
+      for (const auto& f : features) {
+        const double z = f.rim.center_cam.z();
+        const double b = c.camera.defocus_blur_px(z), psf = c.camera.diffraction_psf_sigma_px;
+        preprocess::RimContrastOptions o;
+        o.min_cnr = min_cnr;
+        o.margin_px = 1.5 * std::sqrt(0.25 * b * b + psf * psf) + 1.0;  // the blurred edge stays out of both bands
+        const auto rc = preprocess::measure_rim_contrast(tm, pre.invalid, c.camera, f.rim, o);
+        if (!rc) continue;  // not wholly in the frame, or too small to have bands
+        local.push_back({caps[i].filename().string(), t.value("viewpoint", "unknown"), f.name, f.rim_kind,
+                         t.value("sun_elevation_deg", NAN), *rc});
       }
+      std::lock_guard lock(mu);
+      all.insert(all.end(), local.begin(), local.end());
+    } catch (const std::exception& e) {
+      std::lock_guard lock(mu);
+      problems.push_back(e.what());
     }
-  };
-  std::vector<std::thread> pool;
-  for (int k = 0; k < std::min<int>(jobs, static_cast<int>(caps.size())); ++k) pool.emplace_back(worker);
-  for (auto& th : pool) th.join();
+  });
   std::sort(all.begin(), all.end(), [](const Measured& a, const Measured& b) {
     return std::tie(a.capture, a.feature, a.rim_kind) < std::tie(b.capture, b.feature, b.rim_kind);
   });

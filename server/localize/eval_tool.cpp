@@ -8,6 +8,7 @@
 #include "algorithms/geometry/camera_projection.hpp"
 #include "algorithms/geometry/pose.hpp"
 #include "protocol/icd/icd_loader.hpp"
+#include "simulators/render/parallel.hpp"
 
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
@@ -17,12 +18,10 @@
 
 #include <algorithm>
 #include <array>
-#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <map>
 #include <mutex>
-#include <thread>
 
 namespace sta {
 
@@ -365,34 +364,29 @@ int eval_tool_main(int argc, char** argv) {
   std::vector<std::vector<Outcome>> results(vs.size(), std::vector<Outcome>(caps.size()));
   std::vector<std::string> unreadable;
   std::mutex mu;
-  std::atomic<size_t> next{0};
-  auto worker = [&] {
-    for (size_t i = next++; i < caps.size(); i = next++) {
-      try {
-        const Capture c = read_capture(caps[i]);
-        const PreprocessedCapture pre = preprocess_capture(c);
-        for (size_t v = 0; v < vs.size(); ++v) {
-          LocalizeOptions o = base;
-          o.bit_carousel.pnp.center_model = vs[v].center;
-          o.bit_carousel.pnp.distortion = vs[v].distortion;
-          LocalizeDetail det;
-          const auto r = localize_preprocessed(c, icd, pre, o, &det);
-          results[v][i] = evaluate(c, icd, r, det, det.localize_ms);
-        }
-      } catch (const CaptureError& e) {
-        std::lock_guard lock(mu);
-        unreadable.push_back(e.what());
-        for (auto& rv : results) {
-          rv[i].capture = caps[i].filename().string();
-          rv[i].status = "unreadable";
-          rv[i].error = e.what();
-        }
+  render::parallel_for(static_cast<int>(caps.size()), jobs, [&](int k) {
+    const size_t i = static_cast<size_t>(k);
+    try {
+      const Capture c = read_capture(caps[i]);
+      const PreprocessedCapture pre = preprocess_capture(c);
+      for (size_t v = 0; v < vs.size(); ++v) {
+        LocalizeOptions o = base;
+        o.bit_carousel.pnp.center_model = vs[v].center;
+        o.bit_carousel.pnp.distortion = vs[v].distortion;
+        LocalizeDetail det;
+        const auto r = localize_preprocessed(c, icd, pre, o, &det);
+        results[v][i] = evaluate(c, icd, r, det, det.localize_ms);
+      }
+    } catch (const CaptureError& e) {
+      std::lock_guard lock(mu);
+      unreadable.push_back(e.what());
+      for (auto& rv : results) {
+        rv[i].capture = caps[i].filename().string();
+        rv[i].status = "unreadable";
+        rv[i].error = e.what();
       }
     }
-  };
-  std::vector<std::thread> pool;
-  for (int k = 0; k < jobs; ++k) pool.emplace_back(worker);
-  for (auto& t : pool) t.join();
+  });
 
   const std::filesystem::path out = out_dir.empty() ? std::filesystem::path(dataset) / "eval" : std::filesystem::path(out_dir);
   std::filesystem::create_directories(out);
