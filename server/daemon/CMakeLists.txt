@@ -3,6 +3,7 @@ add_library(sta_daemon
   config.cpp
   archive.cpp
   event_log.cpp
+  command_records.cpp
   daemon.cpp
   backends.cpp
   pipelines.cpp

@@ -1,0 +1,92 @@
+// The daemon's command records (server/daemon/command_records.hpp): a bounded window that
+// still answers every duplicate id it must, and never forgets a command in flight.
+#include "server/daemon/command_records.hpp"
+
+#include <gtest/gtest.h>
+
+#include <string>
+
+namespace sta::daemon {
+namespace {
+
+dds::CommandAck ack(const std::string& id, bool accepted) {
+  dds::CommandAck a;
+  a.command_id = id;
+  a.kind = "localize";
+  a.accepted = accepted;
+  return a;
+}
+
+dds::CommandResult result(const std::string& id) {
+  dds::CommandResult r;
+  r.command_id = id;
+  r.kind = "localize";
+  r.outcome = "succeeded";
+  return r;
+}
+
+// A command accepted and answered, as the daemon records it.
+void answered(CommandRecords& r, const std::string& id) {
+  r.add(ack(id, true));
+  r.set_result(result(id));
+}
+
+TEST(CommandRecords, KeepsTheNewestWindowOfFinishedCommands) {
+  CommandRecords r(3);
+  for (int i = 0; i < 10; ++i) answered(r, "c" + std::to_string(i));
+  EXPECT_EQ(r.size(), 3u);
+  for (int i = 0; i < 7; ++i) EXPECT_EQ(r.find("c" + std::to_string(i)), nullptr) << i;
+  for (int i = 7; i < 10; ++i) {
+    const auto* rec = r.find("c" + std::to_string(i));
+    ASSERT_NE(rec, nullptr) << i;
+    ASSERT_TRUE(rec->result.has_value());
+    EXPECT_EQ(rec->result->command_id, "c" + std::to_string(i));
+  }
+}
+
+TEST(CommandRecords, RejectionsCountAsFinished) {
+  CommandRecords r(2);
+  r.add(ack("bad1", false));
+  r.add(ack("bad2", false));
+  r.add(ack("bad3", false));
+  EXPECT_EQ(r.size(), 2u);
+  EXPECT_EQ(r.find("bad1"), nullptr);
+  ASSERT_NE(r.find("bad3"), nullptr);
+  EXPECT_FALSE(r.find("bad3")->ack.accepted);
+}
+
+TEST(CommandRecords, ACommandInFlightIsNeverForgotten) {
+  // A long approach, then far more pings than the window holds while it runs: its record
+  // must survive, or a console retrying its id would run it a second time.
+  CommandRecords r(4);
+  r.add(ack("approach", true));
+  for (int i = 0; i < 100; ++i) answered(r, "ping" + std::to_string(i));
+  const auto* rec = r.find("approach");
+  ASSERT_NE(rec, nullptr);
+  EXPECT_FALSE(rec->finished());
+  EXPECT_EQ(r.size(), 4u);  // the approach and the 3 newest pings
+  EXPECT_NE(r.find("ping99"), nullptr);
+  EXPECT_EQ(r.find("ping96"), nullptr);
+  // Once answered it ages like any other.
+  r.set_result(result("approach"));
+  ASSERT_TRUE(r.find("approach")->result.has_value());
+  for (int i = 0; i < 4; ++i) answered(r, "later" + std::to_string(i));
+  EXPECT_EQ(r.find("approach"), nullptr);
+  EXPECT_EQ(r.size(), 4u);
+}
+
+TEST(CommandRecords, AWindowFullOfCommandsInFlightGrowsRatherThanForget) {
+  CommandRecords r(2);
+  for (int i = 0; i < 5; ++i) r.add(ack("q" + std::to_string(i), true));
+  EXPECT_EQ(r.size(), 5u);
+  for (int i = 0; i < 5; ++i) EXPECT_NE(r.find("q" + std::to_string(i)), nullptr) << i;
+  for (int i = 0; i < 5; ++i) r.set_result(result("q" + std::to_string(i)));
+  EXPECT_EQ(r.size(), 2u);
+  EXPECT_NE(r.find("q4"), nullptr);
+  EXPECT_NE(r.find("q3"), nullptr);
+}
+
+TEST(CommandRecords, AnEmptyWindowIsRefused) { EXPECT_THROW(CommandRecords(0), std::invalid_argument); }
+
+}  // namespace
+}  // namespace sta::daemon
