@@ -1,5 +1,8 @@
 #include "server/console/sequence.hpp"
 
+#include "protocol/capture/capture_format.hpp"
+#include "server/console/grading.hpp"
+
 #include "protocol/icd/yaml_reader.hpp"
 
 #include <fmt/core.h>
@@ -192,15 +195,24 @@ std::string check_outcome(const Step& step, const Outcome& o, StepReport& rep) {
       msg += fmt::format("{}: localization status {} (expected {}){}; ", vp, status, step.expect.result_status,
                          loc["result"].value("error", "").empty() ? "" : ": " + loc["result"].value("error", ""));
     json row = {{"step", step.name}, {"viewpoint", vp}, {"status", status}};
-    if (loc.contains("truth") && loc["truth"].contains("error")) {
-      const auto& e = loc["truth"]["error"];
-      row["error"] = e;
-      std::string bad = check_bound(vp, e, step.expect.truth_error);
-      if (auto it = step.expect.stage_error.find(vp); it != step.expect.stage_error.end()) bad += check_bound(vp, e, it->second);
+    // Graded here, against the simulator's true pose the server passes through.
+    std::optional<json> e;
+    try {
+      e = truth_error(loc);
+    } catch (const CaptureError& err) {
+      msg += fmt::format("{}: cannot grade against truth: {}; ", vp, err.what());
+      row["passed"] = false;
+    }
+    const bool bounded = step.expect.truth_error.translation_norm_mm || step.expect.truth_error.rotation_norm_deg ||
+                         step.expect.stage_error.count(vp);
+    if (e) {
+      row["error"] = *e;
+      std::string bad = check_bound(vp, *e, step.expect.truth_error);
+      if (auto it = step.expect.stage_error.find(vp); it != step.expect.stage_error.end()) bad += check_bound(vp, *e, it->second);
       row["passed"] = bad.empty();
       msg += bad;
-    } else if (step.expect.truth_error.translation_norm_mm || step.expect.stage_error.count(vp)) {
-      msg += vp + ": no truth error in the result (needs the simulator and an estimate); ";
+    } else if (bounded && !row.contains("passed")) {
+      msg += vp + ": no error against truth (needs the simulator's truth and an estimate); ";
       row["passed"] = false;
     }
     if (loc.contains("timing_ms")) row["timing_ms"] = loc["timing_ms"];

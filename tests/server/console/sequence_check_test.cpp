@@ -2,11 +2,16 @@
 // error text, localization status, error bounds against the simulator's truth, archived
 // capture count, and the error-table rows the reports are made of.
 #include "server/console/sequence.hpp"
+
+#include "protocol/capture/capture_format.hpp"
+#include "server/console/grading.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <fstream>
+#include <optional>
 
 namespace sta::console {
 namespace {
@@ -40,20 +45,33 @@ Outcome finished(const std::string& outcome, const json& result = json::object()
   return o;
 }
 
-json error(double t_mm, double r_deg) {
-  return {{"translation_mm", {t_mm, 0.0, 0.0}},
-          {"translation_norm_mm", t_mm},
-          {"rotation_deg", {0.0, r_deg, 0.0}},
-          {"rotation_norm_deg", r_deg}};
+// How far an estimate is off its truth: t_mm along camera x, r_deg about camera y.
+struct Off {
+  double t_mm, r_deg;
+};
+
+json pose(const Eigen::Matrix3d& R, const Eigen::Vector3d& t) {
+  Pose T = Pose::Identity();
+  T.linear() = R;
+  T.translation() = t;
+  return pose_to_json(T);
 }
 
-// One localization as the daemon reports it; truth_error null: no truth (not simulated).
-json localization(const std::string& viewpoint, const std::string& status, const json& truth_error) {
+// One localization as the daemon reports it: the simulator's true pose passed through and
+// the estimate `off` it (no off: no truth, as without the simulator). The grader computes
+// the error; the daemon sends none.
+json localization(const std::string& viewpoint, const std::string& status, std::optional<Off> off) {
   json l = {{"viewpoint", viewpoint},
             {"capture", "/archive/" + viewpoint},
             {"result", {{"format", "sta-result/1"}, {"status", status}, {"error", status == "ok" ? "" : "no bolts found"}}},
             {"timing_ms", {{"acquisition", 900.0}, {"localization", 55.0}}}};
-  if (!truth_error.is_null()) l["truth"] = {{"T_cam_target", json::array()}, {"error", truth_error}};
+  if (off) {
+    const Eigen::Matrix3d R_true = Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+    const Eigen::Vector3d t_true(0.01, -0.02, 0.5);
+    const Eigen::Matrix3d R_est = Eigen::AngleAxisd(off->r_deg * M_PI / 180.0, Eigen::Vector3d::UnitY()).toRotationMatrix() * R_true;
+    l["truth"] = {{"note", "simulation ground truth, never given to the localizer"}, {"T_cam_target", pose(R_true, t_true)}};
+    l["result"]["T_cam_target"] = pose(R_est, t_true + Eigen::Vector3d(off->t_mm / 1000.0, 0, 0));
+  }
   return l;
 }
 
@@ -110,20 +128,25 @@ TEST(SequenceCheck, ApproachStagesAgainstTheirBounds) {
   e.stage_error["close"] = {1.5, 1.0};
   const json within = {{"target", "bit_carousel"},
                        {"stages",
-                        {localization("far", "ok", error(0.06, 0.06)), localization("intermediate", "ok", error(0.01, 0.003)),
-                         localization("close", "ok", error(1.499, 0.999))}}};
+                        {localization("far", "ok", Off{0.06, 0.06}), localization("intermediate", "ok", Off{0.01, 0.003}),
+                         localization("close", "ok", Off{1.499, 0.999})}}};
   StepReport rep;
   EXPECT_EQ(check_outcome(step_expecting(e, "approach"), finished("succeeded", within), rep), "");
   ASSERT_EQ(rep.errors.size(), 3u);
   EXPECT_EQ(rep.errors[0]["step"], "approach");
   EXPECT_EQ(rep.errors[0]["viewpoint"], "far");
   EXPECT_EQ(rep.errors[0]["status"], "ok");
-  EXPECT_EQ(rep.errors[0]["error"]["translation_norm_mm"], 0.06);
+  EXPECT_NEAR(rep.errors[0]["error"]["translation_norm_mm"].get<double>(), 0.06, 1e-9);
+  EXPECT_NEAR(rep.errors[0]["error"]["rotation_norm_deg"].get<double>(), 0.06, 1e-9);
+  // The ICD definition: rotation vector of R_est * R_true^T and t_est - t_true, camera frame.
+  EXPECT_NEAR(rep.errors[0]["error"]["rotation_deg"][1].get<double>(), 0.06, 1e-9);
+  EXPECT_NEAR(rep.errors[0]["error"]["translation_mm"][0].get<double>(), 0.06, 1e-9);
+  EXPECT_NEAR(rep.errors[0]["error"]["translation_mm"][1].get<double>(), 0.0, 1e-9);
   EXPECT_EQ(rep.errors[0]["timing_ms"]["acquisition"], 900.0);
   for (const auto& row : rep.errors) EXPECT_TRUE(row["passed"].get<bool>()) << row.dump();
 
   // Close is out of bounds in both, intermediate is missing.
-  const json outside = {{"stages", {localization("far", "ok", error(0.5, 0.1)), localization("close", "ok", error(2.25, 1.25))}}};
+  const json outside = {{"stages", {localization("far", "ok", Off{0.5, 0.1}), localization("close", "ok", Off{2.25, 1.25})}}};
   StepReport bad;
   const std::string msg = check_outcome(step_expecting(e, "approach"), finished("succeeded", outside), bad);
   EXPECT_EQ(msg,
@@ -139,32 +162,75 @@ TEST(SequenceCheck, LocalizationStatusAndTruthBoundsOfASingleLocalization) {
   e.result_status = "ok";
   e.truth_error.translation_norm_mm = 1.0;
   StepReport rep;
-  EXPECT_EQ(check_outcome(step_expecting(e), finished("succeeded", localization("here", "ok", error(0.2, 3.0))), rep), "")
+  EXPECT_EQ(check_outcome(step_expecting(e), finished("succeeded", localization("here", "ok", Off{0.2, 3.0})), rep), "")
       << "only the translation is bounded";
   ASSERT_EQ(rep.errors.size(), 1u);
   EXPECT_EQ(rep.errors[0]["viewpoint"], "here");
 
   StepReport failed;
-  EXPECT_EQ(check_outcome(step_expecting(e), finished("succeeded", localization("here", "failed", error(5.0, 0.1))), failed),
+  EXPECT_EQ(check_outcome(step_expecting(e), finished("succeeded", localization("here", "failed", Off{5.0, 0.1})), failed),
             "here: localization status failed (expected ok): no bolts found; here: translation error 5.000 mm > 1.000 mm; ");
   EXPECT_EQ(failed.errors[0]["status"], "failed");
 
   // A bound needs a truth error: without the simulator the step cannot pass.
   StepReport no_truth;
-  EXPECT_EQ(check_outcome(step_expecting(e), finished("succeeded", localization("here", "ok", nullptr)), no_truth),
-            "here: no truth error in the result (needs the simulator and an estimate); ");
+  EXPECT_EQ(check_outcome(step_expecting(e), finished("succeeded", localization("here", "ok", std::nullopt)), no_truth),
+            "here: no error against truth (needs the simulator's truth and an estimate); ");
   ASSERT_EQ(no_truth.errors.size(), 1u);
   EXPECT_FALSE(no_truth.errors[0]["passed"].get<bool>());
   EXPECT_FALSE(no_truth.errors[0].contains("error"));
 
   // Without bounds, no truth is fine and the row still goes to the table.
   StepReport unbounded;
-  EXPECT_EQ(check_outcome(step_expecting({}), finished("succeeded", localization("here", "ok", nullptr)), unbounded), "");
+  EXPECT_EQ(check_outcome(step_expecting({}), finished("succeeded", localization("here", "ok", std::nullopt)), unbounded), "");
   EXPECT_EQ(unbounded.errors.size(), 1u);
   // A result that is not a localization makes no row.
   StepReport ping;
   EXPECT_EQ(check_outcome(step_expecting({}), finished("succeeded", {{"pong", true}}), ping), "");
   EXPECT_TRUE(ping.errors.empty());
+}
+
+TEST(SequenceCheck, GradesFromThePosesNotFromAnErrorTheServerClaims) {
+  // An error field in the server's truth is not the grader's business: it grades the poses.
+  json loc = localization("here", "ok", Off{5.0, 0.0});
+  loc["truth"]["error"] = {{"translation_norm_mm", 0.0}, {"rotation_norm_deg", 0.0}};
+  Expectation e;
+  e.truth_error.translation_norm_mm = 1.0;
+  StepReport rep;
+  EXPECT_EQ(check_outcome(step_expecting(e), finished("succeeded", loc), rep), "here: translation error 5.000 mm > 1.000 mm; ");
+}
+
+TEST(SequenceCheck, AMalformedTruthPoseIsNamedAndFails) {
+  json loc = localization("here", "ok", Off{0.1, 0.0});
+  loc["truth"]["T_cam_target"] = {{1, 0, 0}};
+  StepReport rep;
+  const std::string msg = check_outcome(step_expecting({}), finished("succeeded", loc), rep);
+  EXPECT_NE(msg.find("here: cannot grade against truth: "), std::string::npos) << msg;
+  EXPECT_NE(msg.find("truth.T_cam_target"), std::string::npos) << msg;
+  ASSERT_EQ(rep.errors.size(), 1u);
+  EXPECT_FALSE(rep.errors[0]["passed"].get<bool>());
+}
+
+TEST(Grading, GloveErrorIsTheEstimateLessTheTruth) {
+  json loc = localization("close", "ok", Off{0.0, 0.0});
+  EXPECT_FALSE(truth_error(loc)->contains("glove_error_mm"));
+  loc["truth"]["glove_offset_mm"] = {1.5, -2.0};
+  loc["result"]["glove_offset_mm"] = {1.75, -2.5};
+  const auto e = truth_error(loc);
+  ASSERT_TRUE(e);
+  EXPECT_NEAR((*e)["glove_error_mm"][0].get<double>(), 0.25, 1e-12);
+  EXPECT_NEAR((*e)["glove_error_mm"][1].get<double>(), -0.5, 1e-12);
+  EXPECT_NEAR((*e)["translation_norm_mm"].get<double>(), 0.0, 1e-12);
+  loc["result"]["glove_offset_mm"] = "lost";
+  EXPECT_THROW((void)truth_error(loc), CaptureError);
+}
+
+TEST(Grading, NothingToGradeWithoutTruthOrEstimate) {
+  EXPECT_FALSE(truth_error(localization("here", "ok", std::nullopt)));
+  json no_estimate = localization("here", "failed", Off{0.0, 0.0});
+  no_estimate["result"].erase("T_cam_target");
+  EXPECT_FALSE(truth_error(no_estimate));
+  EXPECT_FALSE(truth_error(json::array()));
 }
 
 TEST(SequenceCheck, ArchivedCapturesAreCountedAndTheirOverlaysCollected) {

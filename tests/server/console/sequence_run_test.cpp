@@ -8,6 +8,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 namespace sta::console {
 namespace {
 
@@ -165,13 +167,16 @@ TEST_F(SequenceRun, ServerStateAfterAStepIsChecked) {
 
 TEST_F(SequenceRun, LocalizationsOfAResultBecomeErrorRows) {
   start(189);
+  // The server passes the simulator's true pose through; the sequence checker grades the
+  // estimate against it (0.1 mm along x, 0.02 deg about z).
+  const double a = 0.02 * M_PI / 180.0;
+  const json truth_pose = {{1.0, 0.0, 0.0, 0.0}, {0.0, 1.0, 0.0, 0.0}, {0.0, 0.0, 1.0, 0.6}, {0.0, 0.0, 0.0, 1.0}};
+  const json estimate = {{std::cos(a), -std::sin(a), 0.0, 0.0001}, {std::sin(a), std::cos(a), 0.0, 0.0}, {0.0, 0.0, 1.0, 0.6},
+                         {0.0, 0.0, 0.0, 1.0}};
   const json stage = {{"viewpoint", "far"},
                       {"capture", "/nowhere/far"},
-                      {"result", {{"format", "sta-result/1"}, {"status", "ok"}}},
-                      {"truth",
-                       {{"error",
-                         {{"translation_mm", {0.1, 0.0, 0.0}}, {"translation_norm_mm", 0.1},
-                          {"rotation_deg", {0.0, 0.0, 0.02}}, {"rotation_norm_deg", 0.02}}}}}};
+                      {"result", {{"format", "sta-result/1"}, {"status", "ok"}, {"T_cam_target", estimate}}},
+                      {"truth", {{"T_cam_target", truth_pose}}}};
   Expectation e;
   e.result_status = "ok";
   e.stage_error["far"].translation_norm_mm = 0.05;
@@ -184,6 +189,7 @@ TEST_F(SequenceRun, LocalizationsOfAResultBecomeErrorRows) {
   ASSERT_EQ(r.steps[0].errors.size(), 1u);
   EXPECT_EQ(r.steps[0].errors[0]["viewpoint"], "far");
   EXPECT_FALSE(r.steps[0].errors[0]["passed"].get<bool>());
+  EXPECT_NEAR(r.steps[0].errors[0]["error"]["rotation_deg"][2].get<double>(), 0.02, 1e-9);
   EXPECT_NE(error_table_text(r).find("approach       far           ok"), std::string::npos) << error_table_text(r);
 }
 
