@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job: sta-egsed on the simulated camera and arm (the camera renders what the arm
 # sees), the Bit Carousel progressive-approach sequence run from sta-console, the result table
-# (far / intermediate / close errors against the simulator's truth), then a clean shutdown.
+# (far / intermediate / close errors against the simulator's truth, graded by sta-console from
+# the true pose the server passes through; the server computes no error), then a clean shutdown.
 # Expects a built tree (scripts/build.sh). Output under out/main-job/.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -1,9 +1,12 @@
 #include "server/daemon/archive.hpp"
 
+#include "protocol/icd/icd_loader.hpp"
+
 #include <fcntl.h>
 #include <unistd.h>
 
 #include <fmt/core.h>
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include <cerrno>
@@ -158,8 +161,9 @@ void Archive::recover() {
   sequence_ = kept.size();
 }
 
-PendingCapture Archive::begin(const CaptureToArchive& c) {
-  PendingCapture p;
+StagedCapture Archive::stage(const CaptureToArchive& c) {
+  StagedCapture s;
+  PendingCapture& p = s.pending;
   {
     std::lock_guard lock(mutex_);
     p.name = fmt::format("{}-{:05d}-{}-{}", utc_stamp(), ++sequence_, safe(c.target), safe(c.label));
@@ -167,54 +171,98 @@ PendingCapture Archive::begin(const CaptureToArchive& c) {
   p.target = c.target;
   p.command_id = c.command_id;
   p.tmp_dir = dir_ / (kTmpPrefix + p.name);
-  fs::create_directories(p.tmp_dir);
-  try {
-    CaptureManifest m;
-    m.target = c.target;
-    m.camera_file = "camera.yaml";
-    const auto yaml = camera_model_yaml(c.camera);
-    write_file_synced(p.tmp_dir / "camera.yaml", std::vector<uint8_t>(yaml.begin(), yaml.end()));
-    std::vector<uint8_t> png;
-    if (c.flat_field) {
-      cv::imencode(".png", *c.flat_field, png);
-      write_file_synced(p.tmp_dir / "flat.png", png);
-      m.flat_field_file = "flat.png";
-    }
-    CaptureView view;
-    view.T_base_flange = c.T_base_flange;
-    for (size_t i = 0; i < c.frames.size(); ++i) {
-      const auto& f = c.frames[i];
-      if (f.image.type() != CV_16UC1) throw std::runtime_error("archive: frames must be 16-bit (CV_16UC1)");
-      const std::string file = fmt::format("v0_f{}.png", i);
-      if (!cv::imencode(".png", f.image, png)) throw std::runtime_error("archive: PNG encoding failed for " + file);
-      write_file_synced(p.tmp_dir / file, png);
-      view.frames.push_back({file, f.exposure_us});
-    }
-    m.views.push_back(view);
-    m.prior_T_cam_target = c.prior_T_cam_target;
-    m.truth = c.truth;
-    m.extra = json::object();
-    m.extra["command_id"] = c.command_id;
-    const auto text = capture_manifest_to_json(m).dump(2);
-    write_file_synced(p.tmp_dir / "capture.json", std::vector<uint8_t>(text.begin(), text.end()));
-    fsync_path(p.tmp_dir, O_RDONLY | O_DIRECTORY);
-  } catch (...) {
-    fs::remove_all(p.tmp_dir);
-    throw;
+  CaptureManifest m;
+  m.target = c.target;
+  m.camera_file = "camera.yaml";
+  s.camera_text = camera_model_yaml(c.camera);
+  if (c.flat_field) {
+    s.flat = *c.flat_field;
+    m.flat_field_file = "flat.png";
   }
-  return p;
+  CaptureView view;
+  view.T_base_flange = c.T_base_flange;
+  for (size_t i = 0; i < c.frames.size(); ++i) {
+    if (c.frames[i].image.type() != CV_16UC1) throw std::runtime_error("archive: frames must be 16-bit (CV_16UC1)");
+    view.frames.push_back({fmt::format("v0_f{}.png", i), c.frames[i].exposure_us});
+    s.frames.push_back(c.frames[i].image);
+  }
+  m.views.push_back(view);
+  m.prior_T_cam_target = c.prior_T_cam_target;
+  m.truth = c.truth;
+  m.extra = json::object();
+  m.extra["command_id"] = c.command_id;
+  s.manifest_text = capture_manifest_to_json(m).dump(2);
+  // Read back from the text, as read_capture will: the live localization then sees exactly
+  // what sta-localize sees on the archived folder.
+  s.capture.dir = p.tmp_dir;
+  s.capture.manifest = parse_capture_manifest(s.manifest_text, (p.tmp_dir / "capture.json").string());
+  s.capture.camera = parse_camera_model(YamlNode::load_string(s.camera_text, (p.tmp_dir / "camera.yaml").string()));
+  fs::create_directories(p.tmp_dir);
+  return s;
 }
 
-fs::path Archive::commit(const PendingCapture& p, const std::optional<LocalizationResult>& result, const cv::Mat& overlay) {
-  if (result) {
-    const auto text = result_to_json(*result).dump(2);
-    write_file_synced(p.tmp_dir / "result.json", std::vector<uint8_t>(text.begin(), text.end()));
-  }
-  if (!overlay.empty()) {
+void Archive::write(const StagedCapture& s) {
+  const fs::path& dir = s.pending.tmp_dir;
+  try {
+    write_file_synced(dir / "camera.yaml", std::vector<uint8_t>(s.camera_text.begin(), s.camera_text.end()));
     std::vector<uint8_t> png;
-    cv::imencode(".png", overlay, png);
-    write_file_synced(p.tmp_dir / "overlay.png", png);
+    if (!s.flat.empty()) {
+      if (!cv::imencode(".png", s.flat, png)) throw std::runtime_error("archive: PNG encoding failed for flat.png");
+      write_file_synced(dir / "flat.png", png);
+    }
+    // One task per frame, encoded and fsynced side by side: the encoding is most of the
+    // time, and a thread that finished localizing lends its core to it.
+    const auto& frames = s.capture.manifest.views.at(0).frames;
+    std::mutex error_mutex;
+    std::exception_ptr error;
+    cv::parallel_for_(cv::Range(0, static_cast<int>(s.frames.size())), [&](const cv::Range& r) {
+      for (int i = r.start; i < r.end; ++i) {
+        try {
+          std::vector<uint8_t> bytes;
+          const auto& file = frames[static_cast<size_t>(i)].file;
+          if (!cv::imencode(".png", s.frames[static_cast<size_t>(i)], bytes))
+            throw std::runtime_error("archive: PNG encoding failed for " + file);
+          write_file_synced(dir / file, bytes);
+        } catch (...) {
+          std::lock_guard lock(error_mutex);
+          if (!error) error = std::current_exception();
+        }
+      }
+    }, static_cast<double>(s.frames.size()));
+    if (error) std::rethrow_exception(error);
+    write_file_synced(dir / "capture.json", std::vector<uint8_t>(s.manifest_text.begin(), s.manifest_text.end()));
+    fsync_path(dir, O_RDONLY | O_DIRECTORY);
+  } catch (...) {
+    fs::remove_all(dir);
+    throw;
   }
+}
+
+PendingCapture Archive::begin(const CaptureToArchive& c) {
+  StagedCapture s = stage(c);
+  write(s);
+  return s.pending;
+}
+
+void Archive::add_result(const PendingCapture& p, const LocalizationResult& result, const cv::Mat& overlay) {
+  try {
+    const auto text = result_to_json(result).dump(2);
+    write_file_synced(p.tmp_dir / "result.json", std::vector<uint8_t>(text.begin(), text.end()));
+    if (!overlay.empty()) {
+      std::vector<uint8_t> png;
+      if (!cv::imencode(".png", overlay, png)) throw std::runtime_error("archive: PNG encoding failed for overlay.png");
+      write_file_synced(p.tmp_dir / "overlay.png", png);
+    }
+  } catch (...) {
+    // A capture committed after this holds no torn result.
+    std::error_code ec;
+    fs::remove(p.tmp_dir / "result.json", ec);
+    fs::remove(p.tmp_dir / "overlay.png", ec);
+    throw;
+  }
+}
+
+fs::path Archive::commit(const PendingCapture& p, const std::optional<std::string>& status) {
   fsync_path(p.tmp_dir, O_RDONLY | O_DIRECTORY);
   const auto final_dir = dir_ / p.name;
   std::lock_guard lock(mutex_);
@@ -222,9 +270,15 @@ fs::path Archive::commit(const PendingCapture& p, const std::optional<Localizati
     throw std::runtime_error("cannot rename '" + p.tmp_dir.string() + "' into the archive: " + std::strerror(errno));
   fsync_path(dir_, O_RDONLY | O_DIRECTORY);
   json line = {{"capture", p.name}, {"target", p.target}, {"command_id", p.command_id}};
-  if (result) line["status"] = result->status;
+  if (status) line["status"] = *status;
   append_index(line);
   return final_dir;
+}
+
+fs::path Archive::commit(const PendingCapture& p, const std::optional<LocalizationResult>& result, const cv::Mat& overlay) {
+  if (!result) return commit(p);
+  add_result(p, *result, overlay);
+  return commit(p, result->status);
 }
 
 void Archive::discard(const PendingCapture& p) { fs::remove_all(p.tmp_dir); }

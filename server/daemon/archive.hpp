@@ -44,6 +44,18 @@ struct PendingCapture {
   std::string target, command_id;
 };
 
+// A capture named and serialised but not yet written: the capture as read_capture will read
+// it back from the archive (the manifest and the camera model parsed from the very text that
+// is written; dir is the temporary folder), and the images its PNG files will hold (16-bit PNG
+// is lossless). What the daemon localizes while the files are being written.
+struct StagedCapture {
+  PendingCapture pending;
+  Capture capture;
+  std::vector<cv::Mat> frames;  // view 0, manifest order
+  cv::Mat flat;                 // empty when none
+  std::string manifest_text, camera_text;
+};
+
 struct ArchiveRecovery {
   int removed_partial = 0;   // temporary folders of interrupted captures
   int indexed_missing = 0;   // whole captures that the index lacked (crash between rename and index)
@@ -57,8 +69,21 @@ class Archive {
   [[nodiscard]] const std::filesystem::path& dir() const { return dir_; }
   [[nodiscard]] const ArchiveRecovery& recovery() const { return recovery_; }
 
+  // Names the capture, creates its temporary folder and serialises it; writes no file.
+  StagedCapture stage(const CaptureToArchive& c);
+  // Writes and fsyncs every file of a staged capture into its temporary folder (the slow
+  // part: the frames' PNG encoding, in parallel, and fsync). Any thread; on failure the
+  // folder is removed and it throws.
+  void write(const StagedCapture& s);
+  // stage, then write.
   PendingCapture begin(const CaptureToArchive& c);
-  // Adds result.json (sta-result/1) and an optional overlay, renames into place, indexes.
+  // Adds result.json (sta-result/1) and an optional overlay.png, fsynced, to a pending
+  // capture; may run while write() is still writing the frames. On failure neither file is
+  // left behind and it throws.
+  void add_result(const PendingCapture& p, const LocalizationResult& result, const cv::Mat& overlay);
+  // Renames a written capture into place and indexes it (`status`: its result's, if any).
+  std::filesystem::path commit(const PendingCapture& p, const std::optional<std::string>& status = std::nullopt);
+  // add_result (when a result is given), then commit.
   std::filesystem::path commit(const PendingCapture& p, const std::optional<LocalizationResult>& result,
                                const cv::Mat& overlay);
   void discard(const PendingCapture& p);

@@ -460,40 +460,43 @@ int bench_daemon_tool_main(int argc, char** argv) {
       // the localizations that follow start from the newest estimate.
       probe.set_phase(true);
       run("approach", {{"target", "bit_carousel"}}, 900s);
-      std::vector<double> total, dds, command_dds, result_dds, queue, acquisition, archive, preprocessing, localization, other;
+      // The split. On the critical path: acquisition (of which the camera's own grab time:
+      // exposure, readout, transfer, the simulated camera's render), the wait for the archive
+      // write after the computation (the write itself runs beside preprocessing and
+      // localization, overlay and result write), preprocessing, localization, overlay,
+      // result_write (result.json, overlay PNG), commit (rename, index), the rest of the
+      // server's work and DDS. excl_camera is the total less the camera's own time.
+      std::map<std::string, std::vector<double>> parts;
+      const std::vector<std::string> keys = {"acquisition", "camera", "archive", "archive_wait", "preprocessing", "tables",
+                                             "localization", "overlay", "result_write", "commit"};
       for (int i = 0; i < repeats; ++i) {
         const auto o = run("localize", {{"target", "bit_carousel"}}, 600s);
         const json r = json::parse(o.result->result_json);
         const auto& tm = r["timing_ms"];
+        const auto part = [&](const std::string& k) { return tm.value(k, 0.0); };
         const double server_ms = static_cast<double>(o.result->finished_ns - o.result->started_ns) / 1e6;
         const double cmd_ms = static_cast<double>(o.ack->stamp_ns - client.sent_ns(o.command_id)) / 1e6;
         const double res_ms = static_cast<double>(o.result_received_ns - o.result->finished_ns) / 1e6;
-        total.push_back(static_cast<double>(o.result_received_ns - client.sent_ns(o.command_id)) / 1e6);
-        command_dds.push_back(cmd_ms);
-        result_dds.push_back(res_ms);
-        dds.push_back(cmd_ms + res_ms);
-        queue.push_back(static_cast<double>(o.result->started_ns - o.ack->stamp_ns) / 1e6);
-        acquisition.push_back(tm["acquisition"].get<double>());
-        archive.push_back(tm["archive"].get<double>());
-        preprocessing.push_back(tm["preprocessing"].get<double>());
-        localization.push_back(tm["localization"].get<double>());
-        other.push_back(server_ms - tm["acquisition"].get<double>() - tm["archive"].get<double>() -
-                        tm["preprocessing"].get<double>() - tm["localization"].get<double>());
+        const double total = static_cast<double>(o.result_received_ns - client.sent_ns(o.command_id)) / 1e6;
+        parts["total"].push_back(total);
+        parts["excl_camera"].push_back(total - part("camera"));
+        parts["dds_command"].push_back(cmd_ms);
+        parts["dds_result"].push_back(res_ms);
+        parts["dds"].push_back(cmd_ms + res_ms);
+        parts["queue"].push_back(static_cast<double>(o.result->started_ns - o.ack->stamp_ns) / 1e6);
+        for (const auto& k : keys) parts[k].push_back(part(k));
+        parts["acquisition_other"].push_back(part("acquisition") - part("camera"));
+        // A server without archive_wait wrote the archive before localizing, on the path.
+        const double archive_on_path = tm.contains("archive_wait") ? part("archive_wait") : part("archive");
+        parts["server_other"].push_back(server_ms - part("acquisition") - archive_on_path - part("preprocessing") -
+                                        part("localization") - part("overlay") - part("result_write") - part("commit"));
         if (r["result"].value("status", "") != "ok")
           throw std::runtime_error("localization at the close viewpoint: status " + r["result"].value("status", "?"));
       }
       probe.set_phase(false);
       const auto [idle_dev, busy_dev] = probe.deviations_ms(heartbeat_s);
-      out["latency_ms"] = {{"total", to_json(stats(total))},
-                           {"dds", to_json(stats(dds))},
-                           {"dds_command", to_json(stats(command_dds))},
-                           {"dds_result", to_json(stats(result_dds))},
-                           {"queue", to_json(stats(queue))},
-                           {"acquisition", to_json(stats(acquisition))},
-                           {"archive", to_json(stats(archive))},
-                           {"preprocessing", to_json(stats(preprocessing))},
-                           {"localization", to_json(stats(localization))},
-                           {"server_other", to_json(stats(other))}};
+      out["latency_ms"] = json::object();
+      for (const auto& [k, v] : parts) out["latency_ms"][k] = to_json(stats(v));
       out["heartbeat"] = {{"period_ms", heartbeat_s * 1e3},
                           {"idle_deviation_ms", to_json(stats(idle_dev))},
                           {"busy_deviation_ms", to_json(stats(busy_dev))},
@@ -568,11 +571,30 @@ int bench_daemon_tool_main(int argc, char** argv) {
   if (out.contains("latency_ms")) {
     fmt::print("\n(a) localize at the close viewpoint, simulated camera x{}: command to result [ms], {} runs\n",
                out["sim_scale"].get<double>(), repeats);
-    fmt::print("{:<22} {:>10} {:>10} {:>10} {:>10}\n", "part", "mean", "p50", "p95", "max");
-    for (const char* k : {"total", "dds", "dds_command", "dds_result", "queue", "acquisition", "archive", "preprocessing",
-                          "localization", "server_other"}) {
+    fmt::print("{:<34} {:>10} {:>10} {:>10} {:>10}\n", "part", "mean", "p50", "p95", "max");
+    // Indented parts are within the part above them; (beside) runs beside the critical path.
+    const std::vector<std::pair<const char*, const char*>> rows = {
+        {"total", "total"},
+        {"excl_camera", "total less the camera's own time"},
+        {"dds", "dds"},
+        {"dds_command", "  dds_command"},
+        {"dds_result", "  dds_result"},
+        {"queue", "queue"},
+        {"acquisition", "acquisition"},
+        {"camera", "  camera (grab)"},
+        {"acquisition_other", "  acquisition_other"},
+        {"archive", "archive write (beside)"},
+        {"archive_wait", "archive_wait"},
+        {"preprocessing", "preprocessing"},
+        {"tables", "  tables built"},
+        {"localization", "localization"},
+        {"overlay", "overlay"},
+        {"result_write", "result_write (result, overlay PNG)"},
+        {"commit", "commit (rename, index)"},
+        {"server_other", "server_other"}};
+    for (const auto& [k, label] : rows) {
       const auto& s = out["latency_ms"][k];
-      fmt::print("{:<22} {:>10.2f} {:>10.2f} {:>10.2f} {:>10.2f}\n", k, s["mean"].get<double>(), s["p50"].get<double>(),
+      fmt::print("{:<34} {:>10.2f} {:>10.2f} {:>10.2f} {:>10.2f}\n", label, s["mean"].get<double>(), s["p50"].get<double>(),
                  s["p95"].get<double>(), s["max"].get<double>());
     }
     const auto& h = out["heartbeat"];

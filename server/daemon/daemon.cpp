@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <future>
 
 namespace sta::daemon {
 
@@ -76,21 +77,48 @@ double number_param(const json& p, const char* key, double lo, double hi) {
   return v;
 }
 
-json error_json(const Pose& T_est, const Pose& T_true) {
-  const auto e = pose_error(T_est, T_true);
-  const Eigen::Vector3d r = e.rotation_rad * 180.0 / M_PI;
-  const Eigen::Vector3d t = e.translation_m * 1000.0;
-  return {{"rotation_deg", {r.x(), r.y(), r.z()}},
-          {"rotation_norm_deg", r.norm()},
-          {"translation_mm", {t.x(), t.y(), t.z()}},
-          {"translation_norm_mm", t.norm()}};
-}
-
 std::string ns_text(int64_t ns) { return fmt::format("{:.1f} ms", static_cast<double>(ns) / 1e6); }
 
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
+
+// The camera as the acquisition sees it, timing the camera's own part: grab() waits for the
+// exposure, the readout and the transfer (the simulated camera renders the frame there).
+// What the command spends outside it is the server's.
+class TimedCamera final : public Camera {
+ public:
+  explicit TimedCamera(Camera& c) : c_(c) {}
+  [[nodiscard]] double grab_ms() const { return grab_ms_; }
+
+  void open() override { c_.open(); }
+  void close() override { c_.close(); }
+  [[nodiscard]] bool is_open() const override { return c_.is_open(); }
+  [[nodiscard]] CameraInfo info() const override { return c_.info(); }
+  double set_exposure_us(double us) override { return c_.set_exposure_us(us); }
+  double set_gain(double gain) override { return c_.set_gain(gain); }
+  void set_roi(const Roi& roi) override { c_.set_roi(roi); }
+  void set_pixel_format(PixelFormat f) override { c_.set_pixel_format(f); }
+  Frame grab(std::chrono::milliseconds timeout) override {
+    const auto t0 = std::chrono::steady_clock::now();
+    struct Add {
+      double& total;
+      std::chrono::steady_clock::time_point t0;
+      ~Add() { total += ms_since(t0); }
+    } add{grab_ms_, t0};
+    return c_.grab(timeout);
+  }
+  void start_streaming(int buffers, std::function<void(Frame&&)> on_frame) override {
+    c_.start_streaming(buffers, std::move(on_frame));
+  }
+  void stop_streaming() override { c_.stop_streaming(); }
+  bool reconnect() override { return c_.reconnect(); }
+  [[nodiscard]] CameraStats stats() const override { return c_.stats(); }
+
+ private:
+  Camera& c_;
+  double grab_ms_ = 0.0;
+};
 
 }  // namespace
 
@@ -199,8 +227,8 @@ void Daemon::handle(const dds::Command& c) {
   }
   {
     std::unique_lock lock(mutex_);
-    if (auto it = records_.find(c.command_id); it != records_.end()) {
-      const Record r = it->second;
+    if (const CommandRecord* rec = records_.find(c.command_id)) {
+      const CommandRecord r = *rec;
       lock.unlock();
       answer_duplicate(r);
       return;
@@ -275,7 +303,7 @@ void Daemon::handle(const dds::Command& c) {
   publish_status();
 }
 
-void Daemon::answer_duplicate(const Record& r) {
+void Daemon::answer_duplicate(const CommandRecord& r) {
   log_->warn("command {} seen before: answered from the record, not executed again", r.ack.command_id);
   auto ack = r.ack;
   ack.duplicate = true;
@@ -291,7 +319,7 @@ void Daemon::reject(const dds::Command& c, const std::string& reason) {
   dds::CommandAck ack{c.command_id, c.console_id, c.kind, false, reason, -1, false, dds::now_ns()};
   {
     std::lock_guard lock(mutex_);
-    if (!c.command_id.empty()) records_[c.command_id] = Record{ack, std::nullopt};
+    if (!c.command_id.empty()) records_.add(ack);
   }
   log_->warn("command {} rejected: {}", c.command_id, reason);
   acks_.write(ack);
@@ -301,7 +329,7 @@ dds::CommandAck Daemon::accept(const dds::Command& c, int32_t position) {
   dds::CommandAck ack{c.command_id, c.console_id, c.kind, true, "", position, false, dds::now_ns()};
   {
     std::lock_guard lock(mutex_);
-    records_[c.command_id].ack = ack;
+    records_.add(ack);
   }
   acks_.write(ack);
   return ack;
@@ -321,7 +349,7 @@ void Daemon::finish(const dds::Command& c, const std::string& outcome, const std
   r.finished_ns = dds::now_ns();
   {
     std::lock_guard lock(mutex_);
-    records_[c.command_id].result = r;
+    records_.set_result(r);
   }
   results_.write(r);
   if (outcome == "succeeded")
@@ -597,20 +625,22 @@ Daemon::JobOutput Daemon::do_set_exposure(JobContext& ctx) {
   return {{{"exposure_us", applied}}, {}};
 }
 
-std::vector<FrameToArchive> Daemon::acquire_frames(JobContext& ctx, bool hdr, double f0, double f1) {
+std::vector<FrameToArchive> Daemon::acquire_frames(JobContext& ctx, bool hdr, double f0, double f1, double* camera_ms) {
   std::vector<FrameToArchive> frames;
+  TimedCamera camera(*hw_.camera);
   try {
     if (hdr) {
       AcquisitionRequest req{&config_.acquisition, ctx.job->abort.get(),
                              [&](const std::string& stage, double f, const std::string& m) {
                                ctx.progress(stage, f0 + (f1 - f0) * f, m);
                              }};
-      frames = hw_.bracket(*hw_.camera, req);
+      frames = hw_.bracket(camera, req);
     } else {
       ctx.progress("acquire", f0, "one frame");
-      const auto frame = hw_.camera->grab(std::chrono::milliseconds(static_cast<int>(config_.acquisition.frame_timeout_s * 1000)));
+      const auto frame = camera.grab(std::chrono::milliseconds(static_cast<int>(config_.acquisition.frame_timeout_s * 1000)));
       frames.push_back({frame.image, frame.exposure_us});
     }
+    if (camera_ms) *camera_ms = camera.grab_ms();
     std::lock_guard lock(mutex_);
     camera_health_ = "ok";
   } catch (const CameraError& e) {
@@ -692,7 +722,7 @@ Daemon::JobOutput Daemon::do_acquire(JobContext& ctx, bool hdr) {
     }
   ctx.progress("archive", 0.9, "writing the capture");
   const auto pending = archive_.begin(c);
-  const auto path = archive_.commit(pending, std::nullopt, {});
+  const auto path = archive_.commit(pending);
   publish_image(ctx.job->command.command_id, frames.back());
   json exposures = json::array();
   for (const auto& f : frames) exposures.push_back(f.exposure_us);
@@ -738,10 +768,12 @@ Daemon::JobOutput Daemon::do_move(JobContext& ctx) {
 
 Daemon::LocalizeOutput Daemon::localize_here(JobContext& ctx, const std::string& target, const std::string& label,
                                              const Pose& prior_T_base_target, double f0, double f1) {
+  const auto t_command = std::chrono::steady_clock::now();
   const auto tel = hw_.arm->telemetry();
   const Pose T_base_cam = tel.T_base_flange * hw_.hand_eye.T_flange_cam;
   const auto t_acq = std::chrono::steady_clock::now();
-  auto frames = acquire_frames(ctx, true, f0, f0 + (f1 - f0) * 0.6);
+  double camera_ms = 0.0;
+  auto frames = acquire_frames(ctx, true, f0, f0 + (f1 - f0) * 0.6, &camera_ms);
   const double acquisition_ms = ms_since(t_acq);
 
   CaptureToArchive c;
@@ -762,23 +794,66 @@ Daemon::LocalizeOutput Daemon::localize_here(JobContext& ctx, const std::string&
       c.truth["T_cam_target"] = pose_to_json(*truth_T_cam_target);
     }
   ctx.progress("archive", f0 + (f1 - f0) * 0.65, "writing frames");
-  const auto t_arch = std::chrono::steady_clock::now();
-  const auto pending = archive_.begin(c);
-  const double archive_ms = ms_since(t_arch);
+  const StagedCapture staged = archive_.stage(c);
+  // The frames are written and fsynced on another thread while this one localizes the very
+  // images they encode; the capture is committed (result, overlay, rename, index) only when
+  // both are done, so it is never half-written and the result goes out after it.
+  double archive_ms = 0.0;
+  auto writing = std::async(std::launch::async, [&] {
+    const auto t0 = std::chrono::steady_clock::now();
+    archive_.write(staged);
+    archive_ms = ms_since(t0);
+  });
+  std::exception_ptr write_error;
+  const auto wait_for_write = [&] {
+    try {
+      writing.get();
+    } catch (...) {
+      write_error = std::current_exception();
+    }
+  };
   LocalizationResult result;
   LocalizationTiming timing;
   cv::Mat overlay;
   try {
     ctx.check_abort();
     ctx.progress("localize", f0 + (f1 - f0) * 0.7, "localizing " + target);
-    // Localize from exactly the bytes archived, so that sta-localize reproduces it.
-    const Capture archived = read_capture(pending.tmp_dir);
-    result = hw_.localizers.at(target)(archived, timing, overlay);
+    CaptureImages images{staged.frames, {}, staged.flat};
+    for (const auto& f : staged.capture.manifest.views.at(0).frames) images.exposures_us.push_back(f.exposure_us);
+    result = hw_.localizers.at(target)(staged.capture, images, timing, overlay);
   } catch (...) {
-    archive_.discard(pending);
+    // Localization failed or was aborted: the frames are still archived, without a result,
+    // and named in the failed command's answer. A failed write has removed its folder.
+    wait_for_write();
+    try {
+      if (write_error) std::rethrow_exception(write_error);
+      ctx.partial.archive_paths.push_back(archive_.commit(staged.pending).string());
+    } catch (const std::exception& e) {
+      log_->error("capture {} not archived: {}", staged.pending.name, e.what());
+    }
     throw;
   }
-  const auto path = archive_.commit(pending, result, overlay);
+  // result.json and overlay.png go into the folder while the frames may still be written.
+  const auto t_result = std::chrono::steady_clock::now();
+  std::exception_ptr result_error;
+  try {
+    archive_.add_result(staged.pending, result, overlay);
+  } catch (...) {
+    result_error = std::current_exception();
+  }
+  const double result_write_ms = ms_since(t_result);
+  const auto t_wait = std::chrono::steady_clock::now();
+  wait_for_write();
+  const double archive_wait_ms = ms_since(t_wait);
+  if (write_error) std::rethrow_exception(write_error);  // the capture is not archived: the command fails
+  if (result_error) {
+    // The frames are kept (without a result); the command fails: its result is not archived.
+    ctx.partial.archive_paths.push_back(archive_.commit(staged.pending).string());
+    std::rethrow_exception(result_error);
+  }
+  const auto t_commit = std::chrono::steady_clock::now();
+  const auto path = archive_.commit(staged.pending, result.status);
+  const double commit_ms = ms_since(t_commit);
   publish_image(ctx.job->command.command_id, frames.back());
 
   LocalizeOutput out;
@@ -786,12 +861,7 @@ Daemon::LocalizeOutput Daemon::localize_here(JobContext& ctx, const std::string&
   out.json = {{"viewpoint", label},
               {"capture", path.string()},
               {"result", result_to_json(result)},
-              {"T_base_flange", pose_to_json(tel.T_base_flange)},
-              {"timing_ms",
-               {{"acquisition", acquisition_ms},
-                {"archive", archive_ms},
-                {"preprocessing", timing.preprocessing_ms},
-                {"localization", timing.localization_ms}}}};
+              {"T_base_flange", pose_to_json(tel.T_base_flange)}};
   if (result.status == "ok" && result.T_cam_target) {
     out.T_base_target_est = T_base_cam * *result.T_cam_target;
     out.json["T_base_target_est"] = pose_to_json(*out.T_base_target_est);
@@ -799,19 +869,27 @@ Daemon::LocalizeOutput Daemon::localize_here(JobContext& ctx, const std::string&
     estimated_T_base_target_[target] = *out.T_base_target_est;
   }
   if (truth_T_cam_target) {
+    // Passed through for the consoles, which grade against it; the server computes no error.
     json truth = {{"note", "simulation ground truth, never given to the localizer"},
                   {"T_cam_target", pose_to_json(*truth_T_cam_target)}};
-    if (result.T_cam_target) truth["error"] = error_json(*result.T_cam_target, *truth_T_cam_target);
-    if (c.truth.contains("glove_offset_mm")) {
-      truth["glove_offset_mm"] = c.truth["glove_offset_mm"];
-      if (result.glove_offset_mm) {
-        const Eigen::Vector2d g(c.truth["glove_offset_mm"][0].get<double>(), c.truth["glove_offset_mm"][1].get<double>());
-        const Eigen::Vector2d d = *result.glove_offset_mm - g;
-        truth["glove_error_mm"] = {d.x(), d.y()};
-      }
-    }
+    if (c.truth.contains("glove_offset_mm")) truth["glove_offset_mm"] = c.truth["glove_offset_mm"];
     out.json["truth"] = truth;
   }
+  // acquisition includes camera (the camera's own grab time); archive (the frames) ran
+  // beside preprocessing, localization, overlay and result_write (result.json and the
+  // overlay PNG); archive_wait is what this thread waited for it after; commit is the rename
+  // and the index line.
+  out.json["timing_ms"] = {{"acquisition", acquisition_ms},
+                           {"camera", camera_ms},
+                           {"archive", archive_ms},
+                           {"archive_wait", archive_wait_ms},
+                           {"preprocessing", timing.preprocessing_ms},
+                           {"tables", timing.tables_ms},
+                           {"localization", timing.localization_ms},
+                           {"overlay", timing.overlay_ms},
+                           {"result_write", result_write_ms},
+                           {"commit", commit_ms},
+                           {"total", ms_since(t_command)}};
   ctx.progress("localize", f1, fmt::format("{}: {}", label, result.status));
   return out;
 }

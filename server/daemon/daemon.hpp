@@ -10,6 +10,7 @@
 #include "algorithms/model/icd_types.hpp"
 #include "protocol/dds/messages.hpp"
 #include "server/daemon/archive.hpp"
+#include "server/daemon/command_records.hpp"
 #include "server/daemon/config.hpp"
 #include "server/daemon/hardware.hpp"
 
@@ -55,10 +56,6 @@ class Daemon {
     std::shared_ptr<std::atomic<bool>> abort = std::make_shared<std::atomic<bool>>(false);
     int64_t accepted_ns = 0;
   };
-  struct Record {
-    dds::CommandAck ack;
-    std::optional<dds::CommandResult> result;
-  };
   struct JobOutput {
     nlohmann::json result = nlohmann::json::object();
     std::vector<std::string> archive_paths;
@@ -69,7 +66,7 @@ class Daemon {
     ProgressFn progress;
     void check_abort() const;
   };
-  // A localization at the arm's current pose: archived capture, result and truth errors.
+  // A localization at the arm's current pose: archived capture, result, the simulator's truth.
   struct LocalizeOutput {
     nlohmann::json json;
     std::string capture;
@@ -77,7 +74,7 @@ class Daemon {
   };
 
   void handle(const dds::Command& c);
-  void answer_duplicate(const Record& r);
+  void answer_duplicate(const CommandRecord& r);
   void reject(const dds::Command& c, const std::string& reason);
   dds::CommandAck accept(const dds::Command& c, int32_t position);
   void finish(const dds::Command& c, const std::string& outcome, const std::string& error, const JobOutput& out,
@@ -99,7 +96,8 @@ class Daemon {
   void move_and_settle(JobContext& ctx, const Pose& T_base_flange, double speed, double f0, double f1);
   LocalizeOutput localize_here(JobContext& ctx, const std::string& target, const std::string& label,
                                const Pose& prior_T_base_target, double f0, double f1);
-  std::vector<FrameToArchive> acquire_frames(JobContext& ctx, bool hdr, double f0, double f1);
+  // camera_ms: the camera's own time in it (TimedCamera).
+  std::vector<FrameToArchive> acquire_frames(JobContext& ctx, bool hdr, double f0, double f1, double* camera_ms = nullptr);
   void publish_image(const std::string& command_id, const FrameToArchive& f);
   void image_loop();
 
@@ -129,7 +127,9 @@ class Daemon {
   std::condition_variable cv_;
   std::deque<Job> queue_;
   std::optional<Job> active_;
-  std::map<std::string, Record> records_;
+  // Enough for duplicate-id answers: 4x the consoles' answer history (keep-last 256).
+  static constexpr size_t kCommandRecordWindow = 1024;
+  CommandRecords records_{kCommandRecordWindow};
   std::map<std::string, Pose> estimated_T_base_target_;  // newest successful estimate per target
   std::string state_ = "starting";
   bool stopping_ = false;

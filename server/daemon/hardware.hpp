@@ -8,6 +8,7 @@
 #include "protocol/capture/capture_format.hpp"
 #include "server/daemon/archive.hpp"
 #include "server/daemon/config.hpp"
+#include "server/localize/localize_capture.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -40,11 +41,15 @@ using BracketFn = std::function<std::vector<FrameToArchive>(Camera&, const Acqui
 
 struct LocalizationTiming {
   double preprocessing_ms = 0.0;
+  double tables_ms = 0.0;  // of preprocessing: per-camera tables built (0 when cached)
   double localization_ms = 0.0;
+  double overlay_ms = 0.0;
 };
-// Localizes one capture read back from the archive (the same code path as sta-localize) and
-// draws the operator overlay (empty when the target has none).
-using LocalizeFn = std::function<LocalizationResult(const Capture&, LocalizationTiming&, cv::Mat& overlay)>;
+// Localizes one capture from view 0's images (the same code as sta-localize runs on the
+// archived folder: `capture` is what read_capture will read back, `images` what its PNG files
+// hold) and draws the operator overlay (empty when the target has none).
+using LocalizeFn =
+    std::function<LocalizationResult(const Capture&, const CaptureImages&, LocalizationTiming&, cv::Mat& overlay)>;
 
 struct Hardware {
   std::unique_ptr<Camera> camera;

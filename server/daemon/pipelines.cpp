@@ -1,9 +1,12 @@
 #include "server/daemon/pipelines.hpp"
 
+#include "protocol/icd/yaml_reader.hpp"
 #include "server/acquisition/exposure_sequencer.hpp"
 #include "server/localize/localize_capture.hpp"
 
 #include <fmt/core.h>
+
+#include <chrono>
 
 namespace sta::daemon {
 
@@ -28,15 +31,30 @@ void attach_pipelines(Hardware& hw, const DaemonConfig& config, const Icd& icd) 
   };
   const auto options = localize_options_from_icd(icd);
   auto icd_copy = std::make_shared<const Icd>(icd);
+  // The preprocessors' per-camera tables (flat-field map, sensor model) are built once per
+  // camera configuration, here for the configured one, not per command.
+  auto cache = std::make_shared<PreprocessorCache>();
+  {
+    const cv::Mat flat = hw.flat_field ? *hw.flat_field : cv::Mat();
+    try {
+      (void)cache->lease(hw.camera_model, flat);
+    } catch (const preprocess::PreprocessError& e) {
+      throw ConfigError(config.file.string(), "camera.flat_field", e.what());
+    }
+  }
   for (const auto& [target, pose] : config.taught_T_base_target) {
-    hw.localizers[target] = [icd_copy, options](const Capture& capture, LocalizationTiming& timing, cv::Mat& overlay) {
+    hw.localizers[target] = [icd_copy, options, cache](const Capture& capture, const CaptureImages& images,
+                                                       LocalizationTiming& timing, cv::Mat& overlay) {
       LocalizeDetail detail;
       PreprocessedCapture pre;
-      auto result = localize_capture(capture, *icd_copy, options, &detail, &pre);
+      auto result = localize_images(capture, images, *icd_copy, options, cache.get(), &detail, &pre);
       timing.preprocessing_ms = pre.load_ms + pre.preprocess_ms;
+      timing.tables_ms = pre.tables_ms;
       timing.localization_ms = detail.localize_ms;
+      const auto t0 = std::chrono::steady_clock::now();
       if (detail.bit_carousel)
         overlay = bit_carousel_overlay(pre, capture.camera, icd_copy->bit_carousel, *detail.bit_carousel);
+      timing.overlay_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       return result;
     };
   }

@@ -9,6 +9,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
+#include <tuple>
 
 namespace sta {
 
@@ -17,15 +19,41 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
+// A raw 16-bit image of the camera's size; `where` names the file or key in the error.
+void check_raw(const cv::Mat& img, const CameraModel& cam, const std::string& where) {
+  if (img.type() != CV_16UC1) throw CaptureError(where + ": expected a 16-bit grayscale image");
+  if (img.cols != cam.width || img.rows != cam.height)
+    throw CaptureError(where + ": image is " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
+                       ", the camera model says " + std::to_string(cam.width) + "x" + std::to_string(cam.height));
+}
+
 cv::Mat load_raw(const std::filesystem::path& path, const CameraModel& cam, const std::string& key) {
   cv::Mat img = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
   if (img.empty()) throw CaptureError(path.string() + ": " + key + ": cannot decode the image");
-  if (img.type() != CV_16UC1)
-    throw CaptureError(path.string() + ": " + key + ": expected a 16-bit grayscale PNG");
-  if (img.cols != cam.width || img.rows != cam.height)
-    throw CaptureError(path.string() + ": " + key + ": image is " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
-                       ", the camera model says " + std::to_string(cam.width) + "x" + std::to_string(cam.height));
+  if (img.type() != CV_16UC1) throw CaptureError(path.string() + ": " + key + ": expected a 16-bit grayscale PNG");
+  check_raw(img, cam, path.string() + ": " + key);
   return img;
+}
+
+// Every field of the camera model: a table built for one model is reused only for an equal
+// one. A field added to CameraModel belongs here.
+bool same_camera(const CameraModel& a, const CameraModel& b) {
+  auto fields = [](const CameraModel& c) {
+    return std::tie(c.name, c.width, c.height, c.pixel_pitch_um, c.fx, c.fy, c.cx, c.cy, c.k1, c.k2, c.p1, c.p2, c.k3,
+                    c.focal_length_mm, c.f_number, c.focus_distance_m, c.diffraction_psf_sigma_px, c.bit_depth,
+                    c.black_level_dn, c.full_well_e, c.gain_e_per_dn, c.read_noise_e, c.dark_current_e_per_s, c.prnu_rms,
+                    c.exposure_min_us, c.exposure_max_us, c.vignetting_a1, c.vignetting_a2, c.sun_albedo1_e_per_s,
+                    c.sky_fraction);
+  };
+  return fields(a) == fields(b);
+}
+
+bool same_pixels(const cv::Mat& a, const cv::Mat& b) {
+  if (a.empty() || b.empty()) return a.empty() && b.empty();
+  if (a.size() != b.size() || a.type() != b.type()) return false;
+  for (int r = 0; r < a.rows; ++r)
+    if (std::memcmp(a.ptr(r), b.ptr(r), a.cols * a.elemSize()) != 0) return false;
+  return true;
 }
 
 }  // namespace
@@ -51,31 +79,107 @@ std::vector<std::filesystem::path> find_capture_dirs(const std::filesystem::path
   return out;
 }
 
-PreprocessedCapture preprocess_capture(const Capture& c) {
-  PreprocessedCapture out;
-  auto t0 = Clock::now();
-  std::vector<cv::Mat> frames;
-  std::vector<double> exposures;
+struct PreprocessorCache::Entry {
+  CameraModel camera;
+  cv::Mat flat;  // a copy: the key must not change under the cache
+  preprocess::Preprocessor pre;
+  Entry(const CameraModel& cam, const cv::Mat& flat_dn) : camera(cam), flat(flat_dn.clone()), pre(cam, flat_dn) {}
+  [[nodiscard]] bool fits(const CameraModel& cam, const cv::Mat& flat_dn) const {
+    return same_camera(camera, cam) && same_pixels(flat, flat_dn);
+  }
+};
+
+PreprocessorCache::Lease::Lease(PreprocessorCache* cache, std::unique_ptr<Entry> entry, bool reused)
+    : cache_(cache), entry_(std::move(entry)), reused_(reused) {}
+PreprocessorCache::Lease::Lease(Lease&& o) noexcept : cache_(o.cache_), entry_(std::move(o.entry_)), reused_(o.reused_) {}
+PreprocessorCache::Lease::~Lease() {
+  if (entry_) cache_->give_back(std::move(entry_));
+}
+preprocess::Preprocessor& PreprocessorCache::Lease::operator*() const { return entry_->pre; }
+
+PreprocessorCache::PreprocessorCache(size_t idle_capacity) : idle_capacity_(std::max<size_t>(1, idle_capacity)) {}
+PreprocessorCache::~PreprocessorCache() = default;
+
+PreprocessorCache::Lease PreprocessorCache::lease(const CameraModel& camera, const cv::Mat& flat_dn) {
+  {
+    std::lock_guard lock(mutex_);
+    for (auto it = idle_.rbegin(); it != idle_.rend(); ++it)
+      if ((*it)->fits(camera, flat_dn)) {
+        auto e = std::move(*it);
+        idle_.erase(std::next(it).base());
+        ++reused_;
+        return {this, std::move(e), true};
+      }
+    // Another configuration: the idle ones are stale.
+    idle_.clear();
+  }
+  auto e = std::make_unique<Entry>(camera, flat_dn);  // the slow part, outside the lock
+  std::lock_guard lock(mutex_);
+  ++built_;
+  return {this, std::move(e), false};
+}
+
+void PreprocessorCache::give_back(std::unique_ptr<Entry> entry) {
+  std::lock_guard lock(mutex_);
+  // One returned while another configuration took over is stale too.
+  if (!idle_.empty() && !idle_.back()->fits(entry->camera, entry->flat)) return;
+  idle_.push_back(std::move(entry));
+  while (idle_.size() > idle_capacity_) idle_.erase(idle_.begin());
+}
+
+PreprocessorCache::Stats PreprocessorCache::stats() const {
+  std::lock_guard lock(mutex_);
+  return {built_, reused_, idle_.size()};
+}
+
+CaptureImages load_capture_images(const Capture& c) {
+  const auto t0 = Clock::now();
+  CaptureImages im;
   const auto& view = c.manifest.views.at(0);
   for (size_t f = 0; f < view.frames.size(); ++f) {
-    frames.push_back(load_raw(c.dir / view.frames[f].file, c.camera, "views[0].frames[" + std::to_string(f) + "]"));
-    exposures.push_back(view.frames[f].exposure_us);
+    im.frames.push_back(load_raw(c.dir / view.frames[f].file, c.camera, "views[0].frames[" + std::to_string(f) + "]"));
+    im.exposures_us.push_back(view.frames[f].exposure_us);
   }
-  cv::Mat flat;
-  if (c.manifest.flat_field_file) flat = load_raw(c.dir / *c.manifest.flat_field_file, c.camera, "flat_field_file");
-  out.load_ms = ms_since(t0);
-  t0 = Clock::now();
+  if (c.manifest.flat_field_file) im.flat = load_raw(c.dir / *c.manifest.flat_field_file, c.camera, "flat_field_file");
+  im.load_ms = ms_since(t0);
+  return im;
+}
+
+PreprocessedCapture preprocess_images(const Capture& c, const CaptureImages& im, PreprocessorCache* cache) {
+  const std::string manifest = (c.dir / "capture.json").string();
+  const auto& view = c.manifest.views.at(0);
+  if (im.frames.size() != view.frames.size() || im.exposures_us.size() != view.frames.size())
+    throw CaptureError(manifest + ": views[0].frames: " + std::to_string(view.frames.size()) + " in the manifest, " +
+                       std::to_string(im.frames.size()) + " images given");
+  for (size_t f = 0; f < im.frames.size(); ++f) check_raw(im.frames[f], c.camera, manifest + ": views[0].frames[" + std::to_string(f) + "]");
+  if (!im.flat.empty()) check_raw(im.flat, c.camera, manifest + ": flat_field_file");
+  if (im.flat.empty() != !c.manifest.flat_field_file)
+    throw CaptureError(manifest + ": flat_field_file: " + (im.flat.empty() ? "named, but no flat frame given" : "absent, but a flat frame given"));
+  PreprocessedCapture out;
+  out.load_ms = im.load_ms;
+  const auto t0 = Clock::now();
   try {
-    preprocess::Preprocessor pre(c.camera, flat);
-    pre.run(frames, exposures, out.image);
+    if (cache) {
+      const auto lease = cache->lease(c.camera, im.flat);
+      out.tables_ms = lease.reused() ? 0.0 : ms_since(t0);
+      lease->run(im.frames, im.exposures_us, out.image);
+    } else {
+      preprocess::Preprocessor pre(c.camera, im.flat);
+      out.tables_ms = ms_since(t0);
+      pre.run(im.frames, im.exposures_us, out.image);
+    }
   } catch (const preprocess::PreprocessError& e) {
-    throw CaptureError((c.dir / "capture.json").string() + ": views[0].frames: " + e.what());
+    throw CaptureError(manifest + ": views[0].frames: " + e.what());
   }
   // Saturated pixels hold only a lower bound: no edge is measured on them. Pixels dark in
   // every frame still hold the best (noisy) estimate and stay usable.
   out.invalid = out.image.flags == preprocess::kPixelSaturated;
   out.preprocess_ms = ms_since(t0);
   return out;
+}
+
+PreprocessedCapture preprocess_capture(const Capture& c, PreprocessorCache* cache) {
+  return preprocess_images(c, load_capture_images(c), cache);
 }
 
 LocalizationResult localize_preprocessed(const Capture& c, const Icd& icd, const PreprocessedCapture& pre,
@@ -126,13 +230,19 @@ LocalizationResult localize_preprocessed(const Capture& c, const Icd& icd, const
   return r;
 }
 
-LocalizationResult localize_capture(const Capture& c, const Icd& icd, const LocalizeOptions& opt, LocalizeDetail* detail,
-                                    PreprocessedCapture* pre_out) {
+LocalizationResult localize_images(const Capture& c, const CaptureImages& images, const Icd& icd, const LocalizeOptions& opt,
+                                   PreprocessorCache* cache, LocalizeDetail* detail, PreprocessedCapture* pre_out) {
   if (c.manifest.target != "bit_carousel") return localize_preprocessed(c, icd, PreprocessedCapture{}, opt, detail);
-  PreprocessedCapture pre = preprocess_capture(c);
+  PreprocessedCapture pre = preprocess_images(c, images, cache);
   auto r = localize_preprocessed(c, icd, pre, opt, detail);
   if (pre_out) *pre_out = std::move(pre);
   return r;
+}
+
+LocalizationResult localize_capture(const Capture& c, const Icd& icd, const LocalizeOptions& opt, LocalizeDetail* detail,
+                                    PreprocessedCapture* pre_out, PreprocessorCache* cache) {
+  if (c.manifest.target != "bit_carousel") return localize_preprocessed(c, icd, PreprocessedCapture{}, opt, detail);
+  return localize_images(c, load_capture_images(c), icd, opt, cache, detail, pre_out);
 }
 
 cv::Mat bit_carousel_overlay(const PreprocessedCapture& pre, const CameraModel& cam, const BitCarouselModel& model,

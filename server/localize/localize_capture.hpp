@@ -10,6 +10,8 @@
 #include <opencv2/core.hpp>
 
 #include <filesystem>
+#include <memory>
+#include <mutex>
 #include <optional>
 #include <vector>
 
@@ -26,15 +28,86 @@ struct PreprocessedCapture {
   preprocess::PreprocessedImage image;  // view 0
   cv::Mat invalid;                      // CV_8U, non-zero where no frame measured the pixel
   double load_ms = 0, preprocess_ms = 0;
+  double tables_ms = 0;  // of preprocess_ms: building the per-camera tables (0 when cached)
+};
+
+// View 0's images as preprocessing takes them: decoded from the capture's files
+// (load_capture_images), or in the daemon the very frames it is archiving (16-bit PNG is
+// lossless, so both hold the same values).
+struct CaptureImages {
+  std::vector<cv::Mat> frames;       // CV_16UC1 DN, the camera model's size, manifest order
+  std::vector<double> exposures_us;  // per frame
+  cv::Mat flat;                      // the raw flat-field frame; empty: the ICD vignetting
+  double load_ms = 0;                // decoding them (0 for frames held in memory)
+};
+
+// Preprocessors whose per-camera tables (flat-field map, sensor model, remap) are built once
+// per camera configuration and reused. Keyed on everything the tables depend on: every field
+// of the camera model and the flat frame's pixels (compared exactly, a copy is kept); a lease
+// for another configuration builds anew and drops the idle preprocessors of the old one.
+// Thread safe: a preprocessor reuses its buffers, so each is lent to one caller at a time
+// (callers that overlap get one each).
+class PreprocessorCache {
+  struct Entry;
+
+ public:
+  class Lease {
+   public:
+    Lease(Lease&&) noexcept;
+    Lease& operator=(Lease&&) = delete;
+    Lease(const Lease&) = delete;
+    ~Lease();
+    [[nodiscard]] preprocess::Preprocessor& operator*() const;
+    [[nodiscard]] preprocess::Preprocessor* operator->() const { return &**this; }
+    [[nodiscard]] bool reused() const { return reused_; }
+
+   private:
+    friend class PreprocessorCache;
+    Lease(PreprocessorCache* cache, std::unique_ptr<Entry> entry, bool reused);
+    PreprocessorCache* cache_;
+    std::unique_ptr<Entry> entry_;
+    bool reused_;
+  };
+
+  // idle_capacity: idle preprocessors kept (one per caller that overlaps another).
+  explicit PreprocessorCache(size_t idle_capacity = 2);
+  ~PreprocessorCache();
+  PreprocessorCache(const PreprocessorCache&) = delete;
+  PreprocessorCache& operator=(const PreprocessorCache&) = delete;
+
+  // Throws preprocess::PreprocessError when the flat frame does not fit the camera.
+  Lease lease(const CameraModel& camera, const cv::Mat& flat_dn);
+
+  struct Stats {
+    size_t built = 0, reused = 0, idle = 0;
+  };
+  [[nodiscard]] Stats stats() const;
+
+ private:
+  void give_back(std::unique_ptr<Entry> entry);
+
+  size_t idle_capacity_;
+  mutable std::mutex mutex_;
+  std::vector<std::unique_ptr<Entry>> idle_;  // oldest first
+  size_t built_ = 0, reused_ = 0;
 };
 
 // Capture folders (holding capture.json) at or below `root`, sorted: a dataset. Throws
 // CaptureError naming `root` when it is not a folder or holds no capture.
 std::vector<std::filesystem::path> find_capture_dirs(const std::filesystem::path& root);
 
-// Decodes view 0's frames (and the flat field) and preprocesses them. Throws CaptureError
-// naming the file when a frame cannot be decoded or does not fit the camera model.
-PreprocessedCapture preprocess_capture(const Capture& capture);
+// Decodes view 0's frames and the flat field. Throws CaptureError naming the file when a
+// frame cannot be decoded or does not fit the camera model.
+CaptureImages load_capture_images(const Capture& capture);
+
+// Preprocesses view 0's images; with a cache the preprocessor's tables are built once per
+// camera configuration. Throws CaptureError naming the key when the images do not match the
+// manifest or the camera model.
+PreprocessedCapture preprocess_images(const Capture& capture, const CaptureImages& images,
+                                      PreprocessorCache* cache = nullptr);
+
+// Both steps: what the offline tools run on a capture folder.
+PreprocessedCapture preprocess_capture(const Capture& capture, PreprocessorCache* cache = nullptr);
 
 struct LocalizeDetail {
   std::optional<bit_carousel::Localization> bit_carousel;
@@ -45,9 +118,16 @@ struct LocalizeDetail {
 LocalizationResult localize_preprocessed(const Capture& capture, const Icd& icd, const PreprocessedCapture& pre,
                                          const LocalizeOptions& opt, LocalizeDetail* detail = nullptr);
 
-// Both steps.
+// Preprocessing and localization of view 0's images: what the daemon runs on the frames it
+// holds, and localize_capture on the frames it decodes.
+LocalizationResult localize_images(const Capture& capture, const CaptureImages& images, const Icd& icd,
+                                   const LocalizeOptions& opt, PreprocessorCache* cache, LocalizeDetail* detail = nullptr,
+                                   PreprocessedCapture* pre_out = nullptr);
+
+// A capture folder: load_capture_images, then localize_images.
 LocalizationResult localize_capture(const Capture& capture, const Icd& icd, const LocalizeOptions& opt,
-                                    LocalizeDetail* detail = nullptr, PreprocessedCapture* pre_out = nullptr);
+                                    LocalizeDetail* detail = nullptr, PreprocessedCapture* pre_out = nullptr,
+                                    PreprocessorCache* cache = nullptr);
 
 // Operator overlay (BGR, 8 bit): detections, the instantiated ring model and its matches,
 // the reprojected static ring for the estimated pose, the glove marks.

@@ -1,6 +1,7 @@
 // The daemon's configuration validation and the archive's atomicity and recovery.
 #include "server/daemon/archive.hpp"
 #include "server/daemon/config.hpp"
+#include "server/localize/localize_capture.hpp"
 #include "protocol/icd/icd_loader.hpp"
 #include "protocol/icd/yaml_reader.hpp"
 #include "tests/test_support.hpp"
@@ -103,6 +104,55 @@ TEST(Archive, CaptureAppearsOnlyWhenWholeAndReadsBack) {
   EXPECT_TRUE(fs::exists(path / "result.json"));
   ASSERT_EQ(a.index().size(), 1u);
   EXPECT_EQ(a.index()[0]["capture"], path.filename().string());
+}
+
+// The daemon localizes a staged capture while its files are written: what it sees must be
+// exactly what read_capture and sta-localize see in the archived folder.
+TEST(Archive, AStagedCaptureIsWhatTheArchivedFolderReadsBack) {
+  const auto dir = sta::test::scratch_dir("archive-staged");
+  Archive a(dir);
+  CaptureToArchive c = sample_capture();
+  c.camera.width = 64;
+  c.camera.height = 48;
+  c.camera.fx = 1234.5678901234567;
+  c.camera.k2 = -0.0123456789012345678;
+  cv::RNG rng(3);
+  for (auto& f : c.frames) {
+    f.image = cv::Mat(48, 64, CV_16UC1);
+    rng.fill(f.image, cv::RNG::UNIFORM, 0, 4096);
+  }
+  cv::Mat flat(48, 64, CV_16UC1);
+  rng.fill(flat, cv::RNG::UNIFORM, 2000, 3000);
+  c.flat_field = flat;
+  c.T_base_flange = Pose(Eigen::AngleAxisd(0.1234567890123, Eigen::Vector3d(1, 2, 3).normalized()));
+  c.T_base_flange->translation() = Eigen::Vector3d(0.1 / 3, -0.2 / 7, 0.3 / 11);
+  c.prior_T_cam_target = Pose(Eigen::AngleAxisd(0.987654321, Eigen::Vector3d(3, -1, 2).normalized()));
+  c.prior_T_cam_target.translation() = Eigen::Vector3d(0.01 / 3, 0.02 / 7, 0.6 / 11);
+  c.truth = {{"note", "simulation ground truth"}};
+
+  const StagedCapture staged = a.stage(c);
+  EXPECT_TRUE(a.index().empty());
+  EXPECT_EQ(staged.pending.tmp_dir.filename().string().rfind(".tmp-", 0), 0u);
+  a.write(staged);
+  EXPECT_TRUE(a.index().empty()) << "written is not committed";
+  const auto path = a.commit(staged.pending, std::nullopt, cv::Mat());
+  const Capture back = read_capture(path);
+  const Capture& live = staged.capture;
+  EXPECT_EQ(camera_model_yaml(back.camera), camera_model_yaml(live.camera));
+  EXPECT_EQ(back.camera.fx, c.camera.fx);
+  EXPECT_EQ(back.camera.k2, c.camera.k2);
+  ASSERT_TRUE(back.manifest.prior_T_cam_target && live.manifest.prior_T_cam_target);
+  EXPECT_EQ(back.manifest.prior_T_cam_target->matrix(), live.manifest.prior_T_cam_target->matrix());
+  EXPECT_EQ(back.manifest.views[0].T_base_flange->matrix(), live.manifest.views[0].T_base_flange->matrix());
+  EXPECT_EQ(back.manifest.truth, live.manifest.truth);
+  ASSERT_EQ(back.manifest.views[0].frames.size(), staged.frames.size());
+  const CaptureImages images = load_capture_images(back);
+  for (size_t i = 0; i < staged.frames.size(); ++i) {
+    EXPECT_EQ(back.manifest.views[0].frames[i].exposure_us, live.manifest.views[0].frames[i].exposure_us);
+    EXPECT_EQ(cv::norm(images.frames[i], staged.frames[i], cv::NORM_INF), 0.0) << i;
+  }
+  EXPECT_EQ(cv::norm(images.flat, staged.flat, cv::NORM_INF), 0.0);
+  ASSERT_EQ(a.index().size(), 1u);
 }
 
 TEST(Archive, RecoveryRemovesPartialsAndReconcilesTheIndex) {

@@ -1,5 +1,6 @@
-# Runs the sta binary (sta-sim for a capture, sta-localize on it): build `sta` first.
+# Runs the sta binary (sta-sim for a capture, sta-localize on it): build `sta` first. And the
+# preprocessing of localize_capture in process (its per-camera table cache).
 sta_add_test_binary(sta_test_localize_tool
-  SOURCES localize_tool_test.cpp
-  LIBS sta_capture sta_icd opencv_imgcodecs
+  SOURCES localize_tool_test.cpp preprocessor_cache_test.cpp
+  LIBS sta_localize sta_capture sta_icd opencv_imgcodecs
   TIMEOUT 600)
