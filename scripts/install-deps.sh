@@ -5,7 +5,7 @@ set -euo pipefail
 
 PACKAGES=(
   build-essential cmake pkg-config git ninja-build
-  libopencv-dev libopencv-contrib-dev
+  libopencv-dev libopencv-contrib-dev libdeflate-dev
   libeigen3-dev libceres-dev
   libapriltag-dev
   cyclonedds-dev cyclonedds-tools

@@ -1,6 +1,7 @@
 #include "server/daemon/archive.hpp"
 
 #include "protocol/icd/icd_loader.hpp"
+#include "server/daemon/png_writer.hpp"
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -205,10 +206,8 @@ void Archive::write(const StagedCapture& s) {
   const fs::path& dir = s.pending.tmp_dir;
   try {
     write_file_synced(dir / "camera.yaml", std::vector<uint8_t>(s.camera_text.begin(), s.camera_text.end()));
-    std::vector<uint8_t> png;
     if (!s.flat.empty()) {
-      if (!cv::imencode(".png", s.flat, png)) throw std::runtime_error("archive: PNG encoding failed for flat.png");
-      write_file_synced(dir / "flat.png", png);
+      write_file_synced(dir / "flat.png", encode_png(s.flat));
     }
     // One task per frame, encoded and fsynced side by side: the encoding is most of the
     // time, and a thread that finished localizing lends its core to it.
@@ -218,11 +217,7 @@ void Archive::write(const StagedCapture& s) {
     cv::parallel_for_(cv::Range(0, static_cast<int>(s.frames.size())), [&](const cv::Range& r) {
       for (int i = r.start; i < r.end; ++i) {
         try {
-          std::vector<uint8_t> bytes;
-          const auto& file = frames[static_cast<size_t>(i)].file;
-          if (!cv::imencode(".png", s.frames[static_cast<size_t>(i)], bytes))
-            throw std::runtime_error("archive: PNG encoding failed for " + file);
-          write_file_synced(dir / file, bytes);
+          write_file_synced(dir / frames[static_cast<size_t>(i)].file, encode_png(s.frames[static_cast<size_t>(i)]));
         } catch (...) {
           std::lock_guard lock(error_mutex);
           if (!error) error = std::current_exception();
@@ -248,11 +243,7 @@ void Archive::add_result(const PendingCapture& p, const LocalizationResult& resu
   try {
     const auto text = result_to_json(result).dump(2);
     write_file_synced(p.tmp_dir / "result.json", std::vector<uint8_t>(text.begin(), text.end()));
-    if (!overlay.empty()) {
-      std::vector<uint8_t> png;
-      if (!cv::imencode(".png", overlay, png)) throw std::runtime_error("archive: PNG encoding failed for overlay.png");
-      write_file_synced(p.tmp_dir / "overlay.png", png);
-    }
+    if (!overlay.empty()) write_file_synced(p.tmp_dir / "overlay.png", encode_png(overlay));
   } catch (...) {
     // A capture committed after this holds no torn result.
     std::error_code ec;

@@ -1,0 +1,59 @@
+// The archive's PNG encoder (server/daemon/png_writer.hpp): every image type it writes reads
+// back bit for bit through OpenCV's (libpng's) decoder; other types are refused by name.
+#include "server/daemon/png_writer.hpp"
+
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+
+namespace sta::daemon {
+namespace {
+
+cv::Mat random_image(int rows, int cols, int type, int seed) {
+  cv::Mat m(rows, cols, type);
+  cv::RNG rng(static_cast<uint64_t>(seed));
+  rng.fill(m, cv::RNG::UNIFORM, 0, CV_MAT_DEPTH(type) == CV_16U ? 65536 : 256);
+  return m;
+}
+
+void expect_round_trip(const cv::Mat& m) {
+  const auto bytes = encode_png(m);
+  const cv::Mat back = cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
+  ASSERT_FALSE(back.empty()) << "not a PNG OpenCV decodes";
+  EXPECT_EQ(back.type(), m.type());
+  ASSERT_EQ(back.size(), m.size());
+  EXPECT_EQ(cv::norm(back, m, cv::NORM_INF), 0.0);
+}
+
+TEST(PngWriter, EveryTypeReadsBackBitForBit) {
+  // Odd sizes, full-range noise (every byte of a 16-bit sample matters) and a smooth image.
+  for (int type : {CV_16UC1, CV_8UC1, CV_8UC3}) {
+    expect_round_trip(random_image(37, 53, type, type + 1));
+    expect_round_trip(random_image(1, 1, type, type + 2));
+    cv::Mat smooth(64, 80, type);
+    for (int r = 0; r < smooth.rows; ++r)
+      for (int c = 0; c < smooth.cols * smooth.channels(); ++c) {
+        if (type == CV_16UC1) smooth.at<uint16_t>(r, c) = static_cast<uint16_t>(40 * r + 3 * c);
+        else smooth.ptr<uint8_t>(r)[c] = static_cast<uint8_t>(r + c);
+      }
+    expect_round_trip(smooth);
+  }
+  // A view into a larger image (rows not contiguous).
+  const cv::Mat big = random_image(40, 60, CV_16UC1, 9);
+  expect_round_trip(big(cv::Rect(3, 5, 31, 17)));
+}
+
+TEST(PngWriter, ColourIsWrittenAsTheViewerSeesIt) {
+  // BGR in memory, RGB in the file: a pure red pixel decodes as red.
+  cv::Mat red(2, 2, CV_8UC3, cv::Scalar(0, 0, 255));
+  const cv::Mat back = cv::imdecode(encode_png(red), cv::IMREAD_COLOR);
+  EXPECT_EQ(back.at<cv::Vec3b>(1, 1), cv::Vec3b(0, 0, 255));
+}
+
+TEST(PngWriter, OtherTypesAreRefusedByName) {
+  EXPECT_THROW((void)encode_png(cv::Mat(4, 4, CV_32FC1, cv::Scalar(0))), std::invalid_argument);
+  EXPECT_THROW((void)encode_png(cv::Mat(4, 4, CV_16UC3, cv::Scalar(0))), std::invalid_argument);
+  EXPECT_THROW((void)encode_png(cv::Mat()), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace sta::daemon
