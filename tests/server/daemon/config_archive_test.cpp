@@ -1,6 +1,9 @@
-// The daemon's configuration validation and the archive's atomicity and recovery.
+// The daemon's configuration validation, the archive's atomicity and recovery, and what the
+// daemon archives when a localization throws (in process, over DDS on the loopback file).
+#include "server/console/client.hpp"
 #include "server/daemon/archive.hpp"
 #include "server/daemon/config.hpp"
+#include "server/daemon/daemon.hpp"
 #include "server/localize/localize_capture.hpp"
 #include "protocol/icd/icd_loader.hpp"
 #include "protocol/icd/yaml_reader.hpp"
@@ -8,8 +11,10 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <fstream>
 #include <regex>
+#include <thread>
 
 namespace sta::daemon {
 namespace {
@@ -179,6 +184,52 @@ TEST(Archive, RecoveryRemovesPartialsAndReconcilesTheIndex) {
   ASSERT_EQ(idx.size(), 2u);
   for (const auto& e : fs::directory_iterator(dir)) EXPECT_NE(e.path().filename().string()[0], '.') << e.path();
   for (const auto& line : idx) EXPECT_TRUE(fs::exists(dir / line["capture"].get<std::string>() / "capture.json"));
+}
+
+// The localization runs while the frames are being archived: when it throws, the frames must
+// still be archived (whole, indexed, without a result) and named in the failed answer.
+TEST(DaemonLocalize, ALocalizationThatThrowsStillArchivesTheFramesAndNamesThem) {
+  const auto dir = sta::test::scratch_dir("daemon-localize-throws");
+  std::string y = sim_yaml();
+  y = std::regex_replace(y, std::regex(R"(archive_dir:[^\n]*)"), "archive_dir: " + (dir / "archive").string());
+  y = std::regex_replace(y, std::regex(R"((\n\s+domain:)[^\n]*)"), "$1 173");
+  y = std::regex_replace(y, std::regex(R"(sim_scale:[^\n#]*)"), "sim_scale: 0.25 ");
+  const auto file = write_config("localize-throws", y);
+  const DaemonConfig cfg = load_daemon_config(file);
+  fs::remove(file);
+  const Icd icd = load_icd(cfg.icd_dir);
+  Hardware hw = make_hardware(cfg, icd);
+  hw.localizers["bit_carousel"] = [](const Capture&, const CaptureImages&, LocalizationTiming&, cv::Mat&) -> LocalizationResult {
+    throw std::runtime_error("the localizer failed on purpose");
+  };
+  std::atomic<bool> stop{false};
+  console::Outcome o;
+  {
+    Daemon daemon(cfg, icd, std::move(hw));
+    std::thread server([&] { daemon.run(stop); });
+    console::Client client(cfg.dds_domain, cfg.dds_config.string());
+    if (client.wait_for_server(std::chrono::seconds(60)))
+      o = client.await(client.send("localize", {{"target", "bit_carousel"}}), std::chrono::seconds(300));
+    stop = true;
+    server.join();
+  }
+  ASSERT_TRUE(o.result.has_value()) << "no result";
+  EXPECT_EQ(o.result->outcome, "failed");
+  EXPECT_NE(o.result->error.find("the localizer failed on purpose"), std::string::npos) << o.result->error;
+  const fs::path capture = o.result->archive_path;
+  ASSERT_FALSE(capture.empty()) << "the failed answer names no capture";
+  EXPECT_EQ(capture.parent_path(), dir / "archive");
+  const Capture back = read_capture(capture);
+  EXPECT_GE(back.manifest.views.at(0).frames.size(), 1u);
+  EXPECT_LE(back.manifest.views.at(0).frames.size(), static_cast<size_t>(cfg.acquisition.bracket_frames));
+  EXPECT_EQ(load_capture_images(back).frames.size(), back.manifest.views[0].frames.size());
+  EXPECT_FALSE(fs::exists(capture / "result.json"));
+  for (const auto& e : fs::directory_iterator(dir / "archive")) EXPECT_NE(e.path().filename().string()[0], '.') << e.path();
+  Archive reopened(dir / "archive");
+  EXPECT_EQ(reopened.recovery().removed_partial + reopened.recovery().indexed_missing + reopened.recovery().dropped_stale, 0);
+  ASSERT_EQ(reopened.index().size(), 1u);
+  EXPECT_EQ(reopened.index()[0]["capture"], capture.filename().string());
+  EXPECT_FALSE(reopened.index()[0].contains("status"));
 }
 
 }  // namespace
