@@ -192,7 +192,7 @@ TEST(DaemonLocalize, ALocalizationThatThrowsStillArchivesTheFramesAndNamesThem) 
   const auto dir = sta::test::scratch_dir("daemon-localize-throws");
   std::string y = sim_yaml();
   y = std::regex_replace(y, std::regex(R"(archive_dir:[^\n]*)"), "archive_dir: " + (dir / "archive").string());
-  y = std::regex_replace(y, std::regex(R"((\n\s+domain:)[^\n]*)"), "$1 173");
+  y = std::regex_replace(y, std::regex(R"((\n\s+domain:)[^\n]*)"), "$1 214");
   y = std::regex_replace(y, std::regex(R"(sim_scale:[^\n#]*)"), "sim_scale: 0.25 ");
   const auto file = write_config("localize-throws", y);
   const DaemonConfig cfg = load_daemon_config(file);
