@@ -1,11 +1,18 @@
 #include "algorithms/preprocess/hdr_merge.hpp"
 
+#include "algorithms/common/cpu_dispatch.hpp"
+
+#include <opencv2/core/utility.hpp>
+
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <numeric>
 #include <string>
 
 namespace sta::preprocess {
+
+using simd::avx2_available;
 
 namespace {
 std::string size_text(const cv::Size& s) { return std::to_string(s.width) + "x" + std::to_string(s.height); }
@@ -39,6 +46,145 @@ HdrMerger::HdrMerger(const SensorModel& sensor, MergeOptions options) : sensor_(
   if (!(options_.dark_snr >= 0.0)) throw PreprocessError("merge option dark_snr must be >= 0");
 }
 
+namespace {
+
+// Per-frame constants, in the order of increasing exposure.
+struct FrameConst {
+  const cv::Mat* image;
+  float offset;      // DN: black + dark current
+  float t;           // us
+  float e_per_us;    // gain / t: signal DN -> electrons per microsecond
+  float var0;        // e^2: read + quantisation + dark shot noise
+  float pred_limit;  // signal DN of the previous frame above which this frame is not used
+  float sat_dn;      // raw DN at or above which the frame itself is clipped
+};
+
+struct MergeConst {
+  const FrameConst* fc;
+  int n;
+  float gain, dark_limit_dn, sat_lower_bound;
+};
+
+// Pixels per chunk of a row: the chunk's work buffers (5 + n floats per pixel) stay in L1.
+constexpr int kChunk = 256;
+// Rows per parallel stripe: fine enough to balance two to sixteen threads.
+constexpr int kRowsPerStripe = 32;
+
+struct RowCounts {
+  int saturated = 0, dark = 0;
+};
+
+// Pixels [x0, x0 + len) of row y. ws holds (5 + n) * kChunk floats.
+// All buffers are float and every select is an arithmetic blend with a 0/1 factor
+// (a ternary on floats stays a branch under -ftrapping-math), so each loop vectorises.
+STA_SIMD_INLINE RowCounts merge_chunk(const MergeConst& mc, const uint16_t* const* dn_rows, int len, const float* inv_resp,
+                                      float* out, uint8_t* fl, float* ws) {
+  float* prev = ws;
+  float* rhat = ws + kChunk;
+  float* best = ws + 2 * kChunk;
+  float* num = ws + 3 * kChunk;
+  float* den = ws + 4 * kChunk;
+  const int n = mc.n;
+  // Pass 1, shortest to longest: which frames are used, and R^ from the longest used one.
+  for (int k = 0; k < n; ++k) {
+    const FrameConst& c = mc.fc[k];
+    const uint16_t* dn = dn_rows[k];
+    float* used = ws + static_cast<size_t>(5 + k) * kChunk;
+    const float off = c.offset, sat = c.sat_dn, pred = c.pred_limit, e_per_us = c.e_per_us;
+    if (k == 0) {
+      for (int x = 0; x < len; ++x) {
+        const float v = static_cast<float>(dn[x]);
+        const float s = v - off;
+        const float u = static_cast<float>(v < sat);
+        used[x] = u;
+        prev[x] = u * s + (1.0f - u) * 1e30f;  // an unused frame predicts "saturated" for the next
+        rhat[x] = u * s * e_per_us;
+        best[x] = u * s;
+      }
+    } else {
+      for (int x = 0; x < len; ++x) {
+        const float v = static_cast<float>(dn[x]);
+        const float s = v - off;
+        const float u = static_cast<float>(prev[x] < pred) * static_cast<float>(v < sat);
+        used[x] = u;
+        prev[x] = u * s + (1.0f - u) * 1e30f;
+        rhat[x] = u * (s * e_per_us) + (1.0f - u) * rhat[x];
+        best[x] = u * s + (1.0f - u) * best[x];
+      }
+    }
+  }
+  // Pass 2: inverse-variance weights with the shared estimate R^.
+  for (int x = 0; x < len; ++x) {
+    num[x] = 0.0f;
+    den[x] = 0.0f;
+    rhat[x] = std::max(rhat[x], 0.0f);
+  }
+  const float gain = mc.gain;
+  for (int k = 0; k < n; ++k) {
+    const FrameConst& c = mc.fc[k];
+    const uint16_t* dn = dn_rows[k];
+    const float* used = ws + static_cast<size_t>(5 + k) * kChunk;
+    const float t = c.t, var0 = c.var0, off = c.offset;
+    for (int x = 0; x < len; ++x) {
+      const float inv_var = used[x] / (rhat[x] * t + var0);
+      const float s_e = (static_cast<float>(dn[x]) - off) * gain;
+      num[x] += t * s_e * inv_var;  // w_i R_i = t^2/var * s_e/t
+      den[x] += t * t * inv_var;
+    }
+  }
+  // Pass 3: radiance (e-/s at the optical centre, flat-fielded), then flags.
+  const float sat_lower_bound = mc.sat_lower_bound;
+  for (int x = 0; x < len; ++x) {
+    const float ok = static_cast<float>(den[x] > 0.0f);
+    out[x] = ok * (std::max(num[x] / std::max(den[x], 1e-30f), 0.0f) * 1e6f) + (1.0f - ok) * sat_lower_bound;
+  }
+  if (inv_resp)
+    for (int x = 0; x < len; ++x) out[x] *= inv_resp[x];
+  RowCounts rc;
+  static_assert(kPixelSaturated == 1 && kPixelDark == 2);
+  const float dark_limit = mc.dark_limit_dn;
+  for (int x = 0; x < len; ++x) {
+    const int sat = den[x] <= 0.0f;
+    const int dark = (1 - sat) & static_cast<int>(best[x] < dark_limit);
+    fl[x] = static_cast<uint8_t>(sat + 2 * dark);
+    rc.saturated += sat;
+    rc.dark += dark;
+  }
+  return rc;
+}
+
+// Rows [y0, y1): the same loop body compiled for the x86-64 baseline and for AVX2.
+STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance,
+                                          cv::Mat& flags) {
+  std::vector<float> ws(static_cast<size_t>(5 + mc.n) * kChunk);
+  std::vector<const uint16_t*> dn(static_cast<size_t>(mc.n));
+  const int w = radiance.cols;
+  RowCounts total;
+  for (int y = y0; y < y1; ++y) {
+    const float* inv_resp = flat ? flat->inverse_response.ptr<float>(y) : nullptr;
+    float* out = radiance.ptr<float>(y);
+    uint8_t* fl = flags.ptr<uint8_t>(y);
+    for (int x0 = 0; x0 < w; x0 += kChunk) {
+      for (int k = 0; k < mc.n; ++k) dn[static_cast<size_t>(k)] = mc.fc[k].image->ptr<uint16_t>(y) + x0;
+      const RowCounts rc = merge_chunk(mc, dn.data(), std::min(kChunk, w - x0), inv_resp ? inv_resp + x0 : nullptr,
+                                       out + x0, fl + x0, ws.data());
+      total.saturated += rc.saturated;
+      total.dark += rc.dark;
+    }
+  }
+  return total;
+}
+
+RowCounts merge_rows_sse2(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance, cv::Mat& flags) {
+  return merge_rows_body(mc, y0, y1, flat, radiance, flags);
+}
+STA_TARGET_AVX2 RowCounts merge_rows_avx2(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance,
+                                          cv::Mat& flags) {
+  return merge_rows_body(mc, y0, y1, flat, radiance, flags);
+}
+
+}  // namespace
+
 MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const double> exposures_us,
                             const FlatField* flat, cv::Mat& radiance, cv::Mat& flags) {
   validate_bracket(frames, exposures_us);
@@ -47,28 +193,17 @@ MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const dou
     throw PreprocessError("flat-field map is " + size_text(flat->inverse_response.size()) + " but the frames are " +
                           size_text(size));
   const int n = static_cast<int>(frames.size());
-  const int w = size.width;
 
-  order_.resize(n);
-  std::iota(order_.begin(), order_.end(), 0);
-  std::stable_sort(order_.begin(), order_.end(), [&](int a, int b) { return exposures_us[a] < exposures_us[b]; });
+  std::vector<int> order(static_cast<size_t>(n));
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return exposures_us[a] < exposures_us[b]; });
 
-  // Per-frame constants, in the sorted order.
-  struct FrameConst {
-    const cv::Mat* image;
-    float offset;        // DN: black + dark current
-    float t;             // us
-    float e_per_us;      // gain / t: signal DN -> electrons per microsecond
-    float var0;          // e^2: read + quantisation + dark shot noise
-    float pred_limit;    // signal DN of the previous frame above which this frame is not used
-    float sat_dn;        // raw DN at or above which the frame itself is clipped
-  };
-  std::vector<FrameConst> fc(n);  // n is a handful; one small allocation per call, not per pixel
+  std::vector<FrameConst> fc(static_cast<size_t>(n));  // n is a handful; one small allocation per call, not per pixel
   const double sat_dn = sensor_.saturation_dn();
   for (int k = 0; k < n; ++k) {
-    const int i = order_[k];
+    const int i = order[static_cast<size_t>(k)];
     const double t = exposures_us[i];
-    FrameConst& c = fc[k];
+    FrameConst& c = fc[static_cast<size_t>(k)];
     c.image = &frames[i];
     c.offset = static_cast<float>(sensor_.offset_dn(t));
     c.t = static_cast<float>(t);
@@ -78,102 +213,35 @@ MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const dou
     const double clip_signal = sensor_.clip_dn - sensor_.offset_dn(t);
     c.pred_limit = k == 0 ? 0.0f
                           : static_cast<float>(options_.predicted_saturation_fraction * clip_signal *
-                                               exposures_us[order_[k - 1]] / t);
+                                               exposures_us[order[static_cast<size_t>(k - 1)]] / t);
   }
-  const float dark_limit_dn = static_cast<float>(sensor_.signal_for_snr_dn(options_.dark_snr, exposures_us[order_[n - 1]]));
-  const float sat_lower_bound = static_cast<float>((sat_dn - fc[0].offset) * fc[0].e_per_us * 1e6);
+  MergeConst mc;
+  mc.fc = fc.data();
+  mc.n = n;
+  mc.gain = static_cast<float>(sensor_.gain_e_per_dn);
+  mc.dark_limit_dn =
+      static_cast<float>(sensor_.signal_for_snr_dn(options_.dark_snr, exposures_us[order[static_cast<size_t>(n - 1)]]));
+  mc.sat_lower_bound = static_cast<float>((sat_dn - fc[0].offset) * fc[0].e_per_us * 1e6);
 
   radiance.create(size, CV_32F);
   flags.create(size, CV_8U);
-  prev_signal_.resize(w);
-  rhat_.resize(w);
-  best_signal_.resize(w);
-  num_.resize(w);
-  den_.resize(w);
-  used_.resize(static_cast<size_t>(w) * n);
 
   MergeStats stats;
   stats.pixels = static_cast<int64_t>(size.area());
   stats.radiance_floor_e_per_s =
-      std::sqrt(sensor_.signal_independent_variance_e2(fc[n - 1].t)) / fc[n - 1].t * 1e6;
+      std::sqrt(sensor_.signal_independent_variance_e2(fc[static_cast<size_t>(n - 1)].t)) / fc[static_cast<size_t>(n - 1)].t * 1e6;
 
-  float* prev = prev_signal_.data();
-  float* rhat = rhat_.data();
-  float* best = best_signal_.data();
-  float* num = num_.data();
-  float* den = den_.data();
-  const float gain = static_cast<float>(sensor_.gain_e_per_dn);
-  // All row buffers are float and every select is an arithmetic blend with a 0/1 factor
-  // (a ternary on floats stays a branch under -ftrapping-math), so each loop vectorises.
-  for (int y = 0; y < size.height; ++y) {
-    // Pass 1, shortest to longest: which frames are used, and R^ from the longest used one.
-    for (int k = 0; k < n; ++k) {
-      const FrameConst& c = fc[k];
-      const uint16_t* dn = c.image->ptr<uint16_t>(y);
-      float* used = used_.data() + static_cast<size_t>(k) * w;
-      const float off = c.offset, sat = c.sat_dn, pred = c.pred_limit, e_per_us = c.e_per_us;
-      if (k == 0) {
-        for (int x = 0; x < w; ++x) {
-          const float v = static_cast<float>(dn[x]);
-          const float s = v - off;
-          const float u = static_cast<float>(v < sat);
-          used[x] = u;
-          prev[x] = u * s + (1.0f - u) * 1e30f;  // an unused frame predicts "saturated" for the next
-          rhat[x] = u * s * e_per_us;
-          best[x] = u * s;
-        }
-      } else {
-        for (int x = 0; x < w; ++x) {
-          const float v = static_cast<float>(dn[x]);
-          const float s = v - off;
-          const float u = static_cast<float>(prev[x] < pred) * static_cast<float>(v < sat);
-          used[x] = u;
-          prev[x] = u * s + (1.0f - u) * 1e30f;
-          rhat[x] = u * (s * e_per_us) + (1.0f - u) * rhat[x];
-          best[x] = u * s + (1.0f - u) * best[x];
-        }
-      }
-    }
-    // Pass 2: inverse-variance weights with the shared estimate R^.
-    for (int x = 0; x < w; ++x) {
-      num[x] = 0.0f;
-      den[x] = 0.0f;
-      rhat[x] = std::max(rhat[x], 0.0f);
-    }
-    for (int k = 0; k < n; ++k) {
-      const FrameConst& c = fc[k];
-      const uint16_t* dn = c.image->ptr<uint16_t>(y);
-      const float* used = used_.data() + static_cast<size_t>(k) * w;
-      const float t = c.t, var0 = c.var0, off = c.offset;
-      for (int x = 0; x < w; ++x) {
-        const float inv_var = used[x] / (rhat[x] * t + var0);
-        const float s_e = (static_cast<float>(dn[x]) - off) * gain;
-        num[x] += t * s_e * inv_var;  // w_i R_i = t^2/var * s_e/t
-        den[x] += t * t * inv_var;
-      }
-    }
-    // Pass 3: radiance (e-/s at the optical centre, flat-fielded), then flags.
-    float* out = radiance.ptr<float>(y);
-    const float* inv_resp = flat ? flat->inverse_response.ptr<float>(y) : nullptr;
-    for (int x = 0; x < w; ++x) {
-      const float ok = static_cast<float>(den[x] > 0.0f);
-      out[x] = ok * (std::max(num[x] / std::max(den[x], 1e-30f), 0.0f) * 1e6f) + (1.0f - ok) * sat_lower_bound;
-    }
-    if (inv_resp)
-      for (int x = 0; x < w; ++x) out[x] *= inv_resp[x];
-    uint8_t* fl = flags.ptr<uint8_t>(y);
-    int n_sat = 0, n_dark = 0;
-    static_assert(kPixelSaturated == 1 && kPixelDark == 2);
-    for (int x = 0; x < w; ++x) {
-      const int sat = den[x] <= 0.0f;
-      const int dark = (1 - sat) & static_cast<int>(best[x] < dark_limit_dn);
-      fl[x] = static_cast<uint8_t>(sat + 2 * dark);
-      n_sat += sat;
-      n_dark += dark;
-    }
-    stats.saturated_everywhere += n_sat;
-    stats.dark_everywhere += n_dark;
-  }
+  // Stripes of rows over OpenCV's thread pool (cv::setNumThreads; one thread runs them in
+  // turn). Pixels are independent and the counts integers: any split gives the same result.
+  const auto rows = avx2_available() ? merge_rows_avx2 : merge_rows_sse2;
+  std::atomic<int64_t> saturated{0}, dark{0};
+  cv::parallel_for_(cv::Range(0, size.height), [&](const cv::Range& r) {
+    const RowCounts rc = rows(mc, r.start, r.end, flat, radiance, flags);
+    saturated += rc.saturated;
+    dark += rc.dark;
+  }, std::max(1, size.height / kRowsPerStripe));
+  stats.saturated_everywhere = saturated;
+  stats.dark_everywhere = dark;
   if (stats.saturated_everywhere == stats.pixels)
     throw PreprocessError("all " + std::to_string(n) + " frames are saturated everywhere (shortest exposure " +
                           std::to_string(fc[0].t) + " us): nothing to merge");

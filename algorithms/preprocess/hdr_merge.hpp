@@ -27,7 +27,6 @@
 
 #include <cstdint>
 #include <span>
-#include <vector>
 
 namespace sta::preprocess {
 
@@ -60,10 +59,6 @@ class HdrMerger {
  private:
   SensorModel sensor_;
   MergeOptions options_;
-  // Row workspace, reused across calls.
-  std::vector<int> order_;
-  std::vector<float> prev_signal_, rhat_, best_signal_, num_, den_;
-  std::vector<float> used_;  // 0/1 per frame and pixel of the row
 };
 
 // Validates a bracket (non-empty, 16-bit, equal sizes, finite positive exposures, and the

@@ -1,19 +1,84 @@
 #include "algorithms/preprocess/tonemap.hpp"
 
 #include "algorithms/preprocess/sensor_model.hpp"
+#include "algorithms/common/cpu_dispatch.hpp"
+#include "algorithms/common/fast_log.hpp"
 
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 
 namespace sta::preprocess {
 
 namespace {
+// Rows per parallel stripe: fine enough to balance two to sixteen threads.
+constexpr int kRowsPerStripe = 32;
+
 float quantile(std::vector<float>& v, double q) {
   const auto k = static_cast<size_t>(std::clamp(q, 0.0, 1.0) * static_cast<double>(v.size() - 1));
   std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(k), v.end());
   return v[k];
+}
+
+// The base at full resolution, row by row: keep * B bilinearly upsampled from low_blur.
+struct BaseGrid {
+  const cv::Mat* low_blur;
+  const int* col_start;  // lw + 1 entries
+  const int* col_x0;
+  const float* col_weight;
+  int lw, lh;
+  double sy;
+  float keep;
+
+  // keep * B of row y at the low-resolution columns, into bl (lw + 1 entries).
+  void low_row(int y, float* bl) const {
+    const double ly = std::clamp((y + 0.5) / sy - 0.5, 0.0, lh - 1.0);
+    const int y0 = std::min(static_cast<int>(ly), std::max(lh - 2, 0));
+    const int y1 = std::min(y0 + 1, lh - 1);
+    const float fy = static_cast<float>(ly - y0);
+    const float* r0 = low_blur->ptr<float>(y0);
+    const float* r1 = low_blur->ptr<float>(y1);
+    for (int i = 0; i < lw; ++i) bl[i] = keep * ((1.0f - fy) * r0[i] + fy * r1[i]);
+    bl[lw] = bl[lw - 1];  // x0 + 1 stays in range when lw == 1
+  }
+};
+
+// ln(max(x, floor)) for floor > 0, vectorised (cv::max + cv::log took five times as long:
+// two passes over the image and a table-driven log).
+STA_SIMD_INLINE void log_row_body(const float* in, float floor, int w, float* out) {
+  for (int x = 0; x < w; ++x) out[x] = simd::log_positive(in[x] > floor ? in[x] : floor);  // NaN -> floor
+}
+void log_rows_sse2(const float* in, float floor, int w, float* out) { log_row_body(in, floor, w, out); }
+STA_TARGET_AVX2 void log_rows_avx2(const float* in, float floor, int w, float* out) { log_row_body(in, floor, w, out); }
+
+// (t - lo) * scale rounded to the nearest integer (ties to even, as cvRound) and saturated to
+// 0..255. Adding and subtracting 1.5 * 2^23 rounds a float in that range in the current
+// (nearest) mode with plain arithmetic, so the loop vectorises on every x86-64.
+STA_SIMD_INLINE void to_u8_body(const float* t, float lo, float scale, int w, uint8_t* out) {
+  constexpr float kRound = 12582912.0f;
+  for (int x = 0; x < w; ++x) {
+    const float v = std::min(std::max((t[x] - lo) * scale, 0.0f), 255.0f);
+    out[x] = static_cast<uint8_t>(static_cast<int>((v + kRound) - kRound));
+  }
+}
+void to_u8_sse2(const float* t, float lo, float scale, int w, uint8_t* out) { to_u8_body(t, lo, scale, w, out); }
+STA_TARGET_AVX2 void to_u8_avx2(const float* t, float lo, float scale, int w, uint8_t* out) { to_u8_body(t, lo, scale, w, out); }
+
+// T = log - keep * B for row y into t; the same body for the x86-64 baseline and AVX2.
+STA_SIMD_INLINE void t_row_body(const BaseGrid& g, const float* l, int y, float* bl, float* t) {
+  g.low_row(y, bl);
+  const float* cw = g.col_weight;
+  for (int i = 0; i < g.lw; ++i) {
+    const float a = bl[i], d = bl[i + 1] - bl[i];
+    for (int x = g.col_start[i]; x < g.col_start[i + 1]; ++x) t[x] = l[x] - (a + d * cw[x]);
+  }
+}
+void t_rows_sse2(const BaseGrid& g, const float* l, int y, float* bl, float* t) { t_row_body(g, l, y, bl, t); }
+STA_TARGET_AVX2 void t_rows_avx2(const BaseGrid& g, const float* l, int y, float* bl, float* t) {
+  t_row_body(g, l, y, bl, t);
 }
 }  // namespace
 
@@ -36,9 +101,14 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
   if (!(floor > 0 && std::isfinite(floor))) throw PreprocessError("tonemap radiance floor must be > 0");
   const int w = radiance.cols, h = radiance.rows;
 
-  // 1. log radiance (natural log inside; the options are in stops = log2 units).
-  cv::max(radiance, floor, log_);
-  cv::log(log_, log_);
+  // 1. log radiance (natural log inside; the options are in stops = log2 units), in
+  // stripes of rows over OpenCV's thread pool.
+  log_.create(h, w, CV_32F);
+  const double stripes = std::max(1, h / kRowsPerStripe);
+  const auto log_rows = simd::avx2_available() ? log_rows_avx2 : log_rows_sse2;
+  cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& r) {
+    for (int y = r.start; y < r.end; ++y) log_rows(radiance.ptr<float>(y), static_cast<float>(floor), w, log_.ptr<float>(y));
+  }, stripes);
   constexpr double kLn2 = 0.69314718055994531;
 
   // 2. base at low resolution.
@@ -61,45 +131,31 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
   // grouped by their left low-resolution neighbour so the inner loops are contiguous.
   const double sx = static_cast<double>(w) / lw, sy = static_cast<double>(h) / lh;
   col_weight_.resize(w);
+  col_x0_.resize(w);
   col_start_.assign(static_cast<size_t>(lw) + 1, w);
   for (int x = w - 1; x >= 0; --x) {
     const double lx = std::clamp((x + 0.5) / sx - 0.5, 0.0, lw - 1.0);
     const int x0 = std::min(static_cast<int>(lx), std::max(lw - 2, 0));
     col_start_[x0] = x;
+    col_x0_[x] = x0;
     col_weight_[x] = lw > 1 ? static_cast<float>(lx - x0) : 0.0f;
   }
   for (int i = lw - 1; i >= 0; --i) col_start_[i] = std::min(col_start_[i], col_start_[i + 1]);
-  base_low_row_.resize(static_cast<size_t>(lw) + 1);
-  base_row_.resize(w);
-  t_row_.resize(w);
-  // T = log - keep * base for row y, into t_row_.
-  auto t_row_at = [&](int y) {
-    const double ly = std::clamp((y + 0.5) / sy - 0.5, 0.0, lh - 1.0);
-    const int y0 = std::min(static_cast<int>(ly), std::max(lh - 2, 0));
-    const int y1 = std::min(y0 + 1, lh - 1);
-    const float fy = static_cast<float>(ly - y0);
-    const float* r0 = low_blur_.ptr<float>(y0);
-    const float* r1 = low_blur_.ptr<float>(y1);
-    float* bl = base_low_row_.data();
-    for (int i = 0; i < lw; ++i) bl[i] = keep * ((1.0f - fy) * r0[i] + fy * r1[i]);
-    bl[lw] = bl[lw - 1];  // x0 + 1 stays in range when lw == 1
-    float* base = base_row_.data();
-    const float* cw = col_weight_.data();
-    for (int i = 0; i < lw; ++i) {
-      const float a = bl[i], d = bl[i + 1] - bl[i];
-      for (int x = col_start_[i]; x < col_start_[i + 1]; ++x) base[x] = a + d * cw[x];
-    }
-    const float* l = log_.ptr<float>(y);
-    float* t = t_row_.data();
-    for (int x = 0; x < w; ++x) t[x] = l[x] - base[x];
-  };
+  BaseGrid grid{&low_blur_, col_start_.data(), col_x0_.data(), col_weight_.data(), lw, lh, sy, keep};
 
-  // 3. black and white points from a subsample of T.
+  // 3. black and white points from a subsample of T (only the sampled pixels are computed,
+  // by the same arithmetic as the full rows below).
   samples_.clear();
   const int stride = options_.quantile_stride;
+  std::vector<float> bl(static_cast<size_t>(lw) + 1);
   for (int y = 0; y < h; y += stride) {
-    t_row_at(y);
-    for (int x = 0; x < w; x += stride) samples_.push_back(t_row_[x]);
+    grid.low_row(y, bl.data());
+    const float* l = log_.ptr<float>(y);
+    const float* cw = col_weight_.data();
+    for (int x = 0; x < w; x += stride) {
+      const int i = col_x0_[x];
+      samples_.push_back(l[x] - (bl[i] + (bl[i + 1] - bl[i]) * cw[x]));
+    }
   }
   const float headroom = static_cast<float>(options_.headroom_stops * kLn2);
   const float lo = quantile(samples_, options_.black_quantile) - headroom;
@@ -108,21 +164,25 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
   st.black_log2 = lo / kLn2;
   st.white_log2 = hi / kLn2;
 
-  // 4. map T to the output range.
+  // 4. map T to the output range, in stripes of rows.
   out.create(h, w, out_depth);
   const double top = out_depth == CV_8U ? 255.0 : 1.0;
   const double scale = top / (hi - lo);
-  for (int y = 0; y < h; ++y) {
-    t_row_at(y);
-    const cv::Mat t(1, w, CV_32F, t_row_.data());
-    if (out_depth == CV_8U) {
-      t.convertTo(out.row(y), CV_8U, scale, -lo * scale);  // rounds and saturates to 0..255
-    } else {
-      float* o = out.ptr<float>(y);
-      const float fs = static_cast<float>(scale), flo = lo;
-      for (int x = 0; x < w; ++x) o[x] = std::min(std::max((t_row_[x] - flo) * fs, 0.0f), 1.0f);
+  const auto t_rows = simd::avx2_available() ? t_rows_avx2 : t_rows_sse2;
+  const auto to_u8 = simd::avx2_available() ? to_u8_avx2 : to_u8_sse2;
+  cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& r) {
+    std::vector<float> low_row(static_cast<size_t>(lw) + 1), t(static_cast<size_t>(w));
+    for (int y = r.start; y < r.end; ++y) {
+      t_rows(grid, log_.ptr<float>(y), y, low_row.data(), t.data());
+      if (out_depth == CV_8U) {
+        to_u8(t.data(), lo, static_cast<float>(scale), w, out.ptr<uint8_t>(y));
+      } else {
+        float* o = out.ptr<float>(y);
+        const float fs = static_cast<float>(scale), flo = lo;
+        for (int x = 0; x < w; ++x) o[x] = std::min(std::max((t[static_cast<size_t>(x)] - flo) * fs, 0.0f), 1.0f);
+      }
     }
-  }
+  }, stripes);
   return st;
 }
 

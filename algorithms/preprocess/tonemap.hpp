@@ -45,8 +45,9 @@ class Tonemapper {
  private:
   TonemapOptions options_;
   cv::Mat log_, low_, low_blur_;
-  std::vector<float> base_low_row_, base_row_, t_row_, samples_, col_weight_;
+  std::vector<float> samples_, col_weight_;
   std::vector<int> col_start_;  // first full-resolution column of each low-resolution interval
+  std::vector<int> col_x0_;     // low-resolution interval of each full-resolution column
 };
 
 }  // namespace sta::preprocess

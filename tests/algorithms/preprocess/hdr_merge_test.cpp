@@ -3,6 +3,7 @@
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
+#include <opencv2/core/utility.hpp>
 
 #include <cmath>
 #include <vector>
@@ -116,6 +117,34 @@ TEST(HdrMerge, NoiseMatchesInverseVarianceCombination) {
   const double expected = 1.0 / std::sqrt(1.0 / var_r(62.5) + 1.0 / var_r(250.0));
   EXPECT_NEAR(mean[0] / value, 1.0, 0.005);
   EXPECT_NEAR(sd[0] / expected, 1.0, 0.1) << "scatter " << sd[0] << " expected " << expected;
+}
+
+// Rows are split over OpenCV's thread pool: any thread count gives the same bits. The width
+// is not a multiple of the merge's 256-pixel chunk, so the chunk tails are covered too.
+TEST(HdrMerge, PreprocessingIsTheSameAtOneAndTwoThreads) {
+  const CameraModel cam = test::small_camera(test::icd().camera, 700, 300);
+  const test::SyntheticSensor sensor(cam);
+  std::vector<std::pair<cv::Rect, double>> patches;
+  const cv::Mat truth = patch_scene(cam.width, cam.height, 20, 3e3, 3e8, patches);
+  const Bracket b = take(sensor, truth, {30.0, 125.0, 500.0, 2000.0}, 5);
+  PreprocessOptions opt;
+  opt.tonemap_depth = CV_8U;
+  opt.undistort = true;
+  Preprocessor pre(cam, cv::Mat(), opt);
+  const int threads = cv::getNumThreads();
+  PreprocessedImage one, two;
+  cv::setNumThreads(1);
+  pre.run(b.frames, b.exposures, one);
+  cv::setNumThreads(2);
+  pre.run(b.frames, b.exposures, two);
+  cv::setNumThreads(threads);
+  auto same = [](const cv::Mat& a, const cv::Mat& c) { return cv::norm(a, c, cv::NORM_INF) == 0.0; };
+  EXPECT_TRUE(same(one.radiance, two.radiance));
+  EXPECT_TRUE(same(one.flags, two.flags));
+  EXPECT_TRUE(same(one.tonemapped, two.tonemapped));
+  EXPECT_TRUE(same(one.undistorted, two.undistorted));
+  EXPECT_EQ(one.merge.saturated_everywhere, two.merge.saturated_everywhere);
+  EXPECT_EQ(one.merge.dark_everywhere, two.merge.dark_everywhere);
 }
 
 TEST(HdrMerge, BadInputNamesTheFault) {

@@ -7,6 +7,9 @@
 #include "algorithms/preprocess/sensor_model.hpp"
 
 #include <gtest/gtest.h>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/utility.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include <cmath>
 
@@ -37,6 +40,30 @@ TEST(Undistort, RemapTableInvertsTheDistortionModel) {
     }
   EXPECT_LT(worst, 0.025);  // fixed-point maps: 1/32 px positions, so up to sqrt(2)/64 px
   EXPECT_THROW(u.apply(cv::Mat(10, 10, CV_32F), rx), PreprocessError);
+}
+
+// The 8-bit remap (our AVX2 gather loop on a CPU that has it, cv::remap otherwise) gives
+// cv::remap's output bit for bit, borders included, at one thread and at two.
+TEST(Undistort, EightBitRemapEqualsOpenCvBitForBit) {
+  const CameraModel cam = test::icd().camera;
+  const Undistorter u(cam);
+  cv::Mat in(cam.height, cam.width, CV_8U);
+  cv::theRNG().state = 17;
+  cv::randu(in, 0, 256);
+  const cv::Matx33d K(cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
+  const cv::Vec<double, 5> dist(cam.k1, cam.k2, cam.p1, cam.p2, cam.k3);
+  cv::Mat mx, my, mxy, mfrac, expected;
+  cv::initUndistortRectifyMap(K, dist, cv::noArray(), K, in.size(), CV_32FC1, mx, my);
+  cv::convertMaps(mx, my, mxy, mfrac, CV_16SC2);
+  cv::remap(in, expected, mxy, mfrac, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  const int threads = cv::getNumThreads();
+  for (const int n : {1, 2}) {
+    cv::setNumThreads(n);
+    cv::Mat out;
+    u.apply(in, out);
+    EXPECT_EQ(cv::countNonZero(out != expected), 0) << n << " threads";
+  }
+  cv::setNumThreads(threads);
 }
 
 // Which input is more accurate for localization: circle centres from the distorted image

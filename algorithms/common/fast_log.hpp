@@ -1,0 +1,40 @@
+// Natural log of a positive normal float as plain arithmetic on its bits (Cephes' logf:
+// mantissa in [sqrt(1/2), sqrt(2)), a degree-9 polynomial, ln 2 of the exponent in two
+// parts), within about 1 ulp of std::log. Inlined into a loop it vectorises (no call, no
+// table), which std::log and cv::log's table-driven kernel do not; on these images cv::log
+// alone cost about as much as the rest of the pass around it.
+#pragma once
+
+#include "algorithms/common/cpu_dispatch.hpp"
+
+#include <bit>
+#include <cstdint>
+
+namespace sta::simd {
+
+// v must be positive, finite and normal (callers clamp to a positive floor first).
+STA_SIMD_INLINE float log_positive(float v) {
+  const uint32_t bits = std::bit_cast<uint32_t>(v);
+  int e = static_cast<int>(bits >> 23) - 126;  // v = m 2^e, m in [0.5, 1)
+  float m = std::bit_cast<float>((bits & 0x007FFFFFu) | 0x3F000000u);
+  const int small = m < 0.70710678118654752f;  // m < sqrt(1/2): use 2m and e - 1
+  e -= small;
+  m = m + static_cast<float>(small) * m - 1.0f;
+  const float z = m * m;
+  float y = 7.0376836292e-2f;
+  y = y * m - 1.1514610310e-1f;
+  y = y * m + 1.1676998740e-1f;
+  y = y * m - 1.2420140846e-1f;
+  y = y * m + 1.4249322787e-1f;
+  y = y * m - 1.6668057665e-1f;
+  y = y * m + 2.0000714765e-1f;
+  y = y * m - 2.4999993993e-1f;
+  y = y * m + 3.3333331174e-1f;
+  y = y * m * z;
+  const float fe = static_cast<float>(e);
+  y += -2.12194440e-4f * fe;
+  y += -0.5f * z;
+  return (m + y) + 0.693359375f * fe;
+}
+
+}  // namespace sta::simd
