@@ -1,12 +1,19 @@
 #include "algorithms/bit_carousel/bit_carousel_localizer.hpp"
+#include "algorithms/common/cpu_dispatch.hpp"
 #include "algorithms/common/edge_circle.hpp"
+#include "algorithms/common/fast_log.hpp"
 #include "algorithms/geometry/camera_projection.hpp"
 
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
+#include <limits>
 #include <numbers>
+#include <optional>
 
 namespace sta::bit_carousel {
 
@@ -15,6 +22,32 @@ namespace {
 double albedo(const BitCarouselModel& m, const std::string& name, double fallback) {
   const auto it = m.materials.find(name);
   return it == m.materials.end() ? fallback : it->second.albedo;
+}
+
+// ln(x + offset) of a row (x >= 0, offset > 0), vectorised (cv::add + cv::log cost about as
+// much as the rest of the blob stage). The sum is kept at or above the smallest normal float
+// by an integer max on its bits (the same order for positive floats; negative ones, sign bit
+// set, compare below): a float max would stay a branch under -ftrapping-math.
+STA_SIMD_INLINE void log_offset_row_body(const float* in, float offset, int w, float* out) {
+  const auto lowest = std::bit_cast<int32_t>(std::numeric_limits<float>::min());
+  for (int x = 0; x < w; ++x)
+    out[x] = simd::log_positive(std::bit_cast<float>(std::max(std::bit_cast<int32_t>(in[x] + offset), lowest)));
+}
+void log_offset_rows_sse2(const float* in, float offset, int w, float* out) { log_offset_row_body(in, offset, w, out); }
+STA_TARGET_AVX2 void log_offset_rows_avx2(const float* in, float offset, int w, float* out) {
+  log_offset_row_body(in, offset, w, out);
+}
+
+// 255 where a - b < lim, else 0: the same float subtraction and compare as the expression
+// (a - b) < lim on Mats, in one pass without the temporary.
+STA_SIMD_INLINE void offset_mask_row_body(const float* a, const float* b, float lim, int w, uint8_t* out) {
+  for (int x = 0; x < w; ++x) out[x] = static_cast<uint8_t>(-static_cast<int>(a[x] - b[x] < lim));
+}
+void offset_mask_rows_sse2(const float* a, const float* b, float lim, int w, uint8_t* out) {
+  offset_mask_row_body(a, b, lim, w, out);
+}
+STA_TARGET_AVX2 void offset_mask_rows_avx2(const float* a, const float* b, float lim, int w, uint8_t* out) {
+  offset_mask_row_body(a, b, lim, w, out);
 }
 
 }  // namespace
@@ -110,9 +143,11 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
 
   // Log radiance: a material boundary has the same contrast in sun and in shadow.
   const double floor = 1e-3 * std::max(1e-12, cv::mean(small)[0]);
-  cv::Mat logi;
-  cv::add(small, cv::Scalar(floor), logi);
-  cv::log(logi, logi);
+  cv::Mat logi(small.size(), CV_32F);
+  {
+    const auto rows = simd::avx2_available() ? log_offset_rows_avx2 : log_offset_rows_sse2;
+    for (int y = 0; y < small.rows; ++y) rows(small.ptr<float>(y), static_cast<float>(floor), small.cols, logi.ptr<float>(y));
+  }
   // Local references, sized by the bolt: the socket is compared with the bolt itself (a
   // head diameter, mostly head), which shares its light even when a cast shadow's edge runs
   // a head radius away; the head with the bolt and a head radius of face around it. A
@@ -124,14 +159,22 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
     cv::boxFilter(logi, m, CV_32F, cv::Size(block, block), cv::Point(-1, -1), true, cv::BORDER_REPLICATE);
     return m;
   };
-  const cv::Mat socket_reference = local_mean_over(2.0), head_reference = local_mean_over(4.0);
   // Offsets halfway between the materials' log albedos: the socket is darker than the face
   // (and darker still than the head that fills most of its window), the head brighter than
   // the face, under any light that falls on both alike.
   const double a_face = albedo(model, "face", 0.22), a_head = albedo(model, "head", 0.8),
                a_socket = albedo(model, "socket", 0.04);
   const double c_dark = 0.5 * std::log(a_face / a_socket), c_bright = 0.5 * std::log(a_head / a_face);
-  const cv::Mat dark = (logi - socket_reference) < -c_dark, bright = (logi - head_reference) > c_bright;
+  // logi - reference < -c_dark (socket) or > c_bright (head), 255 where true.
+  auto mask_of = [&](const cv::Mat& reference, bool dark_side) {
+    cv::Mat mask(logi.size(), CV_8U);
+    const auto rows = simd::avx2_available() ? offset_mask_rows_avx2 : offset_mask_rows_sse2;
+    const float lim = static_cast<float>(dark_side ? -c_dark : -c_bright);  // brighter: reference - logi < -c
+    for (int y = 0; y < logi.rows; ++y)
+      rows(dark_side ? logi.ptr<float>(y) : reference.ptr<float>(y), dark_side ? reference.ptr<float>(y) : logi.ptr<float>(y),
+           lim, logi.cols, mask.ptr<uint8_t>(y));
+    return mask;
+  };
 
   struct Blob {
     Eigen::Vector2d c;
@@ -157,8 +200,16 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
     }
     return std::pair{keep, n - 1};
   };
-  const auto [dark_blobs, n_dark] = blobs(dark, size.socket_min, size.socket_max, true);
-  const auto [bright_blobs, n_bright] = blobs(bright, size.annulus_min, size.annulus_max, false);
+  // The socket and the head chains are independent: one each on OpenCV's thread pool.
+  std::pair<std::vector<Blob>, int> dark_result, bright_result;
+  cv::parallel_for_(cv::Range(0, 2), [&](const cv::Range& r) {
+    for (int i = r.start; i < r.end; ++i) {
+      if (i == 0) dark_result = blobs(mask_of(local_mean_over(2.0), true), size.socket_min, size.socket_max, true);
+      else bright_result = blobs(mask_of(local_mean_over(4.0), false), size.annulus_min, size.annulus_max, false);
+    }
+  }, 2);
+  const auto& [dark_blobs, n_dark] = dark_result;
+  const auto& [bright_blobs, n_bright] = bright_result;
   if (stats) {
     stats->pyramid_level = level;
     stats->region = roi;
@@ -194,7 +245,16 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
     }
     return bright_sectors >= (3 * kSectors) / 4;
   };
-  int pairs = 0;
+  // Pairing is cheap and stays in order; the edge fits, most of the detector's time, run
+  // over OpenCV's thread pool, one candidate each, and are then taken in the same order as
+  // before, so the result does not depend on the thread count.
+  struct Candidate {
+    const Blob* socket;
+    const Blob* head;  // nullptr: the head ring was checked sector by sector
+    double head_r;
+    std::optional<EdgeCircle> fit;
+  };
+  std::vector<Candidate> candidates;
   for (const auto& d : dark_blobs) {
     // Concentric: the annulus centroid must sit within half a socket radius of the socket's.
     const Blob* best = nullptr;
@@ -207,15 +267,26 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
       }
     }
     if (!best && !head_ring_present(d)) continue;
-    ++pairs;
     const double head_r = best ? std::sqrt(best->r_eq * best->r_eq + d.r_eq * d.r_eq) : head_over_socket * d.r_eq;
-    EdgeCircleOptions eo;
-    eo.r_min_px = 0.5 * d.r_eq;
-    eo.r_max_px = 0.5 * (d.r_eq + head_r);
-    eo.polarity = +1;
-    eo.rays = std::clamp(static_cast<int>(std::lround(std::numbers::pi * d.r_eq)), 24, 64);
-    eo.model_band_max_px = 3.0 * size.blur_px + 2.0;
-    const auto ec = refine_edge_circle(radiance, invalid, d.c, eo, &cam);
+    candidates.push_back({&d, best, head_r, std::nullopt});
+  }
+  const int pairs = static_cast<int>(candidates.size());
+  cv::parallel_for_(cv::Range(0, pairs), [&](const cv::Range& r) {
+    for (int i = r.start; i < r.end; ++i) {
+      Candidate& cand = candidates[static_cast<size_t>(i)];
+      const Blob& d = *cand.socket;
+      EdgeCircleOptions eo;
+      eo.r_min_px = 0.5 * d.r_eq;
+      eo.r_max_px = 0.5 * (d.r_eq + cand.head_r);
+      eo.polarity = +1;
+      eo.rays = std::clamp(static_cast<int>(std::lround(std::numbers::pi * d.r_eq)), 24, 64);
+      eo.model_band_max_px = 3.0 * size.blur_px + 2.0;
+      cand.fit = refine_edge_circle(radiance, invalid, d.c, eo, &cam);
+    }
+  });
+  for (const auto& cand : candidates) {
+    const Blob& d = *cand.socket;
+    const auto& ec = cand.fit;
     if (!ec || !ec->undistorted) continue;
     // Foreshortening bounds the axis ratio; the fit's own noise widens the bound.
     const double ratio_slack = 3.0 * ec->ellipse.rms_residual / ec->ellipse.semi_minor;
@@ -226,7 +297,7 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
     det.center_undist_px = ec->undistorted->center;
     det.sigma_px = std::sqrt(0.5 * ec->center_covariance.trace());
     det.socket_radius_px = d.r_eq;
-    det.annulus_radius_px = best ? best->r_eq : std::sqrt(head_r * head_r - d.r_eq * d.r_eq);
+    det.annulus_radius_px = cand.head ? cand.head->r_eq : std::sqrt(cand.head_r * cand.head_r - d.r_eq * d.r_eq);
     // The same bolt found twice (e.g. a socket split by a glint): keep the tighter fit.
     bool dup = false;
     for (auto& o : out)

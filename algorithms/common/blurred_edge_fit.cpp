@@ -132,15 +132,15 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
   // already holds the Jacobian of the next iteration.
   struct Eval {
     std::vector<double> r;
-    std::vector<Vec, Eigen::aligned_allocator<Vec>> J;
+    Eigen::Matrix<double, Eigen::Dynamic, kP> J;  // one row per pixel
   };
   auto evaluate_all = [&](const Vec& params, Eval& e) {
     e.r.resize(px.size());
-    e.J.resize(px.size());
+    e.J.resize(static_cast<Eigen::Index>(px.size()), kP);
     for (size_t i = 0; i < px.size(); ++i) {
       const Model m = evaluate(params, px[i]);
       e.r[i] = px[i].value - m.value;
-      e.J[i] = m.jac;
+      e.J.row(static_cast<Eigen::Index>(i)) = m.jac.transpose();
     }
   };
   auto scale_of = [&](const std::vector<double>& r) {
@@ -153,15 +153,22 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
     for (const double v : r) c += huber_cost(v, k);
     return c;
   };
+  // J^T W J and J^T W r as matrix products over all pixels (blocked, vectorised), not one
+  // rank-one update per pixel.
+  Eigen::Matrix<double, Eigen::Dynamic, kP> WJ;
+  Eigen::VectorXd r_vec;
   auto normal_matrix = [&](const Eval& e, double k, Mat& N, Vec* g) {
-    N.setZero();
-    if (g) g->setZero();
-    for (size_t i = 0; i < px.size(); ++i) {
-      const double w = std::abs(e.r[i]) <= k ? 1.0 : k / std::abs(e.r[i]);
-      N.selfadjointView<Eigen::Lower>().rankUpdate(e.J[i], w);
-      if (g) *g += w * e.r[i] * e.J[i];
+    const auto n = static_cast<Eigen::Index>(px.size());
+    WJ.resize(n, kP);
+    r_vec.resize(n);
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const double r = e.r[static_cast<size_t>(i)];
+      const double w = std::abs(r) <= k ? 1.0 : k / std::abs(r);
+      WJ.row(i) = w * e.J.row(i);
+      r_vec[i] = r;
     }
-    N = N.selfadjointView<Eigen::Lower>();
+    N.noalias() = e.J.transpose() * WJ;
+    if (g) g->noalias() = WJ.transpose() * r_vec;
   };
 
   BlurredEdgeFit out;
