@@ -13,7 +13,7 @@ std::span<const ToolEntry> tools() {
       ToolEntry{"localize", "localize the target of a capture folder, write result.json (sta-localize DIR [--out FILE] [--overlay PNG])", &localize_tool_main},
       ToolEntry{"eval", "evaluate localization on a dataset against truth, Table 1 layout (sta-eval DATASET_DIR [-j N])", &eval_tool_main},
       ToolEntry{"contrast", "contrast of every bolt socket / OS slot in view in a dataset's tonemapped images (sta-contrast DATASET_DIR [-j N])", &contrast_tool_main},
-      ToolEntry{"bench-localize", "Bit Carousel detection-to-pose time on one thread, with the preprocessing time", &bench_localize_tool_main},
+      ToolEntry{"bench-localize", "Bit Carousel detection-to-result time, one thread and all threads, as ratios to the goal and an OpenCV reference", &bench_localize_tool_main},
       ToolEntry{"hwcheck", "hardware-layer check: camera exposure sweep, arm move over CAN (sta hwcheck [--camera SPEC])", &hwcheck_tool_main},
       ToolEntry{"sim", "simulated captures, datasets and flat fields (sta-sim capture --target T --viewpoint V --out DIR)", &sim_tool_main},
       ToolEntry{"bench-render", "render time of one 2448x2048 frame per target, one thread and all cores", &bench_render_tool_main},

@@ -1,7 +1,9 @@
-// Benchmark of the preprocessing on a full-size synthetic bracket, one thread, against the
-// OpenCV photo module doing the same work in the same run. Prints figures; not a test.
+// Benchmark of the preprocessing on a full-size synthetic bracket, at one thread and at all
+// threads, against the OpenCV photo module doing the same work in the same run (one thread).
+// Prints figures as ratios to the reference and to the issue's targets; not a test.
 #include "server/bench/preprocess_bench.hpp"
 #include "server/bench/bench_clock.hpp"
+#include "server/bench/cpu_info.hpp"
 
 #include "algorithms/preprocess/preprocessor.hpp"
 #include "protocol/icd/icd_loader.hpp"
@@ -19,7 +21,9 @@
 #include <cstdio>
 #include <fstream>
 #include <malloc.h>
+#include <optional>
 #include <string>
+#include <thread>
 #include <vector>
 
 namespace sta {
@@ -93,18 +97,105 @@ cv::Mat synth_frame(const cv::Mat& radiance, const cv::Mat& response, const Came
   return cv::min(dn, cam.max_dn());
 }
 
+// The issue's goals for this benchmark (issue 11): the whole preprocessing of the bracket
+// under 25 ms and at least 100 times faster than the OpenCV reference of the same run.
+constexpr double kTargetTotalMs = 25.0;
+constexpr double kTargetSpeedup = 100.0;
+
+struct StageTimes {
+  int threads = 1;
+  double merge = 0, tonemap = 0, undistort = 0, total = 0;            // wall ms, medians
+  double merge_cpu = 0, tonemap_cpu = 0, undistort_cpu = 0, total_cpu = 0;  // this thread's CPU ms
+  preprocess::MergeStats stats;
+};
+
+// Median wall and calling-thread CPU times of `repeat` runs of the three stages with
+// OpenCV's pool at `threads` (the stages split their rows over it).
+StageTimes time_stages(int threads, int repeat, const std::vector<cv::Mat>& frames, const std::vector<double>& exposures,
+                       const preprocess::FlatField& flat, preprocess::HdrMerger& merger,
+                       preprocess::Tonemapper& tonemapper, const preprocess::Undistorter& undistorter, cv::Mat& radiance,
+                       cv::Mat& flags, cv::Mat& tonemapped, cv::Mat& undistorted) {
+  cv::setNumThreads(threads);
+  std::vector<double> merge_ms, tonemap_ms, undistort_ms, total_ms, merge_cpu, tonemap_cpu, undistort_cpu, total_cpu;
+  StageTimes st;
+  st.threads = threads;
+  for (int r = 0; r < repeat; ++r) {
+    const double cpu0 = thread_cpu_ms();
+    const auto start = Clock::now();
+    st.stats = merger.merge(frames, exposures, &flat, radiance, flags);
+    merge_ms.push_back(ms_since(start));
+    double c = thread_cpu_ms();
+    merge_cpu.push_back(c - cpu0);
+    auto t = Clock::now();
+    tonemapper.apply(radiance, st.stats.radiance_floor_e_per_s, tonemapped, CV_8U);
+    tonemap_ms.push_back(ms_since(t));
+    tonemap_cpu.push_back(thread_cpu_ms() - c);
+    c = thread_cpu_ms();
+    t = Clock::now();
+    undistorter.apply(tonemapped, undistorted);
+    undistort_ms.push_back(ms_since(t));
+    undistort_cpu.push_back(thread_cpu_ms() - c);
+    total_ms.push_back(ms_since(start));
+    total_cpu.push_back(thread_cpu_ms() - cpu0);
+  }
+  st.merge = median(merge_ms);
+  st.tonemap = median(tonemap_ms);
+  st.undistort = median(undistort_ms);
+  st.total = median(total_ms);
+  st.merge_cpu = median(merge_cpu);
+  st.tonemap_cpu = median(tonemap_cpu);
+  st.undistort_cpu = median(undistort_cpu);
+  st.total_cpu = median(total_cpu);
+  return st;
+}
+
+nlohmann::json stages_json(const StageTimes& s) {
+  return {{"threads", s.threads},
+          {"total_ms", s.total},
+          {"total_cpu_ms", s.total_cpu},
+          {"stages_ms", {{"flat_field", 0.0},  // fused into the merge pass: one multiply per pixel
+                         {"merge_with_flat_field", s.merge},
+                         {"tonemap", s.tonemap},
+                         {"undistort", s.undistort}}},
+          {"stages_cpu_ms", {{"merge_with_flat_field", s.merge_cpu}, {"tonemap", s.tonemap_cpu}, {"undistort", s.undistort_cpu}}},
+          {"total_over_target", s.total / kTargetTotalMs}};
+}
+
+void print_stages(const StageTimes& s) {
+  std::printf("  %d thread%s        wall ms   calling-thread CPU ms\n", s.threads, s.threads == 1 ? " " : "s");
+  std::printf("  merge + flat-field  %8.1f   %8.1f\n", s.merge, s.merge_cpu);
+  std::printf("  tonemap (8-bit)     %8.1f   %8.1f\n", s.tonemap, s.tonemap_cpu);
+  std::printf("  undistort (remap)   %8.1f   %8.1f\n", s.undistort, s.undistort_cpu);
+  std::printf("  total               %8.1f   %8.1f   = %.2f of the %.0f ms target\n", s.total, s.total_cpu,
+              s.total / kTargetTotalMs, kTargetTotalMs);
+}
+
 }  // namespace
 
 int preprocess_bench_main(int argc, char** argv) {
-  CLI::App app{"sta-bench preprocess: one-thread time, peak memory and OpenCV ratio of the preprocessing", "sta-bench preprocess"};
-  bool json = false, no_reference = false;
+  CLI::App app{"sta-bench preprocess: time (one thread and all threads), peak memory and OpenCV ratio of the preprocessing",
+               "sta-bench preprocess"};
+  bool json = false, no_reference = false, check = false;
   int repeat = 5;
+  int threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  double margin = 0.2;
   std::string icd_dir = default_icd_dir().string();
   app.add_flag("--json", json, "print one JSON object");
   app.add_option("--repeat", repeat, "runs of our pipeline (median reported)")->check(CLI::Range(1, 100));
+  app.add_option("--threads", threads,
+                 "threads of the second measurement (OpenCV's pool; the first is always one thread)")
+      ->check(CLI::Range(1, 256));
   app.add_flag("--no-reference", no_reference, "skip the (slow) OpenCV reference");
+  app.add_flag("--check", check,
+               "exit 1 when the one-thread speedup over the reference is below its target by more than --margin");
+  app.add_option("--margin", margin, "allowed shortfall of a ratio target for --check (0.2 = 20 %)")
+      ->check(CLI::Range(0.0, 0.9));
   app.add_option("--icd", icd_dir, "ICD folder (camera model)");
   CLI11_PARSE(app, argc, argv);
+  if (check && no_reference) {
+    std::fprintf(stderr, "sta-bench preprocess: --check needs the reference (drop --no-reference)\n");
+    return 2;
+  }
 
   cv::setNumThreads(1);
   const CameraModel cam = load_icd(icd_dir).camera;
@@ -145,32 +236,18 @@ int preprocess_bench_main(int argc, char** argv) {
   preprocess::HdrMerger merger(sensor);
   preprocess::Tonemapper tonemapper;
   cv::Mat radiance, flags, tonemapped, undistorted;
-  std::vector<double> merge_ms, tonemap_ms, undistort_ms, total_ms, total_cpu_ms;
-  preprocess::MergeStats ms;
-  std::vector<double> merge_cpu, tonemap_cpu, undistort_cpu;
-  for (int r = 0; r < repeat; ++r) {
-    const double cpu0 = thread_cpu_ms();
-    const auto start = Clock::now();
-    ms = merger.merge(frames, exposures, &flat, radiance, flags);
-    merge_ms.push_back(ms_since(start));
-    double c = thread_cpu_ms();
-    merge_cpu.push_back(c - cpu0);
-    auto t = Clock::now();
-    tonemapper.apply(radiance, ms.radiance_floor_e_per_s, tonemapped, CV_8U);
-    tonemap_ms.push_back(ms_since(t));
-    tonemap_cpu.push_back(thread_cpu_ms() - c);
-    c = thread_cpu_ms();
-    t = Clock::now();
-    undistorter.apply(tonemapped, undistorted);
-    undistort_ms.push_back(ms_since(t));
-    undistort_cpu.push_back(thread_cpu_ms() - c);
-    total_ms.push_back(ms_since(start));
-    total_cpu_ms.push_back(thread_cpu_ms() - cpu0);
-  }
+  const StageTimes one = time_stages(1, repeat, frames, exposures, flat, merger, tonemapper, undistorter, radiance, flags,
+                                     tonemapped, undistorted);
   const double peak_kb = proc_status_kb("VmHWM");
   const double ours_peak_mb = (peak_kb - baseline_kb) / 1024.0;
+  std::optional<StageTimes> all;
+  if (threads > 1)
+    all = time_stages(threads, repeat, frames, exposures, flat, merger, tonemapper, undistorter, radiance, flags,
+                      tonemapped, undistorted);
+  cv::setNumThreads(1);
+  const preprocess::MergeStats& ms = one.stats;
 
-  // The OpenCV reference: MergeDebevec (8-bit input, linear response) + TonemapReinhard + remap.
+  // The OpenCV reference, one thread: MergeDebevec (8-bit input, linear response) + TonemapReinhard + remap.
   double ref_convert_ms = 0, ref_merge_ms = 0, ref_tonemap_ms = 0, ref_remap_ms = 0, ref_peak_mb = 0;
   double ref_cpu0 = 0, ref_cpu_ms = 0;
   if (!no_reference) {
@@ -209,27 +286,26 @@ int preprocess_bench_main(int argc, char** argv) {
     ref_peak_mb = (proc_status_kb("VmHWM") - ref_baseline_kb) / 1024.0;
   }
   const double ref_ms = ref_convert_ms + ref_merge_ms + ref_tonemap_ms + ref_remap_ms;
-  const double total = median(total_ms);
+  const double speedup = no_reference ? 0.0 : ref_ms / one.total;
+  const bool speedup_ok = speedup >= kTargetSpeedup * (1.0 - margin);
+  const bench::CpuInfo cpu = bench::cpu_info();
 
   nlohmann::json j;
   j["benchmark"] = "preprocess";
+  j["cpu"] = bench::to_json(cpu);
+  j["load_average"] = bench::load_average();
   j["image"] = {{"width", cam.width}, {"height", cam.height}, {"frames", frames.size()}, {"bits", cam.bit_depth}};
-  j["threads"] = 1;
   j["repeat"] = repeat;
-  j["total_ms"] = total;
-  j["total_cpu_ms"] = median(total_cpu_ms);
-  j["stages_ms"] = {{"flat_field", 0.0},  // fused into the merge pass: one multiply per pixel
-                    {"merge_with_flat_field", median(merge_ms)},
-                    {"tonemap", median(tonemap_ms)},
-                    {"undistort", median(undistort_ms)}};
-  j["stages_cpu_ms"] = {{"merge_with_flat_field", median(merge_cpu)},
-                        {"tonemap", median(tonemap_cpu)},
-                        {"undistort", median(undistort_cpu)}};
+  // The one-thread figures at the top level (as before), the all-thread ones under "all_threads".
+  j.update(stages_json(one));
+  if (all) j["all_threads"] = stages_json(*all);
+  j["targets"] = {{"total_ms", kTargetTotalMs}, {"speedup_min", kTargetSpeedup}, {"check_margin", margin}};
   j["once_per_camera_ms"] = {{"flat_field_map", flat_build_ms}, {"remap_table", remap_build_ms}};
   j["peak_rss_mb"] = peak_ok ? ours_peak_mb : -1.0;
   j["flagged_saturated"] = ms.saturated_everywhere;
   j["flagged_dark"] = ms.dark_everywhere;
   if (!no_reference) {
+    j["opencv_reference_threads"] = 1;
     j["opencv_reference_ms"] = ref_ms;
     j["opencv_reference_stages_ms"] = {{"to_8bit_bgr", ref_convert_ms},
                                        {"merge_debevec", ref_merge_ms},
@@ -237,38 +313,43 @@ int preprocess_bench_main(int argc, char** argv) {
                                        {"remap", ref_remap_ms}};
     j["opencv_reference_peak_rss_mb"] = ref_peak_mb;
     j["opencv_reference_cpu_ms"] = ref_cpu_ms;
-    j["speedup"] = ref_ms / total;
-    j["speedup_cpu"] = ref_cpu_ms / median(total_cpu_ms);
+    j["speedup"] = speedup;
+    j["speedup_cpu"] = ref_cpu_ms / one.total_cpu;
+    j["speedup_over_target"] = speedup / kTargetSpeedup;
+    if (all) j["all_threads"]["speedup_vs_one_thread_reference"] = ref_ms / all->total;
   } else {
     j["opencv_reference_ms"] = nullptr;
     j["speedup"] = nullptr;
   }
+  if (check) j["check"] = speedup_ok ? "pass" : "fail";
   if (json) {
     std::printf("%s\n", j.dump().c_str());
-    return 0;
+  } else {
+    std::printf("preprocess benchmark: %dx%d, %zu frames of %d bits, median of %d runs; load average %s\n", cam.width,
+                cam.height, frames.size(), cam.bit_depth, repeat, bench::load_average().c_str());
+    std::printf("%s", bench::describe(cpu).c_str());
+    std::printf("  flat-field          fused into the merge (map built once per camera: %.1f ms)\n", flat_build_ms);
+    std::printf("  undistort           remap table built once per camera: %.1f ms\n", remap_build_ms);
+    print_stages(one);
+    if (all) print_stages(*all);
+    if (peak_ok)
+      std::printf("  peak extra RSS      %8.1f MB   (one thread; target < 200 MB; input frames excluded)\n", ours_peak_mb);
+    else
+      std::printf("  peak extra RSS      unavailable (/proc/self/clear_refs not writable)\n");
+    if (!no_reference) {
+      std::printf("OpenCV reference, one thread (8-bit BGR + MergeDebevec + TonemapReinhard + remap): %.1f ms\n", ref_ms);
+      std::printf("  to 8-bit BGR %.1f, MergeDebevec %.1f, TonemapReinhard %.1f, remap %.1f ms; peak extra RSS %.1f MB\n",
+                  ref_convert_ms, ref_merge_ms, ref_tonemap_ms, ref_remap_ms, ref_peak_mb);
+      std::printf("  one thread: %.0fx the reference = %.2f of the target (>= %.0fx; by thread CPU time %.0fx)\n", speedup,
+                  speedup / kTargetSpeedup, kTargetSpeedup, ref_cpu_ms / one.total_cpu);
+      if (all)
+        std::printf("  %d threads: %.0fx the one-thread reference\n", all->threads, ref_ms / all->total);
+    }
+    if (check)
+      std::printf("check: %s (one-thread speedup %.0fx, target %.0fx less the %.0f %% margin = %.0fx)\n",
+                  speedup_ok ? "pass" : "FAIL", speedup, kTargetSpeedup, 100 * margin, kTargetSpeedup * (1.0 - margin));
   }
-  std::printf("preprocess benchmark: %dx%d, %zu frames of %d bits, 1 thread, median of %d runs\n", cam.width,
-              cam.height, frames.size(), cam.bit_depth, repeat);
-  std::printf("  flat-field          fused into the merge (map built once per camera: %.1f ms)\n", flat_build_ms);
-  std::printf("  stage               wall ms   thread CPU ms\n");
-  std::printf("  merge + flat-field  %8.1f   %8.1f\n", median(merge_ms), median(merge_cpu));
-  std::printf("  tonemap (8-bit)     %8.1f   %8.1f\n", median(tonemap_ms), median(tonemap_cpu));
-  std::printf("  undistort (remap)   %8.1f   %8.1f   (table built once per camera: %.1f ms)\n", median(undistort_ms),
-              median(undistort_cpu), remap_build_ms);
-  std::printf("  total               %8.1f ms   (target < 120 ms; thread CPU time %.1f ms)\n", total,
-              median(total_cpu_ms));
-  if (peak_ok)
-    std::printf("  peak extra RSS      %8.1f MB   (target < 200 MB; input frames excluded)\n", ours_peak_mb);
-  else
-    std::printf("  peak extra RSS      unavailable (/proc/self/clear_refs not writable)\n");
-  if (!no_reference) {
-    std::printf("OpenCV reference (8-bit BGR + MergeDebevec + TonemapReinhard + remap): %.1f ms\n", ref_ms);
-    std::printf("  to 8-bit BGR %.1f, MergeDebevec %.1f, TonemapReinhard %.1f, remap %.1f ms; peak extra RSS %.1f MB\n",
-                ref_convert_ms, ref_merge_ms, ref_tonemap_ms, ref_remap_ms, ref_peak_mb);
-    std::printf("  speedup %.1fx   (target >= 20x; by thread CPU time %.1fx)\n", ref_ms / total,
-                ref_cpu_ms / median(total_cpu_ms));
-  }
-  return 0;
+  return check && !speedup_ok ? 1 : 0;
 }
 
 }  // namespace sta
