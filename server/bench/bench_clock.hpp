@@ -3,9 +3,12 @@
 // and the load average the figure was taken at.
 #pragma once
 
+#include <algorithm>
+#include <chrono>
 #include <ctime>
 #include <fstream>
 #include <string>
+#include <vector>
 
 namespace sta::bench {
 
@@ -14,6 +17,17 @@ inline double thread_cpu_ms() {
   timespec ts{};
   clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
   return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
+}
+
+// Wall milliseconds since t0.
+inline double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// The median of a non-empty sample (the upper one of an even count).
+inline double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
 }
 
 // The 1, 5 and 15 minute load averages from /proc/loadavg, "unknown" if unreadable.

@@ -30,10 +30,10 @@ namespace sta {
 
 namespace {
 
+using bench::median;
+using bench::ms_since;
 using bench::thread_cpu_ms;
-
 using Clock = std::chrono::steady_clock;
-double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
 // kB from /proc/self/status ("VmRSS" or "VmHWM").
 double proc_status_kb(const std::string& key) {
@@ -48,11 +48,6 @@ bool reset_peak_rss() {
   std::ofstream f("/proc/self/clear_refs");
   f << "5";
   return static_cast<bool>(f);
-}
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
 }
 
 // A sunlit face with a shadow across it, bolts (bright heads, dark sockets), gradients and a
@@ -187,7 +182,7 @@ int preprocess_bench_main(int argc, char** argv) {
       ->check(CLI::Range(1, 256));
   app.add_flag("--no-reference", no_reference, "skip the (slow) OpenCV reference");
   app.add_flag("--check", check,
-               "exit 1 when the one-thread speedup over the reference is below its target by more than --margin");
+               "exit 1 when the one-thread speedup (thread CPU time) over the reference is below its target by more than --margin");
   app.add_option("--margin", margin, "allowed shortfall of a ratio target for --check (0.2 = 20 %)")
       ->check(CLI::Range(0.0, 0.9));
   app.add_option("--icd", icd_dir, "ICD folder (camera model)");
@@ -287,7 +282,10 @@ int preprocess_bench_main(int argc, char** argv) {
   }
   const double ref_ms = ref_convert_ms + ref_merge_ms + ref_tonemap_ms + ref_remap_ms;
   const double speedup = no_reference ? 0.0 : ref_ms / one.total;
-  const bool speedup_ok = speedup >= kTargetSpeedup * (1.0 - margin);
+  // --check judges the ratio of thread CPU times: at one thread it is the whole work of both,
+  // and unlike the wall clock it counts no other process's turns on a shared machine.
+  const double speedup_cpu = no_reference ? 0.0 : ref_cpu_ms / one.total_cpu;
+  const bool speedup_ok = speedup_cpu >= kTargetSpeedup * (1.0 - margin);
   const bench::CpuInfo cpu = bench::cpu_info();
 
   nlohmann::json j;
@@ -314,8 +312,9 @@ int preprocess_bench_main(int argc, char** argv) {
     j["opencv_reference_peak_rss_mb"] = ref_peak_mb;
     j["opencv_reference_cpu_ms"] = ref_cpu_ms;
     j["speedup"] = speedup;
-    j["speedup_cpu"] = ref_cpu_ms / one.total_cpu;
+    j["speedup_cpu"] = speedup_cpu;
     j["speedup_over_target"] = speedup / kTargetSpeedup;
+    j["speedup_cpu_over_target"] = speedup_cpu / kTargetSpeedup;
     if (all) j["all_threads"]["speedup_vs_one_thread_reference"] = ref_ms / all->total;
   } else {
     j["opencv_reference_ms"] = nullptr;
@@ -340,14 +339,14 @@ int preprocess_bench_main(int argc, char** argv) {
       std::printf("OpenCV reference, one thread (8-bit BGR + MergeDebevec + TonemapReinhard + remap): %.1f ms\n", ref_ms);
       std::printf("  to 8-bit BGR %.1f, MergeDebevec %.1f, TonemapReinhard %.1f, remap %.1f ms; peak extra RSS %.1f MB\n",
                   ref_convert_ms, ref_merge_ms, ref_tonemap_ms, ref_remap_ms, ref_peak_mb);
-      std::printf("  one thread: %.0fx the reference = %.2f of the target (>= %.0fx; by thread CPU time %.0fx)\n", speedup,
-                  speedup / kTargetSpeedup, kTargetSpeedup, ref_cpu_ms / one.total_cpu);
+      std::printf("  one thread: %.0fx the reference = %.2f of the target (>= %.0fx); by thread CPU time %.0fx = %.2f\n",
+                  speedup, speedup / kTargetSpeedup, kTargetSpeedup, speedup_cpu, speedup_cpu / kTargetSpeedup);
       if (all)
         std::printf("  %d threads: %.0fx the one-thread reference\n", all->threads, ref_ms / all->total);
     }
     if (check)
-      std::printf("check: %s (one-thread speedup %.0fx, target %.0fx less the %.0f %% margin = %.0fx)\n",
-                  speedup_ok ? "pass" : "FAIL", speedup, kTargetSpeedup, 100 * margin, kTargetSpeedup * (1.0 - margin));
+      std::printf("check: %s (one-thread speedup by thread CPU time %.0fx, target %.0fx less the %.0f %% margin = %.0fx)\n",
+                  speedup_ok ? "pass" : "FAIL", speedup_cpu, kTargetSpeedup, 100 * margin, kTargetSpeedup * (1.0 - margin));
   }
   return check && !speedup_ok ? 1 : 0;
 }

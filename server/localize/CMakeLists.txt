@@ -7,4 +7,4 @@ target_link_libraries(sta_localize PUBLIC sta_capture sta_preprocess sta_bit_car
 
 add_library(sta_localize_tools localize_tool.cpp eval_tool.cpp contrast_tool.cpp bench_localize_tool.cpp)
 target_link_libraries(sta_localize_tools PUBLIC sta_localize sta_icd CLI11::CLI11 fmt::fmt Threads::Threads
-  PRIVATE opencv_ximgproc nlohmann_json::nlohmann_json sta_warnings)
+  PRIVATE nlohmann_json::nlohmann_json sta_warnings)

@@ -1,7 +1,7 @@
 // sta bench-localize CAPTURE_DIR...: Bit Carousel detection-to-result time (detect, match,
 // pose, glove; preprocessing excluded) at one thread and at all threads, as ratios to the
-// 30 ms goal and to a reference measured on the same frame in the same run: OpenCV's own
-// ellipse detector (ximgproc EdgeDrawing), one thread. The ratio to the reference follows a
+// 30 ms goal and to a reference measured on the same frame in the same run (the detector's
+// image stage as plain OpenCV calls, one thread). The ratio to the reference follows a
 // regression on any CPU; the milliseconds alone also move with the CPU and the load.
 #include "server/localize/localize_capture.hpp"
 #include "server/bench/bench_clock.hpp"
@@ -14,7 +14,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
-#include <opencv2/ximgproc.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <chrono>
@@ -30,38 +30,43 @@ using bench::thread_cpu_ms;
 namespace {
 
 // The issue's goal (issue 11): detection to result under 30 ms for a 2448x2048 frame. As a
-// ratio to the reference: 30 ms over the reference's 1-thread time on the far / intermediate /
-// close captures of seed 200 measured on the development machine (Intel Xeon, SSE2..AVX-512,
-// see docs/bit-carousel.md). The reference detects ellipses in the whole frame, so the ratio
-// scales with the CPU as both codes do.
+// ratio: 30 ms over the reference's one-thread CPU time on the development machine (Intel
+// Xeon with AVX-512, 146-157 ms on the seed-200 far / intermediate / close captures at load
+// 10-12, where our one-thread CPU time was 63 ms: ratio 0.40-0.43). The ratio of the same
+// run follows a regression on any CPU and load; the milliseconds alone move with both.
 constexpr double kTargetMs = 30.0;
-constexpr double kTargetRatio = 0.25;
+constexpr double kTargetRatio = 0.20;
 
+using bench::median;
+using bench::ms_since;
 using Clock = std::chrono::steady_clock;
-double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
-
-// OpenCV's ellipse detector on the tonemapped 8-bit frame (a copy: with Sigma < 1 it blurs
-// its input in place, contrib #4203), median wall ms of `repeats` (at most 3).
-double reference_ms(const cv::Mat& tonemapped, int repeats) {
-  cv::Mat eight;
-  if (tonemapped.depth() == CV_8U) eight = tonemapped;
-  else tonemapped.convertTo(eight, CV_8U, 255.0);
-  std::vector<double> t;
+// The reference: the detector's image stage as plain OpenCV calls on the whole frame, one
+// thread - log radiance, two box filters, two compares, two labellings with statistics, a
+// Gaussian blur and a Laplacian - with fixed sizes, so that its work is the same for every
+// capture and its time follows the CPU (and OpenCV's own AVX2 dispatch) and the load that
+// our figure sees. Medians of `repeats`: wall ms and the calling thread's CPU ms.
+struct Reference {
+  double wall = 0, cpu = 0;
+};
+Reference reference_ms(const cv::Mat& radiance, int repeats) {
+  std::vector<double> t, c;
   for (int r = 0; r < repeats; ++r) {
-    cv::Mat in = eight.clone();
     const auto t0 = Clock::now();
-    auto ed = cv::ximgproc::createEdgeDrawing();
-    ed->detectEdges(in);
-    std::vector<cv::Vec6d> ellipses;
-    ed->detectEllipses(ellipses);
+    const double c0 = thread_cpu_ms();
+    cv::Mat logi, near, wide, labels, stats, centroids, smooth, lap;
+    cv::add(radiance, cv::Scalar(1e-3 * std::max(1e-12, cv::mean(radiance)[0])), logi);
+    cv::log(logi, logi);
+    cv::boxFilter(logi, near, CV_32F, cv::Size(31, 31), cv::Point(-1, -1), true, cv::BORDER_REPLICATE);
+    cv::boxFilter(logi, wide, CV_32F, cv::Size(61, 61), cv::Point(-1, -1), true, cv::BORDER_REPLICATE);
+    cv::connectedComponentsWithStats((logi - near) < -1.0, labels, stats, centroids, 8, CV_32S);
+    cv::connectedComponentsWithStats((logi - wide) > 0.7, labels, stats, centroids, 8, CV_32S);
+    cv::GaussianBlur(radiance, smooth, cv::Size(0, 0), 4.0, 4.0, cv::BORDER_REPLICATE);
+    cv::Laplacian(smooth, lap, CV_32F, 3);
     t.push_back(ms_since(t0));
+    c.push_back(thread_cpu_ms() - c0);
   }
-  return median(t);
+  return {median(t), median(c)};
 }
 
 struct Timing {
@@ -96,17 +101,21 @@ Timing time_localize(const Capture& c, const PreprocessedCapture& pre, const Icd
   return t;
 }
 
-nlohmann::json to_json(const Timing& t, int threads, double ref) {
-  return {{"threads", threads}, {"detect_ms", t.detect}, {"match_ms", t.match}, {"pose_ms", t.pose},
-          {"glove_ms", t.glove}, {"detection_to_result_ms", t.total}, {"cpu_ms", t.cpu},
-          {"over_target", t.total / kTargetMs}, {"over_reference", t.total / ref}, {"status", t.status}};
+nlohmann::json to_json(const Timing& t, int threads, const Reference& ref) {
+  nlohmann::json j = {{"threads", threads}, {"detect_ms", t.detect}, {"match_ms", t.match}, {"pose_ms", t.pose},
+                      {"glove_ms", t.glove}, {"detection_to_result_ms", t.total}, {"cpu_ms", t.cpu},
+                      {"over_target", t.total / kTargetMs}, {"over_reference", t.total / ref.wall}, {"status", t.status}};
+  // One thread: the calling thread's CPU time is the whole work, and it counts no other
+  // process's turns on the cores, so this ratio is the steadier one on a loaded machine.
+  if (threads == 1) j["cpu_over_reference_cpu"] = t.cpu / ref.cpu;
+  return j;
 }
 
 }  // namespace
 
 int bench_localize_tool_main(int argc, char** argv) {
   CLI::App app{"Bit Carousel detection-to-result time at one thread and all threads (preprocessing excluded), as ratios "
-               "to the 30 ms goal and to OpenCV's ellipse detector on the same frame"};
+               "to the 30 ms goal and to an OpenCV reference on the same frame"};
   std::vector<std::string> dirs;
   int repeats = 5;
   int threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
@@ -138,11 +147,12 @@ int bench_localize_tool_main(int argc, char** argv) {
   if (!json) {
     fmt::print("Wall times are medians of {} runs; CPU is the calling thread's CPU time for the whole localization.\n", repeats);
     fmt::print("{}", bench::describe(cpu));
-    fmt::print("Reference: OpenCV ximgproc EdgeDrawing detectEdges + detectEllipses on the same tonemapped frame, one thread.\n");
+    fmt::print("Reference: log, 2 box filters, 2 compares + connectedComponentsWithStats, GaussianBlur + Laplacian of the "
+               "whole radiance frame in OpenCV, one thread.\n");
     fmt::print("| capture | frame | preprocess ms | threads | detect ms | match ms | pose ms | glove ms | detection-to-result ms | "
-               "CPU ms | / {:.0f} ms target | reference ms | / reference (target <= {:.2f}) | status |\n",
+               "CPU ms | / {:.0f} ms target | reference ms (CPU) | / reference | CPU / reference CPU (target <= {:.2f}) | status |\n",
                kTargetMs, kTargetRatio);
-    fmt::print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    fmt::print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   }
   int worst_rc = 0;
   bool check_ok = true;
@@ -157,21 +167,22 @@ int bench_localize_tool_main(int argc, char** argv) {
       std::fprintf(stderr, "sta-bench-localize: %s\n", e.what());
       return 2;
     }
-    const double ref = reference_ms(pre.image.tonemapped, std::min(repeats, 3));  // it takes 5-10x our time
+    const Reference ref = reference_ms(pre.image.radiance, std::min(repeats, 3));
     const Timing one = time_localize(c, pre, icd, opt, 1, repeats);
     std::optional<Timing> all;
     if (threads > 1) all = time_localize(c, pre, icd, opt, threads, repeats);
-    const bool ok = one.total / ref <= kTargetRatio * (1.0 + margin);
+    const bool ok = one.cpu / ref.cpu <= kTargetRatio * (1.0 + margin);
     check_ok = check_ok && ok;
     nlohmann::json cj = {{"capture", d}, {"width", c.camera.width}, {"height", c.camera.height},
-                         {"preprocess_ms", pre.preprocess_ms}, {"reference_ms", ref}, {"one_thread", to_json(one, 1, ref)}};
+                         {"preprocess_ms", pre.preprocess_ms}, {"reference_ms", ref.wall}, {"reference_cpu_ms", ref.cpu}, {"one_thread", to_json(one, 1, ref)}};
     if (all) cj["all_threads"] = to_json(*all, threads, ref);
     j["captures"].push_back(cj);
     if (!json) {
       auto row = [&](const Timing& t, int n) {
-        fmt::print("| {} | {}x{} | {:.1f} | {} | {:.1f} | {:.2f} | {:.2f} | {:.2f} | {:.1f} | {:.1f} | {:.2f} | {:.1f} | {:.3f} | {} |\n", d,
-                   c.camera.width, c.camera.height, pre.preprocess_ms, n, t.detect, t.match, t.pose, t.glove, t.total, t.cpu,
-                   t.total / kTargetMs, ref, t.total / ref, t.status);
+        const std::string cpu_ratio = n == 1 ? fmt::format("{:.3f}", t.cpu / ref.cpu) : "-";
+        fmt::print("| {} | {}x{} | {:.1f} | {} | {:.1f} | {:.2f} | {:.2f} | {:.2f} | {:.1f} | {:.1f} | {:.2f} | {:.1f} ({:.1f}) | {:.3f} | {} | {} |\n",
+                   d, c.camera.width, c.camera.height, pre.preprocess_ms, n, t.detect, t.match, t.pose, t.glove, t.total, t.cpu,
+                   t.total / kTargetMs, ref.wall, ref.cpu, t.total / ref.wall, cpu_ratio, t.status);
       };
       row(one, 1);
       if (all) row(*all, threads);
@@ -185,7 +196,7 @@ int bench_localize_tool_main(int argc, char** argv) {
   } else {
     fmt::print("goal: detection to result < {:.0f} ms for a 2448x2048 frame; load average {}\n", kTargetMs, load_average());
     if (check)
-      fmt::print("check: {} (one-thread time / reference <= {:.2f} plus the {:.0f} % margin = {:.3f} on every capture)\n",
+      fmt::print("check: {} (one-thread CPU / reference CPU <= {:.2f} plus the {:.0f} % margin = {:.3f} on every capture)\n",
                  check_ok ? "pass" : "FAIL", kTargetRatio, 100 * margin, kTargetRatio * (1.0 + margin));
   }
   if (worst_rc) return worst_rc;
