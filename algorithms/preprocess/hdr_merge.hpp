@@ -52,7 +52,8 @@ class HdrMerger {
   // flat: inverse response of the same size, or nullptr for none. radiance (CV_32F) and
   // flags (CV_8U, PixelFlag) are (re)allocated only when their size changes.
   // Throws PreprocessError naming the frame or exposure at fault, or when every pixel is
-  // saturated in every frame.
+  // saturated in every frame. Rows run in stripes over OpenCV's thread pool
+  // (cv::setNumThreads); the result does not depend on the thread count.
   MergeStats merge(std::span<const cv::Mat> frames, std::span<const double> exposures_us,
                    const FlatField* flat, cv::Mat& radiance, cv::Mat& flags);
 
