@@ -6,6 +6,8 @@
 // bit-identical results (the tests run whichever path the CPU takes).
 #pragma once
 
+#include <cstdlib>
+
 namespace sta::simd {
 
 #if defined(__x86_64__) && defined(__GNUC__)
@@ -19,10 +21,12 @@ namespace sta::simd {
 // an AVX2 one, never the reverse).
 #define STA_SIMD_INLINE inline __attribute__((always_inline))
 
-// The CPU's answer does not change while the process runs; cpuid is read once.
+// The CPU's answer does not change while the process runs; cpuid is read once. Setting the
+// environment variable STA_SIMD_DISABLE_AVX2 (to anything) takes the baseline path on an AVX2
+// CPU too, as OPENCV_CPU_DISABLE does for OpenCV: the tests run both paths that way.
 inline bool avx2_available() {
 #if STA_SIMD_X86
-  static const bool yes = __builtin_cpu_supports("avx2");
+  static const bool yes = __builtin_cpu_supports("avx2") && std::getenv("STA_SIMD_DISABLE_AVX2") == nullptr;
   return yes;
 #else
   return false;
