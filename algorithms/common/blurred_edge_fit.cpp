@@ -40,14 +40,14 @@ struct Model {
   Vec jac;
 };
 
-Model evaluate(const Vec& p, const Pixel& px) {
+// s = exp(p[5]), the blur sigma: the same for every pixel, so the caller takes it once.
+Model evaluate(const Vec& p, double s, const Pixel& px) {
   const Jet5 cx(p[0], 0), cy(p[1], 1), q11(p[2], 2), q12(p[3], 3), q22(p[4], 4);
   const Jet5 qx = px.x - cx, qy = px.y - cy;
   const Jet5 gx = q11 * qx + q12 * qy, gy = q12 * qx + q22 * qy;
   const Jet5 rho = sqrt(qx * gx + qy * gy);
   // d = (rho - 1) / |grad rho| with |grad rho| = |Q q| / rho.
   const Jet5 d = (rho - 1.0) * rho / sqrt(gx * gx + gy * gy);
-  const double s = std::exp(p[5]);
   const double u = d.a / s;
   const double Phi = 0.5 * std::erfc(-u / std::numbers::sqrt2);
   const double phi = std::exp(-0.5 * u * u) / std::sqrt(2.0 * std::numbers::pi);
@@ -118,8 +118,9 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
   {
     Eigen::Matrix<double, 6, 6> N = Eigen::Matrix<double, 6, 6>::Zero();
     Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
+    const double blur = std::exp(p[5]);
     for (const auto& q : px) {
-      const Model m = evaluate(p, q);
+      const Model m = evaluate(p, blur, q);
       const Eigen::Matrix<double, 6, 1> j = m.jac.tail<6>();
       N += j * j.transpose();
       b += j * q.value;
@@ -137,8 +138,9 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
   auto evaluate_all = [&](const Vec& params, Eval& e) {
     e.r.resize(px.size());
     e.J.resize(static_cast<Eigen::Index>(px.size()), kP);
+    const double blur = std::exp(params[5]);
     for (size_t i = 0; i < px.size(); ++i) {
-      const Model m = evaluate(params, px[i]);
+      const Model m = evaluate(params, blur, px[i]);
       e.r[i] = px[i].value - m.value;
       e.J.row(static_cast<Eigen::Index>(i)) = m.jac.transpose();
     }
