@@ -27,7 +27,6 @@
 
 #include <cstdint>
 #include <span>
-#include <vector>
 
 namespace sta::preprocess {
 
@@ -53,17 +52,14 @@ class HdrMerger {
   // flat: inverse response of the same size, or nullptr for none. radiance (CV_32F) and
   // flags (CV_8U, PixelFlag) are (re)allocated only when their size changes.
   // Throws PreprocessError naming the frame or exposure at fault, or when every pixel is
-  // saturated in every frame.
+  // saturated in every frame. Rows run in stripes over OpenCV's thread pool
+  // (cv::setNumThreads); the result does not depend on the thread count.
   MergeStats merge(std::span<const cv::Mat> frames, std::span<const double> exposures_us,
                    const FlatField* flat, cv::Mat& radiance, cv::Mat& flags);
 
  private:
   SensorModel sensor_;
   MergeOptions options_;
-  // Row workspace, reused across calls.
-  std::vector<int> order_;
-  std::vector<float> prev_signal_, rhat_, best_signal_, num_, den_;
-  std::vector<float> used_;  // 0/1 per frame and pixel of the row
 };
 
 // Validates a bracket (non-empty, 16-bit, equal sizes, finite positive exposures, and the
