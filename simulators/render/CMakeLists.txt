@@ -4,6 +4,7 @@ add_library(sta_render
   scene.cpp
   renderer.cpp
   sensor.cpp
+  effects.cpp
   scene_frame_source.cpp)
 target_include_directories(sta_render PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_render

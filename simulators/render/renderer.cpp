@@ -351,6 +351,138 @@ struct ShadowGrid {
   }
 };
 
+// --- scratches: per scratched disc, its segments binned on a grid in the disc's plane -------
+
+struct ScratchGrid {
+  static constexpr int kCells = 32;
+  Vec3 c, u, v;
+  double x0 = 0, inv_cell = 1;
+  struct Seg {
+    double ax, ay, dx, dy, inv_len2, half_width, factor;
+  };
+  std::vector<Seg> segs;
+  std::vector<int> start, items;  // CSR over kCells x kCells
+
+  // Segments of `prim` within `margin` (plus their half width) of each cell.
+  void build(const Prim& p, const std::vector<Scratch>& all, int prim, double margin) {
+    c = p.c;
+    u = p.u - p.u.dot(p.n) * p.n;
+    u.normalize();
+    v = p.n.normalized().cross(u);
+    x0 = -p.radius;
+    const double cell = 2 * p.radius / kCells;
+    inv_cell = 1 / cell;
+    std::vector<std::vector<int>> lists(kCells * kCells);
+    for (const Scratch& sc : all) {
+      if (sc.prim != prim) continue;
+      const double ax = (sc.a - c).dot(u), ay = (sc.a - c).dot(v), bx = (sc.b - c).dot(u), by = (sc.b - c).dot(v);
+      const double len2 = std::max(1e-18, (bx - ax) * (bx - ax) + (by - ay) * (by - ay));
+      segs.push_back({ax, ay, bx - ax, by - ay, 1 / len2, sc.half_width, sc.albedo_factor});
+      const double pad = sc.half_width + margin;
+      const int i0 = std::clamp(static_cast<int>((std::min(ax, bx) - pad - x0) * inv_cell), 0, kCells - 1);
+      const int i1 = std::clamp(static_cast<int>((std::max(ax, bx) + pad - x0) * inv_cell), 0, kCells - 1);
+      const int j0 = std::clamp(static_cast<int>((std::min(ay, by) - pad - x0) * inv_cell), 0, kCells - 1);
+      const int j1 = std::clamp(static_cast<int>((std::max(ay, by) + pad - x0) * inv_cell), 0, kCells - 1);
+      for (int j = j0; j <= j1; ++j)
+        for (int i = i0; i <= i1; ++i) lists[static_cast<size_t>(j * kCells + i)].push_back(static_cast<int>(segs.size() - 1));
+    }
+    start.assign(1, 0);
+    for (const auto& l : lists) {
+      items.insert(items.end(), l.begin(), l.end());
+      start.push_back(static_cast<int>(items.size()));
+    }
+  }
+
+  // Albedo factor at x; `near` is set when a segment passes within `margin` of its edge.
+  double factor(const Vec3& x, double margin, bool& near) const {
+    const Vec3 q = x - c;
+    const double px = q.dot(u), py = q.dot(v);
+    const int i = std::clamp(static_cast<int>((px - x0) * inv_cell), 0, kCells - 1);
+    const int j = std::clamp(static_cast<int>((py - x0) * inv_cell), 0, kCells - 1);
+    const size_t cell = static_cast<size_t>(j * kCells + i);
+    double f = 1.0;
+    for (int k = start[cell]; k < start[cell + 1]; ++k) {
+      const Seg& s = segs[static_cast<size_t>(items[static_cast<size_t>(k)])];
+      const double t = std::clamp(((px - s.ax) * s.dx + (py - s.ay) * s.dy) * s.inv_len2, 0.0, 1.0);
+      const double ex = px - s.ax - t * s.dx, ey = py - s.ay - t * s.dy;
+      const double d = std::sqrt(ex * ex + ey * ey);
+      if (d < s.half_width) f *= s.factor;
+      if (std::abs(d - s.half_width) < margin) near = true;
+    }
+    return f;
+  }
+};
+
+// --- one-bounce indirect light ------------------------------------------------------------
+//
+// Every visible disc and cylinder wall carries a coarse grid of nodes (discs: a square grid in
+// their plane, walls: angle x height). Each node is a Lambertian patch whose radiosity is its
+// direct light, albedo x (sun cosine if the sun reaches its centre + sky); the irradiance it
+// sends to a node of another primitive is B A cos_r cos_e / (pi r^2 + A) (the point-to-patch
+// form factor, kept finite at contact). Visibility between patches is their mutual facing
+// only (both cosines positive): exact for a convex wall and its plane, and the Bit Carousel's
+// exchanges are walls (hub, bolts, glove) with the planes they stand on. Two parallel discs
+// facing the same way exchange nothing, and are skipped. Patches covered within 30 mm along
+// their normal (the face under the hub or a bolt head) do not emit. A shaded hit adds its
+// diffuse albedo times the irradiance interpolated bilinearly from its primitive's nodes.
+struct IndirectGrid {
+  bool disc = true;
+  int prim = -1;
+  Vec3 c, u, v, n;
+  double radius = 0, length = 0;
+  int ni = 0, nj = 0;    // disc: along u, along v; wall: around, along the axis
+  double cell = 0;       // disc: node spacing (m)
+  std::vector<float> E;  // irradiance per node, in units of the sun's
+
+  Vec3 node(int i, int j, Vec3& normal) const {
+    if (disc) {
+      normal = n;
+      return c + (-radius + (i + 0.5) * cell) * u + (-radius + (j + 0.5) * cell) * v;
+    }
+    const double a = (i + 0.5) * 2 * std::numbers::pi / ni, h = (j + 0.5) * length / nj;
+    normal = std::cos(a) * u + std::sin(a) * v;
+    return c + radius * normal + h * n;
+  }
+  double node_area(int i, int j) const {
+    if (!disc) return 2 * std::numbers::pi * radius / ni * length / nj;
+    Vec3 nn;
+    const Vec3 q = node(i, j, nn) - c;
+    return q.squaredNorm() <= radius * radius ? cell * cell : 0.0;  // emitters: nodes inside the disc
+  }
+  double lookup(const Vec3& x) const {
+    const Vec3 q = x - c;
+    double fi, fj;
+    if (disc) {
+      fi = (q.dot(u) + radius) / cell - 0.5;
+      fj = (q.dot(v) + radius) / cell - 0.5;
+    } else {
+      double a = std::atan2(q.dot(v), q.dot(u));
+      if (a < 0) a += 2 * std::numbers::pi;
+      fi = a / (2 * std::numbers::pi) * ni - 0.5;
+      fj = q.dot(n) / length * nj - 0.5;
+    }
+    fj = std::clamp(fj, 0.0, nj - 1.0);
+    const int j0 = std::min(static_cast<int>(fj), nj - 1), j1 = std::min(j0 + 1, nj - 1);
+    int i0, i1;
+    if (disc) {
+      fi = std::clamp(fi, 0.0, ni - 1.0);
+      i0 = std::min(static_cast<int>(fi), ni - 1);
+      i1 = std::min(i0 + 1, ni - 1);
+    } else {  // periodic around the wall
+      if (fi < 0) fi += ni;
+      i0 = static_cast<int>(fi) % ni;
+      i1 = (i0 + 1) % ni;
+    }
+    const double wi = fi - std::floor(fi), wj = fj - j0;
+    auto at = [&](int i, int j) { return static_cast<double>(E[static_cast<size_t>(j * ni + i)]); };
+    return (1 - wj) * ((1 - wi) * at(i0, j0) + wi * at(i1, j0)) + wj * ((1 - wi) * at(i0, j1) + wi * at(i1, j1));
+  }
+};
+
+// Key bit of a corner that asks for its pixels to be supersampled (thin scratches and the
+// glints of a fillet are narrower than the spacing of the corners).
+constexpr uint32_t kForceSupersample = 1u << 31;
+
 // --- the tracer ----------------------------------------------------------------------------
 
 struct MaterialParams {
@@ -381,6 +513,21 @@ class Tracer {
       mats_.push_back({m.albedo, m.specular, std::max(0.0, 2.0 / (alpha * alpha) - 2.0), scene.sky_fraction});
     }
     grid_.build(prims_, L_, scene.sun.angular_radius_rad * 2.0 + 1e-4);
+    if (opt.indirect) build_indirect();
+    if (!scene.scratches.empty()) {
+      scratch_grid_.assign(prims_.size(), -1);
+      for (const Scratch& sc : scene.scratches) {
+        if (sc.prim < 0 || sc.prim >= static_cast<int>(scene.prims.size()) || scene.prims[static_cast<size_t>(sc.prim)].shape != Shape::disc)
+          throw std::invalid_argument("a scratch lies on a primitive that is not a disc");
+        int& g = scratch_grid_[static_cast<size_t>(sc.prim)];
+        if (g >= 0) continue;
+        const Prim& p = prims_[static_cast<size_t>(sc.prim)];
+        g = static_cast<int>(scratch_grids_.size());
+        scratch_grids_.emplace_back();
+        // The widest footprint margin any hit on this disc can ask for (see shade()).
+        scratch_grids_.back().build(p, scene.scratches, sc.prim, footprint_margin((p.c - origin_).norm() + p.radius));
+      }
+    }
     // Sun-disc sample offsets (Vogel spiral) for the supersampled pixels' soft shadows.
     const int n2 = opt.supersample * opt.supersample;
     for (int k = 0; k < n2; ++k) {
@@ -506,8 +653,21 @@ class Tracer {
       gy *= amp;
       N = (N - gx * p.u - gy * p.n.cross(p.u)).normalized();
     }
+    bool force = false;
+    if (p.shape == Shape::disc && p.fillet_m > 0) {
+      // Rounded outer edge: the normal turns outward along a quarter circle.
+      const Vec3 q = x - p.c;
+      const double r = q.norm(), s0 = (r - (p.radius - p.fillet_m)) / p.fillet_m;
+      if (s0 > 0 && r > 0) {
+        const double sn = std::min(1.0, s0);
+        N = (std::sqrt(1 - sn * sn) * N + sn * (q / r)).normalized();
+        force = true;
+      }
+    }
     const MaterialParams& m = mats_[static_cast<size_t>(mat)];
-    const double albedo = albedo_override >= 0 ? albedo_override : m.albedo;
+    double albedo = albedo_override >= 0 ? albedo_override : m.albedo;
+    if (!scratch_grid_.empty() && scratch_grid_[static_cast<size_t>(best)] >= 0)
+      albedo *= scratch_grids_[static_cast<size_t>(scratch_grid_[static_cast<size_t>(best)])].factor(x, footprint_margin(tbest), force);
     double rad = m.sky * (albedo + m.specular);
     const double NL = N.dot(L);
     bool lit = false;
@@ -523,8 +683,14 @@ class Tracer {
         rad += NL * (albedo + spec);
       }
     }
+    if (!indirect_of_.empty() && indirect_of_[static_cast<size_t>(best)] >= 0) {
+      const IndirectGrid& g = indirect_[static_cast<size_t>(indirect_of_[static_cast<size_t>(best)])];
+      // The side the grid's normals face (discs: +n; walls: the outside).
+      if (g.disc ? N.dot(g.n) > 0 : best_sub == 0) rad += albedo * g.lookup(x);
+    }
     s.radiance = static_cast<float>(rad);
     s.key = (static_cast<uint32_t>(best + 1) << 4) | (static_cast<uint32_t>(best_sub & 7) << 1) | (lit ? 1u : 0u);
+    if (force) s.key |= kForceSupersample;
     return s;
   }
 
@@ -540,8 +706,107 @@ class Tracer {
   }
 
   const Vec3& sun() const { return L_; }
+  double indirect_ms() const { return indirect_ms_; }
+  int indirect_nodes() const { return indirect_nodes_; }
 
  private:
+  void build_indirect() {
+    const auto t0 = std::chrono::steady_clock::now();
+    indirect_of_.assign(prims_.size(), -1);
+    constexpr double kMinCell = 0.004;  // m
+    constexpr int kMaxNodes = 1000;     // per primitive
+    for (size_t pi = 0; pi < scene_.prims.size(); ++pi) {
+      const Prim& p = prims_[pi];
+      if (!p.visible || p.texture != static_cast<int>(Texture::none)) continue;
+      if (p.shape != Shape::disc && p.shape != Shape::cylinder) continue;
+      IndirectGrid g;
+      g.prim = static_cast<int>(pi);
+      g.disc = p.shape == Shape::disc;
+      g.c = p.c;
+      g.n = p.n.normalized();
+      g.u = (p.u - p.u.dot(g.n) * g.n).normalized();
+      g.v = g.n.cross(g.u);
+      g.radius = p.radius;
+      g.length = p.length;
+      if (g.disc) {
+        g.cell = std::max(kMinCell, 2 * p.radius / std::sqrt(static_cast<double>(kMaxNodes)));
+        g.ni = g.nj = std::max(2, static_cast<int>(std::ceil(2 * p.radius / g.cell)));
+        g.cell = 2 * p.radius / g.ni;
+      } else {
+        const double around = 2 * std::numbers::pi * p.radius;
+        const double cell = std::max(kMinCell, std::sqrt(around * p.length / kMaxNodes));
+        g.ni = std::max(6, static_cast<int>(std::ceil(around / cell)));
+        g.nj = std::max(1, static_cast<int>(std::ceil(p.length / cell)));
+      }
+      g.E.assign(static_cast<size_t>(g.ni * g.nj), 0.0f);
+      indirect_of_[pi] = static_cast<int>(indirect_.size());
+      indirect_.push_back(std::move(g));
+    }
+    // Emitters: position, normal, B * A (radiosity times area), A.
+    struct Emitter {
+      Vec3 x, n;
+      double BA, A;
+    };
+    std::vector<std::vector<Emitter>> emitters(indirect_.size());
+    for (size_t gi = 0; gi < indirect_.size(); ++gi) {
+      const IndirectGrid& g = indirect_[gi];
+      const Prim& p = prims_[static_cast<size_t>(g.prim)];
+      for (int j = 0; j < g.nj; ++j)
+        for (int i = 0; i < g.ni; ++i) {
+          const double A = g.node_area(i, j);
+          if (A <= 0) continue;
+          Vec3 n;
+          const Vec3 x = g.node(i, j, n);
+          if (covered(x, n, g.prim)) continue;
+          int mat = p.material;
+          if (g.disc && (x - p.c).squaredNorm() < p.inner_radius * p.inner_radius) mat = p.inner_material;
+          const MaterialParams& m = mats_[static_cast<size_t>(mat)];
+          double e = m.sky;
+          const double NL = n.dot(L_);
+          if (NL > 0 && !grid_.occluded(prims_, scene_, x + 1e-7 * n, L_, g.prim)) e += NL;
+          emitters[gi].push_back({x, n, m.albedo * e * A, A});
+        }
+    }
+    parallel_for(static_cast<int>(indirect_.size()), opt_.threads, [&](int gr) {
+      IndirectGrid& g = indirect_[static_cast<size_t>(gr)];
+      for (size_t ge = 0; ge < indirect_.size(); ++ge) {
+        if (static_cast<int>(ge) == gr) continue;  // a disc or a convex wall does not light itself
+        const IndirectGrid& h = indirect_[ge];
+        if (g.disc && h.disc && g.n.dot(h.n) > 0.9999) continue;  // parallel planes facing the same way
+        for (int j = 0; j < g.nj; ++j)
+          for (int i = 0; i < g.ni; ++i) {
+            Vec3 nr;
+            const Vec3 xr = g.node(i, j, nr);
+            double E = 0;
+            for (const Emitter& em : emitters[ge]) {
+              const Vec3 d = em.x - xr;
+              const double r2 = d.squaredNorm();
+              const double cr = nr.dot(d), ce = -em.n.dot(d);
+              if (cr <= 0 || ce <= 0) continue;
+              E += em.BA * cr * ce / (r2 * (std::numbers::pi * r2 + em.A));
+            }
+            g.E[static_cast<size_t>(j * g.ni + i)] += static_cast<float>(E);
+          }
+      }
+    });
+    for (const auto& g : indirect_) indirect_nodes_ += g.ni * g.nj;
+    indirect_ms_ = elapsed_ms(t0);
+  }
+
+  // Whether another visible primitive lies within 30 mm along the normal of (x, n).
+  bool covered(const Vec3& x, const Vec3& n, int self) const {
+    int sub = 0;
+    for (size_t k = 0; k < prims_.size(); ++k)
+      if (static_cast<int>(k) != self && prims_[k].visible &&
+          intersect(prims_[k], scene_, x + 1e-7 * n, n, 0.03, sub) < kInf)
+        return true;
+    return false;
+  }
+
+  // Two pixel footprints at distance t: a corner this close to a scratch's edge may share a
+  // pixel with it.
+  double footprint_margin(double t) const { return 2.0 * t / std::min(cam_.fx, cam_.fy); }
+
   void add_arm(const Pose& T_scene_flange, const Pose& T_scene_cam) {
     const ArmOccluders& a = opt_.arm;
     Prim box;
@@ -641,6 +906,12 @@ class Tracer {
   Eigen::Matrix3d R_;
   Vec3 origin_, cam_z_, L_;
   ShadowGrid grid_;
+  std::vector<int> scratch_grid_;  // per primitive: index into scratch_grids_ or -1
+  std::vector<ScratchGrid> scratch_grids_;
+  std::vector<int> indirect_of_;  // per primitive: index into indirect_ or -1
+  std::vector<IndirectGrid> indirect_;
+  double indirect_ms_ = 0;
+  int indirect_nodes_ = 0;
   LatticeTable sand_[3];
   std::vector<Eigen::Vector2d> sun_offsets_;
   cv::Rect area_;
@@ -749,13 +1020,42 @@ cv::Rect sensor_roi(const CameraModel& cam, cv::Rect roi) {
 
 }  // namespace
 
-std::shared_ptr<const RayTable> make_ray_table(const CameraModel& cam, int threads) {
+namespace {
+
+// Undistorted normalised (x, y) whose Brown-Conrady image is (tx, ty): Newton on the forward
+// model with its analytic Jacobian from the start value in (x, y); converges to 1e-15 in a few steps.
+void undistort(const CameraModel& cam, double tx, double ty, double& x, double& y) {
+  for (int it = 0; it < 30; ++it) {
+    const double r2 = x * x + y * y;
+    const double rad = 1 + r2 * (cam.k1 + r2 * (cam.k2 + r2 * cam.k3));
+    const double drad = cam.k1 + r2 * (2 * cam.k2 + 3 * cam.k3 * r2);
+    const double xd = x * rad + 2 * cam.p1 * x * y + cam.p2 * (r2 + 2 * x * x);
+    const double yd = y * rad + cam.p1 * (r2 + 2 * y * y) + 2 * cam.p2 * x * y;
+    const double fx = xd - tx, fy = yd - ty;
+    if (fx * fx + fy * fy < 1e-30) break;
+    const double a = rad + 2 * x * x * drad + 2 * cam.p1 * y + 6 * cam.p2 * x;
+    const double b = 2 * x * y * drad + 2 * cam.p1 * x + 2 * cam.p2 * y;
+    const double c = 2 * x * y * drad + 2 * cam.p1 * x + 2 * cam.p2 * y;
+    const double e = rad + 2 * y * y * drad + 6 * cam.p1 * y + 2 * cam.p2 * x;
+    const double det = a * e - b * c;
+    x -= (e * fx - b * fy) / det;
+    y -= (-c * fx + a * fy) / det;
+  }
+}
+
+std::shared_ptr<RayTable> empty_ray_table(const CameraModel& cam) {
   auto table = std::make_shared<RayTable>();
   table->width = cam.width;
   table->height = cam.height;
   table->nxy.resize(static_cast<size_t>(cam.width + 1) * static_cast<size_t>(cam.height + 1) * 2);
-  // Newton on the forward Brown-Conrady model with its analytic Jacobian, warm-started from
-  // the neighbouring corner; converges to 1e-15 in a few steps.
+  return table;
+}
+
+}  // namespace
+
+std::shared_ptr<const RayTable> make_ray_table(const CameraModel& cam, int threads) {
+  auto table = empty_ray_table(cam);
+  // Each corner warm-started from the neighbouring one.
   parallel_for(cam.height + 1, threads, [&](int j) {
     double x = 0, y = 0;
     for (int i = 0; i <= cam.width; ++i) {
@@ -764,25 +1064,56 @@ std::shared_ptr<const RayTable> make_ray_table(const CameraModel& cam, int threa
         x = tx;
         y = ty;
       }
-      for (int it = 0; it < 30; ++it) {
-        const double r2 = x * x + y * y;
-        const double rad = 1 + r2 * (cam.k1 + r2 * (cam.k2 + r2 * cam.k3));
-        const double drad = cam.k1 + r2 * (2 * cam.k2 + 3 * cam.k3 * r2);
-        const double xd = x * rad + 2 * cam.p1 * x * y + cam.p2 * (r2 + 2 * x * x);
-        const double yd = y * rad + cam.p1 * (r2 + 2 * y * y) + 2 * cam.p2 * x * y;
-        const double fx = xd - tx, fy = yd - ty;
-        if (fx * fx + fy * fy < 1e-30) break;
-        const double a = rad + 2 * x * x * drad + 2 * cam.p1 * y + 6 * cam.p2 * x;
-        const double b = 2 * x * y * drad + 2 * cam.p1 * x + 2 * cam.p2 * y;
-        const double c = 2 * x * y * drad + 2 * cam.p1 * x + 2 * cam.p2 * y;
-        const double e = rad + 2 * y * y * drad + 6 * cam.p1 * y + 2 * cam.p2 * x;
-        const double det = a * e - b * c;
-        x -= (e * fx - b * fy) / det;
-        y -= (-c * fx + a * fy) / det;
-      }
+      undistort(cam, tx, ty, x, y);
       float* out = &table->nxy[(static_cast<size_t>(j) * static_cast<size_t>(cam.width + 1) + static_cast<size_t>(i)) * 2];
       out[0] = static_cast<float>(x);
       out[1] = static_cast<float>(y);
+    }
+  });
+  return table;
+}
+
+std::shared_ptr<const RayTable> derive_ray_table(const RayTable& base_rays, const CameraModel& base,
+                                                 const CameraModel& cam, int threads) {
+  if (base_rays.width != cam.width || base_rays.height != cam.height || base.width != cam.width ||
+      base.height != cam.height)
+    throw std::invalid_argument("derive_ray_table: the cameras differ in size");
+  constexpr int kStep = 8;
+  const int W = cam.width + 1, H = cam.height + 1;  // corners
+  const int gw = (W - 1 + kStep - 1) / kStep + 1, gh = (H - 1 + kStep - 1) / kStep + 1;
+  auto node = [&](int g, int n) { return std::min(g * kStep, n - 1); };
+  // Exact difference (cam minus base) on the grid nodes, both solved in double.
+  std::vector<double> delta(static_cast<size_t>(gw) * static_cast<size_t>(gh) * 2);
+  parallel_for(gh, threads, [&](int gj) {
+    const int j = node(gj, H);
+    for (int gi = 0; gi < gw; ++gi) {
+      const int i = node(gi, W);
+      const float* s = base_rays.corner(i, j);
+      double bx = s[0], by = s[1], x = s[0], y = s[1];
+      undistort(base, (i - 0.5 - base.cx) / base.fx, (j - 0.5 - base.cy) / base.fy, bx, by);
+      undistort(cam, (i - 0.5 - cam.cx) / cam.fx, (j - 0.5 - cam.cy) / cam.fy, x, y);
+      double* d = &delta[(static_cast<size_t>(gj) * static_cast<size_t>(gw) + static_cast<size_t>(gi)) * 2];
+      d[0] = x - bx;
+      d[1] = y - by;
+    }
+  });
+  auto table = empty_ray_table(cam);
+  parallel_for(H, threads, [&](int j) {
+    const int gj = std::min(j / kStep, gh - 2);
+    const int j0 = node(gj, H), j1 = node(gj + 1, H);
+    const double v = j1 > j0 ? static_cast<double>(j - j0) / (j1 - j0) : 0.0;
+    for (int i = 0; i < W; ++i) {
+      const int gi = std::min(i / kStep, gw - 2);
+      const int i0 = node(gi, W), i1 = node(gi + 1, W);
+      const double u = i1 > i0 ? static_cast<double>(i - i0) / (i1 - i0) : 0.0;
+      const double* d00 = &delta[(static_cast<size_t>(gj) * static_cast<size_t>(gw) + static_cast<size_t>(gi)) * 2];
+      const double* d10 = d00 + 2;
+      const double* d01 = d00 + 2 * static_cast<size_t>(gw);
+      const double* d11 = d01 + 2;
+      const float* s = base_rays.corner(i, j);
+      float* out = &table->nxy[(static_cast<size_t>(j) * static_cast<size_t>(W) + static_cast<size_t>(i)) * 2];
+      for (int k = 0; k < 2; ++k)
+        out[k] = static_cast<float>(s[k] + (1 - v) * ((1 - u) * d00[k] + u * d10[k]) + v * ((1 - u) * d01[k] + u * d11[k]));
     }
   });
   return table;
@@ -837,7 +1168,7 @@ Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const R
         const Sample& s10 = (&s00)[1];
         const Sample& s01 = (&s00)[cw];
         const Sample& s11 = (&s00)[cw + 1];
-        if (s00.key == s10.key && s00.key == s01.key && s00.key == s11.key) {
+        if (s00.key == s10.key && s00.key == s01.key && s00.key == s11.key && !(s00.key & kForceSupersample)) {
           rad[lx] = 0.25f * (s00.radiance + s10.radiance + s01.radiance + s11.radiance);
           dep[lx] = 0.25f * (s00.depth + s10.depth + s01.depth + s11.depth);
           continue;
@@ -872,6 +1203,8 @@ Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const R
   });
   Irradiance out;
   for (long c : ss_count) out.stats.supersampled_pixels += c;
+  out.stats.indirect_ms = tracer.indirect_ms();
+  out.stats.indirect_nodes = tracer.indirect_nodes();
   out.stats.trace_ms = elapsed_ms(t0);
 
   const auto t1 = std::chrono::steady_clock::now();

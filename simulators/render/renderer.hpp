@@ -27,6 +27,14 @@ struct RayTable {
 };
 std::shared_ptr<const RayTable> make_ray_table(const CameraModel& cam, int threads = 1);
 
+// The ray table of `cam` from that of a nearby camera `base` (same size; intrinsics and
+// distortion off by calibration-residual sizes): the difference of the two tables is smooth,
+// so it is solved exactly on a grid every 8 corners and interpolated bilinearly (1.5e-4 px
+// from make_ray_table(cam) at 3 sigma, about the float storage's own rounding; tested), at a
+// small fraction of a full table's cost.
+std::shared_ptr<const RayTable> derive_ray_table(const RayTable& base_rays, const CameraModel& base,
+                                                 const CameraModel& cam, int threads = 1);
+
 // The arm as a shadow caster (never seen by the camera): a box around the camera and a
 // cylinder for the tool and wrist from the flange back past the camera.
 struct ArmOccluders {
@@ -48,10 +56,14 @@ struct RenderOptions {
   // Uniform sky radiance (relative to an albedo-1 Lambertian facing the sun) where a ray
   // leaves the scene; 0 = black background.
   double background = 0.0;
+  // One-bounce indirect light between the scene's discs and cylinder walls (effects: indirect).
+  bool indirect = false;
 };
 
 struct RenderStats {
   double trace_ms = 0, blur_ms = 0, total_ms = 0;
+  double indirect_ms = 0;   // building the indirect-light grids (part of trace_ms)
+  int indirect_nodes = 0;
   long supersampled_pixels = 0;
 };
 

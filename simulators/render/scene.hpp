@@ -41,6 +41,20 @@ struct Prim {
   int texture = -1;           // see Texture
   bool visible = true;        // false: only casts shadows (arm, camera housing)
   bool casts_shadow = true;
+  // disc: width of a rounded outer edge (effects: specular): over r in [radius - fillet_m,
+  // radius] the normal tilts outward along a quarter circle, from 0 to 90 deg (bump-mapped:
+  // the disc stays flat).
+  double fillet_m = 0.0;
+};
+
+// A thin straight mark on a plane disc (effects: scratches): hits within half_width of the
+// segment a-b (scene frame, in the disc's plane) have their diffuse albedo multiplied by
+// albedo_factor (below 1: a groove or grime; above 1: bare metal under a coating).
+struct Scratch {
+  int prim = -1;
+  Vec3 a = Vec3::Zero(), b = Vec3::Zero();
+  double half_width = 0.0;
+  double albedo_factor = 1.0;
 };
 
 // A real tag36h11 code as a grid of cells, row 0 at the top (+v), white border included.
@@ -63,6 +77,7 @@ struct Scene {
   Sun sun;
   double sky_fraction = 0.02;
   uint64_t terrain_seed = 0;
+  std::vector<Scratch> scratches;
   // Where the target's own frame sits in the scene frame: identity for the vertical faces; for
   // the rga the scene frame is the terrain (z = terrain normal) and this is the tube's pose.
   Pose T_scene_target = Pose::Identity();

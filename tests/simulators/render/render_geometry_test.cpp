@@ -1,7 +1,9 @@
 // Geometry of the renderer: rendered circles land where the ICD camera model puts them.
 #include "algorithms/geometry/camera_projection.hpp"
 #include "algorithms/geometry/pose.hpp"
+#include "simulators/render/effects.hpp"
 #include "simulators/render/renderer.hpp"
+#include "tests/simulators/render/render_test_support.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -98,7 +100,9 @@ std::vector<Case> cases() {
   };
 }
 
-void check_case(const CameraModel& cam, const Case& c, double tol_px, bool exact_ellipse) {
+// Returns the rendered centroid.
+Eigen::Vector2d check_case(const CameraModel& cam, const Case& c, double tol_px, bool exact_ellipse,
+                           const RayTable* rays = nullptr) {
   Vec3 n;
   const Pose T = camera_pose(c, n);
   const Scene scene = disc_scene(n, c.radius);
@@ -108,13 +112,7 @@ void check_case(const CameraModel& cam, const Case& c, double tol_px, bool exact
   const double r_px = cam.fx * c.radius / centre_cam.z();
   const int half = static_cast<int>(r_px * 1.6) + 12;
   const cv::Rect roi(static_cast<int>(p0.x()) - half, static_cast<int>(p0.y()) - half, 2 * half, 2 * half);
-  RenderOptions o;
-  o.blur = false;
-  o.vignetting = false;
-  o.arm.enabled = false;
-  o.threads = 2;
-  o.roi = roi;
-  const Irradiance irr = render_irradiance(scene, cam, rays_for(cam), T, o);
+  const Irradiance irr = render_irradiance(scene, cam, rays ? *rays : rays_for(cam), T, test_support::plain_options(roi));
   const Centroid got = intensity_centroid(irr.e_per_s, roi);
   Eigen::Vector2d want;
   if (exact_ellipse) {
@@ -129,7 +127,11 @@ void check_case(const CameraModel& cam, const Case& c, double tol_px, bool exact
                          << " want " << want.transpose() << " (projected centre " << p0.transpose() << ")";
   // The rendered area matches the analytic area (coverage is right, not only symmetric).
   std::printf("case tilt %.0f off (%.2f, %.2f) r %.1f px: centroid error %.4f px\n", c.tilt_deg, c.ox, c.oy, r_px, err);
+  return got.c;
 }
+
+// A calibration residual of 3 ICD sigmas (fx, fy +3.6 px, cx +3, cy -3 px, k1 +0.0024, k2 -0.003).
+IntrinsicsDelta three_sigma_residual() { return {3.6, 3.6, 3.0, -3.0, 0.0024, -0.003}; }
 
 TEST(RenderGeometry, CircleCentroidsMatchPerspectiveEllipseCentreWithoutDistortion) {
   CameraModel cam = test::icd().camera;
@@ -165,6 +167,39 @@ TEST(RenderGeometry, RayTableInvertsTheDistortion) {
       EXPECT_NEAR(px.x(), i - 0.5, 2e-4);
       EXPECT_NEAR(px.y(), j - 0.5, 2e-4);
     }
+}
+
+TEST(RenderGeometry, DerivedRayTableMatchesTheExactTableOfTheRenderCamera) {
+  const CameraModel& cam = test::icd().camera;
+  const CameraModel render_cam = apply_intrinsics_delta(cam, three_sigma_residual());
+  const auto derived = derive_ray_table(rays_for(cam), cam, render_cam, 2);
+  const auto exact = make_ray_table(render_cam, 2);
+  double worst = 0, moved = 0;
+  for (int j = 0; j <= cam.height; ++j)
+    for (int i = 0; i <= cam.width; ++i) {
+      const float* a = derived->corner(i, j);
+      const float* b = exact->corner(i, j);
+      const float* n = rays_for(cam).corner(i, j);
+      worst = std::max({worst, std::abs(a[0] - b[0]) * cam.fx, std::abs(a[1] - b[1]) * cam.fy});
+      moved = std::max(moved, std::abs(b[0] - n[0]) * cam.fx);
+    }
+  std::printf("derived ray table: worst %.2e px (the residual moves rays by up to %.1f px)\n", worst, moved);
+  EXPECT_LT(worst, 2e-4);  // the exact table's own accuracy (float storage), RayTableInvertsTheDistortion
+  EXPECT_GT(moved, 3.0);  // the residual is far from negligible: the check above can fail
+}
+
+TEST(RenderGeometry, CalibrationResidualImagesPointsWhereTheRenderCameraProjectsThem) {
+  // The render camera draws circles where its own model projects them, not where the
+  // nominal (written) camera does: that is the calibration effect.
+  const CameraModel& cam = test::icd().camera;
+  const CameraModel render_cam = apply_intrinsics_delta(cam, three_sigma_residual());
+  const auto rays = derive_ray_table(rays_for(cam), cam, render_cam, 2);
+  for (const Case& c : cases()) {
+    const Eigen::Vector2d got = check_case(render_cam, c, 0.05, false, rays.get());
+    Vec3 n;
+    const Pose T = camera_pose(c, n);
+    EXPECT_GT((got - distorted_region_centroid(cam, T, n, c.radius)).norm(), 2.0);
+  }
 }
 
 TEST(RenderGeometry, WholeSceneBehindTheCameraIsRejected) {

@@ -5,6 +5,7 @@
 #include "simulators/render/renderer.hpp"
 #include "simulators/render/scene_frame_source.hpp"
 #include "simulators/render/sensor.hpp"
+#include "tests/simulators/render/render_test_support.hpp"
 #include "tests/test_support.hpp"
 
 #include <apriltag/apriltag.h>
@@ -163,14 +164,7 @@ TEST(RenderScene, SunlitMetalClipsWhereShadowsStayDark) {
 TEST(RenderScene, FrameSourceFollowsThePoseAndCachesTheRender) {
   const Icd& icd = test::icd();
   const Scene scene = build_scene(icd, random_scene_spec(icd, "os_container", 4));
-  CameraModel cam = icd.camera;
-  // Quarter-size camera keeps the test fast.
-  cam.width /= 4;
-  cam.height /= 4;
-  cam.fx /= 4;
-  cam.fy /= 4;
-  cam.cx = (cam.width - 1) / 2.0;
-  cam.cy = (cam.height - 1) / 2.0;
+  const CameraModel cam = test_support::quarter_camera(icd.camera);  // keeps the test fast
   Pose T_base_cam = viewpoint_T_cam_target(icd, "os_container", "far", 0).inverse();
   RenderOptions ro = options();
   SceneFrameSource src(cam, scene, [&] { return T_base_cam; }, Pose::Identity(), ro, ExposeOptions{}, 9);
