@@ -12,6 +12,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <numbers>
 #include <random>
 
 namespace sta::sim {
@@ -22,19 +23,49 @@ using render::Vec3;
 
 namespace {
 
-// Small random rigid motion: rotation vector and translation, 1 sigma per axis.
-Pose random_motion(std::mt19937_64& rng, double sigma_t_m, double sigma_r_deg) {
-  std::normal_distribution<double> N(0.0, 1.0);
-  Vec3 w, t;
-  for (int k = 0; k < 3; ++k) w[k] = deg2rad(sigma_r_deg) * N(rng);
-  for (int k = 0; k < 3; ++k) t[k] = sigma_t_m * N(rng);
-  return pose_from_rotvec(w, t);
-}
+using render::random_motion;
 
 json vec_json(const Eigen::VectorXd& v) {
   json a = json::array();
   for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(v[i]);
   return a;
+}
+
+json camera_json(const CameraModel& c) {
+  return {{"fx", c.fx}, {"fy", c.fy}, {"cx", c.cx}, {"cy", c.cy}, {"k1", c.k1}, {"k2", c.k2},
+          {"p1", c.p1}, {"p2", c.p2}, {"k3", c.k3}};
+}
+
+json delta_json(const render::IntrinsicsDelta& d) {
+  return {{"fx", d.fx}, {"fy", d.fy}, {"cx", d.cx}, {"cy", d.cy}, {"k1", d.k1}, {"k2", d.k2}};
+}
+
+// Where the centre of a window spot at (x_m, y_m) falls on the sensor (pixels).
+json window_spot_json(const render::WindowGeometry& g, double x_m, double y_m) {
+  const double L = g.window_distance_m;
+  return json{g.cx + x_m / L * g.f_px, g.cy + y_m / L * g.f_px};
+}
+
+json window_json(const CameraModel& cam, const render::WindowState& w) {
+  const render::WindowGeometry g = render::window_geometry(cam, w.window_distance_m);
+  const double b = 0.5 * g.pupil_diameter_m;
+  json j = {{"window_distance_m", w.window_distance_m}, {"pupil_diameter_m", g.pupil_diameter_m},
+            {"beam_radius_px", b / w.window_distance_m * g.f_px}};
+  json particles = json::array();
+  for (const auto& p : w.dust) {
+    const double r = 0.5 * p.diameter_m;
+    particles.push_back({{"x_m", p.x_m}, {"y_m", p.y_m}, {"diameter_m", p.diameter_m},
+                         {"centre_px", window_spot_json(g, p.x_m, p.y_m)},
+                         {"peak_attenuation", render::disc_overlap_area(r, b, 0.0) / (std::numbers::pi * b * b)}});
+  }
+  json patches = json::array();
+  for (const auto& s : w.smudges)
+    patches.push_back({{"x_m", s.x_m}, {"y_m", s.y_m}, {"radius_m", s.radius_m}, {"scatter", s.scatter},
+                       {"halo_sigma_px", s.halo_sigma_px}, {"centre_px", window_spot_json(g, s.x_m, s.y_m)},
+                       {"radius_px", s.radius_m / w.window_distance_m * g.f_px}});
+  if (!w.dust.empty() || w.smudges.empty()) j["particles"] = particles;
+  if (!w.smudges.empty()) j["patches"] = patches;
+  return j;
 }
 
 struct PlannedView {
@@ -85,24 +116,94 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
     if (!slot) slot = static_cast<int>(std::uniform_int_distribution<int>(0, icd.os_container.slot_count() - 1)(rng));
     std::erase(spec.occupied_slots, *slot);  // the served slot is empty: a tube is coming
   }
-  const Pose T_flange_cam = icd.hand_eye.T_flange_cam;
+  const Pose T_flange_cam = icd.hand_eye.T_flange_cam;  // what the bench believes: plans moves with it
   const Pose arm_error = random_motion(rng, ctx.config.arm_error_translation_m, ctx.config.arm_error_rotation_deg);
+
+  // Effects that change the camera or its mounting (each from its own generator).
+  const render::EffectSet& fx = req.effects;
+  json effects = json::object();
+  CameraModel cam = icd.camera;  // the camera that renders; the capture's camera file stays nominal
+  std::shared_ptr<const render::RayTable> rays = ctx.rays;
+  if (fx.calibration || req.calibration_delta) {
+    render::IntrinsicsDelta d;
+    json c;
+    if (req.calibration_delta) {
+      d = *req.calibration_delta;
+      c["source"] = "explicit (--calibration-delta)";
+    } else {
+      if (!ctx.calibration_sigma)
+        throw SimInputError("the calibration effect draws from the ICD camera's calibration_uncertainty, which " +
+                            ctx.camera_file.string() + " does not state (give --calibration-delta instead)");
+      if (!(req.calibration_scale >= 0)) throw SimInputError("--calibration-scale must be >= 0");
+      const auto& sg = *ctx.calibration_sigma;
+      d = render::draw_calibration_residual(sg, req.calibration_scale, req.seed);
+      c["source"] = "drawn from the ICD calibration_uncertainty";
+      c["sigma"] = {{"fx", sg.fx}, {"fy", sg.fy}, {"cx", sg.cx}, {"cy", sg.cy}, {"k1", sg.k1}, {"k2", sg.k2}};
+      c["scale"] = req.calibration_scale;
+    }
+    cam = render::apply_intrinsics_delta(icd.camera, d);
+    if (!(cam.fx > 0 && cam.fy > 0)) throw SimInputError("calibration delta makes the focal length non-positive");
+    rays = render::derive_ray_table(*ctx.rays, icd.camera, cam, req.threads);
+    c["delta"] = delta_json(d);
+    c["render_camera"] = camera_json(cam);
+    c["written_camera"] = camera_json(icd.camera);
+    c["note"] = "the frames were rendered by render_camera; the capture's camera file holds written_camera";
+    effects["calibration"] = c;
+  }
+  render::WindowState window;  // front-window dust and smudge, the same for every view
+  if (fx.dust) {
+    window.dust = render::draw_dust(cam, req.seed).dust;
+    effects["dust"] = window_json(cam, render::WindowState{window.window_distance_m, window.dust, {}});
+  }
+  if (fx.smudge) {
+    window.smudges = render::draw_smudge(cam, req.seed).smudges;
+    effects["smudge"] = window_json(cam, render::WindowState{window.window_distance_m, {}, window.smudges});
+  }
+  Pose T_flange_cam_true = T_flange_cam;  // the mounting the camera really has
+  if (fx.hand_eye) {
+    const Pose err = render::draw_hand_eye_error(ctx.hand_eye_sigma, req.seed);
+    T_flange_cam_true = T_flange_cam * err;
+    effects["hand_eye"] = {{"T_flange_cam_true", pose_to_json(T_flange_cam_true)},
+                           {"T_flange_cam_icd", pose_to_json(T_flange_cam)},
+                           {"error_rotvec_deg", vec_json(rotvec(err.linear()) * (180.0 / std::numbers::pi))},
+                           {"error_translation_mm", vec_json(err.translation() * 1e3)},
+                           {"sigma", {{"translation_mm", ctx.hand_eye_sigma.translation_m * 1e3},
+                                      {"rotation_deg", ctx.hand_eye_sigma.rotation_deg}}},
+                           {"note", "T_flange_cam_true = T_flange_cam_icd * error (camera frame)"}};
+  }
 
   // Views and prior.
   std::vector<PlannedView> views;
   json truth = json::object();
   CaptureManifest m;
   m.target = req.target;
-  const render::Scene scene = render::build_scene(icd, spec);
+  render::Scene scene = render::build_scene(icd, spec);
+  if (fx.scratches) {
+    render::add_scratches(scene, req.seed);
+    json list = json::array();
+    for (const auto& sc : scene.scratches)
+      list.push_back({{"prim", sc.prim}, {"kind", render::is_head_disc(scene.prims[static_cast<size_t>(sc.prim)]) ? "head" : "face"},
+                      {"a_scene_m", vec_json(sc.a)}, {"b_scene_m", vec_json(sc.b)}, {"width_m", 2 * sc.half_width},
+                      {"albedo_factor", sc.albedo_factor}});
+    effects["scratches"] = {{"count", scene.scratches.size()}, {"scratches", list}};
+  }
+  if (fx.specular) {
+    const render::SpecularHeads h = render::add_specular(scene, req.seed);
+    effects["specular"] = {{"heads", h.heads}, {"fillet_m", h.fillet_m}, {"specular", h.material.specular},
+                           {"roughness", h.material.roughness}, {"diffuse_albedo", h.material.albedo},
+                           {"note", "polished heads with a rounded outer edge (normal 0-90 deg over the fillet)"}};
+  }
+  if (fx.indirect)
+    effects["indirect"] = {{"model", "one bounce between discs and cylinder walls, coarse patch grids, mutual facing as visibility"}};
   if (!rga) {
     PlannedView v;
     if (req.T_cam_target) {
       v.T_base_cam = T_base_world * req.T_cam_target->inverse();
-      v.T_base_flange = v.T_base_cam * T_flange_cam.inverse();
+      v.T_base_flange = v.T_base_cam * T_flange_cam_true.inverse();
     } else {
       const Pose cmd = T_base_world * viewpoint_T_target_flange(icd, req.target, req.viewpoint, slot);
       v.T_base_flange = cmd * arm_error;
-      v.T_base_cam = v.T_base_flange * T_flange_cam;
+      v.T_base_cam = v.T_base_flange * T_flange_cam_true;
     }
     const Pose T_cam_target = v.T_base_cam.inverse() * T_base_world;
     if (T_cam_target.translation().z() <= 0)
@@ -117,7 +218,14 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
     // t_prior - t_true, both in the camera frame (a rotation about the camera centre would
     // also swing the target origin by z * angle, far beyond the stated translation sigma).
     const Pose err = random_motion(rng, sig_t, sig_r);
-    m.prior_T_cam_target = make_pose(err.linear() * T_cam_target.linear(), T_cam_target.translation() + err.translation());
+    // With a hand-eye error the bench's prior is centred where telemetry and the ICD hand-eye
+    // put the camera, not on the truth.
+    Pose centre = T_cam_target;
+    if (fx.hand_eye) {
+      centre = (v.T_base_flange * T_flange_cam).inverse() * T_base_world;
+      effects["hand_eye"]["T_cam_target_believed"] = pose_to_json(centre);
+    }
+    m.prior_T_cam_target = make_pose(err.linear() * centre.linear(), centre.translation() + err.translation());
     truth["T_cam_target"] = pose_to_json(T_cam_target);
     truth["T_base_target"] = pose_to_json(T_base_world);
     truth["prior_sigma"] = {{"translation_m", sig_t}, {"rotation_deg", sig_r}};
@@ -146,7 +254,7 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
       PlannedView v;
       const Pose cmd = make_pose(R, p + tv.camera_distance_m * dir) * T_flange_cam.inverse();
       v.T_base_flange = cmd * random_motion(rng, ctx.config.arm_error_translation_m, ctx.config.arm_error_rotation_deg);
-      v.T_base_cam = v.T_base_flange * T_flange_cam;
+      v.T_base_cam = v.T_base_flange * T_flange_cam_true;
       views.push_back(v);
     }
     truth["T_base_target"] = pose_to_json(T_base_target);
@@ -162,7 +270,8 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
   ro.supersample = req.supersample;
   ro.threads = req.threads;
   ro.arm = ctx.config.arm;
-  ro.arm.T_cam_flange = T_flange_cam.inverse();
+  ro.arm.T_cam_flange = T_flange_cam_true.inverse();
+  ro.indirect = fx.indirect;
   render::ExposeOptions eo;
   eo.noise = req.noise;
   eo.camera_seed = ctx.config.camera_seed;
@@ -177,14 +286,15 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
     const Pose T_cam_scene = v.T_base_cam.inverse() * T_base_world;
     render::Irradiance irr;
     try {
-      irr = render::render_irradiance(scene, icd.camera, *ctx.rays, T_cam_scene, ro);
+      irr = render::render_irradiance(scene, cam, *rays, T_cam_scene, ro);
     } catch (const std::invalid_argument& e) {
       throw SimInputError(std::string("impossible pose: ") + e.what());
     }
+    if (!window.dust.empty() || !window.smudges.empty()) render::apply_window(irr.e_per_s, irr.roi.tl(), cam, window, req.threads);
     RenderedView rv{irr.e_per_s, req.exposures_us};
     if (rv.exposures.empty()) {
       try {
-        rv.exposures = render::auto_bracket(irr.e_per_s, icd.camera).exposures_us;
+        rv.exposures = render::auto_bracket(irr.e_per_s, cam).exposures_us;
       } catch (const std::invalid_argument& e) {
         throw SimInputError(std::string("impossible pose: ") + e.what());
       }
@@ -223,6 +333,7 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
     truth["glove_offset_mm"] = {spec.glove_offset_m.x() * 1e3, spec.glove_offset_m.y() * 1e3};
   }
   if (req.target == "os_container") truth["occupied_slots"] = spec.occupied_slots;
+  if (!effects.empty()) truth["effects"] = effects;  // absent without effects: same bytes as before
   m.truth = truth;
 
   // Write into a temporary sibling folder, then rename: a half capture never looks whole.
@@ -235,7 +346,7 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
     for (size_t vi = 0; vi < views.size(); ++vi) {
       for (size_t f = 0; f < rendered[vi].exposures.size(); ++f) {
         const uint64_t noise_seed = render::mix_seed(req.seed, vi * 1000 + f + 1);
-        const cv::Mat dn = render::expose(rendered[vi].irradiance, {0, 0}, icd.camera, rendered[vi].exposures[f], noise_seed, eo);
+        const cv::Mat dn = render::expose(rendered[vi].irradiance, {0, 0}, cam, rendered[vi].exposures[f], noise_seed, eo);
         const fs::path file = tmp / m.views[vi].frames[f].file;
         if (!cv::imwrite(file.string(), dn)) throw std::runtime_error("cannot write " + file.string());
       }
@@ -247,11 +358,12 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
     if (req.flat) {
       // The flat is the mean of many frames (its noise-free expectation, quantised), centre
       // pixel at half of saturation: vignetting x PRNU.
-      const double t_us = 0.5 * render::saturation_electrons(icd.camera) / icd.camera.sun_albedo1_e_per_s * 1e6;
+      // It is taken through the real camera (its vignetting centred on the real axis) and
+      // predates the window's dust (see docs/simulator.md, Effects).
+      const double t_us = 0.5 * render::saturation_electrons(cam) / cam.sun_albedo1_e_per_s * 1e6;
       render::ExposeOptions flat_eo = eo;
       flat_eo.noise = false;
-      const cv::Mat flat = render::expose(render::render_flat_irradiance(icd.camera, 1.0).e_per_s, {0, 0}, icd.camera,
-                                          t_us, 0, flat_eo);
+      const cv::Mat flat = render::expose(render::render_flat_irradiance(cam, 1.0).e_per_s, {0, 0}, cam, t_us, 0, flat_eo);
       if (!cv::imwrite((tmp / "flat.png").string(), flat)) throw std::runtime_error("cannot write flat.png");
       m.truth["flat_exposure_us"] = t_us;
     }

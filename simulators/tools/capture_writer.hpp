@@ -3,6 +3,7 @@
 #pragma once
 
 #include "algorithms/model/icd_types.hpp"
+#include "simulators/render/effects.hpp"
 #include "simulators/render/renderer.hpp"
 #include "simulators/tools/sim_config.hpp"
 
@@ -35,6 +36,10 @@ struct CaptureRequest {
   bool write_irradiance = false;        // also write the noise-free irradiance (32-bit TIFF)
   int supersample = 8;
   int threads = 1;
+  // Departures from the ICD's ideal bench (docs/simulator.md, "Effects"); none by default.
+  render::EffectSet effects;
+  double calibration_scale = 1.0;                          // times the ICD calibration sigmas
+  std::optional<render::IntrinsicsDelta> calibration_delta;  // explicit residual instead of a draw
 };
 
 struct CaptureSummary {
@@ -49,6 +54,10 @@ struct SimContext {
   std::filesystem::path camera_file;  // copied into every capture
   SimConfig config;
   std::shared_ptr<const render::RayTable> rays;
+  // The ICD camera's calibration_uncertainty, when its camera file states one (needed to
+  // draw the calibration effect).
+  std::optional<render::CalibrationSigma> calibration_sigma;
+  render::HandEyeSigma hand_eye_sigma;
 };
 
 // Renders and writes the capture folder `out` atomically (a temporary sibling folder, then a

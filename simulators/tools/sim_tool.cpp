@@ -3,6 +3,7 @@
 #include "protocol/capture/capture_format.hpp"
 #include "protocol/icd/icd_loader.hpp"
 #include "server/tools.hpp"
+#include "simulators/render/effects.hpp"
 #include "simulators/render/parallel.hpp"
 #include "simulators/render/renderer.hpp"
 #include "simulators/render/sensor.hpp"
@@ -51,6 +52,23 @@ std::vector<std::string> split(const std::string& text) {
   return out;
 }
 
+// "fx=0.5,cx=-1.2": render-minus-written intrinsics; absent keys are 0.
+render::IntrinsicsDelta parse_calibration_delta(const std::string& text) {
+  render::IntrinsicsDelta d;
+  for (const std::string& item : split(text)) {
+    const auto eq = item.find('=');
+    const std::string key = item.substr(0, eq);
+    double* slot = key == "fx" ? &d.fx : key == "fy" ? &d.fy : key == "cx" ? &d.cx : key == "cy" ? &d.cy
+                 : key == "k1" ? &d.k1 : key == "k2" ? &d.k2 : nullptr;
+    if (eq == std::string::npos || !slot)
+      throw sim::SimInputError("--calibration-delta: '" + item + "' is not KEY=VALUE with KEY one of fx, fy, cx, cy, k1, k2");
+    const auto v = parse_numbers(item.substr(eq + 1), "--calibration-delta " + key);
+    if (v.size() != 1) throw sim::SimInputError("--calibration-delta: '" + item + "' needs one number");
+    *slot = v[0];
+  }
+  return d;
+}
+
 int default_threads() { return std::max(1, static_cast<int>(std::thread::hardware_concurrency())); }
 
 struct Common {
@@ -64,6 +82,7 @@ sim::SimContext load_context(const Common& c, int threads) {
   ctx.camera_file = fs::path(c.icd_dir) / "camera" / "sta_reference_camera.yaml";
   ctx.config = c.config_file.empty() ? sim::default_sim_config() : sim::load_sim_config(c.config_file);
   ctx.rays = render::make_ray_table(ctx.icd.camera, threads);
+  ctx.calibration_sigma = sim::load_calibration_sigma(ctx.camera_file);
   return ctx;
 }
 
@@ -157,6 +176,10 @@ int run_dataset(const Common& common, const sim::CaptureRequest& base, const std
     throw std::runtime_error(std::to_string(failures.size()) + " case(s) failed; nothing written");
   }
   json index = {{"format", "sta-dataset/1"}, {"target", base.target}, {"cases", json::array()}};
+  if (base.effects.any()) {  // absent without effects: the index is as before
+    index["effects"] = base.effects.names();
+    if (base.effects.calibration && !base.calibration_delta) index["calibration_scale"] = base.calibration_scale;
+  }
   for (const auto& c : cases)
     index["cases"].push_back({{"dir", c.dir}, {"viewpoint", rga ? "multi_view" : c.viewpoint}, {"sun_index", c.sun},
                               {"sun_azimuth_deg", c.az}, {"sun_elevation_deg", c.el}, {"seed", c.seed}});
@@ -196,7 +219,7 @@ int sim_tool_main(int argc, char** argv) {
   app.add_option("--config", common.config_file, "simulation config (config/sim/sim.yaml); default: built-in");
 
   sim::CaptureRequest req;
-  std::string out, sun, exposures, pose, viewpoints = "far,intermediate,close";
+  std::string out, sun, exposures, pose, viewpoints = "far,intermediate,close", effects, calibration_delta;
   int slot = -1, suns = 30, seeds = 1, jobs = default_threads();
   bool no_noise = false, no_blur = false, no_flat = false, flat_noise = false;
   req.threads = default_threads();
@@ -210,6 +233,13 @@ int sim_tool_main(int argc, char** argv) {
     c->add_flag("--no-flat", no_flat, "do not write flat.png");
     c->add_flag("--write-irradiance", req.write_irradiance, "also write the noise-free irradiance (32-bit TIFF)");
     c->add_option("--supersample", req.supersample, "n x n samples in edge pixels")->capture_default_str();
+    c->add_option("--effects", effects,
+                  "bench departures from the ICD: comma-separated from calibration, hand_eye, dust, smudge, scratches, "
+                  "specular, indirect; or all (default: none)");
+    c->add_option("--calibration-scale", req.calibration_scale, "multiplies the ICD calibration sigmas of the drawn residual")
+        ->capture_default_str();
+    c->add_option("--calibration-delta", calibration_delta,
+                  "explicit render-minus-written intrinsics, e.g. fx=1.5,cx=-1,k1=0.0005 (implies calibration)");
     c->add_option("--out", out, "output folder")->required();
   };
   auto* cap = app.add_subcommand("capture", "one capture at a viewpoint or pose");
@@ -235,6 +265,15 @@ int sim_tool_main(int argc, char** argv) {
     req.blur = !no_blur;
     req.flat = !no_flat;
     if (slot >= 0) req.slot = slot;
+    try {
+      req.effects = render::parse_effects(effects);
+    } catch (const std::invalid_argument& e) {
+      throw sim::SimInputError(std::string("--effects: ") + e.what());
+    }
+    if (!calibration_delta.empty()) {
+      req.calibration_delta = parse_calibration_delta(calibration_delta);
+      req.effects.calibration = true;
+    }
     if (!exposures.empty()) req.exposures_us = parse_numbers(exposures, "--exposures");
     if (!sun.empty()) {
       const auto v = parse_numbers(sun, "--sun");

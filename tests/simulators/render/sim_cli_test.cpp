@@ -40,7 +40,47 @@ TEST(SimCli, BadInputExitsWithStatus2AndWritesNothing) {
   EXPECT_EQ(run({"--icd", (dir / "no_icd").string(), "capture", "--target", "bit_carousel", "--viewpoint", "far", "--out",
                  (dir / "g").string()}),
             2);
+  EXPECT_EQ(run({"--icd", icd, "capture", "--target", "bit_carousel", "--viewpoint", "far", "--effects", "dust,fog", "--out",
+                 (dir / "h").string()}),
+            2);
+  EXPECT_EQ(run({"--icd", icd, "capture", "--target", "bit_carousel", "--viewpoint", "far", "--calibration-delta", "f=1",
+                 "--out", (dir / "i").string()}),
+            2);
+  EXPECT_EQ(run({"--icd", icd, "capture", "--target", "bit_carousel", "--viewpoint", "far", "--calibration-delta", "cx=one",
+                 "--out", (dir / "j").string()}),
+            2);
   EXPECT_TRUE(fs::is_empty(dir));
+}
+
+std::string file_bytes(const fs::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), {}};
+}
+
+TEST(SimCli, AnEmptyEffectListIsTheEffectFreeCaptureAndADeltaIsRecorded) {
+  const fs::path dir = test::scratch_dir("sim_cli_effects");
+  const std::vector<std::string> base = {"--icd", STA_TEST_ICD_DIR, "capture", "--target", "bit_carousel", "--viewpoint",
+                                         "far", "--seed", "4", "--supersample", "1", "--no-flat", "--no-blur",
+                                         "--exposures", "800", "--threads", "2"};
+  auto with = [&](std::vector<std::string> extra, const std::string& name) {
+    std::vector<std::string> a = base;
+    a.insert(a.end(), extra.begin(), extra.end());
+    a.insert(a.end(), {"--out", (dir / name).string()});
+    return run(a);
+  };
+  ASSERT_EQ(with({}, "plain"), 0);
+  ASSERT_EQ(with({"--effects", ""}, "none"), 0);
+  ASSERT_EQ(with({"--calibration-delta", "fx=1.5,fy=1.5,cy=-0.5,k1=0.0004"}, "delta"), 0);
+  for (const std::string f : {"capture.json", "v0_f0.png"})
+    EXPECT_TRUE(file_bytes(dir / "plain" / f) == file_bytes(dir / "none" / f)) << f;
+  EXPECT_FALSE(file_bytes(dir / "plain" / "v0_f0.png") == file_bytes(dir / "delta" / "v0_f0.png"));
+  std::ifstream in(dir / "delta" / "capture.json");
+  const auto m = nlohmann::json::parse(in);
+  const auto& d = m["truth"]["effects"]["calibration"]["delta"];
+  EXPECT_DOUBLE_EQ(d["fx"].get<double>(), 1.5);
+  EXPECT_DOUBLE_EQ(d["cy"].get<double>(), -0.5);
+  EXPECT_DOUBLE_EQ(d["k1"].get<double>(), 0.0004);
+  EXPECT_DOUBLE_EQ(d["cx"].get<double>(), 0.0);
 }
 
 TEST(SimCli, DatasetWritesOneCapturePerCaseAndAnIndex) {

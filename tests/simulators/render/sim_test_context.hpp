@@ -1,0 +1,54 @@
+// Simulation contexts shared by the sta-sim capture tests: the ICD camera, and the same camera
+// at a quarter of its resolution (fast captures).
+#pragma once
+
+#include "simulators/tools/capture_writer.hpp"
+#include "tests/simulators/render/render_test_support.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+namespace sta::sim {
+
+inline const SimContext& context() {
+  static const SimContext ctx = [] {
+    SimContext c;
+    c.icd = test::icd();
+    c.camera_file = std::filesystem::path(STA_TEST_ICD_DIR) / "camera" / "sta_reference_camera.yaml";
+    c.config = load_sim_config(std::filesystem::path(STA_SOURCE_DIR) / "config" / "sim" / "sim.yaml");
+    c.rays = render::make_ray_table(c.icd.camera, 2);
+    return c;
+  }();
+  return ctx;
+}
+
+// The ICD camera at a quarter of its resolution (same field of view and distortion), written
+// as a camera file so the capture names the camera it was rendered with.
+inline const SimContext& small_context() {
+  static const SimContext ctx = [] {
+    SimContext c = context();
+    CameraModel& cam = c.icd.camera;
+    cam = render::test_support::quarter_camera(cam);
+    std::ifstream in(c.camera_file);
+    std::string text((std::istreambuf_iterator<char>(in)), {});
+    auto set = [&](const std::string& from, const std::string& to) {
+      const auto at = text.find(from);
+      ASSERT_NE(at, std::string::npos) << from;
+      text.replace(at, from.size(), to);
+    };
+    set("resolution: {width: 2448, height: 2048}", "resolution: {width: 612, height: 512}");
+    set("fx: 2463.768", "fx: 615.942");
+    set("fy: 2463.768", "fy: 615.942");
+    set("cx: 1223.5", "cx: 305.5");
+    set("cy: 1023.5", "cy: 255.5");
+    c.camera_file = test::scratch_dir("sim_small_camera") / "sta_reference_camera.yaml";
+    std::ofstream(c.camera_file) << text;
+    c.rays = render::make_ray_table(cam, 2);
+    return c;
+  }();
+  return ctx;
+}
+
+}  // namespace sta::sim
