@@ -290,11 +290,20 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
     } catch (const std::invalid_argument& e) {
       throw SimInputError(std::string("impossible pose: ") + e.what());
     }
-    if (!window.dust.empty() || !window.smudges.empty()) render::apply_window(irr.e_per_s, irr.roi.tl(), cam, window, req.threads);
+    // The bracket oracle plans on what the camera sees, window included, but only over the
+    // pixels that see the scene: a smudge's halo over the simulator's black void would
+    // otherwise pass for the darkest shadow and add frames up to the exposure limit.
+    cv::Mat planning = irr.e_per_s;
+    if (!window.dust.empty() || !window.smudges.empty()) {
+      const cv::Mat dark = irr.e_per_s <= 0;
+      render::apply_window(irr.e_per_s, irr.roi.tl(), cam, window, req.threads);
+      planning = irr.e_per_s.clone();
+      planning.setTo(0, dark);
+    }
     RenderedView rv{irr.e_per_s, req.exposures_us};
     if (rv.exposures.empty()) {
       try {
-        rv.exposures = render::auto_bracket(irr.e_per_s, cam).exposures_us;
+        rv.exposures = render::auto_bracket(planning, cam).exposures_us;
       } catch (const std::invalid_argument& e) {
         throw SimInputError(std::string("impossible pose: ") + e.what());
       }

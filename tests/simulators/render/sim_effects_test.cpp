@@ -189,6 +189,24 @@ TEST(SimEffects, HandEyeErrorPutsTheCameraWhereTheTrueMountingDoes) {
   EXPECT_GT(off, 1e-3);
 }
 
+TEST(SimEffects, ASmudgeHaloOverTheVoidDoesNotStretchTheBracket) {
+  // The halo spreads light over the simulator's black background too; the oracle must keep
+  // planning the scene's shadows, not that glow (it once added two frames up to 1.7 s).
+  for (uint64_t seed : {1, 2, 3}) {
+    CaptureRequest req = fast_request("far", seed);
+    req.exposures_us.clear();
+    req.write_irradiance = false;
+    const fs::path a = test::scratch_dir("sim_fx_bracket_plain") / "cap", b = test::scratch_dir("sim_fx_bracket_smudge") / "cap";
+    const auto plain = write_capture(small_context(), req, a);
+    req.effects.smudge = true;
+    const auto smudged = write_capture(small_context(), req, b);
+    const auto& p = plain.exposures_us[0];
+    const auto& s = smudged.exposures_us[0];
+    EXPECT_LE(s.size(), p.size() + 1) << "seed " << seed;
+    EXPECT_NEAR(s.back() / p.back(), 1.0, 0.5) << "seed " << seed;
+  }
+}
+
 TEST(SimEffects, HandEyeErrorHasTheStatedBenchSize) {
   const render::HandEyeSigma s;
   constexpr int N = 4000;
