@@ -803,9 +803,9 @@ class Tracer {
     return false;
   }
 
-  // Two pixel footprints at distance t: a corner this close to a scratch's edge may share a
-  // pixel with it.
-  double footprint_margin(double t) const { return 2.0 * t / std::min(cam_.fx, cam_.fy); }
+  // A pixel footprint at distance t: a pixel that a mark touches has a corner within 0.71
+  // footprints of the mark's edge (more on a surface seen obliquely; 1 covers 45 deg).
+  double footprint_margin(double t) const { return t / std::min(cam_.fx, cam_.fy); }
 
   void add_arm(const Pose& T_scene_flange, const Pose& T_scene_cam) {
     const ArmOccluders& a = opt_.arm;
