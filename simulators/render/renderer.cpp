@@ -1168,12 +1168,17 @@ Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const R
         const Sample& s10 = (&s00)[1];
         const Sample& s01 = (&s00)[cw];
         const Sample& s11 = (&s00)[cw + 1];
-        if (s00.key == s10.key && s00.key == s01.key && s00.key == s11.key && !(s00.key & kForceSupersample)) {
+        const bool same = s00.key == s10.key && s00.key == s01.key && s00.key == s11.key;
+        if (same && !(s00.key & kForceSupersample)) {
           rad[lx] = 0.25f * (s00.radiance + s10.radiance + s01.radiance + s11.radiance);
           dep[lx] = 0.25f * (s00.depth + s10.depth + s01.depth + s11.depth);
           continue;
         }
         ++ss_count[static_cast<size_t>(ly)];
+        // A pixel supersampled only because a mark or glint may cross it (its corners agree)
+        // needs area, not edge, accuracy: n/2 x n/2 samples, spread over the sun-disc pattern.
+        const int ns = same ? std::max(1, n / 2) : n;
+        const int sun_stride = (n * n) / (ns * ns);
         const float* c00 = rays.corner(x, y);
         const float* c10 = rays.corner(x + 1, y);
         const float* c01 = rays.corner(x, y + 1);
@@ -1184,20 +1189,20 @@ Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const R
                            (2 * std::numbers::pi / 9007199254740992.0);
         const double rot_c = std::cos(rot), rot_s = std::sin(rot);
         double acc = 0, dacc = 0;
-        for (int sy = 0; sy < n; ++sy) {
-          const double fy = (sy + 0.5) / n;
-          for (int sx = 0; sx < n; ++sx) {
-            const double fx = (sx + 0.5) / n;
+        for (int sy = 0; sy < ns; ++sy) {
+          const double fy = (sy + 0.5) / ns;
+          for (int sx = 0; sx < ns; ++sx) {
+            const double fx = (sx + 0.5) / ns;
             const double w00 = (1 - fx) * (1 - fy), w10 = fx * (1 - fy), w01 = (1 - fx) * fy, w11 = fx * fy;
             const double nx = w00 * c00[0] + w10 * c10[0] + w01 * c01[0] + w11 * c11[0];
             const double ny = w00 * c00[1] + w10 * c10[1] + w01 * c01[1] + w11 * c11[1];
-            const Sample s = tracer.shade(nx, ny, tile, tracer.jittered_sun(sy * n + sx, rot_c, rot_s));
+            const Sample s = tracer.shade(nx, ny, tile, tracer.jittered_sun((sy * ns + sx) * sun_stride, rot_c, rot_s));
             acc += s.radiance;
             dacc += s.depth;
           }
         }
-        rad[lx] = static_cast<float>(acc / (n * n));
-        dep[lx] = static_cast<float>(dacc / (n * n));
+        rad[lx] = static_cast<float>(acc / (ns * ns));
+        dep[lx] = static_cast<float>(dacc / (ns * ns));
       }
     }
   });

@@ -115,8 +115,8 @@ TEST(RenderEffects, AScratchDarkensItsWidthTimesItsContrastAcrossEveryColumn) {
   s.scratches.push_back({0, Vec3(-0.01 * along), Vec3(0.01 * along), 50e-6, 0.4});
   const Irradiance marked = render_irradiance(s, cam, icd_rays(), T, plain_options(roi));
   // Per column, the summed deficit across the scratch is its width in pixels (measured along
-  // the column: width / cos 10 deg) times (1 - 0.4); each column to the sampling's 1/8 px,
-  // their mean to 3 %.
+  // the column: width / cos 10 deg) times (1 - 0.4); each column to the sampling's 1/4 px
+  // (pixels inside the mark's reach get 4 x 4 samples), their mean to 3 %.
   const double footprint = 0.3 / cam.fy;  // metres per pixel at the disc
   const double want = 100e-6 / std::cos(0.1745) / footprint * 0.6;
   double mean = 0;
@@ -125,7 +125,7 @@ TEST(RenderEffects, AScratchDarkensItsWidthTimesItsContrastAcrossEveryColumn) {
     double deficit = 0;
     for (int y = 0; y < roi.height; ++y)
       deficit += 1.0 - marked.e_per_s.at<float>(y, x) / clean.e_per_s.at<float>(y, x);
-    EXPECT_NEAR(deficit, want, 0.6 / 8 + 0.01) << "column " << x;
+    EXPECT_NEAR(deficit, want, 0.6 / 4 + 0.01) << "column " << x;
     mean += deficit;
     ++n;
   }
