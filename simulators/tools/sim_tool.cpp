@@ -13,6 +13,7 @@
 #include <fmt/core.h>
 #include <opencv2/imgcodecs.hpp>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -220,6 +221,7 @@ int sim_tool_main(int argc, char** argv) {
 
   sim::CaptureRequest req;
   std::string out, sun, exposures, pose, viewpoints = "far,intermediate,close", effects, calibration_delta;
+  std::vector<CLI::Option*> scale_options;
   int slot = -1, suns = 30, seeds = 1, jobs = default_threads();
   bool no_noise = false, no_blur = false, no_flat = false, flat_noise = false;
   req.threads = default_threads();
@@ -236,8 +238,10 @@ int sim_tool_main(int argc, char** argv) {
     c->add_option("--effects", effects,
                   "bench departures from the ICD: comma-separated from calibration, hand_eye, dust, smudge, scratches, "
                   "specular, indirect; or all (default: none)");
-    c->add_option("--calibration-scale", req.calibration_scale, "multiplies the ICD calibration sigmas of the drawn residual")
-        ->capture_default_str();
+    scale_options.push_back(
+        c->add_option("--calibration-scale", req.calibration_scale,
+                      "multiplies the ICD calibration sigmas of the drawn residual (implies calibration)")
+            ->capture_default_str());
     c->add_option("--calibration-delta", calibration_delta,
                   "explicit render-minus-written intrinsics, e.g. fx=1.5,cx=-1,k1=0.0005 (implies calibration)");
     c->add_option("--out", out, "output folder")->required();
@@ -269,6 +273,11 @@ int sim_tool_main(int argc, char** argv) {
       req.effects = render::parse_effects(effects);
     } catch (const std::invalid_argument& e) {
       throw sim::SimInputError(std::string("--effects: ") + e.what());
+    }
+    const bool scale_given = std::any_of(scale_options.begin(), scale_options.end(), [](CLI::Option* o) { return o->count() > 0; });
+    if (scale_given) {
+      if (!calibration_delta.empty()) throw sim::SimInputError("give --calibration-scale or --calibration-delta, not both");
+      req.effects.calibration = true;
     }
     if (!calibration_delta.empty()) {
       req.calibration_delta = parse_calibration_delta(calibration_delta);

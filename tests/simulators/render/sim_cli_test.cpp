@@ -49,6 +49,9 @@ TEST(SimCli, BadInputExitsWithStatus2AndWritesNothing) {
   EXPECT_EQ(run({"--icd", icd, "capture", "--target", "bit_carousel", "--viewpoint", "far", "--calibration-delta", "cx=one",
                  "--out", (dir / "j").string()}),
             2);
+  EXPECT_EQ(run({"--icd", icd, "capture", "--target", "bit_carousel", "--viewpoint", "far", "--calibration-delta", "cx=1",
+                 "--calibration-scale", "2", "--out", (dir / "k").string()}),
+            2);
   EXPECT_TRUE(fs::is_empty(dir));
 }
 
