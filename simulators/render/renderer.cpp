@@ -354,14 +354,14 @@ struct ShadowGrid {
 // --- scratches: per scratched disc, its segments binned on a grid in the disc's plane -------
 
 struct ScratchGrid {
-  static constexpr int kCells = 32;
+  int cells = 0;  // per side; about 2 mm each, so that most hits find an empty cell
   Vec3 c, u, v;
   double x0 = 0, inv_cell = 1;
   struct Seg {
     double ax, ay, dx, dy, inv_len2, half_width, factor;
   };
   std::vector<Seg> segs;
-  std::vector<int> start, items;  // CSR over kCells x kCells
+  std::vector<int> start, items;  // CSR over cells x cells
 
   // Segments of `prim` within `margin` (plus their half width) of each cell.
   void build(const Prim& p, const std::vector<Scratch>& all, int prim, double margin) {
@@ -370,21 +370,30 @@ struct ScratchGrid {
     u.normalize();
     v = p.n.normalized().cross(u);
     x0 = -p.radius;
-    const double cell = 2 * p.radius / kCells;
+    cells = std::clamp(static_cast<int>(std::ceil(p.radius / 0.001)), 8, 128);
+    const double cell = 2 * p.radius / cells;
     inv_cell = 1 / cell;
-    std::vector<std::vector<int>> lists(kCells * kCells);
+    std::vector<std::vector<int>> lists(cells * cells);
     for (const Scratch& sc : all) {
       if (sc.prim != prim) continue;
       const double ax = (sc.a - c).dot(u), ay = (sc.a - c).dot(v), bx = (sc.b - c).dot(u), by = (sc.b - c).dot(v);
       const double len2 = std::max(1e-18, (bx - ax) * (bx - ax) + (by - ay) * (by - ay));
       segs.push_back({ax, ay, bx - ax, by - ay, 1 / len2, sc.half_width, sc.albedo_factor});
       const double pad = sc.half_width + margin;
-      const int i0 = std::clamp(static_cast<int>((std::min(ax, bx) - pad - x0) * inv_cell), 0, kCells - 1);
-      const int i1 = std::clamp(static_cast<int>((std::max(ax, bx) + pad - x0) * inv_cell), 0, kCells - 1);
-      const int j0 = std::clamp(static_cast<int>((std::min(ay, by) - pad - x0) * inv_cell), 0, kCells - 1);
-      const int j1 = std::clamp(static_cast<int>((std::max(ay, by) + pad - x0) * inv_cell), 0, kCells - 1);
+      const int i0 = std::clamp(static_cast<int>((std::min(ax, bx) - pad - x0) * inv_cell), 0, cells - 1);
+      const int i1 = std::clamp(static_cast<int>((std::max(ax, bx) + pad - x0) * inv_cell), 0, cells - 1);
+      const int j0 = std::clamp(static_cast<int>((std::min(ay, by) - pad - x0) * inv_cell), 0, cells - 1);
+      const int j1 = std::clamp(static_cast<int>((std::max(ay, by) + pad - x0) * inv_cell), 0, cells - 1);
+      const Seg& sg = segs.back();
       for (int j = j0; j <= j1; ++j)
-        for (int i = i0; i <= i1; ++i) lists[static_cast<size_t>(j * kCells + i)].push_back(static_cast<int>(segs.size() - 1));
+        for (int i = i0; i <= i1; ++i) {
+          // Only the cells the thickened segment reaches (centre within pad + half a diagonal).
+          const double qx = x0 + (i + 0.5) * cell - sg.ax, qy = x0 + (j + 0.5) * cell - sg.ay;
+          const double t = std::clamp((qx * sg.dx + qy * sg.dy) * sg.inv_len2, 0.0, 1.0);
+          const double reach = pad + 0.7072 * cell;
+          if (std::pow(qx - t * sg.dx, 2) + std::pow(qy - t * sg.dy, 2) > reach * reach) continue;
+          lists[static_cast<size_t>(j * cells + i)].push_back(static_cast<int>(segs.size() - 1));
+        }
     }
     start.assign(1, 0);
     for (const auto& l : lists) {
@@ -397,17 +406,19 @@ struct ScratchGrid {
   double factor(const Vec3& x, double margin, bool& near) const {
     const Vec3 q = x - c;
     const double px = q.dot(u), py = q.dot(v);
-    const int i = std::clamp(static_cast<int>((px - x0) * inv_cell), 0, kCells - 1);
-    const int j = std::clamp(static_cast<int>((py - x0) * inv_cell), 0, kCells - 1);
-    const size_t cell = static_cast<size_t>(j * kCells + i);
+    const int i = std::clamp(static_cast<int>((px - x0) * inv_cell), 0, cells - 1);
+    const int j = std::clamp(static_cast<int>((py - x0) * inv_cell), 0, cells - 1);
+    const size_t cell = static_cast<size_t>(j * cells + i);
     double f = 1.0;
     for (int k = start[cell]; k < start[cell + 1]; ++k) {
       const Seg& s = segs[static_cast<size_t>(items[static_cast<size_t>(k)])];
       const double t = std::clamp(((px - s.ax) * s.dx + (py - s.ay) * s.dy) * s.inv_len2, 0.0, 1.0);
       const double ex = px - s.ax - t * s.dx, ey = py - s.ay - t * s.dy;
-      const double d = std::sqrt(ex * ex + ey * ey);
-      if (d < s.half_width) f *= s.factor;
-      if (std::abs(d - s.half_width) < margin) near = true;
+      const double d2 = ex * ex + ey * ey;
+      if (d2 < s.half_width * s.half_width) f *= s.factor;
+      // |d - half_width| < margin, without the square root.
+      const double lo = std::max(0.0, s.half_width - margin), hi = s.half_width + margin;
+      if (d2 < hi * hi && d2 > lo * lo) near = true;
     }
     return f;
   }
@@ -1168,8 +1179,13 @@ Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const R
         const Sample& s10 = (&s00)[1];
         const Sample& s01 = (&s00)[cw];
         const Sample& s11 = (&s00)[cw + 1];
-        const bool same = s00.key == s10.key && s00.key == s01.key && s00.key == s11.key;
-        if (same && !(s00.key & kForceSupersample)) {
+        // Corners that see the same surface, material and sun visibility; whether any of them
+        // asks for samples (a mark or glint nearby).
+        constexpr uint32_t kSurface = ~kForceSupersample;
+        const uint32_t k00 = s00.key & kSurface;
+        const bool same = k00 == (s10.key & kSurface) && k00 == (s01.key & kSurface) && k00 == (s11.key & kSurface);
+        const bool forced = ((s00.key | s10.key | s01.key | s11.key) & kForceSupersample) != 0;
+        if (same && !forced) {
           rad[lx] = 0.25f * (s00.radiance + s10.radiance + s01.radiance + s11.radiance);
           dep[lx] = 0.25f * (s00.depth + s10.depth + s01.depth + s11.depth);
           continue;
