@@ -4,6 +4,7 @@
 #include "algorithms/geometry/pose.hpp"
 #include "drivers/arm/can_arm.hpp"
 #include "simulators/arm/arm_sim.hpp"
+#include "tests/support/wait.hpp"
 
 #include <gtest/gtest.h>
 
@@ -23,12 +24,17 @@ CanArmOptions options() {
   o.limits.approach_axis_base = {1, 0, 0};
   o.limits.max_tilt_deg = 120;
   o.limits.max_speed_m_s = 0.25;
+  // Replies and heartbeats late by a loaded machine's scheduling are not what these tests are
+  // about: generous timeouts, except where a test sets its own to see one expire.
+  o.ack_timeout = 2000ms;
+  o.heartbeat_timeout = 2000ms;
   return o;
 }
 
 ArmSimConfig fast_sim() {
   ArmSimConfig c;
   c.motion = {0.25, 2.0, deg2rad(60), deg2rad(240)};
+  c.heartbeat_timeout_s = 2.0;  // as the client's, above
   return c;
 }
 
@@ -46,6 +52,11 @@ struct Rig {
 };
 
 Pose home() { return ArmSimConfig::default_home(); }
+
+// Waits until the simulated arm's true pose is more than `m` metres from `from`.
+bool wait_moved(const ArmSimulator& sim, const Pose& from, double m) {
+  return test::wait_until([&] { return (sim.T_base_flange().translation() - from.translation()).norm() > m; });
+}
 
 Pose offset(const Pose& T, const Eigen::Vector3d& dt, double rot_deg = 0) {
   Pose out = T;
@@ -69,7 +80,7 @@ TEST(CanArm, MoveRoundTripSettlesAtTheCommandedPose) {
   Rig rig;
   const Pose target = offset(home(), {0.05, -0.03, 0.02}, 10.0);
   rig.arm->move_to(target, 0.2);
-  const ArmTelemetry t = rig.arm->wait_until_settled(3000ms);
+  const ArmTelemetry t = rig.arm->wait_until_settled(test::kGenerous);
   EXPECT_EQ(t.state, ArmState::idle);
   // Telemetry: quantisation (< 1 µm) plus noise (5 µm, 5e-4 deg, 1 sigma) at 6 sigma.
   const auto e = pose_error(t.T_base_flange, target);
@@ -89,7 +100,7 @@ TEST(CanArm, TelemetryArrivesAtTheAdvertisedRate) {
   EXPECT_EQ(rig.arm->advertised_telemetry_rate_hz(), 100);
   const auto n0 = rig.arm->stats().telemetry_received;
   const auto t0 = std::chrono::steady_clock::now();
-  std::this_thread::sleep_for(1000ms);
+  std::this_thread::sleep_for(1000ms);  // a rate: the test is about time, so it counts over a window
   const auto n1 = rig.arm->stats().telemetry_received;
   const double window_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const double rate = static_cast<double>(n1 - n0) / window_s;
@@ -111,18 +122,23 @@ TEST(CanArm, WorkspaceRefusalSendsNothing) {
   Pose backwards = home();
   backwards.linear() = rot_z(deg2rad(180)) * home().linear();  // tool pointing back at the lander
   expect_arm_error([&] { arm.move_to(backwards, 0.1); }, ArmErrorKind::workspace_violation);
+  // Three heartbeats (two periods after connect): the wire was live; only heartbeats crossed it.
   int heartbeats = 0;
-  const auto deadline = std::chrono::steady_clock::now() + 250ms;
-  while (std::chrono::steady_clock::now() < deadline)
-    if (const auto f = wire->receive(20ms)) {
-      EXPECT_EQ(f->can_id, can::kIdClientHeartbeat) << can::describe(*f);
-      ++heartbeats;
-    }
-  EXPECT_GE(heartbeats, 1);  // the wire was live; only heartbeats crossed it
+  EXPECT_TRUE(test::wait_until(
+      [&] {
+        if (const auto f = wire->receive(20ms)) {
+          EXPECT_EQ(f->can_id, can::kIdClientHeartbeat) << can::describe(*f);
+          ++heartbeats;
+        }
+        return heartbeats >= 3;
+      },
+      test::kGenerous, 0ms));
 }
 
 TEST(CanArm, NoReplyIsATimeout) {
-  Rig rig;
+  CanArmOptions o = options();
+  o.ack_timeout = 300ms;  // it expires here whatever the load: nothing replies
+  Rig rig(fast_sim(), o);
   ArmSimFaults f;
   f.no_reply = true;
   rig.sim.set_faults(f);
@@ -138,7 +154,7 @@ TEST(CanArm, InjectedFaultCodeSurfacesWithTheCode) {
   f.fault_after_s = 0.05;
   rig.sim.set_faults(f);
   rig.arm->move_to(offset(home(), {0.1, 0, 0}), 0.2);
-  const auto e = expect_arm_error([&] { rig.arm->wait_until_settled(3000ms); }, ArmErrorKind::fault);
+  const auto e = expect_arm_error([&] { rig.arm->wait_until_settled(test::kGenerous); }, ArmErrorKind::fault);
   EXPECT_EQ(e.fault_code(), 0x42);
   EXPECT_EQ(rig.arm->telemetry().state, ArmState::fault);
   // A faulted controller refuses moves until reset.
@@ -146,7 +162,7 @@ TEST(CanArm, InjectedFaultCodeSurfacesWithTheCode) {
   rig.sim.set_faults({});
   rig.arm->reset_fault();
   rig.arm->move_to(home(), 0.2);
-  EXPECT_EQ(rig.arm->wait_until_settled(3000ms).state, ArmState::idle);
+  EXPECT_EQ(rig.arm->wait_until_settled(test::kGenerous).state, ArmState::idle);
 }
 
 TEST(CanArm, ControllerSilenceIsHeartbeatLost) {
@@ -155,7 +171,7 @@ TEST(CanArm, ControllerSilenceIsHeartbeatLost) {
   f.heartbeat_loss = true;
   rig.sim.set_faults(f);
   rig.arm->move_to(offset(home(), {0.05, 0, 0}), 0.2);  // acked, then the controller goes silent
-  expect_arm_error([&] { rig.arm->wait_until_settled(3000ms); }, ArmErrorKind::heartbeat_lost);
+  expect_arm_error([&] { rig.arm->wait_until_settled(test::kGenerous); }, ArmErrorKind::heartbeat_lost);
   EXPECT_EQ(rig.arm->telemetry().state, ArmState::disconnected);
   expect_arm_error([&] { rig.arm->move_to(home(), 0.1); }, ArmErrorKind::heartbeat_lost);
 }
@@ -166,7 +182,7 @@ TEST(CanArm, WrongFinalPoseIsAMismatch) {
   f.final_offset_m = {0.002, 0, 0};
   rig.sim.set_faults(f);
   rig.arm->move_to(offset(home(), {0.03, 0, 0}), 0.2);
-  const auto e = expect_arm_error([&] { rig.arm->wait_until_settled(3000ms); }, ArmErrorKind::final_pose_mismatch);
+  const auto e = expect_arm_error([&] { rig.arm->wait_until_settled(test::kGenerous); }, ArmErrorKind::final_pose_mismatch);
   std::smatch m;
   const std::string what = e.what();
   ASSERT_TRUE(std::regex_search(what, m, std::regex("settled ([0-9.]+) mm"))) << what;
@@ -177,10 +193,10 @@ TEST(CanArm, EmergencyStopDuringMotionHaltsTheArm) {
   Rig rig;
   const Pose start = rig.sim.T_base_flange();
   rig.arm->move_to(offset(home(), {0.3, 0, 0}), 0.1);
-  std::this_thread::sleep_for(300ms);
-  rig.arm->emergency_stop();
+  ASSERT_TRUE(wait_moved(rig.sim, start, 0.01));
+  rig.arm->emergency_stop();  // acknowledged: the simulator has halted
   const Pose halted = rig.sim.T_base_flange();
-  std::this_thread::sleep_for(200ms);
+  test::observe_for(200ms);  // no motion afterwards: an absence, so a window
   const Pose later = rig.sim.T_base_flange();
   EXPECT_GT((halted.translation() - start.translation()).norm(), 0.005);  // it had been moving
   EXPECT_LT((later.translation() - halted.translation()).norm(), 1e-12);  // and now it does not
@@ -189,16 +205,17 @@ TEST(CanArm, EmergencyStopDuringMotionHaltsTheArm) {
   expect_arm_error([&] { rig.arm->move_to(home(), 0.1); }, ArmErrorKind::estop);  // latched
   rig.arm->reset_fault();
   rig.arm->move_to(home(), 0.25);
-  EXPECT_EQ(rig.arm->wait_until_settled(5000ms).state, ArmState::idle);
+  EXPECT_EQ(rig.arm->wait_until_settled(test::kGenerous).state, ArmState::idle);
 }
 
 TEST(CanArm, StopDuringMotionComesToRestShortOfTheTarget) {
   Rig rig;
   const Pose target = offset(home(), {0.3, 0, 0});
+  const Pose start = rig.sim.T_base_flange();
   rig.arm->move_to(target, 0.1);
-  std::this_thread::sleep_for(200ms);
+  ASSERT_TRUE(wait_moved(rig.sim, start, 0.005));
   rig.arm->stop();
-  const ArmTelemetry t = rig.arm->wait_until_settled(2000ms);
+  const ArmTelemetry t = rig.arm->wait_until_settled(test::kGenerous);
   EXPECT_EQ(t.state, ArmState::idle);
   EXPECT_GT((t.T_base_flange.translation() - target.translation()).norm(), 0.1);
 }
@@ -208,7 +225,7 @@ TEST(CanArm, MoveWhileMovingIsRejectedAsBusy) {
   rig.arm->move_to(offset(home(), {0.2, 0, 0}), 0.1);
   expect_arm_error([&] { rig.arm->move_to(home(), 0.1); }, ArmErrorKind::rejected);
   rig.arm->stop();
-  rig.arm->wait_until_settled(2000ms);
+  rig.arm->wait_until_settled(test::kGenerous);
 }
 
 TEST(CanArm, ControllerReachLimitRejectsWithTheReason) {
@@ -221,26 +238,37 @@ TEST(CanArm, ControllerReachLimitRejectsWithTheReason) {
 }
 
 TEST(CanArm, LostClientHeartbeatStopsTheArmAndLatchesAFault) {
-  Rig rig;
+  ArmSimConfig c = fast_sim();
+  c.heartbeat_timeout_s = 0.5;  // expires 5 cm into the 30 cm move
+  Rig rig(c);
+  const Pose start = rig.sim.T_base_flange();
   rig.arm->move_to(offset(home(), {0.3, 0, 0}), 0.1);
-  std::this_thread::sleep_for(150ms);
+  ASSERT_TRUE(wait_moved(rig.sim, start, 0.005));
   rig.arm->disconnect();  // our heartbeat stops
-  std::this_thread::sleep_for(900ms);  // timeout 0.5 s plus the controlled stop
+  // Timeout 0.5 s, then the controlled stop.
+  EXPECT_TRUE(test::wait_until([&] { return rig.sim.status().state == can::WireState::fault; }));
   const auto st = rig.sim.status();
   EXPECT_EQ(st.state, can::WireState::fault);
   EXPECT_EQ(st.fault, can::fault_code::heartbeat_lost);
-  const Pose a = rig.sim.T_base_flange();
-  std::this_thread::sleep_for(100ms);
-  EXPECT_LT((rig.sim.T_base_flange().translation() - a.translation()).norm(), 1e-12);
+  // At rest: two looks 100 ms apart agree (the controlled stop may still be ending at the first).
+  Pose a = rig.sim.T_base_flange();
+  ASSERT_TRUE(test::wait_until(
+      [&] {
+        test::observe_for(100ms);
+        const Pose b = rig.sim.T_base_flange();
+        const bool still = (b.translation() - a.translation()).norm() < 1e-12;
+        a = b;
+        return still;
+      },
+      test::kGenerous, 0ms));
   EXPECT_LT(a.translation().x() - home().translation().x(), 0.2);  // stopped well short of the target
   // Reconnected, the client sees the latched fault; reset_fault clears it.
   rig.arm->connect();
-  std::this_thread::sleep_for(100ms);
-  EXPECT_EQ(rig.arm->telemetry().state, ArmState::fault);
+  EXPECT_TRUE(test::wait_until([&] { return rig.arm->telemetry().state == ArmState::fault; }));
   EXPECT_EQ(rig.arm->telemetry().fault_code, can::fault_code::heartbeat_lost);
   rig.arm->reset_fault();
   rig.arm->move_to(home(), 0.25);
-  EXPECT_EQ(rig.arm->wait_until_settled(5000ms).state, ArmState::idle);
+  EXPECT_EQ(rig.arm->wait_until_settled(test::kGenerous).state, ArmState::idle);
 }
 
 TEST(CanArm, ConnectWithoutAControllerIsHeartbeatLost) {
@@ -255,8 +283,7 @@ TEST(CanArm, ConnectWithoutAControllerIsHeartbeatLost) {
 TEST(CanArm, ControllerGoneIsATransportError) {
   Rig rig;
   rig.sim.stop();  // closes the simulator's end of the socket pair
-  std::this_thread::sleep_for(100ms);
-  EXPECT_EQ(rig.arm->telemetry().state, ArmState::disconnected);
+  EXPECT_TRUE(test::wait_until([&] { return rig.arm->telemetry().state == ArmState::disconnected; }));
   const auto e = expect_arm_error([&] { rig.arm->move_to(home(), 0.1); }, ArmErrorKind::transport);
   EXPECT_NE(std::string(e.what()).find("peer closed"), std::string::npos) << e.what();
 }

@@ -2,6 +2,7 @@
 // records unchanged; SocketCAN fails here with a clear error (this kernel has no AF_CAN).
 #include "drivers/arm/can_protocol.hpp"
 #include "drivers/arm/can_transport.hpp"
+#include "tests/support/wait.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -39,7 +40,7 @@ TEST(CanTransport, SocketPairCarriesTheSixteenByteCanFrameUnchanged) {
   auto [a, b] = SeqPacketTransport::make_pair();
   const can_frame sent = encode(Ack{Opcode::move, 77, AckResult::busy, WireState::moving, 3});
   a->send(sent);
-  const auto got = b->receive(milliseconds(1000));
+  const auto got = b->receive(test::kGenerous);
   ASSERT_TRUE(got);
   EXPECT_EQ(std::memcmp(&sent, &*got, sizeof sent), 0);
   EXPECT_FALSE(b->receive(milliseconds(10)));  // nothing else queued
@@ -90,13 +91,10 @@ TEST(CanTransport, ListenerAcceptsClientsOnAUnixPath) {
     EXPECT_EQ(listener.accept(), nullptr);  // nothing pending, no blocking
     auto client = SeqPacketTransport::connect(path);
     std::unique_ptr<SeqPacketTransport> server;
-    for (int i = 0; i < 100 && !server; ++i) {
-      server = listener.accept();
-      if (!server) std::this_thread::sleep_for(milliseconds(5));
-    }
+    test::wait_until([&] { return (server = listener.accept()) != nullptr; });
     ASSERT_TRUE(server);
     client->send(encode(SimpleCommand{Opcode::ping, 4}));
-    const auto got = server->receive(milliseconds(1000));
+    const auto got = server->receive(test::kGenerous);
     ASSERT_TRUE(got);
     EXPECT_EQ(decode_command(*got)->txn, 4);
   }

@@ -4,6 +4,7 @@
 // so the mean brightness of a frame tells the exposure it was really taken at.
 #include "drivers/camera/aravis_camera.hpp"
 #include "tests/drivers/camera/fake_gige_camera.hpp"
+#include "tests/support/wait.hpp"
 
 #include <gtest/gtest.h>
 
@@ -23,15 +24,7 @@ double fake_mean_mono8(double exposure_us) {
   return std::clamp(127.0 * scale - 0.5, 0.0, 255.0);
 }
 
-template <class Pred>
-bool wait_for(Pred pred, std::chrono::milliseconds limit) {
-  const auto deadline = std::chrono::steady_clock::now() + limit;
-  while (!pred()) {
-    if (std::chrono::steady_clock::now() > deadline) return false;
-    std::this_thread::sleep_for(5ms);
-  }
-  return true;
-}
+using test::wait_until;
 
 struct AravisFakeCamera : ::testing::Test {
   test::FakeGigeCamera fake;
@@ -81,7 +74,7 @@ TEST_F(AravisFakeCamera, BrightnessFollowsExposure) {
   double previous = -1;
   for (double t : {2000.0, 5000.0, 10000.0}) {
     EXPECT_NEAR(cam.set_exposure_us(t), t, 1.0);
-    const Frame f = cam.grab(2s);
+    const Frame f = cam.grab(test::kGenerous);
     ASSERT_EQ(f.image.type(), CV_8UC1);
     EXPECT_EQ(f.image.cols, 256);
     EXPECT_NEAR(f.exposure_us, t, 1.0);
@@ -97,13 +90,13 @@ TEST_F(AravisFakeCamera, DeliversMono8AndMono16) {
   cam.open();
   cam.set_roi({0, 0, 128, 64});
   cam.set_pixel_format(PixelFormat::mono16);
-  const Frame f16 = cam.grab(2s);
+  const Frame f16 = cam.grab(test::kGenerous);
   EXPECT_EQ(f16.format, PixelFormat::mono16);
   EXPECT_EQ(f16.image.type(), CV_16UC1);
   EXPECT_EQ(f16.image.cols, 128);
   EXPECT_EQ(f16.image.rows, 64);
   cam.set_pixel_format(PixelFormat::mono8);
-  const Frame f8 = cam.grab(2s);
+  const Frame f8 = cam.grab(test::kGenerous);
   EXPECT_EQ(f8.format, PixelFormat::mono8);
   EXPECT_EQ(f8.image.type(), CV_8UC1);
   EXPECT_GT(cv::mean(f8.image)[0], 50.0);
@@ -123,7 +116,7 @@ TEST_F(AravisFakeCamera, Streams100FramesWithoutLoss) {
     ids.push_back(f.frame_id);
     stamps.push_back(f.device_timestamp_ns);
   });
-  EXPECT_TRUE(wait_for([&] { std::lock_guard lock(m); return ids.size() >= 100; }, 10s));
+  EXPECT_TRUE(wait_until([&] { std::lock_guard lock(m); return ids.size() >= 100; }));
   cam.stop_streaming();
   ASSERT_GE(ids.size(), 100u);
   for (size_t k = 1; k < ids.size(); ++k) {
@@ -148,7 +141,7 @@ TEST_F(AravisFakeCamera, FrameIdsUnwrapAcrossThe16BitWrap) {
     std::lock_guard lock(m);
     ids.push_back(f.frame_id);
   });
-  EXPECT_TRUE(wait_for([&] { std::lock_guard lock(m); return ids.size() >= 700; }, 15s));
+  EXPECT_TRUE(wait_until([&] { std::lock_guard lock(m); return ids.size() >= 700; }));
   cam.stop_streaming();
   ASSERT_GE(ids.size(), 700u);
   EXPECT_LT(ids.front(), 65536u);
@@ -178,13 +171,18 @@ TEST_F(AravisFakeCamera, FramesAfterAnExposureChangeWereTakenAtTheNewExposure) {
                       " us but has mean " + std::to_string(mean);
     }
   });
+  // Eight good frames before each change and after the last: every setting is exercised.
+  const auto eight_more = [&] {
+    const int before = frames;
+    return wait_until([&] { return frames >= before + 8; });
+  };
   for (double t : {10000.0, 2000.0, 5000.0, 10000.0, 2000.0}) {
-    std::this_thread::sleep_for(120ms);
+    ASSERT_TRUE(eight_more()) << "frames stopped before the change to " << t << " us";
     cam.set_exposure_us(t);
   }
-  std::this_thread::sleep_for(120ms);
+  ASSERT_TRUE(eight_more()) << "frames stopped after the last change";
   cam.stop_streaming();
-  EXPECT_GT(frames, 30);
+  EXPECT_GE(frames, 48);
   EXPECT_EQ(wrong, 0) << first_wrong;
   EXPECT_GE(cam.stats().stale_frames_discarded, 5u);  // at least the margin frame per change
 }
@@ -209,9 +207,9 @@ TEST_F(AravisFakeCamera, KilledCameraIsDisconnectedAndReconnectResumesStreaming)
     ++frames;
     last_mean = cv::mean(f.image)[0];
   });
-  ASSERT_TRUE(wait_for([&] { return frames >= 10; }, 5s));
+  ASSERT_TRUE(wait_until([&] { return frames >= 10; }));
   fake.kill_now();
-  ASSERT_TRUE(wait_for([&] { return disconnects > 0; }, 15s)) << "no disconnection reported";
+  ASSERT_TRUE(wait_until([&] { return disconnects > 0; })) << "no disconnection reported";
   EXPECT_EQ(disconnects, 1);
   EXPECT_NE(message.find("127.0.0.1"), std::string::npos) << message;
   EXPECT_FALSE(cam.is_open());
@@ -226,12 +224,12 @@ TEST_F(AravisFakeCamera, KilledCameraIsDisconnectedAndReconnectResumesStreaming)
   fake.start();  // a fresh process with factory settings
   ASSERT_TRUE(cam.reconnect());
   const int before = frames;
-  ASSERT_TRUE(wait_for([&] { return frames >= before + 10; }, 5s)) << "frames did not flow again";
+  ASSERT_TRUE(wait_until([&] { return frames >= before + 10; })) << "frames did not flow again";
   cam.stop_streaming();
   EXPECT_TRUE(cam.is_open());
   EXPECT_EQ(cam.stats().reconnects, 1u);
   // Settings were restored on the new process: ROI, format, exposure.
-  const Frame f = cam.grab(2s);
+  const Frame f = cam.grab(test::kGenerous);
   EXPECT_EQ(f.image.cols, 256);
   EXPECT_EQ(f.format, PixelFormat::mono8);
   EXPECT_NEAR(f.exposure_us, 5000.0, 1.0);

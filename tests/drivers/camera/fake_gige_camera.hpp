@@ -3,7 +3,8 @@
 // keeps test processes apart.
 #pragma once
 
-#include <arv.h>
+#include "tests/support/gige_device.hpp"
+#include "tests/support/wait.hpp"
 
 #include <chrono>
 #include <csignal>
@@ -40,23 +41,20 @@ class FakeGigeCamera {
       _exit(127);
     }
     // Ready when it answers its control channel (a direct open, no discovery).
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
-    while (std::chrono::steady_clock::now() < deadline) {
-      int status = 0;
-      if (waitpid(pid_, &status, WNOHANG) == pid_) {
-        pid_ = -1;
-        throw std::runtime_error("arv-fake-gv-camera-0.8 exited at start (is 127.0.0.1:3956 taken?)");
-      }
-      GError* error = nullptr;
-      if (ArvCamera* cam = arv_camera_new(kAddress, &error)) {
-        g_object_unref(cam);
-        return;
-      }
-      g_clear_error(&error);
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    bool exited = false;
+    const bool ready = wait_until(
+        [&] {
+          if (waitpid(pid_, nullptr, WNOHANG) == pid_) return exited = true;
+          return gige_device_answers(kAddress);
+        },
+        kGenerous, std::chrono::milliseconds(100));
+    if (exited) {
+      pid_ = -1;
+      throw std::runtime_error("arv-fake-gv-camera-0.8 exited at start (is 127.0.0.1:3956 taken?)");
     }
+    if (ready) return;
     stop();
-    throw std::runtime_error("arv-fake-gv-camera-0.8 did not answer within 10 s");
+    throw std::runtime_error("arv-fake-gv-camera-0.8 did not answer within 30 s");
   }
 
   // SIGKILL: the camera vanishes as if unplugged, without a goodbye.
@@ -70,12 +68,10 @@ class FakeGigeCamera {
   void stop() {
     if (pid_ <= 0) return;
     ::kill(pid_, SIGTERM);
-    for (int i = 0; i < 50; ++i) {
-      if (waitpid(pid_, nullptr, WNOHANG) == pid_) {
-        pid_ = -1;
-        return;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    // A second for a clean exit, then SIGKILL: either way the port is free afterwards.
+    if (wait_until([&] { return waitpid(pid_, nullptr, WNOHANG) == pid_; }, std::chrono::seconds(1), std::chrono::milliseconds(20))) {
+      pid_ = -1;
+      return;
     }
     kill_now();
   }

@@ -1,5 +1,6 @@
 #include "drivers/camera/sim_camera.hpp"
 #include "drivers/camera/test_pattern_source.hpp"
+#include "tests/support/wait.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -24,6 +25,7 @@ class EchoSource final : public FrameSource {
       std::lock_guard lock(mutex);
       last = r;
     }
+    ++renders;
     const int w = r.roi_width > 0 ? r.roi_width : width();
     const int h = r.roi_height > 0 ? r.roi_height : height();
     cv::Mat m(h, w, CV_16UC1);
@@ -36,6 +38,7 @@ class EchoSource final : public FrameSource {
   int height() const override { return 48; }
   std::mutex mutex;
   FrameRequest last;
+  std::atomic<int> renders{0};
 };
 
 CameraErrorKind error_kind(const std::function<void()>& f) {
@@ -82,25 +85,25 @@ TEST_F(SimCameraTest, ExposureIsClampedToIcdLimitsAndReported) {
   EXPECT_EQ(error_kind([&] { cam.set_exposure_us(0.0); }), CameraErrorKind::invalid_parameter);
   EXPECT_EQ(error_kind([&] { cam.set_exposure_us(-5.0); }), CameraErrorKind::invalid_parameter);
   EXPECT_EQ(error_kind([&] { cam.set_exposure_us(std::nan("")); }), CameraErrorKind::invalid_parameter);
-  const Frame f = cam.grab(1s);
+  const Frame f = cam.grab(test::kGenerous);
   EXPECT_EQ(f.exposure_us, 1234.0);
   EXPECT_EQ(source->last.exposure_us, 1234.0);
   EXPECT_EQ(f.image.at<uint16_t>(0, 0), 1234);
   EXPECT_EQ(cam.set_gain(2.5), 2.5);
   EXPECT_EQ(cam.set_gain(100.0), 16.0);
   EXPECT_EQ(error_kind([&] { cam.set_gain(0.0); }), CameraErrorKind::invalid_parameter);
-  EXPECT_EQ(cam.grab(1s).gain, 16.0);
+  EXPECT_EQ(cam.grab(test::kGenerous).gain, 16.0);
 }
 
 TEST_F(SimCameraTest, PixelFormatsConvertTwelveBitDn) {
   SimCamera cam(source, test::icd().camera, options());
   cam.open();
   cam.set_pixel_format(PixelFormat::mono16);
-  const Frame f16 = cam.grab(1s);
+  const Frame f16 = cam.grab(test::kGenerous);
   cam.set_pixel_format(PixelFormat::mono12);
-  const Frame f12 = cam.grab(1s);
+  const Frame f12 = cam.grab(test::kGenerous);
   cam.set_pixel_format(PixelFormat::mono8);
-  const Frame f8 = cam.grab(1s);
+  const Frame f8 = cam.grab(test::kGenerous);
   ASSERT_EQ(f16.image.type(), CV_16UC1);
   ASSERT_EQ(f12.image.type(), CV_16UC1);
   ASSERT_EQ(f8.image.type(), CV_8UC1);
@@ -114,7 +117,7 @@ TEST_F(SimCameraTest, RoiIsAppliedAndCheckedAgainstTheSensor) {
   SimCamera cam(source, test::icd().camera, options());
   cam.open();
   cam.set_roi({8, 4, 32, 16});
-  const Frame f = cam.grab(1s);
+  const Frame f = cam.grab(test::kGenerous);
   EXPECT_EQ(f.image.cols, 32);
   EXPECT_EQ(f.image.rows, 16);
   EXPECT_EQ(f.roi.x, 8);
@@ -122,16 +125,16 @@ TEST_F(SimCameraTest, RoiIsAppliedAndCheckedAgainstTheSensor) {
   EXPECT_EQ(error_kind([&] { cam.set_roi({40, 0, 32, 16}); }), CameraErrorKind::invalid_parameter);
   EXPECT_EQ(error_kind([&] { cam.set_roi({-1, 0, 8, 8}); }), CameraErrorKind::invalid_parameter);
   cam.set_roi({});  // 0 width/height = full sensor
-  EXPECT_EQ(cam.grab(1s).image.cols, 64);
+  EXPECT_EQ(cam.grab(test::kGenerous).image.cols, 64);
 }
 
 TEST_F(SimCameraTest, FrameIdsAndTimestampsIncrease) {
   SimCamera cam(source, test::icd().camera, options());
   cam.open();
   cam.set_exposure_us(1000);
-  Frame prev = cam.grab(1s);
+  Frame prev = cam.grab(test::kGenerous);
   for (int i = 0; i < 3; ++i) {
-    Frame f = cam.grab(1s);
+    Frame f = cam.grab(test::kGenerous);
     EXPECT_EQ(f.frame_id, prev.frame_id + 1);
     EXPECT_GE(f.device_timestamp_ns, prev.device_timestamp_ns + 1'000'000);  // >= one exposure apart
     EXPECT_GT(f.host_timestamp, prev.host_timestamp);
@@ -159,13 +162,10 @@ TEST_F(SimCameraTest, StreamsWithIncreasingIdsAndNoLoss) {
     ids.push_back(f.frame_id);
   });
   EXPECT_EQ(error_kind([&] { cam.grab(100ms); }), CameraErrorKind::invalid_parameter);
-  for (int i = 0; i < 200; ++i) {
-    {
-      std::lock_guard lock(m);
-      if (ids.size() >= 20) break;
-    }
-    std::this_thread::sleep_for(10ms);
-  }
+  test::wait_until([&] {
+    std::lock_guard lock(m);
+    return ids.size() >= 20;
+  });
   cam.stop_streaming();
   ASSERT_GE(ids.size(), 20u);
   for (size_t i = 1; i < ids.size(); ++i) EXPECT_EQ(ids[i], ids[i - 1] + 1);
@@ -186,18 +186,20 @@ TEST_F(SimCameraTest, FramesInFlightAtAnExposureChangeAreDiscarded) {
     if (changed) {
       ++after_change;
       if (f.exposure_us != 700.0) ++old_after_change;
+      return;
     }
-    std::this_thread::sleep_for(5ms);
+    test::wait_until([&] { return changed.load(); });  // the consumer holds its first frame
   });
-  std::this_thread::sleep_for(50ms);  // queue now full of 100 us frames
+  // The first frame is held in the callback, four more fill the queue and a sixth waits for a
+  // buffer: all six rendered at 100 us.
+  ASSERT_TRUE(test::wait_until([&] { return source->renders >= 6; }));
   EXPECT_EQ(cam.set_exposure_us(700), 700.0);
   changed = true;
-  std::this_thread::sleep_for(100ms);
+  EXPECT_TRUE(test::wait_until([&] { return after_change > 3; }));
   cam.stop_streaming();
   EXPECT_EQ(mislabelled, 0);
-  EXPECT_GT(after_change, 3);
-  EXPECT_LE(old_after_change, 1);  // at most the one frame whose callback was already under way
-  EXPECT_GE(cam.stats().stale_frames_discarded, 3u);
+  EXPECT_EQ(old_after_change, 0);  // the frame under way at the change was the held one
+  EXPECT_GE(cam.stats().stale_frames_discarded, 5u);  // the four queued and the waiting one
 }
 
 TEST_F(SimCameraTest, SlowConsumerLosesFramesAndTheyAreCounted) {
@@ -206,8 +208,11 @@ TEST_F(SimCameraTest, SlowConsumerLosesFramesAndTheyAreCounted) {
   SimCamera cam(source, test::icd().camera, o);
   cam.open();
   cam.set_exposure_us(100);
-  cam.start_streaming(2, [](Frame&&) { std::this_thread::sleep_for(20ms); });
-  std::this_thread::sleep_for(150ms);
+  std::atomic<bool> release{false};
+  // The consumer holds its first frame; at 500 Hz both buffers fill and the next frame is lost.
+  cam.start_streaming(2, [&](Frame&&) { test::wait_until([&] { return release.load(); }); });
+  EXPECT_TRUE(test::wait_until([&] { return cam.stats().frames_dropped > 0; }));
+  release = true;
   cam.stop_streaming();
   EXPECT_GT(cam.stats().frames_dropped, 0u);
 }
@@ -222,19 +227,18 @@ TEST_F(SimCameraTest, DisconnectIsTypedAndReconnectResumesStreaming) {
     if (e.kind() == CameraErrorKind::disconnected) ++disconnects;
   });
   cam.start_streaming(3, [&](Frame&&) { ++frames; });
-  std::this_thread::sleep_for(50ms);
+  ASSERT_TRUE(test::wait_until([&] { return frames > 0; })) << "the stream never started";
   cam.simulate_disconnect();
-  for (int i = 0; i < 100 && disconnects == 0; ++i) std::this_thread::sleep_for(5ms);
+  ASSERT_TRUE(test::wait_until([&] { return disconnects > 0; }));
   EXPECT_EQ(disconnects, 1);
   EXPECT_FALSE(cam.is_open());
   EXPECT_EQ(error_kind([&] { cam.set_exposure_us(300); }), CameraErrorKind::disconnected);
   ASSERT_TRUE(cam.reconnect());
   const int before = frames;
-  std::this_thread::sleep_for(80ms);
-  EXPECT_GT(frames, before);  // the cut stream resumed by itself
+  EXPECT_TRUE(test::wait_until([&] { return frames > before; }));  // the cut stream resumed by itself
   cam.stop_streaming();
   EXPECT_EQ(cam.stats().reconnects, 1u);
-  EXPECT_EQ(cam.grab(1s).exposure_us, 200.0);  // settings survived
+  EXPECT_EQ(cam.grab(test::kGenerous).exposure_us, 200.0);  // settings survived
 }
 
 TEST(SimCameraWithTestPattern, ReportsKnownRadianceThroughTheCamera) {
@@ -245,7 +249,7 @@ TEST(SimCameraWithTestPattern, ReportsKnownRadianceThroughTheCamera) {
   SimCamera cam(pattern, test::icd().camera);
   cam.open();
   cam.set_exposure_us(2000);
-  const Frame f = cam.grab(1s);
+  const Frame f = cam.grab(test::kGenerous);
   const cv::Rect r = pattern->patch_rect(10);
   const double expected = pattern->expected_dn(pattern->patch_rate(10), 2000, 1.0);
   EXPECT_NEAR(cv::mean(f.image(r))[0], expected, 0.03 * expected);

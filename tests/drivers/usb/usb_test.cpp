@@ -5,6 +5,7 @@
 #include "drivers/usb/camera_supervisor.hpp"
 #include "drivers/usb/usb_device_class.hpp"
 #include "drivers/usb/usb_watcher.hpp"
+#include "tests/support/wait.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -100,13 +101,14 @@ TEST_F(SupervisorTest, UnplugThenReplugOfTheMatchingDeviceReconnects) {
   sup.on_usb_event(event(UsbEvent::Type::left, 0x2676, 0xba02));
   EXPECT_EQ(sup.state(), CameraSupervisor::State::disconnected);
   sup.on_usb_event(event(UsbEvent::Type::arrived, 0x1111, 0x2222));  // some other camera
+  // Absence of a reconnect: a slow machine can only make this miss a regression.
   EXPECT_FALSE(sup.wait_for(CameraSupervisor::State::connected, 50ms));
   EXPECT_EQ(sup.reconnects(), 0);
   sup.on_usb_event(event(UsbEvent::Type::arrived, 0x2676, 0xba02));
-  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::connected, 2s));
+  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::connected, test::kGenerous));
   EXPECT_EQ(sup.reconnects(), 1);
   EXPECT_TRUE(camera.is_open());
-  EXPECT_NO_THROW(camera.grab(1s));
+  EXPECT_NO_THROW(camera.grab(test::kGenerous));
 }
 
 TEST_F(SupervisorTest, AStreamCutByTheCameraResumesAfterTheArrival) {
@@ -115,14 +117,13 @@ TEST_F(SupervisorTest, AStreamCutByTheCameraResumesAfterTheArrival) {
   CameraSupervisor sup(camera, options());
   std::atomic<int> frames{0};
   camera.start_streaming(3, [&](Frame&&) { ++frames; });
-  std::this_thread::sleep_for(30ms);
+  ASSERT_TRUE(test::wait_until([&] { return frames > 0; })) << "the stream never started";
   camera.simulate_disconnect();  // the camera notices first, through its stream error handler
-  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::disconnected, 2s));
+  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::disconnected, test::kGenerous));
   sup.on_usb_event(event(UsbEvent::Type::arrived, 0x2676, 0xba02));
-  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::connected, 2s));
+  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::connected, test::kGenerous));
   const int before = frames;
-  std::this_thread::sleep_for(60ms);
-  EXPECT_GT(frames, before);
+  EXPECT_TRUE(test::wait_until([&] { return frames > before; })) << "the stream did not resume";
   camera.stop_streaming();
 }
 
@@ -155,10 +156,10 @@ TEST(CameraSupervisor, RetriesWhileTheArrivedDeviceEnumerates) {
   o.attempt_interval = 5ms;
   CameraSupervisor sup(cam, o);
   sup.on_camera_error(CameraError(CameraErrorKind::disconnected, "gone"));
-  std::this_thread::sleep_for(30ms);
+  test::observe_for(30ms);  // six attempt intervals: an absence, so a window
   EXPECT_EQ(cam.calls, 0);  // without an arrival (and no polling) nothing is tried
   sup.on_usb_event(event(UsbEvent::Type::arrived, 1, 2, "", UsbCameraKind::uvc));
-  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::connected, 2s));
+  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::connected, test::kGenerous));
   EXPECT_EQ(cam.calls, 3);
 }
 
@@ -170,7 +171,8 @@ TEST(CameraSupervisor, GivesUpAfterTheAttemptsOfOneArrival) {
   CameraSupervisor sup(cam, o);
   sup.on_camera_error(CameraError(CameraErrorKind::disconnected, "gone"));
   sup.on_usb_event(event(UsbEvent::Type::arrived, 1, 2));
-  std::this_thread::sleep_for(80ms);
+  ASSERT_TRUE(test::wait_until([&] { return cam.calls >= 3; }));
+  test::observe_for(40ms);  // twenty attempt intervals without a fourth try: an absence, so a window
   EXPECT_EQ(cam.calls, 3);
   EXPECT_EQ(sup.state(), CameraSupervisor::State::disconnected);
 }
@@ -183,7 +185,7 @@ TEST(CameraSupervisor, PollsGigECamerasThatHaveNoUsbEvents) {
   sup.on_camera_error(CameraError(CameraErrorKind::timeout, "slow"));  // not a loss
   EXPECT_EQ(sup.state(), CameraSupervisor::State::connected);
   sup.on_camera_error(CameraError(CameraErrorKind::disconnected, "gone"));
-  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::connected, 2s));
+  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::connected, test::kGenerous));
   EXPECT_EQ(cam.calls, 4);
   EXPECT_EQ(sup.reconnects(), 1);
 }
@@ -200,7 +202,7 @@ TEST(UsbWatcher, StartsAndStopsCleanlyWithOrWithoutHotplugSupport) {
       continue;
     }
     EXPECT_TRUE(w.running());
-    std::this_thread::sleep_for(50ms);
+    test::observe_for(50ms);  // lets the event thread block in libusb: stop() must wake it
     w.stop();
     EXPECT_FALSE(w.running());
     w.stop();  // idempotent

@@ -1,6 +1,7 @@
 // Round trips of every topic of the dictionary, in one process and across processes, on
 // the loopback configuration; a late joiner gets the Status; errors are typed.
 #include "protocol/dds/messages.hpp"
+#include "tests/support/wait.hpp"
 
 #include <gtest/gtest.h>
 
@@ -22,7 +23,7 @@ constexpr uint32_t kDomainInProcess = 161;
 constexpr uint32_t kDomainCrossProcess = 162;
 
 template <class M>
-std::vector<M> take_one(Reader<M>& r, std::chrono::milliseconds timeout = 5000ms) {
+std::vector<M> take_one(Reader<M>& r, std::chrono::milliseconds timeout = test::kGenerous) {
   const auto deadline = std::chrono::steady_clock::now() + timeout;
   std::vector<M> got;
   while (got.empty() && std::chrono::steady_clock::now() < deadline) got = r.wait_take(100ms);
@@ -33,7 +34,7 @@ template <class M>
 M round_trip(const Participant& a, const Participant& b, const M& m) {
   Reader<M> reader(b);
   Writer<M> writer(a);
-  EXPECT_TRUE(writer.wait_for_readers(1, 5000ms));
+  EXPECT_TRUE(writer.wait_for_readers(1, test::kGenerous));
   writer.write(m);
   auto got = take_one(reader);
   EXPECT_EQ(got.size(), 1u);
@@ -107,12 +108,15 @@ TEST(Dds, EveryTopicRoundTripsBetweenTwoParticipants) {
   // the writer; send until one arrives.
   Reader<Telemetry> treader(b);
   Writer<Telemetry> twriter(a);
-  ASSERT_TRUE(twriter.wait_for_readers(1, 5000ms));
+  ASSERT_TRUE(twriter.wait_for_readers(1, test::kGenerous));
   std::vector<Telemetry> tgot;
-  for (int i = 0; i < 50 && tgot.empty(); ++i) {
-    twriter.write(t);
-    tgot = treader.wait_take(100ms);
-  }
+  test::wait_until(
+      [&] {
+        twriter.write(t);
+        tgot = treader.wait_take(100ms);
+        return !tgot.empty();
+      },
+      test::kGenerous, 0ms);
   ASSERT_FALSE(tgot.empty());
   EXPECT_EQ(tgot.front().T_base_flange, t.T_base_flange);
   EXPECT_DOUBLE_EQ(tgot.front().exposure_us, 312.5);
@@ -149,8 +153,8 @@ TEST(Dds, TakeOneReusesTheMessageAndGetsEveryValueRight) {
   Writer<Image> image_writer(a);
   Reader<Status> statuses(b, Qos().reliable().keep_all());
   Writer<Status> status_writer(a, Qos().reliable().keep_all());
-  ASSERT_TRUE(image_writer.wait_for_readers(1, 5000ms));
-  ASSERT_TRUE(status_writer.wait_for_readers(1, 5000ms));
+  ASSERT_TRUE(image_writer.wait_for_readers(1, test::kGenerous));
+  ASSERT_TRUE(status_writer.wait_for_readers(1, test::kGenerous));
   const std::vector<size_t> sizes = {64 * 64 * 2, 64 * 64 * 2, 32 * 16 * 2};
   for (size_t k = 0; k < sizes.size(); ++k) {
     Image img;
@@ -172,7 +176,7 @@ TEST(Dds, TakeOneReusesTheMessageAndGetsEveryValueRight) {
   Image got;
   const uint8_t* buffer = nullptr;
   for (size_t k = 0; k < sizes.size(); ++k) {
-    const auto deadline = std::chrono::steady_clock::now() + 5000ms;
+    const auto deadline = std::chrono::steady_clock::now() + test::kGenerous;
     while (!images.take_one(got) && std::chrono::steady_clock::now() < deadline) images.wait(100ms);
     ASSERT_EQ(got.frame_id, k + 1);
     EXPECT_EQ(got.command_id, k == 0 ? "a-long-command-id" : "c");
@@ -185,7 +189,7 @@ TEST(Dds, TakeOneReusesTheMessageAndGetsEveryValueRight) {
 
   Status st;
   for (int k = 0; k < 2; ++k) {
-    const auto deadline = std::chrono::steady_clock::now() + 5000ms;
+    const auto deadline = std::chrono::steady_clock::now() + test::kGenerous;
     while (!statuses.take_one(st) && std::chrono::steady_clock::now() < deadline) statuses.wait(100ms);
   }
   EXPECT_EQ(st.queued_commands, std::vector<std::string>{"x"});
@@ -202,8 +206,7 @@ TEST(Dds, LateJoinerGetsTheCurrentStatusOnly) {
   writer.write(s);
   s.heartbeat_seq = 2;
   writer.write(s);
-  std::this_thread::sleep_for(100ms);
-  Participant late(kDomainInProcess, kConfig);
+  Participant late(kDomainInProcess, kConfig);  // joins after both writes
   Reader<Status> reader(late);
   const auto got = take_one(reader);
   ASSERT_EQ(got.size(), 1u);  // keep-last 1: the newest value, not the history
@@ -222,7 +225,7 @@ TEST(Dds, LateConsoleCollectsMissedResults) {
   Participant console(kDomainInProcess, kConfig);
   Reader<CommandResult> reader(console);
   std::vector<CommandResult> all;
-  const auto deadline = std::chrono::steady_clock::now() + 5s;
+  const auto deadline = std::chrono::steady_clock::now() + test::kGenerous;
   while (all.size() < 5 && std::chrono::steady_clock::now() < deadline)
     for (auto& r : reader.wait_take(100ms)) all.push_back(r);
   ASSERT_EQ(all.size(), 5u);
@@ -248,6 +251,8 @@ TEST(Dds, GuardConditionWakesAWaitSet) {
   GuardCondition gc(p);
   ws.attach(gc.handle(), 7);
   std::thread t([&] {
+    // Triggers while the wait below is (most likely) blocked; it passes either way, so the
+    // delay only makes the wake-up path the one usually exercised.
     std::this_thread::sleep_for(50ms);
     gc.trigger();
   });
@@ -264,15 +269,15 @@ TEST(Dds, DISABLED_CrossProcessPeer) {
   Writer<CommandResult> results(p);
   Writer<Status> status(p);
   status.write(sample_status());
-  auto got = take_one(commands, 20000ms);
+  auto got = take_one(commands, test::kGenerous);
   ASSERT_EQ(got.size(), 1u);
   CommandResult r;
   r.command_id = got.front().command_id;
   r.outcome = "succeeded";
   r.result_json = got.front().params_json;
   results.write(r);
-  // Stay until the parent has read it (transient-local: it may be late).
-  std::this_thread::sleep_for(1500ms);
+  // Stay until the parent says it has read the result (its "done" command).
+  (void)take_one(commands);
 }
 
 TEST(Dds, RoundTripAcrossProcesses) {
@@ -289,15 +294,16 @@ TEST(Dds, RoundTripAcrossProcesses) {
     Reader<Status> status(p);
     Reader<CommandResult> results(p);
     Writer<Command> commands(p);
-    const auto st = take_one(status, 20000ms);
+    const auto st = take_one(status, test::kGenerous);
     ASSERT_EQ(st.size(), 1u);
     EXPECT_EQ(st.front().server_id, "egsed-test");
-    ASSERT_TRUE(commands.wait_for_readers(1, 10000ms));
+    ASSERT_TRUE(commands.wait_for_readers(1, test::kGenerous));
     commands.write({"x:1", "x", "ping", R"({"n":1})", now_ns()});
-    const auto res = take_one(results, 10000ms);
+    const auto res = take_one(results, test::kGenerous);
     ASSERT_EQ(res.size(), 1u);
     EXPECT_EQ(res.front().command_id, "x:1");
     EXPECT_EQ(res.front().result_json, R"({"n":1})");
+    commands.write({"x:2", "x", "done", "{}", now_ns()});  // the peer may go now
     ok = true;
   }
   int wstatus = 0;

@@ -40,7 +40,7 @@ class SequenceRun : public ::testing::Test {
   void start(uint32_t domain) {
     server_ = std::make_unique<StandInServer>(domain);
     client_ = std::make_unique<Client>(domain, kStandInDdsConfig);
-    if (!client_->wait_for_server(10s)) throw std::runtime_error("the stand-in server did not match on domain " + std::to_string(domain));
+    if (!client_->wait_for_server(30s)) throw std::runtime_error("the stand-in server did not match on domain " + std::to_string(domain));
   }
   void TearDown() override {
     client_.reset();

@@ -6,6 +6,8 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include "tests/support/wait.hpp"
+
 #include <nlohmann/json.hpp>
 
 #include <atomic>
@@ -88,18 +90,7 @@ class Process {
 
  private:
   bool reap(std::chrono::milliseconds timeout) {
-    const auto deadline = std::chrono::steady_clock::now() + timeout;
-    while (!exited_) {
-      int st = 0;
-      if (waitpid(pid_, &st, WNOHANG) == pid_) {
-        exited_ = true;
-        status_ = st;
-        break;
-      }
-      if (std::chrono::steady_clock::now() > deadline) return false;
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    return true;
+    return wait_until([&] { return !running(); }, timeout, std::chrono::milliseconds(10));
   }
 
   pid_t pid_ = -1;

@@ -3,6 +3,7 @@
 #include "algorithms/geometry/pose.hpp"
 #include "drivers/arm/can_arm.hpp"
 #include "simulators/arm/arm_sim.hpp"
+#include "tests/support/arm_socket.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -47,18 +48,12 @@ class SimProcess {
   SimProcess& operator=(const SimProcess&) = delete;
 
   // Exit status after SIGTERM (or the process ending on its own), -1 if it hangs.
-  int terminate_and_wait(bool send_term, std::chrono::milliseconds limit = 3000ms) {
+  int terminate_and_wait(bool send_term, std::chrono::milliseconds limit = test::kGenerous) {
     if (send_term) ::kill(pid_, SIGTERM);
-    const auto deadline = std::chrono::steady_clock::now() + limit;
-    while (std::chrono::steady_clock::now() < deadline) {
-      int status = 0;
-      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
-        exited_ = true;
-        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-      }
-      std::this_thread::sleep_for(10ms);
-    }
-    return -1;
+    int status = 0;
+    if (!test::wait_until([&] { return ::waitpid(pid_, &status, WNOHANG) == pid_; }, limit)) return -1;
+    exited_ = true;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   }
   [[nodiscard]] bool started() const { return pid_ > 0; }
 
@@ -67,16 +62,15 @@ class SimProcess {
   bool exited_ = false;
 };
 
-std::unique_ptr<can::SeqPacketTransport> connect_when_ready(const std::string& path) {
-  const auto deadline = std::chrono::steady_clock::now() + 10s;
-  for (;;) {
-    try {
-      return can::SeqPacketTransport::connect(path);
-    } catch (const can::TransportError&) {
-      if (std::chrono::steady_clock::now() > deadline) throw;
-      std::this_thread::sleep_for(20ms);
-    }
-  }
+using test::connect_when_ready;
+
+// A process that has just started may answer its first heartbeat late on a loaded machine.
+CanArmOptions patient() {
+  CanArmOptions o;
+  o.connect_timeout = test::kGenerous;
+  o.ack_timeout = 2000ms;
+  o.heartbeat_timeout = 2000ms;
+  return o;
 }
 
 TEST(ArmSimProcess, MoveRoundTripAndCleanShutdownOnSigterm) {
@@ -85,7 +79,7 @@ TEST(ArmSimProcess, MoveRoundTripAndCleanShutdownOnSigterm) {
   SimProcess sim({"--socket", path, "--rate", "50"});
   ASSERT_TRUE(sim.started());
   {
-    CanArm arm(connect_when_ready(path), CanArmOptions{});
+    CanArm arm(connect_when_ready(path), patient());
     arm.connect();
     auto listener = connect_when_ready(path);  // a listen-only second client
     EXPECT_EQ(arm.advertised_telemetry_rate_hz(), 50);
@@ -93,15 +87,17 @@ TEST(ArmSimProcess, MoveRoundTripAndCleanShutdownOnSigterm) {
     target.translation() += Eigen::Vector3d(0.03, 0.01, -0.02);
     target.linear() = target.linear() * rot_z(deg2rad(5));
     arm.move_to(target, 0.2);
-    const ArmTelemetry t = arm.wait_until_settled(5000ms);
+    const ArmTelemetry t = arm.wait_until_settled(test::kGenerous);
     EXPECT_EQ(t.state, ArmState::idle);
     EXPECT_LT(pose_error(t.T_base_flange, target).translation_m.norm(), 1e-4);
     EXPECT_GT(arm.ping().count(), 0);
     size_t telemetry_frames = 0;
-    const auto deadline = std::chrono::steady_clock::now() + 300ms;
-    while (std::chrono::steady_clock::now() < deadline)
-      if (const auto f = listener->receive(20ms); f && f->can_id == can::kIdTelemetry) ++telemetry_frames;
-    EXPECT_GT(telemetry_frames, 0u);
+    EXPECT_TRUE(test::wait_until(
+        [&] {
+          if (const auto f = listener->receive(20ms); f && f->can_id == can::kIdTelemetry) ++telemetry_frames;
+          return telemetry_frames > 0;
+        },
+        test::kGenerous, 0ms));
   }
   EXPECT_EQ(sim.terminate_and_wait(true), 0);
   EXPECT_FALSE(std::filesystem::exists(path));  // the socket file is removed
@@ -113,13 +109,13 @@ TEST(ArmSimProcess, InjectedFaultFromTheCommandLine) {
   SimProcess sim({"--socket", path, "--fault", "fault:0x33"});
   ASSERT_TRUE(sim.started());
   {
-    CanArm arm(connect_when_ready(path), CanArmOptions{});
+    CanArm arm(connect_when_ready(path), patient());
     arm.connect();
     Pose target = ArmSimConfig::default_home();
     target.translation().x() += 0.1;
     arm.move_to(target, 0.2);
     try {
-      arm.wait_until_settled(5000ms);
+      arm.wait_until_settled(test::kGenerous);
       ADD_FAILURE() << "expected a fault";
     } catch (const ArmError& e) {
       EXPECT_EQ(e.kind(), ArmErrorKind::fault) << e.what();

@@ -3,6 +3,7 @@
 #include "algorithms/geometry/pose.hpp"
 #include "drivers/arm/can_arm.hpp"
 #include "simulators/arm/arm_sim.hpp"
+#include "tests/support/wait.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -245,15 +246,17 @@ TEST(ArmSimulator, ListenOnlySecondClientReceivesTheTelemetry) {
   Pose target = ArmSimConfig::default_home();
   target.translation().y() += 0.02;
   arm.move_to(target, 0.2);
-  arm.wait_until_settled(3000ms);
+  arm.wait_until_settled(test::kGenerous);
   // The listener reassembles telemetry on its own and sees the arm at the target.
   can::Reassembler rx(can::kIdTelemetry);
   std::optional<can::Telemetry> last;
-  const auto deadline = std::chrono::steady_clock::now() + 1s;
-  while (std::chrono::steady_clock::now() < deadline && !(last && last->state == can::WireState::idle &&
-                                                           std::abs(last->T_base_flange.translation().y() - 0.02) < 1e-4))
-    if (const auto f = listener->receive(50ms); f && f->can_id == can::kIdTelemetry)
-      if (const auto r = rx.feed(*f); r.complete) last = can::decode_telemetry(*r.complete);
+  test::wait_until(
+      [&] {
+        if (const auto f = listener->receive(50ms); f && f->can_id == can::kIdTelemetry)
+          if (const auto r = rx.feed(*f); r.complete) last = can::decode_telemetry(*r.complete);
+        return last && last->state == can::WireState::idle && std::abs(last->T_base_flange.translation().y() - 0.02) < 1e-4;
+      },
+      test::kGenerous, 0ms);
   ASSERT_TRUE(last);
   EXPECT_NEAR(last->T_base_flange.translation().y(), 0.02, 1e-4);
   // And the in-process getter agrees (for the simulated camera).

@@ -10,11 +10,14 @@
 #include "server/acquisition/exposure_sequencer.hpp"
 #include "simulators/gige/gige_world.hpp"
 #include "tests/server/daemon/process.hpp"
+#include "tests/support/arm_socket.hpp"
+#include "tests/support/gige_device.hpp"
 
 #include <gtest/gtest.h>
 
 #include <arv.h>
 
+#include <algorithm>
 #include <atomic>
 #include <filesystem>
 #include <fstream>
@@ -58,7 +61,11 @@ class SimBench {
     arm_sim_ = std::make_unique<test::Process>(
         std::vector<std::string>{"arm-sim", "--socket", socket_, "--config", (dir_ / "arm_sim.yaml").string()},
         (dir_ / "arm.out").string(), (dir_ / "arm.err").string());
-    arm_ = std::make_unique<CanArm>(connect_when_ready(), CanArmOptions{});
+    CanArmOptions o;  // a process just started may answer late on a loaded machine
+    o.connect_timeout = test::kGenerous;
+    o.ack_timeout = 2000ms;
+    o.heartbeat_timeout = 2000ms;
+    arm_ = std::make_unique<CanArm>(test::connect_when_ready(socket_), o);
     arm_->connect();
     std::vector<std::string> args = {"sim-gige", "--arm-socket", socket_, "--target", kTarget,
                                      "--seed", std::to_string(kSeed), "--scale", std::to_string(scale), "--no-noise",
@@ -93,31 +100,12 @@ class SimBench {
   }
 
  private:
-  std::unique_ptr<can::SeqPacketTransport> connect_when_ready() {
-    const auto deadline = std::chrono::steady_clock::now() + 10s;
-    for (;;) {
-      try {
-        return can::SeqPacketTransport::connect(socket_);
-      } catch (const can::TransportError&) {
-        if (std::chrono::steady_clock::now() > deadline) throw;
-        std::this_thread::sleep_for(20ms);
-      }
-    }
-  }
   // Ready when the device answers its control channel (a direct open, no discovery).
   void wait_for_camera() {
-    const auto deadline = std::chrono::steady_clock::now() + 30s;
-    while (std::chrono::steady_clock::now() < deadline) {
-      if (!gige_->running()) throw std::runtime_error("sta sim-gige exited at start: " + gige_->err());
-      GError* error = nullptr;
-      if (ArvCamera* cam = arv_camera_new(kAddress, &error)) {
-        g_object_unref(cam);
-        return;
-      }
-      g_clear_error(&error);
-      std::this_thread::sleep_for(100ms);
-    }
-    throw std::runtime_error("sta sim-gige did not answer on 127.0.0.1 within 30 s: " + gige_->err());
+    const bool answered = test::wait_until([&] { return !gige_->running() || test::gige_device_answers(kAddress); },
+                                           60s, 100ms);
+    if (!gige_->running()) throw std::runtime_error("sta sim-gige exited at start: " + gige_->err());
+    if (!answered) throw std::runtime_error("sta sim-gige did not answer on 127.0.0.1 within 60 s: " + gige_->err());
   }
 
   static inline int count_ = 0;
@@ -290,9 +278,13 @@ TEST_F(SimGigeTest, StreamedFramesAcrossExposureChangesAreAtTheExposureTheyRepor
     std::lock_guard lock(m);
     frames.emplace_back(f.exposure_us, cv::mean(f.image)[0] - black);
   });
+  // Two frames reported at each exposure before the next change.
   for (double t : {1000.0, 2000.0, 500.0, 3000.0}) {
     cam.set_exposure_us(t);
-    std::this_thread::sleep_for(600ms);
+    EXPECT_TRUE(test::wait_until([&] {
+      std::lock_guard lock(m);
+      return std::count_if(frames.begin(), frames.end(), [&](const auto& f) { return f.first == t; }) >= 2;
+    })) << "no frames at " << t << " us";
   }
   cam.stop_streaming();
   std::map<double, double> expected;
@@ -304,7 +296,7 @@ TEST_F(SimGigeTest, StreamedFramesAcrossExposureChangesAreAtTheExposureTheyRepor
     EXPECT_NEAR(signal, expected[t], 0.05 + 0.001 * expected[t]) << "frame reported at " << t << " us";
     seen.insert(t);
   }
-  EXPECT_GE(seen.size(), 3u);
+  EXPECT_EQ(seen.size(), 4u);
 }
 
 // The daemon's exposure loop (auto-exposure search, bracket) through AravisCamera against
@@ -337,11 +329,10 @@ TEST_F(SimGigeTest, FramesDuringAMotionShowTheLastSettledPoseAndTheNextSettledPo
   const Pose start = bench_->arm().telemetry().T_base_flange;
   const cv::Mat at_start = reference_->dn(reference_->irradiance(start), t);
   Pose shifted = start;
-  shifted.translation() += Eigen::Vector3d(0.0, 0.02, 0.0);  // 20 mm sideways, slowly
-  bench_->arm().move_to(shifted, 0.01);
-  const auto deadline = std::chrono::steady_clock::now() + 2s;
-  while (bench_->arm().telemetry().state != ArmState::moving && std::chrono::steady_clock::now() < deadline)
-    std::this_thread::sleep_for(5ms);
+  // 20 mm sideways, slowly: 4 s of motion leave a loaded machine time for the grab below.
+  shifted.translation() += Eigen::Vector3d(0.0, 0.02, 0.0);
+  bench_->arm().move_to(shifted, 0.005);
+  test::wait_until([&] { return bench_->arm().telemetry().state == ArmState::moving; });
   ASSERT_EQ(bench_->arm().telemetry().state, ArmState::moving);
   const Frame during = cam.grab(30s);
   ASSERT_EQ(bench_->arm().telemetry().state, ArmState::moving) << "the move ended before the grab: slow it down";
@@ -438,7 +429,7 @@ TEST(SimGigeFullResolution, ServesTheIcdSensorAtFullResolution) {
   // Streaming at a fixed pose: one exposure of the sensor model per frame.
   std::atomic<int> n{0};
   cam.start_streaming(4, [&](Frame&&) { ++n; });
-  std::this_thread::sleep_for(3s);
+  std::this_thread::sleep_for(3s);  // a frame rate, printed: the window is the measurement
   cam.stop_streaming();
   std::printf("full resolution: new pose to first frame %.0f ms; streaming %.2f fps\n", pose_ms, n / 3.0);
   cam.close();
