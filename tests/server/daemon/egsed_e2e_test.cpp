@@ -4,6 +4,8 @@
 // domain and archive, bounded timeouts, and kills what it started.
 #include "protocol/capture/capture_format.hpp"
 #include "tests/server/daemon/process.hpp"
+#include "tests/server/daemon/stage_truth.hpp"
+#include "tests/support/wait.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -32,7 +34,9 @@ struct Server {
   int domain;
   std::unique_ptr<Process> proc;
 
-  Server(const std::string& name, int dom, double scale = 0.25) : domain(dom) {
+  // exact: noise-free arm telemetry, so that the flange pose a result reports is the pose the
+  // camera rendered from, and a whole approach is bit-identical run to run.
+  Server(const std::string& name, int dom, double scale = 0.25, bool exact = false) : domain(dom) {
     dir = scratch_dir("egsed-" + name);
     archive = dir / "archive";
     std::string y = shipped_config();
@@ -44,6 +48,12 @@ struct Server {
     y = std::regex_replace(y, std::regex("domain: 0"), "domain: " + std::to_string(domain));
     y = std::regex_replace(y, std::regex("sim_scale: 1.0"), "sim_scale: " + std::to_string(scale));
     y = std::regex_replace(y, std::regex("server_id: egsed-sim"), "server_id: egsed-" + name);
+    if (exact) {
+      const std::string before = y;
+      y = std::regex_replace(y, std::regex("arm_telemetry_noise: \\{[^}]*\\}"),
+                             "arm_telemetry_noise: {position_m: 0, rotation_deg: 0}");
+      if (y == before) throw std::runtime_error("config/server/sim.yaml: no arm_telemetry_noise to zero");
+    }
     config = dir / "egsed.yaml";
     std::ofstream(config) << y;
   }
@@ -63,6 +73,29 @@ struct Server {
 ConsoleRun console(const Server& s, const std::vector<std::string>& args, std::chrono::seconds timeout = 60s,
                    int wait_server_s = 20) {
   return run_console(s.dir.string(), s.domain, args, timeout, wait_server_s);
+}
+
+// The state a console reads from the Status: polled until `state` and `arm_state` are as
+// wanted (each poll is a console started afterwards: a late joiner), or the deadline.
+json wait_for_status(const Server& s, const std::string& state, const std::string& arm_state) {
+  json st;
+  wait_until(
+      [&] {
+        st = console(s, {"status"}).j;
+        return st.is_object() && st.value("state", "") == state && st.value("arm_state", "") == arm_state;
+      },
+      kGenerous, 0ms);
+  return st;
+}
+
+// A pose block of the server configuration (rotation rows, translation_m).
+Pose pose_from_yaml(const YAML::Node& n) {
+  Pose T = Pose::Identity();
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) T.linear()(r, c) = n["rotation"][r][c].as<double>();
+    T.translation()(r) = n["translation_m"][r].as<double>();
+  }
+  return T;
 }
 
 // Whole captures only, and the index lists exactly the capture folders.
@@ -97,13 +130,12 @@ TEST(Egsed, LateJoiningConsoleGetsStatusAndPingWorks) {
   ASSERT_EQ(ping.code, 0) << ping.err << s.log();
   EXPECT_EQ(ping.j["outcome"], "succeeded");
   EXPECT_TRUE(ping.j["result"]["pong"].get<bool>());
-  std::this_thread::sleep_for(300ms);
-  // A console that starts after every status change still gets the current status.
-  const auto st = console(s, {"status"});
-  ASSERT_EQ(st.code, 0) << st.err;
-  EXPECT_EQ(st.j["state"], "idle");
-  EXPECT_EQ(st.j["server_id"], "egsed-status");
-  EXPECT_EQ(st.j["arm_state"], "idle");
+  // A console that starts after every status change still gets the current status (idle
+  // once the ping's result is out: polled, as the state may change just after it).
+  const json st = wait_for_status(s, "idle", "idle");
+  EXPECT_EQ(st.value("state", ""), "idle") << st.dump();
+  EXPECT_EQ(st.value("server_id", ""), "egsed-status");
+  EXPECT_EQ(st.value("arm_state", ""), "idle");
 }
 
 TEST(Egsed, BadInputIsRejectedWithTheReasonAndTheServerKeepsRunning) {
@@ -181,19 +213,21 @@ TEST(Egsed, BusyPolicyAbortDuringMoveAndTwoConsoles) {
   EXPECT_EQ(aborted.j["outcome"], "aborted");
   const auto q = console(s, {"result", queued.j["command_id"].get<std::string>()});
   EXPECT_EQ(q.j["outcome"], "aborted");
-  std::this_thread::sleep_for(500ms);
-  const auto st = console(s, {"status"});
-  EXPECT_EQ(st.j["state"], "idle");
-  EXPECT_EQ(st.j["arm_state"], "idle");
+  // The arm comes to rest after the abort: polled, not slept on.
+  const json st = wait_for_status(s, "idle", "idle");
+  EXPECT_EQ(st.value("state", ""), "idle") << st.dump();
+  EXPECT_EQ(st.value("arm_state", ""), "idle");
   EXPECT_EQ(count_captures(s.archive), 0);
   EXPECT_EQ(console(s, {"send", "ping"}).code, 0);
 }
 
 // The README's main job as a test: the shipped approach sequence run by `sta console run`
 // against a full-size simulated camera and the simulated arm; the JUnit and HTML reports
-// say it passed, and every stage's error against truth is within the sequence's bounds.
+// say it passed, and every stage's error against truth is within the sequence's bounds. The
+// errors are computed here, from the configured world and the flange pose each stage
+// reports, not taken from the daemon's result.
 TEST(Egsed, FullProgressiveApproachSequencePassesWithinTheTruthBounds) {
-  Server s("approach", 177, 1.0);
+  Server s("approach", 177, 1.0, true);
   s.start();
   const fs::path report = s.dir / "report";
   const std::string sequence = std::string(STA_SOURCE_DIR) + "/sequences/bit_carousel_approach.yaml";
@@ -212,18 +246,26 @@ TEST(Egsed, FullProgressiveApproachSequencePassesWithinTheTruthBounds) {
         bounds[st.first.as<std::string>()] = {st.second["translation_norm_mm"].as<double>(),
                                               st.second["rotation_norm_deg"].as<double>()};
   ASSERT_EQ(bounds.size(), 3u);
-  std::set<std::string> seen;
-  for (const auto& step : r.j["steps"])
-    for (const auto& row : step["errors"]) {
-      const std::string vp = row["viewpoint"];
-      ASSERT_TRUE(row.contains("error")) << row.dump();
-      ASSERT_TRUE(bounds.count(vp)) << vp;
-      EXPECT_LE(row["error"]["translation_norm_mm"].get<double>(), bounds[vp].first) << vp;
-      EXPECT_LE(row["error"]["rotation_norm_deg"].get<double>(), bounds[vp].second) << vp;
-      EXPECT_EQ(row["status"], "ok") << vp;
-      seen.insert(vp);
+  // The truth: where the configured world puts the target.
+  const auto config = YAML::LoadFile(s.config.string());
+  const Pose T_base_target = pose_from_yaml(config["simulation"]["world"]["bit_carousel"]["T_base_target"]);
+  const Pose& T_flange_cam = icd().hand_eye.T_flange_cam;
+  std::vector<std::string> seen;
+  for (const auto& step : r.j["steps"]) {
+    if (step.value("name", "") != "approach") continue;
+    for (const auto& stage : step["outcome"]["result"]["stages"]) {
+      const std::string vp = stage.value("viewpoint", "");
+      SCOPED_TRACE(vp);
+      ASSERT_TRUE(bounds.count(vp));
+      ASSERT_EQ(stage["result"].value("status", ""), "ok") << stage.dump();
+      const StageTruth g = grade_stage(stage, T_flange_cam, T_base_target);
+      EXPECT_LE(g.translation_mm, bounds[vp].first);
+      EXPECT_LE(g.rotation_deg, bounds[vp].second);
+      std::printf("approach %-12s error vs truth %.5f mm %.5f deg\n", vp.c_str(), g.translation_mm, g.rotation_deg);
+      seen.push_back(vp);
     }
-  EXPECT_EQ(seen, (std::set<std::string>{"far", "intermediate", "close"}));
+  }
+  EXPECT_EQ(seen, (std::vector<std::string>{"far", "intermediate", "close"}));
 
   // JUnit: one testcase per step (2 setup, 2 steps, 1 teardown), none failed or skipped.
   const std::string junit = Process::slurp((report / "junit.xml").string());
@@ -246,9 +288,7 @@ TEST(Egsed, ConsoleKilledMidCommandCollectsTheResultOnReconnect) {
   Process c({"console", "--json", "--domain", std::to_string(s.domain), "send", "acquire_hdr", "--id", "kc:1"},
             (s.dir / "kc.out").string(), (s.dir / "kc.err").string());
   // Kill it once the server has accepted the command.
-  const auto deadline = std::chrono::steady_clock::now() + 20s;
-  while (s.log().find("command kc:1") == std::string::npos && std::chrono::steady_clock::now() < deadline)
-    std::this_thread::sleep_for(20ms);
+  EXPECT_TRUE(wait_until([&] { return s.log().find("command kc:1") != std::string::npos; }, 60s)) << s.log();
   c.signal(SIGKILL);
   c.wait(5s);
   // Killed mid-command: the server had not finished, and the console printed nothing.
@@ -267,10 +307,15 @@ TEST(Egsed, KillNineMidAcquisitionLeavesOnlyWholeCapturesAfterRestart) {
   ASSERT_EQ(console(s, {"send", "acquire", "--exposure_us", "500"}).code, 0) << s.log();
   Process c({"console", "--json", "--domain", std::to_string(s.domain), "send", "acquire_hdr"}, (s.dir / "k9.out").string(),
             (s.dir / "k9.err").string());
-  const auto deadline = std::chrono::steady_clock::now() + 30s;
-  while (s.log().find("acquire_hdr") == std::string::npos && std::chrono::steady_clock::now() < deadline)
-    std::this_thread::sleep_for(10ms);
-  std::this_thread::sleep_for(150ms);
+  // Killed while the bracket's capture is being written (its .tmp- folder exists), or, if the
+  // write slipped between two looks, just after it: either way the archive must stay whole.
+  const auto writing = [&] {
+    for (const auto& e : fs::directory_iterator(s.archive))
+      if (e.path().filename().string().rfind(".tmp-", 0) == 0) return true;
+    return false;
+  };
+  EXPECT_TRUE(wait_until([&] { return writing() || count_captures(s.archive) >= 2; }, 60s, 1ms)) << s.log();
+  std::printf("killed %s\n", writing() ? "during the capture write" : "after the capture write");
   s.proc->signal(SIGKILL);
   s.proc->wait(5s);
   c.signal(SIGKILL);

@@ -9,6 +9,8 @@
 #include "protocol/capture/capture_format.hpp"
 #include "simulators/gige/gige_world.hpp"
 #include "tests/server/daemon/process.hpp"
+#include "tests/server/daemon/stage_truth.hpp"
+#include "tests/support/wait.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -47,15 +49,6 @@ gige::GigeWorldRequest world_request() {
   return r;
 }
 
-bool wait_until(const std::function<bool()>& ready, std::chrono::milliseconds timeout) {
-  const auto deadline = std::chrono::steady_clock::now() + timeout;
-  while (!ready()) {
-    if (std::chrono::steady_clock::now() > deadline) return false;
-    std::this_thread::sleep_for(50ms);
-  }
-  return true;
-}
-
 // The three processes; every one is stopped (SIGTERM, then SIGKILL by ~Process) whatever
 // happens in the test.
 class AravisBench {
@@ -85,7 +78,7 @@ class AravisBench {
     arm_ = std::make_unique<Process>(
         std::vector<std::string>{"arm-sim", "--socket", socket_, "--config", (dir_ / "arm_sim.yaml").string()},
         file("arm.out"), file("arm.err"));
-    if (!wait_until([&] { return fs::exists(socket_) || !arm_->running(); }, 10s) || !arm_->running())
+    if (!wait_until([&] { return fs::exists(socket_) || !arm_->running(); }) || !arm_->running())
       throw std::runtime_error("sta arm-sim did not listen on " + socket_ + ": " + arm_->err());
     const auto w = world_request();
     gige_ = std::make_unique<Process>(
@@ -172,14 +165,14 @@ StageErrors check_stage(const json& stage, const gige::GigeWorld& world, const f
     return out;
   }
   EXPECT_FALSE(stage.contains("truth")) << "the daemon has no truth on the aravis backend";
-  const Pose T_base_flange = pose_from_json(stage["T_base_flange"], "T_base_flange");
-  const Pose truth_T_cam_target = (T_base_flange * world.T_flange_cam).inverse() * world.T_base_scene;
-  const PoseError e = pose_error(pose_from_json(stage["result"]["T_cam_target"], "result.T_cam_target"), truth_T_cam_target);
-  out.translation_mm = e.translation_m.norm() * 1000.0;
-  out.rotation_deg = rad2deg(e.rotation_rad.norm());
+  const StageTruth graded = grade_stage(stage, world.T_flange_cam, world.T_base_scene);
+  const Pose& truth_T_cam_target = graded.T_cam_target;
+  out.translation_mm = graded.translation_mm;
+  out.rotation_deg = graded.rotation_deg;
   EXPECT_LT(out.translation_mm, 1.0) << "estimate " << stage["result"]["T_cam_target"].dump();
   EXPECT_LT(out.rotation_deg, 0.25);
   const PoseError eb = pose_error(pose_from_json(stage["T_base_target_est"], "T_base_target_est"), world.T_base_scene);
+  std::printf("%s T_base_target error %.4f mm\n", vp.c_str(), eb.translation_m.norm() * 1000.0);
   EXPECT_LT(eb.translation_m.norm() * 1000.0, 1.0);
   if (!stage["result"].contains("glove_offset_mm")) {
     ADD_FAILURE() << "no glove offset: " << stage["result"].dump(2);
@@ -249,6 +242,7 @@ TEST(EgsedAravis, ProgressiveApproachThroughAravisCameraMatchesTheSimulatorTruth
   EXPECT_GT(errors[0].prior_mm, 10.0);
   const PoseError final_error =
       pose_error(pose_from_json(run.j["result"]["T_base_target_est"], "T_base_target_est"), world.T_base_scene);
+  std::printf("final T_base_target error %.4f mm\n", final_error.translation_m.norm() * 1000.0);
   EXPECT_LT(final_error.translation_m.norm() * 1000.0, 1.0);
 
   // The archive: exactly these three captures, all indexed, nothing left half-written.
