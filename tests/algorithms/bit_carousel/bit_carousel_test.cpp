@@ -7,6 +7,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
+#include <cstdio>
 #include <map>
 #include <numeric>
 
@@ -75,7 +77,10 @@ TEST(BitCarouselDetector, FindsEveryVisibleBoltWithSubPixelCentres) {
     }
   }
   EXPECT_EQ(found, 18) << "detections: " << det.size() << " dark " << st.dark_blobs << " bright " << st.bright_blobs;
-  EXPECT_LT(worst, 0.15);  // sub-pixel edges, not blob centroids
+  std::printf("worst bolt centre error %.4f px\n", worst);
+  // Sub-pixel edges, not blob centroids. Regression guard: measured 0.0456 px (deterministic
+  // render); the bound is 2.4x that, so a threefold loss fails.
+  EXPECT_LT(worst, 0.11);
   EXPECT_LE(static_cast<int>(det.size()), 18 + 2);  // stations and glove marks are not bolts
 }
 
@@ -117,17 +122,23 @@ TEST(BitCarouselLocalize, FindsBoltsBesideAndAcrossACastShadowEdge) {
   ASSERT_TRUE(L.T_cam_target) << L.error;
   EXPECT_EQ(L.status, "ok") << L.error;
   const PoseError e = pose_error(*L.T_cam_target, truth);
-  EXPECT_LT(rad2deg(e.rotation_rad.norm()), 0.2) << e.rotation_rad.transpose();
-  EXPECT_LT(e.translation_m.norm() * 1000, 0.8) << e.translation_m.transpose();
+  std::printf("error %.5f mm %.5f deg\n", e.translation_m.norm() * 1000, rad2deg(e.rotation_rad.norm()));
+  // Regression guard: measured 0.0121 mm / 0.0526 deg (deterministic render); bounds 2.5x.
+  EXPECT_LT(rad2deg(e.rotation_rad.norm()), 0.13) << e.rotation_rad.transpose();
+  EXPECT_LT(e.translation_m.norm() * 1000, 0.030) << e.translation_m.transpose();
   for (int i = 0; i < 3; ++i) {
     EXPECT_LT(std::abs(e.rotation_rad[i]), 5.0 * std::sqrt(L.covariance(i, i)) + 1e-6);
     EXPECT_LT(std::abs(e.translation_m[i]), 5.0 * std::sqrt(L.covariance(3 + i, 3 + i)) + 1e-6);
   }
 }
 
+// Bounds are regression guards: about 2.5x the error this very case measured (deterministic
+// render and localizer, so one run is the figure), so that a threefold loss of accuracy fails.
+// The published table's 50 cm figures (0.83 mm, 0.41 deg) are 30-200x looser.
 struct Case {
   std::string viewpoint;
   double prior_sigmas;
+  double max_mm, max_deg, max_glove_mm;
 };
 
 class BitCarouselLocalize : public ::testing::TestWithParam<Case> {};
@@ -140,21 +151,26 @@ TEST_P(BitCarouselLocalize, RecoversPoseAndGlove) {
   ASSERT_TRUE(L.T_cam_target) << L.error;
   EXPECT_EQ(L.status, "ok") << L.error;
   const auto e = pose_error(*L.T_cam_target, s.truth);
-  // Half-resolution images: bounds at the published table's 50 cm figures.
-  EXPECT_LT(rad2deg(e.rotation_rad.norm()), 0.2) << e.rotation_rad.transpose();
-  EXPECT_LT(e.translation_m.norm() * 1000, 0.8) << e.translation_m.transpose();
+  std::printf("error %.5f mm %.5f deg; glove %.4f %.4f mm\n", e.translation_m.norm() * 1000, rad2deg(e.rotation_rad.norm()),
+              L.glove_offset_mm ? L.glove_offset_mm->x() - 1.2 : NAN, L.glove_offset_mm ? L.glove_offset_mm->y() + 2.1 : NAN);
+  EXPECT_LT(rad2deg(e.rotation_rad.norm()), c.max_deg) << e.rotation_rad.transpose();
+  EXPECT_LT(e.translation_m.norm() * 1000, c.max_mm) << e.translation_m.transpose();
   // Honest uncertainty: the error within a few reported sigmas per axis.
   for (int i = 0; i < 3; ++i) {
     EXPECT_LT(std::abs(e.rotation_rad[i]), 5.0 * std::sqrt(L.covariance(i, i)) + 1e-6);
     EXPECT_LT(std::abs(e.translation_m[i]), 5.0 * std::sqrt(L.covariance(3 + i, 3 + i)) + 1e-6);
   }
   ASSERT_TRUE(L.glove_offset_mm);
-  EXPECT_NEAR(L.glove_offset_mm->x(), 1.2, 0.3);
-  EXPECT_NEAR(L.glove_offset_mm->y(), -2.1, 0.3);
+  EXPECT_NEAR(L.glove_offset_mm->x(), 1.2, c.max_glove_mm);
+  EXPECT_NEAR(L.glove_offset_mm->y(), -2.1, c.max_glove_mm);
 }
 
+// Measured (translation, rotation, worst glove axis): far prior 0: 0.0086 mm, 0.0300 deg,
+// 0.034 mm; far prior 3: 0.0101 mm, 0.0302 deg, 0.035 mm; close prior 1: 0.0038 mm,
+// 0.0043 deg, 0.0022 mm.
 INSTANTIATE_TEST_SUITE_P(Viewpoints, BitCarouselLocalize,
-                         ::testing::Values(Case{"far", 0.0}, Case{"far", 3.0}, Case{"close", 1.0}),
+                         ::testing::Values(Case{"far", 0.0, 0.022, 0.075, 0.085}, Case{"far", 3.0, 0.025, 0.075, 0.088},
+                                           Case{"close", 1.0, 0.0095, 0.011, 0.0055}),
                          [](const ::testing::TestParamInfo<Case>& p) {
                            return p.param.viewpoint + "_prior_" + std::to_string(static_cast<int>(p.param.prior_sigmas)) + "sigma";
                          });

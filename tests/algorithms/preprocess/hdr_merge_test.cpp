@@ -63,7 +63,9 @@ TEST(HdrMerge, PatchMeansWithinTwoPercentWhereSomeFrameExposedThemWell) {
     ++checked;
     const double rel = mean / value - 1.0;
     worst = std::max(worst, std::abs(rel));
-    EXPECT_LT(std::abs(rel), 0.02) << "patch of " << value << " e-/s reads " << mean;
+    // Regression guard: the worst patch measured 0.449 % (seeded noise, same every run); the
+    // bound is 2.45x that, so a threefold loss fails.
+    EXPECT_LT(std::abs(rel), 0.011) << "patch of " << value << " e-/s reads " << mean;
     EXPECT_EQ(cv::countNonZero(out.flags(rect)), 0) << "patch of " << value << " e-/s has flagged pixels";
   }
   EXPECT_GT(checked, 35);

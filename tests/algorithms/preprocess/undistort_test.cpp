@@ -95,7 +95,8 @@ TEST(Undistort, PointUndistortionBeatsImageRemapForCircleCentres) {
               "[figure]   distorted image, edge points undistorted rms %.4f px  max %.4f px\n"
               "[figure]   remapped (undistorted) image             rms %.4f px  max %.4f px\n",
               rms_a, worst_centre, rms_b, worst_points, rms_c, worst_remap);
-  EXPECT_LT(rms_b, 0.02);
+  // Regression guard: measured rms 0.0055 px (deterministic); bound 2.5x, so a threefold loss fails.
+  EXPECT_LT(rms_b, 0.014);
   EXPECT_LE(rms_b, rms_c);
 }
 

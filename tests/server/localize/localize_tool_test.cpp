@@ -83,9 +83,12 @@ TEST(StaLocalize, SimulatedFarCaptureWithinErrorBounds) {
   EXPECT_NE(r.out.find("\"sta-result/1\""), std::string::npos);  // printed on stdout too
   const json truth = read_json(d / "capture.json")["truth"];
   const auto e = pose_error(pose_from_json(res["T_cam_target"], "T_cam_target"), pose_from_json(truth["T_cam_target"], "truth"));
-  // One capture at 0.8 m: at most the published far-viewpoint mean magnitude (0.83 mm, 0.414 deg).
-  EXPECT_LT(e.translation_m.norm() * 1000, 0.83) << e.translation_m.transpose();
-  EXPECT_LT(rad2deg(e.rotation_rad.norm()), 0.414) << e.rotation_rad.transpose();
+  std::printf("error %.5f mm %.5f deg\n", e.translation_m.norm() * 1000, rad2deg(e.rotation_rad.norm()));
+  // Regression guard: this seeded capture measured 0.00244 mm / 0.0109 deg (same figure every
+  // run); the bounds are 2.5x that, so a threefold loss fails. (The published far-viewpoint
+  // means, 0.83 mm / 0.414 deg, are 300x and 40x looser.)
+  EXPECT_LT(e.translation_m.norm() * 1000, 0.0061) << e.translation_m.transpose();
+  EXPECT_LT(rad2deg(e.rotation_rad.norm()), 0.027) << e.rotation_rad.transpose();
   ASSERT_TRUE(res.contains("glove_offset_mm"));
   EXPECT_TRUE(res.contains("covariance_6x6"));
   EXPECT_FALSE(cv::imread((d / "overlay.png").string()).empty());
@@ -99,9 +102,12 @@ TEST(StaLocalize, SimulatedFarCaptureGloveOffset) {
   const json res = read_json(d / "result.json");
   const json truth = read_json(d / "capture.json")["truth"];
   ASSERT_TRUE(res.contains("glove_offset_mm"));
-  // The acceptance bound is 0.3 mm mean at the close viewpoint; far is the hardest view.
-  EXPECT_NEAR(res["glove_offset_mm"][0].get<double>(), truth["glove_offset_mm"][0].get<double>(), 0.3);
-  EXPECT_NEAR(res["glove_offset_mm"][1].get<double>(), truth["glove_offset_mm"][1].get<double>(), 0.3);
+  std::printf("glove error %.4f %.4f mm\n", res["glove_offset_mm"][0].get<double>() - truth["glove_offset_mm"][0].get<double>(),
+              res["glove_offset_mm"][1].get<double>() - truth["glove_offset_mm"][1].get<double>());
+  // The acceptance bound is 0.3 mm mean at the close viewpoint; far is the hardest view. As a
+  // regression guard: measured 0.0080 / 0.0012 mm on this seeded capture, bound 2.5x the worse.
+  EXPECT_NEAR(res["glove_offset_mm"][0].get<double>(), truth["glove_offset_mm"][0].get<double>(), 0.020);
+  EXPECT_NEAR(res["glove_offset_mm"][1].get<double>(), truth["glove_offset_mm"][1].get<double>(), 0.020);
   EXPECT_EQ(res["diagnostics"]["glove_marks_matched"].get<int>(), 5);
 }
 
