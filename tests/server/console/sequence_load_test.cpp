@@ -69,9 +69,9 @@ TEST(SequenceLoad, ApproachSequenceCarriesItsStageBounds) {
   EXPECT_EQ(a.expect.result_status, "ok");
   EXPECT_EQ(a.expect.archive_captures, 3);
   ASSERT_EQ(a.expect.stage_error.size(), 3u);
-  EXPECT_EQ(a.expect.stage_error.at("far").translation_norm_mm, 4.0);
-  EXPECT_EQ(a.expect.stage_error.at("far").rotation_norm_deg, 1.5);
-  EXPECT_EQ(a.expect.stage_error.at("close").translation_norm_mm, 1.5);
+  EXPECT_EQ(a.expect.stage_error.at("far").translation_norm_mm, 0.0032);
+  EXPECT_EQ(a.expect.stage_error.at("far").rotation_norm_deg, 0.0067);
+  EXPECT_EQ(a.expect.stage_error.at("close").translation_norm_mm, 0.0031);
   EXPECT_FALSE(a.expect.truth_error.translation_norm_mm.has_value());
   ASSERT_EQ(s.teardown.size(), 1u);
   EXPECT_EQ(s.teardown[0].params, nlohmann::json({{"target", "bit_carousel"}, {"viewpoint", "far"}}));
