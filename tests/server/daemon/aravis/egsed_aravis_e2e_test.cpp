@@ -21,6 +21,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <map>
 #include <regex>
 #include <set>
 
@@ -156,6 +157,17 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
 struct StageErrors {
   double translation_mm = NAN, rotation_deg = NAN, glove_mm = NAN, prior_mm = NAN;
 };
+
+// Regression guards, about 2.5x the worst of 9 runs (the frames' noise depends on how many the
+// exposure search takes, so runs differ): measured far 0.0034-0.0067 mm 0.0002-0.0018 deg,
+// intermediate 0.0002-0.0017 mm 0.0002-0.0015 deg, close 0.0004-0.0010 mm 0.0004-0.0013 deg,
+// glove at most 0.0019 mm. A threefold loss of accuracy fails.
+struct StageBound {
+  double translation_mm, rotation_deg;
+};
+const std::map<std::string, StageBound> kStageBounds = {
+    {"far", {0.017, 0.0045}}, {"intermediate", {0.0042, 0.0039}}, {"close", {0.0026, 0.0033}}};
+constexpr double kGloveBoundMm = 0.0048;
 StageErrors check_stage(const json& stage, const gige::GigeWorld& world, const fs::path& archive) {
   StageErrors out;
   const std::string vp = stage.value("viewpoint", "?");
@@ -165,22 +177,27 @@ StageErrors check_stage(const json& stage, const gige::GigeWorld& world, const f
     return out;
   }
   EXPECT_FALSE(stage.contains("truth")) << "the daemon has no truth on the aravis backend";
+  if (!kStageBounds.count(vp)) {
+    ADD_FAILURE() << "unexpected viewpoint " << vp;
+    return out;
+  }
+  const StageBound bound = kStageBounds.at(vp);
   const StageTruth graded = grade_stage(stage, world.T_flange_cam, world.T_base_scene);
   const Pose& truth_T_cam_target = graded.T_cam_target;
   out.translation_mm = graded.translation_mm;
   out.rotation_deg = graded.rotation_deg;
-  EXPECT_LT(out.translation_mm, 1.0) << "estimate " << stage["result"]["T_cam_target"].dump();
-  EXPECT_LT(out.rotation_deg, 0.25);
+  EXPECT_LT(out.translation_mm, bound.translation_mm) << "estimate " << stage["result"]["T_cam_target"].dump();
+  EXPECT_LT(out.rotation_deg, bound.rotation_deg);
   const PoseError eb = pose_error(pose_from_json(stage["T_base_target_est"], "T_base_target_est"), world.T_base_scene);
-  std::printf("%s T_base_target error %.4f mm\n", vp.c_str(), eb.translation_m.norm() * 1000.0);
-  EXPECT_LT(eb.translation_m.norm() * 1000.0, 1.0);
+  std::printf("%s T_base_target error %.5f mm\n", vp.c_str(), eb.translation_m.norm() * 1000.0);
+  EXPECT_LT(eb.translation_m.norm() * 1000.0, bound.translation_mm);  // the same error, in the base frame
   if (!stage["result"].contains("glove_offset_mm")) {
     ADD_FAILURE() << "no glove offset: " << stage["result"].dump(2);
   } else {
     const Eigen::Vector2d glove(stage["result"]["glove_offset_mm"][0].get<double>(),
                                 stage["result"]["glove_offset_mm"][1].get<double>());
     out.glove_mm = (glove - world.spec.glove_offset_m * 1000.0).norm();
-    EXPECT_LT(out.glove_mm, 0.3) << "glove " << glove.transpose();
+    EXPECT_LT(out.glove_mm, kGloveBoundMm) << "glove " << glove.transpose();
   }
 
   // The capture: whole, in this archive, at the ICD resolution, with the pose and no truth.
@@ -213,7 +230,7 @@ StageErrors check_stage(const json& stage, const gige::GigeWorld& world, const f
 
 // The progressive approach (far, intermediate, close; each estimate places the next
 // viewpoint), every frame through AravisCamera at the ICD resolution: each stage within
-// 1 mm and 0.25 deg of the simulator's truth, the three captures archived whole and indexed,
+// kStageBounds of the simulator's truth, the three captures archived whole and indexed,
 // and sta-localize on the close capture reproduces the live result exactly.
 TEST(EgsedAravis, ProgressiveApproachThroughAravisCameraMatchesTheSimulatorTruthAndIsArchived) {
   const auto t_start = std::chrono::steady_clock::now();
@@ -242,8 +259,8 @@ TEST(EgsedAravis, ProgressiveApproachThroughAravisCameraMatchesTheSimulatorTruth
   EXPECT_GT(errors[0].prior_mm, 10.0);
   const PoseError final_error =
       pose_error(pose_from_json(run.j["result"]["T_base_target_est"], "T_base_target_est"), world.T_base_scene);
-  std::printf("final T_base_target error %.4f mm\n", final_error.translation_m.norm() * 1000.0);
-  EXPECT_LT(final_error.translation_m.norm() * 1000.0, 1.0);
+  std::printf("final T_base_target error %.5f mm\n", final_error.translation_m.norm() * 1000.0);
+  EXPECT_LT(final_error.translation_m.norm() * 1000.0, kStageBounds.at("close").translation_mm);  // the close stage's
 
   // The archive: exactly these three captures, all indexed, nothing left half-written.
   EXPECT_EQ(run.j.value("archive_path", ""), captures[0] + ";" + captures[1] + ";" + captures[2]);
@@ -276,7 +293,7 @@ TEST(EgsedAravis, ProgressiveApproachThroughAravisCameraMatchesTheSimulatorTruth
   std::printf("aravis e2e: approach %.1f s command to result; test %.1f s\n", approach_s, seconds_since(t_start));
   for (size_t i = 0; i < stages.size() && i < errors.size(); ++i) {
     const auto& t = stages[i]["timing_ms"];
-    std::printf("  %-12s error vs truth %.4f mm %.4f deg, glove %.4f mm; acquisition %.0f ms, preprocessing %.0f ms, "
+    std::printf("  %-12s error vs truth %.5f mm %.5f deg, glove %.5f mm; acquisition %.0f ms, preprocessing %.0f ms, "
                 "localization %.0f ms\n",
                 viewpoints[i].c_str(), errors[i].translation_mm, errors[i].rotation_deg, errors[i].glove_mm,
                 t.value("acquisition", 0.0), t.value("preprocessing", 0.0), t.value("localization", 0.0));
