@@ -8,6 +8,9 @@
 #
 # Logs: build/stress/run-N.log. Prints per run: passed / failed / total, wall time and load
 # average; then a summary line.
+# The GigE tests (label aravis, sim-gige) serve on 127.0.0.1:3956, one per machine: CTest's
+# RESOURCE_LOCK keeps this suite's apart, but another checkout's tests running at the same time
+# take the port and fail them here ("UDP port 3956 on 127.0.0.1 is already taken").
 set -uo pipefail
 cd "$(dirname "$0")/.."
 
