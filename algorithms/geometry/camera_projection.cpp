@@ -67,6 +67,11 @@ CameraModel scaled_camera(CameraModel c, double s) {
   c.fy *= s;
   c.cx = (c.cx + 0.5) * s - 0.5;
   c.cy = (c.cy + 0.5) * s - 0.5;
+  // The calibration's pixel sigmas are pixels of this sensor too (k1, k2 are normalised).
+  c.calibration_sigma.fx *= s;
+  c.calibration_sigma.fy *= s;
+  c.calibration_sigma.cx *= s;
+  c.calibration_sigma.cy *= s;
   c.pixel_pitch_um /= s;
   c.diffraction_psf_sigma_px *= s;
   c.name += "_x" + std::to_string(s);

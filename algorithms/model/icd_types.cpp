@@ -10,6 +10,13 @@ namespace {
 double deg2rad(double d) { return d * std::numbers::pi / 180.0; }
 }  // namespace
 
+Eigen::Matrix<double, 6, 6> CalibrationUncertainty::covariance() const {
+  const Eigen::Matrix<double, 6, 1> s = (Eigen::Matrix<double, 6, 1>() << fx, fy, cx, cy, k1, k2).finished();
+  Eigen::Matrix<double, 6, 6> C = s.cwiseAbs2().asDiagonal();
+  C(0, 1) = C(1, 0) = fx * fy;
+  return C;
+}
+
 double CameraModel::half_diagonal_px() const {
   return 0.5 * std::hypot(static_cast<double>(width), static_cast<double>(height));
 }

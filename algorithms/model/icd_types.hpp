@@ -3,6 +3,7 @@
 // so that algorithms, simulators and the daemon share one definition.
 #pragma once
 
+#include <Eigen/Core>
 #include <Eigen/Geometry>
 
 #include <array>
@@ -21,6 +22,19 @@ struct Material {
   double roughness = 1.0;
 };
 
+// camera/sta_reference_camera.yaml calibration_uncertainty: the 1-sigma error of the bench
+// calibration. The written intrinsics differ from the real camera's by about this much, an
+// error no localizer can measure; it only propagates into the pose covariance. All zero
+// when the file states none.
+struct CalibrationUncertainty {
+  double fx = 0, fy = 0, cx = 0, cy = 0;  // pixels
+  double k1 = 0, k2 = 0;
+  [[nodiscard]] bool any() const { return fx > 0 || fy > 0 || cx > 0 || cy > 0 || k1 > 0 || k2 > 0; }
+  // Covariance of (fx, fy, cx, cy, k1, k2): fx and fy err together (one focal length,
+  // correlation 1, as the ICD says), the rest independently.
+  [[nodiscard]] Eigen::Matrix<double, 6, 6> covariance() const;
+};
+
 // camera/sta_reference_camera.yaml
 struct CameraModel {
   std::string name;
@@ -29,6 +43,7 @@ struct CameraModel {
   double pixel_pitch_um = 0.0;
   double fx = 0, fy = 0, cx = 0, cy = 0;  // pixels, (0,0) = centre of the top-left pixel
   double k1 = 0, k2 = 0, p1 = 0, p2 = 0, k3 = 0;  // OpenCV order on normalised coordinates
+  CalibrationUncertainty calibration_sigma;
   // optics
   double focal_length_mm = 0.0;
   double f_number = 0.0;

@@ -32,6 +32,31 @@ const std::set<std::string> kKnownKeys = {"format", "target", "camera_file", "ca
 
 }  // namespace
 
+json camera_model_to_json(const CameraModel& c) {
+  json j;
+  j["name"] = c.name;
+  j["model"] = "pinhole_brown_conrady";
+  j["resolution"] = {{"width", c.width}, {"height", c.height}};
+  j["pixel_pitch_um"] = c.pixel_pitch_um;
+  j["intrinsics"] = {{"fx", c.fx}, {"fy", c.fy}, {"cx", c.cx}, {"cy", c.cy}};
+  j["distortion"] = {{"k1", c.k1}, {"k2", c.k2}, {"p1", c.p1}, {"p2", c.p2}, {"k3", c.k3}};
+  if (const auto& u = c.calibration_sigma; u.any())
+    j["calibration_uncertainty"] = {{"fx", u.fx}, {"fy", u.fy}, {"cx", u.cx}, {"cy", u.cy}, {"k1", u.k1}, {"k2", u.k2}};
+  j["optics"] = {{"focal_length_mm", c.focal_length_mm}, {"f_number", c.f_number}, {"focus_distance_m", c.focus_distance_m},
+                 {"diffraction_psf_sigma_px", c.diffraction_psf_sigma_px}};
+  j["sensor"] = {{"bit_depth", c.bit_depth},
+                 {"black_level_dn", c.black_level_dn},
+                 {"full_well_e", c.full_well_e},
+                 {"gain_e_per_dn", c.gain_e_per_dn},
+                 {"read_noise_e", c.read_noise_e},
+                 {"dark_current_e_per_s", c.dark_current_e_per_s},
+                 {"prnu_rms", c.prnu_rms},
+                 {"exposure_us", {{"min", c.exposure_min_us}, {"max", c.exposure_max_us}}}};
+  j["vignetting"] = {{"a1", c.vignetting_a1}, {"a2", c.vignetting_a2}};
+  j["photometry"] = {{"sun_albedo1_e_per_s", c.sun_albedo1_e_per_s}, {"sky_fraction", c.sky_fraction}};
+  return j;
+}
+
 json pose_to_json(const Pose& T) {
   json rows = json::array();
   const Eigen::Matrix4d M = T.matrix();
@@ -175,6 +200,7 @@ json capture_manifest_to_json(const CaptureManifest& m) {
   j["format"] = "sta-capture/1";
   j["target"] = m.target;
   if (m.camera_file) j["camera_file"] = *m.camera_file;
+  else if (m.camera_inline) j["camera"] = camera_model_to_json(*m.camera_inline);
   if (m.flat_field_file) j["flat_field_file"] = *m.flat_field_file;
   json views = json::array();
   for (const auto& v : m.views) {

@@ -74,6 +74,12 @@ struct LocalizationResult {
 nlohmann::json result_to_json(const LocalizationResult& r);
 LocalizationResult parse_result(const nlohmann::json& j, const std::string& source);
 
+// The camera model in the keys and layout of the ICD's camera file (read back by
+// parse_camera_model, exactly: nlohmann writes doubles with round-trip precision). YAML reads
+// JSON, so the same text serves a capture's inline `camera` and a written camera file. The
+// calibration_uncertainty block is written when the model states one.
+nlohmann::json camera_model_to_json(const CameraModel& c);
+
 nlohmann::json pose_to_json(const Pose& T);
 // Parses a row-major 4x4 list; throws CaptureError naming `key` when it is not a rigid transform.
 Pose pose_from_json(const nlohmann::json& j, const std::string& key);

@@ -75,6 +75,15 @@ CameraModel parse_camera_model(const YamlNode& root) {
   c.p1 = d["p1"].as_double();
   c.p2 = d["p2"].as_double();
   c.k3 = d["k3"].as_double();
+  if (root.has("calibration_uncertainty")) {  // absent: the calibration is taken as exact
+    const auto u = root["calibration_uncertainty"];
+    c.calibration_sigma.fx = u["fx"].as_non_negative();
+    c.calibration_sigma.fy = u["fy"].as_non_negative();
+    c.calibration_sigma.cx = u["cx"].as_non_negative();
+    c.calibration_sigma.cy = u["cy"].as_non_negative();
+    c.calibration_sigma.k1 = u["k1"].as_non_negative();
+    c.calibration_sigma.k2 = u["k2"].as_non_negative();
+  }
   const auto o = root["optics"];
   c.focal_length_mm = o["focal_length_mm"].as_positive();
   c.f_number = o["f_number"].as_positive();

@@ -1,4 +1,5 @@
 #include "protocol/capture/capture_format.hpp"
+#include "protocol/icd/icd_loader.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -92,6 +93,62 @@ TEST(CaptureFormat, ReadCaptureChecksFramesAndCamera) {
   std::ofstream(dir / "v0_f1.png") << "x";
   const Capture c = read_capture(dir);
   EXPECT_EQ(c.camera.width, 2448);
+  EXPECT_DOUBLE_EQ(c.camera.calibration_sigma.cx, 1.0);  // the capture's camera file states its uncertainty
+}
+
+// A camera that differs from the ICD's in every field the uncertainty touches.
+CameraModel odd_camera() {
+  CameraModel c = test::icd().camera;
+  c.fx += 0.123456789012345;
+  c.cx -= 0.7;
+  c.calibration_sigma = {0.9, 1.1, 0.3, 0.45, 0.00017, 0.0021};
+  return c;
+}
+
+void expect_same_camera(const CameraModel& a, const CameraModel& b) {
+  EXPECT_EQ(camera_model_to_json(a), camera_model_to_json(b));
+  EXPECT_EQ(a.fx, b.fx);
+  EXPECT_EQ(a.cx, b.cx);
+  EXPECT_EQ(a.calibration_sigma.fx, b.calibration_sigma.fx);
+  EXPECT_EQ(a.calibration_sigma.fy, b.calibration_sigma.fy);
+  EXPECT_EQ(a.calibration_sigma.cx, b.calibration_sigma.cx);
+  EXPECT_EQ(a.calibration_sigma.cy, b.calibration_sigma.cy);
+  EXPECT_EQ(a.calibration_sigma.k1, b.calibration_sigma.k1);
+  EXPECT_EQ(a.calibration_sigma.k2, b.calibration_sigma.k2);
+}
+
+TEST(CaptureFormat, InlineCameraRoundTripsWithItsUncertainty) {
+  CaptureManifest m = parse_capture_manifest(example_manifest().dump(), "capture.json");
+  m.camera_file.reset();
+  m.camera_inline = odd_camera();
+  const json j = capture_manifest_to_json(m);
+  ASSERT_TRUE(j.contains("camera"));
+  EXPECT_FALSE(j.contains("camera_file"));
+  const CaptureManifest again = parse_capture_manifest(j.dump(), "capture.json");
+  ASSERT_TRUE(again.camera_inline);
+  expect_same_camera(*again.camera_inline, *m.camera_inline);
+}
+
+TEST(CaptureFormat, WrittenCameraFileRoundTripsWithItsUncertainty) {
+  const auto dir = test::scratch_dir("capture-camera-file");
+  write_file_atomic(dir / "camera.yaml", camera_model_to_json(odd_camera()).dump(2));
+  expect_same_camera(load_camera_model(dir / "camera.yaml"), odd_camera());
+  // No stated uncertainty: no block written, zero read back.
+  CameraModel exact = odd_camera();
+  exact.calibration_sigma = {};
+  EXPECT_FALSE(camera_model_to_json(exact).contains("calibration_uncertainty"));
+  write_file_atomic(dir / "exact.yaml", camera_model_to_json(exact).dump(2));
+  EXPECT_FALSE(load_camera_model(dir / "exact.yaml").calibration_sigma.any());
+}
+
+TEST(CaptureFormat, BadInlineCalibrationUncertaintyNamesTheKey) {
+  auto j = example_manifest();
+  j.erase("camera_file");
+  j["camera"] = camera_model_to_json(odd_camera());
+  j["camera"]["calibration_uncertainty"]["fy"] = -0.5;
+  EXPECT_EQ(parse_error(j), "capture.json: camera: calibration_uncertainty.fy: expected a non-negative number, got -0.5");
+  j["camera"]["calibration_uncertainty"]["fy"] = "big";
+  EXPECT_EQ(parse_error(j), "capture.json: camera: calibration_uncertainty.fy: expected a number, got 'big'");
 }
 
 TEST(CaptureFormat, ResultJsonRoundTrip) {

@@ -106,6 +106,47 @@ TEST(IcdLoader, NegativeValueIsRejectedWithItsKey) {
   EXPECT_EQ(load_error(dir), "camera/sta_reference_camera.yaml: sensor.full_well_e: expected a positive number, got -5");
 }
 
+TEST(IcdLoader, CalibrationUncertaintyIsLoaded) {
+  const auto& u = test::icd().camera.calibration_sigma;
+  EXPECT_DOUBLE_EQ(u.fx, 1.2);
+  EXPECT_DOUBLE_EQ(u.fy, 1.2);
+  EXPECT_DOUBLE_EQ(u.cx, 1.0);
+  EXPECT_DOUBLE_EQ(u.cy, 1.0);
+  EXPECT_DOUBLE_EQ(u.k1, 0.0008);
+  EXPECT_DOUBLE_EQ(u.k2, 0.001);
+  // One focal length: fx and fy fully correlated, the rest independent.
+  const auto C = u.covariance();
+  EXPECT_DOUBLE_EQ(C(0, 1), 1.2 * 1.2);
+  EXPECT_DOUBLE_EQ(C(2, 2), 1.0);
+  EXPECT_DOUBLE_EQ(C(2, 3), 0.0);
+  EXPECT_DOUBLE_EQ(C(5, 5), 1e-6);
+}
+
+TEST(IcdLoader, AbsentCalibrationUncertaintyMeansExact) {
+  const fs::path dir = test::scratch_dir("icd-nocalib");
+  fs::copy(STA_TEST_ICD_DIR, dir, fs::copy_options::recursive);
+  const fs::path cam = dir / "camera/sta_reference_camera.yaml";
+  std::string text = slurp(cam);
+  const auto a = text.find("calibration_uncertainty:"), b = text.find("optics:");
+  ASSERT_NE(a, std::string::npos);
+  ASSERT_NE(b, std::string::npos);
+  text.erase(a, b - a);
+  std::ofstream(cam) << text;
+  const CameraModel c = load_camera_model(cam);
+  EXPECT_FALSE(c.calibration_sigma.any());
+  EXPECT_TRUE(c.calibration_sigma.covariance().isZero());
+}
+
+TEST(IcdLoader, BadCalibrationUncertaintyNamesFileAndKey) {
+  const std::string rel = "camera/sta_reference_camera.yaml";
+  EXPECT_EQ(load_error(mutated_icd("calib-neg", rel, "  cx: 1.0 ", "  cx: -1.0 ")),
+            rel + ": calibration_uncertainty.cx: expected a non-negative number, got -1.0");
+  EXPECT_EQ(load_error(mutated_icd("calib-nan", rel, "  k1: 0.0008", "  k1: small")),
+            rel + ": calibration_uncertainty.k1: expected a number, got 'small'");
+  EXPECT_EQ(load_error(mutated_icd("calib-missing", rel, "  k2: 0.001\n", "")),
+            rel + ": calibration_uncertainty.k2: missing required key");
+}
+
 TEST(IcdLoader, UnknownToolInViewpointsIsRejected) {
   const auto dir = mutated_icd("tool", "arm/viewpoints.yaml", "tool: grasped_tube_tip", "tool: spoon");
   EXPECT_NE(load_error(dir).find("arm/viewpoints.yaml: os_container.tool"), std::string::npos) << load_error(dir);
