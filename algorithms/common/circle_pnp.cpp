@@ -9,7 +9,9 @@
 
 #include <Eigen/Dense>
 
+#include <array>
 #include <cmath>
+#include <stdexcept>
 
 namespace sta {
 
@@ -81,7 +83,60 @@ struct Residual {
   }
 };
 
+// Whitened residuals of every feature at a fixed pose for camera `c`. The measurement enters
+// as the distorted pixel the detector saw (`distorted`); with undistorted points it is
+// undistorted with `c` itself, as the localizer would have done with that camera.
+Eigen::VectorXd residuals_for_camera(const CameraModel& c, std::span<const CircleFeature> features,
+                                     const std::vector<Eigen::Vector2d>& distorted, const Pose& T, const CirclePnpOptions& opt) {
+  Eigen::VectorXd r(2 * static_cast<Eigen::Index>(features.size()));
+  for (size_t i = 0; i < features.size(); ++i) {
+    const Eigen::Vector2d p = predict<double>(c, features[i], T.linear(), T.translation(), opt);
+    const Eigen::Vector2d m = opt.distortion == DistortionHandling::kInModel ? distorted[i] : undistort_pixel(c, distorted[i]);
+    r.segment<2>(2 * static_cast<Eigen::Index>(i)) = (p - m) / features[i].sigma_px;
+  }
+  return r;
+}
+
+// d(whitened residuals)/d(fx, fy, cx, cy, k1, k2) at a fixed pose, by central differences.
+Eigen::MatrixXd residual_intrinsics_jacobian(const CameraModel& cam, std::span<const CircleFeature> features, const Pose& T,
+                                             const CirclePnpOptions& opt) {
+  std::vector<Eigen::Vector2d> distorted;
+  for (const auto& f : features) {
+    if (opt.distortion == DistortionHandling::kInModel) {
+      distorted.push_back(f.measured_px);
+    } else {  // the distorted pixel that undistorts to exactly what the solver used
+      const Eigen::Vector2d n((f.measured_undist_px.x() - cam.cx) / cam.fx, (f.measured_undist_px.y() - cam.cy) / cam.fy);
+      distorted.push_back(normalized_to_pixel(cam, distort_normalized(cam, n)));
+    }
+  }
+  Eigen::MatrixXd R(2 * static_cast<Eigen::Index>(features.size()), 6);
+  for (int k = 0; k < 6; ++k) {
+    const double h = kIntrinsicDiffStep[static_cast<size_t>(k)];
+    R.col(k) = (residuals_for_camera(perturb_intrinsic(cam, k, h), features, distorted, T, opt) -
+                residuals_for_camera(perturb_intrinsic(cam, k, -h), features, distorted, T, opt)) /
+               (2.0 * h);
+  }
+  return R;
+}
+
 }  // namespace
+
+CameraModel perturb_intrinsic(CameraModel cam, int index, double delta) {
+  switch (index) {
+    case 0: cam.fx += delta; break;
+    case 1: cam.fy += delta; break;
+    case 2: cam.cx += delta; break;
+    case 3: cam.cy += delta; break;
+    case 4: cam.k1 += delta; break;
+    case 5: cam.k2 += delta; break;
+    default: throw std::invalid_argument("perturb_intrinsic: index " + std::to_string(index) + " is not 0..5");
+  }
+  return cam;
+}
+
+Pose perturb_pose(const Pose& T, const Eigen::Matrix<double, 6, 1>& dx) {
+  return make_pose(pose_from_rotvec(dx.head<3>(), Eigen::Vector3d::Zero()).linear() * T.linear(), T.translation() + dx.tail<3>());
+}
 
 Eigen::Vector2d circle_feature_prediction(const CameraModel& cam, const CircleFeature& f, const Pose& T,
                                           const CirclePnpOptions& opt) {
@@ -170,7 +225,14 @@ std::optional<CirclePnpSolution> circle_pnp_refine(const CameraModel& cam, std::
   sol.chi2 = 2.0 * cost;
   sol.dof = static_cast<int>(2 * features.size()) - 6;
   const double s2 = sol.dof > 0 ? sol.chi2 / sol.dof : 1.0;
-  sol.covariance = sol.crb * std::max(1.0, s2);
+  sol.measurement_covariance = sol.crb * std::max(1.0, s2);
+  // Calibration: the optimum x(theta) of sum r(x, theta)^2 moves with the intrinsics by
+  // implicit differentiation of the normal equations, dx/dtheta = -(J^T J)^-1 J^T dr/dtheta
+  // (J, r whitened); the written intrinsics are off from the real ones by Sigma_theta.
+  sol.d_pose_d_intrinsics = -sol.crb * J.transpose() * residual_intrinsics_jacobian(cam, features, sol.T_cam_target, opt);
+  sol.calibration_covariance =
+      sol.d_pose_d_intrinsics * cam.calibration_sigma.covariance() * sol.d_pose_d_intrinsics.transpose();
+  sol.covariance = sol.measurement_covariance + sol.calibration_covariance;
   double ss = 0.0;
   for (size_t i = 0; i < features.size(); ++i) {
     const Eigen::Vector2d r(res[2 * i] * features[i].sigma_px, res[2 * i + 1] * features[i].sigma_px);

@@ -2,13 +2,16 @@
 // Ceres refinement of the reprojection error with the lens distortion inside the
 // projection model and, optionally, the perspective shift of circle centres modelled
 // (the image of a circle centre is not the centre of the circle's image ellipse).
-// Also the pose covariance and its Cramer-Rao bound. Pure.
+// Also the pose covariance: the measurement part (its Cramer-Rao bound from the feature
+// sigmas, scaled by the residual scatter) plus the part the camera's stated calibration
+// uncertainty adds, which no amount of image data removes. Pure.
 #pragma once
 
 #include "algorithms/model/icd_types.hpp"
 
 #include <Eigen/Core>
 
+#include <array>
 #include <optional>
 #include <span>
 #include <string>
@@ -50,12 +53,23 @@ struct CirclePnpOptions {
   int max_iterations = 50;
 };
 
+using Matrix6d = Eigen::Matrix<double, 6, 6>;
+
 struct CirclePnpSolution {
   Pose T_cam_target = Pose::Identity();
   // Order: rotation vector of the left perturbation (rad, camera frame), then translation
   // (m, camera frame) - the order and frame of sta-result/1.
-  Eigen::Matrix<double, 6, 6> crb = Eigen::Matrix<double, 6, 6>::Zero();         // from the per-feature sigmas
-  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();  // crb * max(1, chi2/dof)
+  // The Cramer-Rao bound from the per-feature sigmas alone: measurement noise with an exact
+  // camera. It does not include the calibration uncertainty (a bound on what the image data
+  // can tell, not on how far the pose can be off).
+  Matrix6d crb = Matrix6d::Zero();
+  Matrix6d measurement_covariance = Matrix6d::Zero();  // crb * max(1, chi2/dof)
+  // J_theta Sigma_theta J_theta^T: the pose error that intrinsics off by the camera's stated
+  // calibration_uncertainty cause (zero when the camera states none).
+  Matrix6d calibration_covariance = Matrix6d::Zero();
+  Matrix6d covariance = Matrix6d::Zero();  // measurement + calibration: what sta-result/1 reports
+  // J_theta = d(pose)/d(fx, fy, cx, cy, k1, k2) at the solution (rows: pose order above).
+  Matrix6d d_pose_d_intrinsics = Matrix6d::Zero();
   std::vector<Eigen::Vector2d> residuals_px;  // prediction - measurement, per feature
   double rms_px = 0.0;
   double chi2 = 0.0;  // sum of whitened squared residuals
@@ -74,5 +88,16 @@ std::optional<CirclePnpSolution> circle_pnp_refine(const CameraModel& cam, std::
 // Predicted measurement of one feature for a pose, in the units `distortion` implies.
 Eigen::Vector2d circle_feature_prediction(const CameraModel& cam, const CircleFeature& f, const Pose& T_cam_target,
                                           const CirclePnpOptions& opt);
+
+// Finite-difference steps for the intrinsics (fx, fy, cx, cy in px; k1, k2): small against
+// their calibration sigmas, large against the 1e-12 convergence of the undistortion.
+inline constexpr std::array<double, 6> kIntrinsicDiffStep = {1e-2, 1e-2, 1e-2, 1e-2, 1e-5, 1e-5};
+
+// The camera with intrinsic `index` (0..5: fx, fy, cx, cy, k1, k2, the order of
+// CalibrationUncertainty::covariance) moved by `delta`.
+CameraModel perturb_intrinsic(CameraModel cam, int index, double delta);
+
+// The pose moved by a left perturbation dx (rotation vector, translation; the covariance order).
+Pose perturb_pose(const Pose& T, const Eigen::Matrix<double, 6, 1>& dx);
 
 }  // namespace sta
