@@ -85,10 +85,20 @@ struct Localization {
   std::string status = "failed";  // ok | alarm | failed (sta-result/1)
   std::string error;              // one sentence when not ok
   std::optional<Pose> T_cam_target;
-  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();  // rotvec then t, camera frame
-  Eigen::Matrix<double, 6, 6> crb = Eigen::Matrix<double, 6, 6>::Zero();
+  // Rotvec then t, camera frame: measurement + calibration (what sta-result/1 reports).
+  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
+  // The two parts: the static bolts' measurement noise (CRB scaled by the residual scatter),
+  // and the camera's stated calibration uncertainty propagated through the pose (a pose
+  // error no localizer can remove: a principal point off by 1 px moves the pose sideways by
+  // z/f, about 0.3 mm at the far viewpoint).
+  Eigen::Matrix<double, 6, 6> covariance_measurement = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 6> covariance_calibration = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 6> crb = Eigen::Matrix<double, 6, 6>::Zero();  // measurement-only bound (exact camera)
   std::optional<Eigen::Vector2d> glove_offset_mm;
+  // The marks' own scatter, plus the pose's measurement covariance and the calibration
+  // uncertainty carried through the offset (the offset is measured relative to the pose).
   Eigen::Matrix2d glove_covariance_mm2 = Eigen::Matrix2d::Zero();
+  Eigen::Matrix2d glove_covariance_calibration_mm2 = Eigen::Matrix2d::Zero();  // the calibration part of it
   // Diagnostics and overlay material.
   std::vector<BoltDetection> detections;
   std::vector<std::pair<int, int>> static_matches;   // (model bolt index, detection index)

@@ -238,13 +238,15 @@ CircleFeature bolt_feature(const Eigen::Vector3d& center, double socket_r, const
 struct GloveResult {
   std::optional<Eigen::Vector2d> offset_m;
   Eigen::Matrix2d cov_m2 = Eigen::Matrix2d::Zero();
+  Eigen::Matrix2d cov_calibration_m2 = Eigen::Matrix2d::Zero();
   std::vector<GloveMarkMatch> marks;
   std::string problem;
 };
 
 GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
-                         const BitCarouselModel& model, const Pose& T, const ExpectedBoltSize& bolt_size) {
+                         const BitCarouselModel& model, const CirclePnpSolution& pose, const ExpectedBoltSize& bolt_size) {
   GloveResult g;
+  const Pose& T = pose.T_cam_target;
   const Eigen::Vector3d g0 = model.glove_nominal_center_m;
   const Eigen::Vector3d gc = T * g0;
   if (gc.z() <= 0) {
@@ -347,40 +349,59 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
   // Glove centre offset in the target's x/y (the glove face plane): Gauss-Newton on the
   // marks' predicted ellipse centres, which turns the pixel shift into metres with the
   // intrinsics, the distortion and the estimated depth.
-  Eigen::Vector2d o = Eigen::Vector2d::Zero();
-  Eigen::Matrix2d JtJ = Eigen::Matrix2d::Zero();
-  double ss = 0.0;
-  auto predict = [&](const GloveMarkMatch& m, const Eigen::Vector2d& off) {
+  auto predict = [&](const CameraModel& c, const Pose& Tp, const GloveMarkMatch& m, const Eigen::Vector2d& off) {
     CircleFeature cf;
     cf.center_target = marks3[static_cast<size_t>(m.mark)] + Eigen::Vector3d(off.x(), off.y(), 0.0);
     cf.radius_m = model.glove_mark_radius_m;
-    return circle_feature_prediction(cam, cf, T, po);
+    return circle_feature_prediction(c, cf, Tp, po);
   };
-  for (int it = 0; it < 5; ++it) {
-    JtJ.setZero();
-    Eigen::Vector2d Jtr = Eigen::Vector2d::Zero();
-    ss = 0.0;
-    for (const auto& m : matches) {
-      const Eigen::Vector2d r = predict(m, o) - m.detected_px;
-      Eigen::Matrix2d J;
-      constexpr double h = 1e-6;
-      for (int a = 0; a < 2; ++a) {
-        Eigen::Vector2d dp = o;
-        dp[a] += h;
-        J.col(a) = (predict(m, dp) - predict(m, o)) / h;
+  Eigen::Matrix2d JtJ = Eigen::Matrix2d::Zero();
+  double ss = 0.0;
+  auto solve_offset = [&](const CameraModel& c, const Pose& Tp, Eigen::Vector2d o) {
+    for (int it = 0; it < 8; ++it) {
+      JtJ.setZero();
+      Eigen::Vector2d Jtr = Eigen::Vector2d::Zero();
+      ss = 0.0;
+      for (const auto& m : matches) {
+        const Eigen::Vector2d r = predict(c, Tp, m, o) - m.detected_px;
+        Eigen::Matrix2d J;
+        constexpr double h = 1e-6;
+        for (int a = 0; a < 2; ++a) {
+          Eigen::Vector2d dp = o;
+          dp[a] += h;
+          J.col(a) = (predict(c, Tp, m, dp) - predict(c, Tp, m, o)) / h;
+        }
+        JtJ += J.transpose() * J;
+        Jtr += J.transpose() * r;
+        ss += r.squaredNorm();
       }
-      JtJ += J.transpose() * J;
-      Jtr += J.transpose() * r;
-      ss += r.squaredNorm();
+      const Eigen::Vector2d step = -JtJ.ldlt().solve(Jtr);
+      o += step;
+      if (step.norm() < 1e-12) break;
     }
-    const Eigen::Vector2d step = -JtJ.ldlt().solve(Jtr);
-    o += step;
-    if (step.norm() < 1e-9) break;
-  }
+    return o;
+  };
+  const Eigen::Vector2d o = solve_offset(cam, T, Eigen::Vector2d::Zero());
   const double dof = std::max(1.0, 2.0 * static_cast<double>(matches.size()) - 2.0);
+  const Eigen::Matrix2d cov_marks = JtJ.inverse() * (matches.size() > 1 ? ss / dof : 1.0);
+  // The offset is measured relative to the pose: the pose's own error carries into it, and
+  // so do the intrinsics, directly and through the pose (total derivative along
+  // d(pose)/d(intrinsics)). Central differences of the re-solved offset.
+  Eigen::Matrix<double, 2, 6> d_dpose, d_dintr;
+  for (int k = 0; k < 6; ++k) {
+    Eigen::Matrix<double, 6, 1> dx = Eigen::Matrix<double, 6, 1>::Zero();
+    dx[k] = 1e-5;  // rad or m
+    d_dpose.col(k) = (solve_offset(cam, perturb_pose(T, dx), o) - solve_offset(cam, perturb_pose(T, -dx), o)) / 2e-5;
+    const double h = kIntrinsicDiffStep[static_cast<size_t>(k)];
+    const Eigen::Matrix<double, 6, 1> dT = pose.d_pose_d_intrinsics.col(k) * h;
+    d_dintr.col(k) = (solve_offset(perturb_intrinsic(cam, k, h), perturb_pose(T, dT), o) -
+                      solve_offset(perturb_intrinsic(cam, k, -h), perturb_pose(T, -dT), o)) /
+                     (2.0 * h);
+  }
   g.offset_m = o;
-  g.cov_m2 = JtJ.inverse() * (matches.size() > 1 ? ss / dof : 1.0);
-  for (auto& m : g.marks) m.predicted_px = predict(m, Eigen::Vector2d::Zero());
+  g.cov_calibration_m2 = d_dintr * cam.calibration_sigma.covariance() * d_dintr.transpose();
+  g.cov_m2 = cov_marks + d_dpose * pose.measurement_covariance * d_dpose.transpose() + g.cov_calibration_m2;
+  for (auto& m : g.marks) m.predicted_px = predict(cam, T, m, Eigen::Vector2d::Zero());
   return g;
 }
 
@@ -627,6 +648,8 @@ Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const Cam
     if (det_of_static[i] >= 0) L.static_matches.emplace_back(static_cast<int>(i), det_of_static[i]);
   L.T_cam_target = sol->T_cam_target;
   L.covariance = sol->covariance;
+  L.covariance_measurement = sol->measurement_covariance;
+  L.covariance_calibration = sol->calibration_covariance;
   L.crb = sol->crb;
   L.reprojection_rms_px = sol->rms_px;
   L.chi2_per_dof = sol->dof > 0 ? sol->chi2 / sol->dof : 0.0;
@@ -667,11 +690,12 @@ Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const Cam
     L.status = "alarm";
     L.error = "the pose is further from the prior than six prior sigmas per axis";
   }
-  const auto glove = refine_glove(radiance, invalid, cam, model, sol->T_cam_target, L.expected);
+  const auto glove = refine_glove(radiance, invalid, cam, model, *sol, L.expected);
   L.glove_marks = glove.marks;
   if (glove.offset_m) {
     L.glove_offset_mm = *glove.offset_m * 1000.0;
     L.glove_covariance_mm2 = glove.cov_m2 * 1e6;
+    L.glove_covariance_calibration_mm2 = glove.cov_calibration_m2 * 1e6;
     const double lim = model.glove_mechanical_error_m * 1000.0;
     if (L.status == "ok" && (std::abs(L.glove_offset_mm->x()) > 1.5 * lim || std::abs(L.glove_offset_mm->y()) > 1.5 * lim)) {
       L.status = "alarm";

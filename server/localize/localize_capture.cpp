@@ -111,12 +111,21 @@ LocalizationResult localize_preprocessed(const Capture& c, const Icd& icd, const
   d["search_region_px"] = {L.detector.region.x, L.detector.region.y, L.detector.region.width, L.detector.region.height};
   d["pnp_variant"] = to_string(opt.bit_carousel.pnp.center_model) + ", " + to_string(opt.bit_carousel.pnp.distortion);
   if (L.T_cam_target) {
-    nlohmann::json crb = nlohmann::json::array();
-    for (int i = 0; i < 6; ++i) crb.push_back(std::sqrt(L.crb(i, i)));
-    d["crb_sigma_rotvec_rad_t_m"] = crb;
+    auto sigmas = [](const Eigen::Matrix<double, 6, 6>& C) {
+      nlohmann::json s = nlohmann::json::array();
+      for (int i = 0; i < 6; ++i) s.push_back(std::sqrt(C(i, i)));
+      return s;
+    };
+    // covariance_6x6 = measurement + calibration; the CRB is the measurement-only bound.
+    d["crb_sigma_rotvec_rad_t_m"] = sigmas(L.crb);
+    d["covariance_measurement_sigma_rotvec_rad_t_m"] = sigmas(L.covariance_measurement);
+    d["covariance_calibration_sigma_rotvec_rad_t_m"] = sigmas(L.covariance_calibration);
   }
-  if (L.glove_offset_mm)
+  if (L.glove_offset_mm) {
     d["glove_sigma_mm"] = {std::sqrt(L.glove_covariance_mm2(0, 0)), std::sqrt(L.glove_covariance_mm2(1, 1))};
+    d["glove_calibration_sigma_mm"] = {std::sqrt(L.glove_covariance_calibration_mm2(0, 0)),
+                                       std::sqrt(L.glove_covariance_calibration_mm2(1, 1))};
+  }
   d["time_ms"] = {{"load", pre.load_ms}, {"preprocess", pre.preprocess_ms}, {"detect", L.detect_ms}, {"match", L.match_ms},
                   {"pose", L.pose_ms}, {"glove", L.glove_ms}};
   if (detail) {
