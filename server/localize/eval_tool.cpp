@@ -1,7 +1,9 @@
 // sta-eval DATASET_DIR: every capture through the same code as sta-localize, compared with
 // its truth; the published Table 1 layout per viewpoint (mean absolute error per axis and
 // magnitude, ICD error definitions), 95th percentiles, success rate, error against the
-// reported sigma and the Cramer-Rao bound, confident-wrong count, glove error, plots.
+// reported sigma (Mahalanobis distances, per-component ratios) and the Cramer-Rao bound,
+// confident-wrong count, glove error, plots. It says whether the dataset is development or
+// held-out data, from the seeds in the captures' truth, and which simulated effects it holds.
 #include "server/localize/localize_capture.hpp"
 #include "server/tools.hpp"
 
@@ -22,6 +24,8 @@
 #include <cstdio>
 #include <map>
 #include <mutex>
+#include <optional>
+#include <set>
 
 namespace sta {
 
@@ -35,8 +39,19 @@ struct Variant {
   [[nodiscard]] std::string name() const { return to_string(center) + " / " + to_string(distortion); }
 };
 
+// Seeds of the held-out data: never used while tuning the localizer; figures on them are
+// reported beside the development figures (seed 200 and every other seed). docs/bit-carousel.md.
+constexpr std::uint64_t kHeldOutSeedMin = 900, kHeldOutSeedMax = 999;
+
+bool held_out_seed(std::uint64_t s) { return s >= kHeldOutSeedMin && s <= kHeldOutSeedMax; }
+
 struct Outcome {
   std::string capture, viewpoint, status, error;
+  std::optional<std::uint64_t> seed;  // truth.seed
+  std::vector<std::string> effects;   // keys of truth.effects
+  // Mahalanobis distances of the error under the reported covariance: translation (3 dof),
+  // rotation (3 dof), the whole pose (6 dof). NaN without a pose.
+  double d_trans = NAN, d_rot = NAN, d_pose = NAN;
   double sun_el = NAN, sun_az = NAN;
   bool has_pose = false;
   Eigen::Vector3d rot_deg = Eigen::Vector3d::Zero(), trans_mm = Eigen::Vector3d::Zero();
@@ -49,11 +64,13 @@ struct Outcome {
   int static_in_view = 0, static_detected = 0, static_used = 0;
   std::vector<int> static_missed;  // indices in the ICD's static ring
   double ms = 0;
-  [[nodiscard]] bool confident_wrong() const {
-    for (int i = 0; i < 3; ++i)
-      if (std::abs(rot_deg[i]) > 5 * rot_sigma_deg[i] || std::abs(trans_mm[i]) > 5 * trans_sigma_mm[i]) return true;
-    return false;
+  // The largest |error| / reported sigma over the six components.
+  [[nodiscard]] double max_sigma_ratio() const {
+    double m = 0;
+    for (int i = 0; i < 3; ++i) m = std::max({m, std::abs(rot_deg[i]) / rot_sigma_deg[i], std::abs(trans_mm[i]) / trans_sigma_mm[i]});
+    return m;
   }
+  [[nodiscard]] bool confident_wrong() const { return max_sigma_ratio() > 5; }
 };
 
 double mean(const std::vector<double>& v) {
@@ -79,8 +96,13 @@ const std::vector<std::string> kComponents = {"Trans X [mm]", "Trans Y [mm]", "T
 
 struct Summary {
   int n = 0, ok = 0, alarm = 0, failed = 0, confident_wrong = 0, successes = 0;
+  int over_3_sigma = 0;  // ok poses with some component beyond 3 reported sigmas (over 5: confident wrong)
   std::array<double, 8> mean_err{}, p95_err{};
   double norm_rms_sigma = NAN, norm_max_sigma = NAN, norm_rms_crb = NAN;
+  // Mahalanobis distance (translation, rotation, pose): mean, p95, max; and the mean of the
+  // pose's squared distance, 6 when the covariance is right (chi-square, 6 dof).
+  std::array<double, 3> d_mean{NAN, NAN, NAN}, d_p95{NAN, NAN, NAN}, d_max{NAN, NAN, NAN};
+  double d2_pose_mean = NAN;
   double glove_mean_mm = NAN, glove_p95_mm = NAN;
   int glove_n = 0;
   int static_in_view = 0, static_detected = 0, static_used = 0;
@@ -91,7 +113,8 @@ Summary summarize(const std::vector<const Outcome*>& os) {
   Summary s;
   s.n = static_cast<int>(os.size());
   std::array<std::vector<double>, 8> comp;
-  std::vector<double> ns, nc, glove, ms;
+  std::vector<double> ns, nc, glove, ms, d2;
+  std::array<std::vector<double>, 3> dist;
   for (const auto* o : os) {
     ms.push_back(o->ms);
     s.static_in_view += o->static_in_view;
@@ -103,6 +126,11 @@ Summary summarize(const std::vector<const Outcome*>& os) {
     if (o->status != "ok" || !o->has_pose) continue;
     if (o->confident_wrong()) ++s.confident_wrong;
     else ++s.successes;
+    if (o->max_sigma_ratio() > 3) ++s.over_3_sigma;
+    dist[0].push_back(o->d_trans);
+    dist[1].push_back(o->d_rot);
+    dist[2].push_back(o->d_pose);
+    d2.push_back(o->d_pose * o->d_pose);
     for (int i = 0; i < 3; ++i) {
       comp[static_cast<size_t>(i)].push_back(std::abs(o->trans_mm[i]));
       comp[static_cast<size_t>(4 + i)].push_back(std::abs(o->rot_deg[i]));
@@ -128,6 +156,12 @@ Summary summarize(const std::vector<const Outcome*>& os) {
   s.norm_rms_crb = rms(nc);
   s.norm_max_sigma = 0;
   for (double x : ns) s.norm_max_sigma = std::max(s.norm_max_sigma, std::abs(x));
+  for (size_t k = 0; k < 3; ++k) {
+    s.d_mean[k] = mean(dist[k]);
+    s.d_p95[k] = p95(dist[k]);
+    s.d_max[k] = dist[k].empty() ? NAN : *std::max_element(dist[k].begin(), dist[k].end());
+  }
+  s.d2_pose_mean = mean(d2);
   s.glove_mean_mm = mean(glove);
   s.glove_p95_mm = p95(glove);
   s.glove_n = static_cast<int>(glove.size());
@@ -150,6 +184,11 @@ json summary_json(const Summary& s) {
   j["normalised_error_rms_vs_reported_sigma"] = s.norm_rms_sigma;
   j["normalised_error_max_vs_reported_sigma"] = s.norm_max_sigma;
   j["normalised_error_rms_vs_crb"] = s.norm_rms_crb;
+  j["over_3_sigma"] = s.over_3_sigma;
+  const char* names[3] = {"translation", "rotation", "pose"};
+  for (size_t k = 0; k < 3; ++k)
+    j["mahalanobis"][names[k]] = {{"mean", s.d_mean[k]}, {"p95", s.d_p95[k]}, {"max", s.d_max[k]}};
+  j["mahalanobis"]["pose_d2_mean"] = s.d2_pose_mean;
   j["glove_error_mean_mm"] = s.glove_mean_mm;
   j["glove_error_p95_mm"] = s.glove_p95_mm;
   j["glove_measured"] = s.glove_n;
@@ -286,6 +325,9 @@ Outcome evaluate(const Capture& c, const Icd& icd, const LocalizationResult& r, 
   o.ms = ms;
   const json& t = c.manifest.truth;
   o.viewpoint = t.value("viewpoint", "unknown");
+  if (t.contains("seed") && t["seed"].is_number_unsigned()) o.seed = t["seed"].get<std::uint64_t>();
+  if (t.contains("effects") && t["effects"].is_object())
+    for (auto it = t["effects"].begin(); it != t["effects"].end(); ++it) o.effects.push_back(it.key());
   if (t.contains("sun_elevation_deg")) o.sun_el = t["sun_elevation_deg"].get<double>();
   if (t.contains("sun_azimuth_deg")) o.sun_az = t["sun_azimuth_deg"].get<double>();
   if (r.T_cam_target && t.contains("T_cam_target")) {
@@ -302,6 +344,15 @@ Outcome evaluate(const Capture& c, const Icd& icd, const LocalizationResult& r, 
       o.rot_crb_deg[i] = crb[static_cast<size_t>(i)].get<double>() * 180.0 / M_PI;
       o.trans_crb_mm[i] = crb[static_cast<size_t>(3 + i)].get<double>() * 1000.0;
     }
+    Eigen::Matrix<double, 6, 1> ev;
+    ev << e.rotation_rad, e.translation_m;
+    auto dist = [](const auto& v, const auto& M) {
+      const Eigen::LDLT<Eigen::MatrixXd> ldlt(M);
+      return ldlt.info() == Eigen::Success ? std::sqrt(std::max(0.0, v.dot(ldlt.solve(v)))) : NAN;
+    };
+    o.d_rot = dist(Eigen::VectorXd(ev.head<3>()), Eigen::MatrixXd(C.topLeftCorner<3, 3>()));
+    o.d_trans = dist(Eigen::VectorXd(ev.tail<3>()), Eigen::MatrixXd(C.bottomRightCorner<3, 3>()));
+    o.d_pose = dist(Eigen::VectorXd(ev), Eigen::MatrixXd(C));
   }
   if (t.contains("T_cam_target") && c.manifest.target == "bit_carousel") {
     const auto in_view = static_bolts_in_view(c.camera, icd.bit_carousel, pose_from_json(t["T_cam_target"], "truth.T_cam_target"));
@@ -394,6 +445,34 @@ int eval_tool_main(int argc, char** argv) {
   j["dataset"] = dataset;
   j["captures"] = caps.size();
   std::string md = "# Bit Carousel evaluation\n\nDataset `" + dataset + "`, " + std::to_string(caps.size()) + " captures.\n\n";
+  {
+    // Which data this is: development (tuned on) or held-out (never tuned on), by the seeds.
+    std::set<std::uint64_t> seeds;
+    int dev = 0, held = 0, unseeded = 0;
+    std::map<std::string, int> effects;
+    for (const auto& o : results[0]) {
+      if (!o.seed) ++unseeded;
+      else if (held_out_seed(*o.seed)) ++held;
+      else ++dev;
+      if (o.seed) seeds.insert(*o.seed);
+      for (const auto& e : o.effects) ++effects[e];
+    }
+    const std::string set = held > 0 && dev == 0 && unseeded == 0 ? "held-out"
+                            : dev > 0 && held == 0 && unseeded == 0 ? "development"
+                            : held > 0 || dev > 0                   ? "mixed"
+                                                                    : "unknown";
+    j["dataset_set"] = set;
+    j["dataset_counts"] = {{"development", dev}, {"held_out", held}, {"no_seed", unseeded}};
+    j["seeds"] = seeds;
+    j["effects"] = effects;
+    md += fmt::format("Dataset set: **{}** ({} development, {} held-out, {} without a seed in the truth; seeds {}). "
+                      "Held-out seeds are {}-{}, never used while tuning; every other seed is development data.\n\n",
+                      set, dev, held, unseeded, seeds.empty() ? "none" : fmt::format("{}", fmt::join(seeds, ", ")),
+                      kHeldOutSeedMin, kHeldOutSeedMax);
+    std::string eff;
+    for (const auto& [name, count] : effects) eff += fmt::format("{}{} ({})", eff.empty() ? "" : ", ", name, count);
+    md += "Simulated model errors in the truth (`truth.effects`): " + (eff.empty() ? std::string("none") : eff) + ".\n\n";
+  }
   int confident_wrong_default = 0;
   for (size_t v = 0; v < vs.size(); ++v) {
     std::map<std::string, std::vector<const Outcome*>> by;
@@ -412,6 +491,15 @@ int eval_tool_main(int argc, char** argv) {
                         fmt3(s.norm_max_sigma), fmt3(s.norm_rms_crb), fmt3(s.glove_mean_mm), fmt3(s.glove_p95_mm),
                         s.static_in_view, s.static_detected, s.static_used, s.mean_ms);
       if (v == 0) confident_wrong_default += s.confident_wrong;
+    }
+    md += "\nError against the reported covariance (ok poses; Mahalanobis distance d: under the right covariance d^2 is "
+          "chi-square, mean 3 for translation or rotation, 6 for the pose; 3 sigma per component leaves 1 % of poses out):\n\n"
+          "| viewpoint | d translation mean / p95 / max | d rotation mean / p95 / max | d pose mean / p95 / max | mean d^2 pose | "
+          "RMS err/sigma | > 3 sigma | > 5 sigma (confident wrong) |\n|---|---|---|---|---|---|---|---|\n";
+    for (const auto& [name, s] : sums) {
+      auto cell = [&](size_t k) { return fmt3(s.d_mean[k]) + " / " + fmt3(s.d_p95[k]) + " / " + fmt3(s.d_max[k]); };
+      md += fmt::format("| {} | {} | {} | {} | {} | {} | {} | {} |\n", name, cell(0), cell(1), cell(2), fmt3(s.d2_pose_mean),
+                        fmt3(s.norm_rms_sigma), s.over_3_sigma, s.confident_wrong);
     }
     md += "\n";
     if (v == 0) {
@@ -442,6 +530,8 @@ int eval_tool_main(int argc, char** argv) {
   json per = json::array();
   for (const auto& o : results[0]) {
     json e = {{"capture", o.capture}, {"viewpoint", o.viewpoint}, {"status", o.status}, {"error", o.error}, {"time_ms", o.ms}};
+    if (o.seed) e["seed"] = *o.seed;
+    if (!o.effects.empty()) e["effects"] = o.effects;
     if (!std::isnan(o.sun_el)) e["sun_elevation_deg"] = o.sun_el;
     if (!std::isnan(o.sun_az)) e["sun_azimuth_deg"] = o.sun_az;
     if (o.has_pose) {
@@ -449,6 +539,7 @@ int eval_tool_main(int argc, char** argv) {
       e["trans_err_mm"] = {o.trans_mm.x(), o.trans_mm.y(), o.trans_mm.z()};
       e["rot_sigma_deg"] = {o.rot_sigma_deg.x(), o.rot_sigma_deg.y(), o.rot_sigma_deg.z()};
       e["trans_sigma_mm"] = {o.trans_sigma_mm.x(), o.trans_sigma_mm.y(), o.trans_sigma_mm.z()};
+      e["mahalanobis"] = {{"translation", o.d_trans}, {"rotation", o.d_rot}, {"pose", o.d_pose}};
     }
     if (o.has_glove) e["glove_err_mm"] = {o.glove_err_mm.x(), o.glove_err_mm.y()};
     e["static_bolts_in_view"] = o.static_in_view;

@@ -3,3 +3,9 @@ sta_add_test_binary(sta_test_localize_tool
   SOURCES localize_tool_test.cpp
   LIBS sta_capture sta_icd opencv_imgcodecs
   TIMEOUT 600)
+
+# sta-eval on copies of one simulated capture (sta-sim, then sta-eval): build `sta` first.
+sta_add_test_binary(sta_test_eval_tool
+  SOURCES eval_tool_test.cpp
+  LIBS sta_capture sta_icd
+  TIMEOUT 600)
