@@ -5,14 +5,12 @@
 // uncertainty covers the error (issue 11).
 #include "protocol/capture/capture_format.hpp"
 #include "protocol/icd/icd_loader.hpp"
+#include "tests/server/localize/sta_cli.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
-#include <sys/wait.h>
-
-#include <cstdio>
 #include <fstream>
 #include <functional>
 #include <sstream>
@@ -23,41 +21,11 @@ namespace {
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 
-const fs::path kSta = fs::path(STA_BINARY_DIR) / "server" / "sta";
-
-struct Run {
-  int rc = -1;
-  std::string out;
-};
-
-Run run(const std::string& args) {
-  const std::string cmd = "timeout 300 " + kSta.string() + " " + args + " 2>&1";
-  Run r;
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  while (size_t n = fread(buf, 1, sizeof buf, p)) r.out.append(buf, n);
-  const int st = pclose(p);
-  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
-
-json read_json(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return json::parse(ss.str());
-}
+using test::read_json;
+using test::run;
 
 const fs::path& sim_capture() {
-  static const fs::path dir = [] {
-    const fs::path d = fs::path(STA_BINARY_DIR) / "test-scratch" / "eval_sim_far_seed7";
-    if (!fs::exists(d / "capture.json")) {
-      fs::create_directories(d.parent_path());
-      run("sim capture --target bit_carousel --viewpoint far --seed 7 --sun 20,40 --supersample 3 --threads 2 --out " + d.string());
-    }
-    return d;
-  }();
+  static const fs::path dir = test::sim_far_capture("eval_sim_far_seed7");
   return dir;
 }
 

@@ -1,0 +1,55 @@
+// Shared by the tests that drive the sta binary (sta-sim, sta-localize, sta-eval): run a
+// tool, read a JSON file, render one simulated far capture once per test binary.
+#pragma once
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+namespace sta::test {
+
+inline const std::filesystem::path kSta = std::filesystem::path(STA_BINARY_DIR) / "server" / "sta";
+
+struct Run {
+  int rc = -1;
+  std::string out;  // stdout and stderr together
+};
+
+inline Run run(const std::string& args) {
+  const std::string cmd = "timeout 300 " + kSta.string() + " " + args + " 2>&1";
+  Run r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  while (size_t n = fread(buf, 1, sizeof buf, p)) r.out.append(buf, n);
+  const int st = pclose(p);
+  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return r;
+}
+
+inline nlohmann::json read_json(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return nlohmann::json::parse(ss.str());
+}
+
+// A simulated far capture (seed 7, sun 20,40) in test-scratch/NAME, rendered when absent
+// (the simulator writes a capture folder atomically, so a folder that exists is complete).
+inline std::filesystem::path sim_far_capture(const std::string& name) {
+  const std::filesystem::path d = std::filesystem::path(STA_BINARY_DIR) / "test-scratch" / name;
+  if (!std::filesystem::exists(d / "capture.json")) {
+    std::filesystem::create_directories(d.parent_path());
+    run("sim capture --target bit_carousel --viewpoint far --seed 7 --sun 20,40 --supersample 3 --threads 2 --out " + d.string());
+  }
+  return d;
+}
+
+}  // namespace sta::test
