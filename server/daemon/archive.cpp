@@ -16,7 +16,6 @@
 #include <ctime>
 #include <fstream>
 #include <set>
-#include <sstream>
 
 namespace sta::daemon {
 
@@ -77,28 +76,10 @@ void write_file_synced(const fs::path& path, const std::vector<uint8_t>& bytes) 
 }
 
 std::string camera_model_yaml(const CameraModel& c) {
-  // max_digits10 so that the model read back is bit-identical to the one used live.
-  auto n = [](double v) { return fmt::format("{:.17g}", v); };
-  std::ostringstream o;
-  o << "# The camera model these frames were taken with (written by sta-egsed).\n"
-    << "name: " << c.name << "\nmodel: pinhole_brown_conrady\n"
-    << "resolution: {width: " << c.width << ", height: " << c.height << "}\n"
-    << "pixel_pitch_um: " << n(c.pixel_pitch_um) << "\n"
-    << "intrinsics: {fx: " << n(c.fx) << ", fy: " << n(c.fy) << ", cx: " << n(c.cx) << ", cy: " << n(c.cy) << "}\n"
-    << "distortion: {k1: " << n(c.k1) << ", k2: " << n(c.k2) << ", p1: " << n(c.p1) << ", p2: " << n(c.p2)
-    << ", k3: " << n(c.k3) << "}\n"
-    << "optics: {focal_length_mm: " << n(c.focal_length_mm) << ", f_number: " << n(c.f_number)
-    << ", focus_distance_m: " << n(c.focus_distance_m) << ", diffraction_psf_sigma_px: " << n(c.diffraction_psf_sigma_px)
-    << "}\n"
-    << "sensor: {bit_depth: " << c.bit_depth << ", black_level_dn: " << n(c.black_level_dn)
-    << ", full_well_e: " << n(c.full_well_e) << ", gain_e_per_dn: " << n(c.gain_e_per_dn)
-    << ", read_noise_e: " << n(c.read_noise_e) << ", dark_current_e_per_s: " << n(c.dark_current_e_per_s)
-    << ", prnu_rms: " << n(c.prnu_rms) << ", exposure_us: {min: " << n(c.exposure_min_us)
-    << ", max: " << n(c.exposure_max_us) << "}}\n"
-    << "vignetting: {a1: " << n(c.vignetting_a1) << ", a2: " << n(c.vignetting_a2) << "}\n"
-    << "photometry: {sun_albedo1_e_per_s: " << n(c.sun_albedo1_e_per_s) << ", sky_fraction: " << n(c.sky_fraction)
-    << "}\n";
-  return o.str();
+  // The capture format's one camera writer (calibration_uncertainty included, so a replay
+  // reports the live covariance); JSON is YAML, and its shortest round-trip numbers read back
+  // bit-identical.
+  return "# The camera model these frames were taken with (written by sta-egsed).\n" + camera_model_to_json(c).dump(2) + "\n";
 }
 
 Archive::Archive(fs::path dir) : dir_(std::move(dir)) {

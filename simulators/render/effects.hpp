@@ -30,11 +30,9 @@ EffectSet parse_effects(const std::string& list);
 
 // --- calibration residual ---------------------------------------------------------------
 
-// 1 sigma of the bench calibration (ICD camera `calibration_uncertainty`); fx and fy err
-// together (one focal length): one normal draw scales both.
-struct CalibrationSigma {
-  double fx = 0, fy = 0, cx = 0, cy = 0, k1 = 0, k2 = 0;
-};
+// 1 sigma of the bench calibration: the ICD camera's `calibration_uncertainty` as the loader
+// reads it. fx and fy err together (one focal length): one normal draw scales both.
+using CalibrationSigma = CalibrationUncertainty;
 
 // Render-camera intrinsics minus the written (nominal) ones.
 struct IntrinsicsDelta {

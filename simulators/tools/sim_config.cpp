@@ -65,18 +65,4 @@ SimConfig load_sim_config(const std::filesystem::path& file) {
   return c;
 }
 
-std::optional<render::CalibrationSigma> load_calibration_sigma(const std::filesystem::path& camera_file) {
-  const YamlNode root = YamlNode::load_file(camera_file.string(), camera_file.filename().string());
-  if (!root.has("calibration_uncertainty")) return std::nullopt;
-  const YamlNode u = root["calibration_uncertainty"];
-  render::CalibrationSigma s;
-  s.fx = u["fx"].as_non_negative();
-  s.fy = u["fy"].as_non_negative();
-  s.cx = u["cx"].as_non_negative();
-  s.cy = u["cy"].as_non_negative();
-  s.k1 = u["k1"].as_non_negative();
-  s.k2 = u["k2"].as_non_negative();
-  return s;
-}
-
 }  // namespace sta::sim

@@ -31,8 +31,4 @@ SimConfig default_sim_config();
 // Loads a YAML file over the defaults; throws ConfigError naming the file and key.
 SimConfig load_sim_config(const std::filesystem::path& file);
 
-// The `calibration_uncertainty` block of an ICD camera file (1 sigma of fx, fy, cx, cy, k1,
-// k2), or nothing when the file has none. Throws ConfigError for a malformed block.
-std::optional<render::CalibrationSigma> load_calibration_sigma(const std::filesystem::path& camera_file);
-
 }  // namespace sta::sim

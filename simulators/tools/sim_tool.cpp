@@ -83,7 +83,7 @@ sim::SimContext load_context(const Common& c, int threads) {
   ctx.camera_file = fs::path(c.icd_dir) / "camera" / "sta_reference_camera.yaml";
   ctx.config = c.config_file.empty() ? sim::default_sim_config() : sim::load_sim_config(c.config_file);
   ctx.rays = render::make_ray_table(ctx.icd.camera, threads);
-  ctx.calibration_sigma = sim::load_calibration_sigma(ctx.camera_file);
+  if (ctx.icd.camera.calibration_sigma.any()) ctx.calibration_sigma = ctx.icd.camera.calibration_sigma;
   return ctx;
 }
 

@@ -126,9 +126,11 @@ TEST(BitCarouselLocalize, FindsBoltsBesideAndAcrossACastShadowEdge) {
   // Regression guard: measured 0.0121 mm / 0.0526 deg (deterministic render); bounds 2.5x.
   EXPECT_LT(rad2deg(e.rotation_rad.norm()), 0.13) << e.rotation_rad.transpose();
   EXPECT_LT(e.translation_m.norm() * 1000, 0.030) << e.translation_m.transpose();
+  // The render's camera is the written one, so only the measurement part of the covariance
+  // applies (the total adds ~0.3 mm of calibration sigma and would hide a regression).
   for (int i = 0; i < 3; ++i) {
-    EXPECT_LT(std::abs(e.rotation_rad[i]), 5.0 * std::sqrt(L.covariance(i, i)) + 1e-6);
-    EXPECT_LT(std::abs(e.translation_m[i]), 5.0 * std::sqrt(L.covariance(3 + i, 3 + i)) + 1e-6);
+    EXPECT_LT(std::abs(e.rotation_rad[i]), 5.0 * std::sqrt(L.covariance_measurement(i, i)) + 1e-6);
+    EXPECT_LT(std::abs(e.translation_m[i]), 5.0 * std::sqrt(L.covariance_measurement(3 + i, 3 + i)) + 1e-6);
   }
 }
 
@@ -156,9 +158,11 @@ TEST_P(BitCarouselLocalize, RecoversPoseAndGlove) {
   EXPECT_LT(rad2deg(e.rotation_rad.norm()), c.max_deg) << e.rotation_rad.transpose();
   EXPECT_LT(e.translation_m.norm() * 1000, c.max_mm) << e.translation_m.transpose();
   // Honest uncertainty: the error within a few reported sigmas per axis.
+  // The render's camera is the written one, so only the measurement part of the covariance
+  // applies (the total adds ~0.3 mm of calibration sigma and would hide a regression).
   for (int i = 0; i < 3; ++i) {
-    EXPECT_LT(std::abs(e.rotation_rad[i]), 5.0 * std::sqrt(L.covariance(i, i)) + 1e-6);
-    EXPECT_LT(std::abs(e.translation_m[i]), 5.0 * std::sqrt(L.covariance(3 + i, 3 + i)) + 1e-6);
+    EXPECT_LT(std::abs(e.rotation_rad[i]), 5.0 * std::sqrt(L.covariance_measurement(i, i)) + 1e-6);
+    EXPECT_LT(std::abs(e.translation_m[i]), 5.0 * std::sqrt(L.covariance_measurement(3 + i, 3 + i)) + 1e-6);
   }
   ASSERT_TRUE(L.glove_offset_mm);
   EXPECT_NEAR(L.glove_offset_mm->x(), 1.2, c.max_glove_mm);

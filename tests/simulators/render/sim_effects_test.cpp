@@ -124,19 +124,9 @@ TEST(SimEffects, CalibrationResidualIsDrawnFromTheIcdSigmas) {
   EXPECT_EQ(render::draw_calibration_residual(s, 1.0, 9).cx, render::draw_calibration_residual(s, 1.0, 9).cx);
 }
 
-TEST(SimEffects, CalibrationSigmasAreReadFromTheCameraFileOrNamedAsMissing) {
-  const fs::path dir = test::scratch_dir("sim_fx_sigma");
-  std::string text = bytes(fs::path(STA_TEST_ICD_DIR) / "camera" / "sta_reference_camera.yaml");
-  if (text.find("calibration_uncertainty:") == std::string::npos)
-    text += "calibration_uncertainty: {fx: 1.2, fy: 1.2, cx: 1.0, cy: 1.0, k1: 0.0008, k2: 0.001}\n";
-  std::ofstream(dir / "with.yaml") << text;
-  const auto s = load_calibration_sigma(dir / "with.yaml");
-  ASSERT_TRUE(s.has_value());
-  EXPECT_DOUBLE_EQ(s->fx, 1.2);
-  EXPECT_DOUBLE_EQ(s->cy, 1.0);
-  EXPECT_DOUBLE_EQ(s->k2, 0.001);
-  std::ofstream(dir / "without.yaml") << "name: x\n";
-  EXPECT_FALSE(load_calibration_sigma(dir / "without.yaml").has_value());
+// The sigmas come from the ICD camera model as the loader reads it (protocol/icd tests cover
+// the parsing); without them the drawn effect is refused by name.
+TEST(SimEffects, CalibrationEffectWithoutIcdSigmasIsRefusedByName) {
   // Without sigmas the drawn effect is refused by name, and nothing is written.
   SimContext ctx = small_context();
   ctx.calibration_sigma.reset();
