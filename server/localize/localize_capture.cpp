@@ -43,7 +43,8 @@ bool same_camera(const CameraModel& a, const CameraModel& b) {
                     c.focal_length_mm, c.f_number, c.focus_distance_m, c.diffraction_psf_sigma_px, c.bit_depth,
                     c.black_level_dn, c.full_well_e, c.gain_e_per_dn, c.read_noise_e, c.dark_current_e_per_s, c.prnu_rms,
                     c.exposure_min_us, c.exposure_max_us, c.vignetting_a1, c.vignetting_a2, c.sun_albedo1_e_per_s,
-                    c.sky_fraction);
+                    c.sky_fraction, c.calibration_sigma.fx, c.calibration_sigma.fy, c.calibration_sigma.cx,
+                    c.calibration_sigma.cy, c.calibration_sigma.k1, c.calibration_sigma.k2);
   };
   return fields(a) == fields(b);
 }
