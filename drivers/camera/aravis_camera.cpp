@@ -9,6 +9,10 @@
 namespace sta {
 namespace {
 
+int64_t steady_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
 uint64_t realtime_ns() {
   return static_cast<uint64_t>(
       std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
@@ -47,13 +51,23 @@ struct ErrorGuard {
   explicit operator bool() const { return error != nullptr; }
 };
 
+CameraBase::Traits aravis_traits(const std::string& address) {
+  CameraBase::Traits t;
+  t.name = "camera " + address;
+  t.id_bits = 16;  // GigE Vision block ids
+  t.min_buffers = 2;
+  t.stale = {true, 1};
+  t.restart_clears_stale = true;  // a fresh acquisition exposes nothing before it
+  return t;
+}
+
 }  // namespace
 
 AravisCamera::AravisCamera(std::string address_or_id, AravisOptions options)
-    : address_(std::move(address_or_id)), options_(options) {
+    : CameraBase(aravis_traits(address_or_id)), address_(std::move(address_or_id)), options_(options) {
   if (address_.empty()) throw CameraError(CameraErrorKind::invalid_parameter, "aravis: empty camera address or id");
-  settings_.packet_size = options_.packet_size;
-  if (options_.frame_rate_hz > 0) settings_.frame_rate_hz = options_.frame_rate_hz;
+  packet_size_ = options_.packet_size;
+  if (options_.frame_rate_hz > 0) frame_rate_hz_ = options_.frame_rate_hz;
 }
 
 AravisCamera::~AravisCamera() { close(); }
@@ -63,7 +77,7 @@ void AravisCamera::fail(const char* what, GError* error) {
   const bool link = is_link_error(error) || control_lost_;
   g_clear_error(&error);
   if (link) {
-    disconnected_ = true;
+    mark_disconnected();
     throw CameraError(CameraErrorKind::disconnected, msg);
   }
   throw CameraError(CameraErrorKind::device_error, msg);
@@ -73,13 +87,7 @@ void AravisCamera::on_control_lost(void* /*device*/, void* self) {
   static_cast<AravisCamera*>(self)->control_lost_ = true;
 }
 
-void AravisCamera::open() {
-  std::lock_guard lock(mutex_);
-  if (camera_) return;
-  open_locked();
-}
-
-void AravisCamera::open_locked() {
+CameraBase::DeviceState AravisCamera::device_open() {
   GError* error = nullptr;
   ArvCamera* cam = arv_camera_new(address_.c_str(), &error);
   if (!cam) {
@@ -89,11 +97,11 @@ void AravisCamera::open_locked() {
   }
   camera_ = cam;
   control_lost_ = false;
-  disconnected_ = false;
   is_gv_ = arv_camera_is_gv_device(camera_);
   g_signal_connect(arv_camera_get_device(camera_), "control-lost", G_CALLBACK(&AravisCamera::on_control_lost), this);
 
-  CameraInfo i;
+  DeviceState d;
+  CameraInfo& i = d.info;
   i.backend = "aravis";
   auto str = [&](const char* s) { return std::string(s ? s : ""); };
   i.vendor = str(arv_camera_get_vendor_name(camera_, nullptr));
@@ -112,38 +120,22 @@ void AravisCamera::open_locked() {
   arv_camera_get_exposure_time_bounds(camera_, &i.exposure_min_us, &i.exposure_max_us, &error);
   if (error) fail("reading the exposure range", error);
   if (arv_camera_is_gain_available(camera_, nullptr)) arv_camera_get_gain_bounds(camera_, &i.gain_min, &i.gain_max, nullptr);
-  info_ = i;
 
-  ids_ = FrameIdUnwrapper(16);
-  exposure_us_ = arv_camera_get_exposure_time(camera_, nullptr);
-  gain_ = arv_camera_is_gain_available(camera_, nullptr) ? arv_camera_get_gain(camera_, nullptr) : 0.0;
-  int x = 0, y = 0, w = 0, h = 0;
-  arv_camera_get_region(camera_, &x, &y, &w, &h, nullptr);
-  roi_ = {x, y, w, h};
-  if (auto f = from_arv(arv_camera_get_pixel_format(camera_, nullptr))) format_ = *f;
-  apply_settings_locked();
+  d.exposure_us = arv_camera_get_exposure_time(camera_, nullptr);
+  d.gain = arv_camera_is_gain_available(camera_, nullptr) ? arv_camera_get_gain(camera_, nullptr) : 0.0;
+  return d;
 }
 
-// Re-applies what the user set (after a reconnect the device may have power-cycled).
-void AravisCamera::apply_settings_locked() {
-  const Settings s = settings_;
-  if (s.format) set_pixel_format(*s.format);
-  if (s.roi) set_roi(*s.roi);
-  if (s.frame_rate_hz) set_frame_rate(*s.frame_rate_hz);
-  if (s.exposure_us) set_exposure_us(*s.exposure_us);
-  if (s.gain) set_gain(*s.gain);
+// Re-applies the settings only this backend has (after a reconnect the device may have
+// power-cycled); the base restores format, ROI, exposure and gain.
+void AravisCamera::restore_device_settings() {
+  if (frame_rate_hz_) set_frame_rate(*frame_rate_hz_);
   if (is_gv_ && options_.auto_packet_size) auto_packet_size();
-  if (is_gv_ && s.packet_size > 0) set_packet_size(s.packet_size);
+  if (is_gv_ && packet_size_ > 0) set_packet_size(packet_size_);
 }
 
-void AravisCamera::close() {
-  stop_streaming();
-  std::lock_guard lock(mutex_);
-  close_locked();
-}
-
-void AravisCamera::close_locked() {
-  stop_acquisition_locked();
+void AravisCamera::device_close() noexcept {
+  stream_stop();
   if (camera_) {
     g_signal_handlers_disconnect_by_data(arv_camera_get_device(camera_), this);
     g_object_unref(camera_);
@@ -151,115 +143,45 @@ void AravisCamera::close_locked() {
   }
 }
 
-bool AravisCamera::is_open() const {
-  std::lock_guard lock(mutex_);
-  return camera_ != nullptr && !disconnected_;
-}
-
-CameraInfo AravisCamera::info() const {
-  std::lock_guard lock(mutex_);
-  require_open("info");
-  return info_;
-}
-
-void AravisCamera::require_open(const char* what) const {
-  if (disconnected_)
-    throw CameraError(CameraErrorKind::disconnected, std::string(what) + ": camera " + address_ + " is disconnected");
-  if (!camera_) throw CameraError(CameraErrorKind::device_error, std::string(what) + ": camera " + address_ + " is not open");
-}
-
-void AravisCamera::mark_settings_changed_locked(double exposure_us) {
-  // Frames that started reading out before the change finished one full exposure later
-  // can hold old-setting pixels; one more frame covers sensors that expose the next
-  // frame while reading out the current one.
-  stale_until_host_ns_ = realtime_ns() + static_cast<uint64_t>(exposure_us * 1000.0);
-  stale_margin_frames_ = 1;
-}
-
-double AravisCamera::set_exposure_us(double us) {
-  std::lock_guard lock(mutex_);
-  require_open("set_exposure_us");
-  if (!std::isfinite(us) || us <= 0.0)
-    throw CameraError(CameraErrorKind::invalid_parameter, "exposure " + std::to_string(us) + " us must be positive");
-  const double target = std::clamp(us, info_.exposure_min_us, info_.exposure_max_us);
+double AravisCamera::device_exposure_us(double us) {
+  const double target = std::clamp(us, device_info().exposure_min_us, device_info().exposure_max_us);
   GError* error = nullptr;
   arv_camera_set_exposure_time(camera_, target, &error);
   if (error) fail("setting the exposure", error);
   const double applied = arv_camera_get_exposure_time(camera_, &error);
   if (error) fail("reading back the exposure", error);
-  exposure_us_ = applied;
-  settings_.exposure_us = us;
-  mark_settings_changed_locked(applied);
   return applied;
 }
 
-double AravisCamera::set_gain(double gain) {
-  std::lock_guard lock(mutex_);
-  require_open("set_gain");
-  if (!std::isfinite(gain))
-    throw CameraError(CameraErrorKind::invalid_parameter, "gain " + std::to_string(gain) + " is not a number");
+double AravisCamera::device_gain(double gain) {
   GError* error = nullptr;
   if (!arv_camera_is_gain_available(camera_, &error)) {
     if (error) fail("checking for a gain control", error);
     throw CameraError(CameraErrorKind::invalid_parameter, "camera " + address_ + " has no gain control");
   }
-  arv_camera_set_gain(camera_, std::clamp(gain, info_.gain_min, info_.gain_max), &error);
+  arv_camera_set_gain(camera_, std::clamp(gain, device_info().gain_min, device_info().gain_max), &error);
   if (error) fail("setting the gain", error);
-  gain_ = arv_camera_get_gain(camera_, &error);
+  const double applied = arv_camera_get_gain(camera_, &error);
   if (error) fail("reading back the gain", error);
-  settings_.gain = gain;
-  mark_settings_changed_locked(exposure_us_);
-  return gain_;
+  return applied;
 }
 
-void AravisCamera::set_roi(const Roi& roi) {
-  std::lock_guard lock(mutex_);
-  require_open("set_roi");
-  const int w = roi.width == 0 ? info_.sensor_width - roi.x : roi.width;
-  const int h = roi.height == 0 ? info_.sensor_height - roi.y : roi.height;
-  if (roi.x < 0 || roi.y < 0 || w <= 0 || h <= 0 || roi.x + w > info_.sensor_width || roi.y + h > info_.sensor_height)
-    throw CameraError(CameraErrorKind::invalid_parameter,
-                      "ROI x=" + std::to_string(roi.x) + " y=" + std::to_string(roi.y) + " w=" + std::to_string(roi.width) +
-                          " h=" + std::to_string(roi.height) + " lies outside the " + std::to_string(info_.sensor_width) +
-                          "x" + std::to_string(info_.sensor_height) + " sensor of " + address_);
-  // The payload size changes: the stream's buffers are re-made around the change.
-  const bool was = stream_ != nullptr;
-  const int buffers = stream_buffers_;
-  if (was) stop_acquisition_locked();
+void AravisCamera::device_roi(const Roi& roi) {
   GError* error = nullptr;
   // Shrink first so that the new offset always fits, then place and size the region.
-  arv_camera_set_region(camera_, 0, 0, w, h, &error);
-  if (!error) arv_camera_set_region(camera_, roi.x, roi.y, w, h, &error);
+  arv_camera_set_region(camera_, 0, 0, roi.width, roi.height, &error);
+  if (!error) arv_camera_set_region(camera_, roi.x, roi.y, roi.width, roi.height, &error);
   if (error) fail("setting the ROI", error);
-  int x = 0, y = 0, aw = 0, ah = 0;
-  arv_camera_get_region(camera_, &x, &y, &aw, &ah, &error);
-  if (error) fail("reading back the ROI", error);
-  roi_ = {x, y, aw, ah};
-  settings_.roi = roi;
-  mark_settings_changed_locked(exposure_us_);
-  if (was) start_acquisition_locked(buffers);
 }
 
-void AravisCamera::set_pixel_format(PixelFormat format) {
-  std::lock_guard lock(mutex_);
-  require_open("set_pixel_format");
-  if (std::find(info_.pixel_formats.begin(), info_.pixel_formats.end(), format) == info_.pixel_formats.end())
-    throw CameraError(CameraErrorKind::invalid_parameter,
-                      std::string("camera ") + address_ + " does not offer pixel format " + to_string(format));
-  const bool was = stream_ != nullptr;
-  const int buffers = stream_buffers_;
-  if (was) stop_acquisition_locked();
+void AravisCamera::device_pixel_format(PixelFormat format) {
   GError* error = nullptr;
   arv_camera_set_pixel_format_from_string(camera_, arv_name(format), &error);
   if (error) fail("setting the pixel format", error);
-  format_ = format;
-  settings_.format = format;
-  mark_settings_changed_locked(exposure_us_);
-  if (was) start_acquisition_locked(buffers);
 }
 
 double AravisCamera::set_frame_rate(double hz) {
-  std::lock_guard lock(mutex_);
+  std::lock_guard lock(mutex());
   require_open("set_frame_rate");
   GError* error = nullptr;
   if (!arv_camera_is_frame_rate_available(camera_, &error)) {
@@ -270,21 +192,21 @@ double AravisCamera::set_frame_rate(double hz) {
   arv_camera_get_frame_rate_bounds(camera_, &lo, &hi, &error);
   if (!error) arv_camera_set_frame_rate(camera_, std::clamp(hz, lo, hi), &error);
   if (error) fail("setting the frame rate", error);
-  settings_.frame_rate_hz = hz;
+  frame_rate_hz_ = hz;
   const double applied = arv_camera_get_frame_rate(camera_, &error);
   if (error) fail("reading back the frame rate", error);
   return applied;
 }
 
 int AravisCamera::packet_size() const {
-  std::lock_guard lock(mutex_);
+  std::lock_guard lock(mutex());
   require_open("packet_size");
   if (!is_gv_) return 0;
   return static_cast<int>(arv_camera_gv_get_packet_size(camera_, nullptr));
 }
 
 int AravisCamera::auto_packet_size() {
-  std::lock_guard lock(mutex_);
+  std::lock_guard lock(mutex());
   require_open("auto_packet_size");
   if (!is_gv_) throw CameraError(CameraErrorKind::invalid_parameter, "packet size: " + address_ + " is not a GigE camera");
   GError* error = nullptr;
@@ -294,7 +216,7 @@ int AravisCamera::auto_packet_size() {
 }
 
 void AravisCamera::set_packet_size(int bytes) {
-  std::lock_guard lock(mutex_);
+  std::lock_guard lock(mutex());
   require_open("set_packet_size");
   if (!is_gv_) throw CameraError(CameraErrorKind::invalid_parameter, "packet size: " + address_ + " is not a GigE camera");
   if (bytes < 576 || bytes > 65536)
@@ -302,10 +224,10 @@ void AravisCamera::set_packet_size(int bytes) {
   GError* error = nullptr;
   arv_camera_gv_set_packet_size(camera_, bytes, &error);
   if (error) fail("setting the packet size", error);
-  settings_.packet_size = bytes;
+  packet_size_ = bytes;
 }
 
-void AravisCamera::start_acquisition_locked(int buffers) {
+void AravisCamera::stream_start(int buffers) {
   GError* error = nullptr;
   const guint payload = arv_camera_get_payload(camera_, &error);
   if (error) fail("reading the payload size", error);
@@ -319,7 +241,7 @@ void AravisCamera::start_acquisition_locked(int buffers) {
     fail("starting the acquisition", error);
   }
   stream_ = stream;
-  stream_buffers_ = buffers;
+  last_buffer_ns_ = steady_ns();
 }
 
 void AravisCamera::harvest_stream_stats_locked() {
@@ -330,17 +252,17 @@ void AravisCamera::harvest_stream_stats_locked() {
   harvested_missing_ += missing;
 }
 
-void AravisCamera::stop_acquisition_locked() {
+void AravisCamera::stream_stop() noexcept {
   if (!stream_) return;
   // A lost device cannot answer: skip the command rather than wait for its timeouts.
-  if (!disconnected_) arv_camera_stop_acquisition(camera_, nullptr);
+  if (!disconnected()) arv_camera_stop_acquisition(camera_, nullptr);
   harvest_stream_stats_locked();
   g_object_unref(stream_);
   stream_ = nullptr;
 }
 
-bool AravisCamera::probe_alive() {
-  std::lock_guard lock(mutex_);
+bool AravisCamera::device_alive() {
+  std::lock_guard lock(mutex());
   if (control_lost_) return false;
   if (!camera_) return false;
   GError* error = nullptr;
@@ -350,189 +272,69 @@ bool AravisCamera::probe_alive() {
   return alive && !control_lost_;
 }
 
-std::optional<Frame> AravisCamera::take_buffer(ArvBuffer* b) {
-  std::lock_guard lock(mutex_);
+uint64_t AravisCamera::clock_ns() const { return realtime_ns(); }  // as arv_buffer_get_system_timestamp
+
+CapturedFrame AravisCamera::capture(ArvBuffer* b) {
+  CapturedFrame c;
   if (arv_buffer_get_status(b) != ARV_BUFFER_STATUS_SUCCESS) {
-    ++stats_.frames_dropped;  // incomplete: missing packets, timeout, size mismatch
-    return std::nullopt;
+    c.complete = false;  // missing packets, timeout, size mismatch
+    return c;
   }
-  const auto id = ids_.next(arv_buffer_get_frame_id(b));
-  if (id.repeated) return std::nullopt;
-  stats_.frames_dropped += id.skipped;  // whole frames the stream never saw
-  if (arv_buffer_get_system_timestamp(b) < stale_until_host_ns_) {
-    ++stats_.stale_frames_discarded;
-    return std::nullopt;
-  }
-  if (stale_margin_frames_ > 0) {
-    --stale_margin_frames_;
-    ++stats_.stale_frames_discarded;
-    return std::nullopt;
-  }
+  c.device_id = arv_buffer_get_frame_id(b);
+  c.stamp_ns = arv_buffer_get_system_timestamp(b);
   const int w = arv_buffer_get_image_width(b), h = arv_buffer_get_image_height(b);
   const auto fmt = from_arv(arv_buffer_get_image_pixel_format(b));
   size_t size = 0;
   const void* data = arv_buffer_get_data(b, &size);
-  if (!fmt) {
-    ++stats_.frames_dropped;
-    return std::nullopt;
+  const int type = fmt == PixelFormat::mono8 ? CV_8UC1 : CV_16UC1;
+  const size_t need = static_cast<size_t>(std::max(w, 0)) * static_cast<size_t>(std::max(h, 0)) * (type == CV_8UC1 ? 1u : 2u);
+  if (!fmt || data == nullptr || size < need || w <= 0 || h <= 0) {
+    c.complete = false;
+    return c;
   }
-  const int type = *fmt == PixelFormat::mono8 ? CV_8UC1 : CV_16UC1;
-  const size_t need = static_cast<size_t>(w) * static_cast<size_t>(h) * (type == CV_8UC1 ? 1u : 2u);
-  if (data == nullptr || size < need || w <= 0 || h <= 0) {
-    ++stats_.frames_dropped;
-    return std::nullopt;
-  }
-  Frame f;
   // The buffer goes back to the pool right away: the frame owns a copy.
-  f.image = cv::Mat(h, w, type, const_cast<void*>(data)).clone();
-  f.format = *fmt;
-  f.exposure_us = exposure_us_;
-  f.gain = gain_;
-  f.frame_id = id.id;
-  f.device_timestamp_ns = arv_buffer_get_timestamp(b);
-  f.host_timestamp = std::chrono::system_clock::now();
-  f.roi = {arv_buffer_get_image_x(b), arv_buffer_get_image_y(b), w, h};
-  ++stats_.frames_delivered;
-  return f;
+  c.frame.image = cv::Mat(h, w, type, const_cast<void*>(data)).clone();
+  c.frame.format = *fmt;
+  c.frame.device_timestamp_ns = arv_buffer_get_timestamp(b);
+  c.frame.roi = {arv_buffer_get_image_x(b), arv_buffer_get_image_y(b), w, h};
+  return c;
 }
 
-Frame AravisCamera::grab(std::chrono::milliseconds timeout) {
-  std::lock_guard lock(mutex_);
-  require_open("grab");
-  if (streaming_) throw CameraError(CameraErrorKind::invalid_parameter, "grab() while streaming");
-  // A fresh acquisition: every frame of it was exposed after the settings made so far.
-  start_acquisition_locked(2);
-  stale_margin_frames_ = 0;
-  stale_until_host_ns_ = 0;
-  const auto deadline = std::chrono::steady_clock::now() + timeout;
-  std::optional<Frame> frame;
-  while (!frame && std::chrono::steady_clock::now() < deadline && !control_lost_) {
-    const auto left = std::chrono::duration_cast<std::chrono::microseconds>(deadline - std::chrono::steady_clock::now());
-    ArvBuffer* b = arv_stream_timeout_pop_buffer(stream_, static_cast<guint64>(std::max<int64_t>(1, left.count())));
-    if (!b) continue;
-    frame = take_buffer(b);
-    arv_stream_push_buffer(stream_, b);
-  }
-  if (frame) {
-    stop_acquisition_locked();
-    return std::move(*frame);
-  }
-  const bool alive = probe_alive();
-  if (!alive) disconnected_ = true;
-  stop_acquisition_locked();
-  if (!alive) throw CameraError(CameraErrorKind::disconnected, "camera " + address_ + " stopped answering during grab");
-  throw CameraError(CameraErrorKind::timeout, "no complete frame from " + address_ + " within " +
-                                                  std::to_string(timeout.count()) + " ms");
-}
-
-void AravisCamera::start_streaming(int buffers, std::function<void(Frame&&)> on_frame) {
-  if (buffers < 2) throw CameraError(CameraErrorKind::invalid_parameter, "aravis streaming needs at least 2 buffers");
-  if (!on_frame) throw CameraError(CameraErrorKind::invalid_parameter, "streaming needs a frame callback");
-  if (thread_.joinable()) thread_.join();  // a stream that ended on its own
-  std::lock_guard lock(mutex_);
-  require_open("start_streaming");
-  if (streaming_) throw CameraError(CameraErrorKind::invalid_parameter, "already streaming");
-  on_frame_ = std::move(on_frame);
-  start_acquisition_locked(buffers);
-  resume_after_reconnect_ = false;
-  stop_ = false;
-  streaming_ = true;
-  thread_ = std::thread([this] { acquisition_loop(); });
-}
-
-void AravisCamera::acquisition_loop() {
-  auto last_frame = std::chrono::steady_clock::now();
-  while (!stop_) {
-    ArvStream* stream;
-    {
-      std::lock_guard lock(mutex_);
-      stream = stream_;
-      if (stream) g_object_ref(stream);  // a ROI change may swap the stream meanwhile
-    }
-    ArvBuffer* b = stream ? arv_stream_timeout_pop_buffer(stream, 100000) : nullptr;
-    std::optional<Frame> frame;
-    if (b) {
-      frame = take_buffer(b);
-      arv_stream_push_buffer(stream, b);
-      last_frame = std::chrono::steady_clock::now();
-    }
-    if (stream) g_object_unref(stream);
-    if (frame) {
-      on_frame_(std::move(*frame));
-      continue;
-    }
-    if (b) continue;
-    if (control_lost_) {
-      lose_connection("control channel lost (heartbeat failed)");
-      return;
-    }
-    if (std::chrono::steady_clock::now() - last_frame > options_.stall_timeout) {
-      if (!probe_alive()) {
-        lose_connection("no frame for " + std::to_string(options_.stall_timeout.count()) +
-                        " ms and the control channel does not answer");
-        return;
-      }
-      last_frame = std::chrono::steady_clock::now();
-    }
-  }
-}
-
-void AravisCamera::lose_connection(const std::string& why) {
+std::optional<CapturedFrame> AravisCamera::wait_frame(std::chrono::milliseconds timeout) {
+  ArvStream* stream;
   {
-    std::lock_guard lock(mutex_);
-    disconnected_ = true;
-    resume_after_reconnect_ = true;
-    streaming_ = false;
+    std::lock_guard lock(mutex());
+    stream = stream_;
+    if (stream) g_object_ref(stream);  // a ROI change may swap the stream meanwhile
   }
-  report_stream_error(CameraError(CameraErrorKind::disconnected, "camera " + address_ + ": " + why));
-}
-
-void AravisCamera::stop_streaming() {
-  stop_ = true;
-  if (thread_.joinable()) thread_.join();
-  std::lock_guard lock(mutex_);
-  streaming_ = false;
-  resume_after_reconnect_ = false;
-  if (camera_) stop_acquisition_locked();
-}
-
-bool AravisCamera::reconnect() {
-  stop_ = true;
-  if (thread_.joinable()) thread_.join();
-  bool resume;
-  int buffers;
-  {
-    std::lock_guard lock(mutex_);
-    resume = resume_after_reconnect_;
-    buffers = stream_buffers_;
-    streaming_ = false;
-    disconnected_ = true;  // whatever is left of the old connection cannot be trusted
-    close_locked();
-    try {
-      open_locked();
-    } catch (const CameraError&) {
-      close_locked();
-      disconnected_ = true;
-      return false;
-    }
-    ++stats_.reconnects;
+  ArvBuffer* b = stream ? arv_stream_timeout_pop_buffer(stream, static_cast<guint64>(timeout.count()) * 1000) : nullptr;
+  std::optional<CapturedFrame> out;
+  if (b) {
+    out = capture(b);
+    arv_stream_push_buffer(stream, b);
+    last_buffer_ns_ = steady_ns();
   }
-  if (resume) start_streaming(buffers, on_frame_);
-  return true;
+  if (stream) g_object_unref(stream);
+  if (out) return out;
+  if (control_lost_) throw CameraError(CameraErrorKind::disconnected, name() + ": control channel lost (heartbeat failed)");
+  if (steady_ns() - last_buffer_ns_ > std::chrono::nanoseconds(options_.stall_timeout).count()) {
+    if (!device_alive())
+      throw CameraError(CameraErrorKind::disconnected, name() + ": no frame for " + std::to_string(options_.stall_timeout.count()) +
+                                                           " ms and the control channel does not answer");
+    last_buffer_ns_ = steady_ns();
+  }
+  return std::nullopt;
 }
 
-CameraStats AravisCamera::stats() const {
-  std::lock_guard lock(mutex_);
-  CameraStats s = stats_;
-  s.missing_packets = harvested_missing_;
-  s.resent_packets = harvested_resent_;
+void AravisCamera::add_device_stats(CameraStats& s) const {
+  s.missing_packets += harvested_missing_;
+  s.resent_packets += harvested_resent_;
   if (stream_ && is_gv_) {
     guint64 resent = 0, missing = 0;
     arv_gv_stream_get_statistics(ARV_GV_STREAM(stream_), &resent, &missing);
     s.missing_packets += missing;
     s.resent_packets += resent;
   }
-  return s;
 }
 
 }  // namespace sta

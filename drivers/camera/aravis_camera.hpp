@@ -1,16 +1,10 @@
 // GigE Vision and USB3 Vision cameras through the Aravis 0.8 C API.
 // Opened by address or device id only (arv_camera_new), never by broadcast discovery.
-// Exposure guarantee: after an exposure or gain change, frames whose readout began before
-// the change plus one full new exposure, and one frame more (overlapped exposure on real
-// sensors), are discarded and counted in stats().stale_frames_discarded.
+// The transport of a CameraBase: the exposure guarantee is the base's stale rule applied to
+// each buffer's host arrival time (arv_buffer_get_system_timestamp).
 #pragma once
 
-#include "drivers/camera/camera.hpp"
-#include "drivers/camera/frame_id_unwrapper.hpp"
-
-#include <atomic>
-#include <mutex>
-#include <thread>
+#include "drivers/camera/camera_base.hpp"
 
 // Aravis types, kept out of the users' translation units.
 struct _ArvCamera;
@@ -29,26 +23,10 @@ struct AravisOptions {
   std::chrono::milliseconds stall_timeout{1500};
 };
 
-class AravisCamera final : public Camera {
+class AravisCamera final : public CameraBase {
  public:
   explicit AravisCamera(std::string address_or_id, AravisOptions options = {});
   ~AravisCamera() override;
-
-  void open() override;
-  void close() override;
-  [[nodiscard]] bool is_open() const override;
-  [[nodiscard]] CameraInfo info() const override;
-
-  double set_exposure_us(double us) override;
-  double set_gain(double gain) override;
-  void set_roi(const Roi& roi) override;
-  void set_pixel_format(PixelFormat format) override;
-
-  Frame grab(std::chrono::milliseconds timeout) override;
-  void start_streaming(int buffers, std::function<void(Frame&&)> on_frame) override;
-  void stop_streaming() override;
-  bool reconnect() override;
-  [[nodiscard]] CameraStats stats() const override;
 
   // GigE only: the packet size in use, and the largest the path allows (Aravis probes it).
   [[nodiscard]] int packet_size() const;
@@ -58,56 +36,37 @@ class AravisCamera final : public Camera {
   double set_frame_rate(double hz);
 
  private:
-  struct Settings {
-    std::optional<double> exposure_us, gain, frame_rate_hz;
-    std::optional<Roi> roi;
-    std::optional<PixelFormat> format;
-    int packet_size = 0;
-  };
+  DeviceState device_open() override;
+  void device_close() noexcept override;
+  double device_exposure_us(double us) override;
+  double device_gain(double gain) override;
+  void device_roi(const Roi& roi) override;
+  void device_pixel_format(PixelFormat format) override;
+  void restore_device_settings() override;
+  void stream_start(int buffers) override;
+  void stream_stop() noexcept override;
+  std::optional<CapturedFrame> wait_frame(std::chrono::milliseconds timeout) override;
+  [[nodiscard]] uint64_t clock_ns() const override;
+  bool device_alive() override;
+  void add_device_stats(CameraStats& stats) const override;
 
-  void open_locked();
-  void close_locked();
-  void require_open(const char* what) const;
   [[noreturn]] void fail(const char* what, _GError* error);
-  void apply_settings_locked();
-  void start_acquisition_locked(int buffers);
-  void stop_acquisition_locked();
-  void mark_settings_changed_locked(double exposure_us);
-  bool probe_alive();
-  // Frame from a completed buffer, or nothing when it must be dropped (incomplete, stale).
-  std::optional<Frame> take_buffer(_ArvBuffer* buffer);
-  void acquisition_loop();
-  void lose_connection(const std::string& why);
+  // A completed buffer as the base screens it (copied out: the buffer goes back at once).
+  static CapturedFrame capture(_ArvBuffer* buffer);
   void harvest_stream_stats_locked();
   static void on_control_lost(void* device, void* self);
 
   std::string address_;
   AravisOptions options_;
-  mutable std::recursive_mutex mutex_;
   _ArvCamera* camera_ = nullptr;
   _ArvStream* stream_ = nullptr;
   bool is_gv_ = false;
-  CameraInfo info_;
-  Settings settings_;  // restored on reconnect
-  double exposure_us_ = 0, gain_ = 0;  // applied, as read back
-  Roi roi_;
-  PixelFormat format_ = PixelFormat::mono8;
-
-  // Exposure guarantee state (acquisition thread and setters, under mutex_).
-  uint64_t stale_until_host_ns_ = 0;
-  int stale_margin_frames_ = 0;
-
-  CameraStats stats_;
+  // Backend-only settings restored on reconnect (the base keeps the others).
+  std::optional<double> frame_rate_hz_;
+  int packet_size_ = 0;
+  std::atomic<int64_t> last_buffer_ns_{0};  // steady clock: the stall watch of wait_frame()
   uint64_t harvested_missing_ = 0, harvested_resent_ = 0;
-  FrameIdUnwrapper ids_;
   std::atomic<bool> control_lost_{false};
-  std::atomic<bool> disconnected_{false};
-  std::atomic<bool> streaming_{false};
-  std::atomic<bool> stop_{false};
-  std::thread thread_;
-  std::function<void(Frame&&)> on_frame_;
-  int stream_buffers_ = 0;
-  bool resume_after_reconnect_ = false;
 };
 
 }  // namespace sta

@@ -1,19 +1,18 @@
-// The simulated camera: a Camera whose pixels come from a pluggable FrameSource (the test
-// pattern of known radiance, or the scene renderer). It behaves like the real backends:
-// exposure clamped to the ICD limits, typed errors, a device clock, frame ids, streaming
-// with a bounded buffer pool on its own thread, frames in flight at a settings change
-// discarded, and an injectable disconnection for the reconnect logic.
+// The simulated camera: a CameraBase whose pixels come from a pluggable FrameSource (the test
+// pattern of known radiance, or the scene renderer). Its "device" is a producer thread that
+// renders at the frame rate into a bounded pool of buffers (a frame with no free buffer is
+// lost and counted); the base's streaming thread takes them out like a real transport's.
+// Exposure is clamped to the ICD limits; every frame is stamped with the instant its
+// settings were read, so the stale rule is exact here; an injectable disconnection drives
+// the reconnect logic.
 #pragma once
 
 #include "algorithms/model/icd_types.hpp"
-#include "drivers/camera/camera.hpp"
+#include "drivers/camera/camera_base.hpp"
 #include "drivers/camera/frame_source.hpp"
 
-#include <atomic>
 #include <condition_variable>
 #include <deque>
-#include <mutex>
-#include <thread>
 
 namespace sta {
 
@@ -26,26 +25,12 @@ struct SimCameraOptions {
   std::string serial = "SIM-0001";
 };
 
-class SimCamera final : public Camera {
+class SimCamera final : public CameraBase {
  public:
   SimCamera(std::shared_ptr<FrameSource> source, const CameraModel& model, SimCameraOptions options = {});
   ~SimCamera() override;
 
-  void open() override;
-  void close() override;
-  [[nodiscard]] bool is_open() const override;
-  [[nodiscard]] CameraInfo info() const override;
-
-  double set_exposure_us(double us) override;
-  double set_gain(double gain) override;
-  void set_roi(const Roi& roi) override;
-  void set_pixel_format(PixelFormat format) override;
-
-  Frame grab(std::chrono::milliseconds timeout) override;
-  void start_streaming(int buffers, std::function<void(Frame&&)> on_frame) override;
-  void stop_streaming() override;
-  bool reconnect() override;
-  [[nodiscard]] CameraStats stats() const override;
+  void open() override;  // refuses while unplugged; reconnect() plugs it back
 
   // Fault injection: the camera behaves as if unplugged until reconnect().
   void simulate_disconnect();
@@ -56,37 +41,42 @@ class SimCamera final : public Camera {
     double gain;
     Roi roi;
     PixelFormat format;
-    uint64_t generation;  // bumped by every change, so frames in flight can be recognised
-  };
-  struct Pending {
-    Frame frame;
-    uint64_t generation;
   };
 
-  Frame take_frame(const Settings& s);  // renders one frame with the given settings
-  void require_usable(const char* what) const;
+  DeviceState device_open() override;
+  void device_close() noexcept override;
+  double device_exposure_us(double us) override;
+  double device_gain(double gain) override;
+  void device_roi(const Roi& roi) override;
+  void device_pixel_format(PixelFormat format) override;
+  void stream_start(int buffers) override;
+  void stream_stop() noexcept override;
+  std::optional<CapturedFrame> wait_frame(std::chrono::milliseconds timeout) override;
+  Frame capture_one(std::chrono::milliseconds timeout) override;
+  [[nodiscard]] uint64_t clock_ns() const override;
+  void add_device_stats(CameraStats& stats) const override;
+
+  CapturedFrame render(const Settings& s, uint64_t stamp_ns);  // one frame with those settings
+  void check_plugged(const char* what) const;
   void producer_loop(int buffers);
-  void consumer_loop();
-  void join_streaming();
 
   std::shared_ptr<FrameSource> source_;
   CameraModel model_;
   SimCameraOptions options_;
 
-  mutable std::mutex mutex_;  // guards settings_, stats_, open_, disconnected_, queue_
-  std::condition_variable queue_cv_;
-  Settings settings_;
-  CameraStats stats_;
-  bool open_ = false;
-  bool disconnected_ = false;
-  uint64_t next_frame_id_ = 0;
-  int lost_stream_buffers_ = 0;  // > 0: a stream ended by a disconnection, resumed by reconnect()
+  // The device's side, under its own mutex (the producer never takes the base's).
+  mutable std::mutex device_mutex_;
+  std::condition_variable device_cv_;
+  Settings device_;
+  bool unplugged_ = false;
+  bool producing_ = false;
+  uint64_t next_render_ = 0;    // the source's frame index (its noise is a function of it)
+  uint64_t next_sequence_ = 0;  // ids of the frames that reach a buffer
+  uint64_t lost_no_buffer_ = 0;
+  bool epoch_set_ = false;
   std::chrono::steady_clock::time_point device_epoch_;
-
-  std::atomic<bool> streaming_{false};
-  std::function<void(Frame&&)> on_frame_;
-  std::deque<Pending> queue_;
-  std::thread producer_, consumer_;
+  std::deque<CapturedFrame> queue_;
+  std::thread producer_;
 };
 
 }  // namespace sta

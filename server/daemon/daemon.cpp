@@ -2,6 +2,7 @@
 
 #include "algorithms/geometry/pose.hpp"
 #include "algorithms/geometry/viewpoint.hpp"
+#include "drivers/camera/timed_camera.hpp"
 #include "server/daemon/event_log.hpp"
 
 #include <fmt/core.h>
@@ -82,43 +83,6 @@ std::string ns_text(int64_t ns) { return fmt::format("{:.1f} ms", static_cast<do
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
-
-// The camera as the acquisition sees it, timing the camera's own part: grab() waits for the
-// exposure, the readout and the transfer (the simulated camera renders the frame there).
-// What the command spends outside it is the server's.
-class TimedCamera final : public Camera {
- public:
-  explicit TimedCamera(Camera& c) : c_(c) {}
-  [[nodiscard]] double grab_ms() const { return grab_ms_; }
-
-  void open() override { c_.open(); }
-  void close() override { c_.close(); }
-  [[nodiscard]] bool is_open() const override { return c_.is_open(); }
-  [[nodiscard]] CameraInfo info() const override { return c_.info(); }
-  double set_exposure_us(double us) override { return c_.set_exposure_us(us); }
-  double set_gain(double gain) override { return c_.set_gain(gain); }
-  void set_roi(const Roi& roi) override { c_.set_roi(roi); }
-  void set_pixel_format(PixelFormat f) override { c_.set_pixel_format(f); }
-  Frame grab(std::chrono::milliseconds timeout) override {
-    const auto t0 = std::chrono::steady_clock::now();
-    struct Add {
-      double& total;
-      std::chrono::steady_clock::time_point t0;
-      ~Add() { total += ms_since(t0); }
-    } add{grab_ms_, t0};
-    return c_.grab(timeout);
-  }
-  void start_streaming(int buffers, std::function<void(Frame&&)> on_frame) override {
-    c_.start_streaming(buffers, std::move(on_frame));
-  }
-  void stop_streaming() override { c_.stop_streaming(); }
-  bool reconnect() override { return c_.reconnect(); }
-  [[nodiscard]] CameraStats stats() const override { return c_.stats(); }
-
- private:
-  Camera& c_;
-  double grab_ms_ = 0.0;
-};
 
 }  // namespace
 
