@@ -52,7 +52,7 @@ void CameraBase::open_locked() {
   if (!traits_.static_info) info_ = std::move(d.info);
   exposure_us_ = d.exposure_us;
   gain_ = d.gain;
-  ids_ = FrameIdUnwrapper(traits_.id_bits);
+  begin_id_session();
   // Restore what the user set (after a reconnect the device starts from its defaults).
   const Settings s = settings_;
   if (s.format) set_pixel_format(*s.format);
@@ -85,6 +85,11 @@ CameraInfo CameraBase::info() const {
   std::lock_guard lock(mutex_);
   require_open("info");
   return info_;
+}
+
+void CameraBase::begin_id_session() {
+  ids_ = FrameIdUnwrapper(traits_.id_bits);
+  session_first_.reset();
 }
 
 void CameraBase::mark_settings_changed_locked() { stale_.settings_changed(clock_ns(), exposure_us_); }
@@ -122,6 +127,7 @@ void CameraBase::with_stream_remade(Apply&& apply) {
   if (remake) {
     device_call([&] { stream_start(stream_buffers_); });
     stream_running_ = true;
+    begin_id_session();
   }
 }
 
@@ -155,7 +161,12 @@ std::optional<Frame> CameraBase::screen(CapturedFrame&& c) {
     const auto id = ids_.next(*c.device_id);
     if (id.repeated) return std::nullopt;  // a duplicate or out-of-order buffer
     stats_.frames_dropped += id.skipped;    // whole frames the stream never saw
-    frame_id = id.id;
+    if (!session_first_) {
+      session_first_ = id.id;
+      // The first session keeps the device's own numbering; later ones continue after it.
+      id_offset_ = next_id_ == 0 ? id.id : next_id_;
+    }
+    frame_id = id_offset_ + (id.id - *session_first_);
   }
   if (!c.complete || !c.device_id) {
     ++stats_.frames_dropped;
@@ -169,6 +180,7 @@ std::optional<Frame> CameraBase::screen(CapturedFrame&& c) {
   f.exposure_us = exposure_us_;  // a fresh frame was taken at what is applied now
   f.gain = gain_;
   f.frame_id = frame_id;
+  next_id_ = frame_id + 1;
   f.host_timestamp = std::chrono::system_clock::now();
   ++stats_.frames_delivered;
   return f;
@@ -177,6 +189,7 @@ std::optional<Frame> CameraBase::screen(CapturedFrame&& c) {
 Frame CameraBase::capture_one(std::chrono::milliseconds timeout) {
   stream_start(2);
   stream_running_ = true;
+  begin_id_session();
   if (traits_.restart_clears_stale) stale_.clear();
   const auto stop = [&] {
     stream_stop();
@@ -228,6 +241,7 @@ void CameraBase::start_streaming(int buffers, std::function<void(Frame&&)> on_fr
   on_frame_ = std::move(on_frame);
   device_call([&] { stream_start(buffers); });
   stream_running_ = true;
+  begin_id_session();
   stream_buffers_ = buffers;
   resume_after_reconnect_ = false;
   stop_ = false;

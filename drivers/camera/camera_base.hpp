@@ -155,6 +155,7 @@ class CameraBase : public Camera {
   void open_locked();
   void close_locked() noexcept;
   void mark_settings_changed_locked();
+  void begin_id_session();
   // Stops the stream around a change of its buffers' size, and restarts it after.
   template <class Apply>
   void with_stream_remade(Apply&& apply);
@@ -172,6 +173,12 @@ class CameraBase : public Camera {
   double exposure_us_ = 0, gain_ = 0;  // applied, as read back
   StaleFrameRule stale_;
   FrameIdUnwrapper ids_;
+  // Frame ids stay increasing across streams and reconnects, where a device may restart its
+  // count (V4L2 restarts `sequence` at every STREAMON): each stream is a session of the
+  // unwrapper, and a session after the first continues after the last id delivered.
+  uint64_t next_id_ = 0;  // one past the last id delivered
+  uint64_t id_offset_ = 0;
+  std::optional<uint64_t> session_first_;  // the first unwrapped id of this session
   CameraStats stats_;
 
   bool stream_running_ = false;  // the transport's stream is started (grab or streaming)

@@ -2,9 +2,11 @@
 // fake event stream, and the watcher starting and stopping cleanly whatever libusb can do.
 #include "drivers/camera/sim_camera.hpp"
 #include "drivers/camera/test_pattern_source.hpp"
+#include "drivers/camera/v4l2_camera.hpp"
 #include "drivers/usb/camera_supervisor.hpp"
 #include "drivers/usb/usb_device_class.hpp"
 #include "drivers/usb/usb_watcher.hpp"
+#include "tests/drivers/camera/fake_v4l2_device.hpp"
 #include "tests/support/wait.hpp"
 #include "tests/test_support.hpp"
 
@@ -125,6 +127,41 @@ TEST_F(SupervisorTest, AStreamCutByTheCameraResumesAfterTheArrival) {
   const int before = frames;
   EXPECT_TRUE(test::wait_until([&] { return frames > before; })) << "the stream did not resume";
   camera.stop_streaming();
+}
+
+// The whole UVC path on the real V4L2 backend over an in-memory device: the camera reports
+// the unplug through its stream error handler, the supervisor waits for the matching
+// arrival, reconnects, and the stream resumes by itself with the settings made before.
+TEST(CameraSupervisor, UnpluggedV4l2CameraComesBackOnArrivalAndStreamsAgain) {
+  test::FakeV4l2Options o;
+  o.formats = {v4l2::kY16};
+  o.initial_format = v4l2::kY16;
+  auto dev = std::make_shared<test::FakeV4l2Device>(o);
+  V4l2Camera camera(o.path, dev);
+  camera.open();
+  camera.set_exposure_us(3000);
+  CameraSupervisorOptions so;
+  so.match = {0x046d, 0x0825, ""};
+  so.attempt_interval = 5ms;
+  CameraSupervisor sup(camera, so);
+  std::atomic<int> frames{0}, wrong{0};
+  camera.start_streaming(4, [&](Frame&& f) {
+    ++frames;
+    if (f.exposure_us != 3000.0 || f.image.at<uint16_t>(0, 0) != 30) ++wrong;  // pixel (0, 0): the device's exposure
+  });
+  ASSERT_TRUE(test::wait_until([&] { return frames >= 5; }));
+  dev->unplug();
+  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::disconnected, test::kGenerous));
+  sup.on_usb_event(event(UsbEvent::Type::left, 0x046d, 0x0825, "", UsbCameraKind::uvc));
+  dev->replug();  // powers on at its default exposure
+  sup.on_usb_event(event(UsbEvent::Type::arrived, 0x046d, 0x0825, "", UsbCameraKind::uvc));
+  ASSERT_TRUE(sup.wait_for(CameraSupervisor::State::connected, test::kGenerous));
+  const int before = frames;
+  EXPECT_TRUE(test::wait_until([&] { return frames >= before + 5; })) << "the stream did not resume";
+  camera.stop_streaming();
+  EXPECT_EQ(wrong, 0);
+  EXPECT_EQ(sup.reconnects(), 1);
+  EXPECT_EQ(camera.stats().reconnects, 1u);
 }
 
 // A camera whose first reconnects fail, as a device still enumerating does.
