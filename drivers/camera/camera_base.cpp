@@ -4,16 +4,13 @@
 #include <cmath>
 
 namespace sta {
-namespace {
 
-std::string fmt_num(double v) {
+std::string CameraBase::fmt_num(double v) {
   std::string s = std::to_string(v);
   s.erase(s.find_last_not_of('0') + 1);
   if (!s.empty() && s.back() == '.') s.pop_back();
   return s;
 }
-
-}  // namespace
 
 CameraBase::CameraBase(Traits traits)
     : traits_(std::move(traits)), stale_(traits_.stale), ids_(traits_.id_bits) {}
@@ -187,6 +184,7 @@ std::optional<Frame> CameraBase::screen(CapturedFrame&& c) {
 }
 
 Frame CameraBase::capture_one(std::chrono::milliseconds timeout) {
+  if (stream_running_) stream_stop();  // left by a stream that ended on its own
   stream_start(2);
   stream_running_ = true;
   begin_id_session();
@@ -238,6 +236,8 @@ void CameraBase::start_streaming(int buffers, std::function<void(Frame&&)> on_fr
   if (thread_.joinable()) thread_.join();  // a stream that ended on its own
   std::lock_guard lock(mutex_);
   require_open("start_streaming");
+  if (stream_running_) stream_stop();  // what such a stream left
+  stream_running_ = false;
   on_frame_ = std::move(on_frame);
   device_call([&] { stream_start(buffers); });
   stream_running_ = true;
@@ -251,18 +251,22 @@ void CameraBase::start_streaming(int buffers, std::function<void(Frame&&)> on_fr
 
 void CameraBase::acquisition_loop() {
   while (!stop_) {
+    bool running;
     {
       std::lock_guard lock(mutex_);
-      if (!stream_running_) {
-        end_stream(CameraError(CameraErrorKind::device_error, name() + ": the stream could not be re-made after a change"));
-        return;
-      }
+      running = stream_running_;
+    }
+    if (!running) {
+      if (stop_) return;  // stop_streaming() stopped the device
+      // A change's restart failed (the setter threw): say so, do not spin.
+      end_stream(CameraError(CameraErrorKind::device_error, name() + ": the stream could not be re-made after a change"));
+      return;
     }
     std::optional<CapturedFrame> c;
     try {
       c = wait_frame(std::chrono::milliseconds(100));
     } catch (const CameraError& e) {
-      end_stream(e);
+      if (!stop_) end_stream(e);  // not an error of a stream being stopped on purpose
       return;
     }
     if (!c) continue;
@@ -288,13 +292,18 @@ void CameraBase::end_stream(const CameraError& error) {
 }
 
 void CameraBase::stop_streaming() {
-  stop_ = true;
+  {
+    // The device stops first, so that it does not lose frames into full buffers while the
+    // thread winds down (a wait in progress comes back empty).
+    std::lock_guard lock(mutex_);
+    stop_ = true;
+    if (stream_running_) stream_stop();
+    stream_running_ = false;
+  }
   if (thread_.joinable()) thread_.join();
   std::lock_guard lock(mutex_);
   streaming_ = false;
   resume_after_reconnect_ = false;
-  if (stream_running_) stream_stop();
-  stream_running_ = false;
 }
 
 bool CameraBase::reconnect() {
@@ -319,7 +328,17 @@ bool CameraBase::reconnect() {
     ++stats_.reconnects;
   }
   // A stream the loss cut resumes with the same callback.
-  if (resume) start_streaming(buffers, on_frame_);
+  if (resume) {
+    try {
+      start_streaming(buffers, on_frame_);
+    } catch (const CameraError&) {
+      // Lost again at once: still to be resumed by the next reconnect().
+      std::lock_guard lock(mutex_);
+      disconnected_ = true;
+      resume_after_reconnect_ = true;
+      return false;
+    }
+  }
   return true;
 }
 

@@ -141,6 +141,7 @@ class CameraBase : public Camera {
   [[nodiscard]] bool disconnected() const { return disconnected_; }
   [[nodiscard]] double applied_exposure_us() const { return exposure_us_; }
   void set_static_info(CameraInfo info) { info_ = std::move(info); }
+  static std::string fmt_num(double v);  // a number for messages: 1234.5, not 1234.500000
   [[nodiscard]] const CameraInfo& device_info() const { return info_; }  // mutex() held
   // The stale rule, id unwrapping and statistics for one buffer (mutex() held).
   std::optional<Frame> screen(CapturedFrame&& captured);

@@ -7,13 +7,6 @@ namespace sta {
 
 namespace {
 
-std::string fmt_num(double v) {
-  std::string s = std::to_string(v);
-  s.erase(s.find_last_not_of('0') + 1);
-  if (!s.empty() && s.back() == '.') s.pop_back();
-  return s;
-}
-
 // Converts the source's 12-bit raw DN to the delivered pixel format.
 cv::Mat to_format(const cv::Mat& raw, PixelFormat f) {
   if (f != PixelFormat::mono8) return raw;  // Mono12 and Mono16 carry the DN unchanged

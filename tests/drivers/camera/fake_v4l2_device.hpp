@@ -44,6 +44,14 @@ struct FakeV4l2Options {
   std::vector<uint32_t> unsettable;
 };
 
+// A device that offers one fourcc and starts in it.
+inline FakeV4l2Options offering_only(uint32_t fourcc) {
+  FakeV4l2Options o;
+  o.formats = {fourcc};
+  o.initial_format = fourcc;
+  return o;
+}
+
 class FakeV4l2Device final : public V4l2Device {
  public:
   explicit FakeV4l2Device(FakeV4l2Options options = {});

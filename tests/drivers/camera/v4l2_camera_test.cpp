@@ -17,6 +17,14 @@ namespace {
 using namespace std::chrono_literals;
 using test::FakeV4l2Device;
 using test::FakeV4l2Options;
+using test::offering_only;
+
+// A camera opened on a fresh fake device.
+struct Rig {
+  explicit Rig(const FakeV4l2Options& o = {}) : dev(std::make_shared<FakeV4l2Device>(o)), cam(o.path, dev) { cam.open(); }
+  std::shared_ptr<FakeV4l2Device> dev;
+  V4l2Camera cam;
+};
 
 CameraError error_of(const std::function<void()>& f) {
   try {
@@ -108,14 +116,11 @@ class V4l2CameraFormats : public ::testing::TestWithParam<uint32_t> {};
 
 TEST_P(V4l2CameraFormats, StreamingDeliversTheDevicesPixelsAndMetadata) {
   const uint32_t fourcc = GetParam();
-  FakeV4l2Options o;
-  o.formats = {fourcc};
-  o.initial_format = fourcc;
+  FakeV4l2Options o = offering_only(fourcc);
   o.line_padding = 6;        // bytesperline beyond the pixels
   o.dirty_high_bits = true;  // Y10 / Y12 words with bits set above their depth
-  auto dev = std::make_shared<FakeV4l2Device>(o);
-  V4l2Camera cam(o.path, dev);
-  cam.open();
+  Rig rig(o);
+  auto& [dev, cam] = rig;
   const PixelFormat format = *v4l2::delivered_format(fourcc);
   cam.set_pixel_format(format);
   EXPECT_EQ(cam.set_exposure_us(1000), 1000.0);
@@ -159,9 +164,8 @@ INSTANTIATE_TEST_SUITE_P(AllGreyFourccs, V4l2CameraFormats,
                          [](const auto& p) { return v4l2::fourcc_name(p.param); });
 
 TEST(V4l2CameraFake, ExposureAndGainAreSnappedClampedAndReadBack) {
-  auto dev = std::make_shared<FakeV4l2Device>();
-  V4l2Camera cam("/dev/video-fake", dev);
-  cam.open();
+  Rig rig;
+  auto& [dev, cam] = rig;
   EXPECT_EQ(cam.set_exposure_us(1234), 1200.0);  // 100 us units
   EXPECT_EQ(dev->exposure_units(), 12);
   EXPECT_EQ(cam.set_exposure_us(1e9), 500000.0);
@@ -182,9 +186,8 @@ TEST(V4l2CameraFake, ExposureAndGainAreSnappedClampedAndReadBack) {
 TEST(V4l2CameraFake, DeviceWithoutGainSaysSo) {
   FakeV4l2Options o;
   o.gain = false;
-  auto dev = std::make_shared<FakeV4l2Device>(o);
-  V4l2Camera cam(o.path, dev);
-  cam.open();
+  Rig rig(o);
+  auto& cam = rig.cam;
   const CameraError e = error_of([&] { cam.set_gain(2); });
   EXPECT_EQ(e.kind(), CameraErrorKind::invalid_parameter);
   EXPECT_NE(std::string(e.what()).find("no gain control"), std::string::npos) << e.what();
@@ -193,12 +196,8 @@ TEST(V4l2CameraFake, DeviceWithoutGainSaysSo) {
 // The device applies a change one frame late (it exposes frame k+1 while delivering frame k):
 // every frame delivered across the changes was exposed at the exposure it reports.
 TEST(V4l2CameraFake, EveryFrameAcrossExposureChangesWasTakenAtTheExposureItReports) {
-  FakeV4l2Options o;
-  o.formats = {v4l2::kY16};
-  o.initial_format = v4l2::kY16;
-  auto dev = std::make_shared<FakeV4l2Device>(o);
-  V4l2Camera cam(o.path, dev);
-  cam.open();
+  Rig rig(offering_only(v4l2::kY16));
+  auto& [dev, cam] = rig;
   cam.set_exposure_us(1000);
   Collector got;
   cam.start_streaming(4, got.callback());
@@ -222,12 +221,8 @@ TEST(V4l2CameraFake, EveryFrameAcrossExposureChangesWasTakenAtTheExposureItRepor
 }
 
 TEST(V4l2CameraFake, RoiUsesTheCropSelectionAsTheDriverAlignsIt) {
-  FakeV4l2Options o;
-  o.formats = {v4l2::kY16};
-  o.initial_format = v4l2::kY16;
-  auto dev = std::make_shared<FakeV4l2Device>(o);
-  V4l2Camera cam(o.path, dev);
-  cam.open();
+  Rig rig(offering_only(v4l2::kY16));
+  auto& [dev, cam] = rig;
   Collector got;
   cam.start_streaming(3, got.callback());
   ASSERT_TRUE(test::wait_until([&] { return got.size() >= 2; }));
@@ -260,13 +255,10 @@ TEST(V4l2CameraFake, RoiUsesTheCropSelectionAsTheDriverAlignsIt) {
 }
 
 TEST(V4l2CameraFake, WithoutACropSelectionTheRoiIsCutInSoftware) {
-  FakeV4l2Options o;
+  FakeV4l2Options o = offering_only(v4l2::kY12);
   o.crop = false;
-  o.formats = {v4l2::kY12};
-  o.initial_format = v4l2::kY12;
-  auto dev = std::make_shared<FakeV4l2Device>(o);
-  V4l2Camera cam(o.path, dev);
-  cam.open();
+  Rig rig(o);
+  auto& cam = rig.cam;
   cam.set_roi({11, 5, 33, 20});
   const Frame f = cam.grab(test::kGenerous);
   EXPECT_EQ(f.roi.x, 11);
@@ -289,9 +281,8 @@ TEST(V4l2CameraFake, FormatsTheDeviceCannotDeliverAreRefusedClearly) {
   {
     FakeV4l2Options o;
     o.formats = {v4l2::kGrey, v4l2::fourcc('Y', 'U', 'Y', 'V')};
-    auto dev = std::make_shared<FakeV4l2Device>(o);
-    V4l2Camera cam(o.path, dev);
-    cam.open();
+    Rig rig(o);
+    auto& cam = rig.cam;
     EXPECT_EQ(cam.info().pixel_formats, std::vector<PixelFormat>{PixelFormat::mono8});
     const CameraError e = error_of([&] { cam.set_pixel_format(PixelFormat::mono16); });
     EXPECT_EQ(e.kind(), CameraErrorKind::invalid_parameter);
@@ -303,9 +294,8 @@ TEST(V4l2CameraFake, FormatsTheDeviceCannotDeliverAreRefusedClearly) {
     FakeV4l2Options o;
     o.formats = {v4l2::kGrey, v4l2::kY16};
     o.unsettable = {v4l2::kY16};
-    auto dev = std::make_shared<FakeV4l2Device>(o);
-    V4l2Camera cam(o.path, dev);
-    cam.open();
+    Rig rig(o);
+    auto& cam = rig.cam;
     const CameraError e = error_of([&] { cam.set_pixel_format(PixelFormat::mono16); });
     EXPECT_EQ(e.kind(), CameraErrorKind::device_error);
     EXPECT_NE(std::string(e.what()).find("answered GREY for Y16"), std::string::npos) << e.what();
@@ -313,12 +303,8 @@ TEST(V4l2CameraFake, FormatsTheDeviceCannotDeliverAreRefusedClearly) {
 }
 
 TEST(V4l2CameraFake, UnplugIsDisconnectedWithoutStaleFramesAndReconnectResumesWithTheSettings) {
-  FakeV4l2Options o;
-  o.formats = {v4l2::kY16};
-  o.initial_format = v4l2::kY16;
-  auto dev = std::make_shared<FakeV4l2Device>(o);
-  V4l2Camera cam(o.path, dev);
-  cam.open();
+  Rig rig(offering_only(v4l2::kY16));
+  auto& [dev, cam] = rig;
   cam.set_exposure_us(2500);  // the device powers on at 10 ms: a replug forgets this
   std::atomic<int> disconnects{0};
   std::atomic<uint64_t> delivered_at_loss{0};

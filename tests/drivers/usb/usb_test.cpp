@@ -133,9 +133,7 @@ TEST_F(SupervisorTest, AStreamCutByTheCameraResumesAfterTheArrival) {
 // the unplug through its stream error handler, the supervisor waits for the matching
 // arrival, reconnects, and the stream resumes by itself with the settings made before.
 TEST(CameraSupervisor, UnpluggedV4l2CameraComesBackOnArrivalAndStreamsAgain) {
-  test::FakeV4l2Options o;
-  o.formats = {v4l2::kY16};
-  o.initial_format = v4l2::kY16;
+  const test::FakeV4l2Options o = test::offering_only(v4l2::kY16);
   auto dev = std::make_shared<test::FakeV4l2Device>(o);
   V4l2Camera camera(o.path, dev);
   camera.open();
