@@ -183,6 +183,25 @@ TEST(V4l2CameraFake, ExposureAndGainAreSnappedClampedAndReadBack) {
   EXPECT_EQ(dev->mapped_buffers(), 0u);  // a grab's buffers are gone after it
 }
 
+// Drivers restart `sequence` at every STREAMON: a grab after a stream (or another grab) must
+// take the first frame of its own stream, not wait until the sequence passes the old one.
+TEST(V4l2CameraFake, AGrabAfterAStreamTakesTheFirstFrameOfItsOwnStream) {
+  Rig rig(offering_only(v4l2::kY16));
+  auto& cam = rig.cam;
+  cam.set_exposure_us(500);
+  Collector got;
+  cam.start_streaming(4, got.callback());
+  ASSERT_TRUE(test::wait_until([&] { return got.size() >= 30; }));
+  cam.stop_streaming();
+  const uint64_t last_streamed = got.copy().back().frame_id;
+  const Frame a = cam.grab(test::kGenerous);
+  const Frame b = cam.grab(test::kGenerous);
+  EXPECT_EQ(sequence_in_pixels(a), 0u);
+  EXPECT_EQ(sequence_in_pixels(b), 0u);
+  EXPECT_GT(a.frame_id, last_streamed);  // ids still increase
+  EXPECT_GT(b.frame_id, a.frame_id);
+}
+
 TEST(V4l2CameraFake, DeviceWithoutGainSaysSo) {
   FakeV4l2Options o;
   o.gain = false;
