@@ -5,7 +5,7 @@ set -euo pipefail
 
 PACKAGES=(
   build-essential cmake pkg-config git ninja-build
-  libopencv-dev libopencv-contrib-dev libdeflate-dev
+  libopencv-dev libopencv-contrib-dev libdeflate-dev zlib1g-dev
   libeigen3-dev libceres-dev
   libapriltag-dev
   cyclonedds-dev cyclonedds-tools

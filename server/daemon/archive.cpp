@@ -4,6 +4,7 @@
 #include "server/daemon/png_writer.hpp"
 
 #include <fcntl.h>
+#include <libdeflate.h>
 #include <unistd.h>
 
 #include <fmt/core.h>
@@ -188,7 +189,7 @@ void Archive::write(const StagedCapture& s) {
   try {
     write_file_synced(dir / "camera.yaml", std::vector<uint8_t>(s.camera_text.begin(), s.camera_text.end()));
     if (!s.flat.empty()) {
-      write_file_synced(dir / "flat.png", encode_png(s.flat));
+      write_file_synced(dir / "flat.png", *flat_png(s.flat));
     }
     // One task per frame, encoded and fsynced side by side: the encoding is most of the
     // time, and a thread that finished localizing lends its core to it.
@@ -212,6 +213,20 @@ void Archive::write(const StagedCapture& s) {
     fs::remove_all(dir);
     throw;
   }
+}
+
+std::shared_ptr<const std::vector<uint8_t>> Archive::flat_png(const cv::Mat& flat) {
+  uint32_t crc = 0;
+  for (int r = 0; r < flat.rows; ++r) crc = libdeflate_crc32(crc, flat.ptr(r), flat.cols * flat.elemSize());
+  {
+    std::lock_guard lock(flat_mutex_);
+    if (flat_png_.png && flat_png_.size == flat.size() && flat_png_.type == flat.type() && flat_png_.crc == crc)
+      return flat_png_.png;
+  }
+  auto png = std::make_shared<const std::vector<uint8_t>>(encode_png(flat));
+  std::lock_guard lock(flat_mutex_);
+  flat_png_ = {flat.size(), flat.type(), crc, png};
+  return png;
 }
 
 PendingCapture Archive::begin(const CaptureToArchive& c) {

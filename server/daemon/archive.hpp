@@ -13,6 +13,7 @@
 #include <opencv2/core.hpp>
 
 #include <filesystem>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -93,11 +94,22 @@ class Archive {
  private:
   void recover();
   void append_index(const nlohmann::json& line);
+  // The flat field is the same image for every capture of one camera configuration: its PNG
+  // is encoded once and written again while the image is unchanged (same size, type, CRC-32).
+  std::shared_ptr<const std::vector<uint8_t>> flat_png(const cv::Mat& flat);
 
   std::filesystem::path dir_;
   std::mutex mutex_;
   uint64_t sequence_ = 0;
   ArchiveRecovery recovery_;
+  struct FlatPng {
+    cv::Size size;
+    int type = -1;
+    uint32_t crc = 0;
+    std::shared_ptr<const std::vector<uint8_t>> png;
+  };
+  std::mutex flat_mutex_;
+  FlatPng flat_png_;
 };
 
 // The camera model in the ICD's camera YAML layout (read back by load_camera_model).

@@ -1,7 +1,10 @@
-// A PNG encoder for the archive, about twice as fast as cv::imencode on the frames and three
-// times on the overlay (libdeflate instead of zlib, same compression level and about the same
-// size): the archive's PNG encoding is most of the CPU a localization command costs.
-// Standard PNG (one IDAT, Sub filter on every row), read by cv::imread and every viewer.
+// A PNG encoder for the archive. The archive's PNG encoding was most of the CPU a
+// localization command cost (zlib level 1: about 200 ms a 2448x2048 frame), and it runs beside
+// the localization on the same two cores. The Sub-filtered rows of a camera frame are noise in
+// their low byte, so LZ77 matching finds almost nothing: a Huffman code over the literals alone
+// compresses as well (0.45-0.51 of raw on simulated frames, as zlib level 1) at about a tenth of
+// the time. The image is coded in strips of about 1 MB on every core; incompressible strips
+// are stored. Standard PNG (one IDAT, Sub filter on every row), read by libpng and every viewer.
 #pragma once
 
 #include <opencv2/core.hpp>

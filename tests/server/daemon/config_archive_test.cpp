@@ -160,6 +160,27 @@ TEST(Archive, AStagedCaptureIsWhatTheArchivedFolderReadsBack) {
   ASSERT_EQ(a.index().size(), 1u);
 }
 
+TEST(Archive, TheFlatFieldWrittenIsTheOneGivenAfterItChanges) {
+  // The flat's PNG is encoded once per image: a changed flat (same size) must be written anew.
+  const auto dir = sta::test::scratch_dir("archive-flat");
+  Archive a(dir);
+  cv::RNG rng(5);
+  cv::Mat flat(48, 64, CV_16UC1);
+  rng.fill(flat, cv::RNG::UNIFORM, 2000, 3000);
+  std::vector<cv::Mat> written;
+  for (int i = 0; i < 3; ++i) {
+    CaptureToArchive c = sample_capture();
+    c.camera.width = 64;
+    c.camera.height = 48;
+    if (i == 2) flat.at<uint16_t>(7, 9) += 1;  // in place: same buffer, other content
+    c.flat_field = flat;
+    const auto path = a.commit(a.begin(c), std::nullopt, cv::Mat());
+    written.push_back(load_capture_images(read_capture(path)).flat);
+    EXPECT_EQ(cv::norm(written.back(), flat, cv::NORM_INF), 0.0) << i;
+  }
+  EXPECT_NE(cv::norm(written[2], written[0], cv::NORM_INF), 0.0);
+}
+
 TEST(Archive, RecoveryRemovesPartialsAndReconcilesTheIndex) {
   const auto dir = sta::test::scratch_dir("archive-recover");
   fs::path whole;
