@@ -9,6 +9,7 @@ PACKAGES=(
   libeigen3-dev libceres-dev
   libapriltag-dev
   cyclonedds-dev cyclonedds-tools
+  libfastrtps-dev fastddsgen default-jre-headless  # the Fast DDS interop test (docs/consoles.md)
   libaravis-dev aravis-tools aravis-tools-cli
   libusb-1.0-0-dev libv4l-dev
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev
