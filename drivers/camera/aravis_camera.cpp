@@ -40,6 +40,44 @@ bool is_link_error(const GError* e) {
           e->code == ARV_DEVICE_ERROR_TRANSFER_ERROR || e->code == ARV_DEVICE_ERROR_NOT_FOUND);
 }
 
+// The first of `names` the device offers (SFNC name first), or "" when it has none.
+std::string first_available(ArvCamera* camera, std::initializer_list<const char*> names) {
+  for (const char* n : names)
+    if (arv_camera_is_feature_available(camera, n, nullptr)) return n;
+  return "";
+}
+
+AravisFeatureNames resolve_feature_names(ArvCamera* camera) {
+  return {first_available(camera, {"ExposureTime", "ExposureTimeAbs"}), first_available(camera, {"Gain", "GainRaw"}),
+          first_available(camera, {"DeviceSerialNumber", "DeviceID"})};
+}
+
+// A number feature that is a Float on most devices and an Integer on some (GainRaw, and
+// ExposureTime on a few older models).
+bool is_float_feature(ArvCamera* camera, const std::string& name) {
+  return ARV_IS_GC_FLOAT(arv_device_get_feature(arv_camera_get_device(camera), name.c_str()));
+}
+double get_number(ArvCamera* camera, const std::string& name, GError** error) {
+  return is_float_feature(camera, name) ? arv_camera_get_float(camera, name.c_str(), error)
+                                        : static_cast<double>(arv_camera_get_integer(camera, name.c_str(), error));
+}
+void set_number(ArvCamera* camera, const std::string& name, double value, GError** error) {
+  if (is_float_feature(camera, name))
+    arv_camera_set_float(camera, name.c_str(), value, error);
+  else
+    arv_camera_set_integer(camera, name.c_str(), static_cast<gint64>(std::llround(value)), error);
+}
+void number_bounds(ArvCamera* camera, const std::string& name, double* lo, double* hi, GError** error) {
+  if (is_float_feature(camera, name)) {
+    arv_camera_get_float_bounds(camera, name.c_str(), lo, hi, error);
+    return;
+  }
+  gint64 a = 0, b = 0;
+  arv_camera_get_integer_bounds(camera, name.c_str(), &a, &b, error);
+  *lo = static_cast<double>(a);
+  *hi = static_cast<double>(b);
+}
+
 struct ErrorGuard {
   GError* error = nullptr;
   ~ErrorGuard() { g_clear_error(&error); }
@@ -98,8 +136,13 @@ void AravisCamera::open_locked() {
   auto str = [&](const char* s) { return std::string(s ? s : ""); };
   i.vendor = str(arv_camera_get_vendor_name(camera_, nullptr));
   i.model = str(arv_camera_get_model_name(camera_, nullptr));
-  i.serial = str(arv_camera_get_device_serial_number(camera_, nullptr));
-  if (i.serial.empty()) i.serial = str(arv_camera_get_device_id(camera_, nullptr));
+  names_ = resolve_feature_names(camera_);
+  if (names_.exposure.empty()) {
+    const std::string msg = "aravis: camera '" + address_ + "' has neither ExposureTime nor ExposureTimeAbs";
+    close_locked();
+    throw CameraError(CameraErrorKind::device_error, msg);
+  }
+  if (!names_.serial.empty()) i.serial = str(arv_camera_get_string(camera_, names_.serial.c_str(), nullptr));
   arv_camera_get_sensor_size(camera_, &i.sensor_width, &i.sensor_height, &error);
   if (error) fail("reading the sensor size", error);
   guint n = 0;
@@ -109,14 +152,14 @@ void AravisCamera::open_locked() {
       if (std::strcmp(formats[k], arv_name(f)) == 0) i.pixel_formats.push_back(f);
   g_free(static_cast<void*>(formats));
   std::sort(i.pixel_formats.begin(), i.pixel_formats.end());
-  arv_camera_get_exposure_time_bounds(camera_, &i.exposure_min_us, &i.exposure_max_us, &error);
+  number_bounds(camera_, names_.exposure, &i.exposure_min_us, &i.exposure_max_us, &error);
   if (error) fail("reading the exposure range", error);
-  if (arv_camera_is_gain_available(camera_, nullptr)) arv_camera_get_gain_bounds(camera_, &i.gain_min, &i.gain_max, nullptr);
+  if (!names_.gain.empty()) number_bounds(camera_, names_.gain, &i.gain_min, &i.gain_max, nullptr);
   info_ = i;
 
   ids_ = FrameIdUnwrapper(16);
-  exposure_us_ = arv_camera_get_exposure_time(camera_, nullptr);
-  gain_ = arv_camera_is_gain_available(camera_, nullptr) ? arv_camera_get_gain(camera_, nullptr) : 0.0;
+  exposure_us_ = get_number(camera_, names_.exposure, nullptr);
+  gain_ = names_.gain.empty() ? 0.0 : get_number(camera_, names_.gain, nullptr);
   int x = 0, y = 0, w = 0, h = 0;
   arv_camera_get_region(camera_, &x, &y, &w, &h, nullptr);
   roi_ = {x, y, w, h};
@@ -183,9 +226,9 @@ double AravisCamera::set_exposure_us(double us) {
     throw CameraError(CameraErrorKind::invalid_parameter, "exposure " + std::to_string(us) + " us must be positive");
   const double target = std::clamp(us, info_.exposure_min_us, info_.exposure_max_us);
   GError* error = nullptr;
-  arv_camera_set_exposure_time(camera_, target, &error);
+  set_number(camera_, names_.exposure, target, &error);
   if (error) fail("setting the exposure", error);
-  const double applied = arv_camera_get_exposure_time(camera_, &error);
+  const double applied = get_number(camera_, names_.exposure, &error);
   if (error) fail("reading back the exposure", error);
   exposure_us_ = applied;
   settings_.exposure_us = us;
@@ -199,13 +242,11 @@ double AravisCamera::set_gain(double gain) {
   if (!std::isfinite(gain))
     throw CameraError(CameraErrorKind::invalid_parameter, "gain " + std::to_string(gain) + " is not a number");
   GError* error = nullptr;
-  if (!arv_camera_is_gain_available(camera_, &error)) {
-    if (error) fail("checking for a gain control", error);
-    throw CameraError(CameraErrorKind::invalid_parameter, "camera " + address_ + " has no gain control");
-  }
-  arv_camera_set_gain(camera_, std::clamp(gain, info_.gain_min, info_.gain_max), &error);
+  if (names_.gain.empty())
+    throw CameraError(CameraErrorKind::invalid_parameter, "camera " + address_ + " has no gain control (Gain, GainRaw)");
+  set_number(camera_, names_.gain, std::clamp(gain, info_.gain_min, info_.gain_max), &error);
   if (error) fail("setting the gain", error);
-  gain_ = arv_camera_get_gain(camera_, &error);
+  gain_ = get_number(camera_, names_.gain, &error);
   if (error) fail("reading back the gain", error);
   settings_.gain = gain;
   mark_settings_changed_locked(exposure_us_);
@@ -274,6 +315,12 @@ double AravisCamera::set_frame_rate(double hz) {
   const double applied = arv_camera_get_frame_rate(camera_, &error);
   if (error) fail("reading back the frame rate", error);
   return applied;
+}
+
+AravisFeatureNames AravisCamera::feature_names() const {
+  std::lock_guard lock(mutex_);
+  require_open("feature_names");
+  return names_;
 }
 
 int AravisCamera::packet_size() const {

@@ -29,6 +29,14 @@ struct AravisOptions {
   std::chrono::milliseconds stall_timeout{1500};
 };
 
+// The GenICam features this backend drives, as the device names them: the SFNC names real
+// cameras use (ExposureTime, Gain, DeviceSerialNumber) when the device has them, else the
+// older ones (ExposureTimeAbs, GainRaw, DeviceID: Aravis's fake camera, pre-SFNC models).
+// Empty when the device has neither (gain: no gain control).
+struct AravisFeatureNames {
+  std::string exposure, gain, serial;
+};
+
 class AravisCamera final : public Camera {
  public:
   explicit AravisCamera(std::string address_or_id, AravisOptions options = {});
@@ -56,6 +64,8 @@ class AravisCamera final : public Camera {
   void set_packet_size(int bytes);
   // AcquisitionFrameRate, when the device offers it; returns the rate applied.
   double set_frame_rate(double hz);
+  // The feature names resolved when the camera was opened.
+  [[nodiscard]] AravisFeatureNames feature_names() const;
 
  private:
   struct Settings {
@@ -88,6 +98,7 @@ class AravisCamera final : public Camera {
   _ArvStream* stream_ = nullptr;
   bool is_gv_ = false;
   CameraInfo info_;
+  AravisFeatureNames names_;
   Settings settings_;  // restored on reconnect
   double exposure_us_ = 0, gain_ = 0;  // applied, as read back
   Roi roi_;

@@ -10,7 +10,9 @@
 
 #include <cerrno>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <stdexcept>
 
 namespace sta::gige {
@@ -18,8 +20,38 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-// GigE Vision bootstrap register "Heartbeat timeout" (ms); Aravis keeps its name private.
+// GigE Vision bootstrap registers (Aravis keeps their names private): heartbeat timeout (ms)
+// and the device strings the SFNC Device* features read.
 constexpr guint32 kGevHeartbeatTimeoutRegister = 0x0938;
+constexpr guint32 kGevManufacturerNameRegister = 0x0048, kGevModelNameRegister = 0x0068,
+                  kGevManufacturerInfoRegister = 0x00a8;
+constexpr const char* kVendorName = "STA-EGSE";
+constexpr const char* kModelName = "SimGigE";
+constexpr const char* kManufacturerInfo = "simulated: renders of the simulated world";
+
+// GainRegister (sim_gige_camera.xml) holds the Gain factor in hundredths.
+constexpr double kGainRegisterScale = 100.0;
+
+void write_string(ArvFakeCamera* c, guint32 address, size_t field, const std::string& value) {
+  std::string padded = value.substr(0, field - 1);
+  padded.resize(field, '\0');
+  arv_fake_camera_write_memory(c, address, static_cast<guint32>(field), padded.data());
+}
+
+// Aravis reads a device's GenICam file once, at creation: the embedded description goes
+// through a private temporary file that is gone as soon as the device exists.
+ArvGvFakeCamera* new_device_with_genicam(const std::string& address, const std::string& serial) {
+  std::string path = (std::filesystem::temp_directory_path() / "sta-sim-gige-XXXXXX.xml").string();
+  const int fd = ::mkstemps(path.data(), 4);
+  if (fd < 0) throw std::runtime_error("sim-gige: cannot create a temporary file for the GenICam description");
+  const std::string xml = sim_gige_genicam_xml();
+  const bool written = ::write(fd, xml.data(), xml.size()) == static_cast<ssize_t>(xml.size());
+  ::close(fd);
+  ArvGvFakeCamera* dev = written ? arv_gv_fake_camera_new_full(address.c_str(), serial.c_str(), path.c_str()) : nullptr;
+  ::unlink(path.c_str());
+  if (!written) throw std::runtime_error("sim-gige: cannot write the GenICam description to " + path);
+  return dev;
+}
 
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
@@ -53,6 +85,40 @@ void require_free_gvcp_port(const std::string& address) {
 
 }  // namespace
 
+bool pixel_format_served(uint32_t pixel_format) {
+  return pixel_format == ARV_PIXEL_FORMAT_MONO_8 || pixel_format == ARV_PIXEL_FORMAT_MONO_12 ||
+         pixel_format == ARV_PIXEL_FORMAT_MONO_12_PACKED || pixel_format == ARV_PIXEL_FORMAT_MONO_16;
+}
+
+bool encode_pixels(const cv::Mat& dn, uint32_t pixel_format, uint8_t* data, size_t size) {
+  if (dn.type() != CV_16UC1 || !pixel_format_served(pixel_format)) return false;
+  const size_t n = dn.total();
+  const size_t need = pixel_format == ARV_PIXEL_FORMAT_MONO_8          ? n
+                      : pixel_format == ARV_PIXEL_FORMAT_MONO_12_PACKED ? n * 3 / 2
+                                                                        : n * 2;
+  if (size < need) return false;
+  const cv::Mat src = dn.isContinuous() ? dn : dn.clone();
+  const auto* p = src.ptr<uint16_t>();
+  if (pixel_format == ARV_PIXEL_FORMAT_MONO_8) {
+    // Mono8 is the 12-bit DN >> 4, as SimCamera serves it.
+    for (size_t k = 0; k < n; ++k) data[k] = static_cast<uint8_t>(std::min<int>(255, p[k] >> 4));
+  } else if (pixel_format == ARV_PIXEL_FORMAT_MONO_12_PACKED) {
+    size_t k = 0;
+    for (; k + 1 < n; k += 2, data += 3) {
+      const unsigned a = std::min<unsigned>(p[k], 4095), b = std::min<unsigned>(p[k + 1], 4095);
+      data[0] = static_cast<uint8_t>(a >> 4);
+      data[1] = static_cast<uint8_t>(((b & 0xF) << 4) | (a & 0xF));
+      data[2] = static_cast<uint8_t>(b >> 4);
+    }
+    if (k < n) data[0] = static_cast<uint8_t>(std::min<unsigned>(p[k], 4095) >> 4);  // odd count: 8 MSBs fit
+  } else {
+    // Mono12 and Mono16 carry the 12-bit DN unchanged, little-endian (what AravisCamera and
+    // the pipelines expect).
+    std::memcpy(data, p, n * 2);
+  }
+  return true;
+}
+
 SimGigeCamera::SimGigeCamera(GigeWorld world, std::function<PoseSample()> sample_pose, SimGigeOptions options)
     : world_(std::move(world)), sample_pose_(std::move(sample_pose)), options_(std::move(options)) {
   if (!sample_pose_) throw std::invalid_argument("no pose source");
@@ -67,13 +133,22 @@ SimGigeCamera::~SimGigeCamera() { stop(); }
 void SimGigeCamera::start() {
   if (device_) return;
   require_free_gvcp_port(options_.interface_address);
-  ArvGvFakeCamera* dev = arv_gv_fake_camera_new(options_.interface_address.c_str(), options_.serial.c_str());
+  ArvGvFakeCamera* dev = new_device_with_genicam(options_.interface_address, options_.serial);
   if (!dev || !arv_gv_fake_camera_is_running(dev)) {
     if (dev) g_object_unref(dev);
     throw std::runtime_error("cannot serve a GigE Vision device on '" + options_.interface_address +
                              "' (no such interface or address)");
   }
   ArvFakeCamera* fake = arv_gv_fake_camera_get_fake_camera(dev);
+  size_t xml_size = 0;
+  if (!arv_fake_camera_get_genicam_xml(fake, &xml_size) || xml_size == 0) {
+    g_object_unref(dev);
+    throw std::runtime_error("sim-gige: Aravis did not load the GenICam description");
+  }
+  write_string(fake, kGevManufacturerNameRegister, 32, kVendorName);
+  write_string(fake, kGevModelNameRegister, 32, kModelName);
+  write_string(fake, kGevManufacturerInfoRegister, 48, kManufacturerInfo);
+  arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_GAIN_RAW, static_cast<guint32>(kGainRegisterScale));
   // The ICD sensor (scaled), full frame by default, and a heartbeat timeout that outlasts a render.
   arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_SENSOR_WIDTH, static_cast<guint32>(world_.cam.width));
   arv_fake_camera_write_register(fake, ARV_FAKE_CAMERA_REGISTER_SENSOR_HEIGHT, static_cast<guint32>(world_.cam.height));
@@ -201,37 +276,22 @@ void SimGigeCamera::fill(ArvBuffer* buffer, unsigned exposure_us, unsigned gain_
                static_cast<int>(reg(fake, ARV_FAKE_CAMERA_REGISTER_WIDTH)),
                static_cast<int>(reg(fake, ARV_FAKE_CAMERA_REGISTER_HEIGHT)));
   roi &= cv::Rect(0, 0, sw, sh);
-  const bool mono8 = pixel_format == ARV_PIXEL_FORMAT_MONO_8;
-  const bool mono16 = pixel_format == ARV_PIXEL_FORMAT_MONO_16;
   std::memset(data, 0, size);
   if (!r || roi.empty()) return;
-  if (!mono8 && !mono16) {
+  if (!pixel_format_served(pixel_format)) {
     std::lock_guard lock(mutex_);
     if (!warned_format_)
-      std::fprintf(stderr, "sim-gige: pixel format 0x%08x is not served (Mono8, Mono16 only): frames are black\n",
+      std::fprintf(stderr,
+                   "sim-gige: pixel format 0x%08x is not served (Mono8, Mono12, Mono12Packed, Mono16): frames are black\n",
                    pixel_format);
     warned_format_ = true;
     return;
   }
-  // Unity gain for GainRaw 0 (the device default) and 1; otherwise the raw value is the factor.
-  const double gain = std::max(1.0, static_cast<double>(gain_raw));
+  // GainRegister holds hundredths of the factor; 0 (never written) is unity.
+  const double gain = gain_raw == 0 ? 1.0 : std::max(1.0, gain_raw / kGainRegisterScale);
   const auto t1 = Clock::now();
   const cv::Mat dn = expose_window(world_, r->e_per_s, prnu_, roi, static_cast<double>(exposure_us), gain, frame_index);
-  const size_t bpp = mono8 ? 1 : 2;
-  if (size < static_cast<size_t>(roi.area()) * bpp) return;
-  if (mono8) {
-    // Mono8 is the 12-bit DN >> 4, as SimCamera serves it.
-    cv::Mat out(roi.height, roi.width, CV_8UC1, data);
-    for (int y = 0; y < roi.height; ++y) {
-      const auto* src = dn.ptr<uint16_t>(y);
-      auto* dst = out.ptr<uint8_t>(y);
-      for (int x = 0; x < roi.width; ++x) dst[x] = static_cast<uint8_t>(std::min<int>(255, src[x] >> 4));
-    }
-  } else {
-    // Mono16 carries the 12-bit DN unchanged (what AravisCamera and the pipelines expect).
-    cv::Mat out(roi.height, roi.width, CV_16UC1, data);
-    dn.copyTo(out);
-  }
+  if (!encode_pixels(dn, pixel_format, data, size)) return;
   std::lock_guard lock(mutex_);
   ++stats_.frames_served;
   stats_.last_expose_ms = ms_since(t1);

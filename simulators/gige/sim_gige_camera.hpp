@@ -1,6 +1,8 @@
 // A GigE Vision device on a local interface (Aravis's fake GigE camera: GVCP control and
 // GVSP streaming) whose frames are renders of the simulated world from the arm's pose, at
-// the ExposureTimeAbs, GainRaw, pixel format and region the client set.
+// the ExposureTime, Gain, PixelFormat and region the client set. It serves its own GenICam
+// description (sim_gige_camera.xml, compiled in) with the SFNC feature names real cameras
+// use, instead of Aravis's fake-camera model (ExposureTimeAbs, GainRaw, DeviceID).
 //
 // Frame semantics (what a served frame is):
 // - Exposure, gain, format, region: read from the device registers when the frame is filled
@@ -30,6 +32,18 @@ struct _ArvGvFakeCamera;
 struct _ArvBuffer;
 
 namespace sta::gige {
+
+// The GenICam XML the device serves (simulators/gige/sim_gige_camera.xml).
+const char* sim_gige_genicam_xml();
+
+// Mono8, Mono12, Mono12Packed and Mono16 (GigE Vision pixel format codes).
+bool pixel_format_served(uint32_t pixel_format);
+
+// The 12-bit DN window `dn` (CV_16UC1, row-major) in a served pixel format, into `size`
+// bytes at `data`: Mono8 = DN >> 4; Mono12 and Mono16 = the DN in 16 bits, little-endian;
+// Mono12Packed = two pixels in three bytes (GigE Vision 2.0: B0 = p0[11:4],
+// B1 = p1[3:0] << 4 | p0[3:0], B2 = p1[11:4]). False for another format or a short buffer.
+bool encode_pixels(const cv::Mat& dn, uint32_t pixel_format, uint8_t* data, size_t size);
 
 struct PoseSample {
   Pose T_base_cam = Pose::Identity();

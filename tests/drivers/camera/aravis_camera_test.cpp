@@ -44,6 +44,14 @@ TEST_F(AravisFakeCamera, OpensByAddressAndReportsDeviceInfo) {
   EXPECT_EQ(i.pixel_formats, (std::vector<PixelFormat>{PixelFormat::mono8, PixelFormat::mono16}));
   EXPECT_EQ(i.exposure_min_us, 10.0);
   EXPECT_EQ(i.exposure_max_us, 1e7);
+  // The fake camera predates the SFNC names: AravisCamera falls back to the old ones (the
+  // simulated GigE camera, tests/simulators/gige, serves the SFNC names).
+  const AravisFeatureNames names = cam.feature_names();
+  EXPECT_EQ(names.exposure, "ExposureTimeAbs");
+  EXPECT_EQ(names.gain, "GainRaw");
+  EXPECT_EQ(names.serial, "DeviceID");
+  EXPECT_EQ(cam.set_gain(3), 3.0);  // GainRaw is an Integer feature
+  EXPECT_EQ(cam.set_gain(0), 0.0);
   try {
     cam.set_pixel_format(PixelFormat::mono12);  // the fake camera has no Mono12
     FAIL() << "Mono12 accepted";

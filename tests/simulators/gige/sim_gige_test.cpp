@@ -9,6 +9,7 @@
 #include "drivers/camera/aravis_camera.hpp"
 #include "server/acquisition/exposure_sequencer.hpp"
 #include "simulators/gige/gige_world.hpp"
+#include "simulators/gige/sim_gige_camera.hpp"
 #include "tests/server/daemon/process.hpp"
 #include "tests/support/arm_socket.hpp"
 #include "tests/support/gige_device.hpp"
@@ -17,8 +18,15 @@
 
 #include <arv.h>
 
+#include <sys/prctl.h>
+#include <sys/wait.h>
+
 #include <algorithm>
 #include <atomic>
+#include <csignal>
+#include <cstdio>
+#include <fcntl.h>
+#include <regex>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -359,6 +367,229 @@ TEST_F(SimGigeTest, ASecondDeviceOnTheSameAddressIsRefused) {
   AravisCamera cam(kAddress);
   cam.open();
   EXPECT_EQ(cam.info().sensor_width, reference_->world().cam.width) << "the first device must still answer";
+}
+
+// ---- Standard GigE Vision names (SFNC) and Aravis's own tools ----------------------------
+
+// The device speaks the SFNC names real cameras use, and AravisCamera drives those.
+TEST_F(SimGigeTest, ServesSfncFeatureNamesAndAravisCameraUsesThem) {
+  AravisCamera cam(kAddress);
+  cam.open();
+  const AravisFeatureNames names = cam.feature_names();
+  EXPECT_EQ(names.exposure, "ExposureTime");
+  EXPECT_EQ(names.gain, "Gain");
+  EXPECT_EQ(names.serial, "DeviceSerialNumber");
+  const CameraInfo info = cam.info();
+  EXPECT_EQ(info.vendor, "STA-EGSE");
+  EXPECT_EQ(info.model, "SimGigE");
+  EXPECT_EQ(info.serial, "STA-SIM-GV01");
+  EXPECT_EQ(info.pixel_formats, (std::vector<PixelFormat>{PixelFormat::mono8, PixelFormat::mono12, PixelFormat::mono16}));
+  EXPECT_EQ(info.exposure_min_us, 10.0);
+  EXPECT_EQ(info.gain_min, 1.0);
+  EXPECT_NEAR(cam.set_exposure_us(1234), 1234, 1e-9);
+  EXPECT_NEAR(cam.set_gain(2.5), 2.5, 1e-9);
+  EXPECT_NEAR(cam.set_gain(1.0), 1.0, 1e-9);
+}
+
+// Gain is a linear factor: twice the gain, twice the signal above black (below saturation).
+TEST_F(SimGigeTest, GainScalesTheSignal) {
+  AravisCamera cam(kAddress);
+  cam.open();
+  cam.set_pixel_format(PixelFormat::mono16);
+  const cv::Mat irr = reference_->irradiance(bench_->arm().telemetry().T_base_flange);
+  const double t = cam.set_exposure_us(render::auto_bracket(irr, reference_->world().cam).t_highlight_us / 4);
+  const double black = reference_->world().cam.black_level_dn;
+  cam.set_gain(1.0);
+  const double m1 = cv::mean(cam.grab(30s).image)[0] - black;
+  cam.set_gain(2.0);
+  const double m2 = cv::mean(cam.grab(30s).image)[0] - black;
+  cam.set_gain(1.0);
+  EXPECT_GT(m1, 20.0);
+  EXPECT_NEAR(m2 / m1, 2.0, 0.02) << m1 << " DN at gain 1, " << m2 << " DN at gain 2, " << t << " us";
+}
+
+// `cmd` through the shell, stdout and stderr together, bounded by timeout(1).
+std::string shell(const std::string& cmd) {
+  std::string out;
+  FILE* p = popen(("timeout 60 " + cmd + " 2>&1").c_str(), "r");
+  if (!p) return out;
+  char buf[4096];
+  while (size_t n = fread(buf, 1, sizeof buf, p)) out.append(buf, n);
+  pclose(p);
+  return out;
+}
+
+// Aravis's command-line tool, opening the device by address (bare arv-tool broadcasts).
+std::string arv_tool(const std::string& args) { return shell("arv-tool-0.8 -a " + std::string(kAddress) + " " + args); }
+
+TEST_F(SimGigeTest, ArvToolReadsAndWritesExposureTimeAndPixelFormat) {
+  // `features` lists every feature as 'Name' and every enumeration entry as EnumEntry : 'Name'.
+  const std::string features = arv_tool("features");
+  const auto has = [&](const std::string& quoted) { return features.find("'" + quoted + "'") != std::string::npos; };
+  for (const char* f : {"ExposureTime", "Gain", "DeviceSerialNumber", "DeviceVendorName", "DeviceModelName", "Width",
+                        "Height", "OffsetX", "OffsetY", "PixelFormat", "AcquisitionMode", "AcquisitionStart",
+                        "AcquisitionStop", "TriggerMode", "TriggerSoftware"})
+    EXPECT_TRUE(has(f)) << f << " missing:\n" << features;
+  for (const char* old : {"ExposureTimeAbs", "GainRaw", "DeviceID"}) EXPECT_FALSE(has(old)) << old << " still served";
+  for (const char* f : {"Mono8", "Mono12", "Mono12Packed", "Mono16"})
+    EXPECT_TRUE(std::regex_search(features, std::regex(std::string("EnumEntry\\s*:\\s*'") + f + "'"))) << f;
+
+  // Written by one arv-tool process, read back by the next: the device holds the values.
+  const std::string set = arv_tool("control ExposureTime=4321 PixelFormat=Mono12Packed");
+  EXPECT_NE(set.find("ExposureTime = 4321"), std::string::npos) << set;
+  EXPECT_NE(set.find("PixelFormat = Mono12Packed"), std::string::npos) << set;
+  const std::string get = arv_tool("control ExposureTime PixelFormat DeviceSerialNumber DeviceVendorName");
+  std::printf("arv-tool-0.8 -a %s control ExposureTime PixelFormat DeviceSerialNumber DeviceVendorName:\n%s", kAddress,
+              get.c_str());
+  EXPECT_NE(get.find("ExposureTime = 4321"), std::string::npos) << get;
+  EXPECT_NE(get.find("PixelFormat = Mono12Packed"), std::string::npos) << get;
+  EXPECT_NE(get.find("DeviceSerialNumber = STA-SIM-GV01"), std::string::npos) << get;
+  EXPECT_NE(get.find("DeviceVendorName = STA-EGSE"), std::string::npos) << get;
+  // And AravisCamera sees what arv-tool set.
+  {
+    AravisCamera cam(kAddress);
+    cam.open();
+    EXPECT_NEAR(cam.set_exposure_us(4321), 4321, 1e-9);
+  }
+  arv_tool("control PixelFormat=Mono16");
+}
+
+// GigE Vision Mono12Packed, unpacked from the spec (two pixels in three bytes), written here
+// independently of the simulator's encoder.
+cv::Mat unpack_mono12_packed(const uint8_t* d, int width, int height) {
+  cv::Mat out(height, width, CV_16UC1);
+  auto* p = out.ptr<uint16_t>();
+  const size_t n = out.total();
+  for (size_t k = 0; k + 1 < n; k += 2, d += 3) {
+    p[k] = static_cast<uint16_t>((d[0] << 4) | (d[1] & 0x0F));
+    p[k + 1] = static_cast<uint16_t>((d[2] << 4) | (d[1] >> 4));
+  }
+  return out;
+}
+
+// One frame in `format` through Aravis directly (AravisCamera does not unpack Mono12Packed).
+cv::Mat grab_raw(const char* format, double exposure_us) {
+  GError* error = nullptr;
+  ArvCamera* cam = arv_camera_new(kAddress, &error);
+  if (!cam) throw std::runtime_error(std::string("arv_camera_new: ") + (error ? error->message : "?"));
+  arv_camera_set_pixel_format_from_string(cam, format, &error);
+  if (!error) arv_camera_set_float(cam, "ExposureTime", exposure_us, &error);
+  const guint payload = error ? 0 : arv_camera_get_payload(cam, &error);
+  ArvStream* stream = error ? nullptr : arv_camera_create_stream(cam, nullptr, nullptr, &error);
+  cv::Mat out;
+  if (stream) {
+    for (int k = 0; k < 2; ++k) arv_stream_push_buffer(stream, arv_buffer_new_allocate(payload));
+    arv_camera_set_acquisition_mode(cam, ARV_ACQUISITION_MODE_CONTINUOUS, &error);
+    if (!error) arv_camera_start_acquisition(cam, &error);
+    const auto end = std::chrono::steady_clock::now() + 30s;
+    while (!error && out.empty() && std::chrono::steady_clock::now() < end) {
+      ArvBuffer* b = arv_stream_timeout_pop_buffer(stream, 1000000);
+      if (!b) continue;
+      if (arv_buffer_get_status(b) == ARV_BUFFER_STATUS_SUCCESS) {
+        const int w = arv_buffer_get_image_width(b), h = arv_buffer_get_image_height(b);
+        size_t size = 0;
+        const auto* data = static_cast<const uint8_t*>(arv_buffer_get_data(b, &size));
+        EXPECT_EQ(arv_buffer_get_image_pixel_format(b), arv_camera_get_pixel_format(cam, nullptr));
+        if (std::string(format) == "Mono12Packed") {
+          EXPECT_EQ(size, size_t(w) * h * 3 / 2);
+          out = unpack_mono12_packed(data, w, h);
+        } else {
+          EXPECT_EQ(size, size_t(w) * h * 2);
+          out = cv::Mat(h, w, CV_16UC1, const_cast<uint8_t*>(data)).clone();
+        }
+      }
+      arv_stream_push_buffer(stream, b);
+    }
+    arv_camera_stop_acquisition(cam, nullptr);
+    g_object_unref(stream);
+  }
+  const std::string why = error ? error->message : "";
+  g_clear_error(&error);
+  arv_camera_set_pixel_format_from_string(cam, "Mono16", nullptr);
+  g_object_unref(cam);
+  if (!why.empty()) throw std::runtime_error(std::string(format) + ": " + why);
+  return out;
+}
+
+TEST_F(SimGigeTest, Mono12AndMono12PackedCarryTheRenderedTwelveBitDn) {
+  const cv::Mat irr = reference_->irradiance(bench_->arm().telemetry().T_base_flange);
+  const double t = 2500;
+  const cv::Mat expected = reference_->dn(irr, t);
+  for (const char* format : {"Mono12", "Mono12Packed"}) {
+    const cv::Mat f = grab_raw(format, t);
+    ASSERT_EQ(f.size(), expected.size()) << format;
+    const Stats d = diff_stats(f, expected);
+    EXPECT_LT(d.mean_abs, 0.05) << format << ", max " << d.max_abs;
+    EXPECT_LE(d.max_abs, 1.0) << format;
+  }
+}
+
+// The encoder on a known pattern: packed bytes as the GigE Vision layout puts them.
+TEST(SimGigeEncoding, Mono12PackedPutsTwoPixelsInThreeBytes) {
+  cv::Mat dn = (cv::Mat_<uint16_t>(1, 5) << 0xABC, 0x123, 0xFFF, 0x000, 0x456);
+  std::vector<uint8_t> out(7, 0xEE);
+  ASSERT_TRUE(gige::encode_pixels(dn, ARV_PIXEL_FORMAT_MONO_12_PACKED, out.data(), out.size()));
+  EXPECT_EQ(out, (std::vector<uint8_t>{0xAB, 0x3C, 0x12, 0xFF, 0x0F, 0x00, 0x45}));
+  EXPECT_EQ(cv::countNonZero(unpack_mono12_packed(out.data(), 4, 1) != dn.colRange(0, 4)), 0);
+  std::vector<uint8_t> small(6);
+  EXPECT_FALSE(gige::encode_pixels(dn, ARV_PIXEL_FORMAT_MONO_12_PACKED, small.data(), small.size()));
+  EXPECT_FALSE(gige::encode_pixels(dn, ARV_PIXEL_FORMAT_RGB_8_PACKED, out.data(), out.size()));
+  std::vector<uint8_t> mono12(10);
+  ASSERT_TRUE(gige::encode_pixels(dn, ARV_PIXEL_FORMAT_MONO_12, mono12.data(), mono12.size()));
+  EXPECT_EQ(mono12[0], 0xBC);
+  EXPECT_EQ(mono12[1], 0x0A);
+}
+
+// The value after "NAME = " in arv-camera-test's closing statistics, or -1.
+long long stat_value(const std::string& out, const std::string& name) {
+  std::smatch m;
+  if (!std::regex_search(out, m, std::regex(name + "\\s*=\\s*(\\d+)"))) return -1;
+  return std::stoll(m[1]);
+}
+
+// arv-camera-test-0.8 (Aravis's streaming check) until it has completed 25 frames, stopped
+// with SIGINT as a user would; its closing statistics must show no lost frame.
+TEST_F(SimGigeTest, ArvCameraTestStreamsWithoutLoss) {
+  arv_tool("control PixelFormat=Mono12Packed ExposureTime=2000");
+  const fs::path out = fs::temp_directory_path() / ("sta-arv-camera-test-" + std::to_string(::getpid()) + ".out");
+  const pid_t pid = fork();
+  if (pid == 0) {
+    prctl(PR_SET_PDEATHSIG, SIGKILL);
+    const int fd = ::open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(fd, 1);
+    dup2(fd, 2);
+    // Line-buffered: its per-second lines are what the test waits on.
+    execlp("stdbuf", "stdbuf", "-oL", "arv-camera-test-0.8", "-n", kAddress, static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  ASSERT_GT(pid, 0);
+  // It prints " N frames/s" once a second: wait until those add up to 25 frames.
+  const auto frames_reported = [&] {
+    const std::string s = test::Process::slurp(out.string());
+    long long sum = 0;
+    const std::regex rate("\\s(\\d+) frames/s");
+    for (auto it = std::sregex_iterator(s.begin(), s.end(), rate); it != std::sregex_iterator(); ++it) sum += std::stoll((*it)[1]);
+    return sum;
+  };
+  const bool streamed = test::wait_until([&] { return frames_reported() >= 25 || waitpid(pid, nullptr, WNOHANG) == pid; },
+                                         90s, 100ms);
+  ::kill(pid, SIGINT);
+  const bool exited = test::wait_until([&] { return waitpid(pid, nullptr, WNOHANG) == pid; }, 20s, 50ms);
+  if (!exited) {
+    ::kill(pid, SIGKILL);
+    waitpid(pid, nullptr, 0);
+  }
+  const std::string s = test::Process::slurp(out.string());
+  fs::remove(out);
+  arv_tool("control PixelFormat=Mono16");
+  ASSERT_TRUE(streamed) << "arv-camera-test-0.8 did not report 25 frames:\n" << s;
+  ASSERT_TRUE(exited) << "arv-camera-test-0.8 did not stop on SIGINT:\n" << s;
+  std::printf("arv-camera-test-0.8 -n %s (Mono12Packed):\n%s", kAddress, s.c_str());
+  EXPECT_GE(stat_value(s, "n_completed_buffers"), 25) << s;
+  EXPECT_EQ(stat_value(s, "n_failures"), 0) << s;
+  EXPECT_EQ(stat_value(s, "n_missing_frames"), 0) << s;
+  EXPECT_EQ(stat_value(s, "n_size_mismatch_errors"), 0) << s;
+  EXPECT_EQ(stat_value(s, "n_timeouts"), 0) << s;
 }
 
 TEST(SimGigeCli, BadArgumentsAreNamedAndExitWithStatusTwo) {
