@@ -66,7 +66,9 @@ class FastDdsConsole : public ::testing::Test {
   }
   [[nodiscard]] std::string log() const { return "\n--- sta-egsed stderr:\n" + Process::slurp((dir_ / "egsed.err").string()); }
 
-  // Runs one command to its result: accepted, and a result with the same id.
+  // Runs one command to its result: accepted, and a result with the same id and no error.
+  // Success is judged from the error and the payload rather than `outcome`, which sta.idl is
+  // turning from a string into an enum: this test compiles against either.
   sta::dds::CommandResult run(const std::string& kind, const std::string& params = "{}") {
     const std::string id = console_->send(kind, params);
     const auto ack = console_->wait_ack(id, kDeadline);
@@ -81,6 +83,7 @@ class FastDdsConsole : public ::testing::Test {
     }
     EXPECT_EQ(result->kind(), kind);
     EXPECT_EQ(result->console_id(), console_id_);
+    EXPECT_EQ(result->error(), "") << kind << log();
     return *result;
   }
 
@@ -95,28 +98,28 @@ TEST_F(FastDdsConsole, ReadsStatusAndRunsPingGetStatusAndAcquireToTheirResults) 
   const auto st = console_->status.wait_for([](const sta::dds::Status& s) { return s.server_id() == "egsed-fastdds"; },
                                             kDeadline);
   ASSERT_TRUE(st.has_value()) << "no Status from the server over Fast DDS" << log();
-  EXPECT_FALSE(st->state().empty());
   EXPECT_FALSE(st->config_digest().empty());
+  EXPECT_FALSE(st->archive_dir().empty());
   ASSERT_TRUE(console_->wait_for_server(kDeadline)) << "the server's command reader never matched" << log();
 
   const auto ping = run("ping");
-  ASSERT_EQ(ping.outcome(), "succeeded") << ping.error();
+  ASSERT_FALSE(ping.command_id().empty());  // empty: no result (reported by run)
   const json pong = json::parse(ping.result_json());
   EXPECT_TRUE(pong.value("pong", false)) << ping.result_json();
   EXPECT_EQ(pong.value("server_id", ""), "egsed-fastdds");
 
   const auto status = run("get_status");
-  ASSERT_EQ(status.outcome(), "succeeded") << status.error();
+  ASSERT_FALSE(status.command_id().empty());
   EXPECT_TRUE(json::parse(status.result_json()).contains("state")) << status.result_json();
 
   const auto acquire = run("acquire", R"({"target": "bit_carousel"})");
-  ASSERT_EQ(acquire.outcome(), "succeeded") << acquire.error() << log();
-  EXPECT_FALSE(acquire.archive_path().empty());
+  ASSERT_FALSE(acquire.archive_path().empty()) << acquire.error() << log();
   EXPECT_TRUE(fs::exists(acquire.archive_path())) << acquire.archive_path();
 
   // The acquired frame arrives as an Image (about 0.6 MB: Cyclone fragments it, Fast DDS
   // reassembles it), mono16 with the size its header announces.
-  const auto image = console_->images.wait_for([](const sta::dds::Image& i) { return !i.data().empty(); }, kDeadline);
+  const auto image = console_->images.wait_for(
+      [&](const sta::dds::Image& i) { return i.command_id() == acquire.command_id(); }, kDeadline);
   ASSERT_TRUE(image.has_value()) << "no Image over Fast DDS" << log();
   EXPECT_EQ(image->encoding(), "mono16");
   EXPECT_EQ(image->data().size(), size_t{image->width()} * image->height() * 2);
