@@ -2,7 +2,7 @@
 <!-- The GenICam description `sta sim-gige` serves: SFNC names (GenICam Standard Features
      Naming Convention 2.x) over the register map of Aravis's fake GigE camera (its
      arvfakecamera.h registers, which its GVCP/GVSP code reads). Only what the simulator
-     honours is described: a feature listed here changes the frames served. Transport-layer
+     honours is described (no binning, no SingleFrame, no trigger line). Transport-layer
      features (GevSCPSPacketSize, GevHeartbeatTimeout, TLParamsLocked) are Aravis's defaults
      over the GigE Vision bootstrap registers. Chunk data is not offered: Aravis 0.8's fake
      device sends every frame with a plain image leader, so a client would not parse chunks. -->
@@ -95,6 +95,7 @@
 	</StringReg>
 
 	<Enumeration Name="DeviceScanType" NameSpace="Standard">
+		<ImposedAccessMode>RO</ImposedAccessMode>
 		<EnumEntry Name="Areascan" NameSpace="Standard">
 			<Value>0</Value>
 		</EnumEntry>
@@ -102,18 +103,18 @@
 	</Enumeration>
 
 	<Integer Name="DeviceSFNCVersionMajor" NameSpace="Standard">
+		<ImposedAccessMode>RO</ImposedAccessMode>
 		<Value>2</Value>
-		<AccessMode>RO</AccessMode>
 	</Integer>
 
 	<Integer Name="DeviceSFNCVersionMinor" NameSpace="Standard">
+		<ImposedAccessMode>RO</ImposedAccessMode>
 		<Value>3</Value>
-		<AccessMode>RO</AccessMode>
 	</Integer>
 
 	<Integer Name="DeviceSFNCVersionSubMinor" NameSpace="Standard">
+		<ImposedAccessMode>RO</ImposedAccessMode>
 		<Value>0</Value>
-		<AccessMode>RO</AccessMode>
 	</Integer>
 
 	<!-- Image format control -->
