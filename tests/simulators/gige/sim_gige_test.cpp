@@ -547,23 +547,29 @@ long long stat_value(const std::string& out, const std::string& name) {
   return std::stoll(m[1]);
 }
 
-// arv-camera-test-0.8 (Aravis's streaming check) until it has completed 25 frames, stopped
-// with SIGINT as a user would; its closing statistics must show no lost frame.
-TEST_F(SimGigeTest, ArvCameraTestStreamsWithoutLoss) {
-  arv_tool("control PixelFormat=Mono12Packed ExposureTime=2000");
+// arv-camera-test-0.8 (Aravis's streaming check) with `args` until its once-a-second lines
+// add up to `frames`, stopped with SIGINT as a user would; returns all it printed (its
+// closing statistics last), or fails the test.
+std::string run_arv_camera_test(std::vector<std::string> args, long long frames) {
   const fs::path out = fs::temp_directory_path() / ("sta-arv-camera-test-" + std::to_string(::getpid()) + ".out");
+  // Line-buffered: its per-second lines are what the wait below reads.
+  args.insert(args.begin(), {"stdbuf", "-oL", "arv-camera-test-0.8", "-n", kAddress});
   const pid_t pid = fork();
   if (pid == 0) {
     prctl(PR_SET_PDEATHSIG, SIGKILL);
     const int fd = ::open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     dup2(fd, 1);
     dup2(fd, 2);
-    // Line-buffered: its per-second lines are what the test waits on.
-    execlp("stdbuf", "stdbuf", "-oL", "arv-camera-test-0.8", "-n", kAddress, static_cast<char*>(nullptr));
+    std::vector<char*> argv;
+    for (auto& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    execvp(argv[0], argv.data());
     _exit(127);
   }
-  ASSERT_GT(pid, 0);
-  // It prints " N frames/s" once a second: wait until those add up to 25 frames.
+  if (pid < 0) {
+    ADD_FAILURE() << "fork failed";
+    return "";
+  }
   const auto frames_reported = [&] {
     const std::string s = test::Process::slurp(out.string());
     long long sum = 0;
@@ -571,8 +577,8 @@ TEST_F(SimGigeTest, ArvCameraTestStreamsWithoutLoss) {
     for (auto it = std::sregex_iterator(s.begin(), s.end(), rate); it != std::sregex_iterator(); ++it) sum += std::stoll((*it)[1]);
     return sum;
   };
-  const bool streamed = test::wait_until([&] { return frames_reported() >= 25 || waitpid(pid, nullptr, WNOHANG) == pid; },
-                                         90s, 100ms);
+  const bool streamed = test::wait_until(
+      [&] { return frames_reported() >= frames || waitpid(pid, nullptr, WNOHANG) == pid; }, 90s, 100ms);
   ::kill(pid, SIGINT);
   const bool exited = test::wait_until([&] { return waitpid(pid, nullptr, WNOHANG) == pid; }, 20s, 50ms);
   if (!exited) {
@@ -581,15 +587,37 @@ TEST_F(SimGigeTest, ArvCameraTestStreamsWithoutLoss) {
   }
   const std::string s = test::Process::slurp(out.string());
   fs::remove(out);
-  arv_tool("control PixelFormat=Mono16");
-  ASSERT_TRUE(streamed) << "arv-camera-test-0.8 did not report 25 frames:\n" << s;
-  ASSERT_TRUE(exited) << "arv-camera-test-0.8 did not stop on SIGINT:\n" << s;
-  std::printf("arv-camera-test-0.8 -n %s (Mono12Packed):\n%s", kAddress, s.c_str());
-  EXPECT_GE(stat_value(s, "n_completed_buffers"), 25) << s;
+  EXPECT_TRUE(streamed) << "arv-camera-test-0.8 did not report " << frames << " frames:\n" << s;
+  EXPECT_TRUE(exited) << "arv-camera-test-0.8 did not stop on SIGINT:\n" << s;
+  return s;
+}
+
+// No lost frame in arv-camera-test's closing statistics.
+void expect_no_loss(const std::string& s, long long frames) {
+  EXPECT_GE(stat_value(s, "n_completed_buffers"), frames) << s;
   EXPECT_EQ(stat_value(s, "n_failures"), 0) << s;
   EXPECT_EQ(stat_value(s, "n_missing_frames"), 0) << s;
   EXPECT_EQ(stat_value(s, "n_size_mismatch_errors"), 0) << s;
   EXPECT_EQ(stat_value(s, "n_timeouts"), 0) << s;
+}
+
+TEST_F(SimGigeTest, ArvCameraTestStreamsWithoutLoss) {
+  arv_tool("control PixelFormat=Mono12Packed ExposureTime=2000");
+  const std::string s = run_arv_camera_test({}, 25);
+  arv_tool("control PixelFormat=Mono16");
+  std::printf("arv-camera-test-0.8 -n %s (Mono12Packed):\n%s", kAddress, s.c_str());
+  expect_no_loss(s, 25);
+}
+
+// Software trigger (TriggerMode On, TriggerSource Software, TriggerSoftware at 10 Hz from
+// arv-camera-test): one frame per trigger, none lost.
+TEST_F(SimGigeTest, ArvCameraTestSoftwareTriggerGivesFramesWithoutLoss) {
+  const std::string s = run_arv_camera_test({"--software-trigger=10"}, 10);
+  const std::string mode = arv_tool("control TriggerMode TriggerSource");
+  arv_tool("control TriggerMode=Off");  // arv-camera-test leaves the trigger on
+  EXPECT_NE(mode.find("TriggerMode = On"), std::string::npos) << mode;
+  EXPECT_NE(mode.find("TriggerSource = Software"), std::string::npos) << mode;
+  expect_no_loss(s, 10);
 }
 
 TEST(SimGigeCli, BadArgumentsAreNamedAndExitWithStatusTwo) {
