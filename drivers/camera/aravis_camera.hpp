@@ -23,6 +23,14 @@ struct AravisOptions {
   std::chrono::milliseconds stall_timeout{1500};
 };
 
+// The GenICam features this backend drives, as the device names them: the SFNC names real
+// cameras use (ExposureTime, Gain, DeviceSerialNumber) when the device has them, else the
+// older ones (ExposureTimeAbs, GainRaw, DeviceID: Aravis's fake camera, pre-SFNC models).
+// Empty when the device has neither (gain: no gain control).
+struct AravisFeatureNames {
+  std::string exposure, gain, serial;
+};
+
 class AravisCamera final : public CameraBase {
  public:
   explicit AravisCamera(std::string address_or_id, AravisOptions options = {});
@@ -34,6 +42,8 @@ class AravisCamera final : public CameraBase {
   void set_packet_size(int bytes);
   // AcquisitionFrameRate, when the device offers it; returns the rate applied.
   double set_frame_rate(double hz);
+  // The feature names resolved when the camera was opened.
+  [[nodiscard]] AravisFeatureNames feature_names() const;
 
  private:
   DeviceState device_open() override;
@@ -61,6 +71,7 @@ class AravisCamera final : public CameraBase {
   _ArvCamera* camera_ = nullptr;
   _ArvStream* stream_ = nullptr;
   bool is_gv_ = false;
+  AravisFeatureNames names_;  // resolved when the device is opened
   // Backend-only settings restored on reconnect (the base keeps the others).
   std::optional<double> frame_rate_hz_;
   int packet_size_ = 0;
