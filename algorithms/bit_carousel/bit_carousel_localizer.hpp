@@ -4,6 +4,7 @@
 #pragma once
 
 #include "algorithms/common/circle_pnp.hpp"
+#include "algorithms/common/stage_trace.hpp"
 #include "algorithms/model/icd_types.hpp"
 
 #include <opencv2/core.hpp>
@@ -112,10 +113,12 @@ struct Localization {
   int guided_detections = 0;  // static bolts found only by the search where the pose put them
   DetectorStats detector;
   ExpectedBoltSize expected;
+  StageTrace trace;  // every stage that ran, its time, and the one that ended the chain
+  // Phase times from the trace: detect; ring model + assign; pose through hub; glove + status.
   double detect_ms = 0, match_ms = 0, pose_ms = 0, glove_ms = 0;
 };
 
-// The whole chain on one preprocessed image.
+// The whole chain on one preprocessed image (the stages: stages.hpp).
 Localization localize(const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
                       const BitCarouselModel& model, const Pose& prior_T_cam_target, const LocalizerOptions& opt);
 

@@ -1,10 +1,14 @@
-# Estimation pieces shared by every target's localizer: assignment, conic fits, circle PnP.
+# Estimation pieces shared by every target's localizer: assignment, conic fits, circle PnP,
+# the pose outlier test, the status rules and the stage trace.
 add_library(sta_estimation
   hungarian.cpp
   conic_fit.cpp
   circle_pnp.cpp
   edge_circle.cpp
-  blurred_edge_fit.cpp)
+  blurred_edge_fit.cpp
+  pose_outliers.cpp
+  pose_status.cpp
+  stage_trace.cpp)
 target_include_directories(sta_estimation PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_estimation PUBLIC sta_model Eigen3::Eigen opencv_core opencv_imgproc opencv_calib3d Ceres::ceres
   PRIVATE sta_warnings)
