@@ -1,0 +1,76 @@
+#include "algorithms/common/pose_outliers.hpp"
+#include "algorithms/geometry/camera_projection.hpp"
+#include "algorithms/geometry/pose.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <numbers>
+#include <random>
+
+namespace sta {
+namespace {
+
+// 12 coplanar circles on a 0.125 m ring at 0.8 m, 0.02 px noise; `bias` moves feature `bad`.
+std::vector<CircleFeature> ring_features(const CameraModel& cam, const Pose& truth, int bad, const Eigen::Vector2d& bias) {
+  std::mt19937 rng(11);
+  std::normal_distribution<double> n(0, 0.02);
+  std::vector<CircleFeature> f;
+  for (int i = 0; i < 12; ++i) {
+    const double a = 2 * std::numbers::pi * (i + 0.1 * (i % 3)) / 12.0;
+    CircleFeature c;
+    c.center_target = Eigen::Vector3d(0.125 * std::cos(a), 0.125 * std::sin(a), 0.0);
+    c.radius_m = 0.004;
+    c.sigma_px = 0.02;
+    CirclePnpOptions exact;
+    exact.distortion = DistortionHandling::kInModel;
+    c.measured_px = circle_feature_prediction(cam, c, truth, exact) + Eigen::Vector2d(n(rng), n(rng));
+    if (i == bad) c.measured_px += bias;
+    c.measured_undist_px = undistort_pixel(cam, c.measured_px);
+    f.push_back(c);
+  }
+  return f;
+}
+
+struct Fixture {
+  CameraModel cam = test::icd().camera;
+  Pose truth = pose_from_rotvec(Eigen::Vector3d(0.35, -0.2, 0.1), Eigen::Vector3d(0.02, -0.05, 0.8)) *
+               make_pose(Eigen::Vector3d(1, -1, -1).asDiagonal(), Eigen::Vector3d::Zero());
+  CirclePnpSolution solve(const std::vector<CircleFeature>& f) const {
+    auto s = circle_pnp_refine(cam, f, truth, CirclePnpOptions{});
+    EXPECT_TRUE(s);
+    return *s;
+  }
+};
+
+TEST(PoseOutliers, RejectsTheInjectedBadPointAndOnlyIt) {
+  const Fixture fx;
+  const auto f = ring_features(fx.cam, fx.truth, 7, Eigen::Vector2d(0.6, 0.3));
+  const auto s = fx.solve(f);
+  const auto r = reject_outliers(fx.cam, f, s, 5, CirclePnpOptions{});
+  ASSERT_EQ(r.kept.size(), 11u);
+  EXPECT_EQ(std::count(r.kept.begin(), r.kept.end(), 7u), 0);
+  EXPECT_EQ(r.features.size(), 11u);
+  EXPECT_LT(r.solution.chi2 / r.solution.dof, 3.0);
+  EXPECT_LT(pose_error(r.solution.T_cam_target, fx.truth).translation_m.norm(),
+            pose_error(s.T_cam_target, fx.truth).translation_m.norm());
+}
+
+TEST(PoseOutliers, KeepsEveryPointOfAConsistentFit) {
+  const Fixture fx;
+  const auto f = ring_features(fx.cam, fx.truth, -1, Eigen::Vector2d::Zero());
+  const auto s = fx.solve(f);
+  const auto r = reject_outliers(fx.cam, f, s, 5, CirclePnpOptions{});
+  EXPECT_EQ(r.kept.size(), 12u);
+  EXPECT_TRUE(r.solution.T_cam_target.matrix() == s.T_cam_target.matrix());
+}
+
+TEST(PoseOutliers, NeverGoesBelowTheMinimumItIsGiven) {
+  const Fixture fx;
+  const auto f = ring_features(fx.cam, fx.truth, 2, Eigen::Vector2d(1.0, 0.0));
+  const auto r = reject_outliers(fx.cam, f, fx.solve(f), 12, CirclePnpOptions{});
+  EXPECT_EQ(r.kept.size(), 12u);
+}
+
+}  // namespace
+}  // namespace sta
