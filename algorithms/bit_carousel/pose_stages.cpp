@@ -48,6 +48,22 @@ std::vector<CircleFeature> bolt_features(const BitCarouselModel& model, const st
   return f;
 }
 
+namespace {
+
+// The fit with the matches `assoc`, refined from its pose; unchanged when that fails.
+PoseFit refit(PoseFit fit, std::vector<int> assoc, const CameraModel& cam, const BitCarouselModel& model,
+              const std::vector<BoltDetection>& detections, const LocalizerOptions& opt) {
+  auto f2 = bolt_features(model, detections, assoc, opt.feature_sigma_floor_px);
+  if (auto s2 = circle_pnp_refine(cam, f2, fit.solution->T_cam_target, opt.pnp)) {
+    fit.static_detection = std::move(assoc);
+    fit.features = std::move(f2);
+    fit.solution = std::move(s2);
+  }
+  return fit;
+}
+
+}  // namespace
+
 PoseFit fit_pose(const CameraModel& cam, const BitCarouselModel& model, const Pose& prior,
                  const std::vector<BoltDetection>& detections, std::vector<int> static_detection,
                  const LocalizerOptions& opt) {
@@ -88,13 +104,7 @@ PoseFit reassociate(PoseFit fit, const CameraModel& cam, const BitCarouselModel&
   std::vector<int> assoc(nstat, -1);
   for (const auto& p : solve_assignment(c2, 0.5 * expected.socket_nominal)) assoc[static_cast<size_t>(p.row)] = p.col;
   if (matched_count(assoc) < 4) return fit;
-  auto f2 = bolt_features(model, detections, assoc, opt.feature_sigma_floor_px);
-  if (auto s2 = circle_pnp_refine(cam, f2, fit.solution->T_cam_target, opt.pnp)) {
-    fit.static_detection = std::move(assoc);
-    fit.features = std::move(f2);
-    fit.solution = std::move(s2);
-  }
-  return fit;
+  return refit(std::move(fit), std::move(assoc), cam, model, detections, opt);
 }
 
 // The blob stage loses a socket whose light a cast shadow's edge splits (part of its floor
@@ -175,13 +185,7 @@ PoseFit adopt_guided_finds(PoseFit fit, const std::vector<GuidedFind>& finds, st
     detections.push_back(g.detection);
   }
   if (!added) return fit;
-  auto f2 = bolt_features(model, detections, assoc, opt.feature_sigma_floor_px);
-  if (auto s2 = circle_pnp_refine(cam, f2, fit.solution->T_cam_target, opt.pnp)) {
-    fit.static_detection = std::move(assoc);
-    fit.features = std::move(f2);
-    fit.solution = std::move(s2);
-  }
-  return fit;
+  return refit(std::move(fit), std::move(assoc), cam, model, detections, opt);
 }
 
 PoseFit reject_outlier_bolts(PoseFit fit, const CameraModel& cam, const LocalizerOptions& opt) {

@@ -5,27 +5,22 @@
 
 #include <gtest/gtest.h>
 
-#include <numbers>
 #include <random>
 
 namespace sta {
 namespace {
 
-// 12 coplanar circles on a 0.125 m ring at 0.8 m, 0.02 px noise; `bias` moves feature `bad`.
+// The Bit Carousel's 12 static bolt sockets, 0.02 px noise; `bias` moves feature `bad`.
 std::vector<CircleFeature> ring_features(const CameraModel& cam, const Pose& truth, int bad, const Eigen::Vector2d& bias) {
   std::mt19937 rng(11);
-  std::normal_distribution<double> n(0, 0.02);
+  std::normal_distribution<double> noise(0, 0.02);
+  CirclePnpOptions distorted;
+  distorted.distortion = DistortionHandling::kInModel;
   std::vector<CircleFeature> f;
-  for (int i = 0; i < 12; ++i) {
-    const double a = 2 * std::numbers::pi * (i + 0.1 * (i % 3)) / 12.0;
-    CircleFeature c;
-    c.center_target = Eigen::Vector3d(0.125 * std::cos(a), 0.125 * std::sin(a), 0.0);
-    c.radius_m = 0.004;
-    c.sigma_px = 0.02;
-    CirclePnpOptions exact;
-    exact.distortion = DistortionHandling::kInModel;
-    c.measured_px = circle_feature_prediction(cam, c, truth, exact) + Eigen::Vector2d(n(rng), n(rng));
-    if (i == bad) c.measured_px += bias;
+  for (const auto& center : test::icd().bit_carousel.static_bolt_centers()) {
+    CircleFeature c{center, Eigen::Vector3d::UnitZ(), test::icd().bit_carousel.bolt_socket_radius_m, {}, {}, 0.02};
+    c.measured_px = circle_feature_prediction(cam, c, truth, distorted) + Eigen::Vector2d(noise(rng), noise(rng));
+    if (static_cast<int>(f.size()) == bad) c.measured_px += bias;
     c.measured_undist_px = undistort_pixel(cam, c.measured_px);
     f.push_back(c);
   }
