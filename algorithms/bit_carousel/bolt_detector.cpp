@@ -1,4 +1,5 @@
 #include "algorithms/bit_carousel/bit_carousel_localizer.hpp"
+#include "algorithms/common/blob_stats.hpp"
 #include "algorithms/common/cpu_dispatch.hpp"
 #include "algorithms/common/edge_circle.hpp"
 #include "algorithms/common/fast_log.hpp"
@@ -181,23 +182,22 @@ std::vector<BoltDetection> detect_bolts(const cv::Mat& radiance, const cv::Mat& 
     double r_eq;
   };
   auto blobs = [&](const cv::Mat& mask, double r_lo, double r_hi, bool check_aspect) {
-    cv::Mat labels, st, cent;
-    const int n = cv::connectedComponentsWithStats(mask, labels, st, cent, 8, CV_32S);
+    const std::vector<BlobStats> found = connected_blobs(mask);
     std::vector<Blob> keep;
     const double q = 1.0;  // one pixel of the level: the area quantisation of a boundary
-    for (int i = 1; i < n; ++i) {
-      const double area = st.at<int>(i, cv::CC_STAT_AREA);
+    for (const BlobStats& bs : found) {
+      const double area = bs.area;
       const double r_eq = std::sqrt(area / std::numbers::pi);
       if (r_eq < r_lo / scale - q || r_eq > r_hi / scale + q) continue;
       if (check_aspect) {
-        const double w = st.at<int>(i, cv::CC_STAT_WIDTH), h = st.at<int>(i, cv::CC_STAT_HEIGHT);
+        const double w = bs.width, h = bs.height;
         const double lo = (r_lo / scale * size.min_axis_ratio - q) / (r_hi / scale + q);
         if (std::min(w, h) / std::max(w, h) < lo) continue;
       }
-      const Eigen::Vector2d c = origin + Eigen::Vector2d((cent.at<double>(i, 0) + 0.5) * scale - 0.5,
-                                                         (cent.at<double>(i, 1) + 0.5) * scale - 0.5);
+      const Eigen::Vector2d c = origin + Eigen::Vector2d((bs.cx + 0.5) * scale - 0.5, (bs.cy + 0.5) * scale - 0.5);
       keep.push_back({c, r_eq * scale});
     }
+    const int n = static_cast<int>(found.size()) + 1;  // as OpenCV counts: with the background
     return std::pair{keep, n - 1};
   };
   // The socket and the head chains are independent: one each on OpenCV's thread pool.

@@ -4,7 +4,8 @@ add_library(sta_estimation
   conic_fit.cpp
   circle_pnp.cpp
   edge_circle.cpp
-  blurred_edge_fit.cpp)
+  blurred_edge_fit.cpp
+  blob_stats.cpp)
 target_include_directories(sta_estimation PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_estimation PUBLIC sta_model Eigen3::Eigen opencv_core opencv_imgproc opencv_calib3d Ceres::ceres
   PRIVATE sta_warnings)

@@ -1,3 +1,3 @@
 sta_add_test_binary(sta_test_estimation
-  SOURCES hungarian_test.cpp conic_fit_test.cpp circle_pnp_test.cpp circle_pnp_calibration_test.cpp blurred_edge_fit_test.cpp
+  SOURCES hungarian_test.cpp conic_fit_test.cpp circle_pnp_test.cpp circle_pnp_calibration_test.cpp blurred_edge_fit_test.cpp blob_stats_test.cpp
   LIBS sta_estimation sta_icd)
