@@ -1,5 +1,5 @@
 // Benchmark of the preprocessing on a full-size synthetic bracket, at one thread and at all
-// threads, against the OpenCV photo module doing the same work in the same run (one thread).
+// threads, against the OpenCV photo module doing the same work in the same run at the same thread counts.
 // Prints figures as ratios to the reference and to the targets; not a test.
 #include "server/bench/preprocess_bench.hpp"
 #include "server/bench/bench_clock.hpp"
@@ -165,6 +165,56 @@ void print_stages(const StageTimes& s) {
               s.total / kTargetTotalMs, kTargetTotalMs);
 }
 
+// The OpenCV reference: MergeDebevec (8-bit input, linear response) + TonemapReinhard + remap
+// with float maps, OpenCV's pool at `threads`. Wall ms per stage and the calling thread's CPU ms.
+struct Reference {
+  double convert_ms = 0, merge_ms = 0, tonemap_ms = 0, remap_ms = 0, cpu_ms = 0, peak_mb = 0;
+  [[nodiscard]] double total() const { return convert_ms + merge_ms + tonemap_ms + remap_ms; }
+};
+
+Reference run_reference(const std::vector<cv::Mat>& frames, const std::vector<double>& exposures, const CameraModel& cam,
+                        int threads) {
+  cv::setNumThreads(threads);
+  Reference r;
+  malloc_trim(0);
+  const double baseline_kb = proc_status_kb("VmRSS");
+  reset_peak_rss();
+  const double cpu0 = thread_cpu_ms();
+  auto t = Clock::now();
+  std::vector<cv::Mat> eight;
+  for (const auto& f : frames) {
+    cv::Mat g, c;
+    f.convertTo(g, CV_8U, 1.0 / 16.0);
+    cv::cvtColor(g, c, cv::COLOR_GRAY2BGR);
+    eight.push_back(c);
+  }
+  std::vector<float> times;
+  for (double e : exposures) times.push_back(static_cast<float>(e * 1e-6));
+  r.convert_ms = ms_since(t);
+  t = Clock::now();
+  cv::Mat hdr, ldr, out;
+  cv::createMergeDebevec()->process(eight, hdr, times);
+  r.merge_ms = ms_since(t);
+  t = Clock::now();
+  cv::createTonemapReinhard()->process(hdr, ldr);
+  r.tonemap_ms = ms_since(t);
+  t = Clock::now();
+  const cv::Matx33d K(cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
+  const cv::Vec<double, 5> dist(cam.k1, cam.k2, cam.p1, cam.p2, cam.k3);
+  cv::Mat mx, my;
+  cv::initUndistortRectifyMap(K, dist, cv::noArray(), K, ldr.size(), CV_32FC1, mx, my);
+  cv::remap(ldr, out, mx, my, cv::INTER_LINEAR);
+  r.remap_ms = ms_since(t);
+  r.cpu_ms = thread_cpu_ms() - cpu0;
+  r.peak_mb = (proc_status_kb("VmHWM") - baseline_kb) / 1024.0;
+  return r;
+}
+
+nlohmann::json reference_json(const Reference& r) {
+  return {{"to_8bit_bgr", r.convert_ms}, {"merge_debevec", r.merge_ms}, {"tonemap_reinhard", r.tonemap_ms},
+          {"remap", r.remap_ms}};
+}
+
 }  // namespace
 
 int preprocess_bench_main(int argc, char** argv) {
@@ -242,49 +292,22 @@ int preprocess_bench_main(int argc, char** argv) {
   cv::setNumThreads(1);
   const preprocess::MergeStats& ms = one.stats;
 
-  // The OpenCV reference, one thread: MergeDebevec (8-bit input, linear response) + TonemapReinhard + remap.
-  double ref_convert_ms = 0, ref_merge_ms = 0, ref_tonemap_ms = 0, ref_remap_ms = 0, ref_peak_mb = 0;
-  double ref_cpu0 = 0, ref_cpu_ms = 0;
+  // The OpenCV reference at one thread, and again at the second measurement's thread count,
+  // so that each of our figures is compared with the reference at the same thread count.
+  Reference ref, ref_all;
   if (!no_reference) {
     radiance.release();
     flags.release();
-    malloc_trim(0);
-    const double ref_baseline_kb = proc_status_kb("VmRSS");
-    reset_peak_rss();
-    ref_cpu0 = thread_cpu_ms();
-    auto t = Clock::now();
-    std::vector<cv::Mat> eight;
-    for (const auto& f : frames) {
-      cv::Mat g, c;
-      f.convertTo(g, CV_8U, 1.0 / 16.0);
-      cv::cvtColor(g, c, cv::COLOR_GRAY2BGR);
-      eight.push_back(c);
-    }
-    std::vector<float> times;
-    for (double e : exposures) times.push_back(static_cast<float>(e * 1e-6));
-    ref_convert_ms = ms_since(t);
-    t = Clock::now();
-    cv::Mat hdr, ldr, ref_out;
-    cv::createMergeDebevec()->process(eight, hdr, times);
-    ref_merge_ms = ms_since(t);
-    t = Clock::now();
-    cv::createTonemapReinhard()->process(hdr, ldr);
-    ref_tonemap_ms = ms_since(t);
-    t = Clock::now();
-    const cv::Matx33d K(cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
-    const cv::Vec<double, 5> dist(cam.k1, cam.k2, cam.p1, cam.p2, cam.k3);
-    cv::Mat mx, my;
-    cv::initUndistortRectifyMap(K, dist, cv::noArray(), K, ldr.size(), CV_32FC1, mx, my);
-    cv::remap(ldr, ref_out, mx, my, cv::INTER_LINEAR);
-    ref_remap_ms = ms_since(t);
-    ref_cpu_ms = thread_cpu_ms() - ref_cpu0;
-    ref_peak_mb = (proc_status_kb("VmHWM") - ref_baseline_kb) / 1024.0;
+    ref = run_reference(frames, exposures, cam, 1);
+    if (all) ref_all = run_reference(frames, exposures, cam, threads);
+    cv::setNumThreads(1);
   }
-  const double ref_ms = ref_convert_ms + ref_merge_ms + ref_tonemap_ms + ref_remap_ms;
+  const double ref_ms = ref.total();
   const double speedup = no_reference ? 0.0 : ref_ms / one.total;
   // --check judges the ratio of thread CPU times: at one thread it is the whole work of both,
   // and unlike the wall clock it counts no other process's turns on a shared machine.
-  const double speedup_cpu = no_reference ? 0.0 : ref_cpu_ms / one.total_cpu;
+  const double speedup_cpu = no_reference ? 0.0 : ref.cpu_ms / one.total_cpu;
+  const double speedup_all = no_reference || !all ? 0.0 : ref_all.total() / all->total;
   const bool speedup_ok = speedup_cpu >= kTargetSpeedup * (1.0 - margin);
   const bench::CpuInfo cpu = bench::cpu_info();
 
@@ -305,17 +328,19 @@ int preprocess_bench_main(int argc, char** argv) {
   if (!no_reference) {
     j["opencv_reference_threads"] = 1;
     j["opencv_reference_ms"] = ref_ms;
-    j["opencv_reference_stages_ms"] = {{"to_8bit_bgr", ref_convert_ms},
-                                       {"merge_debevec", ref_merge_ms},
-                                       {"tonemap_reinhard", ref_tonemap_ms},
-                                       {"remap", ref_remap_ms}};
-    j["opencv_reference_peak_rss_mb"] = ref_peak_mb;
-    j["opencv_reference_cpu_ms"] = ref_cpu_ms;
+    j["opencv_reference_stages_ms"] = reference_json(ref);
+    j["opencv_reference_peak_rss_mb"] = ref.peak_mb;
+    j["opencv_reference_cpu_ms"] = ref.cpu_ms;
     j["speedup"] = speedup;
     j["speedup_cpu"] = speedup_cpu;
     j["speedup_over_target"] = speedup / kTargetSpeedup;
     j["speedup_cpu_over_target"] = speedup_cpu / kTargetSpeedup;
-    if (all) j["all_threads"]["speedup_vs_one_thread_reference"] = ref_ms / all->total;
+    if (all) {
+      j["all_threads"]["opencv_reference_ms"] = ref_all.total();
+      j["all_threads"]["opencv_reference_stages_ms"] = reference_json(ref_all);
+      j["all_threads"]["speedup"] = speedup_all;  // against the reference at the same thread count
+      j["all_threads"]["speedup_vs_one_thread_reference"] = ref_ms / all->total;
+    }
   } else {
     j["opencv_reference_ms"] = nullptr;
     j["speedup"] = nullptr;
@@ -336,13 +361,17 @@ int preprocess_bench_main(int argc, char** argv) {
     else
       std::printf("  peak extra RSS      unavailable (/proc/self/clear_refs not writable)\n");
     if (!no_reference) {
-      std::printf("OpenCV reference, one thread (8-bit BGR + MergeDebevec + TonemapReinhard + remap): %.1f ms\n", ref_ms);
+      std::printf("OpenCV reference (8-bit BGR + MergeDebevec + TonemapReinhard + remap), one thread: %.1f ms\n", ref_ms);
       std::printf("  to 8-bit BGR %.1f, MergeDebevec %.1f, TonemapReinhard %.1f, remap %.1f ms; peak extra RSS %.1f MB\n",
-                  ref_convert_ms, ref_merge_ms, ref_tonemap_ms, ref_remap_ms, ref_peak_mb);
-      std::printf("  one thread: %.0fx the reference = %.2f of the target (>= %.0fx); by thread CPU time %.0fx = %.2f\n",
+                  ref.convert_ms, ref.merge_ms, ref.tonemap_ms, ref.remap_ms, ref.peak_mb);
+      std::printf("  one thread vs one thread: %.0fx the reference = %.2f of the target (>= %.0fx); by thread CPU time %.0fx = %.2f\n",
                   speedup, speedup / kTargetSpeedup, kTargetSpeedup, speedup_cpu, speedup_cpu / kTargetSpeedup);
-      if (all)
-        std::printf("  %d threads: %.0fx the one-thread reference\n", all->threads, ref_ms / all->total);
+      if (all) {
+        std::printf("OpenCV reference at %d threads: %.1f ms (to 8-bit BGR %.1f, MergeDebevec %.1f, TonemapReinhard %.1f, remap %.1f)\n",
+                    all->threads, ref_all.total(), ref_all.convert_ms, ref_all.merge_ms, ref_all.tonemap_ms, ref_all.remap_ms);
+        std::printf("  %d threads vs %d threads: %.0fx the reference = %.2f of the target (against the one-thread reference: %.0fx)\n",
+                    all->threads, all->threads, speedup_all, speedup_all / kTargetSpeedup, ref_ms / all->total);
+      }
     }
     if (check)
       std::printf("check: %s (one-thread speedup by thread CPU time %.0fx, target %.0fx less the %.0f %% margin = %.0fx)\n",
