@@ -1,6 +1,8 @@
 #include "algorithms/preprocess/hdr_merge.hpp"
 
 #include "algorithms/common/cpu_dispatch.hpp"
+#include "algorithms/common/stream_store.hpp"
+#include "algorithms/preprocess/log_base.hpp"
 
 #include <opencv2/core/utility.hpp>
 
@@ -153,41 +155,63 @@ STA_SIMD_INLINE RowCounts merge_chunk(const MergeConst& mc, const uint16_t* cons
   return rc;
 }
 
-// Rows [y0, y1): the same loop body compiled for the x86-64 baseline and for AVX2.
+// Rows [y0, y1) (whole bands of log->block rows when log is set): the same loop body
+// compiled for the x86-64 baseline and for AVX2. With `log`, each chunk's radiance is logged
+// and summed into the band's column sums while it is still in L1.
 STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance,
-                                          cv::Mat& flags) {
-  std::vector<float> ws(static_cast<size_t>(5 + mc.n) * kChunk);
+                                          cv::Mat& flags, LogRadiance* log) {
+  std::vector<float> ws(static_cast<size_t>(7 + mc.n) * kChunk);
+  float* rad = ws.data() + static_cast<size_t>(5 + mc.n) * kChunk;  // the chunk's radiance
+  float* lg = rad + kChunk;                                         // and its log
   std::vector<const uint16_t*> dn(static_cast<size_t>(mc.n));
-  const int w = radiance.cols;
+  const int w = radiance.cols, h = radiance.rows;
+  std::vector<float> colsum(log ? static_cast<size_t>(w) : 0);
+  const float floor = log ? static_cast<float>(log->floor) : 0.0f;
   RowCounts total;
   for (int y = y0; y < y1; ++y) {
     const float* inv_resp = flat ? flat->inverse_response.ptr<float>(y) : nullptr;
     float* out = radiance.ptr<float>(y);
     uint8_t* fl = flags.ptr<uint8_t>(y);
+    const bool band_start = log && y % log->block == 0;
     for (int x0 = 0; x0 < w; x0 += kChunk) {
       for (int k = 0; k < mc.n; ++k) dn[static_cast<size_t>(k)] = mc.fc[k].image->ptr<uint16_t>(y) + x0;
-      const RowCounts rc = merge_chunk(mc, dn.data(), std::min(kChunk, w - x0), inv_resp ? inv_resp + x0 : nullptr,
-                                       out + x0, fl + x0, ws.data());
+      const int len = std::min(kChunk, w - x0);
+      // The chunk is finished in L1 and streamed out: radiance and log are written once and
+      // not read back by this pass.
+      const RowCounts rc = merge_chunk(mc, dn.data(), len, inv_resp ? inv_resp + x0 : nullptr, rad, fl + x0, ws.data());
       total.saturated += rc.saturated;
       total.dark += rc.dark;
+      simd::stream_copy(rad, out + x0, len);
+      if (log) {
+        log_floor_span(rad, floor, len, lg);
+        column_sum_span(lg, len, band_start, colsum.data() + x0);
+        simd::stream_copy(lg, log->log.ptr<float>(y) + x0, len);
+      }
+    }
+    if (log && (y % log->block == log->block - 1 || y == h - 1)) {
+      const int by = y / log->block;
+      block_means_of_band(colsum.data(), w, log->block, y - by * log->block + 1, log->block_mean.ptr<float>(by));
     }
   }
+  simd::stream_fence();  // the streamed rows are visible before the pool's join
   return total;
 }
 
-RowCounts merge_rows_sse2(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance, cv::Mat& flags) {
-  return merge_rows_body(mc, y0, y1, flat, radiance, flags);
+RowCounts merge_rows_sse2(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance, cv::Mat& flags,
+                          LogRadiance* log) {
+  return merge_rows_body(mc, y0, y1, flat, radiance, flags, log);
 }
 STA_TARGET_AVX2 RowCounts merge_rows_avx2(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance,
-                                          cv::Mat& flags) {
-  return merge_rows_body(mc, y0, y1, flat, radiance, flags);
+                                          cv::Mat& flags, LogRadiance* log) {
+  return merge_rows_body(mc, y0, y1, flat, radiance, flags, log);
 }
 
 }  // namespace
 
 MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const double> exposures_us,
-                            const FlatField* flat, cv::Mat& radiance, cv::Mat& flags) {
+                            const FlatField* flat, cv::Mat& radiance, cv::Mat& flags, LogRadiance* log) {
   validate_bracket(frames, exposures_us);
+  if (log && log->block < 1) throw PreprocessError("log radiance block must be >= 1 pixel");
   const cv::Size size = frames[0].size();
   if (flat && flat->inverse_response.size() != size)
     throw PreprocessError("flat-field map is " + size_text(flat->inverse_response.size()) + " but the frames are " +
@@ -231,12 +255,21 @@ MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const dou
   stats.radiance_floor_e_per_s =
       std::sqrt(sensor_.signal_independent_variance_e2(fc[static_cast<size_t>(n - 1)].t)) / fc[static_cast<size_t>(n - 1)].t * 1e6;
 
-  // Stripes of rows over OpenCV's thread pool (cv::setNumThreads; one thread runs them in
-  // turn). Pixels are independent and the counts integers: any split gives the same result.
+  if (log) {
+    log->floor = stats.radiance_floor_e_per_s;
+    log->log.create(size, CV_32F);
+    log->block_mean.create((size.height + log->block - 1) / log->block, (size.width + log->block - 1) / log->block, CV_32F);
+  }
+
+  // Bands of rows over OpenCV's thread pool (cv::setNumThreads; one thread runs them in
+  // turn). Pixels are independent, the counts integers and a band's block sums its own: any
+  // split gives the same result.
   const auto rows = avx2_available() ? merge_rows_avx2 : merge_rows_sse2;
+  const int band = log ? log->block : 1;
+  const int bands = (size.height + band - 1) / band;
   std::atomic<int64_t> saturated{0}, dark{0};
-  cv::parallel_for_(cv::Range(0, size.height), [&](const cv::Range& r) {
-    const RowCounts rc = rows(mc, r.start, r.end, flat, radiance, flags);
+  cv::parallel_for_(cv::Range(0, bands), [&](const cv::Range& r) {
+    const RowCounts rc = rows(mc, r.start * band, std::min(size.height, r.end * band), flat, radiance, flags, log);
     saturated += rc.saturated;
     dark += rc.dark;
   }, std::max(1, size.height / kRowsPerStripe));

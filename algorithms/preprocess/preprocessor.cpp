@@ -19,9 +19,11 @@ const Undistorter& Preprocessor::undistorter() const {
 
 void Preprocessor::run(std::span<const cv::Mat> frames, std::span<const double> exposures_us, PreprocessedImage& out) {
   validate_bracket(frames, exposures_us, cv::Size(camera_.width, camera_.height));
-  out.merge = merger_.merge(frames, exposures_us, &flat_, out.radiance, out.flags);
-  out.tonemap = tonemapper_.apply(out.radiance, out.merge.radiance_floor_e_per_s, out.tonemapped,
-                                  options_.tonemap_depth);
+  // The merge pass also makes the tonemap's log radiance and block means: the radiance is
+  // not read back for the tonemap (the same bits as Tonemapper::apply on it).
+  log_.block = options_.tonemap.base_block_px;
+  out.merge = merger_.merge(frames, exposures_us, &flat_, out.radiance, out.flags, &log_);
+  out.tonemap = tonemapper_.apply_log(log_, out.tonemapped, options_.tonemap_depth);
   if (options_.undistort)
     undistorter().apply(out.tonemapped, out.undistorted);
   else

@@ -1,5 +1,6 @@
 #include "algorithms/preprocess/tonemap.hpp"
 
+#include "algorithms/preprocess/log_base.hpp"
 #include "algorithms/preprocess/sensor_model.hpp"
 #include "algorithms/common/cpu_dispatch.hpp"
 #include "algorithms/common/fast_log.hpp"
@@ -10,6 +11,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <string>
 
 namespace sta::preprocess {
 
@@ -46,13 +48,23 @@ struct BaseGrid {
   }
 };
 
-// ln(max(x, floor)) for floor > 0, vectorised (cv::max + cv::log took five times as long:
-// two passes over the image and a table-driven log).
-STA_SIMD_INLINE void log_row_body(const float* in, float floor, int w, float* out) {
-  for (int x = 0; x < w; ++x) out[x] = simd::log_positive(in[x] > floor ? in[x] : floor);  // NaN -> floor
+// One band of `rows` rows from y0: log rows and their block means (log_base.hpp), in the
+// caller's ISA.
+STA_SIMD_INLINE void log_band_body(const cv::Mat& radiance, float floor, int y0, int rows, int block, cv::Mat& log,
+                                   float* colsum, float* block_mean) {
+  const int w = radiance.cols;
+  for (int y = y0; y < y0 + rows; ++y) {
+    log_floor_span(radiance.ptr<float>(y), floor, w, log.ptr<float>(y));
+    column_sum_span(log.ptr<float>(y), w, y == y0, colsum);
+  }
+  block_means_of_band(colsum, w, block, rows, block_mean);
 }
-void log_rows_sse2(const float* in, float floor, int w, float* out) { log_row_body(in, floor, w, out); }
-STA_TARGET_AVX2 void log_rows_avx2(const float* in, float floor, int w, float* out) { log_row_body(in, floor, w, out); }
+void log_band_sse2(const cv::Mat& r, float f, int y0, int n, int b, cv::Mat& l, float* c, float* m) {
+  log_band_body(r, f, y0, n, b, l, c, m);
+}
+STA_TARGET_AVX2 void log_band_avx2(const cv::Mat& r, float f, int y0, int n, int b, cv::Mat& l, float* c, float* m) {
+  log_band_body(r, f, y0, n, b, l, c, m);
+}
 
 // (t - lo) * scale rounded to the nearest integer (ties to even, as cvRound) and saturated to
 // 0..255. Adding and subtracting 1.5 * 2^23 rounds a float in that range in the current
@@ -101,25 +113,50 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
   if (!(floor > 0 && std::isfinite(floor))) throw PreprocessError("tonemap radiance floor must be > 0");
   const int w = radiance.cols, h = radiance.rows;
 
-  // 1. log radiance (natural log inside; the options are in stops = log2 units), in
-  // stripes of rows over OpenCV's thread pool.
+  // 1. log radiance (natural log inside; the options are in stops = log2 units) and its block
+  // means, the base at low resolution, in one pass: each band of `b` rows is logged and summed
+  // column-wise while it is still in cache (cv::resize INTER_AREA read the whole log image
+  // back). Bands over OpenCV's thread pool; a band's sums are its own, so any split gives the
+  // same bits. The merge pass can do this itself (HdrMerger::merge with a LogRadiance).
+  const int b = options_.base_block_px;
+  const int lw = (w + b - 1) / b, lh = (h + b - 1) / b;
   log_.create(h, w, CV_32F);
-  const double stripes = std::max(1, h / kRowsPerStripe);
-  const auto log_rows = simd::avx2_available() ? log_rows_avx2 : log_rows_sse2;
-  cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& r) {
-    for (int y = r.start; y < r.end; ++y) log_rows(radiance.ptr<float>(y), static_cast<float>(floor), w, log_.ptr<float>(y));
-  }, stripes);
+  low_.create(lh, lw, CV_32F);
+  const auto log_band = simd::avx2_available() ? log_band_avx2 : log_band_sse2;
+  cv::parallel_for_(cv::Range(0, lh), [&](const cv::Range& r) {
+    std::vector<float> colsum(static_cast<size_t>(w));
+    for (int by = r.start; by < r.end; ++by)
+      log_band(radiance, static_cast<float>(floor), by * b, std::min(h, by * b + b) - by * b, b, log_, colsum.data(),
+               low_.ptr<float>(by));
+  }, std::max(1, lh / 2));
+  return finish(log_, low_, out, out_depth);
+}
+
+TonemapStats Tonemapper::apply_log(const LogRadiance& log, cv::Mat& out, int out_depth) {
+  if (out_depth != CV_32F && out_depth != CV_8U) throw PreprocessError("tonemap output depth must be CV_32F or CV_8U");
+  if (log.log.empty() || log.log.type() != CV_32FC1) throw PreprocessError("tonemap log radiance must be a non-empty CV_32F image");
+  const int b = options_.base_block_px;
+  if (log.block != b)
+    throw PreprocessError("log radiance has block means over " + std::to_string(log.block) + " px but the tonemap's base_block_px is " +
+                          std::to_string(b));
+  const cv::Size low((log.log.cols + b - 1) / b, (log.log.rows + b - 1) / b);
+  if (log.block_mean.type() != CV_32FC1 || log.block_mean.size() != low)
+    throw PreprocessError("log radiance block means must be CV_32F of " + std::to_string(low.width) + "x" +
+                          std::to_string(low.height));
+  return finish(log.log, log.block_mean, out, out_depth);
+}
+
+TonemapStats Tonemapper::finish(const cv::Mat& log, const cv::Mat& low, cv::Mat& out, int out_depth) {
+  const int w = log.cols, h = log.rows;
+  const int b = options_.base_block_px;
+  const int lw = low.cols, lh = low.rows;
   constexpr double kLn2 = 0.69314718055994531;
 
-  // 2. base at low resolution.
-  const int b = options_.base_block_px;
-  const int lw = std::max(1, (w + b - 1) / b), lh = std::max(1, (h + b - 1) / b);
-  cv::resize(log_, low_, cv::Size(lw, lh), 0, 0, cv::INTER_AREA);
-  // Edge-aware at low resolution: a shadow boundary (many stops) stays a step in the base
+  // 2. the base: edge-aware at low resolution: a shadow boundary (many stops) stays a step in the base
   // instead of leaking a ramp tens of pixels into the regions on either side, where a ramp
   // would tilt the edges of bolts near it.
   const double sigma_low = options_.base_sigma_px / b;
-  cv::bilateralFilter(low_, low_blur_, -1, options_.base_edge_stops * kLn2, sigma_low, cv::BORDER_REPLICATE);
+  cv::bilateralFilter(low, low_blur_, -1, options_.base_edge_stops * kLn2, sigma_low, cv::BORDER_REPLICATE);
 
   TonemapStats st;
   samples_.assign(low_blur_.begin<float>(), low_blur_.end<float>());
@@ -150,7 +187,7 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
   std::vector<float> bl(static_cast<size_t>(lw) + 1);
   for (int y = 0; y < h; y += stride) {
     grid.low_row(y, bl.data());
-    const float* l = log_.ptr<float>(y);
+    const float* l = log.ptr<float>(y);
     const float* cw = col_weight_.data();
     for (int x = 0; x < w; x += stride) {
       const int i = col_x0_[x];
@@ -165,6 +202,7 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
   st.white_log2 = hi / kLn2;
 
   // 4. map T to the output range, in stripes of rows.
+  const double stripes = std::max(1, h / kRowsPerStripe);
   out.create(h, w, out_depth);
   const double top = out_depth == CV_8U ? 255.0 : 1.0;
   const double scale = top / (hi - lo);
@@ -173,7 +211,7 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
   cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& r) {
     std::vector<float> low_row(static_cast<size_t>(lw) + 1), t(static_cast<size_t>(w));
     for (int y = r.start; y < r.end; ++y) {
-      t_rows(grid, log_.ptr<float>(y), y, low_row.data(), t.data());
+      t_rows(grid, log.ptr<float>(y), y, low_row.data(), t.data());
       if (out_depth == CV_8U) {
         to_u8(t.data(), lo, static_cast<float>(scale), w, out.ptr<uint8_t>(y));
       } else {

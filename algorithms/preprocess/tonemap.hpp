@@ -9,6 +9,8 @@
 // far larger than an edge, so it adds a locally linear ramp that does not move edges.
 #pragma once
 
+#include "algorithms/preprocess/log_base.hpp"
+
 #include <opencv2/core.hpp>
 
 #include <vector>
@@ -41,8 +43,14 @@ class Tonemapper {
   // (the noise-equivalent radiance keeps the log from amplifying noise). out_depth CV_32F
   // (0..1) or CV_8U (0..255). Buffers are reused across calls of the same size.
   TonemapStats apply(const cv::Mat& radiance, double floor, cv::Mat& out, int out_depth = CV_32F);
+  // The same from the log radiance and block means the merge pass made (HdrMerger::merge with
+  // a LogRadiance): the same bits as apply() on that merge's radiance and floor. Its block
+  // must be options.base_block_px.
+  TonemapStats apply_log(const LogRadiance& log, cv::Mat& out, int out_depth = CV_32F);
 
  private:
+  TonemapStats finish(const cv::Mat& log, const cv::Mat& low, cv::Mat& out, int out_depth);
+
   TonemapOptions options_;
   cv::Mat log_, low_, low_blur_;
   std::vector<float> samples_, col_weight_;

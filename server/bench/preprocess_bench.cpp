@@ -111,18 +111,22 @@ StageTimes time_stages(int threads, int repeat, const std::vector<cv::Mat>& fram
                        preprocess::Tonemapper& tonemapper, const preprocess::Undistorter& undistorter, cv::Mat& radiance,
                        cv::Mat& flags, cv::Mat& tonemapped, cv::Mat& undistorted) {
   cv::setNumThreads(threads);
+  preprocess::LogRadiance log;
+  log.block = preprocess::TonemapOptions{}.base_block_px;
   std::vector<double> merge_ms, tonemap_ms, undistort_ms, total_ms, merge_cpu, tonemap_cpu, undistort_cpu, total_cpu;
   StageTimes st;
   st.threads = threads;
   for (int r = 0; r < repeat; ++r) {
     const double cpu0 = thread_cpu_ms();
     const auto start = Clock::now();
-    st.stats = merger.merge(frames, exposures, &flat, radiance, flags);
+    // The merge pass also makes the tonemap's log radiance and block means, as
+    // Preprocessor::run does: the tonemap stage then starts from them.
+    st.stats = merger.merge(frames, exposures, &flat, radiance, flags, &log);
     merge_ms.push_back(ms_since(start));
     double c = thread_cpu_ms();
     merge_cpu.push_back(c - cpu0);
     auto t = Clock::now();
-    tonemapper.apply(radiance, st.stats.radiance_floor_e_per_s, tonemapped, CV_8U);
+    tonemapper.apply_log(log, tonemapped, CV_8U);
     tonemap_ms.push_back(ms_since(t));
     tonemap_cpu.push_back(thread_cpu_ms() - c);
     c = thread_cpu_ms();
@@ -153,12 +157,13 @@ nlohmann::json stages_json(const StageTimes& s) {
                          {"tonemap", s.tonemap},
                          {"undistort", s.undistort}}},
           {"stages_cpu_ms", {{"merge_with_flat_field", s.merge_cpu}, {"tonemap", s.tonemap_cpu}, {"undistort", s.undistort_cpu}}},
+          {"merge_includes_tonemap_log", true},  // the log radiance and block means are made in the merge pass
           {"total_over_target", s.total / kTargetTotalMs}};
 }
 
 void print_stages(const StageTimes& s) {
   std::printf("  %d thread%s        wall ms   calling-thread CPU ms\n", s.threads, s.threads == 1 ? " " : "s");
-  std::printf("  merge + flat-field  %8.1f   %8.1f\n", s.merge, s.merge_cpu);
+  std::printf("  merge + flat + log  %8.1f   %8.1f\n", s.merge, s.merge_cpu);
   std::printf("  tonemap (8-bit)     %8.1f   %8.1f\n", s.tonemap, s.tonemap_cpu);
   std::printf("  undistort (remap)   %8.1f   %8.1f\n", s.undistort, s.undistort_cpu);
   std::printf("  total               %8.1f   %8.1f   = %.2f of the %.0f ms target\n", s.total, s.total_cpu,

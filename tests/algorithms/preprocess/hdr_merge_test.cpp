@@ -149,6 +149,49 @@ TEST(HdrMerge, PreprocessingIsTheSameAtOneAndTwoThreads) {
   EXPECT_EQ(one.merge.dark_everywhere, two.merge.dark_everywhere);
 }
 
+// The merge pass makes the tonemap's log radiance and block means itself (Preprocessor::run);
+// the tonemapped image must be the same bits as Tonemapper::apply on the merged radiance.
+// 700x300 is no multiple of the 16 px block: the edge tiles are partial.
+TEST(HdrMerge, FusedLogPassGivesTheTonemapperSameBits) {
+  const CameraModel cam = test::small_camera(test::icd().camera, 700, 300);
+  const test::SyntheticSensor sensor(cam);
+  std::vector<std::pair<cv::Rect, double>> patches;
+  const cv::Mat truth = patch_scene(cam.width, cam.height, 20, 3e3, 3e8, patches);
+  const Bracket b = take(sensor, truth, {30.0, 125.0, 500.0, 2000.0}, 6);
+  for (const int depth : {CV_32F, CV_8U}) {
+    PreprocessOptions opt;
+    opt.tonemap_depth = depth;
+    Preprocessor pre(cam, cv::Mat(), opt);
+    PreprocessedImage fused;
+    pre.run(b.frames, b.exposures, fused);
+    Tonemapper separate(opt.tonemap);
+    cv::Mat tonemapped;
+    const TonemapStats st = separate.apply(fused.radiance, fused.merge.radiance_floor_e_per_s, tonemapped, depth);
+    EXPECT_EQ(cv::norm(fused.tonemapped, tonemapped, cv::NORM_INF), 0.0) << "depth " << depth;
+    EXPECT_EQ(st.black_log2, fused.tonemap.black_log2);
+    EXPECT_EQ(st.white_log2, fused.tonemap.white_log2);
+    EXPECT_EQ(st.base_compression, fused.tonemap.base_compression);
+  }
+  // A log radiance made for another block size is refused by name.
+  HdrMerger merger(SensorModel::from_camera(cam));
+  LogRadiance log;
+  log.block = 8;
+  cv::Mat radiance, flags, out;
+  merger.merge(b.frames, b.exposures, nullptr, radiance, flags, &log);
+  EXPECT_EQ(log.block_mean.size(), cv::Size(88, 38));
+  Tonemapper tm;
+  EXPECT_THROW(
+      {
+        try {
+          tm.apply_log(log, out);
+        } catch (const PreprocessError& e) {
+          EXPECT_NE(std::string(e.what()).find("block means over 8 px"), std::string::npos) << e.what();
+          throw;
+        }
+      },
+      PreprocessError);
+}
+
 TEST(HdrMerge, BadInputNamesTheFault) {
   const CameraModel cam = test::small_camera(test::icd().camera, 64, 48);
   Preprocessor pre(cam);
