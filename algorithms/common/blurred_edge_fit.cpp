@@ -1,7 +1,5 @@
 #include "algorithms/common/blurred_edge_fit.hpp"
 
-#include <ceres/jet.h>
-
 #include <Eigen/Dense>
 
 #include <algorithm>
@@ -17,7 +15,6 @@ namespace {
 constexpr int kP = 12;
 using Vec = Eigen::Matrix<double, kP, 1>;
 using Mat = Eigen::Matrix<double, kP, kP>;
-using Jet5 = ceres::Jet<double, 5>;
 
 struct Pixel {
   double x, y, value, nx, ny;  // nx, ny: position relative to the initial centre / radius
@@ -41,21 +38,33 @@ struct Model {
 };
 
 // s = exp(p[5]), the blur sigma: the same for every pixel, so the caller takes it once.
+// The signed distance d and its derivatives in (cx, cy, q11, q12, q22) by hand (automatic
+// differentiation carried five-wide jets through every product of the chain):
+//   q = (x - cx, y - cy), g = Q q, rho^2 = q.g, G = |g|, d = (rho - 1) rho / G,
+//   d(rho^2) = (-2 gx, -2 gy, qx^2, 2 qx qy, qy^2), dg = (-q11, -q12, qx, qy, 0 | -q12, -q22, 0, qx, qy),
+//   dd = ((2 rho - 1) d(rho) - d dG) / G with d(rho) = d(rho^2) / (2 rho), dG = (gx dgx + gy dgy) / G.
 Model evaluate(const Vec& p, double s, const Pixel& px) {
-  const Jet5 cx(p[0], 0), cy(p[1], 1), q11(p[2], 2), q12(p[3], 3), q22(p[4], 4);
-  const Jet5 qx = px.x - cx, qy = px.y - cy;
-  const Jet5 gx = q11 * qx + q12 * qy, gy = q12 * qx + q22 * qy;
-  const Jet5 rho = sqrt(qx * gx + qy * gy);
-  // d = (rho - 1) / |grad rho| with |grad rho| = |Q q| / rho.
-  const Jet5 d = (rho - 1.0) * rho / sqrt(gx * gx + gy * gy);
-  const double u = d.a / s;
+  const double q11 = p[2], q12 = p[3], q22 = p[4];
+  const double qx = px.x - p[0], qy = px.y - p[1];
+  const double gx = q11 * qx + q12 * qy, gy = q12 * qx + q22 * qy;
+  const double rho = std::sqrt(qx * gx + qy * gy);
+  const double G = std::sqrt(gx * gx + gy * gy);
+  const double d = (rho - 1.0) * rho / G;
+  const double u = d / s;
   const double Phi = 0.5 * std::erfc(-u / std::numbers::sqrt2);
   const double phi = std::exp(-0.5 * u * u) / std::sqrt(2.0 * std::numbers::pi);
   const double A = p[6] + p[7] * px.nx + p[8] * px.ny, B = p[9] + p[10] * px.nx + p[11] * px.ny;
   Model m;
   m.value = A + B * Phi;
   const double dM_du = B * phi;
-  for (int i = 0; i < 5; ++i) m.jac[i] = dM_du * d.v[i] / s;
+  const double drho2[5] = {-2.0 * gx, -2.0 * gy, qx * qx, 2.0 * qx * qy, qy * qy};
+  const double dgx[5] = {-q11, -q12, qx, qy, 0.0}, dgy[5] = {-q12, -q22, 0.0, qx, qy};
+  const double a = (2.0 * rho - 1.0) / (2.0 * rho), inv_G = 1.0 / G;
+  for (int i = 0; i < 5; ++i) {
+    const double dG = (gx * dgx[i] + gy * dgy[i]) * inv_G;
+    const double dd = (a * drho2[i] - d * dG) * inv_G;
+    m.jac[i] = dM_du * dd / s;
+  }
   m.jac[5] = -dM_du * u;
   m.jac[6] = 1.0;
   m.jac[7] = px.nx;
@@ -133,7 +142,7 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
   // already holds the Jacobian of the next iteration.
   struct Eval {
     std::vector<double> r;
-    Eigen::Matrix<double, Eigen::Dynamic, kP> J;  // one row per pixel
+    Eigen::Matrix<double, Eigen::Dynamic, kP, Eigen::RowMajor> J;  // one row per pixel, contiguous
   };
   auto evaluate_all = [&](const Vec& params, Eval& e) {
     e.r.resize(px.size());
@@ -157,7 +166,7 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
   };
   // J^T W J and J^T W r as matrix products over all pixels (blocked, vectorised), not one
   // rank-one update per pixel.
-  Eigen::Matrix<double, Eigen::Dynamic, kP> WJ;
+  Eigen::Matrix<double, Eigen::Dynamic, kP, Eigen::RowMajor> WJ;
   Eigen::VectorXd r_vec;
   auto normal_matrix = [&](const Eval& e, double k, Mat& N, Vec* g) {
     const auto n = static_cast<Eigen::Index>(px.size());
