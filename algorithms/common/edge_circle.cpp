@@ -28,9 +28,18 @@ double median(std::vector<double> v) {
   return *mid;
 }
 
+// std::lround (halves away from zero) without the libm call, exact for |v| < 2^31: the
+// truncation's remainder v - t is exact, so it decides the rounding as lround does. The ray
+// sampling asks for every sample of every ray.
+inline int round_half_away(double v) {
+  const int t = static_cast<int>(v);
+  const double r = v - t;
+  return t + (r >= 0.5) - (r <= -0.5);
+}
+
+// `invalid` must not be empty (the caller checks once: cv::Mat::empty is a library call).
 bool invalid_at(const cv::Mat& invalid, double x, double y) {
-  if (invalid.empty()) return false;
-  const int xi = static_cast<int>(std::lround(x)), yi = static_cast<int>(std::lround(y));
+  const int xi = round_half_away(x), yi = round_half_away(y);
   if (xi < 0 || yi < 0 || xi >= invalid.cols || yi >= invalid.rows) return true;
   return invalid.at<unsigned char>(yi, xi) != 0;
 }
@@ -79,6 +88,7 @@ std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat
   if (n_samples < 5) return std::nullopt;
   std::vector<float> prof(static_cast<size_t>(n_samples));
   std::vector<char> usable(static_cast<size_t>(n_samples));
+  const bool has_invalid = !invalid.empty();
   for (int iter = 0; iter < opt.iterations; ++iter) {
     std::vector<Eigen::Vector2d> pts;
     std::vector<double> strength;
@@ -88,7 +98,7 @@ std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat
       for (int s = 0; s < n_samples; ++s) {
         const Eigen::Vector2d p = c + (opt.r_min_px + s * opt.step_px) * dir;
         const auto v = sample_bilinear(image, p.x(), p.y());
-        usable[static_cast<size_t>(s)] = v && !invalid_at(invalid, p.x(), p.y());
+        usable[static_cast<size_t>(s)] = v && !(has_invalid && invalid_at(invalid, p.x(), p.y()));
         prof[static_cast<size_t>(s)] = v ? *v : 0.0F;
       }
       // The derivative where its stencil and the parabola's neighbours are all measured: a
