@@ -123,12 +123,19 @@ TEST(HdrMerge, NoiseMatchesInverseVarianceCombination) {
 
 // Rows are split over OpenCV's thread pool: any thread count gives the same bits. The width
 // is not a multiple of the merge's 256-pixel chunk, so the chunk tails are covered too.
-TEST(HdrMerge, PreprocessingIsTheSameAtOneAndTwoThreads) {
-  const CameraModel cam = test::small_camera(test::icd().camera, 700, 300);
+// A 700x300 camera (no multiple of the tonemap's 16 px block: the edge tiles are partial) and
+// a 4-frame bracket of a patch scene over five decades.
+CameraModel camera_700x300() { return test::small_camera(test::icd().camera, 700, 300); }
+Bracket patch_bracket(const CameraModel& cam, uint64_t seed) {
   const test::SyntheticSensor sensor(cam);
   std::vector<std::pair<cv::Rect, double>> patches;
   const cv::Mat truth = patch_scene(cam.width, cam.height, 20, 3e3, 3e8, patches);
-  const Bracket b = take(sensor, truth, {30.0, 125.0, 500.0, 2000.0}, 5);
+  return take(sensor, truth, {30.0, 125.0, 500.0, 2000.0}, seed);
+}
+
+TEST(HdrMerge, PreprocessingIsTheSameAtOneAndTwoThreads) {
+  const CameraModel cam = camera_700x300();
+  const Bracket b = patch_bracket(cam, 5);
   PreprocessOptions opt;
   opt.tonemap_depth = CV_8U;
   opt.undistort = true;
@@ -151,13 +158,9 @@ TEST(HdrMerge, PreprocessingIsTheSameAtOneAndTwoThreads) {
 
 // The merge pass makes the tonemap's log radiance and block means itself (Preprocessor::run);
 // the tonemapped image must be the same bits as Tonemapper::apply on the merged radiance.
-// 700x300 is no multiple of the 16 px block: the edge tiles are partial.
 TEST(HdrMerge, FusedLogPassGivesTheTonemapperSameBits) {
-  const CameraModel cam = test::small_camera(test::icd().camera, 700, 300);
-  const test::SyntheticSensor sensor(cam);
-  std::vector<std::pair<cv::Rect, double>> patches;
-  const cv::Mat truth = patch_scene(cam.width, cam.height, 20, 3e3, 3e8, patches);
-  const Bracket b = take(sensor, truth, {30.0, 125.0, 500.0, 2000.0}, 6);
+  const CameraModel cam = camera_700x300();
+  const Bracket b = patch_bracket(cam, 6);
   for (const int depth : {CV_32F, CV_8U}) {
     PreprocessOptions opt;
     opt.tonemap_depth = depth;
