@@ -43,7 +43,7 @@ void put(double (&c)[N], const std::array<double, N>& m, CSample<C>&) {
   std::memcpy(c, m.data(), sizeof c);
 }
 template <class C, class TC, class TM>
-  requires std::is_arithmetic_v<TC> && std::is_arithmetic_v<TM>
+  requires(std::is_arithmetic_v<TC> || std::is_enum_v<TC>) && (std::is_arithmetic_v<TM> || std::is_enum_v<TM>)
 void put(TC& c, const TM& m, CSample<C>&) {
   c = static_cast<TC>(m);
 }
@@ -64,10 +64,23 @@ void get(std::array<double, N>& m, const double (&c)[N]) {
   std::memcpy(m.data(), c, sizeof c);
 }
 template <class TM, class TC>
-  requires std::is_arithmetic_v<TC> && std::is_arithmetic_v<TM>
+  requires(std::is_arithmetic_v<TC> || std::is_enum_v<TC>) && (std::is_arithmetic_v<TM> || std::is_enum_v<TM>)
 void get(TM& m, const TC& c) {
   m = static_cast<TM>(c);
 }
+
+// The C++ enums convert to the generated ones by number: same count, same order.
+template <class E, class C>
+constexpr bool same_enum(std::initializer_list<C> c) {
+  size_t i = 0;
+  for (const C v : c)
+    if (static_cast<size_t>(v) != i++) return false;
+  return i == EnumNames<E>::names.size();
+}
+static_assert(same_enum<Outcome>({sta_dds_OUTCOME_SUCCEEDED, sta_dds_OUTCOME_FAILED, sta_dds_OUTCOME_ABORTED}));
+static_assert(same_enum<ServerState>({sta_dds_SERVER_STARTING, sta_dds_SERVER_IDLE, sta_dds_SERVER_BUSY, sta_dds_SERVER_SHUTTING_DOWN}));
+static_assert(same_enum<ArmState>({sta_dds_ARM_IDLE, sta_dds_ARM_MOVING, sta_dds_ARM_FAULT, sta_dds_ARM_ESTOPPED, sta_dds_ARM_DISCONNECTED}));
+static_assert(same_enum<LocalizationStatus>({sta_dds_LOCALIZATION_OK, sta_dds_LOCALIZATION_FAILED, sta_dds_LOCALIZATION_ALARM}));
 
 template <class M>
 constexpr auto fields();
@@ -123,6 +136,13 @@ constexpr auto fields<Telemetry>() {
                     STA_F(Telemetry, temperature_c), STA_F(Telemetry, seq),        STA_F(Telemetry, stamp_ns)};
 }
 template <>
+constexpr auto fields<Localization>() {
+  return std::tuple{STA_F(Localization, server_id),   STA_F(Localization, command_id),    STA_F(Localization, target),
+                    STA_F(Localization, viewpoint),   STA_F(Localization, status),        STA_F(Localization, pose_valid),
+                    STA_F(Localization, T_cam_target), STA_F(Localization, T_base_target), STA_F(Localization, covariance),
+                    STA_F(Localization, crb_ratio),   STA_F(Localization, capture_path),  STA_F(Localization, stamp_ns)};
+}
+template <>
 constexpr auto fields<Event>() {
   return std::tuple{STA_F(Event, server_id), STA_F(Event, severity), STA_F(Event, source),
                     STA_F(Event, text),      STA_F(Event, seq),      STA_F(Event, stamp_ns)};
@@ -152,6 +172,7 @@ STA_DDS_CONVERSIONS(CommandResult)
 STA_DDS_CONVERSIONS(Progress)
 STA_DDS_CONVERSIONS(Status)
 STA_DDS_CONVERSIONS(Telemetry)
+STA_DDS_CONVERSIONS(Localization)
 STA_DDS_CONVERSIONS(Event)
 STA_DDS_CONVERSIONS(Image)
 #undef STA_DDS_CONVERSIONS
@@ -180,6 +201,10 @@ Qos TopicTraits<Status>::qos() { return std::move(Qos().reliable().transient_loc
 // volatile, keep-last 1 (a repair of an old pose is worth less than the next one).
 Qos TopicTraits<Telemetry>::qos() { return std::move(Qos().best_effort().volatile_durability().keep_last(1)); }
 
+// Localization: as the results it accompanies (reliable, transient-local, the answer
+// history), so a recorder or console that joins late still gets the recent poses.
+Qos TopicTraits<Localization>::qos() { return std::move(Qos().reliable().transient_local().keep_last(kAnswerHistory)); }
+
 // Event: reliable (a log with holes misleads), transient-local keep-last 200 so a console
 // that joins sees the recent log.
 Qos TopicTraits<Event>::qos() { return std::move(Qos().reliable().transient_local().keep_last(kEventHistory)); }
@@ -201,6 +226,7 @@ STA_DDS_SAME_WRITER_QOS(CommandResult)
 STA_DDS_SAME_WRITER_QOS(Progress)
 STA_DDS_SAME_WRITER_QOS(Status)
 STA_DDS_SAME_WRITER_QOS(Telemetry)
+STA_DDS_SAME_WRITER_QOS(Localization)
 STA_DDS_SAME_WRITER_QOS(Event)
 #undef STA_DDS_SAME_WRITER_QOS
 Qos TopicTraits<Image>::writer_qos() { return std::move(Qos().reliable(std::chrono::milliseconds(2000)).volatile_durability().keep_all()); }

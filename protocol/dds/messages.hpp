@@ -7,11 +7,57 @@
 
 #include <array>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
 
 namespace sta::dds {
+
+// The IDL enums (sta.idl), in the IDL's order: a value converts to the generated C enum by
+// its number (checked in messages.cpp). On the wire and in the consoles' JSON they are the
+// names below.
+enum class Outcome { succeeded, failed, aborted };
+enum class ServerState { starting, idle, busy, shutting_down };
+enum class ArmState { idle, moving, fault, estopped, disconnected };
+enum class LocalizationStatus { ok, failed, alarm };
+
+template <class E>
+struct EnumNames;
+template <>
+struct EnumNames<Outcome> {
+  static constexpr std::array<std::string_view, 3> names = {"succeeded", "failed", "aborted"};
+};
+template <>
+struct EnumNames<ServerState> {
+  static constexpr std::array<std::string_view, 4> names = {"starting", "idle", "busy", "shutting_down"};
+};
+template <>
+struct EnumNames<ArmState> {
+  static constexpr std::array<std::string_view, 5> names = {"idle", "moving", "fault", "estopped", "disconnected"};
+};
+template <>
+struct EnumNames<LocalizationStatus> {
+  static constexpr std::array<std::string_view, 3> names = {"ok", "failed", "alarm"};
+};
+
+// The value's name; "unknown(N)" for a number outside the enum (another vendor's sample).
+template <class E>
+  requires std::is_enum_v<E>
+std::string to_string(E e) {
+  const auto i = static_cast<size_t>(e);
+  const auto& n = EnumNames<E>::names;
+  return i < n.size() ? std::string(n[i]) : "unknown(" + std::to_string(static_cast<long long>(e)) + ")";
+}
+// The value of a name (nullopt when it names none).
+template <class E>
+  requires std::is_enum_v<E>
+std::optional<E> from_string(std::string_view name) {
+  const auto& n = EnumNames<E>::names;
+  for (size_t i = 0; i < n.size(); ++i)
+    if (n[i] == name) return static_cast<E>(i);
+  return std::nullopt;
+}
 
 struct Command {
   std::string command_id, console_id, kind, params_json = "{}";
@@ -29,7 +75,7 @@ struct CommandAck {
 
 struct CommandResult {
   std::string command_id, console_id, kind;
-  std::string outcome;  // succeeded | failed | aborted
+  Outcome outcome = Outcome::failed;
   std::string error;
   std::string result_json = "{}";
   std::string archive_path;
@@ -45,9 +91,13 @@ struct Progress {
 };
 
 struct Status {
-  std::string server_id, state, active_command, active_kind;
+  std::string server_id;
+  ServerState state = ServerState::starting;
+  std::string active_command, active_kind;
   std::vector<std::string> queued_commands;
-  std::string camera_health, arm_health, arm_state, config_digest, archive_dir;
+  std::string camera_health, arm_health;
+  ArmState arm_state = ArmState::disconnected;
+  std::string config_digest, archive_dir;
   double uptime_s = 0.0;
   uint64_t heartbeat_seq = 0, commands_executed = 0;
   bool periodic = false;  // the heartbeat publication (not a change): consoles time it
@@ -57,12 +107,23 @@ struct Status {
 struct Telemetry {
   std::string server_id;
   std::array<double, 16> T_base_flange{};
-  std::string arm_state;
+  ArmState arm_state = ArmState::disconnected;
   int32_t arm_fault_code = 0;
   double exposure_us = 0.0;
   bool temperature_valid = false;
   double temperature_c = 0.0;
   uint64_t seq = 0;
+  int64_t stamp_ns = 0;
+};
+
+struct Localization {
+  std::string server_id, command_id, target, viewpoint;
+  LocalizationStatus status = LocalizationStatus::failed;
+  bool pose_valid = false;
+  std::array<double, 16> T_cam_target{}, T_base_target{};  // row-major 4x4
+  std::array<double, 36> covariance{};                     // row-major 6x6
+  double crb_ratio = 0.0;
+  std::string capture_path;
   int64_t stamp_ns = 0;
 };
 
@@ -86,11 +147,6 @@ struct Image {
 // Depth of the answer histories kept for consoles that (re)connect late.
 inline constexpr int kAnswerHistory = 256;
 inline constexpr int kEventHistory = 200;
-
-// Command.kind values the server executes (sta.idl): sta-console checks sequence files against
-// this list, and the daemon's command table must name the same kinds in this order.
-inline constexpr std::array<std::string_view, 10> kCommandKinds = {
-    "ping", "get_status", "abort", "shutdown", "set_exposure", "acquire", "acquire_hdr", "localize", "move", "approach"};
 
 // A C sample that points into the C++ message it was made from (valid while that lives).
 template <class C>
@@ -118,6 +174,7 @@ STA_DDS_TOPIC_TRAITS(CommandResult)
 STA_DDS_TOPIC_TRAITS(Progress)
 STA_DDS_TOPIC_TRAITS(Status)
 STA_DDS_TOPIC_TRAITS(Telemetry)
+STA_DDS_TOPIC_TRAITS(Localization)
 STA_DDS_TOPIC_TRAITS(Event)
 STA_DDS_TOPIC_TRAITS(Image)
 #undef STA_DDS_TOPIC_TRAITS

@@ -45,8 +45,8 @@ int Outcome::exit_code() const {
   if (timed_out || !ack) return kTimeout;
   if (!ack->accepted) return kRejected;
   if (!result) return kSucceeded;  // only the ack was asked for
-  if (result->outcome == "succeeded") return kSucceeded;
-  if (result->outcome == "aborted") return kAborted;
+  if (result->outcome == dds::Outcome::succeeded) return kSucceeded;
+  if (result->outcome == dds::Outcome::aborted) return kAborted;
   return kFailed;
 }
 
@@ -56,7 +56,7 @@ nlohmann::json Outcome::to_json() const {
     j["ack"] = {{"accepted", ack->accepted}, {"reason", ack->reason}, {"queue_position", ack->queue_position},
                 {"duplicate", ack->duplicate}};
   if (result) {
-    j["outcome"] = result->outcome;
+    j["outcome"] = dds::to_string(result->outcome);
     j["error"] = result->error;
     j["kind"] = result->kind;
     j["result"] = nlohmann::json::parse(result->result_json, nullptr, false);

@@ -1,9 +1,11 @@
 // `sta-console`: the operator's and the scripts' console to sta-egsed.
 //   sta-console send KIND [--key value ...] [--params JSON] [--id ID] [--timeout S] [--no-wait]
 //   sta-console status | watch [--duration S] [--telemetry] | result ID | run SEQUENCE.yaml
+//   sta-console kinds [--json | --markdown]   (the command dictionary; no server needed)
 // Global: --domain N (or STA_DDS_DOMAIN), --dds-config FILE (or STA_DDS_CONFIG), --json.
 // Exit codes (server/console/client.hpp): 0 succeeded, 1 failed, 2 usage, 3 rejected,
 // 4 aborted, 5 timeout / no server, 6 DDS error.
+#include "protocol/dds/command_dictionary.hpp"
 #include "server/console/client.hpp"
 #include "server/console/sequence.hpp"
 #include "server/tools.hpp"
@@ -47,7 +49,7 @@ void print_outcome(const console::Outcome& o, bool as_json) {
                o.timed_out ? ", no result before the timeout" : "");
     return;
   }
-  fmt::print("{}: {} {}{} in {:.2f} s{}\n", o.command_id, o.result->kind, o.result->outcome,
+  fmt::print("{}: {} {}{} in {:.2f} s{}\n", o.command_id, o.result->kind, dds::to_string(o.result->outcome),
              o.result->error.empty() ? "" : " (" + o.result->error + ")", j.value("server_s", 0.0),
              o.result->duplicate ? " [answered from the record: duplicate id]" : "");
   const json r = j.value("result", json());
@@ -73,12 +75,18 @@ int console_tool_main(int argc, char** argv) {
   std::string kind, params_text, id;
   double timeout_s = 120.0;
   bool no_wait = false;
-  send->add_option("kind", kind, "command kind (ping, get_status, move, localize, approach, abort, ...)")->required();
+  send->add_option("kind", kind, "command kind: " + dds::known_kinds() + " (`kinds` prints them)")->required();
   send->add_option("--params", params_text, "parameters as one JSON object");
   send->add_option("--id", id, "command id (default: unique per console)");
   send->add_option("--timeout", timeout_s, "seconds to wait for the result")->capture_default_str();
   send->add_flag("--no-wait", no_wait, "return after the acknowledgement");
   send->allow_extras();
+  send->footer("Parameters are --key value (JSON values) or --params JSON. The kinds:\n\n" + dds::dictionary_text());
+
+  auto* kinds = app.add_subcommand("kinds", "print the command dictionary: kinds, parameters, busy policies");
+  bool kinds_json = false, kinds_markdown = false;
+  kinds->add_flag("--json", kinds_json, "as JSON (sta-command-dictionary/1), for programs and web consoles");
+  kinds->add_flag("--markdown", kinds_markdown, "as the command table of docs/protocol.md");
 
   auto* status = app.add_subcommand("status", "print the server's current status");
   auto* watch = app.add_subcommand("watch", "print status, progress, events and results live");
@@ -86,6 +94,8 @@ int console_tool_main(int argc, char** argv) {
   bool telemetry = false;
   watch->add_option("--duration", duration_s, "stop after this many seconds (0 = until interrupted)");
   watch->add_flag("--telemetry", telemetry, "also print telemetry");
+  bool localizations = true;
+  watch->add_flag("!--no-localizations", localizations, "do not print the typed Localization samples");
   auto* result = app.add_subcommand("result", "collect the answer of a command sent earlier (from the history)");
   std::string result_id;
   result->add_option("id", result_id, "command id")->required();
@@ -99,6 +109,18 @@ int console_tool_main(int argc, char** argv) {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : ExitCode::kUsage;
+  }
+
+  if (*kinds) {
+    if (kinds_json && kinds_markdown) {
+      fmt::print(stderr, "sta-console kinds: give --json or --markdown, not both\n");
+      return ExitCode::kUsage;
+    }
+    if (kinds_json || (as_json && !kinds_markdown))
+      fmt::print("{}\n", dds::dictionary_json().dump(2));
+    else
+      fmt::print("{}", kinds_markdown ? dds::dictionary_markdown() : dds::dictionary_text());
+    return ExitCode::kSucceeded;
   }
 
   std::signal(SIGINT, on_interrupt);
@@ -169,10 +191,10 @@ int console_tool_main(int argc, char** argv) {
         fmt::print(stderr, "sta-console: no status from a server on DDS domain {} within {} s\n", domain, wait_server_s);
         return ExitCode::kTimeout;
       }
-      const json j = {{"server_id", st->server_id},         {"state", st->state},
+      const json j = {{"server_id", st->server_id},         {"state", dds::to_string(st->state)},
                       {"active_command", st->active_command}, {"active_kind", st->active_kind},
                       {"queued_commands", st->queued_commands}, {"camera_health", st->camera_health},
-                      {"arm_health", st->arm_health},       {"arm_state", st->arm_state},
+                      {"arm_health", st->arm_health},       {"arm_state", dds::to_string(st->arm_state)},
                       {"config_digest", st->config_digest}, {"archive_dir", st->archive_dir},
                       {"uptime_s", st->uptime_s},           {"heartbeat_seq", st->heartbeat_seq},
                       {"commands_executed", st->commands_executed}};
@@ -185,21 +207,25 @@ int console_tool_main(int argc, char** argv) {
       dds::Reader<dds::Event> ev(client.participant());
       dds::Reader<dds::CommandResult> rs(client.participant());
       dds::Reader<dds::Telemetry> tl(client.participant());
+      dds::Reader<dds::Localization> lo(client.participant());
       dds::WaitSet ws(client.participant());
       ws.attach(st.condition(), 1);
       ws.attach(pr.condition(), 2);
       ws.attach(ev.condition(), 3);
       ws.attach(rs.condition(), 4);
       if (telemetry) ws.attach(tl.condition(), 5);
+      if (localizations) ws.attach(lo.condition(), 6);
       const auto end = std::chrono::steady_clock::now() + seconds(duration_s);
       while (!g_interrupted.load() && (duration_s <= 0 || std::chrono::steady_clock::now() < end)) {
         ws.wait(200ms);
         for (const auto& s : st.take())
-          fmt::print("{}\n", as_json ? json({{"topic", "status"}, {"state", s.state}, {"active", s.active_command},
-                                             {"queued", s.queued_commands}, {"seq", s.heartbeat_seq}, {"arm", s.arm_state}})
+          fmt::print("{}\n", as_json ? json({{"topic", "status"}, {"state", dds::to_string(s.state)}, {"active", s.active_command},
+                                             {"queued", s.queued_commands}, {"seq", s.heartbeat_seq},
+                                             {"arm", dds::to_string(s.arm_state)}})
                                            .dump(-1, ' ', false, console::kReplaceInvalidUtf8)
-                                     : fmt::format("status  {} {} active={} queued={} arm={} hb={}", s.server_id, s.state,
-                                                   s.active_command, s.queued_commands.size(), s.arm_state, s.heartbeat_seq));
+                                     : fmt::format("status  {} {} active={} queued={} arm={} hb={}", s.server_id, dds::to_string(s.state),
+                                                   s.active_command, s.queued_commands.size(), dds::to_string(s.arm_state),
+                                                   s.heartbeat_seq));
         for (const auto& p : pr.take())
           fmt::print("{}\n", as_json ? json({{"topic", "progress"}, {"command_id", p.command_id}, {"stage", p.stage},
                                              {"fraction", p.fraction}, {"message", p.message}})
@@ -212,15 +238,27 @@ int console_tool_main(int argc, char** argv) {
                                      : fmt::format("event   [{}] {}: {}", e.severity, e.source, e.text));
         for (const auto& r : rs.take())
           fmt::print("{}\n", as_json ? json({{"topic", "result"}, {"command_id", r.command_id}, {"kind", r.kind},
-                                             {"outcome", r.outcome}, {"error", r.error}})
+                                             {"outcome", dds::to_string(r.outcome)}, {"error", r.error}})
                                            .dump(-1, ' ', false, console::kReplaceInvalidUtf8)
-                                     : fmt::format("result  {} {} {} {}", r.command_id, r.kind, r.outcome, r.error));
+                                     : fmt::format("result  {} {} {} {}", r.command_id, r.kind, dds::to_string(r.outcome), r.error));
+        if (localizations)
+          for (const auto& l : lo.take())
+            fmt::print("{}\n", as_json ? json({{"topic", "localization"}, {"command_id", l.command_id}, {"target", l.target},
+                                               {"viewpoint", l.viewpoint}, {"status", dds::to_string(l.status)},
+                                               {"pose_valid", l.pose_valid}, {"T_cam_target", l.T_cam_target},
+                                               {"T_base_target", l.T_base_target}, {"covariance", l.covariance},
+                                               {"crb_ratio", l.crb_ratio}, {"capture", l.capture_path}})
+                                             .dump(-1, ' ', false, console::kReplaceInvalidUtf8)
+                                       : fmt::format("locate  {} {}/{} {} T_base_target=({:.5f}, {:.5f}, {:.5f}) crb_ratio={:.2f} {}",
+                                                     l.command_id, l.target, l.viewpoint, dds::to_string(l.status),
+                                                     l.T_base_target[3], l.T_base_target[7], l.T_base_target[11], l.crb_ratio,
+                                                     l.capture_path));
         if (telemetry)
           for (const auto& t : tl.take())
-            fmt::print("{}\n", as_json ? json({{"topic", "telemetry"}, {"seq", t.seq}, {"arm_state", t.arm_state},
+            fmt::print("{}\n", as_json ? json({{"topic", "telemetry"}, {"seq", t.seq}, {"arm_state", dds::to_string(t.arm_state)},
                                                {"x", t.T_base_flange[3]}, {"y", t.T_base_flange[7]}, {"z", t.T_base_flange[11]}})
                                              .dump(-1, ' ', false, console::kReplaceInvalidUtf8)
-                                       : fmt::format("telem   {} arm={} flange=({:.4f}, {:.4f}, {:.4f})", t.seq, t.arm_state,
+                                       : fmt::format("telem   {} arm={} flange=({:.4f}, {:.4f}, {:.4f})", t.seq, dds::to_string(t.arm_state),
                                                      t.T_base_flange[3], t.T_base_flange[7], t.T_base_flange[11]));
         std::fflush(stdout);
       }

@@ -1,6 +1,7 @@
 #include "server/console/sequence.hpp"
 
 #include "protocol/capture/capture_format.hpp"
+#include "protocol/dds/command_dictionary.hpp"
 #include "server/console/grading.hpp"
 
 #include "protocol/icd/yaml_reader.hpp"
@@ -64,11 +65,8 @@ Step parse_step(const YamlNode& n, const std::set<std::string>& earlier_backgrou
   if (n.has("command") == n.has("await")) n.fail("give either command or await");
   if (n.has("command")) {
     s.command = n["command"].as_string();
-    if (std::find(dds::kCommandKinds.begin(), dds::kCommandKinds.end(), s.command) == dds::kCommandKinds.end()) {
-      std::string list;
-      for (const auto k : dds::kCommandKinds) list += (list.empty() ? "" : ", ") + std::string(k);
-      n["command"].fail("unknown command kind '" + s.command + "' (expected one of: " + list + ")");
-    }
+    if (dds::find_command(s.command) == nullptr)
+      n["command"].fail("unknown command kind '" + s.command + "' (expected one of: " + dds::known_kinds() + ")");
   }
   if (n.has("await")) {
     s.await = n["await"].as_string();
@@ -78,6 +76,11 @@ Step parse_step(const YamlNode& n, const std::set<std::string>& earlier_backgrou
     if (!s.await.empty()) n["params"].fail("an await step sends no command");
     if (!n["params"].raw().IsMap()) n["params"].fail("expected a map of command parameters");
     s.params = yaml_to_json(n["params"].raw());
+    if (!s.command.empty()) try {
+        dds::check_param_values(*dds::find_command(s.command), s.params, {});
+      } catch (const dds::ParamError& e) {
+        n["params"].fail(e.what());
+      }
   }
   if (n.has("timeout_s")) s.timeout_s = n["timeout_s"].as_positive();
   if (n.has("delay_s")) s.delay_s = n["delay_s"].as_non_negative();
@@ -98,7 +101,14 @@ Step parse_step(const YamlNode& n, const std::set<std::string>& earlier_backgrou
     if (e.has("truth_error")) s.expect.truth_error = parse_bound(e["truth_error"]);
     if (e.has("stages"))
       for (const auto& k : e["stages"].keys()) s.expect.stage_error[k] = parse_bound(e["stages"][k]);
-    if (e.has("status_state")) s.expect.status_state = e["status_state"].as_string();
+    if (e.has("status_state")) {
+      s.expect.status_state = e["status_state"].as_string();
+      if (!dds::from_string<dds::ServerState>(s.expect.status_state)) {
+        std::string names;
+        for (const auto name : dds::EnumNames<dds::ServerState>::names) names += (names.empty() ? "" : ", ") + std::string(name);
+        e["status_state"].fail("expected a server state (" + names + ")");
+      }
+    }
     if (e.has("archive_captures")) {
       s.expect.archive_captures = e["archive_captures"].as_int();
       if (*s.expect.archive_captures < 0) e["archive_captures"].fail("expected a count >= 0");
@@ -152,7 +162,7 @@ std::string evaluate(const Step& step, const Outcome& o, Client& client, StepRep
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
     std::string state;
     do {
-      if (auto st = client.latest_status(std::chrono::milliseconds(1500))) state = st->state;
+      if (auto st = client.latest_status(std::chrono::milliseconds(1500))) state = dds::to_string(st->state);
       if (state == step.expect.status_state) break;
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
     } while (std::chrono::steady_clock::now() < deadline);

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <future>
+#include <limits>
 
 namespace sta::daemon {
 
@@ -18,63 +19,15 @@ using namespace std::chrono_literals;
 
 namespace {
 
-struct KindSpec {
-  const char* name;
-  bool hardware;        // runs on the worker, one at a time
-  BusyPolicy when_busy; // default when a job is running; a command may override with on_busy
-};
-
-// Motion is rejected by default when busy: a move queued behind other work would start from
-// a pose the operator has not seen. Acquisitions and localizations queue by default.
-constexpr KindSpec kKinds[] = {
-    {"ping", false, BusyPolicy::queue},        {"get_status", false, BusyPolicy::queue},
-    {"abort", false, BusyPolicy::queue},       {"shutdown", false, BusyPolicy::queue},
-    {"set_exposure", true, BusyPolicy::queue}, {"acquire", true, BusyPolicy::queue},
-    {"acquire_hdr", true, BusyPolicy::queue},  {"localize", true, BusyPolicy::queue},
-    {"move", true, BusyPolicy::reject},        {"approach", true, BusyPolicy::reject},
-};
-
-// The console validates sequences against the dictionary's list: keep the two in step.
-constexpr bool kinds_match_dictionary() {
-  if (std::size(kKinds) != dds::kCommandKinds.size()) return false;
-  for (size_t i = 0; i < dds::kCommandKinds.size(); ++i)
-    if (dds::kCommandKinds[i] != kKinds[i].name) return false;
-  return true;
-}
-static_assert(kinds_match_dictionary(), "kKinds must name dds::kCommandKinds (protocol/dds/messages.hpp), in order");
-
-const KindSpec* find_kind(const std::string& k) {
-  for (const auto& s : kKinds)
-    if (k == s.name) return &s;
-  return nullptr;
-}
-
-std::string known_kinds() {
-  std::string s;
-  for (const auto& k : kKinds) s += (s.empty() ? "" : ", ") + std::string(k.name);
-  return s;
-}
-
-void allow_only(const json& p, std::initializer_list<const char*> keys) {
-  for (auto it = p.begin(); it != p.end(); ++it) {
-    if (it.key() == "on_busy") continue;
-    bool ok = false;
-    for (const char* k : keys) ok |= it.key() == k;
-    if (!ok) {
-      std::string list;
-      for (const char* k : keys) list += (list.empty() ? "" : ", ") + std::string(k);
-      throw ParamError(it.key() + ": unknown parameter (expected " + (list.empty() ? "none" : list) + ", on_busy)");
-    }
+dds::ArmState to_dds(ArmState s) {
+  switch (s) {
+    case ArmState::idle: return dds::ArmState::idle;
+    case ArmState::moving: return dds::ArmState::moving;
+    case ArmState::fault: return dds::ArmState::fault;
+    case ArmState::estopped: return dds::ArmState::estopped;
+    case ArmState::disconnected: return dds::ArmState::disconnected;
   }
-}
-
-double number_param(const json& p, const char* key, double lo, double hi) {
-  if (!p.contains(key)) throw ParamError(std::string(key) + ": missing required parameter");
-  if (!p[key].is_number()) throw ParamError(std::string(key) + ": expected a number");
-  const double v = p[key].get<double>();
-  if (!std::isfinite(v) || v < lo || v > hi)
-    throw ParamError(fmt::format("{}: {} is out of range [{}, {}]", key, v, lo, hi));
-  return v;
+  return dds::ArmState::disconnected;
 }
 
 std::string ns_text(int64_t ns) { return fmt::format("{:.1f} ms", static_cast<double>(ns) / 1e6); }
@@ -144,7 +97,8 @@ Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
       progress_(participant_),
       status_(participant_),
       telemetry_(participant_),
-      images_(participant_) {
+      images_(participant_),
+      localizations_(participant_) {
   const auto& rec = archive_.recovery();
   if (rec.removed_partial + rec.indexed_missing + rec.dropped_stale > 0)
     log_->warn("archive {}: removed {} interrupted capture(s), indexed {} unindexed capture(s), dropped {} stale index line(s)",
@@ -152,7 +106,7 @@ Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
   exposure_us_ = hw_.camera->set_exposure_us(config_.acquisition.exposure_us);
   {
     std::lock_guard lock(mutex_);
-    state_ = "idle";
+    state_ = dds::ServerState::idle;
   }
   log_->info("sta-egsed {} up: domain {}, camera {}, arm {}, archive {}, config digest {}", config_.server_id,
              config_.dds_domain, config_.camera.backend, config_.arm.backend, archive_.dir().string(), config_.digest);
@@ -204,7 +158,7 @@ void Daemon::run(const std::atomic<bool>& stop) {
   }
   {
     std::lock_guard lock(mutex_);
-    state_ = "shutting_down";
+    state_ = dds::ServerState::shutting_down;
   }
   publish_status();
   cv_.notify_all();
@@ -234,45 +188,29 @@ void Daemon::handle(const dds::Command& c) {
       return;
     }
   }
-  const KindSpec* spec = find_kind(c.kind);
-  if (spec == nullptr) return reject(c, "unknown command kind '" + c.kind + "' (known: " + known_kinds() + ")");
+  const dds::CommandSpec* spec = dds::find_command(c.kind);
+  if (spec == nullptr) return reject(c, "unknown command kind '" + c.kind + "' (known: " + dds::known_kinds() + ")");
   json params = json::parse(c.params_json.empty() ? "{}" : c.params_json, nullptr, false);
   if (params.is_discarded() || !params.is_object()) return reject(c, "params_json: expected a JSON object");
-  BusyPolicy policy = spec->when_busy;
+  const Binding& bound = binding(c.kind);
   try {
-    if (params.contains("on_busy")) {
-      const auto& ob = params["on_busy"];
-      if (ob == "queue") policy = BusyPolicy::queue;
-      else if (ob == "reject") policy = BusyPolicy::reject;
-      else throw ParamError("on_busy: expected \"queue\" or \"reject\"");
-    }
-    validate(c.kind, params);
+    dds::check_params(*spec, params, runtime_limits(*spec));
+    if (bound.check) bound.check(*this, params);
   } catch (const std::exception& e) {
     return reject(c, c.kind + ": " + e.what());
   }
+  const dds::BusyPolicy policy = dds::busy_policy(*spec, params);
 
   const int64_t t0 = dds::now_ns();
-  if (!spec->hardware) {
+  if (policy == dds::BusyPolicy::immediate) {
     accept(c, 0);
-    JobOutput out;
-    if (c.kind == "ping") {
-      out.result = {{"pong", true}, {"server_id", config_.server_id}, {"server_time_ns", dds::now_ns()}};
-    } else if (c.kind == "get_status") {
-      out.result = status_json();
-    } else if (c.kind == "abort") {
-      std::vector<std::string> aborted;
-      abort_all(c.command_id, aborted);
-      out.result = {{"aborted", aborted}};
-    } else if (c.kind == "shutdown") {
-      std::vector<std::string> aborted;
-      abort_all(c.command_id, aborted);
-      out.result = {{"aborted", aborted}};
-      finish(c, "succeeded", "", out, t0);
+    const JobOutput out = bound.answer(*this, c);
+    finish(c, dds::Outcome::succeeded, "", out, t0);
+    if (out.stop_server) {
       std::lock_guard lock(mutex_);
       stopping_ = true;
-      return;
     }
-    return finish(c, "succeeded", "", out, t0);
+    return;
   }
 
   std::unique_lock lock(mutex_);
@@ -281,7 +219,7 @@ void Daemon::handle(const dds::Command& c) {
     return reject(c, "server is shutting down");
   }
   const bool busy = active_.has_value() || !queue_.empty();
-  if (busy && policy == BusyPolicy::reject) {
+  if (busy && policy == dds::BusyPolicy::reject) {
     const std::string running = active_ ? active_->command.command_id + " (" + active_->command.kind + ")" : "queued work";
     lock.unlock();
     return reject(c, "busy: running " + running + "; " + c.kind + " is not queued (on_busy=reject)");
@@ -335,7 +273,7 @@ dds::CommandAck Daemon::accept(const dds::Command& c, int32_t position) {
   return ack;
 }
 
-void Daemon::finish(const dds::Command& c, const std::string& outcome, const std::string& error, const JobOutput& out,
+void Daemon::finish(const dds::Command& c, dds::Outcome outcome, const std::string& error, const JobOutput& out,
                     int64_t started_ns) {
   dds::CommandResult r;
   r.command_id = c.command_id;
@@ -352,10 +290,10 @@ void Daemon::finish(const dds::Command& c, const std::string& outcome, const std
     records_.set_result(r);
   }
   results_.write(r);
-  if (outcome == "succeeded")
+  if (outcome == dds::Outcome::succeeded)
     log_->info("command {} ({}) succeeded in {}", c.command_id, c.kind, ns_text(r.finished_ns - started_ns));
   else
-    log_->warn("command {} ({}) {}: {}", c.command_id, c.kind, outcome, error);
+    log_->warn("command {} ({}) {}: {}", c.command_id, c.kind, dds::to_string(outcome), error);
 }
 
 void Daemon::abort_all(const std::string& by, std::vector<std::string>& aborted) {
@@ -378,7 +316,7 @@ void Daemon::abort_all(const std::string& by, std::vector<std::string>& aborted)
   }
   for (const auto& j : dropped) {
     aborted.push_back(j.command.command_id);
-    finish(j.command, "aborted", "aborted by " + by + " before it started", {}, j.accepted_ns);
+    finish(j.command, dds::Outcome::aborted, "aborted by " + by + " before it started", {}, j.accepted_ns);
   }
   if (!aborted.empty()) log_->warn("abort by {}: {} command(s) aborted", by, aborted.size());
   publish_status();
@@ -394,25 +332,26 @@ void Daemon::worker_loop() {
       active_ = std::move(queue_.front());
       queue_.pop_front();
       job = *active_;
-      state_ = "busy";
+      state_ = dds::ServerState::busy;
     }
     publish_status();
     const int64_t started = dds::now_ns();
     JobContext ctx{&job, {}, [&](const std::string& stage, double fraction, const std::string& message) {
                      progress_.write({job.command.command_id, stage, fraction, message, dds::now_ns()});
                    }};
-    std::string outcome = "succeeded", error;
+    dds::Outcome outcome = dds::Outcome::succeeded;
+    std::string error;
     JobOutput out;
     try {
       ctx.check_abort();
-      out = execute(ctx);
+      out = binding(job.command.kind).job(*this, ctx);
     } catch (const Aborted&) {
-      outcome = "aborted";
+      outcome = dds::Outcome::aborted;
       error = "aborted during " + job.command.kind;
       out = ctx.partial;
     } catch (const std::exception& e) {
       // An abort that surfaces as a driver error (a stopped move) is still an abort.
-      outcome = job.abort->load() ? "aborted" : "failed";
+      outcome = job.abort->load() ? dds::Outcome::aborted : dds::Outcome::failed;
       error = e.what();
       out = ctx.partial;
     }
@@ -421,7 +360,8 @@ void Daemon::worker_loop() {
       std::lock_guard lock(mutex_);
       active_.reset();
       ++executed_;
-      state_ = stopping_ ? "shutting_down" : (queue_.empty() ? "idle" : "busy");
+      state_ = stopping_ ? dds::ServerState::shutting_down
+                         : (queue_.empty() ? dds::ServerState::idle : dds::ServerState::busy);
     }
     publish_status();
   }
@@ -457,7 +397,7 @@ void Daemon::telemetry_loop() {
     const Eigen::Matrix4d M = tel.T_base_flange.matrix();
     for (int r = 0; r < 4; ++r)
       for (int c = 0; c < 4; ++c) t.T_base_flange[static_cast<size_t>(r * 4 + c)] = M(r, c);
-    t.arm_state = to_string(tel.state);
+    t.arm_state = to_dds(tel.state);
     t.arm_fault_code = tel.fault_code;
     t.exposure_us = exposure;
     t.seq = ++seq;
@@ -489,7 +429,7 @@ void Daemon::publish_status(bool periodic) {
     s.heartbeat_seq = ++heartbeat_seq_;
     s.commands_executed = executed_;
   }
-  s.arm_state = to_string(hw_.arm->telemetry().state);
+  s.arm_state = to_dds(hw_.arm->telemetry().state);
   s.uptime_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
   s.stamp_ns = dds::now_ns();
   status_.write(s);
@@ -500,7 +440,7 @@ json Daemon::status_json() const {
   json q = json::array();
   for (const auto& j : queue_) q.push_back(j.command.command_id);
   return {{"server_id", config_.server_id},
-          {"state", state_},
+          {"state", dds::to_string(state_)},
           {"active_command", active_ ? active_->command.command_id : ""},
           {"queued_commands", q},
           {"camera", {{"backend", config_.camera.backend}, {"health", camera_health_}, {"exposure_us", exposure_us_}}},
@@ -530,15 +470,13 @@ std::string Daemon::target_param(const json& p) const {
   return target;
 }
 
-double Daemon::speed_param(const json& p) const {
-  return p.contains("speed_m_s") ? number_param(p, "speed_m_s", 1e-4, hw_.arm->limits().max_speed_m_s)
-                                 : config_.arm.speed_m_s;
-}
+// The dictionary has checked its range against runtime_limits().
+double Daemon::speed_param(const json& p) const { return p.value("speed_m_s", config_.arm.speed_m_s); }
 
+// The dictionary has checked that exactly one of T_base_flange and viewpoint is given.
 Pose Daemon::move_pose(const json& p) const {
   Pose T;
   if (p.contains("T_base_flange")) {
-    if (p.contains("viewpoint") || p.contains("target")) throw ParamError("T_base_flange: give a pose or a target viewpoint, not both");
     try {
       T = pose_from_json(p["T_base_flange"], "T_base_flange");
     } catch (const CaptureError& e) {
@@ -546,8 +484,6 @@ Pose Daemon::move_pose(const json& p) const {
     }
   } else {
     const auto target = target_param(p);
-    if (!p.contains("viewpoint") || !p["viewpoint"].is_string())
-      throw ParamError("viewpoint: missing required parameter (a viewpoint name, or give T_base_flange)");
     const auto vp = p["viewpoint"].get<std::string>();
     try {
       T = config_.taught_T_base_target.at(target) * viewpoint_T_target_flange(icd_, target, vp);
@@ -560,60 +496,94 @@ Pose Daemon::move_pose(const json& p) const {
   return T;
 }
 
-void Daemon::validate(const std::string& kind, const json& p) const {
-  if (kind == "ping" || kind == "get_status" || kind == "abort" || kind == "shutdown") {
-    allow_only(p, {});
-  } else if (kind == "set_exposure") {
-    allow_only(p, {"exposure_us"});
-    const auto info = hw_.camera->info();
-    number_param(p, "exposure_us", info.exposure_min_us, info.exposure_max_us);
-  } else if (kind == "acquire") {
-    allow_only(p, {"target", "exposure_us"});
-    (void)target_param(p);
-    if (p.contains("exposure_us")) {
+// Only the limits the kind's parameters name: a ping never asks the camera (which the worker
+// may be using) for anything.
+dds::RuntimeLimits Daemon::runtime_limits(const dds::CommandSpec& spec) const {
+  dds::RuntimeLimits limits;
+  for (const auto& p : spec.params) {
+    if (p.range.runtime == dds::RuntimeLimit::camera_exposure && !limits.camera_exposure_us) {
       const auto info = hw_.camera->info();
-      number_param(p, "exposure_us", info.exposure_min_us, info.exposure_max_us);
+      limits.camera_exposure_us = std::pair{info.exposure_min_us, info.exposure_max_us};
     }
-  } else if (kind == "acquire_hdr") {
-    allow_only(p, {"target"});
-    (void)target_param(p);
-  } else if (kind == "move") {
-    allow_only(p, {"target", "viewpoint", "T_base_flange", "speed_m_s"});
-    (void)move_pose(p);
-    (void)speed_param(p);
-  } else if (kind == "localize" || kind == "approach") {
-    allow_only(p, kind == "localize" ? std::initializer_list<const char*>{"target"}
-                                     : std::initializer_list<const char*>{"target", "viewpoints", "speed_m_s"});
-    const auto target = target_param(p);
-    if (!hw_.localizers.count(target)) throw ParamError("target: no localizer for '" + target + "' in this build");
-    if (kind == "approach") {
-      (void)speed_param(p);
-      const auto& named = icd_.viewpoints.targets.at(target).named;
-      if (p.contains("viewpoints")) {
-        if (!p["viewpoints"].is_array() || p["viewpoints"].empty())
-          throw ParamError("viewpoints: expected a non-empty list of viewpoint names");
-        for (const auto& v : p["viewpoints"])
-          if (!v.is_string() || !named.count(v.get<std::string>()))
-            throw ParamError("viewpoints: '" + v.dump() + "' is not a viewpoint of " + target);
-      }
-      // The first viewpoint comes from the taught pose: it must be reachable.
-      const std::string first = p.contains("viewpoints") ? p["viewpoints"][0].get<std::string>() : "far";
-      (void)move_pose({{"target", target}, {"viewpoint", first}});
-    }
+    if (p.range.runtime == dds::RuntimeLimit::arm_max_speed) limits.arm_max_speed_m_s = hw_.arm->limits().max_speed_m_s;
   }
+  return limits;
 }
 
-// ---- execution --------------------------------------------------------------------------
+void Daemon::check_localizable(const json& p) const {
+  const auto target = target_param(p);
+  if (!hw_.localizers.count(target)) throw ParamError("target: no localizer for '" + target + "' in this build");
+}
 
-Daemon::JobOutput Daemon::execute(JobContext& ctx) {
-  const auto& kind = ctx.job->command.kind;
-  if (kind == "set_exposure") return do_set_exposure(ctx);
-  if (kind == "acquire") return do_acquire(ctx, false);
-  if (kind == "acquire_hdr") return do_acquire(ctx, true);
-  if (kind == "move") return do_move(ctx);
-  if (kind == "localize") return do_localize(ctx);
-  if (kind == "approach") return do_approach(ctx);
-  throw std::logic_error("no executor for " + kind);
+void Daemon::check_approach(const json& p) const {
+  check_localizable(p);
+  const auto target = target_param(p);
+  const auto& named = icd_.viewpoints.targets.at(target).named;
+  const json viewpoints = dds::value_or_default(*dds::find_command("approach"), p, "viewpoints");
+  for (const auto& v : viewpoints)
+    if (!named.count(v.get<std::string>())) throw ParamError("viewpoints: '" + v.dump() + "' is not a viewpoint of " + target);
+  // The first viewpoint comes from the taught pose: it must be reachable.
+  (void)move_pose({{"target", target}, {"viewpoint", viewpoints[0]}});
+}
+
+// ---- the dictionary's kinds, bound to their handlers ------------------------------------
+
+constexpr std::array<Daemon::Binding, dds::kCommands.size()> Daemon::bindings() {
+  using C = const dds::Command&;
+  using J = JobContext&;
+  const auto target = [](const Daemon& d, const json& p) { (void)d.target_param(p); };
+  return {{
+      {"ping", nullptr,
+       [](Daemon& d, C) -> JobOutput {
+         return {{{"pong", true}, {"server_id", d.config_.server_id}, {"server_time_ns", dds::now_ns()}}, {}};
+       },
+       nullptr},
+      {"get_status", nullptr, [](Daemon& d, C) -> JobOutput { return {d.status_json(), {}}; }, nullptr},
+      {"abort", nullptr,
+       [](Daemon& d, C c) -> JobOutput {
+         std::vector<std::string> aborted;
+         d.abort_all(c.command_id, aborted);
+         return {{{"aborted", aborted}}, {}};
+       },
+       nullptr},
+      {"shutdown", nullptr,
+       [](Daemon& d, C c) -> JobOutput {
+         std::vector<std::string> aborted;
+         d.abort_all(c.command_id, aborted);
+         return {{{"aborted", aborted}}, {}, true};
+       },
+       nullptr},
+      {"set_exposure", nullptr, nullptr, [](Daemon& d, J ctx) { return d.do_set_exposure(ctx); }},
+      {"acquire", target, nullptr, [](Daemon& d, J ctx) { return d.do_acquire(ctx, false); }},
+      {"acquire_hdr", target, nullptr, [](Daemon& d, J ctx) { return d.do_acquire(ctx, true); }},
+      {"localize", [](const Daemon& d, const json& p) { d.check_localizable(p); }, nullptr,
+       [](Daemon& d, J ctx) { return d.do_localize(ctx); }},
+      {"move", [](const Daemon& d, const json& p) { (void)d.move_pose(p); }, nullptr,
+       [](Daemon& d, J ctx) { return d.do_move(ctx); }},
+      {"approach", [](const Daemon& d, const json& p) { d.check_approach(p); }, nullptr,
+       [](Daemon& d, J ctx) { return d.do_approach(ctx); }},
+  }};
+}
+
+// Every kind of the dictionary, in its order, exactly once, with the handler its busy policy
+// needs: a kind added to the dictionary without a handler does not compile.
+constexpr bool Daemon::bindings_match_dictionary() {
+  constexpr auto b = bindings();
+  for (size_t i = 0; i < dds::kCommands.size(); ++i) {
+    const bool immediate = dds::kCommands[i].busy == dds::BusyPolicy::immediate;
+    if (b[i].kind != dds::kCommands[i].kind) return false;
+    if (immediate != (b[i].answer != nullptr) || immediate == (b[i].job != nullptr)) return false;
+  }
+  return true;
+}
+
+const Daemon::Binding& Daemon::binding(std::string_view kind) {
+  static_assert(bindings_match_dictionary(), "Daemon::bindings() must bind every kind of dds::kCommands, in its order, "
+                                             "to an answer (immediate kinds) or a job (queued kinds)");
+  static constexpr auto kBindings = bindings();
+  for (const auto& b : kBindings)
+    if (b.kind == kind) return b;
+  throw std::logic_error("no handler for command kind '" + std::string(kind) + "'");  // bindings_match_dictionary
 }
 
 Daemon::JobOutput Daemon::do_set_exposure(JobContext& ctx) {
@@ -676,6 +646,46 @@ void Daemon::publish_image(const std::string& command_id, const FrameToArchive& 
     pending_image_ = std::move(img);
   }
   image_cv_.notify_one();
+}
+
+void Daemon::publish_localization(const std::string& command_id, const std::string& viewpoint, const std::string& capture,
+                                  const LocalizationResult& result, const std::optional<Pose>& T_base_target) {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  const auto row_major = [](const auto& M, auto& to) {
+    for (Eigen::Index r = 0; r < M.rows(); ++r)
+      for (Eigen::Index c = 0; c < M.cols(); ++c) to[static_cast<size_t>(r * M.cols() + c)] = M(r, c);
+  };
+  dds::Localization l;
+  l.server_id = config_.server_id;
+  l.command_id = command_id;
+  l.target = result.target;
+  l.viewpoint = viewpoint;
+  l.status = dds::from_string<dds::LocalizationStatus>(result.status).value_or(dds::LocalizationStatus::failed);
+  l.T_cam_target.fill(kNaN);
+  l.T_base_target.fill(kNaN);
+  l.covariance.fill(kNaN);
+  l.crb_ratio = kNaN;
+  if (result.T_cam_target) row_major(result.T_cam_target->matrix(), l.T_cam_target);
+  if (T_base_target) row_major(T_base_target->matrix(), l.T_base_target);
+  l.pose_valid = result.T_cam_target && T_base_target;
+  if (result.covariance_6x6) {
+    row_major(*result.covariance_6x6, l.covariance);
+    // How far the reported sigmas are above the measurement-only bound, the worst component.
+    const auto& crb = result.diagnostics.value("crb_sigma_rotvec_rad_t_m", json());
+    if (crb.is_array() && crb.size() == 6) {
+      double worst = 0.0;
+      for (int i = 0; i < 6; ++i)
+        worst = std::max(worst, std::sqrt((*result.covariance_6x6)(i, i)) / crb[static_cast<size_t>(i)].get<double>());
+      l.crb_ratio = worst;
+    }
+  }
+  l.capture_path = capture;
+  l.stamp_ns = dds::now_ns();
+  try {
+    localizations_.write(l);
+  } catch (const dds::DdsError& e) {
+    log_->warn("localization not published: {}", e.what());  // the CommandResult carries it too
+  }
 }
 
 void Daemon::image_loop() {
@@ -890,6 +900,7 @@ Daemon::LocalizeOutput Daemon::localize_here(JobContext& ctx, const std::string&
                            {"result_write", result_write_ms},
                            {"commit", commit_ms},
                            {"total", ms_since(t_command)}};
+  publish_localization(ctx.job->command.command_id, label, out.capture, result, out.T_base_target_est);
   ctx.progress("localize", f1, fmt::format("{}: {}", label, result.status));
   return out;
 }
@@ -912,10 +923,7 @@ Daemon::JobOutput Daemon::do_approach(JobContext& ctx) {
   const auto& p = ctx.job->params;
   const auto target = target_param(p);
   std::vector<std::string> stages;
-  if (p.contains("viewpoints"))
-    for (const auto& v : p["viewpoints"]) stages.push_back(v.get<std::string>());
-  else
-    stages = {"far", "intermediate", "close"};
+  for (const auto& v : dds::value_or_default(*dds::find_command("approach"), p, "viewpoints")) stages.push_back(v.get<std::string>());
   const double speed = speed_param(p);
   Pose best_T_base_target = config_.taught_T_base_target.at(target);  // the teach point, then each estimate
   JobOutput& out = ctx.partial;  // what is done so far goes with a failed or aborted result

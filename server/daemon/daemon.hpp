@@ -8,6 +8,7 @@
 #pragma once
 
 #include "algorithms/model/icd_types.hpp"
+#include "protocol/dds/command_dictionary.hpp"
 #include "protocol/dds/messages.hpp"
 #include "server/daemon/archive.hpp"
 #include "server/daemon/command_records.hpp"
@@ -28,13 +29,7 @@
 
 namespace sta::daemon {
 
-// A parameter error: the message names the parameter.
-class ParamError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
-
-enum class BusyPolicy { queue, reject };
+using dds::ParamError;
 
 class Daemon {
  public:
@@ -59,6 +54,7 @@ class Daemon {
   struct JobOutput {
     nlohmann::json result = nlohmann::json::object();
     std::vector<std::string> archive_paths;
+    bool stop_server = false;  // shutdown: stop serving once it is answered
   };
   struct JobContext {
     Job* job;
@@ -77,7 +73,7 @@ class Daemon {
   void answer_duplicate(const CommandRecord& r);
   void reject(const dds::Command& c, const std::string& reason);
   dds::CommandAck accept(const dds::Command& c, int32_t position);
-  void finish(const dds::Command& c, const std::string& outcome, const std::string& error, const JobOutput& out,
+  void finish(const dds::Command& c, dds::Outcome outcome, const std::string& error, const JobOutput& out,
               int64_t started_ns);
   void abort_all(const std::string& by, std::vector<std::string>& aborted);
   void worker_loop();
@@ -85,9 +81,23 @@ class Daemon {
   void telemetry_loop();
   void publish_status(bool periodic = false);
 
-  // Validation (intake thread; throws ParamError) and execution (worker thread).
-  void validate(const std::string& kind, const nlohmann::json& params) const;
-  JobOutput execute(JobContext& ctx);
+  // Each kind of the dictionary (protocol/dds/command_dictionary.hpp) bound to its handler:
+  // `check` (may be null) adds what needs the configuration, the ICD or the hardware to the
+  // dictionary's own checks (intake thread; throws ParamError); an immediate kind has `answer`
+  // (intake thread), a queued one `job` (worker thread). bindings() lists them in the
+  // dictionary's order, which a static_assert in daemon.cpp holds it to.
+  struct Binding {
+    std::string_view kind;
+    void (*check)(const Daemon&, const nlohmann::json&);
+    JobOutput (*answer)(Daemon&, const dds::Command&);
+    JobOutput (*job)(Daemon&, JobContext&);
+  };
+  static constexpr std::array<Binding, dds::kCommands.size()> bindings();
+  static constexpr bool bindings_match_dictionary();
+  static const Binding& binding(std::string_view kind);
+  [[nodiscard]] dds::RuntimeLimits runtime_limits(const dds::CommandSpec& spec) const;
+  void check_localizable(const nlohmann::json& p) const;
+  void check_approach(const nlohmann::json& p) const;
   JobOutput do_set_exposure(JobContext& ctx);
   JobOutput do_acquire(JobContext& ctx, bool hdr);
   JobOutput do_move(JobContext& ctx);
@@ -99,6 +109,9 @@ class Daemon {
   // camera_ms: the camera's own time in it (TimedCamera).
   std::vector<FrameToArchive> acquire_frames(JobContext& ctx, bool hdr, double f0, double f1, double* camera_ms = nullptr);
   void publish_image(const std::string& command_id, const FrameToArchive& f);
+  // The typed sta_Localization sample beside the JSON result (never fails a command).
+  void publish_localization(const std::string& command_id, const std::string& viewpoint, const std::string& capture,
+                            const LocalizationResult& result, const std::optional<Pose>& T_base_target);
   void image_loop();
 
   std::string target_param(const nlohmann::json& p) const;
@@ -122,6 +135,7 @@ class Daemon {
   dds::Writer<dds::Status> status_;
   dds::Writer<dds::Telemetry> telemetry_;
   dds::Writer<dds::Image> images_;
+  dds::Writer<dds::Localization> localizations_;
 
   mutable std::mutex mutex_;  // guards everything below
   std::condition_variable cv_;
@@ -131,7 +145,7 @@ class Daemon {
   static constexpr size_t kCommandRecordWindow = 1024;
   CommandRecords records_{kCommandRecordWindow};
   std::map<std::string, Pose> estimated_T_base_target_;  // newest successful estimate per target
-  std::string state_ = "starting";
+  dds::ServerState state_ = dds::ServerState::starting;
   bool stopping_ = false;
   uint64_t heartbeat_seq_ = 0;
   uint64_t executed_ = 0;

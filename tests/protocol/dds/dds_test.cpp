@@ -44,13 +44,13 @@ M round_trip(const Participant& a, const Participant& b, const M& m) {
 Status sample_status() {
   Status s;
   s.server_id = "egsed-test";
-  s.state = "busy";
+  s.state = ServerState::busy;
   s.active_command = "c1:7";
   s.active_kind = "approach";
   s.queued_commands = {"c1:8", "c2:1"};
   s.camera_health = "ok";
   s.arm_health = "ok";
-  s.arm_state = "moving";
+  s.arm_state = ArmState::moving;
   s.config_digest = "abc123";
   s.archive_dir = "/tmp/archive";
   s.uptime_s = 12.5;
@@ -79,9 +79,9 @@ TEST(Dds, EveryTopicRoundTripsBetweenTwoParticipants) {
   EXPECT_TRUE(ack2.duplicate);
   EXPECT_EQ(ack2.queue_position, -1);
 
-  const CommandResult res{"console-1:1", "console-1", "localize", "succeeded", "", R"({"status":"ok"})", "/a/b", false, 5, 6};
+  const CommandResult res{"console-1:1", "console-1", "localize", Outcome::succeeded, "", R"({"status":"ok"})", "/a/b", false, 5, 6};
   const auto res2 = round_trip(a, b, res);
-  EXPECT_EQ(res2.outcome, "succeeded");
+  EXPECT_EQ(res2.outcome, Outcome::succeeded);
   EXPECT_EQ(res2.result_json, res.result_json);
   EXPECT_EQ(res2.archive_path, "/a/b");
   EXPECT_EQ(res2.finished_ns, 6);
@@ -97,11 +97,13 @@ TEST(Dds, EveryTopicRoundTripsBetweenTwoParticipants) {
   EXPECT_EQ(s2.active_kind, "approach");
   EXPECT_EQ(s2.heartbeat_seq, 42u);
   EXPECT_DOUBLE_EQ(s2.uptime_s, 12.5);
+  EXPECT_EQ(s2.state, ServerState::busy);
+  EXPECT_EQ(s2.arm_state, ArmState::moving);
 
   Telemetry t;
   t.server_id = "egsed-test";
   for (size_t i = 0; i < 16; ++i) t.T_base_flange[i] = static_cast<double>(i) * 0.5;
-  t.arm_state = "idle";
+  t.arm_state = ArmState::idle;
   t.exposure_us = 312.5;
   t.seq = 9;
   // Best effort: the first sample after matching can still race the reader's discovery of
@@ -125,6 +127,20 @@ TEST(Dds, EveryTopicRoundTripsBetweenTwoParticipants) {
   const auto e2 = round_trip(a, b, e);
   EXPECT_EQ(e2.text, e.text);
   EXPECT_EQ(e2.severity, 4);
+
+  Localization l;
+  l.command_id = "console-1:2";
+  l.target = "bit_carousel";
+  l.status = LocalizationStatus::ok;
+  l.pose_valid = true;
+  for (size_t i = 0; i < 16; ++i) l.T_base_target[i] = 0.25 * static_cast<double>(i);
+  l.covariance[35] = 1e-8;
+  l.crb_ratio = 2.5;
+  const auto l2 = round_trip(a, b, l);
+  EXPECT_EQ(l2.T_base_target, l.T_base_target);
+  EXPECT_EQ(l2.covariance, l.covariance);
+  EXPECT_EQ(l2.status, LocalizationStatus::ok);
+  EXPECT_EQ(l2.crb_ratio, 2.5);
 }
 
 TEST(Dds, FullSize16BitImageArrivesIntact) {
@@ -170,7 +186,7 @@ TEST(Dds, TakeOneReusesTheMessageAndGetsEveryValueRight) {
   status_writer.write(s);
   s.queued_commands = {"x"};
   s.camera_health = "";
-  s.state = "idle";
+  s.state = ServerState::idle;
   status_writer.write(s);
 
   Image got;
@@ -194,7 +210,7 @@ TEST(Dds, TakeOneReusesTheMessageAndGetsEveryValueRight) {
   }
   EXPECT_EQ(st.queued_commands, std::vector<std::string>{"x"});
   EXPECT_EQ(st.camera_health, "");
-  EXPECT_EQ(st.state, "idle");
+  EXPECT_EQ(st.state, ServerState::idle);
   EXPECT_EQ(st.server_id, "egsed-test");
 }
 
@@ -219,7 +235,7 @@ TEST(Dds, LateConsoleCollectsMissedResults) {
   for (int i = 0; i < 5; ++i) {
     CommandResult r;
     r.command_id = "c:" + std::to_string(i);
-    r.outcome = "succeeded";
+    r.outcome = Outcome::succeeded;
     writer.write(r);
   }
   Participant console(kDomainInProcess, kConfig);
@@ -273,7 +289,7 @@ TEST(Dds, DISABLED_CrossProcessPeer) {
   ASSERT_EQ(got.size(), 1u);
   CommandResult r;
   r.command_id = got.front().command_id;
-  r.outcome = "succeeded";
+  r.outcome = Outcome::succeeded;
   r.result_json = got.front().params_json;
   results.write(r);
   // Stay until the parent says it has read the result (its "done" command).

@@ -37,7 +37,7 @@ Outcome finished(const std::string& outcome, const json& result = json::object()
   dds::CommandResult r;
   r.command_id = "c:1";
   r.kind = "localize";
-  r.outcome = outcome;
+  r.outcome = dds::from_string<dds::Outcome>(outcome).value();
   r.error = error;
   r.result_json = result.dump();
   r.archive_path = archive_path;

@@ -1,5 +1,6 @@
 // Loading acceptance sequences: the shipped ones, and bad files whose error names the file
 // and the key at fault.
+#include "protocol/dds/command_dictionary.hpp"
 #include "protocol/icd/yaml_reader.hpp"
 #include "server/console/sequence.hpp"
 #include "tests/test_support.hpp"
@@ -123,6 +124,12 @@ TEST(SequenceLoad, BadSequencesNameTheFileAndTheKey) {
       {"step_not_a_map", "name: x\nsteps: [ping]\n", "steps[0]", "expected a map"},
       {"unknown_kind", "name: x\nsteps:\n  - {name: d, command: dance}\n", "steps[0].command",
        "unknown command kind 'dance' (expected one of: ping, get_status"},
+      {"param_type", "name: x\nsteps:\n  - {name: m, command: move, params: {viewpoint: far, speed_m_s: fast}}\n",
+       "steps[0].params", "speed_m_s: expected a number"},
+      {"param_range", "name: x\nsteps:\n  - {name: m, command: approach, params: {viewpoints: far}}\n", "steps[0].params",
+       "viewpoints: expected a non-empty list of viewpoint names"},
+      {"bad_status_state", "name: x\nsteps:\n  - {name: p, command: ping, expect: {status_state: napping}}\n",
+       "steps[0].expect.status_state", "expected a server state (starting, idle, busy, shutting_down)"},
       {"kind_not_a_string", "name: x\nsteps:\n  - {name: d, command: [ping]}\n", "steps[0].command", "expected a string"},
       {"neither_command_nor_await", "name: x\nsteps:\n  - {name: d}\n", "steps[0]", "give either command or await"},
       {"both_command_and_await", "name: x\nsteps:\n  - {name: b, command: move, background: true}\n  - {name: d, command: ping, await: b}\n",
@@ -209,10 +216,10 @@ TEST(SequenceLoad, UnreadableOrMalformedFilesAreNamed) {
 // Every kind the server executes may appear in a sequence.
 TEST(SequenceLoad, EveryDictionaryCommandKindIsAccepted) {
   std::string text = "name: kinds\nsteps:\n";
-  for (const auto k : dds::kCommandKinds) text += "  - {name: s_" + std::string(k) + ", command: " + std::string(k) + "}\n";
+  for (const auto& c : dds::kCommands) text += "  - {name: s_" + std::string(c.kind) + ", command: " + std::string(c.kind) + "}\n";
   const auto s = load_sequence(write_sequence("kinds", text));
-  ASSERT_EQ(s.steps.size(), dds::kCommandKinds.size());
-  for (size_t i = 0; i < s.steps.size(); ++i) EXPECT_EQ(s.steps[i].command, dds::kCommandKinds[i]);
+  ASSERT_EQ(s.steps.size(), dds::kCommands.size());
+  for (size_t i = 0; i < s.steps.size(); ++i) EXPECT_EQ(s.steps[i].command, dds::kCommands[i].kind);
 }
 
 }  // namespace

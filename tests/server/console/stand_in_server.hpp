@@ -49,7 +49,7 @@ class StandInServer {
   void publish_status() {
     dds::Status s;
     s.server_id = "stand-in";
-    s.state = "idle";
+    s.state = dds::ServerState::idle;
     s.stamp_ns = dds::now_ns();
     status_.write(s);
   }
@@ -92,8 +92,9 @@ class StandInServer {
     r.command_id = c.command_id;
     r.console_id = c.console_id;
     r.kind = c.kind;
-    r.outcome = p.value("outcome", how == "fail" ? "failed" : "succeeded");
-    r.error = r.outcome == "succeeded" ? "" : "stand-in " + r.outcome;
+    const std::string outcome = p.value("outcome", how == "fail" ? "failed" : "succeeded");
+    r.outcome = dds::from_string<dds::Outcome>(outcome).value();
+    r.error = outcome == "succeeded" ? "" : "stand-in " + outcome;
     r.result_json = p.value("result", nlohmann::json::object()).dump();
     r.started_ns = dds::now_ns();
     const auto delay = std::chrono::milliseconds(p.value("delay_ms", 0));

@@ -21,7 +21,7 @@ dds::CommandResult result(const std::string& id) {
   dds::CommandResult r;
   r.command_id = id;
   r.kind = "localize";
-  r.outcome = "succeeded";
+  r.outcome = dds::Outcome::succeeded;
   return r;
 }
 

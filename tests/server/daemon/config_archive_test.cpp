@@ -214,7 +214,7 @@ TEST(DaemonLocalize, ALocalizationThatThrowsStillArchivesTheFramesAndNamesThem) 
     server.join();
   }
   ASSERT_TRUE(o.result.has_value()) << "no result";
-  EXPECT_EQ(o.result->outcome, "failed");
+  EXPECT_EQ(o.result->outcome, dds::Outcome::failed);
   EXPECT_NE(o.result->error.find("the localizer failed on purpose"), std::string::npos) << o.result->error;
   const fs::path capture = o.result->archive_path;
   ASSERT_FALSE(capture.empty()) << "the failed answer names no capture";
