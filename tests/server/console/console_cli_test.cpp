@@ -1,6 +1,7 @@
 // The console tool's own pieces: `send` parameters from the command line, the `--json run`
 // summary, and `sta console run` as a process (exit codes, reports) against the in-process
 // stand-in server, a bad sequence file and no server at all.
+#include "protocol/dds/command_dictionary.hpp"
 #include "server/console/client.hpp"
 #include "server/console/sequence.hpp"
 #include "tests/server/console/stand_in_server.hpp"
@@ -156,6 +157,23 @@ TEST(ConsoleRunTool, ABadSequenceIsAUsageErrorNamingFileAndKey) {
   const ConsoleRun missing = console_run(dir, kNoServerDomain, (dir / "absent.yaml").string(), 1);
   EXPECT_EQ(missing.code, 2) << missing.err;
   EXPECT_NE(missing.err.find("absent.yaml"), std::string::npos) << missing.err;
+}
+
+// `sta console kinds` needs no server: it prints the dictionary the daemon validates against.
+TEST(ConsoleKinds, PrintsTheDictionaryAsJsonMarkdownAndText) {
+  const fs::path dir = test::scratch_dir("console-kinds");
+  const auto run = [&](const std::vector<std::string>& args) {
+    test::Process p(args, (dir / "kinds.out").string(), (dir / "kinds.err").string());
+    EXPECT_EQ(p.wait(30s), 0) << p.err();
+    return p.out();
+  };
+  EXPECT_EQ(json::parse(run({"console", "kinds", "--json"})), dds::dictionary_json());
+  EXPECT_EQ(json::parse(run({"console", "--json", "kinds"})), dds::dictionary_json());
+  EXPECT_EQ(run({"console", "kinds", "--markdown"}), dds::dictionary_markdown());
+  EXPECT_EQ(run({"console", "kinds"}), dds::dictionary_text());
+  test::Process both({"console", "kinds", "--json", "--markdown"}, (dir / "both.out").string(), (dir / "both.err").string());
+  EXPECT_EQ(both.wait(30s), ExitCode::kUsage);
+  EXPECT_NE(both.err().find("give --json or --markdown, not both"), std::string::npos) << both.err();
 }
 
 TEST(ConsoleRunTool, NoServerIsATimeout) {

@@ -1,12 +1,13 @@
 // The typed sta_Localization topic: a localize run by the daemon (in process, over DDS on the
 // loopback file) is published as a Localization sample whose poses, covariance and capture are
-// the JSON result's. The localizer is a stand-in with a known answer, so that the test checks
-// the daemon's publishing, not the localizer.
+// the JSON result's, and `sta console watch` started afterwards prints it. The localizer is a
+// stand-in with a known answer, so that the test checks the daemon's publishing, not the localizer.
 #include "protocol/capture/capture_format.hpp"
 #include "protocol/icd/icd_loader.hpp"
 #include "server/console/client.hpp"
 #include "server/daemon/config.hpp"
 #include "server/daemon/daemon.hpp"
+#include "tests/server/daemon/process.hpp"
 #include "tests/support/wait.hpp"
 #include "tests/test_support.hpp"
 
@@ -77,6 +78,7 @@ TEST(DaemonLocalize, EveryLocalizationIsPublishedAsATypedSampleEqualToTheJsonRes
   std::atomic<bool> stop{false};
   console::Outcome o;
   std::vector<dds::Localization> got;
+  std::string watched;
   {
     Daemon daemon(cfg, icd, std::move(hw));
     std::thread server([&] { daemon.run(stop); });
@@ -89,6 +91,16 @@ TEST(DaemonLocalize, EveryLocalizationIsPublishedAsATypedSampleEqualToTheJsonRes
         for (auto& l : reader.take()) got.push_back(std::move(l));
         return !got.empty();
       });
+      // A console started afterwards shows it too (transient-local), in `watch`.
+      sta::test::Process watch({"console", "--json", "--domain", std::to_string(cfg.dds_domain), "--dds-config",
+                                cfg.dds_config.string(), "watch"},
+                               (dir / "watch.out").string(), (dir / "watch.err").string());
+      sta::test::wait_until([&] { return watch.out().find("\"topic\":\"localization\"") != std::string::npos; });
+      watch.signal(SIGINT);
+      EXPECT_EQ(watch.wait(std::chrono::seconds(30)), 0) << watch.err();
+      std::istringstream lines(watch.out());
+      for (std::string line; std::getline(lines, line);)
+        if (line.find("\"topic\":\"localization\"") != std::string::npos) watched = line;
     }
     stop = true;
     server.join();
@@ -114,6 +126,11 @@ TEST(DaemonLocalize, EveryLocalizationIsPublishedAsATypedSampleEqualToTheJsonRes
   EXPECT_NEAR(l.crb_ratio, 3.0, 1e-12);
   // And the JSON's pose is the localizer's.
   EXPECT_NEAR(l.T_cam_target[11], 0.8, 1e-15);
+  ASSERT_FALSE(watched.empty()) << "watch printed no localization";
+  const json w = json::parse(watched);
+  EXPECT_EQ(w["command_id"], o.command_id);
+  EXPECT_EQ(w["status"], "ok");
+  EXPECT_EQ(w["T_base_target"], json(l.T_base_target));
 }
 
 }  // namespace
