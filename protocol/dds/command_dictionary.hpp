@@ -132,7 +132,9 @@ inline constexpr ParamSpec kOnBusy{.name = "on_busy",
                                    .choices = "queue|reject",
                                    .help = "when a job is running or queued: queue behind it or reject"};
 
-// Order: the order of `sta console kinds` and of docs/protocol.md's table.
+// Order: the order of `sta console kinds` and of docs/protocol.md's table. Motion is rejected by
+// default while busy: a move queued behind other work would start from a pose the operator has
+// not seen. Acquisitions and localizations queue.
 inline constexpr std::array<CommandSpec, 10> kCommands = {{
     {"ping", BusyPolicy::immediate, {}, "liveness check", "`pong`, `server_id`, `server_time_ns`"},
     {"get_status", BusyPolicy::immediate, {}, "the server's state", "the status as JSON"},
