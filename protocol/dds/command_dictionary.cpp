@@ -198,6 +198,32 @@ json param_json(const ParamSpec& p) {
   return j;
 }
 
+// What the words of the table mean: in the JSON and under the markdown table.
+constexpr std::pair<std::string_view, std::string_view> kTypeHelp[] = {
+    {"number", "a JSON number"},
+    {"target", "a target name of the server's configuration"},
+    {"viewpoint", "a viewpoint name of the target in the ICD"},
+    {"viewpoints", "a non-empty list of viewpoint names"},
+    {"pose4x4", "a row-major 4x4 rigid transform (4 lists of 4 numbers)"},
+    {"choice", "one of the values listed"}};
+constexpr std::pair<std::string_view, std::string_view> kBusyHelp[] = {
+    {"immediate", "answered at once by the intake thread, never queued (so that abort always gets through)"},
+    {"queue", "queued behind a running job (queue_depth jobs at most)"},
+    {"reject", "rejected while a job runs or waits"}};
+
+template <size_t N>
+json explained(const std::pair<std::string_view, std::string_view> (&words)[N]) {
+  json j = json::object();
+  for (const auto& [w, meaning] : words) j[std::string(w)] = meaning;
+  return j;
+}
+template <size_t N>
+std::string explained_text(const std::pair<std::string_view, std::string_view> (&words)[N]) {
+  std::vector<std::string> parts;
+  for (const auto& [w, meaning] : words) parts.push_back(fmt::format("`{}` {}", w, meaning));
+  return join(parts, "; ");
+}
+
 }  // namespace
 
 const CommandSpec* find_command(std::string_view kind) {
@@ -296,17 +322,8 @@ json dictionary_json() {
                      {"params", params}});
   }
   return {{"format", "sta-command-dictionary/1"},
-          {"param_types",
-           {{"number", "a JSON number"},
-            {"target", "a target name of the server's configuration"},
-            {"viewpoint", "a viewpoint name of the target in the ICD"},
-            {"viewpoints", "a non-empty list of viewpoint names"},
-            {"pose4x4", "a row-major 4x4 rigid transform (4 lists of 4 numbers)"},
-            {"choice", "one of `choices`"}}},
-          {"busy_policies",
-           {{"immediate", "answered at once by the intake thread, never queued"},
-            {"queue", "queued behind a running job (queue_depth jobs at most)"},
-            {"reject", "rejected while a job runs or waits"}}},
+          {"param_types", explained(kTypeHelp)},
+          {"busy_policies", explained(kBusyHelp)},
           {"common_params", json::array({param_json(kOnBusy)})},
           {"kinds", kinds}};
 }
@@ -320,6 +337,8 @@ std::string dictionary_markdown() {
                      c.summary, c.result);
   }
   s += "\nEvery kind also takes " + param_line(kOnBusy, "`") + " (no effect on an immediate kind).\n";
+  s += "\nParameter types: " + explained_text(kTypeHelp) + ".\n";
+  s += "\nBusy policies: " + explained_text(kBusyHelp) + ".\n";
   return s;
 }
 

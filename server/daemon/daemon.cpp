@@ -194,7 +194,7 @@ void Daemon::handle(const dds::Command& c) {
   if (params.is_discarded() || !params.is_object()) return reject(c, "params_json: expected a JSON object");
   const Binding& bound = binding(c.kind);
   try {
-    dds::check_params(*spec, params, runtime_limits(*spec));
+    dds::check_params(*spec, params, runtime_limits(*spec, params));
     if (bound.check) bound.check(*this, params);
   } catch (const std::exception& e) {
     return reject(c, c.kind + ": " + e.what());
@@ -496,11 +496,12 @@ Pose Daemon::move_pose(const json& p) const {
   return T;
 }
 
-// Only the limits the kind's parameters name: a ping never asks the camera (which the worker
-// may be using) for anything.
-dds::RuntimeLimits Daemon::runtime_limits(const dds::CommandSpec& spec) const {
+// Only the limits of the parameters given: a ping never asks the camera (which the worker may
+// be using) for anything.
+dds::RuntimeLimits Daemon::runtime_limits(const dds::CommandSpec& spec, const json& params) const {
   dds::RuntimeLimits limits;
   for (const auto& p : spec.params) {
+    if (!params.contains(std::string(p.name))) continue;
     if (p.range.runtime == dds::RuntimeLimit::camera_exposure && !limits.camera_exposure_us) {
       const auto info = hw_.camera->info();
       limits.camera_exposure_us = std::pair{info.exposure_min_us, info.exposure_max_us};

@@ -95,7 +95,7 @@ class Daemon {
   static constexpr std::array<Binding, dds::kCommands.size()> bindings();
   static constexpr bool bindings_match_dictionary();
   static const Binding& binding(std::string_view kind);
-  [[nodiscard]] dds::RuntimeLimits runtime_limits(const dds::CommandSpec& spec) const;
+  [[nodiscard]] dds::RuntimeLimits runtime_limits(const dds::CommandSpec& spec, const nlohmann::json& params) const;
   void check_localizable(const nlohmann::json& p) const;
   void check_approach(const nlohmann::json& p) const;
   JobOutput do_set_exposure(JobContext& ctx);
