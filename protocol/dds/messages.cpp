@@ -138,7 +138,7 @@ constexpr auto fields<Telemetry>() {
 template <>
 constexpr auto fields<Localization>() {
   return std::tuple{STA_F(Localization, server_id),   STA_F(Localization, command_id),    STA_F(Localization, target),
-                    STA_F(Localization, viewpoint),   STA_F(Localization, status),        STA_F(Localization, pose_valid),
+                    STA_F(Localization, viewpoint),   STA_F(Localization, localization_status), STA_F(Localization, pose_valid),
                     STA_F(Localization, T_cam_target), STA_F(Localization, T_base_target), STA_F(Localization, covariance),
                     STA_F(Localization, crb_ratio),   STA_F(Localization, capture_path),  STA_F(Localization, stamp_ns)};
 }

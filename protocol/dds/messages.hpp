@@ -118,7 +118,7 @@ struct Telemetry {
 
 struct Localization {
   std::string server_id, command_id, target, viewpoint;
-  LocalizationStatus status = LocalizationStatus::failed;
+  LocalizationStatus localization_status = LocalizationStatus::failed;
   bool pose_valid = false;
   std::array<double, 16> T_cam_target{}, T_base_target{};  // row-major 4x4
   std::array<double, 36> covariance{};                     // row-major 6x6

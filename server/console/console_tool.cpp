@@ -244,13 +244,13 @@ int console_tool_main(int argc, char** argv) {
         if (localizations)
           for (const auto& l : lo.take())
             fmt::print("{}\n", as_json ? json({{"topic", "localization"}, {"command_id", l.command_id}, {"target", l.target},
-                                               {"viewpoint", l.viewpoint}, {"status", dds::to_string(l.status)},
+                                               {"viewpoint", l.viewpoint}, {"status", dds::to_string(l.localization_status)},
                                                {"pose_valid", l.pose_valid}, {"T_cam_target", l.T_cam_target},
                                                {"T_base_target", l.T_base_target}, {"covariance", l.covariance},
                                                {"crb_ratio", l.crb_ratio}, {"capture", l.capture_path}})
                                              .dump(-1, ' ', false, console::kReplaceInvalidUtf8)
                                        : fmt::format("locate  {} {}/{} {} T_base_target=({:.5f}, {:.5f}, {:.5f}) crb_ratio={:.2f} {}",
-                                                     l.command_id, l.target, l.viewpoint, dds::to_string(l.status),
+                                                     l.command_id, l.target, l.viewpoint, dds::to_string(l.localization_status),
                                                      l.T_base_target[3], l.T_base_target[7], l.T_base_target[11], l.crb_ratio,
                                                      l.capture_path));
         if (telemetry)

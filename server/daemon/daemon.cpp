@@ -625,7 +625,7 @@ void Daemon::publish_localization(const std::string& command_id, const std::stri
   l.command_id = command_id;
   l.target = result.target;
   l.viewpoint = viewpoint;
-  l.status = dds::from_string<dds::LocalizationStatus>(result.status).value_or(dds::LocalizationStatus::failed);
+  l.localization_status = dds::from_string<dds::LocalizationStatus>(result.status).value_or(dds::LocalizationStatus::failed);
   l.T_cam_target.fill(kNaN);
   l.T_base_target.fill(kNaN);
   l.covariance.fill(kNaN);

@@ -131,7 +131,7 @@ TEST(Dds, EveryTopicRoundTripsBetweenTwoParticipants) {
   Localization l;
   l.command_id = "console-1:2";
   l.target = "bit_carousel";
-  l.status = LocalizationStatus::ok;
+  l.localization_status = LocalizationStatus::ok;
   l.pose_valid = true;
   for (size_t i = 0; i < 16; ++i) l.T_base_target[i] = 0.25 * static_cast<double>(i);
   l.covariance[35] = 1e-8;
@@ -139,7 +139,7 @@ TEST(Dds, EveryTopicRoundTripsBetweenTwoParticipants) {
   const auto l2 = round_trip(a, b, l);
   EXPECT_EQ(l2.T_base_target, l.T_base_target);
   EXPECT_EQ(l2.covariance, l.covariance);
-  EXPECT_EQ(l2.status, LocalizationStatus::ok);
+  EXPECT_EQ(l2.localization_status, LocalizationStatus::ok);
   EXPECT_EQ(l2.crb_ratio, 2.5);
 }
 

@@ -14,7 +14,7 @@ TEST(Messages, LocalizationConvertsEveryFieldBothWays) {
   m.command_id = "c:1";
   m.target = "bit_carousel";
   m.viewpoint = "close";
-  m.status = LocalizationStatus::alarm;
+  m.localization_status = LocalizationStatus::alarm;
   m.pose_valid = true;
   for (size_t i = 0; i < 16; ++i) m.T_cam_target[i] = 0.5 + static_cast<double>(i), m.T_base_target[i] = -1.0 * static_cast<double>(i);
   for (size_t i = 0; i < 36; ++i) m.covariance[i] = 1e-6 * static_cast<double>(i);
@@ -22,13 +22,13 @@ TEST(Messages, LocalizationConvertsEveryFieldBothWays) {
   m.capture_path = "/archive/x";
   m.stamp_ns = 123456789;
   const auto c = TopicTraits<Localization>::to_c(m);
-  EXPECT_EQ(c.c.status, sta_dds_LOCALIZATION_ALARM);
+  EXPECT_EQ(c.c.localization_status, sta_dds_LOCALIZATION_ALARM);
   const Localization back = TopicTraits<Localization>::from_c(c.c);
   EXPECT_EQ(back.server_id, m.server_id);
   EXPECT_EQ(back.command_id, m.command_id);
   EXPECT_EQ(back.target, m.target);
   EXPECT_EQ(back.viewpoint, m.viewpoint);
-  EXPECT_EQ(back.status, m.status);
+  EXPECT_EQ(back.localization_status, m.localization_status);
   EXPECT_EQ(back.pose_valid, m.pose_valid);
   EXPECT_EQ(back.T_cam_target, m.T_cam_target);
   EXPECT_EQ(back.T_base_target, m.T_base_target);

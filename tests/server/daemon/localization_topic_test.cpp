@@ -114,7 +114,7 @@ TEST(DaemonLocalize, EveryLocalizationIsPublishedAsATypedSampleEqualToTheJsonRes
   EXPECT_EQ(l.server_id, cfg.server_id);
   EXPECT_EQ(l.target, "bit_carousel");
   EXPECT_EQ(l.viewpoint, "here");
-  EXPECT_EQ(l.status, dds::LocalizationStatus::ok);
+  EXPECT_EQ(l.localization_status, dds::LocalizationStatus::ok);
   EXPECT_TRUE(l.pose_valid);
   EXPECT_EQ(l.capture_path, r["capture"].get<std::string>());
   EXPECT_EQ(l.capture_path, o.result->archive_path);
