@@ -7,7 +7,7 @@
 namespace sta {
 
 std::span<const ToolEntry> tools() {
-  // One line per tool; each module owns its entry point.
+  // One line per tool: the one place that knows the tools. Every entry point lives in server/.
   static const std::array kTools = {
       ToolEntry{"icd", "check an ICD folder and print its models (sta icd [DIR])", &icd_tool_main},
       ToolEntry{"localize", "localize the target of a capture folder, write result.json (sta-localize DIR [--out FILE] [--overlay PNG])", &localize_tool_main},

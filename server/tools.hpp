@@ -1,4 +1,5 @@
-// Entry points of the tools dispatched by main.cpp (see tool_registry.cpp).
+// Entry points of the tools dispatched by main.cpp (see tool_registry.cpp). Each is defined in
+// server/ (server/sim, server/bench, ...), a thin command line over a lower layer's library.
 #pragma once
 
 namespace sta {

@@ -10,7 +10,3 @@ add_library(sta_camera
 target_include_directories(sta_camera PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_camera PUBLIC sta_model opencv_core Threads::Threads PRIVATE PkgConfig::ARAVIS sta_warnings)
 
-# The camera benchmark tool (sta bench-camera), linked into sta_tools.
-add_library(sta_camera_bench bench_camera_tool.cpp)
-target_link_libraries(sta_camera_bench PUBLIC sta_camera PRIVATE PkgConfig::ARAVIS CLI11::CLI11 fmt::fmt
-  nlohmann_json::nlohmann_json sta_warnings)

@@ -2,6 +2,7 @@
 // at its largest size, per GigE packet size, with the CPU both ends spend.
 // Measured, not asserted: it prints figures, it checks nothing.
 #include "drivers/camera/aravis_camera.hpp"
+#include "server/tools.hpp"
 
 #include <CLI/CLI.hpp>
 #include <arv.h>
