@@ -1,18 +1,8 @@
 #include "drivers/arm/arm_config.hpp"
 
-#include <algorithm>
+#include <string>
 
 namespace sta {
-
-void reject_unknown_keys(const YamlNode& node, const std::vector<std::string>& allowed) {
-  for (const auto& key : node.keys()) {
-    if (std::find(allowed.begin(), allowed.end(), key) != allowed.end()) continue;
-    std::string list;
-    for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
-    throw ConfigError(node.file(), node.path().empty() ? key : node.path() + "." + key,
-                      "unknown key (expected one of: " + list + ")");
-  }
-}
 
 WorkspaceLimits parse_workspace_limits(const YamlNode& node) {
   reject_unknown_keys(node, {"min_m", "max_m", "approach_axis_base", "max_tilt_deg", "max_speed_m_s"});

@@ -7,16 +7,11 @@
 #include "protocol/icd/yaml_reader.hpp"
 
 #include <filesystem>
-#include <string>
-#include <vector>
 
 namespace sta {
 
 // Keys: min_m [x,y,z], max_m [x,y,z], approach_axis_base [x,y,z], max_tilt_deg, max_speed_m_s.
 WorkspaceLimits parse_workspace_limits(const YamlNode& node);
 WorkspaceLimits load_workspace_limits(const std::filesystem::path& file);
-
-// Throws a ConfigError naming the first key of `node` that is not in `allowed`.
-void reject_unknown_keys(const YamlNode& node, const std::vector<std::string>& allowed);
 
 }  // namespace sta

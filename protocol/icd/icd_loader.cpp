@@ -27,10 +27,6 @@ std::map<std::string, Material> parse_materials(const YamlNode& n) {
   return out;
 }
 
-Pose parse_rt(const YamlNode& n) {
-  return make_pose(n["rotation"].as_rotation(), n["translation_m"].as_vector<3>());
-}
-
 BoltRing parse_ring(const YamlNode& n, bool with_z = true) {
   BoltRing r;
   r.ring_radius_m = n["ring_radius_m"].as_positive();
@@ -113,9 +109,9 @@ CameraModel parse_camera_model(const YamlNode& root) {
 
 HandEye parse_hand_eye(const YamlNode& root) {
   HandEye h;
-  h.T_flange_cam = parse_rt(root["T_flange_cam"]);
+  h.T_flange_cam = root["T_flange_cam"].as_pose();
   const auto tools = root["tools"];
-  for (const auto& name : tools.keys()) h.tools[name].T_flange_tool = parse_rt(tools[name]["T_flange_tool"]);
+  for (const auto& name : tools.keys()) h.tools[name].T_flange_tool = tools[name]["T_flange_tool"].as_pose();
   if (h.tools.empty()) tools.fail("expected at least one tool");
   const auto g = root["grasped_tube"];
   h.grasped_tube_axis_from = g["axis_from_m"].as_vector<3>();

@@ -2,6 +2,7 @@
 
 #include "algorithms/geometry/pose.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 namespace sta {
@@ -128,8 +129,22 @@ Eigen::Matrix3d YamlNode::as_rotation() const {
   return R;
 }
 
+Pose YamlNode::as_pose() const {
+  return make_pose((*this)["rotation"].as_rotation(), (*this)["translation_m"].as_vector<3>());
+}
+
 double YamlNode::get_double(const std::string& key, double fallback) const {
   return has(key) ? (*this)[key].as_double() : fallback;
+}
+
+void reject_unknown_keys(const YamlNode& node, const std::vector<std::string>& allowed) {
+  for (const auto& key : node.keys()) {
+    if (std::find(allowed.begin(), allowed.end(), key) != allowed.end()) continue;
+    std::string list;
+    for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
+    throw ConfigError(node.file(), node.path().empty() ? key : node.path() + "." + key,
+                      "unknown key (expected one of: " + list + ")");
+  }
 }
 
 }  // namespace sta

@@ -56,6 +56,8 @@ class YamlNode {
     return out;
   }
   [[nodiscard]] Eigen::Matrix3d as_rotation() const;  // 3x3 rows, orthonormal to 1e-6
+  // A map {rotation: 3x3, translation_m: [x, y, z]}; other keys are the caller's to reject.
+  [[nodiscard]] Pose as_pose() const;
 
   [[nodiscard]] double get_double(const std::string& key, double fallback) const;
 
@@ -69,5 +71,9 @@ class YamlNode {
   std::string file_;
   std::string path_;
 };
+
+// Throws a ConfigError naming the first key of the map `node` that is not in `allowed` (and
+// listing those), so that a misspelt key is an error instead of a silently ignored one.
+void reject_unknown_keys(const YamlNode& node, const std::vector<std::string>& allowed);
 
 }  // namespace sta

@@ -40,17 +40,8 @@ json yaml_to_json(const YAML::Node& n) {
   return s;
 }
 
-void only_keys(const YamlNode& n, const std::set<std::string>& allowed) {
-  for (const auto& k : n.keys())
-    if (!allowed.count(k)) {
-      std::string list;
-      for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
-      throw ConfigError(n.file(), n.path().empty() ? k : n.path() + "." + k, "unknown key (expected one of: " + list + ")");
-    }
-}
-
 ErrorBound parse_bound(const YamlNode& n) {
-  only_keys(n, {"translation_norm_mm", "rotation_norm_deg"});
+  reject_unknown_keys(n, {"translation_norm_mm", "rotation_norm_deg"});
   ErrorBound b;
   if (n.has("translation_norm_mm")) b.translation_norm_mm = n["translation_norm_mm"].as_positive();
   if (n.has("rotation_norm_deg")) b.rotation_norm_deg = n["rotation_norm_deg"].as_positive();
@@ -58,7 +49,7 @@ ErrorBound parse_bound(const YamlNode& n) {
 }
 
 Step parse_step(const YamlNode& n, const std::set<std::string>& earlier_background) {
-  only_keys(n, {"name", "command", "params", "timeout_s", "delay_s", "background", "await", "expect"});
+  reject_unknown_keys(n, {"name", "command", "params", "timeout_s", "delay_s", "background", "await", "expect"});
   Step s;
   s.name = n["name"].as_string();
   if (n.has("command") == n.has("await")) n.fail("give either command or await");
@@ -87,7 +78,7 @@ Step parse_step(const YamlNode& n, const std::set<std::string>& earlier_backgrou
     // Only the ack of a background step is judged when it is sent: its await step checks the result.
     if (s.background) n["expect"].fail("a background step's result is checked by its await step: put expect there");
     const auto e = n["expect"];
-    only_keys(e, {"outcome", "error_contains", "result_status", "truth_error", "stages", "status_state", "archive_captures"});
+    reject_unknown_keys(e, {"outcome", "error_contains", "result_status", "truth_error", "stages", "status_state", "archive_captures"});
     if (e.has("outcome")) {
       s.expect.outcome = e["outcome"].as_string();
       static const std::set<std::string> ok = {"succeeded", "failed", "aborted", "rejected"};
@@ -239,7 +230,7 @@ std::string check_outcome(const Step& step, const Outcome& o, StepReport& rep) {
 
 Sequence load_sequence(const fs::path& file) {
   const auto root = YamlNode::load_file(file.string(), file.string());
-  only_keys(root, {"name", "description", "stop_on_failure", "setup", "steps", "teardown"});
+  reject_unknown_keys(root, {"name", "description", "stop_on_failure", "setup", "steps", "teardown"});
   Sequence s;
   s.name = root["name"].as_string();
   if (root.has("description")) s.description = root["description"].as_string();

@@ -1,7 +1,7 @@
 #include "simulators/arm/arm_sim.hpp"
 
 #include "algorithms/geometry/pose.hpp"
-#include "drivers/arm/arm_config.hpp"
+#include "protocol/icd/yaml_reader.hpp"
 
 #include <poll.h>
 
@@ -58,7 +58,7 @@ ArmSimConfig parse_arm_sim_config(const YamlNode& node) {
   if (node.has("initial_pose")) {
     const auto p = node["initial_pose"];
     reject_unknown_keys(p, {"translation_m", "rotation"});
-    c.initial_T_base_flange = make_pose(p["rotation"].as_rotation(), p["translation_m"].as_vector<3>());
+    c.initial_T_base_flange = p.as_pose();
   }
   return c;
 }

@@ -14,10 +14,6 @@ Pose facing_arm(double x, double y, double z) {
   return make_pose(R, {x, y, z});
 }
 
-Pose parse_pose(const YamlNode& n) {
-  return make_pose(n["rotation"].as_rotation(), n["translation_m"].as_vector<3>());
-}
-
 }  // namespace
 
 SimConfig default_sim_config() {
@@ -39,7 +35,7 @@ SimConfig load_sim_config(const std::filesystem::path& file) {
       bool known = false;
       for (const char* t : kTargetNames) known |= name == t;
       if (!known) world[name].fail("unknown target");
-      c.T_base_target[name] = parse_pose(world[name]);
+      c.T_base_target[name] = world[name].as_pose();
     }
   }
   if (root.has("arm_positioning_error")) {
