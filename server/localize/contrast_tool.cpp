@@ -7,9 +7,9 @@
 #include "server/localize/localize_capture.hpp"
 #include "server/tools.hpp"
 
+#include "algorithms/common/parallel.hpp"
 #include "algorithms/preprocess/rim_contrast.hpp"
 #include "protocol/icd/icd_loader.hpp"
-#include "simulators/render/parallel.hpp"
 
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
@@ -118,7 +118,7 @@ int contrast_tool_main(int argc, char** argv) {
   std::vector<Measured> all;
   std::vector<std::string> problems;
   std::mutex mu;
-  render::parallel_for(static_cast<int>(caps.size()), jobs, [&](int k) {
+  parallel_for(static_cast<int>(caps.size()), jobs, [&](int k) {
     const size_t i = static_cast<size_t>(k);
     try {
       const Capture c = read_capture(caps[i]);

@@ -7,10 +7,10 @@
 #include "server/localize/localize_capture.hpp"
 #include "server/tools.hpp"
 
+#include "algorithms/common/parallel.hpp"
 #include "algorithms/geometry/camera_projection.hpp"
 #include "algorithms/geometry/pose.hpp"
 #include "protocol/icd/icd_loader.hpp"
-#include "simulators/render/parallel.hpp"
 
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
@@ -415,7 +415,7 @@ int eval_tool_main(int argc, char** argv) {
   std::vector<std::vector<Outcome>> results(vs.size(), std::vector<Outcome>(caps.size()));
   std::vector<std::string> unreadable;
   std::mutex mu;
-  render::parallel_for(static_cast<int>(caps.size()), jobs, [&](int k) {
+  parallel_for(static_cast<int>(caps.size()), jobs, [&](int k) {
     const size_t i = static_cast<size_t>(k);
     try {
       const Capture c = read_capture(caps[i]);

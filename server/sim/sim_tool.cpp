@@ -1,10 +1,10 @@
 // `sta-sim`: simulated captures (sta-capture/1 with ground truth), datasets and flat fields.
+#include "algorithms/common/parallel.hpp"
 #include "algorithms/geometry/pose.hpp"
 #include "protocol/capture/capture_format.hpp"
 #include "protocol/icd/icd_loader.hpp"
 #include "server/tools.hpp"
 #include "simulators/render/effects.hpp"
-#include "simulators/render/parallel.hpp"
 #include "simulators/render/renderer.hpp"
 #include "simulators/render/sensor.hpp"
 #include "simulators/tools/capture_writer.hpp"
@@ -153,7 +153,7 @@ int run_dataset(const Common& common, const sim::CaptureRequest& base, const std
   const int n = static_cast<int>(cases.size());
   progress(0, n, 0);
   // One case per worker at a time, each rendering single-threaded: the most throughput.
-  render::parallel_for(n, jobs, [&](int i) {
+  parallel_for(n, jobs, [&](int i) {
     sim::CaptureRequest req = base;
     req.viewpoint = cases[static_cast<size_t>(i)].viewpoint;
     req.seed = cases[static_cast<size_t>(i)].seed;

@@ -1,7 +1,7 @@
 #include "simulators/render/effects.hpp"
 
+#include "algorithms/common/parallel.hpp"
 #include "algorithms/geometry/pose.hpp"
-#include "simulators/render/parallel.hpp"
 #include "simulators/render/sensor.hpp"
 
 #include <opencv2/imgproc.hpp>

@@ -1,6 +1,6 @@
 #include "simulators/render/renderer.hpp"
 
-#include "simulators/render/parallel.hpp"
+#include "algorithms/common/parallel.hpp"
 
 #include <opencv2/imgproc.hpp>
 

@@ -1,6 +1,6 @@
 #include "simulators/render/sensor.hpp"
 
-#include "simulators/render/parallel.hpp"
+#include "algorithms/common/parallel.hpp"
 
 #include <algorithm>
 #include <cmath>
