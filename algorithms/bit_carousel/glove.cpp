@@ -51,19 +51,32 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
   // so bright marks respond positively) on the linear radiance. No albedo threshold: the
   // glove's specular sheen and sky light change the mark/face ratio, not the blob shape.
   const double blob_sigma = std::sqrt(0.5 * mark_r * mark_r + e * e);
-  cv::Mat smooth, response;
-  cv::GaussianBlur(radiance(roi), smooth, cv::Size(0, 0), blob_sigma, blob_sigma, cv::BORDER_REPLICATE);
-  cv::Laplacian(smooth, response, CV_32F, 3);
-  response = -response;
-  auto resp = [&](const Eigen::Vector2d& p) {
-    const auto v = sample_bilinear(response, p.x() - roi.x, p.y() - roi.y);
-    return v ? static_cast<double>(*v) : 0.0;
-  };
   // The marks move together with the glove: the offset of the whole pattern that best
   // explains the response, searched over the glove's mechanical tolerance (both axes at
   // their limit) plus the edge spread. Each mark then refines on its own edges.
   const double search = std::sqrt(2.0) * model.glove_mechanical_error_m * px_per_m + e;
   const int ns = static_cast<int>(std::ceil(search));
+  // The response is read only within ns of each predicted mark (bilinear: one more pixel),
+  // so it is filtered only there. Values equal those of filtering the whole glove window:
+  // the blur of a sub-matrix reads the real pixels around it (BORDER_REPLICATE only at the
+  // image's edge, as before), and the Laplacian gets one pixel of margin, clipped to the
+  // glove window so that its reflected border there is the one it had.
+  cv::Mat response(roi.size(), CV_32F, cv::Scalar(0));
+  for (const auto& p : pred) {
+    const int cx = static_cast<int>(std::floor(p.x())) - roi.x, cy = static_cast<int>(std::floor(p.y())) - roi.y;
+    const cv::Rect local = cv::Rect(cx - ns - 1, cy - ns - 1, 2 * ns + 4, 2 * ns + 4) & cv::Rect(0, 0, roi.width, roi.height);
+    if (local.empty()) continue;
+    const cv::Rect padded =
+        cv::Rect(local.x - 1, local.y - 1, local.width + 2, local.height + 2) & cv::Rect(0, 0, roi.width, roi.height);
+    cv::Mat smooth, lap;
+    cv::GaussianBlur(radiance(padded + roi.tl()), smooth, cv::Size(0, 0), blob_sigma, blob_sigma, cv::BORDER_REPLICATE);
+    cv::Laplacian(smooth, lap, CV_32F, 3);
+    lap(local - padded.tl()).convertTo(response(local), CV_32F, -1.0);
+  }
+  auto resp = [&](const Eigen::Vector2d& p) {
+    const auto v = sample_bilinear(response, p.x() - roi.x, p.y() - roi.y);
+    return v ? static_cast<double>(*v) : 0.0;
+  };
   double best_score = -1e300;
   Eigen::Vector2d shift = Eigen::Vector2d::Zero();
   for (int dy = -ns; dy <= ns; ++dy)
