@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include <opencv2/core/utility.hpp>
+
 namespace sta::preprocess {
 
 FrameStatisticsCalculator::FrameStatisticsCalculator(const SensorModel& sensor, StatisticsOptions options)
@@ -14,15 +16,53 @@ FrameStatisticsCalculator::FrameStatisticsCalculator(const SensorModel& sensor, 
   if (!(options_.shadow_snr > 0)) throw PreprocessError("exposure option shadow_snr must be > 0");
 }
 
+// The histogram is counted only over the frame's [min, max] DN span (a vectorised pass finds
+// it; a sensor's frames use a few thousand of the 65536 codes), by row bands in parallel,
+// each band into four sub-histograms taken in turn by consecutive pixels: runs of equal DN
+// (flat sky, saturated glints) otherwise chain every increment on the previous one's store.
+// The bands' counts are summed afterwards, so the result is the plain count whatever the
+// thread count.
+void FrameStatisticsCalculator::count_histogram(const cv::Mat& dn) {
+  std::fill(histogram_.begin(), histogram_.end(), 0u);
+  double lo = 0, hi = 0;
+  cv::minMaxLoc(dn, &lo, &hi);
+  const int v0 = static_cast<int>(lo);
+  const auto span = static_cast<size_t>(static_cast<int>(hi) - v0 + 1);
+  constexpr int kWays = 4;
+  constexpr int kMinBandRows = 32;  // below this a band's merge costs more than it saves
+  const int bands = std::clamp(std::min(cv::getNumThreads(), dn.rows / kMinBandRows), 1, 64);
+  scratch_.assign(static_cast<size_t>(bands) * kWays * span, 0u);
+  cv::parallel_for_(cv::Range(0, bands), [&](const cv::Range& r) {
+    for (int b = r.start; b < r.end; ++b) {
+      uint32_t* h = scratch_.data() + static_cast<size_t>(b) * kWays * span;
+      uint32_t *h0 = h, *h1 = h + span, *h2 = h + 2 * span, *h3 = h + 3 * span;
+      const int y0 = static_cast<int>(static_cast<int64_t>(dn.rows) * b / bands);
+      const int y1 = static_cast<int>(static_cast<int64_t>(dn.rows) * (b + 1) / bands);
+      for (int y = y0; y < y1; ++y) {
+        const uint16_t* p = dn.ptr<uint16_t>(y);
+        int x = 0;
+        for (; x + kWays <= dn.cols; x += kWays) {
+          ++h0[p[x] - v0];
+          ++h1[p[x + 1] - v0];
+          ++h2[p[x + 2] - v0];
+          ++h3[p[x + 3] - v0];
+        }
+        for (; x < dn.cols; ++x) ++h0[p[x] - v0];
+      }
+    }
+  });
+  for (size_t k = 0; k < static_cast<size_t>(bands) * kWays; ++k) {
+    const uint32_t* h = scratch_.data() + k * span;
+    uint32_t* out = histogram_.data() + v0;
+    for (size_t i = 0; i < span; ++i) out[i] += h[i];
+  }
+}
+
 FrameStatistics FrameStatisticsCalculator::compute(const cv::Mat& dn, double exposure_us) {
   if (dn.empty() || dn.type() != CV_16UC1) throw PreprocessError("frame statistics need a CV_16UC1 raw frame");
   if (!(exposure_us > 0 && std::isfinite(exposure_us)))
     throw PreprocessError("frame statistics: exposure " + std::to_string(exposure_us) + " us must be > 0");
-  std::fill(histogram_.begin(), histogram_.end(), 0u);
-  for (int y = 0; y < dn.rows; ++y) {
-    const uint16_t* p = dn.ptr<uint16_t>(y);
-    for (int x = 0; x < dn.cols; ++x) ++histogram_[p[x]];
-  }
+  count_histogram(dn);
   FrameStatistics st;
   st.exposure_us = exposure_us;
   st.pixels = static_cast<int64_t>(dn.total());

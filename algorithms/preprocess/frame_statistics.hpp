@@ -48,9 +48,12 @@ class FrameStatisticsCalculator {
   }
 
  private:
+  void count_histogram(const cv::Mat& dn);
+
   SensorModel sensor_;
   StatisticsOptions options_;
   std::vector<uint32_t> histogram_;
+  std::vector<uint32_t> scratch_;  // per band and way sub-histograms over the frame's DN span
 };
 
 }  // namespace sta::preprocess

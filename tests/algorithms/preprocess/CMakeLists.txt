@@ -1,5 +1,5 @@
 sta_add_test_binary(sta_test_preprocess
-  SOURCES hdr_merge_test.cpp flat_field_test.cpp tonemap_test.cpp undistort_test.cpp exposure_control_test.cpp rim_contrast_test.cpp
+  SOURCES hdr_merge_test.cpp flat_field_test.cpp tonemap_test.cpp undistort_test.cpp exposure_control_test.cpp frame_statistics_test.cpp rim_contrast_test.cpp
   LIBS sta_preprocess sta_icd opencv_imgproc)
 # The same cases on the x86-64 baseline path of the dispatched loops (an AVX2 CPU runs the
 # AVX2 path above): both must pass, with the same figures.
