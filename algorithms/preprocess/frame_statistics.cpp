@@ -16,20 +16,14 @@ FrameStatisticsCalculator::FrameStatisticsCalculator(const SensorModel& sensor, 
   if (!(options_.shadow_snr > 0)) throw PreprocessError("exposure option shadow_snr must be > 0");
 }
 
-// The histogram is counted only over the frame's [min, max] DN span (a vectorised pass finds
-// it; a sensor's frames use a few thousand of the 65536 codes), by row bands in parallel,
-// each band into four sub-histograms taken in turn by consecutive pixels: runs of equal DN
-// (flat sky, saturated glints) otherwise chain every increment on the previous one's store.
-// The bands' counts are summed afterwards, so the result is the plain count whatever the
-// thread count.
+// The histogram is counted by row bands in parallel, each band into four sub-histograms
+// taken in turn by consecutive pixels: runs of equal DN (flat sky, saturated glints)
+// otherwise chain every increment on the previous one's store. The bands' counts are summed
+// afterwards, so the result is the plain count whatever the thread count.
 void FrameStatisticsCalculator::count_histogram(const cv::Mat& dn) {
-  std::fill(histogram_.begin(), histogram_.end(), 0u);
-  double lo = 0, hi = 0;
-  cv::minMaxLoc(dn, &lo, &hi);
-  const int v0 = static_cast<int>(lo);
-  const auto span = static_cast<size_t>(static_cast<int>(hi) - v0 + 1);
   constexpr int kWays = 4;
-  constexpr int kMinBandRows = 32;  // below this a band's merge costs more than it saves
+  constexpr size_t span = 65536;
+  constexpr int kMinBandRows = 256;  // a band's zeroing and merge (1 MiB) must stay small beside its count
   const int bands = std::clamp(std::min(cv::getNumThreads(), dn.rows / kMinBandRows), 1, 64);
   scratch_.assign(static_cast<size_t>(bands) * kWays * span, 0u);
   cv::parallel_for_(cv::Range(0, bands), [&](const cv::Range& r) {
@@ -42,19 +36,19 @@ void FrameStatisticsCalculator::count_histogram(const cv::Mat& dn) {
         const uint16_t* p = dn.ptr<uint16_t>(y);
         int x = 0;
         for (; x + kWays <= dn.cols; x += kWays) {
-          ++h0[p[x] - v0];
-          ++h1[p[x + 1] - v0];
-          ++h2[p[x + 2] - v0];
-          ++h3[p[x + 3] - v0];
+          ++h0[p[x]];
+          ++h1[p[x + 1]];
+          ++h2[p[x + 2]];
+          ++h3[p[x + 3]];
         }
-        for (; x < dn.cols; ++x) ++h0[p[x] - v0];
+        for (; x < dn.cols; ++x) ++h0[p[x]];
       }
     }
   });
-  for (size_t k = 0; k < static_cast<size_t>(bands) * kWays; ++k) {
+  std::copy_n(scratch_.begin(), span, histogram_.begin());
+  for (size_t k = 1; k < static_cast<size_t>(bands) * kWays; ++k) {
     const uint32_t* h = scratch_.data() + k * span;
-    uint32_t* out = histogram_.data() + v0;
-    for (size_t i = 0; i < span; ++i) out[i] += h[i];
+    for (size_t i = 0; i < span; ++i) histogram_[i] += h[i];
   }
 }
 

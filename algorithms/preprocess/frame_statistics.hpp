@@ -53,7 +53,7 @@ class FrameStatisticsCalculator {
   SensorModel sensor_;
   StatisticsOptions options_;
   std::vector<uint32_t> histogram_;
-  std::vector<uint32_t> scratch_;  // per band and way sub-histograms over the frame's DN span
+  std::vector<uint32_t> scratch_;  // per band and way sub-histograms
 };
 
 }  // namespace sta::preprocess

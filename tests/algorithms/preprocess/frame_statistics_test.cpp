@@ -68,7 +68,7 @@ TEST(FrameStatistics, CountsEqualAPlainCountOfThePixels) {
     return m;
   };
   frames.push_back(random_frame(203, 317, 0, 65535));
-  frames.push_back(random_frame(480, 641, 180, 260));
+  frames.push_back(random_frame(800, 641, 180, 260));
   cv::Mat runs = random_frame(300, 403, 200, 4095);
   runs(cv::Rect(0, 0, 403, 150)).setTo(220);
   runs(cv::Rect(50, 200, 100, 60)).setTo(static_cast<int>(sm.saturation_dn()));
@@ -92,6 +92,7 @@ TEST(FrameStatistics, RefusesAFrameThatIsNotRaw) {
   EXPECT_THROW(calc.compute(cv::Mat(4, 4, CV_8UC1, cv::Scalar(0)), 100.0), PreprocessError);
   EXPECT_THROW(calc.compute(cv::Mat(4, 4, CV_16UC1, cv::Scalar(0)), 0.0), PreprocessError);
 }
+
 
 }  // namespace
 }  // namespace sta::preprocess
