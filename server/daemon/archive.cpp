@@ -239,7 +239,7 @@ void Archive::add_result(const PendingCapture& p, const LocalizationResult& resu
   try {
     const auto text = result_to_json(result).dump(2);
     write_file_synced(p.tmp_dir / "result.json", std::vector<uint8_t>(text.begin(), text.end()));
-    if (!overlay.empty()) write_file_synced(p.tmp_dir / "overlay.png", encode_png(overlay));
+    if (!overlay.empty()) write_file_synced(p.tmp_dir / "overlay.png", encode_overlay_png(overlay));
   } catch (...) {
     // A capture committed after this holds no torn result.
     std::error_code ec;

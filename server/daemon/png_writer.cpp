@@ -254,19 +254,22 @@ void filter_rows(const cv::Mat& image, int r0, int r1, std::vector<uint8_t>& raw
 
 }  // namespace
 
-std::vector<uint8_t> encode_png(const cv::Mat& image) {
+namespace {
+
+// The PNG of `image` (CV_16UC1, CV_8UC1 or CV_8UC3); with `palette_rgb` (3 bytes an entry)
+// a CV_8UC1 image holds palette indices.
+std::vector<uint8_t> encode(const cv::Mat& image, const std::vector<uint8_t>* palette_rgb) {
   const int type = image.type();
-  if (type != CV_16UC1 && type != CV_8UC1 && type != CV_8UC3)
-    throw std::invalid_argument("encode_png: expected CV_16UC1, CV_8UC1 or CV_8UC3, got type " + std::to_string(type));
-  if (image.empty()) throw std::invalid_argument("encode_png: empty image");
   // Strips of about 1 MB, filtered and coded in the cache and side by side on the cores,
   // each into its own slot of one buffer, then moved together.
   const size_t row_bytes = static_cast<size_t>(image.cols) * image.elemSize() + 1;
   const int rows_per_strip = static_cast<int>(std::max<size_t>(1, (size_t{1} << 20) / row_bytes));
   const int strips = (image.rows + rows_per_strip - 1) / rows_per_strip;
   const size_t slot = deflate_bound(static_cast<size_t>(rows_per_strip) * row_bytes);
-  constexpr size_t kHead = 8 + 25 + 8 + 2;  // signature, IHDR, IDAT length and type, zlib header
-  std::vector<uint8_t> out(kHead + slot * static_cast<size_t>(strips) + 4 + 4 + 12);
+  // Signature, IHDR, PLTE when indexed, IDAT length and type, zlib header.
+  const size_t plte = palette_rgb ? 12 + palette_rgb->size() : 0;
+  const size_t head = 8 + 25 + plte + 8 + 2;
+  std::vector<uint8_t> out(head + slot * static_cast<size_t>(strips) + 4 + 4 + 12);
   std::vector<size_t> coded(static_cast<size_t>(strips));
   std::vector<uint32_t> adler(static_cast<size_t>(strips));
   std::vector<size_t> raw_size(static_cast<size_t>(strips));
@@ -277,20 +280,20 @@ std::vector<uint8_t> encode_png(const cv::Mat& image) {
       filter_rows(image, s * rows_per_strip, std::min(image.rows, (s + 1) * rows_per_strip), raw);
       raw_size[k] = raw.size();
       adler[k] = libdeflate_adler32(1, raw.data(), raw.size());
-      coded[k] = deflate_strip(raw.data(), raw.size(), s + 1 == strips, out.data() + kHead + k * slot);
+      coded[k] = deflate_strip(raw.data(), raw.size(), s + 1 == strips, out.data() + head + k * slot);
     }
   });
-  size_t at = kHead;
+  size_t at = head;
   uint32_t a = adler[0];
   for (size_t k = 0; k < coded.size(); ++k) {
-    std::memmove(out.data() + at, out.data() + kHead + k * slot, coded[k]);
+    std::memmove(out.data() + at, out.data() + head + k * slot, coded[k]);
     at += coded[k];
     if (k > 0) a = static_cast<uint32_t>(adler32_combine(a, adler[k], static_cast<z_off_t>(raw_size[k])));
   }
   put_u32(out.data() + at, a);  // zlib trailer: Adler-32 of the filtered rows
   at += 4;
 
-  // Signature, IHDR, then the IDAT chunk around the zlib stream, its CRC, and IEND.
+  // Signature, IHDR, PLTE, then the IDAT chunk around the zlib stream, its CRC, and IEND.
   static constexpr uint8_t kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
   std::memcpy(out.data(), kSignature, 8);
   uint8_t* ihdr = out.data() + 8;
@@ -298,21 +301,83 @@ std::vector<uint8_t> encode_png(const cv::Mat& image) {
   std::memcpy(ihdr + 4, "IHDR", 4);
   put_u32(ihdr + 8, static_cast<uint32_t>(image.cols));
   put_u32(ihdr + 12, static_cast<uint32_t>(image.rows));
-  ihdr[16] = type == CV_16UC1 ? 16 : 8;  // bit depth
-  ihdr[17] = type == CV_8UC3 ? 2 : 0;    // colour type: RGB or gray
-  ihdr[18] = ihdr[19] = ihdr[20] = 0;    // deflate, adaptive filtering, no interlace
+  ihdr[16] = type == CV_16UC1 ? 16 : 8;                             // bit depth
+  ihdr[17] = palette_rgb ? 3 : type == CV_8UC3 ? 2 : 0;             // colour type: indexed, RGB or gray
+  ihdr[18] = ihdr[19] = ihdr[20] = 0;                               // deflate, adaptive filtering, no interlace
   put_u32(ihdr + 21, libdeflate_crc32(0, ihdr + 4, 17));
-  uint8_t* idat = out.data() + 33;
-  put_u32(idat, static_cast<uint32_t>(at - 41));
+  if (palette_rgb) {
+    uint8_t* p = out.data() + 33;
+    put_u32(p, static_cast<uint32_t>(palette_rgb->size()));
+    std::memcpy(p + 4, "PLTE", 4);
+    std::memcpy(p + 8, palette_rgb->data(), palette_rgb->size());
+    put_u32(p + 8 + palette_rgb->size(), libdeflate_crc32(0, p + 4, 4 + palette_rgb->size()));
+  }
+  uint8_t* idat = out.data() + 33 + plte;
+  put_u32(idat, static_cast<uint32_t>(at - (head - 2)));
   std::memcpy(idat + 4, "IDAT", 4);
   idat[8] = 0x78;  // deflate, 32 KiB window
   idat[9] = 0x01;  // no dictionary; (0x7801 % 31 == 0)
-  put_u32(out.data() + at, libdeflate_crc32(0, idat + 4, at - 37));
+  put_u32(out.data() + at, libdeflate_crc32(0, idat + 4, at - (head - 6)));
   at += 4;
   static constexpr uint8_t kIend[12] = {0, 0, 0, 0, 'I', 'E', 'N', 'D', 0xae, 0x42, 0x60, 0x82};
   std::memcpy(out.data() + at, kIend, 12);
   out.resize(at + 12);
   return out;
+}
+
+void check_input(const cv::Mat& image, const char* who, std::initializer_list<int> types, const char* expected) {
+  if (std::find(types.begin(), types.end(), image.type()) == types.end())
+    throw std::invalid_argument(std::string(who) + ": expected " + expected + ", got type " + std::to_string(image.type()));
+  if (image.empty()) throw std::invalid_argument(std::string(who) + ": empty image");
+}
+
+}  // namespace
+
+std::vector<uint8_t> encode_png(const cv::Mat& image) {
+  check_input(image, "encode_png", {CV_16UC1, CV_8UC1, CV_8UC3}, "CV_16UC1, CV_8UC1 or CV_8UC3");
+  return encode(image, nullptr);
+}
+
+std::vector<uint8_t> encode_overlay_png(const cv::Mat& bgr) {
+  check_input(bgr, "encode_overlay_png", {CV_8UC3}, "CV_8UC3");
+  // The colours that are not gray, in order of first appearance (an overlay draws a few).
+  std::vector<cv::Vec3b> colours;
+  const auto colour_index = [&](const cv::Vec3b& c) -> int {
+    for (size_t i = 0; i < colours.size(); ++i)
+      if (colours[i] == c) return static_cast<int>(i);
+    return -1;
+  };
+  constexpr size_t kMaxColours = 16;  // beyond this the overlay is written as RGB
+  for (int r = 0; r < bgr.rows && colours.size() <= kMaxColours; ++r) {
+    const auto* p = bgr.ptr<cv::Vec3b>(r);
+    for (int c = 0; c < bgr.cols; ++c)
+      if ((p[c][0] != p[c][1] || p[c][1] != p[c][2]) && colour_index(p[c]) < 0) {
+        colours.push_back(p[c]);
+        if (colours.size() > kMaxColours) break;
+      }
+  }
+  if (colours.size() > kMaxColours) return encode(bgr, nullptr);
+  // Palette: `levels` grays from black to white, then the colours.
+  const int levels = 256 - static_cast<int>(colours.size());
+  std::vector<uint8_t> palette;
+  for (int g = 0; g < levels; ++g) {
+    const auto v = static_cast<uint8_t>((g * 255 + (levels - 1) / 2) / (levels - 1));
+    palette.insert(palette.end(), {v, v, v});
+  }
+  for (const auto& c : colours) palette.insert(palette.end(), {c[2], c[1], c[0]});
+  std::array<uint8_t, 256> gray_index{};
+  for (int v = 0; v < 256; ++v) gray_index[static_cast<size_t>(v)] = static_cast<uint8_t>((v * (levels - 1) + 127) / 255);
+  cv::Mat index(bgr.size(), CV_8UC1);
+  cv::parallel_for_(cv::Range(0, bgr.rows), [&](const cv::Range& rows) {
+    for (int r = rows.start; r < rows.end; ++r) {
+      const auto* p = bgr.ptr<cv::Vec3b>(r);
+      uint8_t* q = index.ptr<uint8_t>(r);
+      for (int c = 0; c < bgr.cols; ++c)
+        q[c] = p[c][0] == p[c][1] && p[c][1] == p[c][2] ? gray_index[p[c][0]]
+                                                         : static_cast<uint8_t>(levels + colour_index(p[c]));
+    }
+  });
+  return encode(index, &palette);
 }
 
 }  // namespace sta::daemon

@@ -18,4 +18,10 @@ namespace sta::daemon {
 // std::invalid_argument naming the type otherwise.
 std::vector<uint8_t> encode_png(const cv::Mat& image);
 
+// An overlay (a picture for people: a gray image with marks drawn in a few colours), as an
+// indexed PNG: a third of the RGB bytes to code and write. The marks' colours are kept exactly
+// (up to 16; with more the overlay is written as RGB); the grays become 256 - colours levels,
+// each within half a step of 255 / (255 - colours) of its value. CV_8UC3 (BGR) only.
+std::vector<uint8_t> encode_overlay_png(const cv::Mat& bgr);
+
 }  // namespace sta::daemon

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 namespace sta::daemon {
 namespace {
@@ -75,6 +76,44 @@ TEST(PngWriter, ColourIsWrittenAsTheViewerSeesIt) {
   cv::Mat red(2, 2, CV_8UC3, cv::Scalar(0, 0, 255));
   const cv::Mat back = cv::imdecode(encode_png(red), cv::IMREAD_COLOR);
   EXPECT_EQ(back.at<cv::Vec3b>(1, 1), cv::Vec3b(0, 0, 255));
+}
+
+TEST(PngWriter, AnOverlayKeepsItsMarksExactAndItsGraysWithinHalfAStep) {
+  // A gray ramp (every level) with marks in 7 colours, as the localizers draw them.
+  cv::Mat bgr(300, 512, CV_8UC3);
+  for (int r = 0; r < bgr.rows; ++r)
+    for (int c = 0; c < bgr.cols; ++c) bgr.at<cv::Vec3b>(r, c) = cv::Vec3b::all(static_cast<uint8_t>((c + r) % 256));
+  const std::vector<cv::Scalar> marks = {{0, 255, 0}, {0, 255, 255}, {255, 255, 0}, {0, 0, 255},
+                                         {255, 0, 0}, {255, 0, 255}, {0, 128, 255}};
+  for (size_t i = 0; i < marks.size(); ++i)
+    cv::circle(bgr, {40 + 60 * static_cast<int>(i), 150}, 25, marks[i], 3);
+  const auto bytes = encode_overlay_png(bgr);
+  const cv::Mat back = cv::imdecode(bytes, cv::IMREAD_COLOR);
+  ASSERT_EQ(back.size(), bgr.size());
+  int colour_pixels = 0;
+  double worst_gray = 0;
+  for (int r = 0; r < bgr.rows; ++r)
+    for (int c = 0; c < bgr.cols; ++c) {
+      const auto a = bgr.at<cv::Vec3b>(r, c), b = back.at<cv::Vec3b>(r, c);
+      if (a[0] != a[1] || a[1] != a[2]) {
+        ++colour_pixels;
+        ASSERT_EQ(a, b) << "a mark's colour changed at " << r << "," << c;
+      } else {
+        ASSERT_EQ(b[0], b[1]);
+        ASSERT_EQ(b[1], b[2]);
+        worst_gray = std::max(worst_gray, std::abs(double(a[0]) - b[0]));
+      }
+    }
+  EXPECT_GT(colour_pixels, 1000);
+  EXPECT_LE(worst_gray, 0.5 * 255.0 / (256 - 7 - 1) + 0.5);  // half a step, rounded to a level
+  EXPECT_LT(bytes.size(), encode_png(bgr).size() / 2) << "indexed should be well under the RGB size";
+}
+
+TEST(PngWriter, AnOverlayWithManyColoursIsWrittenAsRgb) {
+  const cv::Mat noise = random_image(64, 80, CV_8UC3, 4);
+  const cv::Mat back = cv::imdecode(encode_overlay_png(noise), cv::IMREAD_COLOR);
+  EXPECT_EQ(cv::norm(back, noise, cv::NORM_INF), 0.0);
+  EXPECT_THROW((void)encode_overlay_png(cv::Mat(4, 4, CV_8UC1, cv::Scalar(0))), std::invalid_argument);
 }
 
 TEST(PngWriter, OtherTypesAreRefusedByName) {
