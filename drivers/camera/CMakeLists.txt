@@ -8,6 +8,7 @@ add_library(sta_camera
   v4l2_format.cpp
   v4l2_device.cpp
   v4l2_camera.cpp
+  aravis_fake_camera_process.cpp
   camera_factory.cpp)
 target_include_directories(sta_camera PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_camera PUBLIC sta_model opencv_core Threads::Threads PRIVATE PkgConfig::ARAVIS sta_warnings)

@@ -2,6 +2,7 @@
 // at its largest size, per GigE packet size, with the CPU both ends spend.
 // Measured, not asserted: it prints figures, it checks nothing.
 #include "drivers/camera/aravis_camera.hpp"
+#include "drivers/camera/aravis_fake_camera_process.hpp"
 #include "server/tools.hpp"
 
 #include <CLI/CLI.hpp>
@@ -24,55 +25,6 @@ namespace sta {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-// arv-fake-gv-camera-0.8 as a child process on loopback.
-class FakeCameraProcess {
- public:
-  explicit FakeCameraProcess(const std::string& address) {
-    pid_ = fork();
-    if (pid_ < 0) throw std::runtime_error("fork failed");
-    if (pid_ == 0) {
-      const int null = ::open("/dev/null", O_WRONLY);
-      dup2(null, STDOUT_FILENO);
-      dup2(null, STDERR_FILENO);
-      execlp("arv-fake-gv-camera-0.8", "arv-fake-gv-camera-0.8", "-i", address.c_str(), static_cast<char*>(nullptr));
-      _exit(127);
-    }
-    const auto deadline = Clock::now() + std::chrono::seconds(10);
-    while (Clock::now() < deadline) {
-      if (waitpid(pid_, nullptr, WNOHANG) == pid_) {
-        pid_ = -1;
-        throw std::runtime_error("arv-fake-gv-camera-0.8 exited at start (not installed, or " + address +
-                                 ":3956 already taken?)");
-      }
-      GError* error = nullptr;
-      if (ArvCamera* c = arv_camera_new(address.c_str(), &error)) {
-        g_object_unref(c);
-        return;
-      }
-      g_clear_error(&error);
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    }
-    stop();
-    throw std::runtime_error("arv-fake-gv-camera-0.8 did not answer on " + address + " within 10 s");
-  }
-  ~FakeCameraProcess() { stop(); }
-  FakeCameraProcess(const FakeCameraProcess&) = delete;
-  FakeCameraProcess& operator=(const FakeCameraProcess&) = delete;
-  [[nodiscard]] pid_t pid() const { return pid_; }
-
- private:
-  void stop() {
-    if (pid_ <= 0) return;
-    ::kill(pid_, SIGTERM);
-    for (int i = 0; i < 50 && waitpid(pid_, nullptr, WNOHANG) != pid_; ++i)
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    ::kill(pid_, SIGKILL);
-    waitpid(pid_, nullptr, 0);
-    pid_ = -1;
-  }
-  pid_t pid_ = -1;
-};
 
 double self_cpu_s() {
   rusage u{};
@@ -193,9 +145,9 @@ int bench_camera_tool_main(int argc, char** argv) {
     }
   const PixelFormat format = format_name == "mono8" ? PixelFormat::mono8 : PixelFormat::mono16;
 
-  std::unique_ptr<FakeCameraProcess> fake;
+  std::unique_ptr<AravisFakeCameraProcess> fake;
   try {
-    if (!use_existing) fake = std::make_unique<FakeCameraProcess>(address);
+    if (!use_existing) fake = std::make_unique<AravisFakeCameraProcess>(address, std::chrono::seconds(10));
   } catch (const std::exception& e) {
     fmt::print(stderr, "bench-camera: {}\n", e.what());
     return 1;

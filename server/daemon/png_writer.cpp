@@ -1,6 +1,9 @@
 #include "server/daemon/png_writer.hpp"
 
 #include <libdeflate.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 #include <zlib.h>
 #include <opencv2/core/utility.hpp>
 
@@ -222,6 +225,35 @@ size_t deflate_strip(const uint8_t* data, size_t n, bool final, uint8_t* out) {
   return w.size();
 }
 
+// Sixteen bytes at a time with SSE2, which every x86-64 CPU has: the filter pass was a fifth
+// of the encoding.
+void swap_bytes16(const uint8_t* in, size_t n, uint8_t* out) {
+  size_t k = 0;
+#if defined(__SSE2__)
+  for (; k + 16 <= n; k += 16) {
+    const __m128i x = _mm_loadu_si128(reinterpret_cast<const __m128i*>(in + k));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + k), _mm_or_si128(_mm_slli_epi16(x, 8), _mm_srli_epi16(x, 8)));
+  }
+#endif
+  for (; k + 1 < n; k += 2) {
+    out[k] = in[k + 1];
+    out[k + 1] = in[k];
+  }
+}
+
+// out[k] = line[k] - line[k - bpp] for k in [bpp, n): PNG's Sub filter.
+void sub_filter(const uint8_t* line, size_t n, size_t bpp, uint8_t* out) {
+  size_t k = bpp;
+#if defined(__SSE2__)
+  for (; k + 16 <= n; k += 16) {
+    const __m128i a = _mm_loadu_si128(reinterpret_cast<const __m128i*>(line + k));
+    const __m128i b = _mm_loadu_si128(reinterpret_cast<const __m128i*>(line + k - bpp));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + k), _mm_sub_epi8(a, b));
+  }
+#endif
+  for (; k < n; ++k) out[k] = static_cast<uint8_t>(line[k] - line[k - bpp]);
+}
+
 // Filtered scanlines of rows [r0, r1): a filter byte (1 = Sub), then each byte less the one
 // a pixel before, samples big-endian and RGB as PNG wants them.
 void filter_rows(const cv::Mat& image, int r0, int r1, std::vector<uint8_t>& raw) {
@@ -232,10 +264,9 @@ void filter_rows(const cv::Mat& image, int r0, int r1, std::vector<uint8_t>& raw
   std::vector<uint8_t> line(row);
   for (int r = r0; r < r1; ++r) {
     const uint8_t* in = image.ptr<uint8_t>(r);
+    const uint8_t* samples = line.data();
     if (type == CV_16UC1) {
-      const auto* in16 = reinterpret_cast<const uint16_t*>(in);
-      auto* line16 = reinterpret_cast<uint16_t*>(line.data());
-      for (int k = 0; k < image.cols; ++k) line16[k] = static_cast<uint16_t>(in16[k] << 8 | in16[k] >> 8);
+      swap_bytes16(in, row, line.data());
     } else if (type == CV_8UC3) {
       for (size_t k = 0; k < row; k += 3) {
         line[k] = in[k + 2];
@@ -243,12 +274,12 @@ void filter_rows(const cv::Mat& image, int r0, int r1, std::vector<uint8_t>& raw
         line[k + 2] = in[k];
       }
     } else {
-      std::copy(in, in + row, line.begin());
+      samples = in;
     }
     uint8_t* o = raw.data() + static_cast<size_t>(r - r0) * (row + 1);
     o[0] = 1;
-    for (size_t k = 0; k < bpp; ++k) o[1 + k] = line[k];
-    for (size_t k = bpp; k < row; ++k) o[1 + k] = static_cast<uint8_t>(line[k] - line[k - bpp]);
+    std::memcpy(o + 1, samples, bpp);
+    sub_filter(samples, row, bpp, o + 1);
   }
 }
 
