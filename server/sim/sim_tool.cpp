@@ -7,7 +7,7 @@
 #include "simulators/render/effects.hpp"
 #include "simulators/render/renderer.hpp"
 #include "simulators/render/sensor.hpp"
-#include "simulators/tools/capture_writer.hpp"
+#include "simulators/capture/capture_writer.hpp"
 
 #include <CLI/CLI.hpp>
 #include <fmt/core.h>

@@ -6,7 +6,7 @@ add_library(sta_sim_gige
 target_include_directories(sta_sim_gige PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_sim_gige
   PUBLIC sta_render sta_icd sta_model Threads::Threads
-  PRIVATE sta_sim_tools PkgConfig::ARAVIS sta_warnings)
+  PRIVATE sta_sim_capture PkgConfig::ARAVIS sta_warnings)
 
 # The GenICam description sim-gige serves, compiled into the library so that the device does
 # not depend on where an XML file is installed. Editing the XML re-runs this step.

@@ -2,7 +2,7 @@
 
 #include "algorithms/geometry/camera_projection.hpp"
 #include "protocol/icd/icd_loader.hpp"
-#include "simulators/tools/sim_config.hpp"
+#include "simulators/capture/sim_config.hpp"
 
 #include <cmath>
 #include <stdexcept>

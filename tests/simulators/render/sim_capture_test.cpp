@@ -2,7 +2,7 @@
 #include "algorithms/geometry/pose.hpp"
 #include "protocol/capture/capture_format.hpp"
 #include "protocol/icd/yaml_reader.hpp"
-#include "simulators/tools/capture_writer.hpp"
+#include "simulators/capture/capture_writer.hpp"
 #include "tests/simulators/render/sim_test_context.hpp"
 #include "tests/test_support.hpp"
 

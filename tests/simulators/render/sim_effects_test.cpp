@@ -2,7 +2,7 @@
 #include "algorithms/geometry/pose.hpp"
 #include "protocol/capture/capture_format.hpp"
 #include "simulators/render/effects.hpp"
-#include "simulators/tools/capture_writer.hpp"
+#include "simulators/capture/capture_writer.hpp"
 #include "tests/simulators/render/sim_test_context.hpp"
 
 #include <gtest/gtest.h>

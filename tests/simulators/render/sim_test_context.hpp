@@ -2,7 +2,7 @@
 // at a quarter of its resolution (fast captures).
 #pragma once
 
-#include "simulators/tools/capture_writer.hpp"
+#include "simulators/capture/capture_writer.hpp"
 #include "tests/simulators/render/render_test_support.hpp"
 #include "tests/test_support.hpp"
 

@@ -1,4 +1,4 @@
-#include "simulators/tools/sim_config.hpp"
+#include "simulators/capture/sim_config.hpp"
 
 #include "algorithms/geometry/pose.hpp"
 #include "protocol/icd/yaml_reader.hpp"

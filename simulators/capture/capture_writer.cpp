@@ -1,4 +1,4 @@
-#include "simulators/tools/capture_writer.hpp"
+#include "simulators/capture/capture_writer.hpp"
 
 #include "algorithms/geometry/pose.hpp"
 #include "algorithms/geometry/viewpoint.hpp"

@@ -5,7 +5,7 @@
 #include "algorithms/model/icd_types.hpp"
 #include "simulators/render/effects.hpp"
 #include "simulators/render/renderer.hpp"
-#include "simulators/tools/sim_config.hpp"
+#include "simulators/capture/sim_config.hpp"
 
 #include <filesystem>
 #include <memory>
