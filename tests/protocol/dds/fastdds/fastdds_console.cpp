@@ -1,4 +1,5 @@
 #include "tests/protocol/dds/fastdds/fastdds_console.hpp"
+#include "tests/support/wait.hpp"
 
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
@@ -15,7 +16,6 @@
 
 #include <chrono>
 #include <stdexcept>
-#include <thread>
 
 namespace sta::fastdds {
 namespace {
@@ -147,14 +147,13 @@ Console::Console(const ConsoleOptions& options) : impl_(std::make_unique<Impl>()
 Console::~Console() = default;
 
 bool Console::wait_for_server(std::chrono::milliseconds timeout) {
-  const auto end = std::chrono::steady_clock::now() + timeout;
-  for (;;) {
-    fdds::PublicationMatchedStatus st;
-    impl_->commands->get_publication_matched_status(st);
-    if (st.current_count > 0) return true;
-    if (std::chrono::steady_clock::now() > end) return false;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
+  return sta::test::wait_until(
+      [&] {
+        fdds::PublicationMatchedStatus st;
+        impl_->commands->get_publication_matched_status(st);
+        return st.current_count > 0;
+      },
+      timeout, std::chrono::milliseconds(20));
 }
 
 std::string Console::send(const std::string& kind, const std::string& params_json) {
