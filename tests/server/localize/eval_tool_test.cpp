@@ -31,13 +31,7 @@ const fs::path& sim_capture() {
 
 // dataset/<name> copied from the simulated capture, its manifest and folder edited by `edit`.
 void add_copy(const fs::path& dataset, const std::string& name, const std::function<void(json&, const fs::path&)>& edit) {
-  const fs::path d = dataset / name;
-  fs::create_directories(d);
-  for (const auto& e : fs::directory_iterator(sim_capture()))
-    if (e.is_regular_file() && e.path().filename() != "result.json") fs::copy(e.path(), d / e.path().filename());
-  json m = read_json(d / "capture.json");
-  edit(m, d);
-  std::ofstream(d / "capture.json") << m.dump(2);
+  test::copy_capture_edited(sim_capture(), dataset / name, edit);
 }
 
 auto with_seed(std::uint64_t seed) {

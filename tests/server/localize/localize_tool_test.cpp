@@ -35,11 +35,7 @@ const fs::path& sim_capture() {
 // A copy of the simulated capture with its manifest edited by `edit`.
 fs::path edited_copy(const std::string& name, const std::function<void(json&, const fs::path&)>& edit) {
   const fs::path d = test::scratch_dir("localize_" + name);
-  for (const auto& e : fs::directory_iterator(sim_capture()))
-    if (e.path().filename() != "result.json") fs::copy(e.path(), d / e.path().filename());
-  json m = read_json(d / "capture.json");
-  edit(m, d);
-  std::ofstream(d / "capture.json") << m.dump(2);
+  test::copy_capture_edited(sim_capture(), d, edit);
   return d;
 }
 

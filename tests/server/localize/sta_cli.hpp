@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <sstream>
 #include <string>
 
@@ -50,6 +51,18 @@ inline std::filesystem::path sim_far_capture(const std::string& name) {
     run("sim capture --target bit_carousel --viewpoint far --seed 7 --sun 20,40 --supersample 3 --threads 2 --out " + d.string());
   }
   return d;
+}
+
+// The files of capture `from` (without its result.json) copied into `to`, then its manifest
+// edited by `edit` (which may also change the copied folder) and written back.
+inline void copy_capture_edited(const std::filesystem::path& from, const std::filesystem::path& to,
+                                const std::function<void(nlohmann::json&, const std::filesystem::path&)>& edit) {
+  std::filesystem::create_directories(to);
+  for (const auto& e : std::filesystem::directory_iterator(from))
+    if (e.is_regular_file() && e.path().filename() != "result.json") std::filesystem::copy(e.path(), to / e.path().filename());
+  nlohmann::json m = read_json(to / "capture.json");
+  edit(m, to);
+  std::ofstream(to / "capture.json") << m.dump(2);
 }
 
 }  // namespace sta::test
