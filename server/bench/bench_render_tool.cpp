@@ -3,6 +3,7 @@
 #include "algorithms/geometry/pose.hpp"
 #include "algorithms/geometry/viewpoint.hpp"
 #include "protocol/icd/icd_loader.hpp"
+#include "server/bench/bench_clock.hpp"
 #include "server/tools.hpp"
 #include "simulators/render/effects.hpp"
 #include "simulators/render/renderer.hpp"
@@ -14,24 +15,15 @@
 #include <opencv2/core.hpp>
 
 #include <chrono>
-#include <ctime>
 #include <thread>
 
 namespace sta {
 
 namespace {
 
-// CPU time of the calling thread: on a shared, loaded machine this is what one render costs
-// one core, whatever else runs.
-double thread_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-}
-
-double ms_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
+// The calling thread's CPU time is what one render costs one core on a loaded machine.
+using bench::ms_since;
+using bench::thread_cpu_ms;
 
 // The camera pose of the benchmark view: the named viewpoint (rga: 0.40 m straight above).
 Pose bench_pose(const Icd& icd, const std::string& target, const std::string& viewpoint, const render::Scene& scene) {
