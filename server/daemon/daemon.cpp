@@ -31,6 +31,13 @@ dds::ArmState to_dds(ArmState s) {
   return dds::ArmState::disconnected;
 }
 
+// An Eigen matrix into a DDS array, row by row (the IDL's layout for poses and covariances).
+template <class M, class A>
+void row_major(const M& m, A& to) {
+  for (Eigen::Index r = 0; r < m.rows(); ++r)
+    for (Eigen::Index c = 0; c < m.cols(); ++c) to[static_cast<size_t>(r * m.cols() + c)] = m(r, c);
+}
+
 std::string ns_text(int64_t ns) { return fmt::format("{:.1f} ms", static_cast<double>(ns) / 1e6); }
 
 double ms_since(std::chrono::steady_clock::time_point t0) {
@@ -358,9 +365,7 @@ void Daemon::telemetry_loop() {
     dds::Telemetry t;
     t.server_id = config_.server_id;
     const auto tel = hw_.arm->telemetry();
-    const Eigen::Matrix4d M = tel.T_base_flange.matrix();
-    for (int r = 0; r < 4; ++r)
-      for (int c = 0; c < 4; ++c) t.T_base_flange[static_cast<size_t>(r * 4 + c)] = M(r, c);
+    row_major(tel.T_base_flange.matrix(), t.T_base_flange);
     t.arm_state = to_dds(tel.state);
     t.arm_fault_code = tel.fault_code;
     t.exposure_us = exposure;
@@ -616,10 +621,6 @@ void Daemon::publish_image(const std::string& command_id, const FrameToArchive& 
 void Daemon::publish_localization(const std::string& command_id, const std::string& viewpoint, const std::string& capture,
                                   const LocalizationResult& result, const std::optional<Pose>& T_base_target) {
   constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-  const auto row_major = [](const auto& M, auto& to) {
-    for (Eigen::Index r = 0; r < M.rows(); ++r)
-      for (Eigen::Index c = 0; c < M.cols(); ++c) to[static_cast<size_t>(r * M.cols() + c)] = M(r, c);
-  };
   dds::Localization l;
   l.server_id = config_.server_id;
   l.command_id = command_id;
@@ -629,21 +630,11 @@ void Daemon::publish_localization(const std::string& command_id, const std::stri
   l.T_cam_target.fill(kNaN);
   l.T_base_target.fill(kNaN);
   l.covariance.fill(kNaN);
-  l.crb_ratio = kNaN;
+  l.crb_ratio = worst_sigma_over_crb(result).value_or(kNaN);
   if (result.T_cam_target) row_major(result.T_cam_target->matrix(), l.T_cam_target);
   if (T_base_target) row_major(T_base_target->matrix(), l.T_base_target);
   l.pose_valid = result.T_cam_target && T_base_target;
-  if (result.covariance_6x6) {
-    row_major(*result.covariance_6x6, l.covariance);
-    // How far the reported sigmas are above the measurement-only bound, the worst component.
-    const auto& crb = result.diagnostics.value("crb_sigma_rotvec_rad_t_m", json());
-    if (crb.is_array() && crb.size() == 6) {
-      double worst = 0.0;
-      for (int i = 0; i < 6; ++i)
-        worst = std::max(worst, std::sqrt((*result.covariance_6x6)(i, i)) / crb[static_cast<size_t>(i)].get<double>());
-      l.crb_ratio = worst;
-    }
-  }
+  if (result.covariance_6x6) row_major(*result.covariance_6x6, l.covariance);
   l.capture_path = capture;
   l.stamp_ns = dds::now_ns();
   try {

@@ -255,6 +255,17 @@ LocalizationResult localize_capture(const Capture& c, const Icd& icd, const Loca
   return localize_images(c, load_capture_images(c), icd, opt, cache, detail, pre_out);
 }
 
+std::optional<double> worst_sigma_over_crb(const LocalizationResult& r) {
+  const auto it = r.diagnostics.find("crb_sigma_rotvec_rad_t_m");
+  if (!r.covariance_6x6 || it == r.diagnostics.end() || !it->is_array() || it->size() != 6) return std::nullopt;
+  double worst = 0.0;
+  for (size_t i = 0; i < 6; ++i) {
+    const auto k = static_cast<Eigen::Index>(i);
+    worst = std::max(worst, std::sqrt((*r.covariance_6x6)(k, k)) / (*it)[i].get<double>());
+  }
+  return worst;
+}
+
 cv::Mat bit_carousel_overlay(const PreprocessedCapture& pre, const CameraModel& cam, const BitCarouselModel& model,
                              const bit_carousel::Localization& loc) {
   cv::Mat gray;

@@ -129,6 +129,11 @@ LocalizationResult localize_capture(const Capture& capture, const Icd& icd, cons
                                     LocalizeDetail* detail = nullptr, PreprocessedCapture* pre_out = nullptr,
                                     PreprocessorCache* cache = nullptr);
 
+// How far the reported uncertainty is above the measurement-only bound: the largest ratio,
+// over the six pose components, of the reported sigma to the Cramer-Rao sigma this file's
+// localizers put in the diagnostics. nullopt without a covariance or a CRB.
+std::optional<double> worst_sigma_over_crb(const LocalizationResult& r);
+
 // Operator overlay (BGR, 8 bit): detections, the instantiated ring model and its matches,
 // the reprojected static ring for the estimated pose, the glove marks.
 cv::Mat bit_carousel_overlay(const PreprocessedCapture& pre, const CameraModel& cam, const BitCarouselModel& model,
