@@ -384,4 +384,14 @@ void AravisCamera::add_device_stats(CameraStats& s) const {
   }
 }
 
+bool aravis_device_answers(const std::string& address) {
+  GError* error = nullptr;
+  if (ArvCamera* cam = arv_camera_new(address.c_str(), &error)) {
+    g_object_unref(cam);
+    return true;
+  }
+  g_clear_error(&error);
+  return false;
+}
+
 }  // namespace sta

@@ -80,4 +80,9 @@ class AravisCamera final : public CameraBase {
   std::atomic<bool> control_lost_{false};
 };
 
+// Whether a GigE Vision / USB3 Vision device answers its control channel at `address` (a
+// direct open by address, no discovery broadcast): the readiness check of a camera started
+// as a process (the fake and simulated cameras).
+bool aravis_device_answers(const std::string& address);
+
 }  // namespace sta

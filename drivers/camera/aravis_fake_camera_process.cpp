@@ -1,6 +1,6 @@
 #include "drivers/camera/aravis_fake_camera_process.hpp"
 
-#include <arv.h>
+#include "drivers/camera/aravis_camera.hpp"
 
 #include <csignal>
 #include <stdexcept>
@@ -15,16 +15,6 @@ namespace sta {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-bool answers(const std::string& address) {
-  GError* error = nullptr;
-  if (ArvCamera* cam = arv_camera_new(address.c_str(), &error)) {
-    g_object_unref(cam);
-    return true;
-  }
-  g_clear_error(&error);
-  return false;
-}
 
 }  // namespace
 
@@ -52,7 +42,7 @@ void AravisFakeCameraProcess::start() {
       throw std::runtime_error("arv-fake-gv-camera-0.8 exited at start (not installed, or " + address_ +
                                ":3956 already taken?)");
     }
-    if (answers(address_)) return;
+    if (aravis_device_answers(address_)) return;
     if (Clock::now() > deadline) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }

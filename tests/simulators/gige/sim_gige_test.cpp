@@ -12,7 +12,6 @@
 #include "simulators/gige/sim_gige_camera.hpp"
 #include "tests/server/daemon/process.hpp"
 #include "tests/support/arm_socket.hpp"
-#include "tests/support/gige_device.hpp"
 
 #include <gtest/gtest.h>
 
@@ -110,7 +109,7 @@ class SimBench {
  private:
   // Ready when the device answers its control channel (a direct open, no discovery).
   void wait_for_camera() {
-    const bool answered = test::wait_until([&] { return !gige_->running() || test::gige_device_answers(kAddress); },
+    const bool answered = test::wait_until([&] { return !gige_->running() || aravis_device_answers(kAddress); },
                                            60s, 100ms);
     if (!gige_->running()) throw std::runtime_error("sta sim-gige exited at start: " + gige_->err());
     if (!answered) throw std::runtime_error("sta sim-gige did not answer on 127.0.0.1 within 60 s: " + gige_->err());
