@@ -82,19 +82,8 @@ struct GloveMarkMatch {
   Eigen::Vector2d detected_px = Eigen::Vector2d::Zero();
 };
 
-struct Localization {
-  std::string status = "failed";  // ok | alarm | failed (sta-result/1)
-  std::string error;              // one sentence when not ok
-  std::optional<Pose> T_cam_target;
-  // Rotvec then t, camera frame: measurement + calibration (what sta-result/1 reports).
-  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
-  // The two parts: the static bolts' measurement noise (CRB scaled by the residual scatter),
-  // and the camera's stated calibration uncertainty propagated through the pose (a pose
-  // error no localizer can remove: a principal point off by 1 px moves the pose sideways by
-  // z/f, about 0.3 mm at the far viewpoint).
-  Eigen::Matrix<double, 6, 6> covariance_measurement = Eigen::Matrix<double, 6, 6>::Zero();
-  Eigen::Matrix<double, 6, 6> covariance_calibration = Eigen::Matrix<double, 6, 6>::Zero();
-  Eigen::Matrix<double, 6, 6> crb = Eigen::Matrix<double, 6, 6>::Zero();  // measurement-only bound (exact camera)
+// The pose fields (PoseEstimate) come from the static bolts; the rest is the glove and diagnostics.
+struct Localization : PoseEstimate {
   std::optional<Eigen::Vector2d> glove_offset_mm;
   // The marks' own scatter, plus the pose's measurement covariance and the calibration
   // uncertainty carried through the offset (the offset is measured relative to the pose).
@@ -107,8 +96,6 @@ struct Localization {
   std::vector<Eigen::Vector2d> ring_model_px;        // instantiated 2D ring model (static, then dynamic)
   std::vector<GloveMarkMatch> glove_marks;
   double hub_rotation_deg = 0.0;                     // estimated modulo the hub's bolt spacing
-  double reprojection_rms_px = 0.0;
-  double chi2_per_dof = 0.0;
   int ransac_iterations = 0;
   int guided_detections = 0;  // static bolts found only by the search where the pose put them
   DetectorStats detector;

@@ -243,4 +243,14 @@ std::optional<CirclePnpSolution> circle_pnp_refine(const CameraModel& cam, std::
   return sol;
 }
 
+void adopt_pose_solution(PoseEstimate& L, const CirclePnpSolution& s) {
+  L.T_cam_target = s.T_cam_target;
+  L.covariance = s.covariance;
+  L.covariance_measurement = s.measurement_covariance;
+  L.covariance_calibration = s.calibration_covariance;
+  L.crb = s.crb;
+  L.reprojection_rms_px = s.rms_px;
+  L.chi2_per_dof = s.dof > 0 ? s.chi2 / s.dof : 0.0;
+}
+
 }  // namespace sta

@@ -7,6 +7,7 @@
 // uncertainty adds, which no amount of image data removes. Pure.
 #pragma once
 
+#include "algorithms/common/pose_estimate.hpp"
 #include "algorithms/model/icd_types.hpp"
 
 #include <Eigen/Core>
@@ -77,19 +78,9 @@ struct CirclePnpSolution {
   bool converged = false;
 };
 
-// A localization's pose fields from a solution: every target's Localization names them alike
-// (T_cam_target, covariance and its measurement / calibration parts, crb,
-// reprojection_rms_px, chi2_per_dof).
-template <class Localization>
-void adopt_pose_solution(Localization& L, const CirclePnpSolution& s) {
-  L.T_cam_target = s.T_cam_target;
-  L.covariance = s.covariance;
-  L.covariance_measurement = s.measurement_covariance;
-  L.covariance_calibration = s.calibration_covariance;
-  L.crb = s.crb;
-  L.reprojection_rms_px = s.rms_px;
-  L.chi2_per_dof = s.dof > 0 ? s.chi2 / s.dof : 0.0;
-}
+// An estimate's pose fields (T_cam_target, covariance and its measurement / calibration
+// parts, crb, reprojection_rms_px, chi2_per_dof) from a solution.
+void adopt_pose_solution(PoseEstimate& L, const CirclePnpSolution& s);
 
 // Global start: SQPnP on the undistorted normalised centres (IPPE when SQPnP fails).
 // Needs 4 features or more; nullopt when the solvers give nothing in front of the camera.

@@ -39,23 +39,14 @@ struct ViewContext {
   std::optional<HeldTube> held_tube;         // the tube in front of the camera, when one is held
 };
 
-struct Localization {
-  std::string status = "failed";  // ok | alarm | failed (sta-result/1)
-  std::string error;              // one sentence when not ok
-  std::optional<Pose> T_cam_target;
-  // Rotvec then t, camera frame: measurement + calibration (what sta-result/1 reports).
-  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
-  Eigen::Matrix<double, 6, 6> covariance_measurement = Eigen::Matrix<double, 6, 6>::Zero();
-  Eigen::Matrix<double, 6, 6> covariance_calibration = Eigen::Matrix<double, 6, 6>::Zero();
-  Eigen::Matrix<double, 6, 6> crb = Eigen::Matrix<double, 6, 6>::Zero();  // measurement-only bound
+// The pose fields (PoseEstimate) from every matched slot, then diagnostics.
+struct Localization : PoseEstimate {
   // Diagnostics and overlay material.
   std::vector<SlotDetection> detections;
   std::vector<std::pair<int, int>> matches;  // (slot index, detection index)
   std::vector<int> unexplained_slots;        // expected in view, unoccluded, with no detection
   int hypotheses = 0;                        // model instances scored
   double runner_up_cost_ratio = 0.0;         // best other instance's cost over the chosen one's
-  double reprojection_rms_px = 0.0;
-  double chi2_per_dof = 0.0;
   DetectorStats detector;
   ExpectedSlotSize expected;
   StageTrace trace;

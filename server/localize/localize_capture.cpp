@@ -205,32 +205,33 @@ nlohmann::json sigmas(const Eigen::Matrix<double, 6, 6>& C) {
   return s;
 }
 
-// covariance_6x6 = measurement + calibration; the CRB is the measurement-only bound
-// (worst_sigma_over_crb reads it).
-void add_covariance_diagnostics(nlohmann::json& d, const Eigen::Matrix<double, 6, 6>& crb,
-                                const Eigen::Matrix<double, 6, 6>& measurement, const Eigen::Matrix<double, 6, 6>& calibration) {
-  d["crb_sigma_rotvec_rad_t_m"] = sigmas(crb);
-  d["covariance_measurement_sigma_rotvec_rad_t_m"] = sigmas(measurement);
-  d["covariance_calibration_sigma_rotvec_rad_t_m"] = sigmas(calibration);
+// The pose part every target reports alike: status, pose and covariance_6x6 (measurement +
+// calibration), the fit's residual figures, and the CRB (the measurement-only bound that
+// worst_sigma_over_crb reads) beside the covariance's two parts.
+void adopt_pose_estimate(const PoseEstimate& L, LocalizationResult& r) {
+  r.status = L.status;
+  r.error = L.error;
+  auto& d = r.diagnostics;
+  d["reprojection_rms_px"] = L.reprojection_rms_px;
+  d["chi2_per_dof"] = L.chi2_per_dof;
+  if (!L.T_cam_target) return;
+  r.T_cam_target = L.T_cam_target;
+  r.covariance_6x6 = L.covariance;
+  d["crb_sigma_rotvec_rad_t_m"] = sigmas(L.crb);
+  d["covariance_measurement_sigma_rotvec_rad_t_m"] = sigmas(L.covariance_measurement);
+  d["covariance_calibration_sigma_rotvec_rad_t_m"] = sigmas(L.covariance_calibration);
 }
 
 void localize_bit_carousel(const Capture& c, const Icd& icd, const PreprocessedCapture& pre, const LocalizeOptions& opt,
                            LocalizationResult& r, LocalizeDetail* detail) {
   const auto L = bit_carousel::localize(pre.image.radiance, pre.invalid, c.camera, icd.bit_carousel,
                                         *c.manifest.prior_T_cam_target, opt.bit_carousel);
-  r.status = L.status;
-  r.error = L.error;
-  if (L.T_cam_target) {
-    r.T_cam_target = L.T_cam_target;
-    r.covariance_6x6 = L.covariance;
-  }
+  adopt_pose_estimate(L, r);
   r.glove_offset_mm = L.glove_offset_mm;
   auto& d = r.diagnostics;
   d["features_detected"] = L.detections.size();
   d["inliers"] = L.static_matches.size();
   d["hub_bolts_matched"] = L.dynamic_matches.size();
-  d["reprojection_rms_px"] = L.reprojection_rms_px;
-  d["chi2_per_dof"] = L.chi2_per_dof;
   d["glove_marks_matched"] = L.glove_marks.size();
   d["hub_rotation_deg_mod_spacing"] = L.hub_rotation_deg;
   d["ransac_iterations"] = L.ransac_iterations;
@@ -238,7 +239,6 @@ void localize_bit_carousel(const Capture& c, const Icd& icd, const PreprocessedC
   d["pyramid_level"] = L.detector.pyramid_level;
   d["search_region_px"] = {L.detector.region.x, L.detector.region.y, L.detector.region.width, L.detector.region.height};
   d["pnp_variant"] = to_string(opt.bit_carousel.pnp.center_model) + ", " + to_string(opt.bit_carousel.pnp.distortion);
-  if (L.T_cam_target) add_covariance_diagnostics(d, L.crb, L.covariance_measurement, L.covariance_calibration);
   if (L.glove_offset_mm) {
     d["glove_sigma_mm"] = {std::sqrt(L.glove_covariance_mm2(0, 0)), std::sqrt(L.glove_covariance_mm2(1, 1))};
     d["glove_calibration_sigma_mm"] = {std::sqrt(L.glove_covariance_calibration_mm2(0, 0)),
@@ -260,12 +260,7 @@ void localize_os_container(const Capture& c, const Icd& icd, const PreprocessedC
   const auto view = os_view_context(c, icd);
   const auto L = os_container::localize(pre.image.tonemapped, pre.image.radiance, pre.invalid, c.camera, icd.os_container,
                                         prior, view, opt.os_container);
-  r.status = L.status;
-  r.error = L.error;
-  if (L.T_cam_target) {
-    r.T_cam_target = L.T_cam_target;
-    r.covariance_6x6 = L.covariance;
-  }
+  adopt_pose_estimate(L, r);
   auto& d = r.diagnostics;
   int measured = 0;
   for (const auto& det : L.detections) measured += std::isfinite(det.sigma_px);
@@ -278,15 +273,12 @@ void localize_os_container(const Capture& c, const Icd& icd, const PreprocessedC
   d["unexplained_slots"] = L.unexplained_slots;
   d["hypotheses"] = L.hypotheses;
   d["runner_up_cost_ratio"] = L.runner_up_cost_ratio;
-  d["reprojection_rms_px"] = L.reprojection_rms_px;
-  d["chi2_per_dof"] = L.chi2_per_dof;
   d["pyramid_level"] = L.detector.pyramid_level;
   d["edcircles_circles"] = L.detector.circles;
   d["clusters"] = L.detector.clusters;
   d["slot_candidates"] = L.detector.candidates;
   d["expected_boss_radius_px"] = {L.expected.boss_nominal_px, L.expected.boss_min_px, L.expected.boss_max_px};
   d["pnp_variant"] = to_string(opt.os_container.pnp.center_model) + ", " + to_string(opt.os_container.pnp.distortion);
-  if (L.T_cam_target) add_covariance_diagnostics(d, L.crb, L.covariance_measurement, L.covariance_calibration);
   nlohmann::json stages = nlohmann::json::array();
   for (const auto& s : L.trace.records()) {
     nlohmann::json e = {{"stage", s.name}, {"ms", s.ms}};
