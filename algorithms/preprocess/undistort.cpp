@@ -38,41 +38,65 @@ inline uint8_t remap_pixel(const cv::Mat& in, int sx, int sy, int frac) {
   return static_cast<uint8_t>((sum + (1 << (2 * kTabBits - 1))) >> (2 * kTabBits));
 }
 
-// Columns [x0, x1) of output row y, each pixel on its own.
-void remap_span(const cv::Mat& in, const int16_t* xy, const uint16_t* frac, int x0, int x1, uint8_t* out) {
-  for (int x = x0; x < x1; ++x) out[x] = remap_pixel(in, xy[2 * x], xy[2 * x + 1], frac[x]);
+// One block of 8 outputs from its source window (top-left pixel p0, row step `step`): the
+// codes' x offsets become byte shuffles that pick each pixel's (left, right) source pair
+// from the window's rows into the two 16-bit halves of its 32-bit lane; then OpenCV's
+// weights: (left (32 - fx) + right fx) per row by madd, the two rows by madd with
+// (32 - fy, fy), rounded. `rows`: some pixels read the next row pair (code bit 4).
+STA_TARGET_AVX2 inline __m256i window_row_avx2(const uint8_t* p, __m256i pick) {
+  return _mm256_shuffle_epi8(_mm256_broadcastsi128_si256(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p))), pick);
+}
+STA_TARGET_AVX2 inline void remap_window_avx2(const uint8_t* p0, size_t step, const uint16_t* code, bool rows,
+                                              uint8_t* out) {
+  const __m256i c = _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(code)));
+  const __m256i dx = _mm256_and_si256(c, _mm256_set1_epi32(15));
+  // Bytes (dx, zero, dx + 1, zero) per lane: a shuffle index with the top bit set gives 0.
+  const __m256i pick = _mm256_add_epi32(_mm256_or_si256(dx, _mm256_slli_epi32(dx, 16)),
+                                        _mm256_set1_epi32(static_cast<int>(0x80018000u)));
+  __m256i top = window_row_avx2(p0, pick), bottom = window_row_avx2(p0 + step, pick);
+  if (rows) {
+    const __m256i next = _mm256_cmpeq_epi32(_mm256_and_si256(c, _mm256_set1_epi32(16)), _mm256_set1_epi32(16));
+    top = _mm256_blendv_epi8(top, bottom, next);
+    bottom = _mm256_blendv_epi8(bottom, window_row_avx2(p0 + 2 * step, pick), next);
+  }
+  const __m256i tab = _mm256_set1_epi32(kTab), mask = _mm256_set1_epi32(kTab - 1);
+  const __m256i fx = _mm256_and_si256(_mm256_srli_epi32(c, 5), mask);
+  const __m256i fy = _mm256_and_si256(_mm256_srli_epi32(c, 5 + kTabBits), mask);
+  const __m256i wx = _mm256_or_si256(_mm256_sub_epi32(tab, fx), _mm256_slli_epi32(fx, 16));  // (32 - fx, fx)
+  const __m256i wy = _mm256_or_si256(_mm256_sub_epi32(tab, fy), _mm256_slli_epi32(fy, 16));  // (32 - fy, fy)
+  // Each row's sum is at most 255 * 32: the two fit the 16-bit halves of a lane.
+  const __m256i h = _mm256_or_si256(_mm256_madd_epi16(top, wx), _mm256_slli_epi32(_mm256_madd_epi16(bottom, wx), 16));
+  __m256i sum = _mm256_madd_epi16(h, wy);
+  sum = _mm256_srli_epi32(_mm256_add_epi32(sum, _mm256_set1_epi32(1 << (2 * kTabBits - 1))), 2 * kTabBits);
+  const __m256i w16 = _mm256_permute4x64_epi64(_mm256_packus_epi32(sum, sum), 0x08);  // 8 x uint16 in the low 128 bits
+  const __m128i b = _mm_packus_epi16(_mm256_castsi256_si128(w16), _mm256_castsi256_si128(w16));
+  _mm_storel_epi64(reinterpret_cast<__m128i*>(out), b);
 }
 
-// Columns [x0, x1) of an output row whose sources lie inside with 4 bytes to spare: eight
-// pixels per step, each 32-bit gather bringing a source pixel and its right neighbour.
-STA_TARGET_AVX2 void remap_inner_avx2(const cv::Mat& in, const int16_t* xy, const uint16_t* frac, int x0, int x1,
-                                      uint8_t* out) {
-  const auto* base = reinterpret_cast<const int*>(in.data);  // gathers take byte offsets (scale 1)
-  const __m256i step = _mm256_set1_epi32(static_cast<int>(in.step[0]));
-  const __m256i lo8 = _mm256_set1_epi32(0xFF), hi8 = _mm256_set1_epi32(0xFF00);
-  const __m256i tab = _mm256_set1_epi32(kTab), tab_mask = _mm256_set1_epi32(kTab - 1);
-  const __m256i half = _mm256_set1_epi32(1 << (2 * kTabBits - 1));
-  int x = x0;
-  for (; x + 8 <= x1; x += 8) {
-    const __m256i p = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(xy + 2 * x));
-    const __m256i sx = _mm256_srai_epi32(_mm256_slli_epi32(p, 16), 16), sy = _mm256_srai_epi32(p, 16);
-    const __m256i off = _mm256_add_epi32(_mm256_mullo_epi32(sy, step), sx);
-    const __m256i g0 = _mm256_i32gather_epi32(base, off, 1);
-    const __m256i g1 = _mm256_i32gather_epi32(base, _mm256_add_epi32(off, step), 1);
-    // (left, right) as two 16-bit halves of each 32-bit lane, for madd.
-    const __m256i r0 = _mm256_or_si256(_mm256_and_si256(g0, lo8), _mm256_slli_epi32(_mm256_and_si256(g0, hi8), 8));
-    const __m256i r1 = _mm256_or_si256(_mm256_and_si256(g1, lo8), _mm256_slli_epi32(_mm256_and_si256(g1, hi8), 8));
-    const __m256i f = _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(frac + x)));
-    const __m256i fx = _mm256_and_si256(f, tab_mask), fy = _mm256_srli_epi32(f, kTabBits);
-    const __m256i wx = _mm256_or_si256(_mm256_sub_epi32(tab, fx), _mm256_slli_epi32(fx, 16));  // (32 - fx, fx)
-    const __m256i h0 = _mm256_madd_epi16(r0, wx), h1 = _mm256_madd_epi16(r1, wx);
-    __m256i s = _mm256_add_epi32(_mm256_mullo_epi32(h0, _mm256_sub_epi32(tab, fy)), _mm256_mullo_epi32(h1, fy));
-    s = _mm256_srli_epi32(_mm256_add_epi32(s, half), 2 * kTabBits);  // 0..255: no saturation needed
-    const __m256i w16 = _mm256_permute4x64_epi64(_mm256_packus_epi32(s, s), 0x08);  // 8 x uint16 in the low 128 bits
-    const __m128i b = _mm_packus_epi16(_mm256_castsi256_si128(w16), _mm256_castsi256_si128(w16));
-    _mm_storel_epi64(reinterpret_cast<__m128i*>(out + x), b);
+// One output row of the compact table: the window blocks by the vector path, the others
+// pixel by pixel.
+STA_TARGET_AVX2 void remap_row_avx2(const cv::Mat& src, const Undistorter::Block* blocks, const uint16_t* codes,
+                                    int blocks_per_row, const int16_t* xy, const uint16_t* frac, uint8_t* o) {
+  using Kind = Undistorter::Kind;
+  const size_t step = src.step[0];
+  for (int bx = 0; bx < blocks_per_row; ++bx) {
+    const Undistorter::Block& b = blocks[bx];
+    const uint16_t* code = codes + 8 * bx;
+    const int x0 = 8 * bx;
+    switch (b.kind) {
+      case Kind::kWindow:
+      case Kind::kWindowRows:
+        remap_window_avx2(src.ptr<uint8_t>(b.sy0) + b.sx0, step, code, b.kind == Kind::kWindowRows, o + x0);
+        break;
+      case Kind::kBorder:
+        for (int i = 0; i < 8; ++i)
+          o[x0 + i] = remap_pixel(src, b.sx0 + (code[i] & 15), b.sy0 + ((code[i] >> 4) & 1), code[i] >> 5);
+        break;
+      case Kind::kRaw:
+        for (int x = x0; x < std::min(x0 + 8, src.cols); ++x) o[x] = remap_pixel(src, xy[2 * x], xy[2 * x + 1], frac[x]);
+        break;
+    }
   }
-  remap_span(in, xy, frac, x, x1, out);
 }
 #endif
 
@@ -86,23 +110,52 @@ Undistorter::Undistorter(const CameraModel& camera) : size_(camera.width, camera
   cv::Mat map_x, map_y;
   cv::initUndistortRectifyMap(K, dist, cv::noArray(), K, size_, CV_32FC1, map_x, map_y);
   cv::convertMaps(map_x, map_y, map_xy_, map_frac_, CV_16SC2);
-  inner_lo_.assign(static_cast<size_t>(size_.height), 0);
-  inner_hi_.assign(static_cast<size_t>(size_.height), 0);
-  for (int y = 0; y < size_.height; ++y) {
+  // The compact table (undistort.hpp): blocks of 8 outputs whose sources span at most 15
+  // columns and two adjacent rows fit one 16-byte window per row pair.
+  const int w = size_.width, h = size_.height;
+  blocks_per_row_ = (w + 7) / 8;
+  blocks_.assign(static_cast<size_t>(blocks_per_row_) * static_cast<size_t>(h), Block{});
+  codes_.assign(blocks_.size() * 8, 0);
+  for (int y = 0; y < h; ++y) {
     const int16_t* xy = map_xy_.ptr<int16_t>(y);
-    // The vector path reads 4 bytes from (sx, sy) and (sx, sy + 1): both rows inside, and
-    // sx + 3 inside the row unless a next row follows the second one.
-    auto inner = [&](int x) {
-      const int sx = xy[2 * x], sy = xy[2 * x + 1];
-      return sx >= 0 && sy >= 0 && sy + 1 < size_.height && (sx + 3 < size_.width || (sx + 1 < size_.width && sy + 2 < size_.height));
-    };
-    int lo = 0;
-    while (lo < size_.width && !inner(lo)) ++lo;
-    int hi = lo;
-    while (hi < size_.width && inner(hi)) ++hi;
-    inner_lo_[static_cast<size_t>(y)] = lo;
-    inner_hi_[static_cast<size_t>(y)] = hi;  // columns after a gap, if any, take the border path
+    const uint16_t* frac = map_frac_.ptr<uint16_t>(y);
+    for (int bx = 0; bx < blocks_per_row_; ++bx) {
+      const size_t index = static_cast<size_t>(y) * static_cast<size_t>(blocks_per_row_) + static_cast<size_t>(bx);
+      Block& b = blocks_[index];
+      const int x0 = 8 * bx;
+      if (x0 + 8 > w) continue;  // a partial block at the right edge: raw
+      int sx_min = xy[2 * x0], sx_max = sx_min, sy_min = xy[2 * x0 + 1], sy_max = sy_min;
+      for (int x = x0 + 1; x < x0 + 8; ++x) {
+        sx_min = std::min<int>(sx_min, xy[2 * x]);
+        sx_max = std::max<int>(sx_max, xy[2 * x]);
+        sy_min = std::min<int>(sy_min, xy[2 * x + 1]);
+        sy_max = std::max<int>(sy_max, xy[2 * x + 1]);
+      }
+      if (sx_max - sx_min > 14 || sy_max - sy_min > 1) continue;  // the window does not hold them: raw
+      for (int i = 0; i < 8; ++i) {
+        const int x = x0 + i;
+        codes_[8 * index + static_cast<size_t>(i)] =
+            static_cast<uint16_t>((xy[2 * x] - sx_min) | ((xy[2 * x + 1] - sy_min) << 4) | (frac[x] << 5));
+      }
+      const bool rows = sy_max > sy_min;
+      // The vector path reads 16 bytes of rows sy_min .. sy_min + 1 (+ 1 with `rows`).
+      const bool inside = sx_min >= 0 && sx_min + 16 <= w && sy_min >= 0 && sy_min + 1 + (rows ? 1 : 0) < h;
+      b.sx0 = static_cast<int16_t>(sx_min);
+      b.sy0 = static_cast<int16_t>(sy_min);
+      b.kind = !inside ? Kind::kBorder : rows ? Kind::kWindowRows : Kind::kWindow;
+    }
   }
+}
+
+Undistorter::BlockCounts Undistorter::block_counts() const {
+  BlockCounts c;
+  for (const Block& b : blocks_) {
+    c.window += b.kind == Kind::kWindow;
+    c.window_rows += b.kind == Kind::kWindowRows;
+    c.border += b.kind == Kind::kBorder;
+    c.raw += b.kind == Kind::kRaw;
+  }
+  return c;
 }
 
 void Undistorter::apply(const cv::Mat& in, cv::Mat& out) const {
@@ -122,10 +175,8 @@ void Undistorter::apply(const cv::Mat& in, cv::Mat& out) const {
       const auto* xy = map_xy_.ptr<int16_t>(y);
       const auto* frac = map_frac_.ptr<uint16_t>(y);
       uint8_t* o = out.ptr<uint8_t>(y);
-      const int lo = inner_lo_[static_cast<size_t>(y)], hi = inner_hi_[static_cast<size_t>(y)];
-      remap_span(src, xy, frac, 0, lo, o);
-      remap_inner_avx2(src, xy, frac, lo, hi, o);
-      remap_span(src, xy, frac, hi, size_.width, o);
+      const size_t row0 = static_cast<size_t>(y) * static_cast<size_t>(blocks_per_row_);
+      remap_row_avx2(src, blocks_.data() + row0, codes_.data() + 8 * row0, blocks_per_row_, xy, frac, o);
     }
   }, std::max(1, size_.height / kRowsPerStripe));
 #endif

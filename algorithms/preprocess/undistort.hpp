@@ -2,15 +2,20 @@
 // and no distortion, so that a pixel of it equals sta::undistort_pixel of the distorted
 // pixel. The remap table is built once per camera model, in OpenCV's fixed-point form
 // (source pixel + 1/32 px fraction). On a CPU with AVX2, 8-bit images (what the detectors
-// take) are remapped here, gathering eight source pixel pairs at a time, with OpenCV's
-// bilinear weights and rounding: the output equals cv::remap's bit for bit, at about a third
-// of its time. Other depths and CPUs go through cv::remap.
+// take) are remapped here with OpenCV's bilinear weights and rounding: the output equals
+// cv::remap's bit for bit. The map is smooth, so eight neighbouring output pixels read from
+// a 16-pixel window of one or two source row pairs: the table stores per block of 8 outputs
+// the window's corner and per pixel 2 bytes (offset in the window, fraction), 2.5 bytes per
+// pixel instead of OpenCV's 6, and the loop picks the source pixels from the window by byte
+// shuffles instead of gathers. Blocks the window does not hold, or that touch the border, are
+// done pixel by pixel. Other depths and CPUs go through cv::remap.
 #pragma once
 
 #include "algorithms/model/icd_types.hpp"
 
 #include <opencv2/core.hpp>
 
+#include <cstdint>
 #include <vector>
 
 namespace sta::preprocess {
@@ -24,13 +29,31 @@ class Undistorter {
   void apply(const cv::Mat& in, cv::Mat& out) const;
   [[nodiscard]] cv::Size size() const { return size_; }
 
+  // How the 8-output blocks of the compact table are remapped (the tests check each occurs).
+  struct BlockCounts {
+    int64_t window = 0;       // vector path, one source row pair
+    int64_t window_rows = 0;  // vector path, the next row pair for some pixels
+    int64_t border = 0;       // pixel by pixel with border checks (the image's edge)
+    int64_t raw = 0;          // pixel by pixel from the full table (the window does not hold them)
+  };
+  [[nodiscard]] BlockCounts block_counts() const;
+
+  // One 8-output block of the compact table: the source window's top-left pixel and how the
+  // block is done (Kind). Each pixel's code: bits 0-3 x offset in the window, bit 4 the next
+  // row pair, bits 5-14 OpenCV's fraction index (32 * y fraction + x fraction).
+  enum class Kind : uint8_t { kWindow, kWindowRows, kBorder, kRaw };
+  struct Block {
+    int16_t sx0 = 0, sy0 = 0;
+    Kind kind = Kind::kRaw;
+  };
+
  private:
   cv::Size size_;
   cv::Mat map_xy_;   // CV_16SC2 integer source positions
   cv::Mat map_frac_; // CV_16UC1 interpolation table index: 32 * y fraction + x fraction
-  // Per output row, the columns [lo, hi) whose 2x2 source neighbourhood lies inside the
-  // image with a 4-byte read to spare (the vector path); the rest take the border path.
-  std::vector<int> inner_lo_, inner_hi_;
+  int blocks_per_row_ = 0;
+  std::vector<Block> blocks_;   // blocks_per_row_ per output row
+  std::vector<uint16_t> codes_; // 8 per block
 };
 
 }  // namespace sta::preprocess
