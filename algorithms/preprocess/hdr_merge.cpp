@@ -77,9 +77,25 @@ struct RowCounts {
   int saturated = 0, dark = 0;
 };
 
+// One frame's term of the inverse-variance weighted mean with the shared estimate R^:
+// w_i R_i = t_i^2 / var_i * s_e,i / t_i and w_i = t_i^2 / var_i, var_i = R^ t_i + var0_i
+// (e^2); an unused frame adds 0. One home for the fixed-count and the general loops.
+STA_SIMD_INLINE void weighted_sum_step(const FrameConst& c, bool used, float rhat, float s_e, float& num, float& den) {
+  const float inv_var = (used ? 1.0f : 0.0f) / (rhat * c.t + c.var0);
+  num += c.t * s_e * inv_var;
+  den += c.t * c.t * inv_var;
+}
+
+// The merged radiance (e-/s) from the sums, or the saturation lower bound where no frame was
+// used (den is then exactly 0).
+STA_SIMD_INLINE float radiance_of(float num, float den, float sat_lower_bound) {
+  return den > 0.0f ? std::max(num / std::max(den, 1e-30f), 0.0f) * 1e6f : sat_lower_bound;
+}
+
 // Pixels [x0, x0 + len) of row y. ws holds (5 + n) * kChunk floats.
-// All buffers are float and every select is an arithmetic blend with a 0/1 factor
-// (a ternary on floats stays a branch under -ftrapping-math), so each loop vectorises.
+// All buffers are float; the selects are arithmetic blends with a 0/1 factor here and
+// ternaries in merge_chunk_n (the same values: u * a + (1 - u) * b is exactly a or b for
+// finite a, b), which vectorise as blends under -fno-trapping-math (the build's flag).
 STA_SIMD_INLINE RowCounts merge_chunk(const MergeConst& mc, const uint16_t* const* dn_rows, int len, const float* inv_resp,
                                       float* out, uint8_t* fl, float* ws) {
   float* prev = ws;
@@ -127,20 +143,13 @@ STA_SIMD_INLINE RowCounts merge_chunk(const MergeConst& mc, const uint16_t* cons
     const FrameConst& c = mc.fc[k];
     const uint16_t* dn = dn_rows[k];
     const float* used = ws + static_cast<size_t>(5 + k) * kChunk;
-    const float t = c.t, var0 = c.var0, off = c.offset;
-    for (int x = 0; x < len; ++x) {
-      const float inv_var = used[x] / (rhat[x] * t + var0);
-      const float s_e = (static_cast<float>(dn[x]) - off) * gain;
-      num[x] += t * s_e * inv_var;  // w_i R_i = t^2/var * s_e/t
-      den[x] += t * t * inv_var;
-    }
+    const float off = c.offset;
+    for (int x = 0; x < len; ++x)
+      weighted_sum_step(c, used[x] != 0.0f, rhat[x], (static_cast<float>(dn[x]) - off) * gain, num[x], den[x]);
   }
   // Pass 3: radiance (e-/s at the optical centre, flat-fielded), then flags.
   const float sat_lower_bound = mc.sat_lower_bound;
-  for (int x = 0; x < len; ++x) {
-    const float ok = static_cast<float>(den[x] > 0.0f);
-    out[x] = ok * (std::max(num[x] / std::max(den[x], 1e-30f), 0.0f) * 1e6f) + (1.0f - ok) * sat_lower_bound;
-  }
+  for (int x = 0; x < len; ++x) out[x] = radiance_of(num[x], den[x], sat_lower_bound);
   if (inv_resp)
     for (int x = 0; x < len; ++x) out[x] *= inv_resp[x];
   RowCounts rc;
@@ -163,49 +172,44 @@ template <int N, bool Flat>
 STA_SIMD_INLINE RowCounts merge_chunk_n(const MergeConst& mc, const uint16_t* const* dn_rows, int len,
                                         const float* inv_resp, float* out, uint8_t* fl) {
   const uint16_t* dn[N];
-  float off[N], sat[N], pred[N], e_per_us[N], t[N], var0[N];
+  float off[N], sat[N], pred[N], e_per_us[N];
+  FrameConst fc[N];  // local copies: the byte stores to fl could alias mc.fc's floats
   for (int k = 0; k < N; ++k) {
+    fc[k] = mc.fc[k];
     dn[k] = dn_rows[k];
     off[k] = mc.fc[k].offset;
     sat[k] = mc.fc[k].sat_dn;
     pred[k] = mc.fc[k].pred_limit;
     e_per_us[k] = mc.fc[k].e_per_us;
-    t[k] = mc.fc[k].t;
-    var0[k] = mc.fc[k].var0;
   }
   const float gain = mc.gain, sat_lower_bound = mc.sat_lower_bound, dark_limit = mc.dark_limit_dn;
   int n_sat = 0, n_dark = 0;
   // The frames' rows, the flat row and the outputs are distinct arrays.
 #pragma GCC ivdep
   for (int x = 0; x < len; ++x) {
-    float s[N], used[N];
+    float s[N];
+    bool used[N];
     const float v0 = static_cast<float>(dn[0][x]);
     s[0] = v0 - off[0];
-    used[0] = static_cast<float>(v0 < sat[0]);
-    float prev = used[0] * s[0] + (1.0f - used[0]) * 1e30f;
-    float rhat = used[0] * s[0] * e_per_us[0];
-    float best = used[0] * s[0];
+    used[0] = v0 < sat[0];
+    float prev = used[0] ? s[0] : 1e30f;
+    float rhat = used[0] ? s[0] * e_per_us[0] : 0.0f;
+    float best = used[0] ? s[0] : 0.0f;
 #pragma GCC unroll 8
     for (int k = 1; k < N; ++k) {
       const float v = static_cast<float>(dn[k][x]);
       s[k] = v - off[k];
-      const float u = static_cast<float>(prev < pred[k]) * static_cast<float>(v < sat[k]);
+      const bool u = (prev < pred[k]) & (v < sat[k]);
       used[k] = u;
-      prev = u * s[k] + (1.0f - u) * 1e30f;
-      rhat = u * (s[k] * e_per_us[k]) + (1.0f - u) * rhat;
-      best = u * s[k] + (1.0f - u) * best;
+      prev = u ? s[k] : 1e30f;
+      rhat = u ? s[k] * e_per_us[k] : rhat;
+      best = u ? s[k] : best;
     }
     float num = 0.0f, den = 0.0f;
     rhat = std::max(rhat, 0.0f);
 #pragma GCC unroll 8
-    for (int k = 0; k < N; ++k) {
-      const float inv_var = used[k] / (rhat * t[k] + var0[k]);
-      const float s_e = s[k] * gain;
-      num += t[k] * s_e * inv_var;
-      den += t[k] * t[k] * inv_var;
-    }
-    const float ok = static_cast<float>(den > 0.0f);
-    float r = ok * (std::max(num / std::max(den, 1e-30f), 0.0f) * 1e6f) + (1.0f - ok) * sat_lower_bound;
+    for (int k = 0; k < N; ++k) weighted_sum_step(fc[k], used[k], rhat, s[k] * gain, num, den);
+    float r = radiance_of(num, den, sat_lower_bound);
     if constexpr (Flat) r *= inv_resp[x];
     out[x] = r;
     const int is_sat = den <= 0.0f;
@@ -243,7 +247,7 @@ STA_SIMD_INLINE RowCounts merge_any_chunk(const MergeConst& mc, bool fixed, cons
 
 // Rows [y0, y1) (whole bands of log->block rows when log is set): the same loop body
 // compiled for the x86-64 baseline and for AVX2. With `log`, each chunk's radiance is logged
-// and summed into the band's column sums while it is still in L1.
+// and summed into the band's column sums while it is still in L1 (the log is not stored).
 STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance,
                                           cv::Mat& flags, LogRadiance* log) {
   std::vector<float> ws(static_cast<size_t>(7 + mc.n) * kChunk);
@@ -262,8 +266,8 @@ STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, 
     for (int x0 = 0; x0 < w; x0 += kChunk) {
       for (int k = 0; k < mc.n; ++k) dn[static_cast<size_t>(k)] = mc.fc[k].image->ptr<uint16_t>(y) + x0;
       const int len = std::min(kChunk, w - x0);
-      // The chunk is finished in L1 and streamed out: radiance and log are written once and
-      // not read back by this pass.
+      // The chunk is finished in L1 and streamed out: the radiance is written once and not
+      // read back by this pass.
       const RowCounts rc =
           merge_any_chunk(mc, mc.fixed, dn.data(), len, inv_resp ? inv_resp + x0 : nullptr, rad, fl + x0, ws.data());
       total.saturated += rc.saturated;
@@ -272,7 +276,6 @@ STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, 
       if (log) {
         log_floor_span(rad, floor, len, lg);
         column_sum_span(lg, len, band_start, colsum.data() + x0);
-        simd::stream_copy(lg, log->log.ptr<float>(y) + x0, len);
       }
     }
     if (log && (y % log->block == log->block - 1 || y == h - 1)) {
@@ -345,7 +348,6 @@ MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const dou
 
   if (log) {
     log->floor = stats.radiance_floor_e_per_s;
-    log->log.create(size, CV_32F);
     log->block_mean.create((size.height + log->block - 1) / log->block, (size.width + log->block - 1) / log->block, CV_32F);
   }
 
