@@ -25,6 +25,18 @@ inline void stream_copy(const float* src, float* dst, int n) {
 #endif
 }
 
+#if defined(__x86_64__) && defined(__GNUC__)
+// The same copy 8 floats per store, for callers compiled for AVX2 (cpu_dispatch.hpp).
+__attribute__((target("avx2"))) inline void stream_copy_avx2(const float* src, float* dst, int n) {
+  int x = 0;
+  for (; x < n && (reinterpret_cast<uintptr_t>(dst + x) & 31u) != 0; ++x) dst[x] = src[x];
+  for (; x + 8 <= n; x += 8) _mm256_stream_ps(dst + x, _mm256_loadu_ps(src + x));
+  for (; x < n; ++x) dst[x] = src[x];
+}
+#else
+inline void stream_copy_avx2(const float* src, float* dst, int n) { stream_copy(src, dst, n); }
+#endif
+
 inline void stream_fence() {
 #if defined(__x86_64__)
   _mm_sfence();

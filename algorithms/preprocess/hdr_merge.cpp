@@ -247,7 +247,17 @@ STA_SIMD_INLINE RowCounts merge_any_chunk(const MergeConst& mc, bool fixed, cons
 
 // Rows [y0, y1) (whole bands of log->block rows when log is set): the same loop body
 // compiled for the x86-64 baseline and for AVX2. With `log`, each chunk's radiance is logged
-// and summed into the band's column sums while it is still in L1 (the log is not stored).
+// and summed into the band's column sums while it is still in L1.
+// Finished rows out by streaming stores, 8 floats per store on the AVX2 path.
+template <bool Avx2>
+STA_SIMD_INLINE void stream_out(const float* src, float* dst, int n) {
+  if constexpr (Avx2)
+    simd::stream_copy_avx2(src, dst, n);
+  else
+    simd::stream_copy(src, dst, n);
+}
+
+template <bool Avx2>
 STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance,
                                           cv::Mat& flags, LogRadiance* log) {
   std::vector<float> ws(static_cast<size_t>(7 + mc.n) * kChunk);
@@ -266,16 +276,17 @@ STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, 
     for (int x0 = 0; x0 < w; x0 += kChunk) {
       for (int k = 0; k < mc.n; ++k) dn[static_cast<size_t>(k)] = mc.fc[k].image->ptr<uint16_t>(y) + x0;
       const int len = std::min(kChunk, w - x0);
-      // The chunk is finished in L1 and streamed out: the radiance is written once and not
-      // read back by this pass.
+      // The chunk is finished in L1 and streamed out: radiance and log are written once and
+      // not read back by this pass.
       const RowCounts rc =
           merge_any_chunk(mc, mc.fixed, dn.data(), len, inv_resp ? inv_resp + x0 : nullptr, rad, fl + x0, ws.data());
       total.saturated += rc.saturated;
       total.dark += rc.dark;
-      simd::stream_copy(rad, out + x0, len);
+      stream_out<Avx2>(rad, out + x0, len);
       if (log) {
         log_floor_span(rad, floor, len, lg);
         column_sum_span(lg, len, band_start, colsum.data() + x0);
+        stream_out<Avx2>(lg, log->log.ptr<float>(y) + x0, len);
       }
     }
     if (log && (y % log->block == log->block - 1 || y == h - 1)) {
@@ -289,11 +300,11 @@ STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, 
 
 RowCounts merge_rows_sse2(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance, cv::Mat& flags,
                           LogRadiance* log) {
-  return merge_rows_body(mc, y0, y1, flat, radiance, flags, log);
+  return merge_rows_body<false>(mc, y0, y1, flat, radiance, flags, log);
 }
 STA_TARGET_AVX2 RowCounts merge_rows_avx2(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance,
                                           cv::Mat& flags, LogRadiance* log) {
-  return merge_rows_body(mc, y0, y1, flat, radiance, flags, log);
+  return merge_rows_body<true>(mc, y0, y1, flat, radiance, flags, log);
 }
 
 }  // namespace
@@ -348,6 +359,7 @@ MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const dou
 
   if (log) {
     log->floor = stats.radiance_floor_e_per_s;
+    log->log.create(size, CV_32F);
     log->block_mean.create((size.height + log->block - 1) / log->block, (size.width + log->block - 1) / log->block, CV_32F);
   }
 

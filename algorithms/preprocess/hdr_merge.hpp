@@ -59,9 +59,9 @@ class HdrMerger {
   // Throws PreprocessError naming the frame or exposure at fault, or when every pixel is
   // saturated in every frame. Rows run in stripes over OpenCV's thread pool
   // (cv::setNumThreads); the result does not depend on the thread count.
-  // log: when given, also the block means of its log radiance (floor: the longest frame's
-  // noise-equivalent radiance, MergeStats::radiance_floor_e_per_s), made in the same pass for
-  // Tonemapper::apply_log: the tonemap reads the radiance once instead of twice.
+  // log: when given, also its log radiance (floor: the longest frame's noise-equivalent
+  // radiance, MergeStats::radiance_floor_e_per_s) and block means, made in the same pass for
+  // Tonemapper::apply_log: the radiance is not read back from memory for the tonemap.
   MergeStats merge(std::span<const cv::Mat> frames, std::span<const double> exposures_us,
                    const FlatField* flat, cv::Mat& radiance, cv::Mat& flags, LogRadiance* log = nullptr);
 

@@ -2,10 +2,8 @@
 // radiance ln(max(R, floor)) per pixel and its means over block x block tiles (the base at
 // low resolution; tiles at the right and bottom edges average the pixels they hold). Both
 // callers use these bodies in the same order (per band of `block` rows: columns summed row
-// by row, then each tile's columns left to right), so the merge's fused block means and the
-// tonemapper's own pass give the same bits. The log image itself is not stored: the
-// tonemap's last pass takes it again from the radiance (20 MB less written and read per
-// 5 Mpx bracket; the log costs less than that memory traffic).
+// by row, then each tile's columns left to right), so the merge's fused output and the
+// tonemapper's own pass give the same bits.
 #pragma once
 
 #include "algorithms/common/cpu_dispatch.hpp"
@@ -18,19 +16,17 @@
 
 namespace sta::preprocess {
 
-// The block means of the log radiance, as the merge pass can hand them to the tonemapper.
+// The log radiance and its block means, as the merge pass can hand them to the tonemapper.
 struct LogRadiance {
+  cv::Mat log;         // CV_32F ln(max(R, floor))
   cv::Mat block_mean;  // CV_32F ceil(h / block) x ceil(w / block)
   int block = 16;
   double floor = 0.0;  // e-/s
 };
 
-// ln(max(v, floor)) for floor > 0 (NaN -> floor).
-STA_SIMD_INLINE float log_floor(float v, float floor) { return simd::log_positive(v > floor ? v : floor); }
-
-// log_floor of a span, vectorised in the caller's ISA.
+// ln(max(in, floor)) for floor > 0 (NaN -> floor), vectorised in the caller's ISA.
 STA_SIMD_INLINE void log_floor_span(const float* in, float floor, int n, float* out) {
-  for (int x = 0; x < n; ++x) out[x] = log_floor(in[x], floor);
+  for (int x = 0; x < n; ++x) out[x] = simd::log_positive(in[x] > floor ? in[x] : floor);
 }
 
 // Column sums of a band: the first row of the band copies, the others add.

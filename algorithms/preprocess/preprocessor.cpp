@@ -19,11 +19,11 @@ const Undistorter& Preprocessor::undistorter() const {
 
 void Preprocessor::run(std::span<const cv::Mat> frames, std::span<const double> exposures_us, PreprocessedImage& out) {
   validate_bracket(frames, exposures_us, cv::Size(camera_.width, camera_.height));
-  // The merge pass also makes the block means of the log radiance, the tonemap's base: the
-  // tonemap reads the radiance once (the same bits as Tonemapper::apply on it).
+  // The merge pass also makes the tonemap's log radiance and block means: the radiance is
+  // not read back for the tonemap (the same bits as Tonemapper::apply on it).
   log_.block = options_.tonemap.base_block_px;
   out.merge = merger_.merge(frames, exposures_us, &flat_, out.radiance, out.flags, &log_);
-  out.tonemap = tonemapper_.apply_log(out.radiance, log_, out.tonemapped, options_.tonemap_depth);
+  out.tonemap = tonemapper_.apply_log(log_, out.tonemapped, options_.tonemap_depth);
   if (options_.undistort)
     undistorter().apply(out.tonemapped, out.undistorted);
   else

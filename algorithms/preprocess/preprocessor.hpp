@@ -60,7 +60,7 @@ class Preprocessor {
   FlatField flat_;
   HdrMerger merger_;
   Tonemapper tonemapper_;
-  LogRadiance log_;  // the merge pass's log block means for the tonemap, reused across calls
+  LogRadiance log_;  // the merge pass's log radiance for the tonemap, reused across calls
   mutable std::optional<Undistorter> undistorter_;  // built on first use
 };
 

@@ -52,21 +52,21 @@ struct BaseGrid {
   }
 };
 
-// One band of `rows` rows from y0: the block means of the log (log_base.hpp), each row's log
-// in the row buffer `log`, in the caller's ISA.
-STA_SIMD_INLINE void log_band_body(const cv::Mat& radiance, float floor, int y0, int rows, int block, float* log,
+// One band of `rows` rows from y0: log rows and their block means (log_base.hpp), in the
+// caller's ISA.
+STA_SIMD_INLINE void log_band_body(const cv::Mat& radiance, float floor, int y0, int rows, int block, cv::Mat& log,
                                    float* colsum, float* block_mean) {
   const int w = radiance.cols;
   for (int y = y0; y < y0 + rows; ++y) {
-    log_floor_span(radiance.ptr<float>(y), floor, w, log);
-    column_sum_span(log, w, y == y0, colsum);
+    log_floor_span(radiance.ptr<float>(y), floor, w, log.ptr<float>(y));
+    column_sum_span(log.ptr<float>(y), w, y == y0, colsum);
   }
   block_means_of_band(colsum, w, block, rows, block_mean);
 }
-void log_band_sse2(const cv::Mat& r, float f, int y0, int n, int b, float* l, float* c, float* m) {
+void log_band_sse2(const cv::Mat& r, float f, int y0, int n, int b, cv::Mat& l, float* c, float* m) {
   log_band_body(r, f, y0, n, b, l, c, m);
 }
-STA_TARGET_AVX2 void log_band_avx2(const cv::Mat& r, float f, int y0, int n, int b, float* l, float* c, float* m) {
+STA_TARGET_AVX2 void log_band_avx2(const cv::Mat& r, float f, int y0, int n, int b, cv::Mat& l, float* c, float* m) {
   log_band_body(r, f, y0, n, b, l, c, m);
 }
 
@@ -107,19 +107,18 @@ STA_TARGET_AVX2 void to_u8_avx2(const float* t, float lo, float scale, int w, ui
 void to_u8_avx2(const float* t, float lo, float scale, int w, uint8_t* out) { to_u8_body(t, lo, scale, w, out); }
 #endif
 
-// T = log_floor(radiance) - keep * B for row y into t; the same body for the x86-64 baseline
-// and AVX2.
-STA_SIMD_INLINE void t_row_body(const BaseGrid& g, const float* r, float floor, int y, float* bl, float* t) {
+// T = log - keep * B for row y into t; the same body for the x86-64 baseline and AVX2.
+STA_SIMD_INLINE void t_row_body(const BaseGrid& g, const float* l, int y, float* bl, float* t) {
   g.low_row(y, bl);
   const float* cw = g.col_weight;
   for (int i = 0; i < g.lw; ++i) {
     const float a = bl[i], d = bl[i + 1] - bl[i];
-    for (int x = g.col_start[i]; x < g.col_start[i + 1]; ++x) t[x] = log_floor(r[x], floor) - (a + d * cw[x]);
+    for (int x = g.col_start[i]; x < g.col_start[i + 1]; ++x) t[x] = l[x] - (a + d * cw[x]);
   }
 }
-void t_rows_sse2(const BaseGrid& g, const float* r, float f, int y, float* bl, float* t) { t_row_body(g, r, f, y, bl, t); }
-STA_TARGET_AVX2 void t_rows_avx2(const BaseGrid& g, const float* r, float f, int y, float* bl, float* t) {
-  t_row_body(g, r, f, y, bl, t);
+void t_rows_sse2(const BaseGrid& g, const float* l, int y, float* bl, float* t) { t_row_body(g, l, y, bl, t); }
+STA_TARGET_AVX2 void t_rows_avx2(const BaseGrid& g, const float* l, int y, float* bl, float* t) {
+  t_row_body(g, l, y, bl, t);
 }
 }  // namespace
 
@@ -142,42 +141,41 @@ TonemapStats Tonemapper::apply(const cv::Mat& radiance, double floor, cv::Mat& o
   if (!(floor > 0 && std::isfinite(floor))) throw PreprocessError("tonemap radiance floor must be > 0");
   const int w = radiance.cols, h = radiance.rows;
 
-  // 1. block means of the log radiance (natural log inside; the options are in stops = log2
-  // units), the base at low resolution, in one pass: each row is logged and summed
-  // column-wise while it is still in cache; the log is not stored (step 4 takes it again).
-  // Bands over OpenCV's thread pool; a band's sums are its own, so any split gives the
+  // 1. log radiance (natural log inside; the options are in stops = log2 units) and its block
+  // means, the base at low resolution, in one pass: each band of `b` rows is logged and summed
+  // column-wise while it is still in cache (cv::resize INTER_AREA read the whole log image
+  // back). Bands over OpenCV's thread pool; a band's sums are its own, so any split gives the
   // same bits. The merge pass can do this itself (HdrMerger::merge with a LogRadiance).
   const int b = options_.base_block_px;
   const int lw = (w + b - 1) / b, lh = (h + b - 1) / b;
+  log_.create(h, w, CV_32F);
   low_.create(lh, lw, CV_32F);
   const auto log_band = simd::avx2_available() ? log_band_avx2 : log_band_sse2;
   cv::parallel_for_(cv::Range(0, lh), [&](const cv::Range& r) {
-    std::vector<float> colsum(static_cast<size_t>(w)), log(static_cast<size_t>(w));
+    std::vector<float> colsum(static_cast<size_t>(w));
     for (int by = r.start; by < r.end; ++by)
-      log_band(radiance, static_cast<float>(floor), by * b, std::min(h, by * b + b) - by * b, b, log.data(),
-               colsum.data(), low_.ptr<float>(by));
+      log_band(radiance, static_cast<float>(floor), by * b, std::min(h, by * b + b) - by * b, b, log_, colsum.data(),
+               low_.ptr<float>(by));
   }, std::max(1, lh / 2));
-  return finish(radiance, static_cast<float>(floor), low_, out, out_depth);
+  return finish(log_, low_, out, out_depth);
 }
 
-TonemapStats Tonemapper::apply_log(const cv::Mat& radiance, const LogRadiance& log, cv::Mat& out, int out_depth) {
+TonemapStats Tonemapper::apply_log(const LogRadiance& log, cv::Mat& out, int out_depth) {
   if (out_depth != CV_32F && out_depth != CV_8U) throw PreprocessError("tonemap output depth must be CV_32F or CV_8U");
-  if (radiance.empty() || radiance.type() != CV_32FC1)
-    throw PreprocessError("tonemap input must be a non-empty CV_32F radiance image");
-  if (!(log.floor > 0 && std::isfinite(log.floor))) throw PreprocessError("tonemap radiance floor must be > 0");
+  if (log.log.empty() || log.log.type() != CV_32FC1) throw PreprocessError("tonemap log radiance must be a non-empty CV_32F image");
   const int b = options_.base_block_px;
   if (log.block != b)
     throw PreprocessError("log radiance has block means over " + std::to_string(log.block) + " px but the tonemap's base_block_px is " +
                           std::to_string(b));
-  const cv::Size low((radiance.cols + b - 1) / b, (radiance.rows + b - 1) / b);
+  const cv::Size low((log.log.cols + b - 1) / b, (log.log.rows + b - 1) / b);
   if (log.block_mean.type() != CV_32FC1 || log.block_mean.size() != low)
     throw PreprocessError("log radiance block means must be CV_32F of " + std::to_string(low.width) + "x" +
                           std::to_string(low.height));
-  return finish(radiance, static_cast<float>(log.floor), log.block_mean, out, out_depth);
+  return finish(log.log, log.block_mean, out, out_depth);
 }
 
-TonemapStats Tonemapper::finish(const cv::Mat& radiance, float floor, const cv::Mat& low, cv::Mat& out, int out_depth) {
-  const int w = radiance.cols, h = radiance.rows;
+TonemapStats Tonemapper::finish(const cv::Mat& log, const cv::Mat& low, cv::Mat& out, int out_depth) {
+  const int w = log.cols, h = log.rows;
   const int b = options_.base_block_px;
   const int lw = low.cols, lh = low.rows;
   constexpr double kLn2 = 0.69314718055994531;
@@ -217,11 +215,11 @@ TonemapStats Tonemapper::finish(const cv::Mat& radiance, float floor, const cv::
   std::vector<float> bl(static_cast<size_t>(lw) + 1);
   for (int y = 0; y < h; y += stride) {
     grid.low_row(y, bl.data());
-    const float* r = radiance.ptr<float>(y);
+    const float* l = log.ptr<float>(y);
     const float* cw = col_weight_.data();
     for (int x = 0; x < w; x += stride) {
       const int i = col_x0_[x];
-      samples_.push_back(log_floor(r[x], floor) - (bl[i] + (bl[i + 1] - bl[i]) * cw[x]));
+      samples_.push_back(l[x] - (bl[i] + (bl[i + 1] - bl[i]) * cw[x]));
     }
   }
   const float headroom = static_cast<float>(options_.headroom_stops * kLn2);
@@ -241,7 +239,7 @@ TonemapStats Tonemapper::finish(const cv::Mat& radiance, float floor, const cv::
   cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& r) {
     std::vector<float> low_row(static_cast<size_t>(lw) + 1), t(static_cast<size_t>(w));
     for (int y = r.start; y < r.end; ++y) {
-      t_rows(grid, radiance.ptr<float>(y), floor, y, low_row.data(), t.data());
+      t_rows(grid, log.ptr<float>(y), y, low_row.data(), t.data());
       if (out_depth == CV_8U) {
         to_u8(t.data(), lo, static_cast<float>(scale), w, out.ptr<uint8_t>(y));
       } else {

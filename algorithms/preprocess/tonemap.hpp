@@ -43,16 +43,16 @@ class Tonemapper {
   // (the noise-equivalent radiance keeps the log from amplifying noise). out_depth CV_32F
   // (0..1) or CV_8U (0..255). Buffers are reused across calls of the same size.
   TonemapStats apply(const cv::Mat& radiance, double floor, cv::Mat& out, int out_depth = CV_32F);
-  // The same with the log block means the merge pass made (HdrMerger::merge with a
-  // LogRadiance) for this radiance: the same bits as apply() on that merge's radiance and
-  // floor, one pass over the radiance less. Its block must be options.base_block_px.
-  TonemapStats apply_log(const cv::Mat& radiance, const LogRadiance& log, cv::Mat& out, int out_depth = CV_32F);
+  // The same from the log radiance and block means the merge pass made (HdrMerger::merge with
+  // a LogRadiance): the same bits as apply() on that merge's radiance and floor. Its block
+  // must be options.base_block_px.
+  TonemapStats apply_log(const LogRadiance& log, cv::Mat& out, int out_depth = CV_32F);
 
  private:
-  TonemapStats finish(const cv::Mat& radiance, float floor, const cv::Mat& low, cv::Mat& out, int out_depth);
+  TonemapStats finish(const cv::Mat& log, const cv::Mat& low, cv::Mat& out, int out_depth);
 
   TonemapOptions options_;
-  cv::Mat low_, low_blur_;
+  cv::Mat log_, low_, low_blur_;
   std::vector<float> samples_, col_weight_;
   std::vector<int> col_start_;  // first full-resolution column of each low-resolution interval
   std::vector<int> col_x0_;     // low-resolution interval of each full-resolution column

@@ -126,7 +126,7 @@ StageTimes time_stages(int threads, int repeat, const std::vector<cv::Mat>& fram
     double c = thread_cpu_ms();
     merge_cpu.push_back(c - cpu0);
     auto t = Clock::now();
-    tonemapper.apply_log(radiance, log, tonemapped, CV_8U);
+    tonemapper.apply_log(log, tonemapped, CV_8U);
     tonemap_ms.push_back(ms_since(t));
     tonemap_cpu.push_back(thread_cpu_ms() - c);
     c = thread_cpu_ms();

@@ -187,7 +187,7 @@ TEST(HdrMerge, FusedLogPassGivesTheTonemapperSameBits) {
   EXPECT_THROW(
       {
         try {
-          tm.apply_log(radiance, log, out);
+          tm.apply_log(log, out);
         } catch (const PreprocessError& e) {
           EXPECT_NE(std::string(e.what()).find("block means over 8 px"), std::string::npos) << e.what();
           throw;
@@ -229,7 +229,7 @@ TEST(HdrMerge, BadInputNamesTheFault) {
 }
 
 // Brackets of up to 8 frames take a loop compiled for their frame count; it must give the
-// general loop's bits (radiance, flags, log block means, counts) for every count,
+// general loop's bits (radiance, flags, log radiance, block means, counts) for every count,
 // with the flat field fused, frames in any order, saturated and dark pixels present. Nine
 // frames take the general loop either way.
 TEST(HdrMerge, FixedCountLoopsGiveTheGeneralLoopsBits) {
@@ -259,6 +259,7 @@ TEST(HdrMerge, FixedCountLoopsGiveTheGeneralLoopsBits) {
     const MergeStats s2 = general.merge(b.frames, b.exposures, &flat, r2, f2, &l2);
     EXPECT_TRUE(same(r1, r2)) << n << " frames";
     EXPECT_TRUE(same(f1, f2)) << n << " frames";
+    EXPECT_TRUE(same(l1.log, l2.log)) << n << " frames";
     EXPECT_TRUE(same(l1.block_mean, l2.block_mean)) << n << " frames";
     EXPECT_EQ(s1.saturated_everywhere, s2.saturated_everywhere);
     EXPECT_EQ(s1.dark_everywhere, s2.dark_everywhere);
