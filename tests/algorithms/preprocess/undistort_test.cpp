@@ -42,6 +42,17 @@ TEST(Undistort, RemapTableInvertsTheDistortionModel) {
   EXPECT_THROW(u.apply(cv::Mat(10, 10, CV_32F), rx), PreprocessError);
 }
 
+// cv::remap of `in` with OpenCV's own fixed-point undistortion table for `cam`.
+cv::Mat opencv_remap(const CameraModel& cam, const cv::Mat& in) {
+  const cv::Matx33d K(cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
+  const cv::Vec<double, 5> dist(cam.k1, cam.k2, cam.p1, cam.p2, cam.k3);
+  cv::Mat mx, my, mxy, mfrac, out;
+  cv::initUndistortRectifyMap(K, dist, cv::noArray(), K, in.size(), CV_32FC1, mx, my);
+  cv::convertMaps(mx, my, mxy, mfrac, CV_16SC2);
+  cv::remap(in, out, mxy, mfrac, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  return out;
+}
+
 // The 8-bit remap (our AVX2 gather loop on a CPU that has it, cv::remap otherwise) gives
 // cv::remap's output bit for bit, borders included, at one thread and at two.
 TEST(Undistort, EightBitRemapEqualsOpenCvBitForBit) {
@@ -50,12 +61,7 @@ TEST(Undistort, EightBitRemapEqualsOpenCvBitForBit) {
   cv::Mat in(cam.height, cam.width, CV_8U);
   cv::theRNG().state = 17;
   cv::randu(in, 0, 256);
-  const cv::Matx33d K(cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
-  const cv::Vec<double, 5> dist(cam.k1, cam.k2, cam.p1, cam.p2, cam.k3);
-  cv::Mat mx, my, mxy, mfrac, expected;
-  cv::initUndistortRectifyMap(K, dist, cv::noArray(), K, in.size(), CV_32FC1, mx, my);
-  cv::convertMaps(mx, my, mxy, mfrac, CV_16SC2);
-  cv::remap(in, expected, mxy, mfrac, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  const cv::Mat expected = opencv_remap(cam, in);
   const int threads = cv::getNumThreads();
   for (const int n : {1, 2}) {
     cv::setNumThreads(n);
@@ -64,6 +70,32 @@ TEST(Undistort, EightBitRemapEqualsOpenCvBitForBit) {
     EXPECT_EQ(cv::countNonZero(out != expected), 0) << n << " threads";
   }
   cv::setNumThreads(threads);
+}
+
+// The compact table's every kind of block (window, window with the next row pair, border,
+// raw) gives cv::remap's bits; a strong pincushion (k1 = 1: the corners sample outside the
+// image, and the sources of 8 corner outputs span more than the 16-byte window) makes border
+// and raw blocks occur besides the ICD's two kinds.
+TEST(Undistort, EveryBlockKindEqualsOpenCvBitForBit) {
+  CameraModel strong = test::icd().camera;
+  strong.k1 = 1.0;
+  strong.k2 = strong.k3 = 0.0;
+  for (const CameraModel& cam : {test::icd().camera, strong}) {
+    const Undistorter u(cam);
+    const Undistorter::BlockCounts c = u.block_counts();
+    EXPECT_GT(c.window, 0);
+    EXPECT_GT(c.window_rows, 0);
+    if (cam.k1 == 1.0) {  // the ICD's barrel distortion samples inside the image everywhere
+      EXPECT_GT(c.border, 0);
+      EXPECT_GT(c.raw, 0);
+    }
+    cv::Mat in(cam.height, cam.width, CV_8U);
+    cv::theRNG().state = 23;
+    cv::randu(in, 0, 256);
+    cv::Mat out;
+    u.apply(in, out);
+    EXPECT_EQ(cv::countNonZero(out != opencv_remap(cam, in)), 0) << "k1 " << cam.k1;
+  }
 }
 
 // Which input is more accurate for localization: circle centres from the distorted image
