@@ -27,6 +27,34 @@ const json& require(const json& obj, const std::string& key, const std::string& 
   return obj.at(key);
 }
 
+// A capture depends on nothing outside its folder (capture-format.md): a file it names is a
+// relative path with no `..` step, so that a manifest cannot make a reader open /etc/passwd
+// or a sibling capture's frames. read_capture also resolves symbolic links (contained_file).
+std::string relative_file(const json& v, const std::string& source, const std::string& key) {
+  if (!v.is_string() || v.get<std::string>().empty()) bad(source, key, "expected a file name relative to the capture folder");
+  const std::string name = v.get<std::string>();
+  if (name.find('\0') != std::string::npos) bad(source, key, "file name holds a NUL byte");
+  const std::filesystem::path p(name);
+  if (p.is_absolute()) bad(source, key, "'" + name + "' is an absolute path: a capture names its files relative to its folder");
+  for (const auto& part : p)
+    if (part == "..") bad(source, key, "'" + name + "' leaves the capture folder ('..'): a capture depends on nothing outside it");
+  return name;
+}
+
+// dir / name, after checking that it resolves (symbolic links followed) inside dir.
+std::filesystem::path contained_file(const std::filesystem::path& dir, const std::string& name, const std::string& source,
+                                     const std::string& key) {
+  const auto p = dir / name;
+  std::error_code ec;
+  const auto root = std::filesystem::weakly_canonical(dir, ec);
+  const auto real = ec ? p : std::filesystem::weakly_canonical(p, ec);
+  if (ec) bad(source, key, "cannot resolve '" + p.string() + "': " + ec.message());
+  const auto rel = real.lexically_relative(root);
+  if (rel.empty() || *rel.begin() == "..")
+    bad(source, key, "'" + name + "' resolves to '" + real.string() + "', outside the capture folder");
+  return p;
+}
+
 const std::set<std::string> kKnownKeys = {"format", "target", "camera_file", "camera", "flat_field_file", "views",
                                           "prior", "slot", "occupied_slots", "truth"};
 
@@ -102,9 +130,7 @@ CaptureManifest parse_capture_manifest(const std::string& text, const std::strin
   if (!known) bad(source, "target", "unknown target '" + m.target + "'");
 
   if (j.contains("camera_file")) {
-    if (!j["camera_file"].is_string()) bad(source, "camera_file", "expected a relative path");
-    m.camera_file = j["camera_file"].get<std::string>();
-    if (std::filesystem::path(*m.camera_file).is_absolute()) bad(source, "camera_file", "must be relative to the capture folder");
+    m.camera_file = relative_file(j["camera_file"], source, "camera_file");
   } else if (j.contains("camera")) {
     try {
       m.camera_inline = parse_camera_model(YamlNode::load_string(j["camera"].dump(), source + ": camera"));
@@ -115,8 +141,7 @@ CaptureManifest parse_capture_manifest(const std::string& text, const std::strin
     bad(source, "camera_file", "missing required key (or an inline 'camera')");
   }
   if (j.contains("flat_field_file")) {
-    if (!j["flat_field_file"].is_string()) bad(source, "flat_field_file", "expected a relative path");
-    m.flat_field_file = j["flat_field_file"].get<std::string>();
+    m.flat_field_file = relative_file(j["flat_field_file"], source, "flat_field_file");
   }
 
   const json& views = require(j, "views", source, "");
@@ -144,9 +169,9 @@ CaptureManifest parse_capture_manifest(const std::string& text, const std::strin
       const json& jf = frames[f];
       const json& file = require(jf, "file", source, fkey);
       const json& exp = require(jf, "exposure_us", source, fkey);
-      if (!file.is_string() || file.get<std::string>().empty()) bad(source, fkey + ".file", "expected a file name");
+      std::string name = relative_file(file, source, fkey + ".file");
       if (!exp.is_number() || !(exp.get<double>() > 0.0)) bad(source, fkey + ".exposure_us", "must be a number > 0");
-      view.frames.push_back({file.get<std::string>(), exp.get<double>()});
+      view.frames.push_back({std::move(name), exp.get<double>()});
     }
     m.views.push_back(std::move(view));
   }
@@ -231,8 +256,9 @@ Capture read_capture(const std::filesystem::path& dir) {
   Capture c;
   c.dir = dir;
   c.manifest = parse_capture_manifest(ss.str(), manifest_path.string());
+  const std::string& source = manifest_path.string();
   if (c.manifest.camera_file) {
-    const auto cam_path = dir / *c.manifest.camera_file;
+    const auto cam_path = contained_file(dir, *c.manifest.camera_file, source, "camera_file");
     if (!std::filesystem::exists(cam_path))
       throw CaptureError(manifest_path.string() + ": camera_file: file '" + cam_path.string() + "' does not exist");
     try {
@@ -245,14 +271,14 @@ Capture read_capture(const std::filesystem::path& dir) {
   }
   for (size_t v = 0; v < c.manifest.views.size(); ++v)
     for (size_t f = 0; f < c.manifest.views[v].frames.size(); ++f) {
-      const auto p = dir / c.manifest.views[v].frames[f].file;
-      if (!std::filesystem::is_regular_file(p))
-        throw CaptureError(manifest_path.string() + ": views[" + std::to_string(v) + "].frames[" + std::to_string(f) +
-                           "].file: frame file '" + p.string() + "' does not exist");
+      const std::string key = "views[" + std::to_string(v) + "].frames[" + std::to_string(f) + "].file";
+      const auto p = contained_file(dir, c.manifest.views[v].frames[f].file, source, key);
+      if (!std::filesystem::is_regular_file(p)) bad(source, key, "frame file '" + p.string() + "' does not exist");
     }
-  if (c.manifest.flat_field_file && !std::filesystem::is_regular_file(dir / *c.manifest.flat_field_file))
-    throw CaptureError(manifest_path.string() + ": flat_field_file: file '" + (dir / *c.manifest.flat_field_file).string() +
-                       "' does not exist");
+  if (c.manifest.flat_field_file) {
+    const auto p = contained_file(dir, *c.manifest.flat_field_file, source, "flat_field_file");
+    if (!std::filesystem::is_regular_file(p)) bad(source, "flat_field_file", "file '" + p.string() + "' does not exist");
+  }
   return c;
 }
 

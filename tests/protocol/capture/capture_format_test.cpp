@@ -96,6 +96,52 @@ TEST(CaptureFormat, ReadCaptureChecksFramesAndCamera) {
   EXPECT_DOUBLE_EQ(c.camera.calibration_sigma.cx, 1.0);  // the capture's camera file states its uncertainty
 }
 
+// A capture depends on nothing outside its folder: every file it names (frames, flat field,
+// camera file) is a relative path without `..`, and a symbolic link out of the folder is
+// refused by read_capture (sta-localize once read /etc/passwd as a frame).
+TEST(CaptureFormat, FilesOutsideTheCaptureFolderAreRejected) {
+  const std::vector<std::pair<std::string, std::string>> bad_names = {
+      {"/etc/passwd", "is an absolute path"}, {"../other/v0_f0.png", "leaves the capture folder"},
+      {"sub/../../v0_f0.png", "leaves the capture folder"}, {"", "expected a file name"}};
+  for (const auto& [name, why] : bad_names) {
+    SCOPED_TRACE(name);
+    auto j = example_manifest();
+    j["views"][0]["frames"][1]["file"] = name;
+    const std::string e = parse_error(j);
+    EXPECT_NE(e.find("capture.json: views[0].frames[1].file: "), std::string::npos) << e;
+    EXPECT_NE(e.find(why), std::string::npos) << e;
+    j = example_manifest();
+    j["flat_field_file"] = name;
+    EXPECT_NE(parse_error(j).find("flat_field_file: "), std::string::npos);
+    EXPECT_NE(parse_error(j).find(why), std::string::npos) << parse_error(j);
+    j = example_manifest();
+    j["camera_file"] = name;
+    EXPECT_NE(parse_error(j).find("camera_file: "), std::string::npos);
+    EXPECT_NE(parse_error(j).find(why), std::string::npos) << parse_error(j);
+  }
+  // A name inside the folder that is a link out of it.
+  const auto dir = test::scratch_dir("capture-contained");
+  std::filesystem::copy_file(std::filesystem::path(STA_TEST_ICD_DIR) / "camera/sta_reference_camera.yaml",
+                             dir / "sta_reference_camera.yaml");
+  std::ofstream(dir / "v0_f0.png") << "x";
+  std::filesystem::create_symlink("/etc/passwd", dir / "v0_f1.png");
+  write_file_atomic(dir / "capture.json", example_manifest().dump(2));
+  try {
+    read_capture(dir);
+    FAIL() << "a frame that links out of the capture folder must be rejected";
+  } catch (const CaptureError& e) {
+    EXPECT_NE(std::string(e.what()).find("views[0].frames[1].file: 'v0_f1.png' resolves to '/etc/passwd', outside the capture folder"),
+              std::string::npos)
+        << e.what();
+  }
+  // A link that stays inside is fine, and so is a sub-folder.
+  std::filesystem::remove(dir / "v0_f1.png");
+  std::filesystem::create_directories(dir / "frames");
+  std::ofstream(dir / "frames" / "f1.png") << "x";
+  std::filesystem::create_symlink("frames/f1.png", dir / "v0_f1.png");
+  EXPECT_NO_THROW(read_capture(dir));
+}
+
 // A camera that differs from the ICD's in every field the uncertainty touches.
 CameraModel odd_camera() {
   CameraModel c = test::icd().camera;
