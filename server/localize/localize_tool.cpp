@@ -1,5 +1,6 @@
 // sta-localize CAPTURE_DIR [--out FILE] [--overlay FILE.png]: the offline localizer of
-// capture-format.md. Exit 0 ok, 1 failed or alarm, 2 unreadable capture (nothing written).
+// capture-format.md. Exit 0 ok, 1 failed or alarm, 2 unreadable capture (nothing written) or
+// a result or overlay that cannot be written (1 means the localization itself failed).
 #include "server/localize/localize_capture.hpp"
 #include "server/tools.hpp"
 
@@ -55,8 +56,8 @@ int localize_tool_main(int argc, char** argv) {
       }
     }
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "sta-localize: %s\n", e.what());
-    return 1;
+    std::fprintf(stderr, "sta-localize: cannot write the result: %s\n", e.what());
+    return 2;
   }
   std::cout << text;
   return result.status == "ok" ? 0 : 1;

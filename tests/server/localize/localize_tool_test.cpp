@@ -102,6 +102,29 @@ TEST(StaLocalize, UndecodableFrameIsExit2AndWritesNothing) {
   EXPECT_FALSE(fs::exists(d / "elsewhere.json"));
 }
 
+// A frame named outside the capture folder is never read: exit 2, the key named.
+TEST(StaLocalize, FrameOutsideTheCaptureFolderIsExit2AndWritesNothing) {
+  ASSERT_TRUE(fs::exists(sim_capture() / "capture.json"));
+  for (const std::string name : {"/etc/passwd", "../localize_sim_far_seed7/v0_f0.png"}) {
+    SCOPED_TRACE(name);
+    const fs::path d = edited_copy("escape_frame", [&](json& m, const fs::path&) { m["views"][0]["frames"][0]["file"] = name; });
+    const auto r = run("localize " + d.string());
+    EXPECT_EQ(r.rc, 2) << r.out;
+    EXPECT_NE(r.out.find("views[0].frames[0].file: '" + name + "'"), std::string::npos) << r.out;
+    EXPECT_FALSE(fs::exists(d / "result.json"));
+  }
+}
+
+// A result that cannot be written is exit 2 (like an unreadable capture), not 1 (the
+// localization failed): a script must not take a full disk for a bad capture.
+TEST(StaLocalize, OutThatCannotBeWrittenIsExit2) {
+  ASSERT_TRUE(fs::exists(sim_capture() / "capture.json"));
+  const fs::path d = edited_copy("bad_out", [](json&, const fs::path&) {});
+  const auto r = run("localize " + d.string() + " --out " + (d / "no-such-folder" / "result.json").string());
+  EXPECT_EQ(r.rc, 2) << r.out;
+  EXPECT_NE(r.out.find("no-such-folder"), std::string::npos) << r.out;
+}
+
 TEST(StaLocalize, UnknownTargetIsExit2AndWritesNothing) {
   ASSERT_TRUE(fs::exists(sim_capture() / "capture.json"));
   const fs::path d = edited_copy("bad_target", [](json& m, const fs::path&) { m["target"] = "bit_carrousel"; });
