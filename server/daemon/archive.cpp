@@ -27,6 +27,7 @@ namespace {
 
 constexpr const char* kTmpPrefix = ".tmp-";
 constexpr const char* kIndex = "index.jsonl";
+constexpr const char* kQuarantine = "index.quarantine.jsonl";
 
 void fsync_path(const fs::path& p, int flags) {
   const int fd = ::open(p.c_str(), flags | O_CLOEXEC);
@@ -54,12 +55,16 @@ std::string safe(std::string s) {
 
 }  // namespace
 
-void write_file_synced(const fs::path& path, const std::vector<uint8_t>& bytes) {
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) throw std::runtime_error("cannot create '" + path.string() + "': " + std::strerror(errno));
+namespace {
+
+// Opens `path` with `flags`, writes all of it, fsyncs, closes; throws naming the path.
+void write_synced(const fs::path& path, int flags, const void* data, size_t size) {
+  const int fd = ::open(path.c_str(), flags | O_WRONLY | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0) throw std::runtime_error("cannot open '" + path.string() + "' to write: " + std::strerror(errno));
+  const auto* bytes = static_cast<const uint8_t*>(data);
   size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+  while (done < size) {
+    const ssize_t n = ::write(fd, bytes + done, size - done);
     if (n < 0 && errno == EINTR) continue;
     if (n < 0) {
       const int err = errno;
@@ -76,6 +81,14 @@ void write_file_synced(const fs::path& path, const std::vector<uint8_t>& bytes) 
   ::close(fd);
 }
 
+}  // namespace
+
+void write_file_synced(const fs::path& path, const std::vector<uint8_t>& bytes) {
+  write_synced(path, O_TRUNC, bytes.data(), bytes.size());
+}
+
+void append_file_synced(const fs::path& path, const std::string& text) { write_synced(path, O_APPEND, text.data(), text.size()); }
+
 std::string camera_model_yaml(const CameraModel& c) {
   // The capture format's one camera writer (calibration_uncertainty included, so a replay
   // reports the live covariance); JSON is YAML, and its shortest round-trip numbers read back
@@ -83,10 +96,33 @@ std::string camera_model_yaml(const CameraModel& c) {
   return "# The camera model these frames were taken with (written by sta-egsed).\n" + camera_model_to_json(c).dump(2) + "\n";
 }
 
-Archive::Archive(fs::path dir) : dir_(std::move(dir)) {
-  fs::create_directories(dir_);
+Archive::Archive(fs::path dir, std::function<void(const std::string&)> notify)
+    : dir_(std::move(dir)), notify_(std::move(notify)) {
+  std::error_code ec;
+  recovery_.created = !fs::exists(dir_, ec);
+  fs::create_directories(dir_, ec);
+  if (ec || !fs::is_directory(dir_))
+    throw std::runtime_error("archive folder '" + dir_.string() + "': cannot create it: " +
+                             (ec ? ec.message() : std::string("not a folder")));
+  if (recovery_.created) notice_ = "archive folder " + dir_.string() + " did not exist at start: created with an empty index";
   recover();
 }
+
+namespace {
+
+// Why an index line cannot stay in the index ("" when it can); `name` is its capture folder.
+std::string index_line_problem(const json& j, const fs::path& dir, std::string& name) {
+  if (j.is_discarded()) return "not JSON (a torn or corrupt line)";
+  if (!j.is_object()) return "not a JSON object";
+  if (!j.contains("capture") || !j["capture"].is_string()) return "capture: expected the capture folder's name (a string)";
+  name = j["capture"].get<std::string>();
+  if (name.empty() || name[0] == '.' || name.find('/') != std::string::npos)
+    return "capture: '" + name + "' is not the name of a capture folder of the archive";
+  if (!fs::exists(dir / name / "capture.json")) return "capture folder '" + name + "' is gone";
+  return "";
+}
+
+}  // namespace
 
 void Archive::recover() {
   std::lock_guard lock(mutex_);
@@ -97,23 +133,34 @@ void Archive::recover() {
       ++recovery_.removed_partial;
     }
   }
-  // 2. The index keeps only lines whose folder exists (a torn last line is dropped).
+  // 2. The index keeps only lines that name a whole capture; every other line (torn, corrupt,
+  // of a folder that is gone) is kept verbatim in the quarantine file, never lost.
   std::vector<json> kept;
   std::set<std::string> indexed;
-  bool changed = false;
+  std::string quarantine;
   if (std::ifstream in(dir_ / kIndex); in) {
     std::string line;
-    while (std::getline(in, line)) {
+    for (size_t number = 1; std::getline(in, line); ++number) {
       if (line.empty()) continue;
       json j = json::parse(line, nullptr, false);
-      if (j.is_discarded() || !j.contains("capture") || !fs::exists(dir_ / j["capture"].get<std::string>() / "capture.json")) {
+      std::string name;
+      if (const std::string why = index_line_problem(j, dir_, name); !why.empty()) {
         ++recovery_.dropped_stale;
-        changed = true;
+        recovery_.notes.push_back(fmt::format("{} line {}: {}", kIndex, number, why));
+        quarantine += json({{"file", kIndex}, {"line", number}, {"reason", why}, {"text", line}, {"quarantined", utc_stamp()}})
+                          .dump(-1, ' ', false, json::error_handler_t::replace) +
+                      "\n";
         continue;
       }
-      indexed.insert(j["capture"].get<std::string>());
+      indexed.insert(name);
       kept.push_back(std::move(j));
     }
+  }
+  bool changed = !quarantine.empty();
+  if (changed) {
+    // Appended and fsynced before the index is rewritten: a crash between the two leaves the
+    // line in both, never in neither.
+    append_file_synced(dir_ / kQuarantine, quarantine);
   }
   // 3. A whole capture renamed just before a crash may lack its index line.
   std::vector<fs::path> unindexed;
@@ -141,10 +188,51 @@ void Archive::recover() {
     for (const auto& j : kept) text += j.dump() + "\n";
     write_file_atomic(dir_ / kIndex, text);
   }
+  has_index_ = fs::exists(dir_ / kIndex);
   sequence_ = kept.size();
 }
 
+std::string Archive::health() const {
+  std::lock_guard lock(health_mutex_);
+  return !last_error_.empty() ? last_error_ : (!notice_.empty() ? notice_ : "ok");
+}
+
+void Archive::set_error(const std::string& e) {
+  std::lock_guard lock(health_mutex_);
+  last_error_ = e;
+}
+
+template <class F>
+auto Archive::recorded(const char* what, F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const std::exception& e) {
+    set_error(std::string(what) + " failed: " + e.what());
+    throw;
+  }
+}
+
+void Archive::ensure_folder() {
+  std::error_code ec;
+  if (has_index_ ? fs::exists(dir_ / kIndex, ec) : fs::is_directory(dir_, ec)) return;
+  // The folder (or its index) went away under the running server: a fresh one is made, and
+  // the operator is told, since the captures before it are no longer where Status says.
+  fs::create_directories(dir_);
+  has_index_ = false;
+  const std::string text = "archive folder " + dir_.string() + " (or its index) was deleted while the server ran: " +
+                           "recreated with an empty index at " + utc_stamp();
+  {
+    std::lock_guard lock(health_mutex_);
+    notice_ = text;
+  }
+  if (notify_) notify_(text);
+}
+
 StagedCapture Archive::stage(const CaptureToArchive& c) {
+  return recorded("archive", [&] { ensure_folder(); return stage_unrecorded(c); });
+}
+
+StagedCapture Archive::stage_unrecorded(const CaptureToArchive& c) {
   StagedCapture s;
   PendingCapture& p = s.pending;
   {
@@ -186,6 +274,10 @@ StagedCapture Archive::stage(const CaptureToArchive& c) {
 }
 
 void Archive::write(const StagedCapture& s) {
+  recorded("archive write", [&] { write_unrecorded(s); });
+}
+
+void Archive::write_unrecorded(const StagedCapture& s) {
   const fs::path& dir = s.pending.tmp_dir;
   try {
     write_file_synced(dir / "camera.yaml", std::vector<uint8_t>(s.camera_text.begin(), s.camera_text.end()));
@@ -237,6 +329,10 @@ PendingCapture Archive::begin(const CaptureToArchive& c) {
 }
 
 void Archive::add_result(const PendingCapture& p, const LocalizationResult& result, const cv::Mat& overlay) {
+  recorded("archive result write", [&] { add_result_unrecorded(p, result, overlay); });
+}
+
+void Archive::add_result_unrecorded(const PendingCapture& p, const LocalizationResult& result, const cv::Mat& overlay) {
   try {
     const auto text = result_to_json(result).dump(2);
     write_file_synced(p.tmp_dir / "result.json", std::vector<uint8_t>(text.begin(), text.end()));
@@ -251,6 +347,12 @@ void Archive::add_result(const PendingCapture& p, const LocalizationResult& resu
 }
 
 fs::path Archive::commit(const PendingCapture& p, const std::optional<std::string>& status) {
+  auto path = recorded("archive commit", [&] { return commit_unrecorded(p, status); });
+  set_error("");  // a capture went in whole: the disk takes writes again
+  return path;
+}
+
+fs::path Archive::commit_unrecorded(const PendingCapture& p, const std::optional<std::string>& status) {
   fsync_path(p.tmp_dir, O_RDONLY | O_DIRECTORY);
   const auto final_dir = dir_ / p.name;
   std::lock_guard lock(mutex_);
@@ -260,6 +362,7 @@ fs::path Archive::commit(const PendingCapture& p, const std::optional<std::strin
   json line = {{"capture", p.name}, {"target", p.target}, {"command_id", p.command_id}};
   if (status) line["status"] = *status;
   append_index(line);
+  has_index_ = true;
   return final_dir;
 }
 
@@ -271,17 +374,7 @@ fs::path Archive::commit(const PendingCapture& p, const std::optional<Localizati
 
 void Archive::discard(const PendingCapture& p) { fs::remove_all(p.tmp_dir); }
 
-void Archive::append_index(const json& line) {
-  const auto path = dir_ / kIndex;
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-  if (fd < 0) throw std::runtime_error("cannot open '" + path.string() + "': " + std::strerror(errno));
-  const std::string text = line.dump() + "\n";
-  const ssize_t n = ::write(fd, text.data(), text.size());
-  const int rc = ::fsync(fd);
-  ::close(fd);
-  if (n != static_cast<ssize_t>(text.size()) || rc != 0)
-    throw std::runtime_error("cannot append to '" + path.string() + "': " + std::strerror(errno));
-}
+void Archive::append_index(const json& line) { append_file_synced(dir_ / kIndex, line.dump() + "\n"); }
 
 std::vector<json> Archive::index() const {
   std::vector<json> out;

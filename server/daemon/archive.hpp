@@ -3,7 +3,8 @@
 // temporary hidden name with every file fsynced, then renamed into place, so that a crash
 // never leaves a half capture under a name that looks whole. index.jsonl (append-only,
 // one line per capture, fsynced) lists the archive; opening an archive removes leftover
-// temporary folders and reconciles the index with the folders on disk.
+// temporary folders and reconciles the index with the folders on disk; an index line it cannot
+// use is moved, verbatim, to index.quarantine.jsonl (never lost) and named in the recovery.
 #pragma once
 
 #include "algorithms/model/icd_types.hpp"
@@ -12,7 +13,9 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
+#include <atomic>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -61,12 +64,17 @@ struct StagedCapture {
 struct ArchiveRecovery {
   int removed_partial = 0;   // temporary folders of interrupted captures
   int indexed_missing = 0;   // whole captures that the index lacked (crash between rename and index)
-  int dropped_stale = 0;     // index lines whose folder is gone, or a torn last line
+  int dropped_stale = 0;     // index lines whose folder is gone, torn or malformed: quarantined
+  bool created = false;      // the folder did not exist (first start, or deleted): a fresh index
+  // One line per quarantined index line: "index.jsonl line N: why" (for the log).
+  std::vector<std::string> notes;
 };
 
 class Archive {
  public:
-  explicit Archive(std::filesystem::path dir);
+  // `notify` (may be empty) hears what the operator must be told when it happens: the archive
+  // folder deleted under a running server and recreated. Called without the archive's lock.
+  explicit Archive(std::filesystem::path dir, std::function<void(const std::string&)> notify = {});
 
   [[nodiscard]] const std::filesystem::path& dir() const { return dir_; }
   [[nodiscard]] const ArchiveRecovery& recovery() const { return recovery_; }
@@ -92,7 +100,21 @@ class Archive {
 
   [[nodiscard]] std::vector<nlohmann::json> index() const;
 
+  // "ok", or what is wrong, for Status: the last write that failed (a full disk: cleared by
+  // the next capture committed), else the folder recreated under the running server.
+  [[nodiscard]] std::string health() const;
+
  private:
+  // Runs `f`; a failure is recorded for health() and rethrown.
+  template <class F>
+  auto recorded(const char* what, F&& f) -> decltype(f());
+  void set_error(const std::string& e);
+  // Before a capture is staged: recreates a folder deleted under the running server, says so.
+  void ensure_folder();
+  StagedCapture stage_unrecorded(const CaptureToArchive& c);
+  void write_unrecorded(const StagedCapture& s);
+  void add_result_unrecorded(const PendingCapture& p, const LocalizationResult& result, const cv::Mat& overlay);
+  std::filesystem::path commit_unrecorded(const PendingCapture& p, const std::optional<std::string>& status);
   void recover();
   void append_index(const nlohmann::json& line);
   // The flat field is the same image for every capture of one camera configuration: its PNG
@@ -100,7 +122,11 @@ class Archive {
   std::shared_ptr<const std::vector<uint8_t>> flat_png(const cv::Mat& flat);
 
   std::filesystem::path dir_;
+  std::function<void(const std::string&)> notify_;
   std::mutex mutex_;
+  mutable std::mutex health_mutex_;
+  std::string last_error_, notice_;
+  std::atomic<bool> has_index_{false};  // index.jsonl exists (a missing one then means deleted)
   uint64_t sequence_ = 0;
   ArchiveRecovery recovery_;
   struct FlatPng {
@@ -118,5 +144,7 @@ std::string camera_model_yaml(const CameraModel& c);
 
 // Writes bytes to a new file and fsyncs it (inside a temporary capture folder).
 void write_file_synced(const std::filesystem::path& path, const std::vector<uint8_t>& bytes);
+// Appends text to a file (created if missing) and fsyncs it: the archive's JSON-lines files.
+void append_file_synced(const std::filesystem::path& path, const std::string& text);
 
 }  // namespace sta::daemon

@@ -71,6 +71,10 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
   if (root.has("server_id")) c.server_id = root["server_id"].as_string();
   if (c.server_id.empty()) root["server_id"].fail("must not be empty");
   c.icd_dir = root.has("icd_dir") ? resolve(base, root["icd_dir"].as_string()) : default_icd_dir();
+  if (!std::filesystem::is_directory(c.icd_dir))
+    (root.has("icd_dir") ? root["icd_dir"] : root)
+        .fail((root.has("icd_dir") ? "" : "icd_dir: not given, and the default ") + std::string("ICD folder '") +
+              c.icd_dir.string() + "' does not exist");
 
   const auto dds = root["dds"];
   reject_unknown_keys(dds, {"domain", "config"});
@@ -81,6 +85,18 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
   if (!std::filesystem::exists(c.dds_config)) dds["config"].fail("no such file '" + c.dds_config.string() + "'");
 
   c.archive_dir = resolve(base, root["archive_dir"].as_string());
+  // The server creates a missing folder; a file in its place, or no folder to make it in, is
+  // this key's error rather than a bare filesystem error at start.
+  if (std::filesystem::exists(c.archive_dir) && !std::filesystem::is_directory(c.archive_dir))
+    root["archive_dir"].fail("'" + c.archive_dir.string() + "' exists and is not a folder");
+  for (auto up = c.archive_dir.parent_path(); !up.empty(); up = up.parent_path()) {
+    if (std::filesystem::exists(up)) {
+      if (!std::filesystem::is_directory(up))
+        root["archive_dir"].fail("cannot create '" + c.archive_dir.string() + "': '" + up.string() + "' is not a folder");
+      break;
+    }
+    if (up == up.parent_path()) break;
+  }
 
   const auto cam = root["camera"];
   reject_unknown_keys(cam, {"backend", "model", "flat_field", "sim_scale", "sim_real_time", "render_threads"});
@@ -100,7 +116,10 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
     if (c.camera.sim_scale > 1.0) cam["sim_scale"].fail("expected a factor in (0, 1]");
   }
   if (cam.has("sim_real_time")) c.camera.sim_real_time = cam["sim_real_time"].as_bool();
-  if (cam.has("render_threads")) c.camera.render_threads = std::max(1, cam["render_threads"].as_int());
+  if (cam.has("render_threads")) {
+    c.camera.render_threads = cam["render_threads"].as_int();
+    if (c.camera.render_threads < 1 || c.camera.render_threads > 64) cam["render_threads"].fail("expected 1-64 threads");
+  }
 
   const auto arm = root["arm"];
   reject_unknown_keys(arm, {"backend", "workspace", "speed_m_s", "settle_timeout_s", "T_base_flange_home"});
@@ -112,7 +131,11 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
   if (c.arm.speed_m_s > c.arm.workspace.max_speed_m_s)
     arm["speed_m_s"].fail(fmt::format("{} m/s exceeds workspace.max_speed_m_s {}", c.arm.speed_m_s, c.arm.workspace.max_speed_m_s));
   if (arm.has("settle_timeout_s")) c.arm.settle_timeout_s = arm["settle_timeout_s"].as_positive();
-  if (arm.has("T_base_flange_home")) c.arm.T_base_flange_home = parse_pose(arm["T_base_flange_home"]);
+  if (arm.has("T_base_flange_home")) {
+    c.arm.T_base_flange_home = parse_pose(arm["T_base_flange_home"]);
+    if (const auto why = workspace_violation(c.arm.workspace, c.arm.T_base_flange_home); !why.empty())
+      arm["T_base_flange_home"].fail("the home pose is outside arm.workspace: " + why);
+  }
 
   if (root.has("acquisition")) {
     const auto a = root["acquisition"];
@@ -160,12 +183,15 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
 
   if (root.has("queue_depth")) {
     c.queue_depth = root["queue_depth"].as_int();
-    if (c.queue_depth < 0 || c.queue_depth > 64) root["queue_depth"].fail("expected 0-64");
+    // At least one: with none, every queued kind is rejected whenever a job runs.
+    if (c.queue_depth < 1 || c.queue_depth > 64) root["queue_depth"].fail("expected 1-64");
   }
   if (root.has("heartbeat_s")) c.heartbeat_s = root["heartbeat_s"].as_positive();
   if (root.has("telemetry_hz")) {
     c.telemetry_hz = root["telemetry_hz"].as_positive();
-    if (c.telemetry_hz < 1 || c.telemetry_hz > 100) root["telemetry_hz"].fail("expected 1-100 Hz");
+    // docs/protocol.md: 10-50 Hz (below, a console's pose is stale by a motion step; above,
+    // the arm controller's own rate is the limit).
+    if (c.telemetry_hz < 10 || c.telemetry_hz > 50) root["telemetry_hz"].fail("expected 10-50 Hz");
   }
   if (root.has("images")) {
     const auto im = root["images"];

@@ -14,7 +14,10 @@
 
 #include <gtest/gtest.h>
 
+#include <sys/resource.h>
+
 #include <atomic>
+#include <csignal>
 #include <fstream>
 #include <regex>
 #include <thread>
@@ -23,6 +26,7 @@ namespace sta::daemon {
 namespace {
 
 namespace fs = std::filesystem;
+using json = nlohmann::json;
 
 std::string sim_yaml() {
   std::ifstream in(std::string(STA_SOURCE_DIR) + "/config/server/sim.yaml");
@@ -49,6 +53,14 @@ std::string config_error(const std::string& name, const std::string& text) {
   }
   fs::remove(file);
   return "";
+}
+
+// `text` with its first `from` replaced by `to` (a failure when there is none).
+std::string replaced_once(std::string text, const std::string& from, const std::string& to) {
+  const auto pos = text.find(from);
+  EXPECT_NE(pos, std::string::npos) << from;
+  if (pos != std::string::npos) text.replace(pos, from.size(), to);
+  return text;
 }
 
 TEST(DaemonConfig, ShippedSimConfigLoads) {
@@ -80,13 +92,7 @@ TEST(DaemonConfig, ShippedOsConfigReachesEveryRolledOsViewpoint) {
 
 TEST(DaemonConfig, ErrorsNameTheKey) {
   const std::string base = sim_yaml();
-  auto replaced = [&](const std::string& from, const std::string& to) {
-    const auto pos = base.find(from);
-    EXPECT_NE(pos, std::string::npos) << from;
-    std::string s = base;
-    s.replace(pos, from.size(), to);
-    return s;
-  };
+  const auto replaced = [&](const std::string& from, const std::string& to) { return replaced_once(base, from, to); };
   EXPECT_NE(config_error("cam", replaced("backend: sim                 #", "backend: usb3 #")).find("camera.backend"), std::string::npos);
   EXPECT_NE(config_error("dom", replaced("domain: 0", "domain: 999")).find("dds.domain"), std::string::npos);
   EXPECT_NE(config_error("typo", replaced("queue_depth: 4", "queue_dept: 4")).find("queue_dept"), std::string::npos);
@@ -94,6 +100,38 @@ TEST(DaemonConfig, ErrorsNameTheKey) {
   EXPECT_NE(config_error("target", replaced("  bit_carousel:                # the teach", "  bit_carusel:  # the teach"))
                 .find("targets.bit_carusel"),
             std::string::npos);
+}
+
+// Values that load but cannot work are errors naming their key (they were accepted).
+TEST(DaemonConfig, OutOfRangeValuesAndBadPathsNameTheirKey) {
+  const std::string base = sim_yaml();
+  const auto replaced = [&](const std::string& from, const std::string& to) { return replaced_once(base, from, to); };
+  const auto scratch = sta::test::scratch_dir("daemon-config-paths");
+  std::ofstream(scratch / "a-file") << "x";
+  const std::vector<std::tuple<std::string, std::string, std::string>> cases = {
+      {"home", replaced("translation_m: [0.40, 0.0, 0.30]", "translation_m: [1.40, 0.0, 0.30]"),
+       "arm.T_base_flange_home: the home pose is outside arm.workspace"},
+      {"queue0", replaced("queue_depth: 4", "queue_depth: 0"), "queue_depth: expected 1-64"},
+      {"threads", replaced("render_threads: 2", "render_threads: 512"), "camera.render_threads: expected 1-64 threads"},
+      {"threads0", replaced("render_threads: 2", "render_threads: 0"), "camera.render_threads: expected 1-64 threads"},
+      {"hz5", replaced("telemetry_hz: 20", "telemetry_hz: 5"), "telemetry_hz: expected 10-50 Hz"},
+      {"hz100", replaced("telemetry_hz: 20", "telemetry_hz: 100"), "telemetry_hz: expected 10-50 Hz"},
+      {"archive-file", std::regex_replace(base, std::regex(R"(archive_dir:[^\n]*)"), "archive_dir: " + (scratch / "a-file").string()),
+       "archive_dir: '" + (scratch / "a-file").string() + "' exists and is not a folder"},
+      {"archive-under-file",
+       std::regex_replace(base, std::regex(R"(archive_dir:[^\n]*)"), "archive_dir: " + (scratch / "a-file" / "archive").string()),
+       "archive_dir: cannot create"},
+      {"icd", std::regex_replace(base, std::regex(R"(icd_dir:[^\n]*)"), "icd_dir: /no/such/icd"),
+       "icd_dir: ICD folder '/no/such/icd' does not exist"},
+  };
+  for (const auto& [name, text, expected] : cases) {
+    SCOPED_TRACE(name);
+    const std::string e = config_error(name, text);
+    EXPECT_NE(e.find(expected), std::string::npos) << e;
+  }
+  // The ends of the documented telemetry range load.
+  EXPECT_EQ(config_error("hz10", replaced("telemetry_hz: 20", "telemetry_hz: 10")), "");
+  EXPECT_EQ(config_error("hz50", replaced("telemetry_hz: 20", "telemetry_hz: 50")), "");
 }
 
 cv::Mat frame(int w, int h, uint16_t v) { return cv::Mat(h, w, CV_16UC1, cv::Scalar(v)); }
@@ -245,6 +283,97 @@ TEST(Archive, RecoveryRemovesPartialsAndReconcilesTheIndex) {
   ASSERT_EQ(idx.size(), 2u);
   for (const auto& e : fs::directory_iterator(dir)) EXPECT_NE(e.path().filename().string()[0], '.') << e.path();
   for (const auto& line : idx) EXPECT_TRUE(fs::exists(dir / line["capture"].get<std::string>() / "capture.json"));
+}
+
+// One bad line (`{"capture": 5}` stopped the daemon with a bare json type_error) is moved to
+// index.quarantine.jsonl verbatim, named by file and line, and the archive opens.
+TEST(Archive, MalformedIndexLinesAreQuarantinedNamedAndTheArchiveOpens) {
+  const auto dir = sta::test::scratch_dir("archive-bad-index");
+  std::string good;
+  {
+    Archive a(dir);
+    a.commit(a.begin(sample_capture()), std::nullopt, cv::Mat());
+    std::ifstream in(dir / "index.jsonl");
+    std::getline(in, good);
+  }
+  const std::vector<std::string> bad = {R"({"capture": 5})", R"([1, 2])", R"({"capture": "../../etc"})", R"({"target": "x"})",
+                                        "not json at all"};
+  {
+    std::ofstream out(dir / "index.jsonl");
+    out << bad[0] << "\n" << good << "\n";
+    for (size_t i = 1; i < bad.size(); ++i) out << bad[i] << "\n";
+  }
+  Archive b(dir);
+  EXPECT_EQ(b.recovery().dropped_stale, 5);
+  ASSERT_EQ(b.recovery().notes.size(), 5u);
+  EXPECT_EQ(b.recovery().notes[0], "index.jsonl line 1: capture: expected the capture folder's name (a string)");
+  EXPECT_EQ(b.recovery().notes[1], "index.jsonl line 3: not a JSON object");
+  EXPECT_NE(b.recovery().notes[2].find("line 4: capture: '../../etc' is not the name of a capture folder"), std::string::npos);
+  EXPECT_NE(b.recovery().notes[4].find("line 6: not JSON"), std::string::npos);
+  ASSERT_EQ(b.index().size(), 1u);
+  EXPECT_EQ(b.index()[0].dump(), json::parse(good).dump());
+  // Every dropped line is kept, verbatim, with its line number.
+  std::ifstream q(dir / "index.quarantine.jsonl");
+  std::vector<json> kept;
+  for (std::string line; std::getline(q, line);) kept.push_back(json::parse(line));
+  ASSERT_EQ(kept.size(), bad.size());
+  for (size_t i = 0; i < bad.size(); ++i) {
+    EXPECT_EQ(kept[i]["text"], bad[i]);
+    EXPECT_EQ(kept[i]["file"], "index.jsonl");
+  }
+  EXPECT_EQ(kept[0]["line"], 1);
+  // Reopening finds nothing more to do.
+  Archive c(dir);
+  EXPECT_EQ(c.recovery().dropped_stale, 0);
+}
+
+// The archive folder deleted under a running server: recreated, and said so (the notifier
+// feeds Event, health() Status); a first start in a missing folder says so too.
+TEST(Archive, AFolderDeletedUnderTheServerIsRecreatedAndSaidSo) {
+  const auto dir = sta::test::scratch_dir("archive-deleted") / "archive";
+  std::vector<std::string> told;
+  Archive a(dir, [&](const std::string& t) { told.push_back(t); });
+  EXPECT_TRUE(a.recovery().created);
+  EXPECT_NE(a.health().find("did not exist at start"), std::string::npos) << a.health();
+  a.commit(a.begin(sample_capture()), std::nullopt, cv::Mat());
+  EXPECT_TRUE(told.empty());
+  fs::remove_all(dir);
+  const auto path = a.commit(a.begin(sample_capture()), std::nullopt, cv::Mat());
+  ASSERT_EQ(told.size(), 1u);
+  EXPECT_NE(told[0].find("was deleted while the server ran: recreated with an empty index"), std::string::npos) << told[0];
+  EXPECT_EQ(a.health(), told[0]);
+  ASSERT_EQ(a.index().size(), 1u);
+  EXPECT_EQ(a.index()[0]["capture"], path.filename().string());
+  a.commit(a.begin(sample_capture()), std::nullopt, cv::Mat());
+  EXPECT_EQ(told.size(), 1u);  // said once
+}
+
+// A write that fails (a full disk, injected as a file size limit) is the archive's health
+// until a capture goes in whole; nothing written before it is lost, nothing half is left.
+TEST(Archive, AFailedWriteIsItsHealthUntilACaptureGoesIn) {
+  const auto dir = sta::test::scratch_dir("archive-full");
+  Archive a(dir);
+  const auto first = a.commit(a.begin(sample_capture()), std::nullopt, cv::Mat());
+  EXPECT_EQ(a.health(), "ok");
+  CaptureToArchive big = sample_capture();
+  cv::Mat noise(1024, 1024, CV_16UC1);
+  cv::randu(noise, 0, 4096);  // does not compress below the limit
+  big.frames = {{noise, 100.0}};
+  struct rlimit old{};
+  getrlimit(RLIMIT_FSIZE, &old);
+  const auto old_handler = std::signal(SIGXFSZ, SIG_IGN);
+  struct rlimit small = old;
+  small.rlim_cur = 64 * 1024;
+  setrlimit(RLIMIT_FSIZE, &small);
+  EXPECT_ANY_THROW(a.begin(big));
+  setrlimit(RLIMIT_FSIZE, &old);
+  std::signal(SIGXFSZ, old_handler);
+  EXPECT_NE(a.health().find("archive write failed: cannot write"), std::string::npos) << a.health();
+  for (const auto& e : fs::directory_iterator(dir)) EXPECT_NE(e.path().filename().string()[0], '.') << e.path();
+  EXPECT_NO_THROW(read_capture(first));
+  a.commit(a.begin(sample_capture()), std::nullopt, cv::Mat());
+  EXPECT_EQ(a.health(), "ok");
+  EXPECT_EQ(a.index().size(), 2u);
 }
 
 // The localization runs while the frames are being archived: when it throws, the frames must
