@@ -76,6 +76,9 @@ class Qos {
   Qos& transient_local();
   Qos& keep_last(int depth);
   Qos& keep_all();
+  // A reader that does not receive what its own participant writes (a server looking for
+  // other servers on its own Status topic).
+  Qos& ignore_local();
   [[nodiscard]] const dds_qos_t* get() const { return qos_; }
 
  private:

@@ -101,7 +101,7 @@ void from_c_fields(const typename TopicTraits<M>::C& c, M& m) {
 template <>
 constexpr auto fields<Command>() {
   return std::tuple{STA_F(Command, command_id), STA_F(Command, console_id), STA_F(Command, kind),
-                    STA_F(Command, params_json), STA_F(Command, sent_ns)};
+                    STA_F(Command, params_json), STA_F(Command, sent_ns),    STA_F(Command, server_id)};
 }
 template <>
 constexpr auto fields<CommandAck>() {
@@ -125,8 +125,8 @@ template <>
 constexpr auto fields<Status>() {
   return std::tuple{STA_F(Status, server_id),     STA_F(Status, state),           STA_F(Status, active_command),
                     STA_F(Status, active_kind),   STA_F(Status, queued_commands), STA_F(Status, camera_health),
-                    STA_F(Status, arm_health),    STA_F(Status, arm_state),       STA_F(Status, config_digest),
-                    STA_F(Status, archive_dir),   STA_F(Status, uptime_s),        STA_F(Status, heartbeat_seq),
+                    STA_F(Status, arm_health),    STA_F(Status, archive_health), STA_F(Status, arm_state),       STA_F(Status, config_digest),
+                    STA_F(Status, archive_dir),   STA_F(Status, uptime_s),        STA_F(Status, heartbeat_s),   STA_F(Status, heartbeat_seq),
                     STA_F(Status, commands_executed), STA_F(Status, periodic),    STA_F(Status, stamp_ns)};
 }
 template <>

@@ -62,6 +62,7 @@ std::optional<E> from_string(std::string_view name) {
 struct Command {
   std::string command_id, console_id, kind, params_json = "{}";
   int64_t sent_ns = 0;
+  std::string server_id = {};  // empty: the only server on the domain (an initializer: aggregate inits without it stay valid)
 };
 
 struct CommandAck {
@@ -95,10 +96,11 @@ struct Status {
   ServerState state = ServerState::starting;
   std::string active_command, active_kind;
   std::vector<std::string> queued_commands;
-  std::string camera_health, arm_health;
+  std::string camera_health, arm_health, archive_health;
   ArmState arm_state = ArmState::disconnected;
   std::string config_digest, archive_dir;
   double uptime_s = 0.0;
+  double heartbeat_s = 0.0;  // the periodic publication's period (0: none)
   uint64_t heartbeat_seq = 0, commands_executed = 0;
   bool periodic = false;  // the heartbeat publication (not a change): consoles time it
   int64_t stamp_ns = 0;

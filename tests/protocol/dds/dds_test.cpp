@@ -50,6 +50,8 @@ Status sample_status() {
   s.queued_commands = {"c1:8", "c2:1"};
   s.camera_health = "ok";
   s.arm_health = "ok";
+  s.archive_health = "archive write failed: disk full";
+  s.heartbeat_s = 0.5;
   s.arm_state = ArmState::moving;
   s.config_digest = "abc123";
   s.archive_dir = "/tmp/archive";
@@ -64,13 +66,14 @@ TEST(Dds, EveryTopicRoundTripsBetweenTwoParticipants) {
   Participant a(kDomainInProcess, kConfig);
   Participant b(kDomainInProcess, kConfig);
 
-  const Command c{"console-1:1", "console-1", "move", R"({"target":"bit_carousel","viewpoint":"far"})", 123};
+  const Command c{"console-1:1", "console-1", "move", R"({"target":"bit_carousel","viewpoint":"far"})", 123, "egsed-bench-2"};
   const auto c2 = round_trip(a, b, c);
   EXPECT_EQ(c2.command_id, c.command_id);
   EXPECT_EQ(c2.console_id, c.console_id);
   EXPECT_EQ(c2.kind, c.kind);
   EXPECT_EQ(c2.params_json, c.params_json);
   EXPECT_EQ(c2.sent_ns, 123);
+  EXPECT_EQ(c2.server_id, "egsed-bench-2");
 
   const CommandAck ack{"console-1:1", "console-1", "move", false, "viewpoint: unknown viewpoint 'near'", -1, true, 9};
   const auto ack2 = round_trip(a, b, ack);
@@ -97,6 +100,8 @@ TEST(Dds, EveryTopicRoundTripsBetweenTwoParticipants) {
   EXPECT_EQ(s2.active_kind, "approach");
   EXPECT_EQ(s2.heartbeat_seq, 42u);
   EXPECT_DOUBLE_EQ(s2.uptime_s, 12.5);
+  EXPECT_EQ(s2.archive_health, "archive write failed: disk full");
+  EXPECT_DOUBLE_EQ(s2.heartbeat_s, 0.5);
   EXPECT_EQ(s2.state, ServerState::busy);
   EXPECT_EQ(s2.arm_state, ArmState::moving);
 
