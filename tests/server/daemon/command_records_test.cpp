@@ -1,9 +1,11 @@
 // The daemon's command records (server/daemon/command_records.hpp): a bounded window that
 // still answers every duplicate id it must, and never forgets a command in flight.
 #include "server/daemon/command_records.hpp"
+#include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
 
+#include <fstream>
 #include <string>
 
 namespace sta::daemon {
@@ -87,6 +89,59 @@ TEST(CommandRecords, AWindowFullOfCommandsInFlightGrowsRatherThanForget) {
 }
 
 TEST(CommandRecords, AnEmptyWindowIsRefused) { EXPECT_THROW(CommandRecords(0), std::invalid_argument); }
+
+// Persisted with the archive: a restart (kill -9 included: every line is fsynced before the
+// answer goes out) knows every id of the window again, and a command that was in flight is
+// answered "lost with the server", never run again.
+TEST(CommandRecords, PersistedRecordsSurviveARestartAndInFlightOnesAreLost) {
+  const auto file = sta::test::scratch_dir("command-records-persist") / "commands.jsonl";
+  {
+    CommandRecords r(8, file);
+    answered(r, "done");
+    r.add(ack("refused", false));
+    r.add(ack("running", true));  // the server dies here
+  }
+  std::ofstream(file, std::ios::app) << "{\"ack\": {\"command_id\": 5}}\n{\"resu";  // a bad line and a torn one
+  CommandRecords again(8, file);
+  ASSERT_NE(again.find("done"), nullptr);
+  EXPECT_TRUE(again.find("done")->result.has_value());
+  EXPECT_EQ(again.find("done")->result->outcome, dds::Outcome::succeeded);
+  ASSERT_NE(again.find("refused"), nullptr);
+  EXPECT_FALSE(again.find("refused")->ack.accepted);
+  ASSERT_NE(again.find("running"), nullptr);
+  ASSERT_TRUE(again.find("running")->result.has_value());
+  EXPECT_EQ(again.find("running")->result->outcome, dds::Outcome::failed);
+  EXPECT_NE(again.find("running")->result->error.find("lost with the server"), std::string::npos);
+  EXPECT_EQ(again.loaded().lost, std::vector<std::string>{"running"});
+  ASSERT_EQ(again.loaded().skipped.size(), 2u);
+  EXPECT_NE(again.loaded().skipped[0].find("commands.jsonl line 5"), std::string::npos) << again.loaded().skipped[0];
+  // The skipped lines are kept beside the file; the lost answer is persisted (a second restart
+  // does not lose it again).
+  EXPECT_TRUE(std::filesystem::exists(file.parent_path() / "commands.quarantine.jsonl"));
+  CommandRecords third(8, file);
+  EXPECT_TRUE(third.loaded().lost.empty());
+  EXPECT_NE(third.find("running")->result->error.find("lost with the server"), std::string::npos);
+  const auto newest = third.newest(2);
+  ASSERT_EQ(newest.size(), 2u);
+  EXPECT_EQ(newest.back().ack.command_id, "running");
+}
+
+// The file stays bounded: it is rewritten with the window's records as it grows.
+TEST(CommandRecords, ThePersistedFileIsBounded) {
+  const auto file = sta::test::scratch_dir("command-records-bounded") / "commands.jsonl";
+  {
+    CommandRecords r(4, file);
+    for (int i = 0; i < 200; ++i) answered(r, "c" + std::to_string(i));
+  }
+  std::ifstream in(file);
+  size_t lines = 0;
+  for (std::string line; std::getline(in, line);) ++lines;
+  EXPECT_LE(lines, 2u * 4 + 64 + 1);
+  CommandRecords again(4, file);
+  EXPECT_NE(again.find("c199"), nullptr);
+  EXPECT_EQ(again.find("c0"), nullptr);
+  EXPECT_EQ(again.size(), 4u);
+}
 
 }  // namespace
 }  // namespace sta::daemon
