@@ -41,7 +41,17 @@ nlohmann::json params_from_extras(const std::vector<std::string>& extras, std::s
   return p;
 }
 
+std::optional<uint32_t> parse_domain_id(const std::string& text) {
+  if (text.empty() || text.size() > 3) return std::nullopt;
+  for (const char ch : text)
+    if (ch < '0' || ch > '9') return std::nullopt;
+  const int d = std::stoi(text);
+  return d <= 232 ? std::optional<uint32_t>(static_cast<uint32_t>(d)) : std::nullopt;
+}
+
 int Outcome::exit_code() const {
+  if (interrupted) return kInterrupted;
+  if (lost && !(ack && (!ack->accepted || result))) return kLost;
   if (timed_out || !ack) return kTimeout;
   if (!ack->accepted) return kRejected;
   if (!result) return kSucceeded;  // only the ack was asked for
@@ -52,6 +62,8 @@ int Outcome::exit_code() const {
 
 nlohmann::json Outcome::to_json() const {
   nlohmann::json j = {{"command_id", command_id}, {"elapsed_s", elapsed_s}, {"timed_out", timed_out}};
+  if (interrupted) j["interrupted"] = true;
+  if (lost) j["lost"] = *lost;
   if (ack)
     j["ack"] = {{"accepted", ack->accepted}, {"reason", ack->reason}, {"queue_position", ack->queue_position},
                 {"duplicate", ack->duplicate}};
@@ -66,6 +78,9 @@ nlohmann::json Outcome::to_json() const {
   } else if (ack && !ack->accepted) {
     j["outcome"] = "rejected";
     j["error"] = ack->reason;
+  } else if (lost) {
+    j["outcome"] = "lost";
+    j["error"] = *lost;
   }
   return j;
 }
@@ -78,7 +93,7 @@ std::string host() {
 }
 }  // namespace
 
-Client::Client(uint32_t domain, const std::string& dds_config)
+Client::Client(uint32_t domain, const std::string& dds_config, std::string server_id)
     : participant_(domain, dds_config),
       console_id_(fmt::format("console-{}-{}", host(), ::getpid())),
       epoch_ns_(dds::now_ns()),
@@ -86,15 +101,44 @@ Client::Client(uint32_t domain, const std::string& dds_config)
       acks_(participant_),
       results_(participant_),
       status_(participant_),
-      answers_(participant_) {
+      answers_(participant_),
+      server_id_(std::move(server_id)) {
   answers_.attach(acks_.condition(), 1);
   answers_.attach(results_.condition(), 2);
+  answers_.attach(status_.condition(), 3);  // a heartbeat wakes await() to note it
+}
+
+void Client::heard(const dds::Status& s) {
+  servers_heard_.insert(s.server_id);
+  if (!server_id_.empty() && s.server_id != server_id_) return;
+  last_status_ = s;
+  last_heartbeat_ = std::chrono::steady_clock::now();  // any Status shows the server alive
+  if (s.heartbeat_s > 0)
+    heartbeat_period_ = std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::duration<double>(s.heartbeat_s));
+}
+
+std::optional<std::chrono::nanoseconds> Client::lost_after() const {
+  if (!heartbeat_period_) return std::nullopt;
+  return std::max<std::chrono::nanoseconds>(*heartbeat_period_ * kLostHeartbeats, 2s);
 }
 
 std::string Client::next_command_id() { return fmt::format("{}:{}:{}", console_id_, epoch_ns_, ++counter_); }
 
 bool Client::wait_for_server(std::chrono::milliseconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
   if (!commands_.wait_for_readers(1, timeout)) return false;
+  if (!server_id_.empty()) {
+    // Several servers may share the domain, and the Command reader that matched first may be
+    // another's: a command written before the addressed server's reader matches is lost to it
+    // (volatile). Wait for that server's Status, then for a Command reader per server heard.
+    while (!last_status_) {
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+      if (left <= 0ms) return false;
+      for (auto& s : status_.wait_take(std::min<std::chrono::milliseconds>(left, 50ms))) heard(s);
+    }
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    if (!commands_.wait_for_readers(static_cast<uint32_t>(servers_heard_.size()), std::max(left, 0ms))) return false;
+  }
   // The server's answer writers must match our readers too, or the first answer is lost.
   return dds::wait_for_publication_match(commands_.handle(), 1, timeout);
 }
@@ -106,6 +150,7 @@ std::string Client::send(const std::string& kind, const nlohmann::json& params, 
   c.kind = kind;
   c.params_json = params.dump(-1, ' ', false, kReplaceInvalidUtf8);
   c.sent_ns = dds::now_ns();
+  c.server_id = server_id_;
   sent_ns_[c.command_id] = c.sent_ns;
   seen_acks_.erase(c.command_id);
   seen_results_.erase(c.command_id);
@@ -125,10 +170,11 @@ void Client::drain() {
   for (auto& r : results_.take(256))
     if (!seen_results_.count(r.command_id) && answers_this_send(r.command_id, r.duplicate, r.finished_ns))
       seen_results_.emplace(r.command_id, Received<dds::CommandResult>{r, now});
-  for (auto& s : status_.take(16)) last_status_ = s;
+  for (auto& s : status_.take(16)) heard(s);
 }
 
-Outcome Client::await(const std::string& command_id, std::chrono::milliseconds timeout, bool wait_result) {
+Outcome Client::await(const std::string& command_id, std::chrono::milliseconds timeout, bool wait_result,
+                      const std::atomic<bool>* interrupted) {
   Outcome o;
   o.command_id = command_id;
   const auto t0 = std::chrono::steady_clock::now();
@@ -146,11 +192,23 @@ Outcome Client::await(const std::string& command_id, std::chrono::milliseconds t
     const bool done = o.ack && (!o.ack->accepted || !wait_result || o.result);
     const auto now = std::chrono::steady_clock::now();
     if (done || now >= deadline) break;
+    if (interrupted && interrupted->load()) {
+      o.interrupted = true;
+      break;
+    }
+    if (const auto limit = lost_after(); limit && now - std::max(last_heartbeat_, t0) > *limit) {
+      o.lost = fmt::format("lost with the server: no heartbeat from {} for {:.1f} s ({} periods of {:.1f} s); "
+                           "the command's fate is unknown until it restarts (`sta-console result {}`)",
+                           last_status_ ? last_status_->server_id : std::string("the server"),
+                           std::chrono::duration<double>(now - std::max(last_heartbeat_, t0)).count(), kLostHeartbeats,
+                           std::chrono::duration<double>(*heartbeat_period_).count(), command_id);
+      break;
+    }
     // The read conditions stay triggered while samples wait in the cache, and drain() takes
     // them all, so this sleeps until the next answer arrives (bounded for the deadline).
     answers_.wait(std::min<std::chrono::nanoseconds>(deadline - now, 200ms));
   }
-  o.timed_out = !(o.ack && (!o.ack->accepted || !wait_result || o.result));
+  o.timed_out = !(o.ack && (!o.ack->accepted || !wait_result || o.result)) && !o.interrupted && !o.lost;
   o.elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return o;
 }
@@ -162,9 +220,9 @@ int64_t Client::sent_ns(const std::string& command_id) const {
 
 std::optional<dds::Status> Client::latest_status(std::chrono::milliseconds timeout) {
   const auto deadline = std::chrono::steady_clock::now() + timeout;
-  for (auto& s : status_.take(16)) last_status_ = s;
+  for (auto& s : status_.take(16)) heard(s);
   while (!last_status_ && std::chrono::steady_clock::now() < deadline)
-    for (auto& s : status_.wait_take(50ms)) last_status_ = s;
+    for (auto& s : status_.wait_take(50ms)) heard(s);
   return last_status_;
 }
 

@@ -5,8 +5,10 @@
 
 #include <nlohmann/json.hpp>
 
+#include <atomic>
 #include <chrono>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -25,13 +27,22 @@ enum ExitCode : int {
   kAborted = 4,
   kTimeout = 5,      // no server, or no answer in time
   kDdsError = 6,
+  kLost = 7,         // the server's heartbeat stopped while this console waited (the server died)
+  kInterrupted = 130,  // SIGINT or SIGTERM while waiting: the command may still run (`result ID`)
 };
+
+// A DDS domain id as the console takes it (--domain, STA_DDS_DOMAIN): decimal digits only,
+// 0-232 (the ids Cyclone can map to ports). nullopt for anything else ("abc", "64x", "-1").
+std::optional<uint32_t> parse_domain_id(const std::string& text);
 
 struct Outcome {
   std::string command_id;
   std::optional<dds::CommandAck> ack;
   std::optional<dds::CommandResult> result;
   bool timed_out = false;
+  bool interrupted = false;  // the wait was cut short by the caller (a signal)
+  // The server's heartbeat stopped while this console waited: it died, or its link did.
+  std::optional<std::string> lost;
   double elapsed_s = 0.0;
   int64_t ack_received_ns = 0, result_received_ns = 0;  // wall clock when this console got them
   [[nodiscard]] int exit_code() const;
@@ -44,17 +55,24 @@ nlohmann::json params_from_extras(const std::vector<std::string>& extras, std::s
 
 class Client {
  public:
-  Client(uint32_t domain, const std::string& dds_config);
+  // server_id: the server every command is for (Command.server_id); empty = the only one.
+  Client(uint32_t domain, const std::string& dds_config, std::string server_id = "");
 
   [[nodiscard]] const std::string& console_id() const { return console_id_; }
   std::string next_command_id();
 
-  // Waits until a server's Command reader matches (false on timeout).
+  // Waits until a server's Command reader matches (false on timeout); with a server_id, until
+  // the addressed server's Status has arrived and a Command reader per server heard matches.
   bool wait_for_server(std::chrono::milliseconds timeout);
   // Sends (wait_for_server first) and returns the command id.
   std::string send(const std::string& kind, const nlohmann::json& params, const std::string& command_id = "");
-  // Waits for the ack, then (when accepted and wait_result) for the result.
-  Outcome await(const std::string& command_id, std::chrono::milliseconds timeout, bool wait_result = true);
+  // Waits for the ack, then (when accepted and wait_result) for the result; returns early when
+  // *interrupted becomes true, or when the server's heartbeat stops: kLostHeartbeats of the
+  // periods its Status states (heartbeat_s) without a Status end the wait as lost instead of
+  // waiting out the whole timeout.
+  Outcome await(const std::string& command_id, std::chrono::milliseconds timeout, bool wait_result = true,
+                const std::atomic<bool>* interrupted = nullptr);
+  static constexpr int kLostHeartbeats = 5;
 
   std::optional<dds::Status> latest_status(std::chrono::milliseconds timeout);
   // Wall clock at which this console sent command_id (0 if it did not).
@@ -63,6 +81,9 @@ class Client {
 
  private:
   void drain();
+  // How long without a heartbeat means the server is gone (nullopt: no period known yet).
+  [[nodiscard]] std::optional<std::chrono::nanoseconds> lost_after() const;
+  void heard(const dds::Status& s);
 
   dds::Participant participant_;
   std::string console_id_;
@@ -84,6 +105,11 @@ class Client {
   // an earlier execution under the same id) are not the answer to this send.
   std::map<std::string, int64_t> sent_ns_;
   std::optional<dds::Status> last_status_;
+  std::string server_id_;
+  std::set<std::string> servers_heard_;  // every server_id whose Status reached this console
+  // The addressed server's Status: when this console last got one, and the period it states.
+  std::chrono::steady_clock::time_point last_heartbeat_{};
+  std::optional<std::chrono::nanoseconds> heartbeat_period_;
 };
 
 }  // namespace sta::console

@@ -2,9 +2,11 @@
 //   sta-console send KIND [--key value ...] [--params JSON] [--id ID] [--timeout S] [--no-wait]
 //   sta-console status | watch [--duration S] [--telemetry] | result ID | run SEQUENCE.yaml
 //   sta-console kinds [--json | --markdown]   (the command dictionary; no server needed)
-// Global: --domain N (or STA_DDS_DOMAIN), --dds-config FILE (or STA_DDS_CONFIG), --json.
+// Global: --domain N (or STA_DDS_DOMAIN, 0-232), --dds-config FILE (or STA_DDS_CONFIG),
+// --server ID (or STA_SERVER_ID: the server commands are for), --json.
 // Exit codes (server/console/client.hpp): 0 succeeded, 1 failed, 2 usage, 3 rejected,
-// 4 aborted, 5 timeout / no server, 6 DDS error.
+// 4 aborted, 5 timeout / no server, 6 DDS error, 7 lost with the server (its heartbeat
+// stopped), 130 interrupted (SIGINT / SIGTERM) while waiting.
 #include "protocol/dds/command_dictionary.hpp"
 #include "server/console/client.hpp"
 #include "server/console/sequence.hpp"
@@ -36,6 +38,15 @@ void print_outcome(const console::Outcome& o, bool as_json) {
     fmt::print("{}\n", j.dump(-1, ' ', false, console::kReplaceInvalidUtf8));
     return;
   }
+  if (o.interrupted) {
+    fmt::print("{}: interrupted while waiting; the command may still run (`sta-console result {}` collects it)\n",
+               o.command_id, o.command_id);
+    return;
+  }
+  if (o.lost) {
+    fmt::print("{}: {}\n", o.command_id, *o.lost);
+    return;
+  }
   if (o.timed_out && !o.ack) {
     fmt::print("{}: no acknowledgement (timeout)\n", o.command_id);
     return;
@@ -62,11 +73,13 @@ void print_outcome(const console::Outcome& o, bool as_json) {
 int console_tool_main(int argc, char** argv) {
   CLI::App app{"STA EGSE console: commands, live status and acceptance sequences over DDS"};
   app.require_subcommand(1);
-  int domain = std::getenv("STA_DDS_DOMAIN") ? std::atoi(std::getenv("STA_DDS_DOMAIN")) : 0;
+  std::string domain_text = std::getenv("STA_DDS_DOMAIN") ? std::getenv("STA_DDS_DOMAIN") : "0";
+  std::string server_id = std::getenv("STA_SERVER_ID") ? std::getenv("STA_SERVER_ID") : "";
   std::string dds_config = std::getenv("STA_DDS_CONFIG") ? std::getenv("STA_DDS_CONFIG") : STA_DEFAULT_DDS_CONFIG;
   bool as_json = false;
   double wait_server_s = 10.0;
-  app.add_option("--domain", domain, "DDS domain id (STA_DDS_DOMAIN)")->capture_default_str();
+  app.add_option("--domain", domain_text, "DDS domain id 0-232 (STA_DDS_DOMAIN)")->capture_default_str();
+  app.add_option("--server", server_id, "the server_id commands are for (STA_SERVER_ID; default: the only server)");
   app.add_option("--dds-config", dds_config, "Cyclone DDS configuration (STA_DDS_CONFIG)")->capture_default_str();
   app.add_flag("--json", as_json, "machine-readable output, one JSON object per line");
   app.add_option("--wait-server", wait_server_s, "seconds to wait for a server")->capture_default_str();
@@ -123,6 +136,13 @@ int console_tool_main(int argc, char** argv) {
     return ExitCode::kSucceeded;
   }
 
+  // Checked here, not by CLI11: STA_DDS_DOMAIN goes through the same rule as --domain.
+  const auto parsed_domain = console::parse_domain_id(domain_text);
+  if (!parsed_domain) {
+    fmt::print(stderr, "sta-console: --domain / STA_DDS_DOMAIN: '{}' is not a DDS domain id (an integer 0-232)\n", domain_text);
+    return ExitCode::kUsage;
+  }
+  const uint32_t domain = *parsed_domain;
   std::signal(SIGINT, on_interrupt);
   std::signal(SIGTERM, on_interrupt);
   try {
@@ -134,7 +154,7 @@ int console_tool_main(int argc, char** argv) {
         fmt::print(stderr, "sta-console: {}\n", e.what());
         return ExitCode::kUsage;
       }
-      console::Client client(static_cast<uint32_t>(domain), dds_config);
+      console::Client client(domain, dds_config, server_id);
       if (!client.wait_for_server(seconds(wait_server_s))) {
         fmt::print(stderr, "sta-console: no server on DDS domain {} within {} s\n", domain, wait_server_s);
         return ExitCode::kTimeout;
@@ -153,7 +173,7 @@ int console_tool_main(int argc, char** argv) {
       return report.passed() ? ExitCode::kSucceeded : ExitCode::kFailed;
     }
 
-    console::Client client(static_cast<uint32_t>(domain), dds_config);
+    console::Client client(domain, dds_config, server_id);
     if (*send) {
       std::string err;
       json params = console::params_from_extras(send->remaining(), err);
@@ -176,12 +196,12 @@ int console_tool_main(int argc, char** argv) {
       }
       const auto cid = client.send(kind, params, id);
       if (!as_json) fmt::print(stderr, "sent {} as {}\n", kind, cid);
-      const auto o = client.await(cid, seconds(timeout_s), !no_wait);
+      const auto o = client.await(cid, seconds(timeout_s), !no_wait, &g_interrupted);
       print_outcome(o, as_json);
       return o.exit_code();
     }
     if (*result) {
-      const auto o = client.await(result_id, seconds(wait_server_s), true);
+      const auto o = client.await(result_id, seconds(wait_server_s), true, &g_interrupted);
       print_outcome(o, as_json);
       return o.exit_code();
     }
@@ -195,6 +215,7 @@ int console_tool_main(int argc, char** argv) {
                       {"active_command", st->active_command}, {"active_kind", st->active_kind},
                       {"queued_commands", st->queued_commands}, {"camera_health", st->camera_health},
                       {"arm_health", st->arm_health},       {"arm_state", dds::to_string(st->arm_state)},
+                      {"archive_health", st->archive_health},
                       {"config_digest", st->config_digest}, {"archive_dir", st->archive_dir},
                       {"uptime_s", st->uptime_s},           {"heartbeat_seq", st->heartbeat_seq},
                       {"commands_executed", st->commands_executed}};

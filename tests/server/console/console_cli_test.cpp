@@ -21,6 +21,7 @@ using namespace std::chrono_literals;
 
 constexpr uint32_t kDomain = 183;
 constexpr uint32_t kNoServerDomain = 184;
+constexpr uint32_t kSignalDomain = 204;
 
 TEST(ConsoleParams, KeyValuePairsKeepJsonTypes) {
   std::string err;
@@ -184,6 +185,45 @@ TEST(ConsoleRunTool, NoServerIsATimeout) {
   EXPECT_EQ(r.code, 5) << r.out << r.err;
   EXPECT_NE(r.err.find("no server on DDS domain " + std::to_string(kNoServerDomain) + " within 1 s"), std::string::npos)
       << r.err;
+}
+
+// The domain is checked as one integer 0-232, from --domain and STA_DDS_DOMAIN alike: atoi
+// took "abc" as 0 and "64x" as 64, and "-1" reached Cyclone as 4294967295.
+TEST(ConsoleDomain, OnlyAnIntegerFrom0To232IsADomain) {
+  EXPECT_EQ(parse_domain_id("0"), 0u);
+  EXPECT_EQ(parse_domain_id("232"), 232u);
+  for (const char* bad : {"abc", "64x", "-1", "233", "", " 5", "1e2", "0x10", "99999999999"}) EXPECT_FALSE(parse_domain_id(bad)) << bad;
+  const fs::path dir = test::scratch_dir("console-domain");
+  for (const std::string bad : {"abc", "64x", "-1", "233"}) {
+    SCOPED_TRACE(bad);
+    test::Process flag({"console", "--domain", bad, "status"}, (dir / "flag.out").string(), (dir / "flag.err").string());
+    EXPECT_EQ(flag.wait(30s), ExitCode::kUsage);
+    EXPECT_NE(flag.err().find("'" + bad + "' is not a DDS domain id (an integer 0-232)"), std::string::npos) << flag.err();
+    ::setenv("STA_DDS_DOMAIN", bad.c_str(), 1);
+    test::Process env({"console", "status"}, (dir / "env.out").string(), (dir / "env.err").string());
+    const int code = env.wait(30s);
+    ::unsetenv("STA_DDS_DOMAIN");
+    EXPECT_EQ(code, ExitCode::kUsage);
+    EXPECT_NE(env.err().find("STA_DDS_DOMAIN"), std::string::npos) << env.err();
+  }
+}
+
+// `send` stops waiting on SIGINT and SIGTERM (only `watch` did): exit 130, the id named so
+// that `result ID` can collect the answer later. The stand-in never answers this command.
+TEST(ConsoleSend, SigintAndSigtermEndTheWait) {
+  test::StandInServer server(kSignalDomain);
+  const fs::path dir = test::scratch_dir("console-send-signal");
+  for (const int sig : {SIGINT, SIGTERM}) {
+    SCOPED_TRACE(sig);
+    const size_t before = server.received().size();
+    test::Process p({"console", "--domain", std::to_string(kSignalDomain), "--dds-config", test::kStandInDdsConfig, "send",
+                     "ping", "--stand_in", "silent", "--timeout", "600"},
+                    (dir / "send.out").string(), (dir / "send.err").string());
+    ASSERT_TRUE(test::wait_until([&] { return server.received().size() > before; })) << p.err();
+    p.signal(sig);
+    EXPECT_EQ(p.wait(30s), ExitCode::kInterrupted) << p.out() << p.err();
+    EXPECT_NE(p.out().find("interrupted while waiting"), std::string::npos) << p.out();
+  }
 }
 
 }  // namespace
