@@ -5,6 +5,7 @@ add_library(sta_daemon
   png_writer.cpp
   event_log.cpp
   command_records.cpp
+  peers.cpp
   daemon.cpp
   backends.cpp
   pipelines.cpp

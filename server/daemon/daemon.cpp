@@ -59,7 +59,7 @@ Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
       participant_(config_.dds_domain, config_.dds_config.string()),
       log_(make_event_logger(participant_, config_.server_id)),
       hw_(std::move(hardware)),
-      archive_(config_.archive_dir),
+      archive_(config_.archive_dir, [this](const std::string& notice) { log_->warn("{}", notice); }),
       commands_(participant_),
       acks_(participant_),
       results_(participant_),
@@ -67,11 +67,30 @@ Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
       status_(participant_),
       telemetry_(participant_),
       images_(participant_),
-      localizations_(participant_) {
+      localizations_(participant_),
+      peer_status_(participant_, dds::TopicTraits<dds::Status>::qos().ignore_local()),
+      records_(kCommandRecordWindow, config_.archive_dir / "commands.jsonl",
+               [this](const std::string& e) { log_->error("{}", e); }),
+      peers_(config_.server_id, dds::now_ns(),
+             std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                 std::chrono::duration<double>(3 * config_.heartbeat_s + 1.0))) {
   const auto& rec = archive_.recovery();
+  if (rec.created) log_->warn("{}", archive_.health());
   if (rec.removed_partial + rec.indexed_missing + rec.dropped_stale > 0)
-    log_->warn("archive {}: removed {} interrupted capture(s), indexed {} unindexed capture(s), dropped {} stale index line(s)",
+    log_->warn("archive {}: removed {} interrupted capture(s), indexed {} unindexed capture(s), dropped {} index line(s) "
+               "into index.quarantine.jsonl",
                archive_.dir().string(), rec.removed_partial, rec.indexed_missing, rec.dropped_stale);
+  for (const auto& note : rec.notes) log_->warn("archive {}: quarantined {}", archive_.dir().string(), note);
+  // The answer history of the run before (and "lost with the server" for what it was running)
+  // for consoles that collect an answer after the restart.
+  const auto& loaded = records_.loaded();
+  for (const auto& line : loaded.skipped) log_->warn("command records: skipped {}", line);
+  for (const auto& id : loaded.lost) log_->warn("command {} was in flight when the server stopped: answered as lost", id);
+  if (loaded.records > 0) log_->info("command records: {} id(s) of earlier runs known again", loaded.records);
+  for (const auto& r : records_.newest(dds::kAnswerHistory)) {
+    if (!r.ack.command_id.empty()) acks_.write(r.ack);
+    if (r.result) results_.write(*r.result);
+  }
   exposure_us_ = hw_.camera->set_exposure_us(config_.acquisition.exposure_us);
   {
     std::lock_guard lock(mutex_);
@@ -143,6 +162,7 @@ void Daemon::run(const std::atomic<bool>& stop) {
 }
 
 void Daemon::handle(const dds::Command& c) {
+  if (!c.server_id.empty() && c.server_id != config_.server_id) return;  // another server's: not ours to answer
   log_->info("command {} from {}: {} {}", c.command_id, c.console_id, c.kind, c.params_json);
   if (c.command_id.empty()) {
     log_->warn("command without command_id from '{}' ignored: nothing can answer it", c.console_id);
@@ -169,6 +189,21 @@ void Daemon::handle(const dds::Command& c) {
     return reject(c, c.kind + ": " + e.what());
   }
   const dds::BusyPolicy policy = dds::busy_policy(*spec, params);
+  {
+    std::unique_lock lock(mutex_);
+    const std::string conflict = conflict_;
+    const auto others = peers_.others(std::chrono::steady_clock::now());
+    lock.unlock();
+    if (!conflict.empty() && policy != dds::BusyPolicy::immediate)
+      return reject(c, "this server no longer commands the hardware: " + conflict);
+    if (c.server_id.empty() && !others.empty()) {
+      std::string list;
+      for (const auto& id : others) list += (list.empty() ? "" : ", ") + id;
+      return reject(c, fmt::format("server_id: the command names no server, and other servers share DDS domain {} ({}): "
+                                   "name one (sta-console --server ID); this is {}",
+                                   config_.dds_domain, list, config_.server_id));
+    }
+  }
 
   const int64_t t0 = dds::now_ns();
   if (policy == dds::BusyPolicy::immediate) {
@@ -343,6 +378,7 @@ void Daemon::status_loop() {
   std::unique_lock lock(mutex_);
   while (!cv_.wait_until(lock, next, [&] { return stopping_; })) {
     lock.unlock();
+    poll_peers();
     publish_status(true);
     lock.lock();
     next += period;
@@ -389,17 +425,35 @@ void Daemon::publish_status(bool periodic) {
       s.active_kind = active_->command.kind;
     }
     for (const auto& j : queue_) s.queued_commands.push_back(j.command.command_id);
-    s.camera_health = camera_health_;
-    s.arm_health = arm_health_;
+    s.camera_health = conflict_.empty() ? camera_health_ : "not commanded: " + conflict_;
+    s.arm_health = conflict_.empty() ? arm_health_ : "not commanded: " + conflict_;
     s.config_digest = config_.digest;
     s.archive_dir = archive_.dir().string();
     s.heartbeat_seq = ++heartbeat_seq_;
     s.commands_executed = executed_;
   }
+  s.archive_health = archive_.health();
+  s.heartbeat_s = config_.heartbeat_s;
   s.arm_state = to_dds(hw_.arm->telemetry().state);
   s.uptime_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
   s.stamp_ns = dds::now_ns();
   status_.write(s);
+}
+
+std::optional<std::string> Daemon::poll_peers() {
+  const auto seen = peer_status_.take();
+  std::unique_lock lock(mutex_);
+  for (const auto& s : seen) peers_.observe(s, std::chrono::steady_clock::now());
+  const auto conflict = peers_.conflict();
+  if (!conflict || !conflict_.empty()) return conflict;
+  conflict_ = *conflict;
+  lock.unlock();
+  log_->error("{}: this server stops commanding the hardware (running and queued commands aborted, new ones rejected); "
+              "stop one of the two servers",
+              *conflict);
+  std::vector<std::string> aborted;
+  abort_all("server_id conflict", aborted);
+  return conflict;
 }
 
 json Daemon::status_json() const {
@@ -413,6 +467,8 @@ json Daemon::status_json() const {
           {"camera", {{"backend", config_.camera.backend}, {"health", camera_health_}, {"exposure_us", exposure_us_}}},
           {"arm", {{"backend", config_.arm.backend}, {"health", arm_health_}}},
           {"archive_dir", archive_.dir().string()},
+          {"archive_health", archive_.health()},
+          {"server_id_conflict", conflict_},
           {"config_digest", config_.digest},
           {"commands_executed", executed_},
           {"uptime_s", std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count()}};

@@ -14,6 +14,7 @@
 #include "server/daemon/command_records.hpp"
 #include "server/daemon/config.hpp"
 #include "server/daemon/hardware.hpp"
+#include "server/daemon/peers.hpp"
 
 #include <nlohmann/json.hpp>
 #include <spdlog/logger.h>
@@ -80,6 +81,10 @@ class Daemon {
   void status_loop();
   void telemetry_loop();
   void publish_status(bool periodic = false);
+  // Takes the other participants' Status samples (peers_); a conflict seen for the first time
+  // stops this server commanding the hardware (aborts, rejects queued kinds), said in Event
+  // and Status. (sta-egsed refuses to start on one: find_live_twin, before the hardware.)
+  std::optional<std::string> poll_peers();
 
   // Each kind of the dictionary (protocol/dds/command_dictionary.hpp) bound to its handler:
   // `check` (may be null) adds what needs the configuration, the ICD or the hardware to the
@@ -145,14 +150,18 @@ class Daemon {
   dds::Writer<dds::Telemetry> telemetry_;
   dds::Writer<dds::Image> images_;
   dds::Writer<dds::Localization> localizations_;
+  dds::Reader<dds::Status> peer_status_;  // other participants' Status only (ignore_local)
 
   mutable std::mutex mutex_;  // guards everything below
   std::condition_variable cv_;
   std::deque<Job> queue_;
   std::optional<Job> active_;
   // Enough for duplicate-id answers: 4x the consoles' answer history (keep-last 256).
+  // Persisted as <archive>/commands.jsonl.
   static constexpr size_t kCommandRecordWindow = 1024;
-  CommandRecords records_{kCommandRecordWindow};
+  CommandRecords records_;
+  ServerPeers peers_;
+  std::string conflict_;  // non-empty: another server has this server_id; no hardware commands
   std::map<std::string, Pose> estimated_T_base_target_;  // newest successful estimate per target
   mutable std::map<int, double> arm_roll_deg_;           // by slot, filled on first use
   dds::ServerState state_ = dds::ServerState::starting;

@@ -3,6 +3,7 @@
 // when a device cannot be brought up or the server fails.
 #include "protocol/icd/icd_loader.hpp"
 #include "server/daemon/daemon.hpp"
+#include "server/daemon/peers.hpp"
 #include "server/tools.hpp"
 
 #include <CLI/CLI.hpp>
@@ -30,9 +31,15 @@ int egsed_tool_main(int argc, char** argv) {
   Icd icd;
   try {
     config = daemon::load_daemon_config(config_file);
-    icd = load_icd(config.icd_dir);
   } catch (const std::exception& e) {
     fmt::print(stderr, "sta-egsed: configuration error: {}\n", e.what());
+    return 2;
+  }
+  try {
+    icd = load_icd(config.icd_dir);
+  } catch (const std::exception& e) {
+    fmt::print(stderr, "sta-egsed: configuration error: {}: icd_dir: the ICD folder '{}' does not load: {}\n", config_file,
+               config.icd_dir.string(), e.what());
     return 2;
   }
   struct sigaction sa{};
@@ -41,6 +48,12 @@ int egsed_tool_main(int argc, char** argv) {
   sigaction(SIGTERM, &sa, nullptr);
   sigaction(SIGINT, &sa, nullptr);
   try {
+    // Before the hardware and the archive are touched: a live twin keeps both.
+    if (const auto twin = daemon::find_live_twin(
+            config, std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::duration<double>(1.5 * config.heartbeat_s)))) {
+      fmt::print(stderr, "sta-egsed: {}: refusing to start (nothing opened: hardware and archive untouched)\n", *twin);
+      return 1;
+    }
     auto hw = daemon::make_hardware(config, icd);
     daemon::Daemon server(config, icd, std::move(hw));
     server.run(g_stop);

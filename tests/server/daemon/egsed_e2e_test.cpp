@@ -68,6 +68,10 @@ struct Server {
                                      (dir / "egsed.out").string(), (dir / "egsed.err").string());
   }
   [[nodiscard]] std::string log() const { return Process::slurp((dir / "egsed.err").string()); }
+  void set_server_id(const std::string& id) const {
+    const std::string y = Process::slurp(config.string());
+    std::ofstream(config) << std::regex_replace(y, std::regex("server_id: [^\\n]*"), "server_id: " + id);
+  }
   ~Server() {
     if (proc && proc->running()) {
       proc->signal(SIGTERM);
@@ -433,6 +437,113 @@ TEST(Egsed, KillNineMidAcquisitionLeavesOnlyWholeCapturesAfterRestart) {
   // SIGTERM shuts down cleanly.
   s.proc->signal(SIGTERM);
   EXPECT_EQ(s.proc->wait(20s), 0) << s.log();
+}
+
+// Two servers on one domain (issue 15): a second server with the same server_id refuses to
+// start (two clients of one arm); servers with their own ids each run only the commands
+// addressed to them, and a command that names no server is refused while several share the
+// domain.
+TEST(Egsed, ServerIdIsOneServerPerIdAndCommandsGoToTheServerTheyName) {
+  Server a("sid-a", 201);
+  a.start();
+  ASSERT_EQ(console(a, {"send", "ping"}).code, 0) << a.log();
+  Server twin("sid-twin", 201);
+  twin.set_server_id("egsed-sid-a");
+  twin.start();
+  EXPECT_EQ(twin.proc->wait(60s), 1) << twin.log();
+  EXPECT_NE(twin.log().find("another server publishes server_id 'egsed-sid-a'"), std::string::npos) << twin.log();
+  EXPECT_NE(twin.log().find("refusing to start"), std::string::npos) << twin.log();
+
+  Server b("sid-b", 201);
+  b.start();
+  const auto pb = console(b, {"--server", "egsed-sid-b", "send", "ping", "--id", "sid:b1"});
+  ASSERT_EQ(pb.code, 0) << pb.out << pb.err << b.log();
+  EXPECT_EQ(pb.j["result"]["server_id"], "egsed-sid-b");
+  const auto pa = console(a, {"--server", "egsed-sid-a", "send", "ping", "--id", "sid:a1"});
+  ASSERT_EQ(pa.code, 0) << pa.out << pa.err;
+  EXPECT_EQ(pa.j["result"]["server_id"], "egsed-sid-a");
+  // Each server saw only its own commands.
+  EXPECT_EQ(a.log().find("sid:b1"), std::string::npos) << a.log();
+  EXPECT_EQ(b.log().find("sid:a1"), std::string::npos) << b.log();
+  // Unaddressed, once the two have heard each other's Status: refused, naming the others.
+  ConsoleRun anon;
+  EXPECT_TRUE(wait_until([&] { return (anon = console(a, {"send", "ping"})).code == 3; })) << anon.out;
+  EXPECT_NE(anon.j.value("error", "").find("server_id: the command names no server"), std::string::npos) << anon.j.dump();
+  EXPECT_TRUE(a.proc->running());
+  EXPECT_TRUE(b.proc->running());
+}
+
+// The duplicate-id record persists with the archive: after kill -9 and a restart an id seen
+// before is answered from the record (not run again), and the command that was running when
+// the server died is answered "lost with the server", also never run again.
+TEST(Egsed, CommandRecordsSurviveKillNine) {
+  Server s("persist", 202);
+  s.start();
+  const auto first = console(s, {"send", "acquire", "--exposure_us", "500", "--id", "persist:1"});
+  ASSERT_EQ(first.code, 0) << first.out << first.err << s.log();
+  Process c({"console", "--json", "--domain", std::to_string(s.domain), "send", "acquire_hdr", "--id", "persist:2"},
+            (s.dir / "p2.out").string(), (s.dir / "p2.err").string());
+  EXPECT_TRUE(wait_until([&] { return s.log().find("command persist:2 from") != std::string::npos; }, 60s)) << s.log();
+  s.proc->signal(SIGKILL);
+  s.proc->wait(5s);
+  c.signal(SIGKILL);
+  c.wait(5s);
+  ASSERT_EQ(s.log().find("command persist:2 (acquire_hdr) succeeded"), std::string::npos) << "killed too late" << s.log();
+  s.start();
+  const auto again = console(s, {"send", "acquire", "--exposure_us", "500", "--id", "persist:1"});
+  ASSERT_EQ(again.code, 0) << again.out << again.err << s.log();
+  EXPECT_TRUE(again.j["duplicate"].get<bool>());
+  EXPECT_EQ(again.j["archive_path"], first.j["archive_path"]);
+  const auto lost = console(s, {"result", "persist:2"});
+  EXPECT_EQ(lost.code, 1) << lost.out << lost.err;
+  EXPECT_NE(lost.j.value("error", "").find("lost with the server"), std::string::npos) << lost.j.dump();
+  const auto resent = console(s, {"send", "acquire_hdr", "--id", "persist:2"});
+  EXPECT_EQ(resent.code, 1) << resent.out;
+  EXPECT_TRUE(resent.j["duplicate"].get<bool>());
+  EXPECT_EQ(count_captures(s.archive), 1);
+  expect_consistent_archive(s.archive);
+}
+
+// A console waiting on a server that dies notices the lost heartbeat (5 of the periods the
+// Status states) and says so, instead of waiting out its whole timeout (600 s here).
+TEST(Egsed, AConsoleWaitingOnADeadServerReportsItLost) {
+  Server s("lost", 203);
+  s.start();
+  ASSERT_EQ(console(s, {"send", "move", "--target", "bit_carousel", "--viewpoint", "far"}).code, 0) << s.log();
+  // A slow move (about 20 s) to wait on.
+  Process c({"console", "--json", "--domain", std::to_string(s.domain), "send", "move", "--target", "bit_carousel", "--viewpoint",
+             "close", "--speed_m_s", "0.02", "--timeout", "600", "--id", "lost:1"},
+            (s.dir / "lost.out").string(), (s.dir / "lost.err").string());
+  EXPECT_TRUE(wait_until([&] { return s.log().find("command lost:1 from") != std::string::npos; }, 60s)) << s.log();
+  s.proc->signal(SIGKILL);
+  s.proc->wait(5s);
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(c.wait(120s), 7) << c.out() << c.err();
+  std::printf("lost reported %.1f s after kill -9 (heartbeat 1 s)\n",
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  const auto j = json::parse(c.out(), nullptr, false);
+  ASSERT_TRUE(j.is_object()) << c.out();
+  EXPECT_EQ(j.value("outcome", ""), "lost");
+  EXPECT_NE(j.value("error", "").find("lost with the server: no heartbeat"), std::string::npos) << j.dump();
+}
+
+// The archive folder deleted under the running server is recreated for the next capture, and
+// said so: Status archive_health and a warning in the log (Event).
+TEST(Egsed, AnArchiveFolderDeletedWhileRunningIsRecreatedAndSaidSo) {
+  Server s("archive-gone", 205);
+  s.start();
+  ASSERT_EQ(console(s, {"send", "acquire", "--exposure_us", "500"}).code, 0) << s.log();
+  fs::remove_all(s.archive);
+  const auto again = console(s, {"send", "acquire", "--exposure_us", "500"});
+  ASSERT_EQ(again.code, 0) << again.out << again.err << s.log();
+  EXPECT_EQ(count_captures(s.archive), 1);
+  expect_consistent_archive(s.archive);
+  json st;
+  EXPECT_TRUE(wait_until([&] {
+    st = console(s, {"status"}).j;
+    return st.is_object() && st.value("archive_health", "").find("was deleted while the server ran") != std::string::npos;
+  })) << st.dump();
+  EXPECT_NE(s.log().find("was deleted while the server ran: recreated with an empty index"), std::string::npos) << s.log();
 }
 
 }  // namespace
