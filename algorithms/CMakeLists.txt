@@ -7,7 +7,7 @@ add_library(sta_model
 target_include_directories(sta_model PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_model PUBLIC Eigen3::Eigen PRIVATE sta_warnings)
 
-foreach(sub common preprocess bit_carousel os_container)
+foreach(sub common preprocess bit_carousel os_container tag_board)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
     add_subdirectory(${sub})
   endif()

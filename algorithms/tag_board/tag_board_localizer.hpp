@@ -42,6 +42,7 @@ struct TagDetection {
   std::array<Eigen::Vector2d, 4> corners_px{};
   std::array<double, 4> corner_sigma_px{};  // 1 sigma per axis of each corner
   bool refined = false;                     // corners from the radiance edge fit (else libapriltag's)
+  std::string refine_failure;               // why the edge fit was not used (empty when refined or not tried)
   int tag_index = -1;                       // index into TagBoardModel::tags; -1 when not used
   std::string rejected;                     // why it is not used (empty when used)
 };

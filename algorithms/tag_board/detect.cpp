@@ -1,0 +1,202 @@
+// Tag detection: libapriltag tag36h11 on the tonemapped image, its corners moved to the
+// OpenCV pixel convention once, here, and every detection classified against the layout.
+#include "algorithms/geometry/camera_projection.hpp"
+#include "algorithms/tag_board/stages.hpp"
+
+#include <apriltag/apriltag.h>
+#include <apriltag/tag36h11.h>
+
+#include <opencv2/core.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <memory>
+
+namespace sta::tag_board {
+
+namespace {
+
+// tag36h11: the black square is 8 cells across (width_at_border), the data 6x6 inside a
+// one-cell black ring.
+constexpr int kCellsAcross = 8;
+
+}  // namespace
+
+std::array<Eigen::Vector3d, 4> tag_corners_target(const TagMarker& tag) {
+  // libapriltag's p[0..3] on an upright tag (top edge toward +y): bottom-left, bottom-right,
+  // top-right, top-left, counter-clockwise as seen from the camera in front of the face.
+  const double h = tag.size_m / 2;
+  const Eigen::Vector3d& c = tag.center_m;
+  return {c + Eigen::Vector3d(-h, -h, 0), c + Eigen::Vector3d(h, -h, 0), c + Eigen::Vector3d(h, h, 0),
+          c + Eigen::Vector3d(-h, h, 0)};
+}
+
+namespace detail {
+
+ExpectedTags expected_tags(const CameraModel& cam, const TagBoardModel& model, const Pose& prior) {
+  ExpectedTags e;
+  const double pixel_box2 = 1.0 / 12.0;
+  for (const TagMarker& t : model.tags) {
+    const auto c = tag_corners_target(t);
+    double edge = 0;
+    bool in_front = true;
+    std::array<Eigen::Vector2d, 4> px;
+    for (int k = 0; k < 4; ++k) {
+      const Eigen::Vector3d p = prior * c[static_cast<size_t>(k)];
+      in_front &= p.z() > 1e-6;
+      if (in_front) px[static_cast<size_t>(k)] = project_point<double>(cam, p);
+    }
+    if (in_front)
+      for (int k = 0; k < 4; ++k) edge += (px[static_cast<size_t>(k)] - px[static_cast<size_t>((k + 1) % 4)]).norm() / 4;
+    e.edge_px.push_back(in_front ? edge : 0.0);
+    const double z = std::max(1e-3, (prior * t.center_m).z());
+    // A uniform defocus disc of diameter D has sigma D/4 per axis.
+    const double defocus = cam.f_number > 0 && cam.pixel_pitch_um > 0 ? cam.defocus_blur_px(z) / 4 : 0.0;
+    e.blur_px.push_back(std::sqrt(defocus * defocus + cam.diffraction_psf_sigma_px * cam.diffraction_psf_sigma_px + pixel_box2));
+  }
+  bool any = false;
+  for (const double v : e.edge_px) {
+    if (v <= 0) continue;
+    e.edge_px_min = any ? std::min(e.edge_px_min, v) : v;
+    e.edge_px_max = any ? std::max(e.edge_px_max, v) : v;
+    any = true;
+  }
+  return e;
+}
+
+int choose_decimation(const ExpectedTags& e, const DetectorOptions& opt) {
+  if (opt.decimate > 0) return opt.decimate;
+  if (e.edge_px_min <= 0 || opt.min_decimated_tag_px <= 0) return 1;
+  return std::clamp(static_cast<int>(std::floor(e.edge_px_min / opt.min_decimated_tag_px)), 1, 8);
+}
+
+std::string input_problem(const cv::Mat& tonemapped, const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
+                          const TagBoardModel& model, const DetectorOptions& opt) {
+  if (tonemapped.empty()) return "the tonemapped image is empty";
+  if (tonemapped.type() != CV_8UC1 && tonemapped.type() != CV_32FC1)
+    return "the tonemapped image must be one channel of CV_8U or CV_32F";
+  if (cam.width > 0 && (tonemapped.cols != cam.width || tonemapped.rows != cam.height))
+    return "the tonemapped image is " + std::to_string(tonemapped.cols) + "x" + std::to_string(tonemapped.rows) +
+           " but the camera model is " + std::to_string(cam.width) + "x" + std::to_string(cam.height);
+  if (cam.fx <= 0 || cam.fy <= 0) return "the camera model has no focal length";
+  if (opt.refine_on_radiance) {
+    if (radiance.empty()) return "the radiance image is empty (the corner refinement needs it)";
+    if (radiance.type() != CV_32FC1) return "the radiance image must be one channel of CV_32F";
+    if (radiance.size() != tonemapped.size()) return "the radiance image is not the size of the tonemapped image";
+  }
+  if (!invalid.empty() && (invalid.type() != CV_8UC1 || invalid.size() != tonemapped.size()))
+    return "the invalid-pixel mask must be CV_8U and the size of the image";
+  if (model.family != "tag36h11") return "tag family '" + model.family + "' is not supported (tag36h11 only)";
+  if (model.tags.empty()) return "the layout '" + model.name + "' has no tags";
+  for (const TagMarker& t : model.tags)
+    if (!(t.size_m > 0)) return "layout '" + model.name + "' tag " + std::to_string(t.id) + " has a non-positive size";
+  if (opt.max_hamming < 0 || opt.max_hamming > 3) return "max_hamming must be 0..3";
+  return {};
+}
+
+std::vector<TagDetection> find_tags(const cv::Mat& tonemapped, const CameraModel& cam, const TagBoardModel& model,
+                                    const ExpectedTags& expected, const DetectorOptions& opt, DetectorStats& stats) {
+  (void)cam;
+  stats = DetectorStats{};
+  stats.decimate = choose_decimation(expected, opt);
+  stats.expected_tag_px_min = expected.edge_px_min;
+  stats.expected_tag_px_max = expected.edge_px_max;
+
+  cv::Mat img8;
+  if (tonemapped.type() == CV_8UC1) {
+    img8 = tonemapped;
+  } else {
+    tonemapped.convertTo(img8, CV_8U, 255.0);
+  }
+  if (!img8.isContinuous()) img8 = img8.clone();
+
+  // One detector per call, destroyed on every path: no state outlives the call.
+  const std::unique_ptr<apriltag_family_t, void (*)(apriltag_family_t*)> family(tag36h11_create(), tag36h11_destroy);
+  const std::unique_ptr<apriltag_detector_t, void (*)(apriltag_detector_t*)> td(apriltag_detector_create(),
+                                                                               apriltag_detector_destroy);
+  apriltag_detector_add_family_bits(td.get(), family.get(), opt.max_hamming);
+  td->nthreads = 1;
+  td->quad_decimate = static_cast<float>(stats.decimate);
+  td->quad_sigma = 0.0f;
+  td->refine_edges = opt.refine_edges;
+  image_u8_t im{img8.cols, img8.rows, static_cast<int32_t>(img8.step), img8.data};
+  const std::unique_ptr<zarray_t, void (*)(zarray_t*)> dets(apriltag_detector_detect(td.get(), &im),
+                                                            apriltag_detections_destroy);
+
+  std::vector<TagDetection> out;
+  for (int i = 0; i < zarray_size(dets.get()); ++i) {
+    apriltag_detection_t* d = nullptr;
+    zarray_get(dets.get(), i, &d);
+    TagDetection t;
+    t.id = d->id;
+    t.hamming = d->hamming;
+    t.decision_margin = d->decision_margin;
+    // libapriltag puts pixel centres at 0.5 (apriltag #121); OpenCV and the ICD at 0.
+    for (int k = 0; k < 4; ++k) t.corners_px[static_cast<size_t>(k)] = Eigen::Vector2d(d->p[k][0] - 0.5, d->p[k][1] - 0.5);
+    t.corner_sigma_px.fill(kDetectorCornerSigmaPx);
+    out.push_back(t);
+  }
+  stats.raw = static_cast<int>(out.size());
+
+  std::map<int, int> index_of_id;
+  for (size_t i = 0; i < model.tags.size(); ++i) index_of_id[model.tags[i].id] = static_cast<int>(i);
+  std::map<int, int> seen;  // strong decodes of layout ids
+  for (auto& t : out) {
+    if (t.decision_margin < opt.min_decision_margin) {
+      t.rejected = "weak decode (decision margin " + std::to_string(std::lround(t.decision_margin)) + ")";
+      ++stats.weak;
+    } else if (!index_of_id.contains(t.id)) {
+      t.rejected = "id " + std::to_string(t.id) + " is not in layout " + model.name;
+      ++stats.unknown_id;
+    } else {
+      ++seen[t.id];
+    }
+  }
+  for (auto& t : out) {
+    if (!t.rejected.empty()) continue;
+    if (seen[t.id] > 1) {
+      t.rejected = "id " + std::to_string(t.id) + " seen " + std::to_string(seen[t.id]) + " times";
+      ++stats.duplicate_id;
+      continue;
+    }
+    t.tag_index = index_of_id[t.id];
+    ++stats.used;
+  }
+  return out;
+}
+
+void refine_detections(std::vector<TagDetection>& dets, const cv::Mat& radiance, const cv::Mat& invalid,
+                       const CameraModel& cam, const TagBoardModel& model, const ExpectedTags& expected) {
+  (void)model;
+  const CornerRefineOptions ro;
+  for (auto& t : dets) {
+    if (t.tag_index < 0) continue;
+    const double blur = expected.blur_px[static_cast<size_t>(t.tag_index)];
+    const auto r = refine_tag_corners(radiance, invalid, cam, t.corners_px, kCellsAcross, blur, ro, &t.refine_failure);
+    if (!r) continue;
+    t.refine_failure.clear();
+    for (size_t k = 0; k < 4; ++k) {
+      t.corners_px[k] = r->corners_px[k];
+      t.corner_sigma_px[k] = std::sqrt(std::max(0.0, r->corner_covariance[k].trace() / 2));
+    }
+    t.refined = true;
+  }
+}
+
+}  // namespace detail
+
+std::vector<TagDetection> detect_tags(const cv::Mat& tonemapped, const cv::Mat& radiance, const cv::Mat& invalid,
+                                      const CameraModel& cam, const TagBoardModel& model, const Pose& prior_T_cam_target,
+                                      const DetectorOptions& opt, DetectorStats* stats) {
+  if (const std::string why = detail::input_problem(tonemapped, radiance, invalid, cam, model, opt); !why.empty())
+    throw std::invalid_argument("detect_tags: " + why);
+  const auto expected = detail::expected_tags(cam, model, prior_T_cam_target);
+  DetectorStats s;
+  auto dets = detail::find_tags(tonemapped, cam, model, expected, opt, s);
+  if (opt.refine_on_radiance) detail::refine_detections(dets, radiance, invalid, cam, model, expected);
+  if (stats) *stats = s;
+  return dets;
+}
+
+}  // namespace sta::tag_board

@@ -1,0 +1,229 @@
+// The tag-board localizer: detect (libapriltag), refine (radiance edge lines), then one pose
+// from every corner of every layout tag that agrees with the others.
+//
+// Robustness: each tag alone gives two planar poses (IPPE); the hypothesis that explains the
+// most tags' corners (then the lowest error) picks the tags that enter the joint fit, so a
+// misdecoded id (its corners at another tag's place) is left out before it can pull the pose.
+// The joint fit starts from SQPnP and from both IPPE solutions of all kept corners; the other
+// planar minimum's cost over the chosen one's is the ambiguity ratio.
+#include "algorithms/common/pose_outliers.hpp"
+#include "algorithms/common/pose_status.hpp"
+#include "algorithms/geometry/camera_projection.hpp"
+#include "algorithms/geometry/pose.hpp"
+#include "algorithms/tag_board/stages.hpp"
+
+#include <opencv2/calib3d.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace sta::tag_board {
+
+namespace {
+
+// The ratio reported when the flip start refines into the chosen minimum (no rival minimum).
+constexpr double kNoRivalRatio = 1e6;
+
+std::vector<CircleFeature> tag_features(const CameraModel& cam, const TagBoardModel& model, const TagDetection& d,
+                                        double sigma_floor) {
+  std::vector<CircleFeature> f;
+  const auto c = tag_corners_target(model.tags[static_cast<size_t>(d.tag_index)]);
+  for (size_t k = 0; k < 4; ++k) {
+    CircleFeature x;
+    x.center_target = c[k];
+    x.normal_target = Eigen::Vector3d::UnitZ();
+    x.radius_m = 0.0;
+    x.measured_px = d.corners_px[k];
+    x.measured_undist_px = undistort_pixel(cam, d.corners_px[k]);
+    x.sigma_px = std::hypot(d.corner_sigma_px[k], sigma_floor);
+    f.push_back(x);
+  }
+  return f;
+}
+
+// Both IPPE solutions of coplanar (z = 0) features, on undistorted normalised points.
+std::vector<Pose> ippe_poses(const CameraModel& cam, const std::vector<CircleFeature>& f) {
+  std::vector<cv::Point3d> obj;
+  std::vector<cv::Point2d> img;
+  for (const auto& x : f) {
+    obj.emplace_back(x.center_target.x(), x.center_target.y(), x.center_target.z());
+    const Eigen::Vector2d n((x.measured_undist_px.x() - cam.cx) / cam.fx, (x.measured_undist_px.y() - cam.cy) / cam.fy);
+    img.emplace_back(n.x(), n.y());
+  }
+  std::vector<cv::Mat> rvecs, tvecs;
+  std::vector<Pose> out;
+  try {
+    cv::solvePnPGeneric(obj, img, cv::Matx33d::eye(), cv::noArray(), rvecs, tvecs, false, cv::SOLVEPNP_IPPE);
+  } catch (const cv::Exception&) {
+    return out;  // degenerate corner set
+  }
+  for (size_t i = 0; i < rvecs.size(); ++i) {
+    const Eigen::Vector3d rv(rvecs[i].at<double>(0), rvecs[i].at<double>(1), rvecs[i].at<double>(2));
+    const Eigen::Vector3d tv(tvecs[i].at<double>(0), tvecs[i].at<double>(1), tvecs[i].at<double>(2));
+    const Pose T = pose_from_rotvec(rv, tv);
+    if (T.matrix().allFinite() && T.translation().z() > 0) out.push_back(T);
+  }
+  return out;
+}
+
+// RMS distance (distorted px) between a tag's measured corners and their projection at T.
+double tag_rms_px(const CameraModel& cam, const std::vector<CircleFeature>& f, const Pose& T) {
+  double ss = 0;
+  for (const auto& x : f) {
+    const Eigen::Vector3d p = T * x.center_target;
+    if (p.z() <= 0) return std::numeric_limits<double>::infinity();
+    ss += (project_point<double>(cam, p) - x.measured_px).squaredNorm();
+  }
+  return std::sqrt(ss / static_cast<double>(f.size()));
+}
+
+double rotation_between_rad(const Pose& a, const Pose& b) {
+  return Eigen::AngleAxisd(a.linear() * b.linear().transpose()).angle();
+}
+
+}  // namespace
+
+Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
+                      const TagBoardModel& model, const Pose& prior_T_cam_target, const LocalizerOptions& opt) {
+  Localization L;
+  auto stop = [&](const std::string& why) {
+    L.status = "failed";
+    L.error = why;
+    L.trace.finish(why);
+    L.detect_ms = L.trace.ms({"detect"});
+    L.refine_ms = L.trace.ms({"refine"});
+    L.pose_ms = L.trace.ms({"pose"});
+    return L;
+  };
+  L.trace.start("detect");
+  if (const std::string why = detail::input_problem(tonemapped, radiance, invalid, cam, model, opt.detector); !why.empty())
+    return stop(why);
+  const auto expected = detail::expected_tags(cam, model, prior_T_cam_target);
+  L.detections = detail::find_tags(tonemapped, cam, model, expected, opt.detector, L.detector);
+  if (L.detector.used == 0) return stop("no layout tag detected");
+
+  L.trace.start("refine");
+  if (opt.detector.refine_on_radiance) detail::refine_detections(L.detections, radiance, invalid, cam, model, expected);
+
+  L.trace.start("pose");
+  std::vector<int> cand;  // detection indices of the used tags
+  std::vector<std::vector<CircleFeature>> feats;
+  for (size_t i = 0; i < L.detections.size(); ++i) {
+    if (L.detections[i].tag_index < 0) continue;
+    cand.push_back(static_cast<int>(i));
+    feats.push_back(tag_features(cam, model, L.detections[i], opt.corner_sigma_floor_px));
+  }
+  // Tag consensus: every single-tag IPPE pose is a hypothesis; a tag agrees with it when its
+  // corners reproject within a few pixels (a single small tag's pose carries a fraction of a
+  // pixel to its neighbours; a wrong id or the planar flip misses them by tens).
+  std::vector<bool> best_in;
+  {
+    int best_count = -1;
+    double best_err = std::numeric_limits<double>::infinity();
+    for (size_t h = 0; h < feats.size(); ++h) {
+      for (const Pose& T : ippe_poses(cam, feats[h])) {
+        std::vector<bool> in(feats.size(), false);
+        int count = 0;
+        double err = 0;
+        for (size_t j = 0; j < feats.size(); ++j) {
+          const TagMarker& tm = model.tags[static_cast<size_t>(L.detections[static_cast<size_t>(cand[j])].tag_index)];
+          const double edge_px = cam.fx * tm.size_m / std::max(1e-6, (T * tm.center_m).z());
+          const double e = tag_rms_px(cam, feats[j], T);
+          if (e < std::max(3.0, 0.03 * edge_px)) {
+            in[j] = true;
+            ++count;
+            err += e * e;
+          }
+        }
+        if (count > best_count || (count == best_count && err < best_err)) {
+          best_count = count;
+          best_err = err;
+          best_in = in;
+        }
+      }
+    }
+  }
+  if (best_in.empty()) return stop("no pose fits the detected tags' corners");
+  std::vector<CircleFeature> features;
+  std::vector<int> feature_det;  // detection index per feature
+  int dropped_tags = 0;
+  for (size_t j = 0; j < feats.size(); ++j) {
+    if (!best_in[j]) {
+      L.detections[static_cast<size_t>(cand[j])].rejected = "its corners disagree with the other tags";
+      L.detections[static_cast<size_t>(cand[j])].tag_index = -1;
+      ++dropped_tags;
+      continue;
+    }
+    for (const auto& f : feats[j]) {
+      features.push_back(f);
+      feature_det.push_back(cand[j]);
+    }
+  }
+  CirclePnpOptions popt = opt.pnp;
+  popt.center_model = CenterModel::kPointProjection;  // corners are points
+  std::vector<Pose> starts;
+  if (const auto T0 = circle_pnp_initial(cam, features)) starts.push_back(*T0);
+  for (const Pose& T : ippe_poses(cam, features)) starts.push_back(T);
+  std::vector<CirclePnpSolution> sols;
+  for (const Pose& T : starts)
+    if (auto s = circle_pnp_refine(cam, features, T, popt)) sols.push_back(std::move(*s));
+  if (sols.empty()) return stop("the pose refinement failed on the tag corners");
+  std::sort(sols.begin(), sols.end(), [](const auto& a, const auto& b) { return a.chi2 < b.chi2; });
+  // The rival: the best minimum that is not the chosen one (the planar flip).
+  const CirclePnpSolution* rival = nullptr;
+  for (size_t i = 1; i < sols.size() && !rival; ++i)
+    if (rotation_between_rad(sols[i].T_cam_target, sols[0].T_cam_target) > 1e-3) rival = &sols[i];
+  // Costs against the best's expectation (its dof): a near-perfect best fit must not make any
+  // rival look far worse than it is.
+  const double best_cost = std::max(sols[0].chi2, static_cast<double>(std::max(1, sols[0].dof)));
+  L.ambiguity_cost_ratio = rival ? std::min(kNoRivalRatio, rival->chi2 / best_cost) : kNoRivalRatio;
+  size_t chosen = 0;
+  const int kept_tags = static_cast<int>(feats.size()) - dropped_tags;
+  const bool ambiguous = kept_tags == 1 && L.ambiguity_cost_ratio < opt.ambiguity_ratio_alarm;
+  if (ambiguous && rival) {
+    // The prior breaks the tie (it is all it is trusted with).
+    const size_t r = static_cast<size_t>(rival - sols.data());
+    if (rotation_between_rad(sols[r].T_cam_target, prior_T_cam_target) <
+        rotation_between_rad(sols[0].T_cam_target, prior_T_cam_target))
+      chosen = r;
+  }
+  // Corner-level outliers (a corner under a shadow edge or an occluder), on the chosen minimum.
+  OutlierTestResult o = reject_outliers(cam, features, sols[chosen], 4, popt);
+  adopt_pose_solution(L, o.solution);
+  for (const size_t k : o.kept) {
+    const int t = L.detections[static_cast<size_t>(feature_det[k])].tag_index;
+    if (std::find(L.used_tags.begin(), L.used_tags.end(), t) == L.used_tags.end()) L.used_tags.push_back(t);
+  }
+  std::sort(L.used_tags.begin(), L.used_tags.end());
+
+  PoseStatusRules rules;
+  rules.features = "tag corners";
+  rules.min_support = 4;
+  double blur = 0;
+  for (const double b : expected.blur_px) blur = std::max(blur, b);
+  rules.max_rms_px = std::max(0.5, blur);
+  // The ICD gives the tag boards no prior error: the prior is no test of the answer.
+  rules.prior_sigma_translation_m = rules.prior_sigma_rotation_rad = std::numeric_limits<double>::infinity();
+  StatusVerdict v = pose_status(PoseEvidence{static_cast<int>(o.kept.size()), o.solution.rms_px,
+                                             pose_error(o.solution.T_cam_target, prior_T_cam_target)},
+                                rules);
+  if (o.solution.dof > 0 && o.solution.chi2 / o.solution.dof > 25.0)
+    v.alarm("the tag corners scatter about the pose by " +
+            std::to_string(std::lround(std::sqrt(o.solution.chi2 / o.solution.dof))) + " times their stated noise");
+  if (ambiguous)
+    v.alarm("one tag alone: its two planar pose solutions fit nearly alike (cost ratio " +
+            std::to_string(L.ambiguity_cost_ratio).substr(0, 4) + ")");
+  if (dropped_tags > 0 && dropped_tags >= kept_tags)
+    v.alarm("the tags disagree: " + std::to_string(dropped_tags) + " of " + std::to_string(feats.size()) +
+            " do not fit the pose of the others");
+  L.status = to_string(v.status);
+  L.error = v.reason;
+  L.trace.finish();
+  L.detect_ms = L.trace.ms({"detect"});
+  L.refine_ms = L.trace.ms({"refine"});
+  L.pose_ms = L.trace.ms({"pose"});
+  return L;
+}
+
+}  // namespace sta::tag_board

@@ -1,0 +1,46 @@
+// The tag-board chain's stages (internal to sta_tag_board): find the tags with libapriltag,
+// refine their corners on the radiance, and the pose. detect_tags is the first two; localize
+// runs them as separate stages so that the trace times each.
+#pragma once
+
+#include "algorithms/tag_board/corner_refine.hpp"
+#include "algorithms/tag_board/tag_board_localizer.hpp"
+
+#include <string>
+#include <vector>
+
+namespace sta::tag_board::detail {
+
+// What the prior says about each layout tag's image: the black square's edge in pixels and
+// the blur sigma expected at its depth (defocus disc, diffraction, pixel box).
+struct ExpectedTags {
+  std::vector<double> edge_px;   // per layout tag; 0 when the prior puts it behind the camera
+  std::vector<double> blur_px;   // per layout tag
+  double edge_px_min = 0, edge_px_max = 0;
+};
+ExpectedTags expected_tags(const CameraModel& cam, const TagBoardModel& model, const Pose& prior_T_cam_target);
+
+// The decimation libapriltag runs at: opt.decimate, or the largest that keeps the smallest
+// expected tag at least opt.min_decimated_tag_px (1 when the prior shows no tag).
+int choose_decimation(const ExpectedTags& e, const DetectorOptions& opt);
+
+// Empty when the inputs can be used; else the sentence naming what is wrong.
+std::string input_problem(const cv::Mat& tonemapped, const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
+                          const TagBoardModel& model, const DetectorOptions& opt);
+
+// libapriltag on the tonemapped image (a detector made and destroyed in the call), the
+// half-pixel offset removed, and every detection classified (used / unknown id / duplicate /
+// weak). Corners are libapriltag's with a nominal sigma; refined = false.
+std::vector<TagDetection> find_tags(const cv::Mat& tonemapped, const CameraModel& cam, const TagBoardModel& model,
+                                    const ExpectedTags& expected, const DetectorOptions& opt, DetectorStats& stats);
+
+// The radiance edge fit on every used detection; a tag whose edges cannot be fitted keeps
+// libapriltag's corners (refined = false).
+void refine_detections(std::vector<TagDetection>& dets, const cv::Mat& radiance, const cv::Mat& invalid,
+                       const CameraModel& cam, const TagBoardModel& model, const ExpectedTags& expected);
+
+// libapriltag's corners: 1-sigma per axis assumed when the radiance fit is not used (its edge
+// refinement on the tonemapped image: a few hundredths of a pixel on sharp tags, more when blurred).
+inline constexpr double kDetectorCornerSigmaPx = 0.15;
+
+}  // namespace sta::tag_board::detail

@@ -1,0 +1,326 @@
+#include "algorithms/geometry/viewpoint.hpp"
+#include "algorithms/tag_board/corner_refine.hpp"
+#include "algorithms/tag_board/tag_board_localizer.hpp"
+#include "tests/algorithms/tag_board/synthetic_tags.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include <cmath>
+
+namespace sta {
+namespace {
+
+using tag_board::DetectorOptions;
+using tag_board::LocalizerOptions;
+
+const Icd& icd() { return test::icd(); }
+
+// A camera with no calibration uncertainty: the tests compare the pose with the truth of an
+// exact camera, so the measurement covariance is what they check.
+CameraModel exact_camera() {
+  CameraModel c = icd().camera;
+  c.calibration_sigma = {};
+  return c;
+}
+
+// The board seen face-on (target z toward the camera, y up in the image) at depth z, offset.
+Pose face_on(double z, const Eigen::Vector3d& tilt_rotvec = Eigen::Vector3d::Zero(), double x = 0.0, double y = 0.0) {
+  Eigen::Matrix3d R = Eigen::Vector3d(1, -1, -1).asDiagonal();
+  R = pose_from_rotvec(tilt_rotvec, Eigen::Vector3d::Zero()).linear() * R;
+  return make_pose(R, Eigen::Vector3d(x, y, z));
+}
+
+double corner_rms_px(const tag_board::Localization& L, const CameraModel& cam, const TagBoardModel& m, const Pose& T) {
+  double ss = 0;
+  int n = 0;
+  for (const auto& d : L.detections) {
+    if (d.tag_index < 0) continue;
+    const auto truth = test::true_corners_px(cam, m.tags[static_cast<size_t>(d.tag_index)], T);
+    for (size_t k = 0; k < 4; ++k) ss += (d.corners_px[k] - truth[k]).squaredNorm(), ++n;
+  }
+  return n ? std::sqrt(ss / n) : 1e9;
+}
+
+// libapriltag's own tag image, upscaled by an exact integer factor: the black square's corners
+// sit at known half-integer pixels (a cell of k pixels starting at pixel i spans i-0.5..i+k-0.5
+// with pixel centres at integers).
+TEST(TagBoardDetect, CornersAreInTheOpenCvPixelConventionAndTheLayoutOrder) {
+  const int k = 24, ox = 300, oy = 200;
+  apriltag_family_t* fam = tag36h11_create();
+  image_u8_t* img = apriltag_to_image(fam, 0);
+  const cv::Mat tag(img->height, img->width, CV_8U, img->buf, static_cast<size_t>(img->stride));
+  cv::Mat big;
+  cv::resize(tag, big, cv::Size(), k, k, cv::INTER_NEAREST);
+  const int cells = img->width;
+  std::free(img->buf);
+  std::free(img);
+  tag36h11_destroy(fam);
+  CameraModel cam;
+  cam.width = 1000;
+  cam.height = 800;
+  cam.fx = cam.fy = 1000;
+  cam.cx = ox + cells * k / 2.0 - 0.5;
+  cam.cy = oy + cells * k / 2.0 - 0.5;
+  cv::Mat canvas(cam.height, cam.width, CV_8U, cv::Scalar(255));
+  big.copyTo(canvas(cv::Rect(ox, oy, big.cols, big.rows)));
+  TagBoardModel m;
+  m.name = "one";
+  m.family = "tag36h11";
+  m.tags = {{0, Eigen::Vector3d::Zero(), 0.04}};
+  // Depth so that the 0.04 m black square spans 8 cells of k pixels.
+  const Pose T = face_on(1000 * 0.04 / (8.0 * k));
+  DetectorOptions opt;
+  opt.refine_on_radiance = false;
+  // At full resolution and without libapriltag's own edge refinement (which moves sharp
+  // corners by about 0.1 px), its quad corners are exact on this image.
+  opt.decimate = 1;
+  opt.refine_edges = false;
+  tag_board::DetectorStats st;
+  const auto dets = tag_board::detect_tags(canvas, cv::Mat(), cv::Mat(), cam, m, T, opt, &st);
+  ASSERT_EQ(dets.size(), 1u);
+  ASSERT_EQ(dets[0].tag_index, 0);
+  // Bottom-left, bottom-right, top-right, top-left of the black square (cells 1..8).
+  const double lo = k - 0.5, hi = 9 * k - 0.5;
+  const Eigen::Vector2d want[4] = {{ox + lo, oy + hi}, {ox + hi, oy + hi}, {ox + hi, oy + lo}, {ox + lo, oy + lo}};
+  const auto projected = test::true_corners_px(cam, m.tags[0], T);
+  for (size_t c = 0; c < 4; ++c) {
+    EXPECT_LT((dets[0].corners_px[c] - want[c]).norm(), 0.05) << "corner " << c << " at " << dets[0].corners_px[c].transpose();
+    EXPECT_LT((projected[c] - want[c]).norm(), 1e-9) << "tag_corners_target order, corner " << c;
+  }
+}
+
+TEST(TagBoardRefine, EdgeLinesBeatTheDetectorCornersOnBlurredTags) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.42, Eigen::Vector3d(0.35, -0.25, 0.1), 0.01, -0.005);
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 2.5;
+  so.noise = 0.006;
+  const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+  LocalizerOptions lo;
+  lo.detector.refine_on_radiance = false;
+  const auto raw = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, lo);
+  const auto ref = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+  ASSERT_EQ(raw.detector.used, 4);
+  ASSERT_EQ(ref.detector.used, 4);
+  for (const auto& d : ref.detections) EXPECT_TRUE(d.refined) << d.id;
+  const double e_raw = corner_rms_px(raw, cam, m, T), e_ref = corner_rms_px(ref, cam, m, T);
+  EXPECT_LT(e_ref, 0.05) << "libapriltag " << e_raw;
+  EXPECT_LT(e_ref, 0.5 * e_raw);
+  // The stated corner sigmas are of the size of the errors.
+  double s = 0;
+  for (const auto& d : ref.detections)
+    for (const double v : d.corner_sigma_px) s += v / 16;
+  EXPECT_GT(s, 0.2 * e_ref);
+  EXPECT_LT(s, 5.0 * e_ref);
+}
+
+// The lens distortion bends the edges: the fit must straighten them (and the corners then sit
+// where the distorting camera puts them) off-axis, where it bends them most.
+TEST(TagBoardRefine, CornersOfADistortedOffAxisTagAreUnbiased) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().workbench;
+  const Pose T = face_on(0.40, Eigen::Vector3d(0.1, 0.2, 0), 0.05, 0.04);
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.2;
+  so.noise = 0.002;
+  const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+  const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+  ASSERT_GE(L.detector.used, 3);
+  EXPECT_LT(corner_rms_px(L, cam, m, T), 0.03);
+}
+
+TEST(TagBoardLocalize, OneTwoAndFourTagsGiveOneConsistentPose) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.40, Eigen::Vector3d(0.3, 0.2, 0.05), 0.005, 0.003);
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.5;
+  std::vector<tag_board::Localization> Ls;
+  for (const std::vector<int>& which : std::vector<std::vector<int>>{{0, 1, 2, 3}, {0, 2}, {1}}) {
+    so.seed = static_cast<unsigned>(which.size());
+    const auto im = test::render_tags(cam, test::layout_tags(m, which), T, so);
+    auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+    ASSERT_TRUE(L.T_cam_target) << L.error;
+    EXPECT_EQ(L.used_tags, which);
+    const auto err = pose_error(*L.T_cam_target, T);
+    Eigen::Matrix<double, 6, 1> e;
+    e << err.rotation_rad, err.translation_m;
+    const double chi2 = e.dot(L.covariance.ldlt().solve(e));
+    EXPECT_LT(chi2, 30.0) << which.size() << " tags: error " << e.transpose();
+    EXPECT_LT(err.translation_m.norm(), which.size() == 1 ? 1e-3 : 2e-4) << which.size();
+    Ls.push_back(std::move(L));
+  }
+  EXPECT_EQ(Ls[0].status, "ok") << Ls[0].error;
+  EXPECT_EQ(Ls[1].status, "ok") << Ls[1].error;
+  // More tags, a tighter pose.
+  EXPECT_LT(Ls[0].covariance(5, 5), Ls[1].covariance(5, 5));
+  EXPECT_LT(Ls[1].covariance.trace(), Ls[2].covariance.trace());
+  EXPECT_GT(Ls[0].ambiguity_cost_ratio, 4.0);
+}
+
+// One small tag seen face-on from far, on the line of sight: its two planar solutions (tilted
+// either way about the line of sight) fit its corners almost alike.
+TEST(TagBoardLocalize, OneSmallFaceOnTagIsAnAmbiguityAlarm) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.65, Eigen::Vector3d::Zero(), -0.045, -0.045);  // tag 2 on the optical axis
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 2.0;
+  so.noise = 0.02;
+  const auto im = test::render_tags(cam, test::layout_tags(m, {2}), T, so);
+  const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+  ASSERT_TRUE(L.T_cam_target) << L.error;
+  EXPECT_EQ(L.used_tags, std::vector<int>{2});
+  EXPECT_GT(L.ambiguity_cost_ratio, 0.0);
+  EXPECT_LT(L.ambiguity_cost_ratio, LocalizerOptions{}.ambiguity_ratio_alarm);
+  EXPECT_EQ(L.status, "alarm");
+  EXPECT_NE(L.error.find("planar"), std::string::npos) << L.error;
+}
+
+TEST(TagBoardLocalize, WrongAndDuplicateIdsAreIgnoredAndCounted) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.40, Eigen::Vector3d(0.2, -0.2, 0));
+  auto tags = test::layout_tags(m, {0, 2, 3});
+  tags.push_back({1, Eigen::Vector3d(0.0, 0.0, 0.0), 0.03});     // id 1 twice ...
+  tags.push_back({1, Eigen::Vector3d(0.045, 0.045, 0.0), 0.03});  // ... both copies dropped
+  tags.push_back({10, Eigen::Vector3d(0.0, 0.09, 0.0), 0.03});   // the workbench's tag
+  tags.push_back({200, Eigen::Vector3d(0.0, -0.09, 0.0), 0.03}); // a stray
+  const auto im = test::render_tags(cam, tags, T, test::SynthTagsOptions{});
+  const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+  EXPECT_EQ(L.detector.raw, 7);
+  EXPECT_EQ(L.detector.unknown_id, 2);
+  EXPECT_EQ(L.detector.duplicate_id, 2);
+  EXPECT_EQ(L.detector.used, 3);
+  EXPECT_EQ(L.used_tags, (std::vector<int>{0, 2, 3}));
+  EXPECT_EQ(L.status, "ok") << L.error;
+  ASSERT_TRUE(L.T_cam_target);
+  EXPECT_LT(pose_error(*L.T_cam_target, T).translation_m.norm(), 2e-4);
+}
+
+// A tag whose id decodes as a layout id but sits elsewhere (a misprint, a misdecode): its
+// corners disagree with the rest and it is dropped before the joint fit.
+TEST(TagBoardLocalize, ATagAtTheWrongPlaceIsDroppedNotFitted) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.40, Eigen::Vector3d(-0.2, 0.25, 0));
+  auto tags = test::layout_tags(m, {0, 1, 2});
+  tags.push_back({3, Eigen::Vector3d(0.0, 0.0, 0.0), 0.03});  // id 3 at the centre, not at (-45, -45) mm
+  const auto im = test::render_tags(cam, tags, T, test::SynthTagsOptions{});
+  const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+  EXPECT_EQ(L.used_tags, (std::vector<int>{0, 1, 2}));
+  EXPECT_EQ(L.status, "ok") << L.error;
+  ASSERT_TRUE(L.T_cam_target);
+  EXPECT_LT(pose_error(*L.T_cam_target, T).translation_m.norm(), 2e-4);
+  bool flagged = false;
+  for (const auto& d : L.detections) flagged |= d.id == 3 && d.rejected.find("disagree") != std::string::npos;
+  EXPECT_TRUE(flagged);
+}
+
+TEST(TagBoardLocalize, NoTagIsFailed) {
+  const CameraModel cam = exact_camera();
+  const auto im = test::render_tags(cam, {}, face_on(0.4), test::SynthTagsOptions{});
+  const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, icd().os_lid, face_on(0.4), LocalizerOptions{});
+  EXPECT_EQ(L.status, "failed");
+  EXPECT_EQ(L.error, "no layout tag detected");
+  EXPECT_FALSE(L.T_cam_target);
+  // The other layout's tags alone are no layout tag either.
+  const auto wb = test::render_tags(cam, test::layout_tags(icd().workbench), face_on(0.5), test::SynthTagsOptions{});
+  const auto W = tag_board::localize(wb.tonemapped, wb.radiance, cv::Mat(), cam, icd().os_lid, face_on(0.5), LocalizerOptions{});
+  EXPECT_EQ(W.status, "failed");
+  EXPECT_EQ(W.detector.unknown_id, 4);
+}
+
+// Saturated pixels carry no edge position: masked, the fit uses the rest of the edge.
+TEST(TagBoardRefine, InvalidPixelsAreLeftOut) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.40, Eigen::Vector3d(0.15, 0.1, 0));
+  auto im = test::render_tags(cam, test::layout_tags(m), T, test::SynthTagsOptions{});
+  // A glint clipped to a plateau across part of tag 0's left edge.
+  const auto c = test::true_corners_px(cam, m.tags[0], T);
+  const Eigen::Vector2d mid = (c[0] + c[3]) / 2;
+  cv::Mat invalid(im.radiance.size(), CV_8U, cv::Scalar(0));
+  cv::circle(invalid, cv::Point(static_cast<int>(mid.x()), static_cast<int>(mid.y())), 25, cv::Scalar(255), -1);
+  im.radiance.setTo(2.0f, invalid);
+  const auto masked = tag_board::localize(im.tonemapped, im.radiance, invalid, cam, m, T, LocalizerOptions{});
+  const auto unmasked = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+  ASSERT_TRUE(masked.T_cam_target);
+  for (const auto& d : masked.detections) EXPECT_TRUE(d.refined) << d.id << ": " << d.refine_failure;
+  EXPECT_LT(corner_rms_px(masked, cam, m, T), 0.03);
+  EXPECT_LT(corner_rms_px(masked, cam, m, T), corner_rms_px(unmasked, cam, m, T));
+}
+
+// The stated covariance against the scatter of the errors over noise draws: whitened squared
+// pose errors average their 6 dof (a covariance too small by 2x in sigma would give 24).
+TEST(TagBoardLocalize, CovarianceMatchesTheErrorsOverNoiseDraws) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().workbench;
+  const Pose T = face_on(0.45, Eigen::Vector3d(0.25, -0.15, 0.3), 0.004, -0.006);
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.8;
+  so.noise = 0.015;
+  double sum = 0;
+  const int runs = 16;
+  int n = 0;
+  for (int r = 0; r < runs; ++r) {
+    so.seed = 100 + static_cast<unsigned>(r);
+    const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+    const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+    ASSERT_TRUE(L.T_cam_target) << L.error;
+    const auto err = pose_error(*L.T_cam_target, T);
+    Eigen::Matrix<double, 6, 1> e;
+    e << err.rotation_rad, err.translation_m;
+    sum += e.dot(L.covariance_measurement.ldlt().solve(e));
+    ++n;
+  }
+  const double mean = sum / n;
+  EXPECT_GT(mean, 6.0 / 3.0);
+  EXPECT_LT(mean, 6.0 * 3.0);
+}
+
+TEST(TagBoardLocalize, BadInputIsFailedWithTheReason) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.4);
+  const cv::Mat rad(cam.height, cam.width, CV_32F, cv::Scalar(0.5));
+  const cv::Mat tm(cam.height, cam.width, CV_8U, cv::Scalar(100));
+  auto run = [&](const cv::Mat& a, const cv::Mat& b, const cv::Mat& inv, const TagBoardModel& mm) {
+    return tag_board::localize(a, b, inv, cam, mm, T, LocalizerOptions{});
+  };
+  EXPECT_EQ(run(cv::Mat(), rad, {}, m).error, "the tonemapped image is empty");
+  EXPECT_NE(run(cv::Mat(10, 10, CV_8U), rad, {}, m).error.find("camera model is 2448x2048"), std::string::npos);
+  EXPECT_NE(run(cv::Mat(cam.height, cam.width, CV_16U), rad, {}, m).error.find("CV_8U or CV_32F"), std::string::npos);
+  EXPECT_NE(run(tm, cv::Mat(), {}, m).error.find("radiance image is empty"), std::string::npos);
+  EXPECT_NE(run(tm, rad, cv::Mat(3, 3, CV_8U), m).error.find("invalid-pixel mask"), std::string::npos);
+  TagBoardModel bad = m;
+  bad.family = "tag25h9";
+  EXPECT_NE(run(tm, rad, {}, bad).error.find("'tag25h9' is not supported"), std::string::npos);
+  bad = m;
+  bad.tags[1].size_m = 0;
+  EXPECT_NE(run(tm, rad, {}, bad).error.find("tag 1 has a non-positive size"), std::string::npos);
+  EXPECT_EQ(run(tm, rad, {}, m).status, "failed");
+  EXPECT_THROW(tag_board::detect_tags(cv::Mat(), rad, {}, cam, m, T, DetectorOptions{}), std::invalid_argument);
+}
+
+TEST(TagBoardDetect, DecimationFollowsTheExpectedTagSize) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  tag_board::DetectorStats near_s, far_s;
+  const cv::Mat blank(cam.height, cam.width, CV_8U, cv::Scalar(200));
+  DetectorOptions opt;
+  opt.refine_on_radiance = false;
+  tag_board::detect_tags(blank, {}, {}, cam, m, face_on(0.30), opt, &near_s);
+  tag_board::detect_tags(blank, {}, {}, cam, m, face_on(0.90), opt, &far_s);
+  EXPECT_NEAR(near_s.expected_tag_px_min, cam.fx * 0.03 / 0.30, 0.02 * cam.fx * 0.03 / 0.30);  // + distortion
+  EXPECT_GT(near_s.decimate, far_s.decimate);
+  EXPECT_GE(far_s.decimate, 1);
+  EXPECT_GE(far_s.expected_tag_px_min / far_s.decimate, opt.min_decimated_tag_px - 1e-9);
+}
+
+}  // namespace
+}  // namespace sta
