@@ -1,5 +1,6 @@
 #include "algorithms/tag_board/corner_refine.hpp"
 
+#include "algorithms/common/blurred_edge_fit.hpp"
 #include "algorithms/common/median.hpp"
 #include "algorithms/geometry/camera_projection.hpp"
 
@@ -32,8 +33,9 @@ class LocalUndistort {
     const Eigen::Vector2d n((u.x() - cam_.cx) / cam_.fx, (u.y() - cam_.cy) / cam_.fy);
     return normalized_to_pixel(cam_, distort_normalized(cam_, n));
   }
+  [[nodiscard]] Eigen::Vector2d linear_undistort(const Eigen::Vector2d& x) const { return u0_ + Jinv_ * (x - x0_); }
   [[nodiscard]] Eigen::Vector2d undistort(const Eigen::Vector2d& x) const {
-    Eigen::Vector2d u = u0_ + Jinv_ * (x - x0_);
+    Eigen::Vector2d u = linear_undistort(x);
     for (int i = 0; i < 2; ++i) u += Jinv_ * (x - distort(u));
     return u;
   }
@@ -50,14 +52,12 @@ struct BandPixel {
   double value;
 };
 
-inline double normal_cdf(double z) { return 0.5 * std::erfc(-z * M_SQRT1_2); }
-inline double normal_pdf(double z) { return 0.3989422804014327 * std::exp(-0.5 * z * z); }
 
 // Pixels of the band |d| <= w, t in [a, b] about the line through p0 with direction e
-// (undistorted px), read from the distorted image.
+// (undistorted px), read from the distorted image; at most max_pixels of them, evenly spread.
 std::vector<BandPixel> band_pixels(const cv::Mat& radiance, const cv::Mat& invalid, const LocalUndistort& U,
                                    const Eigen::Vector2d& p0, const Eigen::Vector2d& e, const Eigen::Vector2d& n, double a,
-                                   double b, double w) {
+                                   double b, double w, int max_pixels) {
   // The band's outline in distorted pixels (a convex quad to first order), scanned row by row.
   std::array<Eigen::Vector2d, 4> q = {U.distort(p0 + a * e - w * n), U.distort(p0 + b * e - w * n),
                                       U.distort(p0 + b * e + w * n), U.distort(p0 + a * e + w * n)};
@@ -65,20 +65,29 @@ std::vector<BandPixel> band_pixels(const cv::Mat& radiance, const cv::Mat& inval
   for (const auto& v : q) ymin = std::min(ymin, v.y()), ymax = std::max(ymax, v.y());
   const int y0 = std::max(0, static_cast<int>(std::floor(ymin)) - 2);
   const int y1 = std::min(radiance.rows - 1, static_cast<int>(std::ceil(ymax)) + 2);
-  const double mid = (a + b) / 2, half = (b - a) / 2;
-  std::vector<BandPixel> out;
+  // Membership first on the tag's linear map (good to a fraction of a pixel here; a margin
+  // absorbs it), the exact undistortion only for the pixels kept.
+  struct Candidate {
+    int x, y;
+    float v;
+  };
+  std::vector<Candidate> cand;
+  const double pad = 1.0;
   for (int y = y0; y <= y1; ++y) {
     double xmin = 1e300, xmax = -1e300;
     for (int k = 0; k < 4; ++k) {
       const Eigen::Vector2d& s = q[static_cast<size_t>(k)];
       const Eigen::Vector2d& r = q[static_cast<size_t>((k + 1) % 4)];
-      const double lo = std::min(s.y(), r.y()) - 2, hi = std::max(s.y(), r.y()) + 2;
-      if (y < lo || y > hi) continue;
+      if (y < std::min(s.y(), r.y()) - 2 || y > std::max(s.y(), r.y()) + 2) continue;
       const double dy = r.y() - s.y();
-      const double f = std::abs(dy) < 1e-9 ? 0.5 : std::clamp((y - s.y()) / dy, 0.0, 1.0);
-      const double x = s.x() + f * (r.x() - s.x());
-      xmin = std::min({xmin, x, std::abs(dy) < 1e-9 ? std::min(s.x(), r.x()) : x});
-      xmax = std::max({xmax, x, std::abs(dy) < 1e-9 ? std::max(s.x(), r.x()) : x});
+      if (std::abs(dy) < 1e-9) {
+        xmin = std::min({xmin, s.x(), r.x()});
+        xmax = std::max({xmax, s.x(), r.x()});
+        continue;
+      }
+      const double x = s.x() + std::clamp((y - s.y()) / dy, 0.0, 1.0) * (r.x() - s.x());
+      xmin = std::min(xmin, x);
+      xmax = std::max(xmax, x);
     }
     if (xmin > xmax) continue;
     const int x0 = std::max(0, static_cast<int>(std::floor(xmin)) - 2);
@@ -87,34 +96,47 @@ std::vector<BandPixel> band_pixels(const cv::Mat& radiance, const cv::Mat& inval
     const unsigned char* bad = invalid.empty() ? nullptr : invalid.ptr<unsigned char>(y);
     for (int x = x0; x <= x1; ++x) {
       if (bad && bad[x]) continue;
-      const double v = row[x];
-      if (!std::isfinite(v)) continue;
-      const Eigen::Vector2d u = U.undistort(Eigen::Vector2d(x, y));
-      const Eigen::Vector2d r = u - p0;
+      if (!std::isfinite(row[x])) continue;
+      const Eigen::Vector2d r = U.linear_undistort(Eigen::Vector2d(x, y)) - p0;
       const double d = n.dot(r), t = e.dot(r);
-      if (std::abs(d) > w || t < a || t > b) continue;
-      out.push_back({u, (t - mid) / half, v});
+      if (std::abs(d) > w + pad || t < a - pad || t > b + pad) continue;
+      cand.push_back({x, y, row[x]});
     }
+  }
+  // An even subset: a fixed irrational stride through the scan order, so that the subset does
+  // not alias with the edge's slope across rows.
+  std::vector<size_t> pick;
+  const size_t M = cand.size();
+  const size_t want = std::min(M, static_cast<size_t>(std::max(1, max_pixels)) * 11 / 10);
+  if (want == M) {
+    for (size_t i = 0; i < M; ++i) pick.push_back(i);
+  } else {
+    const double step = static_cast<double>(M) / static_cast<double>(want);
+    for (size_t i = 0; i < want; ++i) pick.push_back(std::min(M - 1, static_cast<size_t>((static_cast<double>(i) + 0.5) * step)));
+  }
+  const double mid = (a + b) / 2, half = (b - a) / 2;
+  std::vector<BandPixel> out;
+  out.reserve(pick.size());
+  for (const size_t i : pick) {
+    const Eigen::Vector2d u = U.undistort(Eigen::Vector2d(cand[i].x, cand[i].y));
+    const Eigen::Vector2d r = u - p0;
+    const double d = n.dot(r), t = e.dot(r);
+    if (std::abs(d) > w || t < a || t > b) continue;
+    out.push_back({u, (t - mid) / half, cand[i].v});
+    if (static_cast<int>(out.size()) >= max_pixels) break;
   }
   return out;
 }
 
 // The blurred-step line fit of one edge (see the header). m0: a point on the initial line,
 // n0 its outward normal.
-std::optional<EdgeLineFit> fit_edge(std::vector<BandPixel> px, const Eigen::Vector2d& m0, const Eigen::Vector2d& n0, double w,
+std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eigen::Vector2d& m0, const Eigen::Vector2d& n0, double w,
                                     double blur_guess, const CornerRefineOptions& opt, std::string* why) {
   auto fail = [&](const std::string& s) -> std::optional<EdgeLineFit> {
     if (why) *why = s;
     return std::nullopt;
   };
   if (static_cast<int>(px.size()) < 40) return fail("too few valid pixels along an edge");
-  if (static_cast<int>(px.size()) > opt.max_pixels_per_edge) {
-    // An even subset (every k-th in scan order covers the band uniformly).
-    const double step = static_cast<double>(px.size()) / opt.max_pixels_per_edge;
-    std::vector<BandPixel> sub;
-    for (int i = 0; i < opt.max_pixels_per_edge; ++i) sub.push_back(px[static_cast<size_t>(i * step)]);
-    px.swap(sub);
-  }
   // Initial levels from the two halves of the band.
   double in_sum = 0, out_sum = 0;
   int n_in = 0, n_out = 0;
@@ -133,21 +155,22 @@ std::optional<EdgeLineFit> fit_edge(std::vector<BandPixel> px, const Eigen::Vect
   Eigen::Matrix<double, 7, 1> x;
   x << 0, 0, black, 0, white - black, 0, std::log(std::clamp(blur_guess, 0.4, w / 3));
   const int N = static_cast<int>(px.size());
-  Eigen::VectorXd res(N), wts = Eigen::VectorXd::Ones(N);
+  Eigen::VectorXd res(N), wts = Eigen::VectorXd::Ones(N), zv(N), Phiv(N), phiv(N);
   Eigen::Matrix<double, Eigen::Dynamic, 7> J(N, 7);
   double sigma = 0;
   auto evaluate = [&](const Eigen::Matrix<double, 7, 1>& p, bool jac) {
     const double phi = phi0 + p(0), s = std::exp(p(6));
     const Eigen::Vector2d n(std::cos(phi), std::sin(phi)), e(-std::sin(phi), std::cos(phi));
+    for (int i = 0; i < N; ++i) zv(i) = (n.dot(px[static_cast<size_t>(i)].u - m0) - p(1)) / s;
+    ::sta::detail::normal_cdf_pdf(zv.data(), N, Phiv.data(), phiv.data());
     for (int i = 0; i < N; ++i) {
       const BandPixel& q = px[static_cast<size_t>(i)];
       const Eigen::Vector2d r = q.u - m0;
-      const double z = (n.dot(r) - p(1)) / s;
-      const double Phi = normal_cdf(z);
+      const double z = zv(i), Phi = Phiv(i);
       const double B = p(4) + p(5) * q.t;
       res(i) = p(2) + p(3) * q.t + B * Phi - q.value;
       if (!jac) continue;
-      const double g = B * normal_pdf(z) / s;  // dI/dd
+      const double g = B * phiv(i) / s;  // dI/dd
       J(i, 0) = g * e.dot(r);
       J(i, 1) = -g;
       J(i, 2) = 1;
@@ -215,9 +238,14 @@ std::optional<EdgeLineFit> fit_edge(std::vector<BandPixel> px, const Eigen::Vect
     wts(i) = a <= opt.huber_k ? 1.0 : opt.huber_k / a;
   }
   const Eigen::Matrix<double, 7, 7> H = J.transpose() * wts.asDiagonal() * J;
-  Eigen::FullPivLU<Eigen::Matrix<double, 7, 7>> lu(H);
+  // Scaled to unit diagonal first: the angle's column is ~100x the levels' (its lever is the
+  // edge's half-length), which a plain pivot threshold mistakes for rank loss.
+  const Eigen::Matrix<double, 7, 1> dg = H.diagonal();
+  if (!(dg.minCoeff() > 0)) return fail("an edge fit is degenerate");
+  const Eigen::Matrix<double, 7, 1> sc = dg.cwiseSqrt().cwiseInverse();
+  Eigen::FullPivLU<Eigen::Matrix<double, 7, 7>> lu(sc.asDiagonal() * H * sc.asDiagonal());
   if (!lu.isInvertible()) return fail("an edge fit is degenerate");
-  const Eigen::Matrix<double, 7, 7> C = sigma * sigma * lu.inverse();
+  const Eigen::Matrix<double, 7, 7> C = sigma * sigma * (sc.asDiagonal() * lu.inverse() * sc.asDiagonal());
   EdgeLineFit f;
   const double phi = phi0 + x(0);
   f.normal = Eigen::Vector2d(std::cos(phi), std::sin(phi));
@@ -275,7 +303,7 @@ std::optional<RefinedCorners> refine_tag_corners(const cv::Mat& radiance, const 
     if (n.dot((a + b) / 2 - uc) < 0) n = -n;
     const double w = opt.band_cells * cell;
     const double margin = opt.end_margin_cells * cell;
-    const auto px = band_pixels(radiance, invalid, U, a, e, n, margin, L - margin, w);
+    const auto px = band_pixels(radiance, invalid, U, a, e, n, margin, L - margin, w, opt.max_pixels_per_edge);
     const auto f = fit_edge(px, (a + b) / 2, n, w, blur_guess_px, opt, why);
     if (!f) return std::nullopt;
     out.edges[k] = *f;

@@ -26,7 +26,7 @@ std::array<Eigen::Vector3d, 4> tag_corners_target(const TagMarker& tag);
 
 struct DetectorOptions {
   int decimate = 0;                   // 0: chosen from the expected tag size in pixels (prior)
-  double min_decimated_tag_px = 60;   // the chosen decimation keeps the smallest expected tag at least this big
+  double min_decimated_tag_px = 35;   // the chosen decimation keeps the smallest expected tag at least this big (px)
   bool refine_edges = true;           // libapriltag's own edge refinement (before ours)
   int max_hamming = 1;                // bits corrected; more lets a wrong id through
   double min_decision_margin = 20.0;  // weaker decodes are rejected (counted)

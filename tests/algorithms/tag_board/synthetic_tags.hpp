@@ -121,7 +121,7 @@ inline SynthTagsImage render_tags(const CameraModel& cam, const std::vector<Synt
         // A regular grid quantises an edge's position to 1/n pixel along whole rows and
         // columns (a bias that does not average out along a straight edge); jittered strata
         // leave a small random error instead.
-        constexpr int E = 24;
+        constexpr int E = 16;
         double acc = 0;
         for (int j = 0; j < E; ++j)
           for (int i = 0; i < E; ++i) acc += sample(x - 0.5 + (i + U01(jitter)) / E, y - 0.5 + (j + U01(jitter)) / E);

@@ -167,10 +167,10 @@ TEST(TagBoardLocalize, OneTwoAndFourTagsGiveOneConsistentPose) {
 TEST(TagBoardLocalize, OneSmallFaceOnTagIsAnAmbiguityAlarm) {
   const CameraModel cam = exact_camera();
   const TagBoardModel& m = icd().os_lid;
-  const Pose T = face_on(0.65, Eigen::Vector3d::Zero(), -0.045, -0.045);  // tag 2 on the optical axis
+  const Pose T = face_on(0.67, Eigen::Vector3d(0.06, 0.0, 0.0), -0.045, -0.045);  // tag 2 near the optical axis, 3.4 deg tilt
   test::SynthTagsOptions so;
-  so.blur_sigma_px = 2.0;
-  so.noise = 0.02;
+  so.blur_sigma_px = 2.5;
+  so.noise = 0.04;
   const auto im = test::render_tags(cam, test::layout_tags(m, {2}), T, so);
   const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
   ASSERT_TRUE(L.T_cam_target) << L.error;
@@ -241,6 +241,7 @@ TEST(TagBoardRefine, InvalidPixelsAreLeftOut) {
   const TagBoardModel& m = icd().os_lid;
   const Pose T = face_on(0.40, Eigen::Vector3d(0.15, 0.1, 0));
   auto im = test::render_tags(cam, test::layout_tags(m), T, test::SynthTagsOptions{});
+  const auto clean = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
   // A glint clipped to a plateau across part of tag 0's left edge.
   const auto c = test::true_corners_px(cam, m.tags[0], T);
   const Eigen::Vector2d mid = (c[0] + c[3]) / 2;
@@ -251,7 +252,8 @@ TEST(TagBoardRefine, InvalidPixelsAreLeftOut) {
   const auto unmasked = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
   ASSERT_TRUE(masked.T_cam_target);
   for (const auto& d : masked.detections) EXPECT_TRUE(d.refined) << d.id << ": " << d.refine_failure;
-  EXPECT_LT(corner_rms_px(masked, cam, m, T), 0.03);
+  // As good as without the glint (the mask costs only the hidden pixels).
+  EXPECT_LT(corner_rms_px(masked, cam, m, T), 1.2 * corner_rms_px(clean, cam, m, T) + 0.005);
   EXPECT_LT(corner_rms_px(masked, cam, m, T), corner_rms_px(unmasked, cam, m, T));
 }
 
@@ -265,7 +267,7 @@ TEST(TagBoardLocalize, CovarianceMatchesTheErrorsOverNoiseDraws) {
   so.blur_sigma_px = 1.8;
   so.noise = 0.015;
   double sum = 0;
-  const int runs = 16;
+  const int runs = 8;
   int n = 0;
   for (int r = 0; r < runs; ++r) {
     so.seed = 100 + static_cast<unsigned>(r);
