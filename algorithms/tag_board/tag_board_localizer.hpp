@@ -26,7 +26,7 @@ std::array<Eigen::Vector3d, 4> tag_corners_target(const TagMarker& tag);
 
 struct DetectorOptions {
   int decimate = 0;                   // 0: chosen from the expected tag size in pixels (prior)
-  double min_decimated_tag_px = 60;   // the chosen decimation keeps the smallest expected tag at least this big
+  double min_decimated_tag_px = 35;   // the chosen decimation keeps the smallest expected tag at least this big (px)
   bool refine_edges = true;           // libapriltag's own edge refinement (before ours)
   int max_hamming = 1;                // bits corrected; more lets a wrong id through
   double min_decision_margin = 20.0;  // weaker decodes are rejected (counted)
@@ -42,6 +42,7 @@ struct TagDetection {
   std::array<Eigen::Vector2d, 4> corners_px{};
   std::array<double, 4> corner_sigma_px{};  // 1 sigma per axis of each corner
   bool refined = false;                     // corners from the radiance edge fit (else libapriltag's)
+  std::string refine_failure;               // why the edge fit was not used (empty when refined or not tried)
   int tag_index = -1;                       // index into TagBoardModel::tags; -1 when not used
   std::string rejected;                     // why it is not used (empty when used)
 };
