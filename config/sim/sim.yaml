@@ -10,6 +10,8 @@ world:
   rga:          {rotation: [[1, 0, 0], [0, 1, 0], [0, 0, 1]], translation_m: [0.70, 0.00, -0.60]}  # terrain frame
 arm_positioning_error: {translation_m: 0.0005, rotation_deg: 0.05}   # 1 sigma per axis, flange frame
 near_prior_error: {translation_m: 0.003, rotation_deg: 0.5}          # intermediate/close prior, 1 sigma per axis (not OS)
+tag_board_prior_error: {translation_m: 0.020, rotation_deg: 3.0}  # os_lid/workbench, 1 sigma per axis: the ICD gives none;
+                                                                 # the Bit Carousel's teach-point error (arm/viewpoints.yaml)
 camera_seed: 20261214                                                # the simulated camera's PRNU pattern
 arm_occluders:                     # shadow casters only, never seen by the camera
   enabled: true

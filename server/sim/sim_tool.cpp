@@ -187,6 +187,8 @@ int run_dataset(const Common& common, const sim::CaptureRequest& base, const std
     index["effects"] = base.effects.names();
     if (base.effects.calibration && !base.calibration_delta) index["calibration_scale"] = base.calibration_scale;
   }
+  if (base.clutter || base.tilt_max_deg > 0)  // absent otherwise: the index is as before
+    index["tag_scene"] = {{"clutter", base.clutter}, {"tilt_max_deg", base.tilt_max_deg}};
   for (size_t i = 0; i < cases.size(); ++i) {
     const Case& c = cases[i];
     index["cases"].push_back({{"dir", c.dir}, {"viewpoint", rga ? "multi_view" : c.viewpoint}, {"sun_index", c.sun},
@@ -260,6 +262,12 @@ int sim_tool_main(int argc, char** argv) {
                                          "roll_deg + the arm roll chosen for the served slot)"));
     c->add_flag("--prior-error-exact", req.prior_error_exact,
                 "os_container: prior error magnitudes at the bound (directions still random), for sweeps");
+    c->add_flag("--clutter", req.clutter,
+                "os_lid / workbench: occluders over tags, shadows across them and stray tags (other layout, unknown id), "
+                "drawn from the seed and recorded in the truth");
+    c->add_option("--tilt-max-deg", req.tilt_max_deg,
+                  "os_lid / workbench: tilt the camera off the ICD viewpoint by up to this (deg, orbiting the board "
+                  "origin; random azimuth, roll +-30 deg); default 0: the ICD viewpoint");
     c->add_flag("--no-noise", no_noise, "noise-free frames (dark-current mean, PRNU and quantisation stay)");
     c->add_flag("--no-blur", no_blur, "no defocus or diffraction blur");
     c->add_flag("--no-flat", no_flat, "do not write flat.png");

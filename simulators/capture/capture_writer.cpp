@@ -1,5 +1,6 @@
 #include "simulators/capture/capture_writer.hpp"
 
+#include "algorithms/geometry/camera_projection.hpp"
 #include "algorithms/geometry/pose.hpp"
 #include "algorithms/geometry/viewpoint.hpp"
 #include "algorithms/os_container/arm_roll.hpp"
@@ -75,6 +76,103 @@ struct PlannedView {
   Pose T_base_flange;  // arm telemetry (the arm's actual pose)
   Pose T_base_cam;
 };
+
+// Per-tag ground truth of a tag-board capture: every tag of the layout and every stray tag,
+// with where its black square's corners fall, how much of it the camera sees past the
+// occluders, how much lies in shadow and at what angle it is seen.
+json tag_truth(const Icd& icd, const std::string& target, const render::Scene& scene, const render::SceneSpec& spec,
+               const CameraModel& cam, const Pose& T_cam_scene, const render::RenderOptions& ro, bool clutter) {
+  const TagBoardModel& board = target == "os_lid" ? icd.os_lid : icd.workbench;
+  const Pose T_scene_cam = T_cam_scene.inverse();
+  const Vec3 eye = T_scene_cam.translation();
+  const Vec3 L = scene.sun.direction.normalized();
+  std::vector<render::Prim> sight, shadow = render::arm_occluder_prims(ro.arm, T_scene_cam);
+  for (const render::Prim& p : render::occluder_prims(spec.clutter.occluders, 0)) {
+    if (p.visible) sight.push_back(p);
+    if (p.casts_shadow) shadow.push_back(p);
+  }
+  struct Entry {
+    int id;
+    double size, rot_deg;
+    Vec3 c;
+    std::string role;
+  };
+  std::vector<Entry> tags;
+  for (const TagMarker& t : board.tags) tags.push_back({t.id, t.size_m, 0.0, t.center_m, "layout"});
+  for (const render::StrayTag& t : spec.clutter.strays) tags.push_back({t.id, t.size_m, t.rotation_deg, t.center_m, t.origin});
+  auto in_image = [&](const Vec3& x_scene, Eigen::Vector2d& px) {
+    const Vec3 pc = T_cam_scene * x_scene;
+    if (pc.z() <= 1e-6) return false;
+    px = project_point(cam, Eigen::Vector3d(pc));
+    return px.x() >= -0.5 && px.y() >= -0.5 && px.x() <= cam.width - 0.5 && px.y() <= cam.height - 0.5;
+  };
+  auto seen = [&](const Vec3& x) { return !render::segment_hits(sight, scene, eye, x); };
+  auto lit = [&](const Vec3& x) { return L.z() > 0 && !render::segment_hits(shadow, scene, x, x + 10.0 * L); };
+  json list = json::array();
+  json in_view = json::array();
+  int layout_in_view = 0;
+  for (const Entry& t : tags) {
+    const double a = deg2rad(t.rot_deg), h = t.size / 2;
+    const Vec3 ex(std::cos(a), std::sin(a), 0), ey(-std::sin(a), std::cos(a), 0);
+    auto at = [&](double u, double v) { return Vec3(t.c + h * (u * ex + v * ey)); };
+    json corners_px = json::array(), corners_m = json::array();
+    int in = 0, unoccluded = 0;
+    for (const auto& [u, v] : {std::pair{-1.0, -1.0}, {1.0, -1.0}, {1.0, 1.0}, {-1.0, 1.0}}) {
+      const Vec3 x = at(u, v);
+      Eigen::Vector2d px(0, 0);
+      const bool inside = in_image(x, px);
+      in += inside;
+      unoccluded += inside && seen(x);
+      corners_m.push_back(vec_json(x));
+      corners_px.push_back(inside || (T_cam_scene * x).z() > 0 ? json{px.x(), px.y()} : json(nullptr));
+    }
+    // A 9 x 9 grid of cell centres over the black square.
+    constexpr int kGrid = 9;
+    int visible = 0, shadowed = 0;
+    for (int i = 0; i < kGrid; ++i)
+      for (int j = 0; j < kGrid; ++j) {
+        const Vec3 x = at(-1.0 + (2.0 * i + 1) / kGrid, -1.0 + (2.0 * j + 1) / kGrid);
+        Eigen::Vector2d px;
+        visible += in_image(x, px) && seen(x);
+        shadowed += !lit(x);
+      }
+    const Vec3 to_eye = (eye - t.c).normalized();
+    const bool whole = in == 4;
+    json e = {{"id", t.id}, {"role", t.role}, {"size_m", t.size}, {"center_m", vec_json(t.c)},
+              {"rotation_deg", t.rot_deg}, {"corners_m", corners_m}, {"corners_px", corners_px},
+              {"in_view", whole}, {"corners_in_image", in}, {"unoccluded_corners", unoccluded},
+              {"visible_fraction", static_cast<double>(visible) / (kGrid * kGrid)},
+              {"shadowed_fraction", static_cast<double>(shadowed) / (kGrid * kGrid)},
+              {"viewing_angle_deg", rad2deg(std::acos(std::clamp(to_eye.z(), -1.0, 1.0)))},
+              {"distance_m", (eye - t.c).norm()}};
+    list.push_back(e);
+    if (whole) in_view.push_back(t.id);
+    if (whole && t.role == "layout") ++layout_in_view;
+  }
+  json occ = json::array();
+  for (const render::Occluder& o : spec.clutter.occluders) {
+    json j = {{"kind", o.kind}, {"visible", o.visible}};
+    if (o.shape == render::Shape::cylinder) {
+      j["from_m"] = vec_json(o.a);
+      j["to_m"] = vec_json(o.b);
+      j["radius_m"] = o.radius_m;
+    } else {
+      j["center_m"] = vec_json(o.c);
+      j["u"] = vec_json(o.u);
+      j["n"] = vec_json(o.n);
+      j["half_extents_m"] = {o.half_u, o.half_v, o.half_n};
+    }
+    occ.push_back(j);
+  }
+  return {{"clutter", clutter}, {"list", list}, {"in_view", in_view}, {"layout_tags_in_view", layout_in_view},
+          {"occluders", occ},
+          {"conventions",
+           "target frame; corners of the black square in the tag's frame order (-,-), (+,-), (+,+), (-,+) (x right, y up "
+           "before rotation_deg); corners_px distorted pixels, pixel centres at integers (OpenCV); in_view: all four "
+           "corners in the image; visible_fraction: of a 9x9 grid over the black square, in the image and not hidden by "
+           "an occluder; shadowed_fraction: of the same grid, sun blocked (occluders, arm) or behind the board; "
+           "viewing_angle_deg: between the board normal and the line to the camera"}};
+}
 
 }  // namespace
 
@@ -166,10 +264,22 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
   if (req.roll_deg && !std::isfinite(*req.roll_deg)) throw SimInputError("--roll-deg must be a finite number of degrees");
   for (int i : req.occupancy.slots)
     if (i < 0 || i >= slot_count) throw SimInputError("--occupancy: slot " + std::to_string(i) + " is out of range");
+  const bool tag = req.target == "os_lid" || req.target == "workbench";
+  if (!tag && (req.clutter || req.tilt_max_deg != 0.0))
+    throw SimInputError("--clutter and --tilt-max-deg apply to the tag boards (os_lid, workbench) only");
+  if (!(req.tilt_max_deg >= 0 && req.tilt_max_deg <= kMaxTiltDeg))
+    throw SimInputError("--tilt-max-deg must be in [0, " + std::to_string(static_cast<int>(kMaxTiltDeg)) + "] (got " +
+                        std::to_string(req.tilt_max_deg) + ")");
+  if (tag && req.tilt_max_deg > 0 && req.T_cam_target)
+    throw SimInputError("--tilt-max-deg perturbs a viewpoint, not an explicit --pose");
 
   render::SceneSpec spec = render::random_scene_spec(icd, req.target, req.seed);
   if (req.sun_azimuth_deg) spec.sun_azimuth_deg = *req.sun_azimuth_deg;
   if (req.sun_elevation_deg) spec.sun_elevation_deg = *req.sun_elevation_deg;
+  if (req.clutter)  // its own generator: the other draws of the seed stay as without clutter
+    spec.clutter = render::random_tag_clutter(icd, req.target, render::sun_direction(req.target, spec.sun_azimuth_deg,
+                                                                                   spec.sun_elevation_deg),
+                                              render::mix_seed(req.seed, 0xC1A7));
   std::mt19937_64 rng(render::mix_seed(req.seed, 0xCA97));
   std::optional<int> slot = req.slot;
   if (os) {
@@ -297,7 +407,23 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
         }
         truth["roll_deg"] = icd_roll + extra_roll_deg;
       }
-      const Pose cmd = T_base_world * viewpoint_T_target_flange(icd, req.target, req.viewpoint, slot, extra_roll_deg);
+      Pose T_target_flange = viewpoint_T_target_flange(icd, req.target, req.viewpoint, slot, extra_roll_deg);
+      if (tag && req.tilt_max_deg > 0) {
+        // Orbit the board origin (the camera keeps looking at the board), then roll about the
+        // optical axis; planned through the believed hand-eye, like every move.
+        std::mt19937_64 vrng(render::mix_seed(req.seed, 0x7117));
+        std::uniform_real_distribution<double> U(0.0, 1.0);
+        const double tilt = U(vrng) * req.tilt_max_deg, az = -180.0 + 360.0 * U(vrng), roll = -30.0 + 60.0 * U(vrng);
+        const Vec3 axis(std::cos(deg2rad(az)), std::sin(deg2rad(az)), 0.0);
+        const Pose orbit = make_pose(Eigen::AngleAxisd(deg2rad(tilt), axis).toRotationMatrix(), Vec3::Zero());
+        const Pose spin = make_pose(Eigen::AngleAxisd(deg2rad(roll), Vec3::UnitZ()).toRotationMatrix(), Vec3::Zero());
+        T_target_flange = orbit * T_target_flange * T_flange_cam * spin * T_flange_cam.inverse();
+        truth["view_perturbation"] = {{"tilt_max_deg", req.tilt_max_deg}, {"tilt_deg", tilt}, {"tilt_azimuth_deg", az},
+                                      {"roll_deg", roll},
+                                      {"model", "camera orbits the target origin by tilt_deg about the in-plane axis at "
+                                                "tilt_azimuth_deg (from target +x), then rolls about its optical axis"}};
+      }
+      const Pose cmd = T_base_world * T_target_flange;
       v.T_base_flange = cmd * arm_error;
       v.T_base_cam = v.T_base_flange * T_flange_cam_true;
     }
@@ -306,9 +432,15 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
       throw SimInputError("impossible pose: the target origin is behind the camera (z = " +
                           std::to_string(T_cam_target.translation().z()) + " m)");
     double sig_t = ctx.config.near_prior_translation_m, sig_r = ctx.config.near_prior_rotation_deg;
+    std::string prior_source = "sim config near_prior_error";
     if (const auto pe = tv.prior_error.find(req.viewpoint); pe != tv.prior_error.end()) {
       sig_t = pe->second.translation_m;
       sig_r = pe->second.rotation_deg;
+      prior_source = "ICD arm/viewpoints.yaml prior_error";
+    } else if (tag) {
+      sig_t = ctx.config.tag_board_prior_translation_m;
+      sig_r = ctx.config.tag_board_prior_rotation_deg;
+      prior_source = "sim config tag_board_prior_error (the ICD gives the tag boards none)";
     }
     // Prior error as the ICD measures errors: rotation vector of R_prior R_true^T and
     // t_prior - t_true, both in the camera frame (a rotation about the camera centre would
@@ -357,6 +489,7 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
       if (fx.hand_eye) truth["prior_error"]["relative_to"] = "T_cam_target_believed (hand_eye effect), not the truth";
     } else {
       truth["prior_sigma"] = {{"translation_m", sig_t}, {"rotation_deg", sig_r}};
+      if (tag) truth["prior_sigma"]["source"] = prior_source;
     }
     views.push_back(v);
   } else {
@@ -484,6 +617,8 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
     }
     truth["held_tube"] = tube;
   }
+  if (tag) truth["tags"] = tag_truth(icd, req.target, scene, spec, cam, views.front().T_base_cam.inverse() * T_base_world,
+                                     ro, req.clutter);
   if (!effects.empty()) truth["effects"] = effects;  // absent without effects: same bytes as before
   m.truth = truth;
 

@@ -61,7 +61,17 @@ struct CaptureRequest {
   // The viewpoint's roll about the tool axis (deg), replacing the ICD roll_deg plus the arm roll
   // that os_container::choose_arm_roll picks for the served slot.
   std::optional<double> roll_deg;
+  // Tag boards only (SimInputError for another target). clutter: occluders, shadow casters and
+  // stray tags drawn from the seed (render::random_tag_clutter). tilt_max_deg: the camera
+  // orbits the board origin off the ICD viewpoint by a tilt drawn uniformly in [0, tilt_max_deg]
+  // toward a random azimuth, then rolls about its optical axis by up to +-30 deg (0: the ICD
+  // viewpoint exactly).
+  bool clutter = false;
+  double tilt_max_deg = 0.0;
 };
+
+// The largest tilt_max_deg accepted: beyond it the far tags of a board shrink to slivers.
+inline constexpr double kMaxTiltDeg = 75.0;
 
 struct CaptureSummary {
   std::filesystem::path dir;

@@ -30,7 +30,7 @@ SimConfig load_sim_config(const std::filesystem::path& file) {
   SimConfig c = default_sim_config();
   const YamlNode root = YamlNode::load_file(file.string(), file.filename().string());
   reject_unknown_keys(root, {"world", "arm_positioning_error", "near_prior_error", "camera_seed", "arm_occluders",
-                             "os_prior_error", "held_tube"});
+                             "os_prior_error", "held_tube", "tag_board_prior_error"});
   if (root.has("world")) {
     const YamlNode world = root["world"];
     for (const auto& name : world.keys()) {
@@ -49,6 +49,12 @@ SimConfig load_sim_config(const std::filesystem::path& file) {
     const YamlNode e = root["near_prior_error"];
     c.near_prior_translation_m = e["translation_m"].as_non_negative();
     c.near_prior_rotation_deg = e["rotation_deg"].as_non_negative();
+  }
+  if (root.has("tag_board_prior_error")) {
+    const YamlNode e = root["tag_board_prior_error"];
+    reject_unknown_keys(e, {"translation_m", "rotation_deg"});
+    c.tag_board_prior_translation_m = e["translation_m"].as_non_negative();
+    c.tag_board_prior_rotation_deg = e["rotation_deg"].as_non_negative();
   }
   if (root.has("camera_seed")) c.camera_seed = static_cast<uint64_t>(root["camera_seed"].as_int());
   if (root.has("arm_occluders")) {

@@ -33,6 +33,11 @@ struct SimConfig {
   // Twice the published Table 2 mean of the stage before (far 6.501 mm / 4.861 deg,
   // intermediate 1.240 mm / 1.659 deg): what the previous estimate leaves, with margin.
   std::map<std::string, PriorBound> os_prior_bound = {{"intermediate", {0.013, 9.7}}, {"close", {0.0025, 3.3}}};
+  // Tag-board prior (os_lid, workbench), 1 sigma per axis at every viewpoint. The ICD gives
+  // the boards no prior error; this is the Bit Carousel's teach-point error (arm/viewpoints.yaml),
+  // the same kind of ground-taught approach.
+  double tag_board_prior_translation_m = 0.020;
+  double tag_board_prior_rotation_deg = 3.0;
   bool held_tube = true;  // render the gripper's tube in os_container captures
   Material held_tube_side = render::kHeldTubeSideMaterial;
 };

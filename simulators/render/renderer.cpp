@@ -514,7 +514,8 @@ class Tracer {
     prims_ = scene.prims;
     T_cam_scene_ = T_cam_scene;
     const Pose T_scene_cam = T_cam_scene.inverse();
-    if (opt.arm.enabled) add_arm(T_scene_cam * opt.arm.T_cam_flange.inverse(), T_scene_cam);
+    if (opt.arm.enabled)
+      for (const Prim& p : arm_occluder_prims(opt.arm, T_scene_cam)) prims_.push_back(p);
     R_ = T_scene_cam.linear();
     origin_ = T_scene_cam.translation();
     cam_z_ = T_cam_scene.linear().row(2).transpose();  // camera z axis in the scene frame
@@ -848,28 +849,6 @@ class Tracer {
     end.n = -wall.n;
     end.material = end.inner_material = side;
     prims_.push_back(end);
-  }
-
-  void add_arm(const Pose& T_scene_flange, const Pose& T_scene_cam) {
-    const ArmOccluders& a = opt_.arm;
-    Prim box;
-    box.shape = Shape::box;
-    box.u = T_scene_cam.linear().col(0);
-    box.n = T_scene_cam.linear().col(2);
-    box.c = T_scene_cam * Vec3(0, 0, a.housing_offset_z_m);
-    box.half_u = a.housing_half_m[0];
-    box.half_v = a.housing_half_m[1];
-    box.half_n = a.housing_half_m[2];
-    box.visible = false;
-    prims_.push_back(box);
-    Prim link;
-    link.shape = Shape::cylinder;
-    link.n = -T_scene_flange.linear().col(2);
-    link.c = T_scene_flange.translation();
-    link.radius = a.link_radius_m;
-    link.length = a.link_length_m;
-    link.visible = false;
-    prims_.push_back(link);
   }
 
   // Fills the sand lattice tables over the terrain the area's rays can hit: the scene-frame
@@ -1289,6 +1268,38 @@ Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const R
   apply_photometry(out.e_per_s, cam, roi, opt.vignetting, opt.threads);
   out.stats.total_ms = elapsed_ms(t0);
   return out;
+}
+
+std::vector<Prim> arm_occluder_prims(const ArmOccluders& a, const Pose& T_scene_cam) {
+  if (!a.enabled) return {};
+  const Pose T_scene_flange = T_scene_cam * a.T_cam_flange.inverse();
+  Prim box;
+  box.shape = Shape::box;
+  box.u = T_scene_cam.linear().col(0);
+  box.n = T_scene_cam.linear().col(2);
+  box.c = T_scene_cam * Vec3(0, 0, a.housing_offset_z_m);
+  box.half_u = a.housing_half_m[0];
+  box.half_v = a.housing_half_m[1];
+  box.half_n = a.housing_half_m[2];
+  box.visible = false;
+  Prim link;
+  link.shape = Shape::cylinder;
+  link.n = -T_scene_flange.linear().col(2);
+  link.c = T_scene_flange.translation();
+  link.radius = a.link_radius_m;
+  link.length = a.link_length_m;
+  link.visible = false;
+  return {box, link};
+}
+
+bool segment_hits(const std::vector<Prim>& prims, const Scene& scene, const Vec3& from, const Vec3& to) {
+  const double len = (to - from).norm();
+  if (!(len > 2 * kEps)) return false;
+  const Vec3 d = (to - from) / len;
+  int sub = 0;
+  for (const Prim& p : prims)
+    if (intersect(p, scene, from, d, len - kEps, sub) < kInf) return true;
+  return false;
 }
 
 Irradiance render_flat_irradiance(const CameraModel& cam, double relative_radiance, cv::Rect roi) {

@@ -46,6 +46,10 @@ struct ArmOccluders {
   double link_length_m = 0.60;                       // from the flange along -flange z
 };
 
+// The arm's shadow casters for a camera at T_scene_cam: the housing box, then the link
+// cylinder (both invisible to the camera).
+std::vector<Prim> arm_occluder_prims(const ArmOccluders& arm, const Pose& T_scene_cam);
+
 // The sample tube held in the gripper during an OS insertion (arm/hand_eye.yaml grasped_tube):
 // fixed to the flange like the arm (placed through ArmOccluders::T_cam_flange), but seen by
 // the camera as well as casting shadows. A cylinder closed at both ends: the tip in `cap`, the
@@ -99,6 +103,11 @@ struct Irradiance {
 // Throws std::invalid_argument when the scene is entirely behind the camera.
 Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const RayTable& rays,
                              const Pose& T_cam_scene, const RenderOptions& options);
+
+// Whether the segment from `from` to `to` meets one of `prims` strictly between its ends
+// (the renderer's own intersection code; `scene` supplies textures). For ground truth: a sight
+// line from the camera, or a ray toward the sun.
+bool segment_hits(const std::vector<Prim>& prims, const Scene& scene, const Vec3& from, const Vec3& to);
 
 // Uniform Lambertian radiance filling the view: what a flat-field frame sees (vignetting only;
 // the sensor adds PRNU).

@@ -6,6 +6,7 @@
 #include <apriltag/tag36h11.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdlib>
 #include <map>
@@ -171,47 +172,77 @@ void build_os_container(const OsContainerModel& m, const SceneSpec& spec, Scene&
   }
 }
 
-void build_tag_board(const TagBoardModel& m, Scene& s) {
+// tag36h11: the black square is 8 cells, the texture 10 (a white ring of one cell).
+constexpr double kTagOuterPerBlack = 10.0 / 8.0;
+
+const TagBoardModel& tag_board(const Icd& icd, const std::string& target) {
+  if (target == "os_lid") return icd.os_lid;
+  if (target == "workbench") return icd.workbench;
+  throw std::invalid_argument("target '" + target + "' is not a tag board");
+}
+
+// Adds tag `id` as a textured rect (white ring included) centred at c, rotated by rot_deg about z.
+void add_tag(Builder& b, Scene& s, apriltag_family_t* family, int id, double size_m, const Vec3& c, double rot_deg,
+             int ink, int board) {
+  if (id < 0 || static_cast<uint32_t>(id) >= family->ncodes)
+    throw std::invalid_argument("tag id " + std::to_string(id) + " is not in tag36h11");
+  image_u8_t* img = apriltag_to_image(family, static_cast<uint32_t>(id));
+  TagTexture tex;
+  tex.cells = img->width;
+  tex.black_material = ink;
+  tex.white_material = board;
+  for (int y = 0; y < img->height; ++y)
+    for (int x = 0; x < img->width; ++x) tex.white.push_back(img->buf[y * img->stride + x] > 127 ? 1 : 0);
+  // size_m is the black square's edge: width_at_border cells; the texture adds the white ring.
+  const double cell = size_m / family->width_at_border;
+  // image_u8_destroy is not exported by the Debian library; it is these two frees.
+  std::free(img->buf);
+  std::free(img);
+  s.tags.push_back(std::move(tex));
+  const double a = deg2rad(rot_deg);
+  Prim& p = b.rect(c, Vec3::UnitZ(), Vec3(std::cos(a), std::sin(a), 0), cell * s.tags.back().cells / 2,
+                   cell * s.tags.back().cells / 2, board);
+  p.texture = static_cast<int>(s.tags.size()) - 1;
+  p.casts_shadow = false;
+}
+
+// x0, x1, y0, y1 of the layout: every tag's centre +- its size, and the origin.
+std::array<double, 4> layout_extent(const TagBoardModel& m) {
+  std::array<double, 4> e{0, 0, 0, 0};
+  for (const TagMarker& t : m.tags) {
+    e[0] = std::min(e[0], t.center_m.x() - t.size_m);
+    e[1] = std::max(e[1], t.center_m.x() + t.size_m);
+    e[2] = std::min(e[2], t.center_m.y() - t.size_m);
+    e[3] = std::max(e[3], t.center_m.y() + t.size_m);
+  }
+  return e;
+}
+
+void build_tag_board(const TagBoardModel& m, const TagClutter& clutter, Scene& s) {
   if (m.family != "tag36h11") throw std::invalid_argument("tag family '" + m.family + "' is not supported (tag36h11 only)");
   Builder b(s);
   const int board = b.material("board", {m.background_albedo, 0.0, 1.0});
   const int ink = b.material("ink", {0.03, 0.0, 1.0});
-  double x0 = 0, x1 = 0, y0 = 0, y1 = 0;
-  for (const TagMarker& t : m.tags) {
-    x0 = std::min(x0, t.center_m.x() - t.size_m);
-    x1 = std::max(x1, t.center_m.x() + t.size_m);
-    y0 = std::min(y0, t.center_m.y() - t.size_m);
-    y1 = std::max(y1, t.center_m.y() + t.size_m);
-  }
+  const auto [x0, x1, y0, y1] = layout_extent(m);
   const double margin = 0.04;
   Prim& face = b.rect({(x0 + x1) / 2, (y0 + y1) / 2, -kDecal}, Vec3::UnitZ(), Vec3::UnitX(), (x1 - x0) / 2 + margin,
                       (y1 - y0) / 2 + margin, board);
   face.casts_shadow = false;
   apriltag_family_t* family = tag36h11_create();
-  for (const TagMarker& t : m.tags) {
-    if (t.id < 0 || static_cast<uint32_t>(t.id) >= family->ncodes) {
-      tag36h11_destroy(family);
-      throw std::invalid_argument("tag id " + std::to_string(t.id) + " is not in tag36h11");
-    }
-    image_u8_t* img = apriltag_to_image(family, static_cast<uint32_t>(t.id));
-    TagTexture tex;
-    tex.cells = img->width;
-    tex.black_material = ink;
-    tex.white_material = board;
-    for (int y = 0; y < img->height; ++y)
-      for (int x = 0; x < img->width; ++x) tex.white.push_back(img->buf[y * img->stride + x] > 127 ? 1 : 0);
-    // size_m is the black square's edge: width_at_border cells; the texture adds the white ring.
-    const double cell = t.size_m / family->width_at_border;
-    // image_u8_destroy is not exported by the Debian library; it is these two frees.
-    std::free(img->buf);
-    std::free(img);
-    s.tags.push_back(std::move(tex));
-    Prim& p = b.rect(t.center_m, Vec3::UnitZ(), Vec3::UnitX(), cell * s.tags.back().cells / 2,
-                     cell * s.tags.back().cells / 2, board);
-    p.texture = static_cast<int>(s.tags.size()) - 1;
-    p.casts_shadow = false;
+  try {
+    for (const TagMarker& t : m.tags) add_tag(b, s, family, t.id, t.size_m, t.center_m, 0.0, ink, board);
+    // Stray tags sit a decal above the board: beside it they float on their own white ring.
+    for (const StrayTag& t : clutter.strays)
+      add_tag(b, s, family, t.id, t.size_m, t.center_m + Vec3(0, 0, kDecal), t.rotation_deg, ink, board);
+  } catch (...) {
+    tag36h11_destroy(family);
+    throw;
   }
   tag36h11_destroy(family);
+  if (!clutter.occluders.empty()) {
+    const int mat = b.material("occluder", {0.25, 0.3, 0.4});  // anodised metal, cable sheath: a little sheen
+    for (const Prim& p : occluder_prims(clutter.occluders, mat)) s.prims.push_back(p);
+  }
 }
 
 void build_rga(const RgaModel& m, const SceneSpec& spec, Scene& s) {
@@ -301,6 +332,148 @@ SceneSpec random_scene_spec(const Icd& icd, const std::string& target, uint64_t 
   return s;
 }
 
+std::vector<Prim> occluder_prims(const std::vector<Occluder>& occluders, int material) {
+  std::vector<Prim> out;
+  for (const Occluder& o : occluders) {
+    Prim p;
+    p.material = p.inner_material = material;
+    p.visible = o.visible;
+    if (o.shape == Shape::cylinder) {
+      // A closed rod: the wall and a disc at each end.
+      p.shape = Shape::cylinder;
+      p.c = o.a;
+      p.length = (o.b - o.a).norm();
+      p.n = (o.b - o.a) / p.length;
+      p.radius = o.radius_m;
+      out.push_back(p);
+      for (const auto& [c, n] : {std::pair{o.a, Vec3(-p.n)}, std::pair{o.b, p.n}}) {
+        Prim d = p;
+        d.shape = Shape::disc;
+        d.c = c;
+        d.n = n;
+        d.length = 0;
+        out.push_back(d);
+      }
+    } else {
+      p.shape = Shape::box;
+      p.c = o.c;
+      p.n = o.n.normalized();
+      p.u = (o.u - o.u.dot(p.n) * p.n).normalized();
+      p.half_u = o.half_u;
+      p.half_v = o.half_v;
+      p.half_n = o.half_n;
+      out.push_back(p);
+    }
+  }
+  return out;
+}
+
+TagClutter random_tag_clutter(const Icd& icd, const std::string& target, const Vec3& sun_dir, uint64_t seed) {
+  const TagBoardModel& m = tag_board(icd, target);
+  const TagBoardModel& other = &m == &icd.os_lid ? icd.workbench : icd.os_lid;
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  auto in = [&](double lo, double hi) { return lo + (hi - lo) * U(rng); };
+  auto pick_tag = [&]() -> const TagMarker& { return m.tags[static_cast<size_t>(U(rng) * 0.999999 * m.tags.size())]; };
+  auto in_plane = [&](double deg) { return Vec3(std::cos(deg2rad(deg)), std::sin(deg2rad(deg)), 0.0); };
+  TagClutter c;
+  if (m.tags.empty()) return c;
+  // Visible occluders, crossing a tag (or a corner of it) so that some of it is hidden.
+  if (U(rng) < 0.7) {
+    const int n = U(rng) < 0.5 ? 1 : 2;
+    for (int k = 0; k < n; ++k) {
+      const TagMarker& t = pick_tag();
+      Occluder o;
+      if (U(rng) < 0.6) {
+        o.kind = "rod";
+        o.radius_m = in(0.002, 0.006);
+        const Vec3 p = t.center_m + Vec3(in(-0.6, 0.6) * t.size_m, in(-0.6, 0.6) * t.size_m, o.radius_m + in(0.003, 0.040));
+        const Vec3 d = in_plane(in(-180, 180));
+        const double half = in(0.05, 0.15);
+        o.a = p - half * d;
+        o.b = p + half * d;
+      } else {
+        // A gripper finger: a 16 x 50 x 12 mm bar reaching in over a tag corner from outside.
+        o.kind = "finger";
+        o.shape = Shape::box;
+        const double corner = deg2rad(45.0 + 90.0 * std::floor(in(0, 4)));
+        const Vec3 out(std::cos(corner), std::sin(corner), 0.0);
+        const double half_len = 0.025;
+        o.half_u = half_len;
+        o.half_v = 0.008;
+        o.half_n = 0.006;
+        o.u = out;
+        o.n = Vec3::UnitZ();
+        // Its tip over the black square, a little inside the corner.
+        const Vec3 tip = t.center_m + out * (t.size_m / 2 * std::sqrt(2.0) * in(0.3, 1.0));
+        o.c = tip + out * half_len + Vec3(0, 0, in(0.010, 0.060));
+      }
+      c.occluders.push_back(o);
+    }
+  }
+  // A shadow-only cable whose shadow crosses a tag: it lies `h` above the board along the sun
+  // ray through a point of the tag (the sun must be in front of the board for a shadow).
+  const Vec3 L = sun_dir.normalized();
+  if (U(rng) < 0.5 && L.z() > 0.15) {
+    const TagMarker& t = pick_tag();
+    const double h = in(0.03, 0.15);
+    const Vec3 p = t.center_m + Vec3(in(-0.4, 0.4) * t.size_m, in(-0.4, 0.4) * t.size_m, 0.0);
+    const Vec3 q = p + L * (h / L.z());
+    Occluder o;
+    o.kind = "cable";
+    o.visible = false;
+    o.radius_m = in(0.003, 0.010);
+    const Vec3 d = in_plane(in(-180, 180));
+    o.a = q - 0.2 * d;
+    o.b = q + 0.2 * d;
+    c.occluders.push_back(o);
+  }
+  // Stray tags, clear of the layout's tags (white rings 3 mm apart), within 5 cm of the layout
+  // (the board's margin is 4 cm: beyond it a stray floats on its own white ring).
+  const auto [x0, x1, y0, y1] = layout_extent(m);
+  auto place = [&](StrayTag st) {
+    const double r = st.size_m / 2 * kTagOuterPerBlack * std::sqrt(2.0);  // any rotation
+    for (int attempt = 0; attempt < 200; ++attempt) {
+      const Vec3 p(in(x0 - 0.05, x1 + 0.05), in(y0 - 0.05, y1 + 0.05), 0.0);
+      bool clear = true;
+      for (const TagMarker& t : m.tags) {
+        const double h = t.size_m / 2 * kTagOuterPerBlack + r + 0.003;
+        clear &= std::abs(p.x() - t.center_m.x()) > h || std::abs(p.y() - t.center_m.y()) > h;
+      }
+      for (const StrayTag& o : c.strays)
+        clear &= (p - o.center_m).norm() > r + o.size_m / 2 * kTagOuterPerBlack * std::sqrt(2.0) + 0.003;
+      if (!clear) continue;
+      st.center_m = p;
+      c.strays.push_back(st);
+      return;
+    }
+  };
+  if (U(rng) < 0.4 && !other.tags.empty()) {
+    StrayTag st;
+    const TagMarker& t = other.tags[static_cast<size_t>(U(rng) * 0.999999 * other.tags.size())];
+    st.id = t.id;
+    st.size_m = t.size_m;
+    st.rotation_deg = in(-180, 180);
+    st.origin = "other_layout";
+    place(st);
+  }
+  if (U(rng) < 0.4) {
+    StrayTag st;
+    auto used = [&](int id) {
+      for (const auto* b : {&m, &other})
+        for (const TagMarker& t : b->tags)
+          if (t.id == id) return true;
+      return false;
+    };
+    do st.id = static_cast<int>(in(0, 587)); while (st.id > 586 || used(st.id));  // tag36h11 has 587 codes
+    st.size_m = in(0.020, 0.040);
+    st.rotation_deg = in(-180, 180);
+    st.origin = "foreign";
+    place(st);
+  }
+  return c;
+}
+
 Scene build_scene(const Icd& icd, const SceneSpec& spec) {
   Scene s;
   s.target = spec.target;
@@ -309,14 +482,59 @@ Scene build_scene(const Icd& icd, const SceneSpec& spec) {
   s.terrain_seed = spec.terrain_seed;
   if (spec.target == "bit_carousel") build_bit_carousel(icd.bit_carousel, spec, s);
   else if (spec.target == "os_container") build_os_container(icd.os_container, spec, s);
-  else if (spec.target == "os_lid") build_tag_board(icd.os_lid, s);
-  else if (spec.target == "workbench") build_tag_board(icd.workbench, s);
+  else if (spec.target == "os_lid") build_tag_board(icd.os_lid, spec.clutter, s);
+  else if (spec.target == "workbench") build_tag_board(icd.workbench, spec.clutter, s);
   else if (spec.target == "rga") {
     build_rga(icd.rga, spec, s);
     s.T_scene_target = spec.T_terrain_rga;
   } else
     throw std::invalid_argument("unknown target '" + spec.target + "'");
   return s;
+}
+
+Scene build_world_scene(const Icd& icd, const std::vector<PlacedTarget>& targets) {
+  if (targets.empty()) throw std::invalid_argument("a world needs at least one target");
+  Scene world;
+  for (size_t k = 0; k < targets.size(); ++k) {
+    const PlacedTarget& t = targets[k];
+    if (t.spec.target == "rga")
+      throw std::invalid_argument("the rga cannot be placed in a world scene (its sand lives in its terrain frame): use build_scene");
+    const Scene s = build_scene(icd, t.spec);
+    const Pose& T = t.T_world_target;
+    const Eigen::Matrix3d R = T.linear();
+    if (k == 0) {
+      world.target = s.target;
+      world.sun = s.sun;
+      world.sun.direction = R * s.sun.direction;
+      world.sky_fraction = s.sky_fraction;
+      world.terrain_seed = s.terrain_seed;
+      world.T_scene_target = T * s.T_scene_target;
+    }
+    const int mat0 = static_cast<int>(world.materials.size()), tag0 = static_cast<int>(world.tags.size());
+    const int prim0 = static_cast<int>(world.prims.size());
+    world.materials.insert(world.materials.end(), s.materials.begin(), s.materials.end());
+    for (TagTexture tex : s.tags) {
+      tex.black_material += mat0;
+      tex.white_material += mat0;
+      world.tags.push_back(std::move(tex));
+    }
+    for (Prim p : s.prims) {
+      p.c = T * p.c;
+      p.n = R * p.n;
+      p.u = R * p.u;
+      p.material += mat0;
+      p.inner_material += mat0;
+      if (p.texture >= 0) p.texture += tag0;
+      world.prims.push_back(p);
+    }
+    for (Scratch sc : s.scratches) {
+      sc.prim += prim0;
+      sc.a = T * sc.a;
+      sc.b = T * sc.b;
+      world.scratches.push_back(sc);
+    }
+  }
+  return world;
 }
 
 void prim_bounds(const Prim& p, Vec3& lo, Vec3& hi) {

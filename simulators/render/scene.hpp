@@ -84,6 +84,35 @@ struct Scene {
   int add_material(const Material& m);
 };
 
+// Clutter in front of a tag board (os_lid, workbench), target frame (z out of the board):
+// objects that hide parts of tags from the camera and cast shadows across them. A
+// shadow-only caster stands for something outside the view (a cable, a neighbouring rig)
+// whose shadow still falls on the board.
+struct Occluder {
+  std::string kind;                 // rod, finger (visible) or cable (shadow only)
+  Shape shape = Shape::cylinder;    // cylinder (a -> b, radius) or box (c, u, n, half extents)
+  Vec3 a = Vec3::Zero(), b = Vec3::Zero();
+  double radius_m = 0.0;
+  Vec3 c = Vec3::Zero(), u = Vec3::UnitX(), n = Vec3::UnitZ();
+  double half_u = 0.0, half_v = 0.0, half_n = 0.0;
+  bool visible = true;              // false: casts a shadow only
+};
+
+// A tag that is not the layout's, printed near the board: the localizer must ignore it.
+struct StrayTag {
+  int id = 0;
+  double size_m = 0.0;              // black square edge
+  Vec3 center_m = Vec3::Zero();     // on the board plane
+  double rotation_deg = 0.0;        // about the board normal (0: upright)
+  std::string origin;               // "other_layout" (an id of the other board) or "foreign"
+};
+
+struct TagClutter {
+  std::vector<Occluder> occluders;
+  std::vector<StrayTag> strays;
+  [[nodiscard]] bool empty() const { return occluders.empty() && strays.empty(); }
+};
+
 // The random parameters of one capture.
 struct SceneSpec {
   std::string target;
@@ -97,6 +126,7 @@ struct SceneSpec {
   // vertical faces (up = +y); from +x toward +y for the terrain (up = +z).
   double sun_azimuth_deg = 0.0;
   double sun_elevation_deg = 45.0;
+  TagClutter clutter;                                     // os_lid / workbench; empty by default
 };
 
 bool is_known_target(const std::string& target);
@@ -107,11 +137,37 @@ bool is_known_target(const std::string& target);
 // upper hemisphere. Throws std::invalid_argument for an unknown target.
 SceneSpec random_scene_spec(const Icd& icd, const std::string& target, uint64_t seed);
 
+// Draws the clutter of a tag-board capture from `seed`, with the sun toward `sun_dir`
+// (target frame): with probability 0.7 one or two visible occluders (a rod 3-40 mm clear of the
+// board across a tag, or a gripper finger over a tag corner), both casting shadows; with
+// probability 0.5 (sun in front of the board) a shadow-only cable 3-15 cm up along the sun ray
+// through a tag; with probability 0.4 each a stray tag of the other layout and one of an id in
+// neither layout, placed within 5 cm of the layout's tags and clear of them. Throws
+// std::invalid_argument for a target that is not a tag board.
+TagClutter random_tag_clutter(const Icd& icd, const std::string& target, const Vec3& sun_dir, uint64_t seed);
+
+// The primitives of the occluders (what build_scene adds for them), in the target frame.
+std::vector<Prim> occluder_prims(const std::vector<Occluder>& occluders, int material);
+
 // Sun direction in the scene frame (see SceneSpec for the angle conventions).
 Vec3 sun_direction(const std::string& target, double azimuth_deg, double elevation_deg);
 
 // Builds the primitives of a target. Throws std::invalid_argument for an unknown target.
 Scene build_scene(const Icd& icd, const SceneSpec& spec);
+
+// A target with its scene parameters, placed in a world frame (the arm base frame).
+struct PlacedTarget {
+  SceneSpec spec;
+  Pose T_world_target = Pose::Identity();
+};
+
+// Several targets in one scene whose frame is the world: each target's own scene (build_scene)
+// moved to where T_world_target puts it, its materials, tags and scratches renumbered, so a
+// simulated bench can hold the OS lid beside the OS container, or the workbench. The sun is the
+// first target's, carried into the world frame; scene.target names the first target. The rga
+// cannot be placed (its sand texture lives in its own terrain frame: use build_scene):
+// std::invalid_argument, as for an empty list or an unknown target.
+Scene build_world_scene(const Icd& icd, const std::vector<PlacedTarget>& targets);
 
 // Axis-aligned bounds of a primitive in the scene frame.
 void prim_bounds(const Prim& p, Vec3& lo, Vec3& hi);

@@ -18,25 +18,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-CaptureRequest os_request(const std::string& viewpoint, uint64_t seed) {
-  CaptureRequest req;
-  req.target = "os_container";
-  req.viewpoint = viewpoint;
-  req.seed = seed;
-  req.threads = 2;
-  req.flat = false;
-  req.noise = false;
-  req.blur = false;
-  req.supersample = 1;
-  req.exposures_us = {2000};
-  return req;
-}
+CaptureRequest os_request(const std::string& viewpoint, uint64_t seed) { return quick_request("os_container", viewpoint, seed); }
 
-CaptureManifest write(const CaptureRequest& req, const std::string& name) {
-  const fs::path dir = test::scratch_dir("os_capture_" + name) / "cap";
-  write_capture(small_context(), req, dir);
-  return read_capture(dir).manifest;
-}
+CaptureManifest write(const CaptureRequest& req, const std::string& name) { return write_small(req, "os_capture_" + name); }
 
 std::vector<int> all_but(int slot) {
   std::vector<int> v;

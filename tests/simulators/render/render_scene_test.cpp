@@ -12,6 +12,8 @@
 #include <apriltag/tag36h11.h>
 #include <gtest/gtest.h>
 
+#include <cstdio>
+#include <map>
 #include <set>
 
 namespace sta::render {
@@ -91,6 +93,36 @@ TEST(RenderScene, TerrainIsTheSameWhateverTheThreadCountAndTheRenderWindow) {
   EXPECT_GT(stddev[0], 0.02 * mean[0]);  // textured sand, not a flat plane
 }
 
+// The ids libapriltag decodes in an irradiance image (scaled to 8 bits).
+std::set<int> detected_ids(const cv::Mat& e_per_s) {
+  cv::Mat img8;
+  double mx = 0;
+  cv::minMaxLoc(e_per_s, nullptr, &mx);
+  e_per_s.convertTo(img8, CV_8U, 255.0 / mx);
+  apriltag_family_t* tf = tag36h11_create();
+  apriltag_detector_t* td = apriltag_detector_create();
+  apriltag_detector_add_family(td, tf);
+  td->quad_decimate = 2;
+  image_u8_t im{img8.cols, img8.rows, static_cast<int32_t>(img8.step), img8.data};
+  zarray_t* dets = apriltag_detector_detect(td, &im);
+  std::set<int> ids;
+  for (int i = 0; i < zarray_size(dets); ++i) {
+    apriltag_detection_t* d;
+    zarray_get(dets, i, &d);
+    ids.insert(d->id);
+  }
+  apriltag_detections_destroy(dets);
+  apriltag_detector_destroy(td);
+  tag36h11_destroy(tf);
+  return ids;
+}
+
+std::set<int> layout_ids(const TagBoardModel& board) {
+  std::set<int> ids;
+  for (const auto& t : board.tags) ids.insert(t.id);
+  return ids;
+}
+
 TEST(RenderScene, TagBoardsCarryRealTag36h11CodesThatTheDetectorDecodes) {
   const Icd& icd = test::icd();
   for (const std::string target : {"os_lid", "workbench"}) {
@@ -99,30 +131,113 @@ TEST(RenderScene, TagBoardsCarryRealTag36h11CodesThatTheDetectorDecodes) {
     spec.sun_elevation_deg = 50;
     const Scene scene = build_scene(icd, spec);
     const Irradiance irr = render_irradiance(scene, icd.camera, rays(), viewpoint_T_cam_target(icd, target, "far"), options());
-    cv::Mat img8;
-    double mx = 0;
-    cv::minMaxLoc(irr.e_per_s, nullptr, &mx);
-    irr.e_per_s.convertTo(img8, CV_8U, 255.0 / mx);
-    apriltag_family_t* tf = tag36h11_create();
-    apriltag_detector_t* td = apriltag_detector_create();
-    apriltag_detector_add_family(td, tf);
-    td->quad_decimate = 2;
-    image_u8_t im{img8.cols, img8.rows, static_cast<int32_t>(img8.step), img8.data};
-    zarray_t* dets = apriltag_detector_detect(td, &im);
-    std::set<int> ids;
-    for (int i = 0; i < zarray_size(dets); ++i) {
-      apriltag_detection_t* d;
-      zarray_get(dets, i, &d);
-      ids.insert(d->id);
-    }
-    apriltag_detections_destroy(dets);
-    apriltag_detector_destroy(td);
-    tag36h11_destroy(tf);
-    const TagBoardModel& board = target == "os_lid" ? icd.os_lid : icd.workbench;
-    std::set<int> want;
-    for (const auto& t : board.tags) want.insert(t.id);
-    EXPECT_EQ(ids, want) << target;
+    EXPECT_EQ(detected_ids(irr.e_per_s), layout_ids(target == "os_lid" ? icd.os_lid : icd.workbench)) << target;
   }
+}
+
+TEST(RenderScene, TagClutterIsSeededVariedAndClearOfTheLayout) {
+  const Icd& icd = test::icd();
+  std::map<std::string, int> kinds;
+  int other = 0, foreign = 0, clean = 0;
+  for (const std::string target : {"os_lid", "workbench"}) {
+    const TagBoardModel& board = target == "os_lid" ? icd.os_lid : icd.workbench;
+    const TagBoardModel& other_board = target == "os_lid" ? icd.workbench : icd.os_lid;
+    for (uint64_t seed = 1; seed <= 100; ++seed) {
+      const Vec3 sun = sun_direction(target, 20.0 * static_cast<double>(seed % 9) - 80.0, 40.0);
+      const TagClutter c = random_tag_clutter(icd, target, sun, seed);
+      const TagClutter again = random_tag_clutter(icd, target, sun, seed);
+      ASSERT_EQ(c.occluders.size(), again.occluders.size());
+      ASSERT_EQ(c.strays.size(), again.strays.size());
+      clean += c.empty();
+      for (size_t k = 0; k < c.occluders.size(); ++k) {
+        const Occluder& o = c.occluders[k];
+        ++kinds[o.kind];
+        EXPECT_EQ(o.a, again.occluders[k].a);
+        EXPECT_EQ(o.visible, o.kind != "cable");
+        // In front of the board, never through it.
+        const double lowest = o.shape == Shape::cylinder ? std::min(o.a.z(), o.b.z()) - o.radius_m : o.c.z() - o.half_n;
+        EXPECT_GT(lowest, 0.0) << o.kind;
+        if (o.kind == "cable") {
+          EXPECT_GT(sun.normalized().z(), 0.15) << "a shadow caster with the sun behind the board";
+        }
+      }
+      for (const StrayTag& t : c.strays) {
+        if (t.origin == "other_layout") {
+          ++other;
+          EXPECT_TRUE(layout_ids(other_board).count(t.id)) << t.id;
+        } else {
+          ++foreign;
+          EXPECT_EQ(t.origin, "foreign");
+          EXPECT_FALSE(layout_ids(board).count(t.id) || layout_ids(other_board).count(t.id)) << t.id;
+          EXPECT_TRUE(t.id >= 0 && t.id < 587) << t.id;
+        }
+        // Clear of every layout tag's printed square (white ring included), at any rotation.
+        for (const TagMarker& m : board.tags) {
+          const double reach = 1.25 * m.size_m / 2 + 1.25 * t.size_m / 2 * std::sqrt(2.0);
+          EXPECT_TRUE(std::abs(t.center_m.x() - m.center_m.x()) > reach || std::abs(t.center_m.y() - m.center_m.y()) > reach)
+              << target << " seed " << seed << ": stray " << t.id << " over tag " << m.id;
+        }
+      }
+    }
+  }
+  std::printf("200 clutter draws: %d rods, %d fingers, %d cables, %d other-layout and %d foreign strays, %d clean\n",
+              kinds["rod"], kinds["finger"], kinds["cable"], other, foreign, clean);
+  EXPECT_GT(kinds["rod"], 40);
+  EXPECT_GT(kinds["finger"], 25);
+  EXPECT_GT(kinds["cable"], 20);
+  EXPECT_GT(other, 40);
+  EXPECT_GT(foreign, 40);
+  EXPECT_GT(clean, 5);  // some captures stay uncluttered
+  EXPECT_THROW(random_tag_clutter(icd, "bit_carousel", Vec3::UnitZ(), 1), std::invalid_argument);
+}
+
+TEST(RenderScene, StrayTagsAreRealCodesAndOccludersHideWhatTheTruthSaysTheyHide) {
+  const Icd& icd = test::icd();
+  SceneSpec spec = random_scene_spec(icd, "os_lid", 5);
+  spec.sun_azimuth_deg = 10;
+  spec.sun_elevation_deg = 50;
+  // A stray of the other layout in the middle of the lid, a foreign one rotated below it, and
+  // a rod 2 cm above tag 0 through its centre.
+  spec.clutter.strays = {{11, 0.020, {0.0, 0.012, 0.0}, 30.0, "other_layout"}, {200, 0.016, {0.0, -0.035, 0.0}, -70.0, "foreign"}};
+  Occluder rod;
+  rod.kind = "rod";
+  rod.radius_m = 0.003;
+  rod.a = {-0.09, 0.0, 0.02};
+  rod.b = {-0.01, 0.08, 0.02};  // through (-0.045, 0.045, 0.02) at 45 deg, its shadow clear of tag 1
+  spec.clutter.occluders = {rod};
+  const Scene scene = build_scene(icd, spec);
+  const Pose T = viewpoint_T_cam_target(icd, "os_lid", "close");
+  const Irradiance irr = render_irradiance(scene, icd.camera, rays(), T, options());
+  std::set<int> want = layout_ids(icd.os_lid);
+  want.insert({11, 200});
+  std::set<int> got = detected_ids(irr.e_per_s);
+  got.insert(0);  // the rod may or may not break tag 0's decoding; the others must decode
+  EXPECT_EQ(got, want);
+  // Where segment_hits says the rod hides tag 0's centre, the renderer sees the rod.
+  const std::vector<Prim> occ = occluder_prims(spec.clutter.occluders, 0);
+  ASSERT_EQ(occ.size(), 3u);  // wall and two end discs
+  const Vec3 eye = T.inverse().translation();
+  int hidden = 0, checked = 0;
+  for (double du = -0.015; du <= 0.0151; du += 0.003)
+    for (double dv = -0.015; dv <= 0.0151; dv += 0.003) {
+      const Vec3 x(-0.045 + du, 0.045 + dv, 0.0);
+      const Eigen::Vector2d px = project_point(icd.camera, Eigen::Vector3d(T * x));
+      const int u = static_cast<int>(std::lround(px.x())), v = static_cast<int>(std::lround(px.y()));
+      const float depth = irr.depth_m.at<float>(v, u);
+      const bool rod_seen = depth < (T * x).z() - 0.01;
+      // Skip pixels on the rod's silhouette, where a pixel centre and its rounded point disagree.
+      const Eigen::Vector3d ray = (x - eye).normalized();
+      const Eigen::Vector3d axis = (rod.b - rod.a).normalized();
+      const Eigen::Vector3d w = rod.a - eye;
+      const Eigen::Vector3d nrm = ray.cross(axis).normalized();
+      const double miss = std::abs(w.dot(nrm));  // ray-to-axis distance
+      if (std::abs(miss - rod.radius_m) < 0.0006) continue;
+      ++checked;
+      hidden += rod_seen;
+      EXPECT_EQ(segment_hits(occ, scene, eye, x), rod_seen) << du << ", " << dv;
+    }
+  EXPECT_GT(hidden, 3);
+  EXPECT_GT(checked - hidden, 30);
 }
 
 TEST(RenderScene, ArmAndHousingCastShadowsWhenTheSunIsBehindTheCamera) {

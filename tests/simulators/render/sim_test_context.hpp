@@ -2,6 +2,7 @@
 // at a quarter of its resolution (fast captures).
 #pragma once
 
+#include "protocol/capture/capture_format.hpp"
 #include "simulators/capture/capture_writer.hpp"
 #include "tests/simulators/render/render_test_support.hpp"
 #include "tests/test_support.hpp"
@@ -49,6 +50,28 @@ inline const SimContext& small_context() {
     return c;
   }();
   return ctx;
+}
+
+// A fast capture request: two threads, no flat, noise, blur or supersampling, one exposure.
+inline CaptureRequest quick_request(const std::string& target, const std::string& viewpoint, uint64_t seed) {
+  CaptureRequest req;
+  req.target = target;
+  req.viewpoint = viewpoint;
+  req.seed = seed;
+  req.threads = 2;
+  req.flat = false;
+  req.noise = false;
+  req.blur = false;
+  req.supersample = 1;
+  req.exposures_us = {2000};
+  return req;
+}
+
+// Writes `req` with the quarter-resolution camera into a scratch folder and reads it back.
+inline CaptureManifest write_small(const CaptureRequest& req, const std::string& name) {
+  const std::filesystem::path dir = test::scratch_dir(name) / "cap";
+  write_capture(small_context(), req, dir);
+  return read_capture(dir).manifest;
 }
 
 // Expects `req` to be refused with a SimInputError whose message contains `what`, and nothing
