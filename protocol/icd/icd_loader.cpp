@@ -2,6 +2,7 @@
 
 #include "algorithms/geometry/pose.hpp"
 
+#include <cmath>
 #include <cstdlib>
 
 #ifndef STA_DEFAULT_ICD_DIR
@@ -247,17 +248,49 @@ RgaModel parse_rga(const YamlNode& root) {
   return m;
 }
 
+namespace {
+
+// The tag families the localizer decodes (libapriltag's tables): code count and the black
+// square's width in cells (the white ring adds one cell each side).
+struct TagFamilyInfo {
+  const char* name;
+  int codes;
+  int width_at_border;
+};
+constexpr TagFamilyInfo kTagFamilies[] = {{"tag36h11", 587, 8}};
+
+}  // namespace
+
 TagBoardModel parse_tag_board(const YamlNode& root) {
   TagBoardModel m;
   m.name = root["name"].as_string();
   m.family = root["family"].as_string();
-  if (m.family != "tag36h11") root["family"].fail("unsupported tag family '" + m.family + "'");
+  const TagFamilyInfo* family = nullptr;
+  for (const auto& f : kTagFamilies)
+    if (m.family == f.name) family = &f;
+  if (!family) root["family"].fail("unknown tag family '" + m.family + "' (known: tag36h11)");
   const auto tags = root["tags"];
+  if (tags.size() == 0) tags.fail("expected a non-empty list of tags");
+  // The printed square of a tag, white ring included: two tags' squares may touch, not overlap.
+  const double outer = (family->width_at_border + 2.0) / family->width_at_border;
   for (size_t i = 0; i < tags.size(); ++i) {
+    const YamlNode node = tags.at(i);
     TagMarker t;
-    t.id = tags.at(i)["id"].as_int();
-    t.center_m = tags.at(i)["center_m"].as_vector<3>();
-    t.size_m = tags.at(i)["size_m"].as_positive();
+    t.id = node["id"].as_int();
+    if (t.id < 0 || t.id >= family->codes)
+      node["id"].fail("tag id " + std::to_string(t.id) + " is not in " + m.family + " (0-" +
+                      std::to_string(family->codes - 1) + ")");
+    t.center_m = node["center_m"].as_vector<3>();
+    t.size_m = node["size_m"].as_positive();
+    for (size_t j = 0; j < m.tags.size(); ++j) {
+      const TagMarker& o = m.tags[j];
+      if (o.id == t.id) node["id"].fail("duplicate tag id " + std::to_string(t.id) + " (also tags[" + std::to_string(j) + "])");
+      const double reach = outer * (t.size_m + o.size_m) / 2 - 1e-9;
+      if (std::abs(t.center_m.x() - o.center_m.x()) < reach && std::abs(t.center_m.y() - o.center_m.y()) < reach &&
+          std::abs(t.center_m.z() - o.center_m.z()) < 1e-6)
+        node.fail("tag " + std::to_string(t.id) + " overlaps tag " + std::to_string(o.id) + " (tags[" + std::to_string(j) +
+                  "]): their printed squares, white ring included, intersect");
+    }
     m.tags.push_back(t);
   }
   m.background_albedo = root["background"]["albedo"].as_non_negative();
