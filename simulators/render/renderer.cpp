@@ -1272,7 +1272,9 @@ Irradiance render_irradiance(const Scene& scene, const CameraModel& cam, const R
 
 std::vector<Prim> arm_occluder_prims(const ArmOccluders& a, const Pose& T_scene_cam) {
   if (!a.enabled) return {};
-  const Pose T_scene_flange = T_scene_cam * a.T_cam_flange.inverse();
+  // T_a_b maps b into a: the flange in the scene is the camera's pose times the flange's pose
+  // in the camera frame.
+  const Pose T_scene_flange = T_scene_cam * a.T_cam_flange;
   Prim box;
   box.shape = Shape::box;
   box.u = T_scene_cam.linear().col(0);

@@ -240,6 +240,43 @@ TEST(RenderScene, StrayTagsAreRealCodesAndOccludersHideWhatTheTruthSaysTheyHide)
   EXPECT_GT(checked - hidden, 30);
 }
 
+TEST(RenderScene, AWorldSceneHoldsSeveralTargetsWhereTheyStand) {
+  // The OS lid and the OS container where config/sim/sim.yaml puts them (0.6 m apart): seen
+  // from the lid's close viewpoint the world looks as the lid alone does, its tags decode.
+  const Icd& icd = test::icd();
+  Eigen::Matrix3d R;
+  R << 0, 0, -1, -1, 0, 0, 0, 1, 0;
+  const Pose T_base_lid = make_pose(R, {0.70, -0.30, 0.20}), T_base_os = make_pose(R, {0.80, 0.30, 0.30});
+  SceneSpec lid = random_scene_spec(icd, "os_lid", 4), os = random_scene_spec(icd, "os_container", 4);
+  for (SceneSpec* s : {&lid, &os}) {
+    s->sun_azimuth_deg = 15;
+    s->sun_elevation_deg = 40;
+  }
+  const Scene alone = build_scene(icd, lid);
+  const Scene world = build_world_scene(icd, {{lid, T_base_lid}, {os, T_base_os}});
+  const Scene os_alone = build_scene(icd, os);
+  EXPECT_EQ(world.prims.size(), alone.prims.size() + os_alone.prims.size());
+  EXPECT_EQ(world.materials.size(), alone.materials.size() + os_alone.materials.size());
+  EXPECT_LT((world.sun.direction - R * alone.sun.direction).norm(), 1e-12);
+  const Pose T_lid_cam = viewpoint_T_cam_target(icd, "os_lid", "close").inverse();
+  RenderOptions o = options();
+  o.blur = false;
+  o.arm.enabled = false;  // the wrist's shadow may cross a tag with this sun: not what is tested here
+  const Irradiance a = render_irradiance(alone, icd.camera, rays(), T_lid_cam.inverse(), o);
+  const Irradiance w = render_irradiance(world, icd.camera, rays(), (T_base_lid * T_lid_cam).inverse(), o);
+  EXPECT_LT(cv::norm(a.e_per_s, w.e_per_s, cv::NORM_L1), 1e-4 * cv::norm(a.e_per_s, cv::NORM_L1));
+  EXPECT_EQ(detected_ids(w.e_per_s), layout_ids(icd.os_lid));
+  // Seen from the OS far viewpoint, the container is there (its face fills the middle).
+  const Pose T_os_cam = viewpoint_T_cam_target(icd, "os_container", "far", 0).inverse();
+  const Irradiance c = render_irradiance(world, icd.camera, rays(), (T_base_os * T_os_cam).inverse(), o);
+  EXPECT_LT(c.depth_m.at<float>(1024, 1224), 2.0f);
+  const Irradiance c_alone = render_irradiance(os_alone, icd.camera, rays(), T_os_cam.inverse(), o);
+  EXPECT_NEAR(c.depth_m.at<float>(1024, 1224), c_alone.depth_m.at<float>(1024, 1224), 1e-4);
+  SceneSpec rga = random_scene_spec(icd, "rga", 1);
+  EXPECT_THROW(build_world_scene(icd, {{lid, T_base_lid}, {rga, Pose::Identity()}}), std::invalid_argument);
+  EXPECT_THROW(build_world_scene(icd, {}), std::invalid_argument);
+}
+
 TEST(RenderScene, ArmAndHousingCastShadowsWhenTheSunIsBehindTheCamera) {
   const Icd& icd = test::icd();
   SceneSpec spec = random_scene_spec(icd, "bit_carousel", 1);
@@ -257,6 +294,49 @@ TEST(RenderScene, ArmAndHousingCastShadowsWhenTheSunIsBehindTheCamera) {
   cv::Mat darker = a.e_per_s < 0.5 * b.e_per_s;
   EXPECT_GT(cv::countNonZero(darker), static_cast<int>(0.02 * a.e_per_s.total()));
   EXPECT_LT(cv::sum(a.e_per_s)[0], cv::sum(b.e_per_s)[0]);
+}
+
+TEST(RenderScene, TheWristShadowStartsAtTheFlangeInFrontOfTheCamera) {
+  // The wrist cylinder runs from the flange back along -flange z. With the ICD hand-eye the
+  // flange is 27 cm in front of the camera (camera frame (0, 0.05, 0.27)): the cylinder passes
+  // beside the camera. A board 0.5 m ahead, the sun behind the camera and to its left, so the
+  // shadow of the cylinder's part 20 cm in front of the camera falls at (0.09, 0.06) on the
+  // board; the housing's shadow falls further right (x >= 0.099), a mounting inverted by
+  // mistake (the flange 27 cm behind the camera) shadows only x >= 0.23.
+  const Icd& icd = test::icd();
+  Scene scene;
+  const int mat = scene.add_material({0.5, 0.0, 1.0});
+  Prim board;
+  board.shape = Shape::rect;
+  board.c = {0, 0, 0.5};
+  board.n = {0, 0, -1};
+  board.u = {1, 0, 0};
+  board.half_u = board.half_v = 1.0;
+  board.material = board.inner_material = mat;
+  board.casts_shadow = false;
+  scene.prims.push_back(board);
+  scene.sun.direction = Vec3(-0.3, 0.0, -1.0).normalized();
+  const Pose T_cam_scene = Pose::Identity();
+  auto irradiance_at = [&](const Vec3& x) {
+    const Eigen::Vector2d px = project_point(icd.camera, Eigen::Vector3d(x));
+    RenderOptions o = test_support::plain_options(cv::Rect(static_cast<int>(px.x()) - 2, static_cast<int>(px.y()) - 2, 4, 4));
+    o.arm.enabled = true;
+    o.arm.T_cam_flange = icd.hand_eye.T_flange_cam.inverse();
+    return cv::mean(render_irradiance(scene, icd.camera, rays(), T_cam_scene, o).e_per_s)[0];
+  };
+  const Eigen::Vector3d flange = (icd.hand_eye.T_flange_cam.inverse() * Eigen::Vector3d::Zero());
+  ASSERT_NEAR(flange.z(), 0.27, 1e-9) << "test set-up: the ICD hand-eye changed";
+  const double lit = irradiance_at({-0.09, 0.06, 0.5});
+  const double wrist = irradiance_at({0.09, 0.06, 0.5});
+  EXPECT_GT(lit, 0.0);
+  EXPECT_LT(wrist, 0.2 * lit) << "no wrist shadow where the wrist is";
+  // arm_occluder_prims: the housing box around the camera, the link from the flange.
+  RenderOptions o;
+  o.arm.T_cam_flange = icd.hand_eye.T_flange_cam.inverse();
+  const auto prims = arm_occluder_prims(o.arm, T_cam_scene.inverse());
+  ASSERT_EQ(prims.size(), 2u);
+  EXPECT_LT((prims[1].c - flange).norm(), 1e-12);
+  EXPECT_LT((prims[1].n - Vec3(0, 0, -1)).norm(), 1e-12);
 }
 
 TEST(RenderScene, SunlitMetalClipsWhereShadowsStayDark) {
