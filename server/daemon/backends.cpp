@@ -74,10 +74,17 @@ Hardware make_hardware(const DaemonConfig& config, const Icd& icd) {
     const auto& sim = *config.simulation;
     hw.camera_model = scaled_camera(icd_model, config.camera.sim_scale);
     const std::string target = config.taught_T_base_target.begin()->first;
-    auto spec = render::random_scene_spec(icd, target, sim.seed);
-    spec.sun_azimuth_deg = sim.sun_azimuth_deg;
-    spec.sun_elevation_deg = sim.sun_elevation_deg;
-    const Pose T_base_target = sim.world_T_base_target.at(target);
+    // Every taught target stands in the one simulated world (the OS lid beside the OS, the
+    // workbench); the rga's terrain needs a scene of its own, so with it only the first target.
+    std::vector<render::PlacedTarget> placed;
+    for (const auto& [name, taught] : config.taught_T_base_target) {
+      placed.push_back({render::random_scene_spec(icd, name, sim.seed), sim.world_T_base_target.at(name)});
+      placed.back().spec.sun_azimuth_deg = sim.sun_azimuth_deg;
+      placed.back().spec.sun_elevation_deg = sim.sun_elevation_deg;
+    }
+    const bool world = placed.size() > 1 && !config.taught_T_base_target.count("rga");
+    const auto& spec = placed.front().spec;
+    const Pose T_base_target = world ? Pose::Identity() : placed.front().T_world_target;  // the scene's frame
     render::RenderOptions ro;
     ro.threads = config.camera.render_threads;
     ro.arm.T_cam_flange = icd.hand_eye.T_flange_cam.inverse();
@@ -88,21 +95,28 @@ Hardware make_hardware(const DaemonConfig& config, const Icd& icd) {
     const Pose T_flange_cam = icd.hand_eye.T_flange_cam;
     auto pose = sim_arm.true_T_base_flange;
     auto source = std::make_shared<render::SceneFrameSource>(
-        hw.camera_model, render::build_scene(icd, spec), [pose, T_flange_cam] { return pose() * T_flange_cam; },
+        hw.camera_model, world ? render::build_world_scene(icd, placed) : render::build_scene(icd, spec),
+        [pose, T_flange_cam] { return pose() * T_flange_cam; },
         T_base_target, ro, eo, sim.seed);
     CameraFactoryContext ctx;
     ctx.sim_source = source;
     ctx.model = hw.camera_model;
     ctx.sim.real_time = config.camera.sim_real_time;
     hw.camera = make_camera("sim", ctx);
-    nlohmann::json truth = {{"T_base_target", pose_to_json(T_base_target)},
-                            {"glove_offset_mm", {spec.glove_offset_m.x() * 1000.0, spec.glove_offset_m.y() * 1000.0}},
-                            {"hub_rotation_deg", spec.hub_rotation_deg},
-                            {"sun", {{"azimuth_deg", spec.sun_azimuth_deg}, {"elevation_deg", spec.sun_elevation_deg}}},
-                            {"seed", sim.seed}};
-    hw.truth = [truth, target](const std::string& t) -> std::optional<nlohmann::json> {
-      if (t != target) return std::nullopt;
-      return truth;
+    std::map<std::string, nlohmann::json> truths;
+    for (const auto& p : placed) {
+      if (!world && p.spec.target != target) continue;
+      truths[p.spec.target] = {
+          {"T_base_target", pose_to_json(p.T_world_target)},
+          {"glove_offset_mm", {p.spec.glove_offset_m.x() * 1000.0, p.spec.glove_offset_m.y() * 1000.0}},
+          {"hub_rotation_deg", p.spec.hub_rotation_deg},
+          {"sun", {{"azimuth_deg", p.spec.sun_azimuth_deg}, {"elevation_deg", p.spec.sun_elevation_deg}}},
+          {"seed", sim.seed}};
+    }
+    hw.truth = [truths](const std::string& t) -> std::optional<nlohmann::json> {
+      const auto it = truths.find(t);
+      if (it == truths.end()) return std::nullopt;
+      return it->second;
     };
     hw.true_T_base_flange = pose;
   } else {

@@ -25,7 +25,9 @@ int sim_gige_tool_main(int argc, char** argv) {
   int max_fill_wait_ms = static_cast<int>(options.max_fill_wait.count());
   bool no_noise = false, no_blur = false;
   app.add_option("--arm-socket", arm_socket, "Unix socket of a running `sta arm-sim` (the pose source)")->required();
-  app.add_option("--target", world_request.target, "target in the world: bit_carousel, os_container, rga, os_lid, workbench")
+  app.add_option("--target", world_request.target,
+                 "target in the world: bit_carousel, os_container, rga, os_lid, workbench, or a comma-separated list of "
+                 "them in one world (e.g. os_lid,os_container; not the rga)")
       ->capture_default_str();
   app.add_option("--seed", world_request.seed, "scene randomisation and temporal-noise seed")->capture_default_str();
   app.add_option("--sun", sun, "sun direction AZ,EL in degrees (default: drawn from the seed)");

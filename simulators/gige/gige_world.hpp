@@ -17,7 +17,8 @@ namespace sta::gige {
 struct GigeWorldRequest {
   std::string icd_dir;      // empty: default_icd_dir()
   std::string config_file;  // simulation configuration (config/sim/sim.yaml); empty: built-in defaults
-  std::string target = "bit_carousel";
+  std::string target = "bit_carousel";  // or a comma-separated list: several targets in one world
+                                        // (e.g. os_lid,os_container; the first sets the sun, held tube)
   uint64_t seed = 7;        // scene randomisation and temporal noise
   std::optional<double> sun_azimuth_deg, sun_elevation_deg;
   double scale = 1.0;       // sensor scale: same field of view, fewer pixels (0 < scale <= 1)
@@ -30,7 +31,7 @@ struct GigeWorld {
   Icd icd;
   CameraModel cam;  // the ICD camera, scaled
   render::Scene scene;
-  render::SceneSpec spec;
+  render::SceneSpec spec;  // the first target's
   Pose T_base_scene = Pose::Identity();
   Pose T_flange_cam = Pose::Identity();
   render::RenderOptions render_options;

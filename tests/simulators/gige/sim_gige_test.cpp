@@ -644,6 +644,33 @@ TEST_F(SimGigeTest, ArvCameraTestSoftwareTriggerGivesFramesWithoutLoss) {
   expect_no_loss(s, 10);
 }
 
+// The world of sim-gige (in process, no device): a tag board alone, or beside another target.
+TEST(SimGigeWorld, ServesTheTagBoardsAloneAndBesideAnotherTarget) {
+  gige::GigeWorldRequest r;
+  r.scale = 0.25;
+  r.target = "os_lid";
+  const gige::GigeWorld lid = gige::make_gige_world(r);
+  EXPECT_EQ(lid.scene.tags.size(), 4u);
+  r.target = "os_lid,os_container";
+  const gige::GigeWorld both = gige::make_gige_world(r);
+  EXPECT_EQ(both.spec.target, "os_lid");
+  EXPECT_EQ(both.scene.tags.size(), 4u);
+  EXPECT_GT(both.scene.prims.size(), lid.scene.prims.size() + 30);  // the container's slots too
+  EXPECT_TRUE(both.T_base_scene.isApprox(Pose::Identity()));        // its frame is the base frame
+  EXPECT_FALSE(both.render_options.held_tube.enabled);              // the first target's tool holds no tube
+  // Where a lid tag's centre is: the world scene's tag prim sits at the sim config's lid pose.
+  const Eigen::Vector3d expected = lid.T_base_scene * lid.icd.os_lid.tags[0].center_m;
+  bool found = false;
+  for (const auto& p : both.scene.prims) found |= p.texture == 0 && (p.c - expected).norm() < 1e-9;
+  EXPECT_TRUE(found);
+  r.target = "workbench";
+  EXPECT_EQ(gige::make_gige_world(r).scene.tags.size(), 4u);
+  for (const std::string bad : {"os_lid,rga", "os_lid,os_lid", "os_lid,spoon", "os_lid,"}) {
+    r.target = bad;
+    EXPECT_THROW(gige::make_gige_world(r), std::invalid_argument) << bad;
+  }
+}
+
 // One frame at the ICD resolution (2448x2048), as the daemon takes them.
 TEST(SimGigeFullResolution, ServesTheIcdSensorAtFullResolution) {
   SimBench bench(1.0);
