@@ -132,9 +132,16 @@ inline constexpr ParamSpec kApproach[] = {kTarget,
                                           kSlot,
                                           {.name = "viewpoints",
                                            .type = ParamType::viewpoints,
-                                           .default_json = R"(["far","intermediate","close"])",
+                                           .default_text = "the target's ICD viewpoints, farthest first (far, intermediate, "
+                                                           "close; os_lid and workbench: far, close)",
                                            .help = "viewpoints of the target (ICD), in order"},
                                           kSpeed};
+inline constexpr ParamSpec kPickPlace[] = {
+    {.name = "target",
+     .type = ParamType::target,
+     .default_text = "the only target with a placement configured",
+     .help = "the target picked (os_lid): it is grasped where its newest estimate puts it"},
+    kSpeed};
 }  // namespace dictionary_detail
 
 // Every command may carry on_busy; it is listed once, not in every kind.
@@ -147,7 +154,7 @@ inline constexpr ParamSpec kOnBusy{.name = "on_busy",
 // Order: the order of `sta console kinds` and of docs/protocol.md's table. Motion is rejected by
 // default while busy: a move queued behind other work would start from a pose the operator has
 // not seen. Acquisitions and localizations queue.
-inline constexpr std::array<CommandSpec, 10> kCommands = {{
+inline constexpr std::array<CommandSpec, 11> kCommands = {{
     {"ping", BusyPolicy::immediate, {}, "liveness check", "`pong`, `server_id`, `server_time_ns`"},
     {"get_status", BusyPolicy::immediate, {}, "the server's state", "the status as JSON"},
     {"abort", BusyPolicy::immediate, {},
@@ -171,8 +178,15 @@ inline constexpr std::array<CommandSpec, 10> kCommands = {{
      "moves to each viewpoint in turn and localizes there; each estimate places the next viewpoint; for os_container "
      "every viewpoint is rolled about the tool axis by the arm roll that keeps the most slots in view past the held "
      "tube (algorithms/os_container/arm_roll.hpp)",
-     "`target`, `stages` (each as a localize result), `T_base_target_est`, for os_container `slot` and `roll_deg`; a "
-     "`sta_Localization` sample per stage"},
+     "`target`, `stages` (each as a localize result), `T_base_target_est`, for os_container `slot` and `roll_deg`, "
+     "for os_lid `grasp`, for workbench `tube_rest` (docs/protocol.md, \"Tag boards\"); a `sta_Localization` sample per "
+     "stage"},
+    {"pick_place", BusyPolicy::reject, dictionary_detail::kPickPlace,
+     "picks the target at the grasp pose of its newest estimate (hover above, grasp, lift) and sets it down on the "
+     "configured seat (placement: in the configuration; the onto target's newest estimate if there is one): over it, "
+     "then down; motion only (the arm interface has no gripper command)",
+     "`target`, `onto`, `onto_pose_from`, `T_base_target_est`, `T_base_target_seat`, `moves` (each `name`, "
+     "`commanded_T_base_flange`, `T_base_flange` reached)"},
 }};
 
 // nullptr when the kind is not in the dictionary.

@@ -42,6 +42,15 @@ std::optional<json> truth_error(const json& loc) {
                               offset_from_json(truth["glove_offset_mm"], "truth.glove_offset_mm");
     e["glove_error_mm"] = {d.x(), d.y()};
   }
+  if (loc.contains("tube_rest") && loc["tube_rest"].is_object() && loc["tube_rest"].contains("point_target_m")) {
+    const auto& p = loc["tube_rest"]["point_target_m"];
+    if (!p.is_array() || p.size() != 3 || !p[0].is_number() || !p[1].is_number() || !p[2].is_number())
+      throw CaptureError("tube_rest.point_target_m: expected [x, y, z] in m");
+    const Eigen::Vector3d rest(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
+    const Eigen::Vector3d d = pose_from_json(result["T_cam_target"], "result.T_cam_target") * rest -
+                              pose_from_json(truth["T_cam_target"], "truth.T_cam_target") * rest;
+    e["tube_rest_error_mm"] = d.norm() * 1000.0;
+  }
   return e;
 }
 

@@ -19,7 +19,10 @@ nlohmann::json pose_error_json(const Pose& T_est, const Pose& T_true);
 // One localization as the daemon reports it ({viewpoint, result: sta-result/1, truth:
 // {T_cam_target, glove_offset_mm}}) graded against its truth: pose_error_json of
 // result.T_cam_target against truth.T_cam_target, plus glove_error_mm [2] (estimate - truth)
-// when both glove offsets are there. nullopt without a truth pose or without an estimate.
+// when both glove offsets are there, plus tube_rest_error_mm (|estimate - truth| of the
+// workbench's tube rest point, result.T_cam_target and truth.T_cam_target applied to the
+// reported tube_rest.point_target_m) when the localization reports one. nullopt without a
+// truth pose or without an estimate.
 // Throws CaptureError naming the key of a pose or offset that is malformed.
 std::optional<nlohmann::json> truth_error(const nlohmann::json& localization);
 

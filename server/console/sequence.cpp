@@ -42,10 +42,11 @@ json yaml_to_json(const YAML::Node& n) {
 }
 
 ErrorBound parse_bound(const YamlNode& n) {
-  reject_unknown_keys(n, {"translation_norm_mm", "rotation_norm_deg"});
+  reject_unknown_keys(n, {"translation_norm_mm", "rotation_norm_deg", "tube_rest_error_mm"});
   ErrorBound b;
   if (n.has("translation_norm_mm")) b.translation_norm_mm = n["translation_norm_mm"].as_positive();
   if (n.has("rotation_norm_deg")) b.rotation_norm_deg = n["rotation_norm_deg"].as_positive();
+  if (n.has("tube_rest_error_mm")) b.tube_rest_error_mm = n["tube_rest_error_mm"].as_positive();
   return b;
 }
 
@@ -76,7 +77,8 @@ Step parse_step(const YamlNode& n, const std::set<std::string>& earlier_backgrou
     // Only the ack of a background step is judged when it is sent: its await step checks the result.
     if (s.background) n["expect"].fail("a background step's result is checked by its await step: put expect there");
     const auto e = n["expect"];
-    reject_unknown_keys(e, {"outcome", "error_contains", "result_status", "truth_error", "stages", "status_state", "archive_captures"});
+    reject_unknown_keys(e, {"outcome", "error_contains", "result_status", "truth_error", "stages", "placement_error", "status_state",
+                            "archive_captures"});
     if (e.has("outcome")) {
       s.expect.outcome = e["outcome"].as_string();
       static const std::set<std::string> ok = {"succeeded", "failed", "aborted", "rejected"};
@@ -85,6 +87,7 @@ Step parse_step(const YamlNode& n, const std::set<std::string>& earlier_backgrou
     if (e.has("error_contains")) s.expect.error_contains = e["error_contains"].as_string();
     if (e.has("result_status")) s.expect.result_status = e["result_status"].as_string();
     if (e.has("truth_error")) s.expect.truth_error = parse_bound(e["truth_error"]);
+    if (e.has("placement_error")) s.expect.placement_error = parse_bound(e["placement_error"]);
     if (e.has("stages"))
       for (const auto& k : e["stages"].keys()) s.expect.stage_error[k] = parse_bound(e["stages"][k]);
     if (e.has("status_state")) {
@@ -148,6 +151,11 @@ std::string check_bound(const std::string& what, const json& error, const ErrorB
   if (b.rotation_norm_deg && error.value("rotation_norm_deg", 1e300) > *b.rotation_norm_deg)
     msg += fmt::format("{}: rotation error {:.3f} deg > {:.3f} deg; ", what, error.value("rotation_norm_deg", 0.0),
                        *b.rotation_norm_deg);
+  if (b.tube_rest_error_mm && error.value("tube_rest_error_mm", 1e300) > *b.tube_rest_error_mm)
+    msg += error.contains("tube_rest_error_mm")
+               ? fmt::format("{}: tube rest error {:.3f} mm > {:.3f} mm; ", what, error.value("tube_rest_error_mm", 0.0),
+                             *b.tube_rest_error_mm)
+               : what + ": no tube rest point to grade; ";
   return msg;
 }
 
@@ -212,7 +220,7 @@ std::string check_outcome(const Step& step, const Outcome& o, StepReport& rep) {
       row["passed"] = false;
     }
     const bool bounded = step.expect.truth_error.translation_norm_mm || step.expect.truth_error.rotation_norm_deg ||
-                         step.expect.stage_error.count(vp);
+                         step.expect.truth_error.tube_rest_error_mm || step.expect.stage_error.count(vp);
     if (e) {
       row["error"] = *e;
       std::string bad = check_bound(vp, *e, step.expect.truth_error);
@@ -230,6 +238,27 @@ std::string check_outcome(const Step& step, const Outcome& o, StepReport& rep) {
     bool found = false;
     for (const auto& loc : localizations(result)) found |= loc.value("viewpoint", "") == vp;
     if (!found) msg += vp + ": expected a localization at this viewpoint, none in the result; ";
+  }
+  if (const ErrorBound& b = step.expect.placement_error; b.translation_norm_mm || b.rotation_norm_deg) {
+    // Graded here, from the simulator's truth the server passes through.
+    const json truth = result.is_object() && result.contains("truth") ? result["truth"] : json();
+    json row = {{"step", step.name}, {"viewpoint", "placement"}, {"status", outcome}};
+    if (truth.is_object() && truth.contains("T_base_target_landed") && truth.contains("T_base_target_seat")) {
+      try {
+        row["error"] = pose_error_json(pose_from_json(truth["T_base_target_landed"], "truth.T_base_target_landed"),
+                                       pose_from_json(truth["T_base_target_seat"], "truth.T_base_target_seat"));
+        const std::string bad = check_bound("placement", row["error"], b);
+        row["passed"] = bad.empty();
+        msg += bad;
+      } catch (const CaptureError& err) {
+        msg += fmt::format("placement: cannot grade against truth: {}; ", err.what());
+        row["passed"] = false;
+      }
+    } else {
+      msg += "placement: no truth to grade against (needs the simulator's truth); ";
+      row["passed"] = false;
+    }
+    rep.errors.push_back(row);
   }
   const std::string archive = oj.value("archive_path", "");
   std::stringstream ss(archive);

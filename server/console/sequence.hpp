@@ -16,6 +16,7 @@ namespace sta::console {
 
 struct ErrorBound {
   std::optional<double> translation_norm_mm, rotation_norm_deg;
+  std::optional<double> tube_rest_error_mm;  // workbench: the tube rest point (truth_error)
 };
 
 struct Expectation {
@@ -24,6 +25,7 @@ struct Expectation {
   std::string result_status;           // sta-result status of a localization ("ok")
   ErrorBound truth_error;              // every localization of the step, against simulation truth
   std::map<std::string, ErrorBound> stage_error;  // per approach viewpoint
+  ErrorBound placement_error;          // pick_place: where the target landed against its seat (truth)
   std::string status_state;            // the server's Status.state after the step
   std::optional<int> archive_captures; // number of capture folders the command wrote
 };

@@ -8,6 +8,7 @@ add_library(sta_daemon
   daemon.cpp
   backends.cpp
   pipelines.cpp
+  tag_board_tasks.cpp
   egsed_tool.cpp
   bench_daemon_tool.cpp)
 target_include_directories(sta_daemon PUBLIC ${CMAKE_SOURCE_DIR})

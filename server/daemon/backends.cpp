@@ -100,9 +100,11 @@ Hardware make_hardware(const DaemonConfig& config, const Icd& icd) {
                             {"hub_rotation_deg", spec.hub_rotation_deg},
                             {"sun", {{"azimuth_deg", spec.sun_azimuth_deg}, {"elevation_deg", spec.sun_elevation_deg}}},
                             {"seed", sim.seed}};
-    hw.truth = [truth, target](const std::string& t) -> std::optional<nlohmann::json> {
-      if (t != target) return std::nullopt;
-      return truth;
+    // A world target that is not rendered (the OS a lid is placed on) has its pose only.
+    hw.truth = [truth, target, world = sim.world_T_base_target](const std::string& t) -> std::optional<nlohmann::json> {
+      if (t == target) return truth;
+      if (const auto it = world.find(t); it != world.end()) return nlohmann::json{{"T_base_target", pose_to_json(it->second)}};
+      return std::nullopt;
     };
     hw.true_T_base_flange = pose;
   } else {

@@ -7,6 +7,7 @@
 
 #include <fmt/core.h>
 
+#include <algorithm>
 #include <fstream>
 #include <functional>
 #include <sstream>
@@ -64,7 +65,7 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
   const auto root = YamlNode::load_string(ss.str(), file.string());
   const auto base = std::filesystem::absolute(file).parent_path();
   reject_unknown_keys(root, {"server_id", "icd_dir", "dds", "archive_dir", "camera", "arm", "acquisition", "targets",
-                             "simulation", "queue_depth", "heartbeat_s", "telemetry_hz", "images"});
+                             "placement", "simulation", "queue_depth", "heartbeat_s", "telemetry_hz", "images"});
   DaemonConfig c;
   c.file = std::filesystem::absolute(file);
   c.digest = digest_of(ss.str());
@@ -128,6 +129,21 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
 
   c.taught_T_base_target = parse_target_poses(root["targets"]);
   if (c.taught_T_base_target.empty()) root["targets"].fail("configure at least one target");
+  if (root.has("placement"))
+    for (const auto& name : root["placement"].keys()) {
+      const auto pl = root["placement"][name];
+      if (!c.taught_T_base_target.count(name)) pl.fail("target '" + name + "' is not configured (targets:): it cannot be picked");
+      reject_unknown_keys(pl, {"onto", "T_base_onto", "T_onto_target", "hover_m"});
+      PlacementConfig p;
+      p.onto = pl["onto"].as_string();
+      if (!std::count_if(kTargetNames.begin(), kTargetNames.end(), [&](const char* t) { return p.onto == t; }) || p.onto == name)
+        pl["onto"].fail("expected another target name, got '" + p.onto + "'");
+      p.T_base_onto = parse_pose(pl["T_base_onto"]);
+      p.T_onto_target = parse_pose(pl["T_onto_target"]);
+      if (pl.has("hover_m")) p.hover_m = pl["hover_m"].as_positive();
+      if (p.hover_m > 0.5) pl["hover_m"].fail("expected at most 0.5 m");
+      c.placements[name] = p;
+    }
 
   if (root.has("simulation")) {
     const auto s = root["simulation"];

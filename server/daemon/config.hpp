@@ -48,6 +48,15 @@ struct SimulationConfig {
   double arm_noise_rotation_deg = 5e-4;
 };
 
+// Where `pick_place` puts a picked target down (issue 14: the OS lid onto the OS container).
+// The ICD gives no lid mechanics: the seat is the project's configuration (docs/protocol.md).
+struct PlacementConfig {
+  std::string onto;                    // the target it is put on
+  Pose T_base_onto = Pose::Identity(); // where that is, as surveyed; a newer estimate of it replaces this
+  Pose T_onto_target = Pose::Identity();  // the seated target's frame in the onto target's frame
+  double hover_m = 0.10;               // approach and retreat distance along the target's z
+};
+
 struct DaemonConfig {
   std::filesystem::path file;
   std::string digest;  // of the file's bytes, published in Status
@@ -60,6 +69,7 @@ struct DaemonConfig {
   ArmConfig arm;
   AcquisitionConfig acquisition;
   std::map<std::string, Pose> taught_T_base_target;  // per target: the prior (teach point)
+  std::map<std::string, PlacementConfig> placements;  // by the picked target (configured)
   std::optional<SimulationConfig> simulation;        // required when a backend is simulated
   int queue_depth = 4;
   double heartbeat_s = 1.0;

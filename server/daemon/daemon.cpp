@@ -525,13 +525,93 @@ void Daemon::check_approach(const json& p) const {
   check_localizable(p);
   const auto target = target_param(p);
   const auto& named = icd_.viewpoints.targets.at(target).named;
-  const json viewpoints = dds::value_or_default(*dds::find_command("approach"), p, "viewpoints");
+  const auto viewpoints = approach_viewpoints(p, target);
   for (const auto& v : viewpoints)
-    if (!named.count(v.get<std::string>())) throw ParamError("viewpoints: '" + v.dump() + "' is not a viewpoint of " + target);
+    if (!named.count(v)) {
+      std::string list;
+      for (const auto& n : approach_viewpoints(json::object(), target)) list += (list.empty() ? "" : ", ") + n;
+      throw ParamError("viewpoints: '" + v + "' is not a viewpoint of " + target + " (its viewpoints: " + list + ")");
+    }
   // The first viewpoint comes from the taught pose: it must be reachable.
   json first = {{"target", target}, {"viewpoint", viewpoints[0]}};
   if (p.contains("slot")) first["slot"] = p["slot"];
   (void)move_pose(first);
+}
+
+std::vector<std::string> Daemon::approach_viewpoints(const json& p, const std::string& target) const {
+  std::vector<std::string> out;
+  const json given = dds::value_or_default(*dds::find_command("approach"), p, "viewpoints");
+  if (!given.is_null()) {
+    for (const auto& v : given) out.push_back(v.get<std::string>());
+    return out;
+  }
+  // The ICD's own: the Bit Carousel and the OS have three, the tag boards two.
+  const auto& named = icd_.viewpoints.targets.at(target).named;
+  for (const auto& [name, vp] : named) out.push_back(name);
+  std::stable_sort(out.begin(), out.end(),
+                   [&](const std::string& a, const std::string& b) { return named.at(a).distance_m > named.at(b).distance_m; });
+  return out;
+}
+
+std::string Daemon::pick_target(const json& p) const {
+  const std::string target = target_param(p.contains("target") || config_.placements.size() != 1
+                                              ? p
+                                              : json{{"target", config_.placements.begin()->first}});
+  if (!config_.placements.count(target))
+    throw ParamError("target: no placement configured for '" + target + "' (placement: in the configuration" +
+                     (config_.placements.empty() ? ", none configured)" : ")"));
+  return target;
+}
+
+Daemon::PickPlace Daemon::plan_pick_place(const json& p) const {
+  PickPlace pp;
+  pp.target = pick_target(p);
+  const PlacementConfig& pl = config_.placements.at(pp.target);
+  Pose T_base_onto = pl.T_base_onto;
+  pp.onto_pose_from = "configuration";
+  {
+    std::lock_guard lock(mutex_);
+    const auto it = estimated_T_base_target_.find(pp.target);
+    if (it == estimated_T_base_target_.end())
+      throw ParamError("target: no estimate of " + pp.target + " yet: localize or approach it first");
+    pp.T_base_target_est = it->second;
+    if (auto o = estimated_T_base_target_.find(pl.onto); o != estimated_T_base_target_.end()) {
+      T_base_onto = o->second;
+      pp.onto_pose_from = "estimate";
+    }
+  }
+  pp.plan = daemon::plan_pick_place(icd_.hand_eye, pp.T_base_target_est, T_base_onto, pl.T_onto_target, pl.hover_m);
+  const std::pair<const char*, const Pose*> moves[] = {{"pre_grasp", &pp.plan.pre_grasp}, {"grasp", &pp.plan.grasp},
+                                                       {"over", &pp.plan.over}, {"place", &pp.plan.place}};
+  for (const auto& [name, T] : moves)
+    if (const auto why = workspace_violation(hw_.arm->limits(), *T); !why.empty())
+      throw ParamError(fmt::format("target: the {} pose of {} is outside the arm workspace: {}", name, pp.target, why));
+  return pp;
+}
+
+json Daemon::tag_board_outputs(const std::string& target, const Pose& T_base_cam, const LocalizationResult& r) const {
+  if (r.status != "ok" || !r.T_cam_target) return nullptr;
+  const Pose T_base_target = T_base_cam * *r.T_cam_target;
+  if (target == "os_lid") {
+    const Pose T_base_flange = T_base_target * grasp_T_target_flange(icd_.hand_eye);
+    const Pose T_base_tool = T_base_flange * icd_.hand_eye.tools.at(kGraspTool).T_flange_tool;
+    return {{"grasp", {{"tool", kGraspTool}, {"T_base_tool", pose_to_json(T_base_tool)}, {"T_base_flange", pose_to_json(T_base_flange)}}}};
+  }
+  if (target == "workbench" && icd_.workbench.tube_rest_center_m) {
+    const Eigen::Vector3d& rest = *icd_.workbench.tube_rest_center_m;
+    const Eigen::Matrix<double, 6, 6> cov = r.covariance_6x6 ? *r.covariance_6x6 : Eigen::Matrix<double, 6, 6>::Zero();
+    const PointInBase pt = target_point_in_base(T_base_cam, *r.T_cam_target, cov, rest);
+    json c = json::array();
+    for (int i = 0; i < 3; ++i) c.push_back({pt.covariance_base(i, 0), pt.covariance_base(i, 1), pt.covariance_base(i, 2)});
+    const Eigen::Vector3d sigma_mm = pt.covariance_base.diagonal().cwiseMax(0.0).cwiseSqrt() * 1000.0;
+    json t = {{"point_target_m", {rest.x(), rest.y(), rest.z()}},
+              {"point_base_m", {pt.p_base.x(), pt.p_base.y(), pt.p_base.z()}},
+              {"covariance_base_m2", c},
+              {"sigma_base_mm", {sigma_mm.x(), sigma_mm.y(), sigma_mm.z()}}};
+    if (!r.covariance_6x6) t["note"] = "the localizer gave no covariance";
+    return {{"tube_rest", t}};
+  }
+  return nullptr;
 }
 
 // ---- the dictionary's kinds, bound to their handlers ------------------------------------
@@ -570,6 +650,8 @@ constexpr std::array<Daemon::Binding, dds::kCommands.size()> Daemon::bindings() 
        [](Daemon& d, J ctx) { return d.do_move(ctx); }},
       {"approach", [](const Daemon& d, const json& p) { d.check_approach(p); }, nullptr,
        [](Daemon& d, J ctx) { return d.do_approach(ctx); }},
+      {"pick_place", [](const Daemon& d, const json& p) { (void)d.plan_pick_place(p); }, nullptr,
+       [](Daemon& d, J ctx) { return d.do_pick_place(ctx); }},
   }};
 }
 
@@ -877,6 +959,8 @@ Daemon::LocalizeOutput Daemon::localize_here(JobContext& ctx, const std::string&
   if (result.status == "ok" && result.T_cam_target) {
     out.T_base_target_est = T_base_cam * *result.T_cam_target;
     out.json["T_base_target_est"] = pose_to_json(*out.T_base_target_est);
+    out.board = tag_board_outputs(target, T_base_cam, result);
+    if (out.board.is_object()) out.json.update(out.board);
     std::lock_guard lock(mutex_);
     estimated_T_base_target_[target] = *out.T_base_target_est;
   }
@@ -927,8 +1011,7 @@ Daemon::JobOutput Daemon::do_approach(JobContext& ctx) {
   const auto& p = ctx.job->params;
   const auto target = target_param(p);
   const auto slot = slot_param(p, target);
-  std::vector<std::string> stages;
-  for (const auto& v : dds::value_or_default(*dds::find_command("approach"), p, "viewpoints")) stages.push_back(v.get<std::string>());
+  const std::vector<std::string> stages = approach_viewpoints(p, target);
   const double speed = speed_param(p);
   Pose best_T_base_target = config_.taught_T_base_target.at(target);  // the teach point, then each estimate
   JobOutput& out = ctx.partial;  // what is done so far goes with a failed or aborted result
@@ -938,6 +1021,7 @@ Daemon::JobOutput Daemon::do_approach(JobContext& ctx) {
     out.result["roll_deg"] = arm_roll_deg(target, slot);
   }
   out.result["stages"] = json::array();
+  json board;  // the tag board outputs of the newest estimate
   const double per = 1.0 / static_cast<double>(stages.size());
   for (size_t i = 0; i < stages.size(); ++i) {
     const double f0 = per * static_cast<double>(i);
@@ -953,8 +1037,52 @@ Daemon::JobOutput Daemon::do_approach(JobContext& ctx) {
                                            stage.json["result"].value("error", "")));
     }
     best_T_base_target = *stage.T_base_target_est;
+    board = stage.board;
   }
   out.result["T_base_target_est"] = pose_to_json(best_T_base_target);
+  if (board.is_object()) out.result.update(board);  // from the last (closest) estimate
+  return out;
+}
+
+Daemon::JobOutput Daemon::do_pick_place(JobContext& ctx) {
+  const double speed = speed_param(ctx.job->params);
+  const PickPlace pp = plan_pick_place(ctx.job->params);  // the estimates as they are now
+  JobOutput& out = ctx.partial;
+  out.result = {{"target", pp.target},
+                {"onto", config_.placements.at(pp.target).onto},
+                {"onto_pose_from", pp.onto_pose_from},
+                {"T_base_target_est", pose_to_json(pp.T_base_target_est)},
+                {"T_base_target_seat", pose_to_json(pp.plan.T_base_target_seat)},
+                {"moves", json::array()}};
+  const std::pair<const char*, const Pose*> moves[] = {{"pre_grasp", &pp.plan.pre_grasp}, {"grasp", &pp.plan.grasp},
+                                                       {"lift", &pp.plan.lift},           {"over", &pp.plan.over},
+                                                       {"place", &pp.plan.place}};
+  const double per = 1.0 / static_cast<double>(std::size(moves));
+  std::optional<Pose> true_grasp;  // simulation: where the flange really was at the grasp
+  for (size_t i = 0; i < std::size(moves); ++i) {
+    const auto& [name, T] = moves[i];
+    move_and_settle(ctx, *T, speed, per * static_cast<double>(i), per * static_cast<double>(i + 1));
+    out.result["moves"].push_back({{"name", name},
+                                   {"commanded_T_base_flange", pose_to_json(*T)},
+                                   {"T_base_flange", pose_to_json(hw_.arm->telemetry().T_base_flange)}});
+    if (std::string_view(name) == "grasp" && hw_.true_T_base_flange) true_grasp = hw_.true_T_base_flange();
+  }
+  // In simulation, where the lid really lands: held as it truly was at the grasp, carried to
+  // the true place pose; and where the seat really is. Passed through for the consoles, which
+  // grade against it; the server computes no error.
+  if (hw_.truth && true_grasp && hw_.true_T_base_flange) {
+    const auto lid = hw_.truth(pp.target);
+    const auto onto = hw_.truth(config_.placements.at(pp.target).onto);
+    if (lid && onto) {
+      const Pose T_base_lid = pose_from_json((*lid)["T_base_target"], "truth.T_base_target");
+      const Pose T_base_onto = pose_from_json((*onto)["T_base_target"], "truth.T_base_target");
+      out.result["truth"] = {
+          {"note", "simulation ground truth, never given to the localizer"},
+          {"T_base_target", pose_to_json(T_base_lid)},
+          {"T_base_target_landed", pose_to_json(hw_.true_T_base_flange() * true_grasp->inverse() * T_base_lid)},
+          {"T_base_target_seat", pose_to_json(T_base_onto * config_.placements.at(pp.target).T_onto_target)}};
+    }
+  }
   return out;
 }
 

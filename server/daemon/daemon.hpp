@@ -14,6 +14,7 @@
 #include "server/daemon/command_records.hpp"
 #include "server/daemon/config.hpp"
 #include "server/daemon/hardware.hpp"
+#include "server/daemon/tag_board_tasks.hpp"
 
 #include <nlohmann/json.hpp>
 #include <spdlog/logger.h>
@@ -67,6 +68,7 @@ class Daemon {
     nlohmann::json json;
     std::string capture;
     std::optional<Pose> T_base_target_est;
+    nlohmann::json board;  // tag_board_outputs of the estimate (null when none)
   };
 
   void handle(const dds::Command& c);
@@ -98,11 +100,28 @@ class Daemon {
   [[nodiscard]] dds::RuntimeLimits runtime_limits(const dds::CommandSpec& spec, const nlohmann::json& params) const;
   void check_localizable(const nlohmann::json& p) const;
   void check_approach(const nlohmann::json& p) const;
+  // The viewpoints an approach runs: the given ones, else the target's ICD viewpoints farthest first.
+  std::vector<std::string> approach_viewpoints(const nlohmann::json& p, const std::string& target) const;
+  // pick_place: the target picked (one with a placement configured) and its motion plan from
+  // the newest estimates, every pose checked against the workspace (ParamError).
+  std::string pick_target(const nlohmann::json& p) const;
+  struct PickPlace {
+    std::string target;
+    Pose T_base_target_est;
+    std::string onto_pose_from;  // "estimate" or "configuration"
+    PickPlacePlan plan;
+  };
+  PickPlace plan_pick_place(const nlohmann::json& p) const;
   JobOutput do_set_exposure(JobContext& ctx);
   JobOutput do_acquire(JobContext& ctx, bool hdr);
   JobOutput do_move(JobContext& ctx);
   JobOutput do_localize(JobContext& ctx);
   JobOutput do_approach(JobContext& ctx);
+  JobOutput do_pick_place(JobContext& ctx);
+  // What a tag board's estimate gives beside its pose (docs/protocol.md, "Tag boards"): os_lid
+  // the grasp pose, workbench the tube rest point in the base frame with its covariance; null
+  // for the other targets.
+  nlohmann::json tag_board_outputs(const std::string& target, const Pose& T_base_cam, const LocalizationResult& r) const;
   void move_and_settle(JobContext& ctx, const Pose& T_base_flange, double speed, double f0, double f1);
   LocalizeOutput localize_here(JobContext& ctx, const std::string& target, std::optional<int> slot,
                                const std::string& label, const Pose& prior_T_base_target, double f0, double f1);

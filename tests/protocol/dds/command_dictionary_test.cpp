@@ -136,7 +136,9 @@ TEST(CommandDictionary, BusyPolicyAndDefaults) {
   EXPECT_EQ(busy_policy(*find_command("abort"), {{"on_busy", "queue"}}), BusyPolicy::immediate);
   EXPECT_EQ(busy_policy(*find_command("localize"), json::object()), BusyPolicy::queue);
   const CommandSpec& approach = *find_command("approach");
-  EXPECT_EQ(value_or_default(approach, json::object(), "viewpoints"), json({"far", "intermediate", "close"}));
+  // The server decides the default viewpoints (the target's ICD ones, farthest first).
+  EXPECT_TRUE(value_or_default(approach, json::object(), "viewpoints").is_null());
+  EXPECT_EQ(busy_policy(*find_command("pick_place"), json::object()), BusyPolicy::reject);
   EXPECT_EQ(value_or_default(approach, {{"viewpoints", {"close"}}}, "viewpoints"), json({"close"}));
   EXPECT_TRUE(value_or_default(approach, json::object(), "speed_m_s").is_null());
   EXPECT_EQ(find_command("dance"), nullptr);

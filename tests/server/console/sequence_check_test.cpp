@@ -7,6 +7,7 @@
 #include "server/console/grading.hpp"
 #include "tests/test_support.hpp"
 
+#include <fmt/core.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -123,9 +124,9 @@ TEST(SequenceCheck, OutcomeAndErrorText) {
 TEST(SequenceCheck, ApproachStagesAgainstTheirBounds) {
   Expectation e;
   e.result_status = "ok";
-  e.stage_error["far"] = {4.0, 1.5};
-  e.stage_error["intermediate"] = {1.5, 1.0};
-  e.stage_error["close"] = {1.5, 1.0};
+  e.stage_error["far"] = {4.0, 1.5, {}};
+  e.stage_error["intermediate"] = {1.5, 1.0, {}};
+  e.stage_error["close"] = {1.5, 1.0, {}};
   const json within = {{"target", "bit_carousel"},
                        {"stages",
                         {localization("far", "ok", Off{0.06, 0.06}), localization("intermediate", "ok", Off{0.01, 0.003}),
@@ -251,6 +252,45 @@ TEST(SequenceCheck, ArchivedCapturesAreCountedAndTheirOverlaysCollected) {
   e.archive_captures = 0;
   StepReport zero;
   EXPECT_EQ(check_outcome(step_expecting(e), finished("succeeded"), zero), "");
+}
+
+// The tag boards (issue 14): a workbench stage's tube rest point graded from its truth pose
+// (the point 10 mm out of the face: a rotation error moves it), and a pick_place graded from
+// where the truth says the lid landed against its true seat.
+TEST(SequenceCheck, TubeRestAndPlacementAgainstTheirBounds) {
+  json stage = localization("close", "ok", Off{0.0, 0.5});
+  stage["tube_rest"] = {{"point_target_m", {0.0, 0.0, 0.010}}};
+  Expectation e;
+  e.stage_error["close"].tube_rest_error_mm = 0.1;
+  StepReport rep;
+  // The estimate is the truth turned 0.5 deg about camera y: the point moves by the chord.
+  const Eigen::Vector3d v = pose_from_json(stage["truth"]["T_cam_target"], "truth").linear() * Eigen::Vector3d(0, 0, 10.0);
+  const double moved_mm = 2.0 * std::hypot(v.x(), v.z()) * std::sin(0.25 * M_PI / 180.0);
+  EXPECT_EQ(check_outcome(step_expecting(e, "approach"), finished("succeeded", {{"stages", {stage}}}), rep), "");
+  ASSERT_EQ(rep.errors.size(), 1u);
+  EXPECT_NEAR(rep.errors[0]["error"]["tube_rest_error_mm"].get<double>(), moved_mm, 1e-9);
+  e.stage_error["close"].tube_rest_error_mm = 0.05;
+  EXPECT_EQ(check_outcome(step_expecting(e, "approach"), finished("succeeded", {{"stages", {stage}}}), rep),
+            fmt::format("close: tube rest error {:.3f} mm > 0.050 mm; ", moved_mm));
+  stage.erase("tube_rest");
+  EXPECT_EQ(check_outcome(step_expecting(e, "approach"), finished("succeeded", {{"stages", {stage}}}), rep),
+            "close: no tube rest point to grade; ");
+
+  Expectation place;
+  place.placement_error = {0.5, 0.1, {}};
+  const json seat = pose(Eigen::Matrix3d::Identity(), {0.8, 0.3, 0.3});
+  json result = {{"truth", {{"T_base_target_landed", pose(Eigen::Matrix3d::Identity(), {0.8, 0.3, 0.3004})},
+                            {"T_base_target_seat", seat}}}};
+  StepReport prep;
+  EXPECT_EQ(check_outcome(step_expecting(place, "pick_place"), finished("succeeded", result), prep), "");
+  ASSERT_EQ(prep.errors.size(), 1u);
+  EXPECT_EQ(prep.errors[0]["viewpoint"], "placement");
+  EXPECT_NEAR(prep.errors[0]["error"]["translation_norm_mm"].get<double>(), 0.4, 1e-9);
+  result["truth"]["T_base_target_landed"] = pose(Eigen::Matrix3d::Identity(), {0.8, 0.3006, 0.3});
+  EXPECT_EQ(check_outcome(step_expecting(place, "pick_place"), finished("succeeded", result), prep),
+            "placement: translation error 0.600 mm > 0.500 mm; ");
+  EXPECT_EQ(check_outcome(step_expecting(place, "pick_place"), finished("succeeded", json::object()), prep),
+            "placement: no truth to grade against (needs the simulator's truth); ");
 }
 
 }  // namespace

@@ -52,7 +52,7 @@ TEST(SequenceLoad, EveryShippedSequenceLoads) {
       }
   }
   EXPECT_EQ(names, (std::set<std::string>{"bit_carousel_progressive_approach", "exposure_sweep", "abort_during_motion",
-                                          "os_insertion_approach"}));
+                                          "os_insertion_approach", "os_lid_placement", "workbench_handover"}));
 }
 
 TEST(SequenceLoad, ApproachSequenceCarriesItsStageBounds) {
@@ -170,6 +170,12 @@ TEST(SequenceLoad, BadSequencesNameTheFileAndTheKey) {
        "steps[0].expect.truth_error.translation_norm_mm", "expected a positive number"},
       {"bound_unknown_key", "name: x\nsteps:\n  - {name: p, command: localize, expect: {truth_error: {translation_mm: 1}}}\n",
        "steps[0].expect.truth_error.translation_mm", "unknown key"},
+      {"tube_rest_bound_negative",
+       "name: x\nsteps:\n  - {name: p, command: approach, expect: {stages: {close: {tube_rest_error_mm: 0}}}}\n",
+       "steps[0].expect.stages.close.tube_rest_error_mm", "expected a positive number"},
+      {"placement_bound_unknown_key",
+       "name: x\nsteps:\n  - {name: p, command: pick_place, expect: {placement_error: {seat_mm: 1}}}\n",
+       "steps[0].expect.placement_error.seat_mm", "unknown key"},
       {"stage_bound_not_a_map", "name: x\nsteps:\n  - {name: p, command: approach, expect: {stages: {far: 4}}}\n",
        "steps[0].expect.stages.far", "expected a map"},
       {"stage_bound_text", "name: x\nsteps:\n  - {name: p, command: approach, expect: {stages: {far: {rotation_norm_deg: big}}}}\n",

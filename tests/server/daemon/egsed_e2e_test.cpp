@@ -234,8 +234,9 @@ TEST(Egsed, BusyPolicyAbortDuringMoveAndTwoConsoles) {
 // stage here, from the configured world and the flange pose the stage reports, never from the
 // daemon's result; each error must be within the sequence's own bounds. Returns the viewpoints
 // graded, in order.
+// The run's result is returned in `run` when given (the tag-board tests grade more of it).
 std::vector<std::string> run_graded_approach(const Server& s, const std::string& sequence_name, const std::string& target,
-                                             const fs::path& report) {
+                                             const fs::path& report, json* run = nullptr) {
   const std::string sequence = std::string(STA_SOURCE_DIR) + "/sequences/" + sequence_name;
   const auto r = console(s, {"run", sequence, "--report", report.string()}, 180s, 60);
   EXPECT_EQ(r.code, 0) << r.out << r.err << s.log();
@@ -245,6 +246,7 @@ std::vector<std::string> run_graded_approach(const Server& s, const std::string&
   }
   EXPECT_TRUE(r.j["passed"].get<bool>());
   EXPECT_EQ(r.j["failures"], 0);
+  if (run) *run = r.j;
 
   // Bounds from the sequence file itself, so the test checks what the sequence promises.
   const auto seq = YAML::LoadFile(sequence);
@@ -254,7 +256,7 @@ std::vector<std::string> run_graded_approach(const Server& s, const std::string&
       for (const auto& st : step["expect"]["stages"])
         bounds[st.first.as<std::string>()] = {st.second["translation_norm_mm"].as<double>(),
                                               st.second["rotation_norm_deg"].as<double>()};
-  EXPECT_EQ(bounds.size(), 3u);
+  EXPECT_EQ(bounds.size(), icd().viewpoints.targets.at(target).named.size());  // every ICD viewpoint bounded
   // The truth: where the configured world puts the target.
   const auto config = YAML::LoadFile(s.config.string());
   const Pose T_base_target = pose_from_yaml(config["simulation"]["world"][target]["T_base_target"]);
@@ -382,6 +384,153 @@ TEST(Egsed, OsInsertionApproachSequencePassesWithinTheTruthBounds) {
   EXPECT_EQ(seen, (std::vector<std::string>{"far", "intermediate", "close"}));
   EXPECT_EQ(count_captures(s.archive), 3);
   expect_consistent_archive(s.archive);
+}
+
+// A step of a sequence file and of its run, by name.
+YAML::Node sequence_step(const YAML::Node& seq, const std::string& name) {
+  for (const auto& st : seq["steps"])
+    if (st["name"].as<std::string>() == name) return st;
+  ADD_FAILURE() << "no step " << name;
+  return YAML::Node();
+}
+json run_step(const json& run, const std::string& name) {
+  for (const auto& st : run["steps"])
+    if (st.value("name", "") == name) return st;
+  ADD_FAILURE() << "no step " << name << " in the run";
+  return json::object();
+}
+
+// The shipped OS lid pick-and-place (issue 14) on the full-size simulated camera: the lid's far
+// localization, its approach far -> close, the grasp pose, and where the lid truly lands on the
+// OS, all graded here from the configured world and the flange poses the server reports
+// (noise-free telemetry: the poses the arm really reached), against the sequence's bounds.
+TEST(Egsed, OsLidPlacementSequencePassesWithinTheTruthBounds) {
+  Server s("lid-sequence", 224, 1.0, true, "sim-lid.yaml");
+  s.start();
+  json run;
+  const auto seen = run_graded_approach(s, "os_lid_placement.yaml", "os_lid", s.dir / "report", &run);
+  EXPECT_EQ(seen, (std::vector<std::string>{"far", "close"}));
+  ASSERT_TRUE(run.is_object());
+  const auto seq = YAML::LoadFile(std::string(STA_SOURCE_DIR) + "/sequences/os_lid_placement.yaml");
+  const auto config = YAML::LoadFile(s.config.string());
+  const Pose T_base_lid = pose_from_yaml(config["simulation"]["world"]["os_lid"]["T_base_target"]);
+  const Pose T_base_os = pose_from_yaml(config["simulation"]["world"]["os_container"]["T_base_target"]);
+  const Pose T_os_seat = pose_from_yaml(config["placement"]["os_lid"]["T_onto_target"]);
+  const Pose& T_flange_cam = icd().hand_eye.T_flange_cam;
+
+  // The lid localized at the far viewpoint placed by the teach point.
+  const json loc = run_step(run, "localize_lid")["outcome"]["result"];
+  const auto loc_bound = sequence_step(seq, "localize_lid")["expect"]["truth_error"];
+  ASSERT_TRUE(loc.contains("result")) << loc.dump();
+  const StageTruth g = grade_stage(loc, T_flange_cam, T_base_lid);
+  std::printf("os_lid localize     error vs truth %.5f mm %.5f deg\n", g.translation_mm, g.rotation_deg);
+  EXPECT_LE(g.translation_mm, loc_bound["translation_norm_mm"].as<double>());
+  EXPECT_LE(g.rotation_deg, loc_bound["rotation_norm_deg"].as<double>());
+
+  // The grasp pose reported: the end effector on the lid origin, from the close estimate.
+  const json approach = run_step(run, "approach")["outcome"]["result"];
+  ASSERT_TRUE(approach.contains("grasp")) << approach.dump();
+  const Pose grasp = pose_from_json(approach["grasp"]["T_base_flange"], "grasp.T_base_flange");
+  const Pose true_grasp = T_base_lid * viewpoint_T_target_flange(icd().hand_eye, "end_effector", Eigen::Vector3d::Zero(), {});
+  const PoseError ge = pose_error(grasp, true_grasp);
+  const auto close_bound = sequence_step(seq, "approach")["expect"]["stages"]["close"];
+  std::printf("os_lid grasp        error vs truth %.5f mm %.5f deg\n", ge.translation_m.norm() * 1e3,
+              rad2deg(ge.rotation_rad.norm()));
+  EXPECT_LE(ge.translation_m.norm() * 1e3, close_bound["translation_norm_mm"].as<double>());
+  EXPECT_LE(rad2deg(ge.rotation_rad.norm()), close_bound["rotation_norm_deg"].as<double>());
+
+  // The lid, held as it truly lay at the grasp reached, carried to the place pose reached.
+  const json pick = run_step(run, "pick_place")["outcome"]["result"];
+  std::map<std::string, Pose> reached;
+  for (const auto& m : pick["moves"]) reached[m.value("name", "")] = pose_from_json(m["T_base_flange"], "T_base_flange");
+  ASSERT_EQ(reached.size(), 5u) << pick.dump();
+  const Pose landed = reached["place"] * reached["grasp"].inverse() * T_base_lid;
+  const PoseError pe = pose_error(landed, T_base_os * T_os_seat);
+  const auto place_bound = sequence_step(seq, "pick_place")["expect"]["placement_error"];
+  std::printf("os_lid placement    error vs truth %.5f mm %.5f deg\n", pe.translation_m.norm() * 1e3,
+              rad2deg(pe.rotation_rad.norm()));
+  EXPECT_LE(pe.translation_m.norm() * 1e3, place_bound["translation_norm_mm"].as<double>());
+  EXPECT_LE(rad2deg(pe.rotation_rad.norm()), place_bound["rotation_norm_deg"].as<double>());
+  // Over the seat first, then down onto it along the seat's z.
+  const Eigen::Vector3d down = reached["place"].translation() - reached["over"].translation();
+  EXPECT_NEAR(down.norm(), config["placement"]["os_lid"]["hover_m"].as<double>(), 1e-4);
+  EXPECT_GT(down.dot(-(T_base_os * T_os_seat).linear().col(2)), 0.99 * down.norm());
+  EXPECT_EQ(count_captures(s.archive), 3);
+  expect_consistent_archive(s.archive);
+}
+
+// The shipped workbench hand-over (issue 14): the approach far -> close and the tube rest point
+// in the base frame, graded here from the configured world (targets/workbench.yaml tube_rest
+// placed by the true pose), with a covariance that is the close estimate's, propagated.
+TEST(Egsed, WorkbenchHandoverSequencePassesWithinTheTruthBounds) {
+  Server s("workbench-sequence", 226, 1.0, true, "sim-workbench.yaml");
+  s.start();
+  json run;
+  const auto seen = run_graded_approach(s, "workbench_handover.yaml", "workbench", s.dir / "report", &run);
+  EXPECT_EQ(seen, (std::vector<std::string>{"far", "close"}));
+  ASSERT_TRUE(run.is_object());
+  const auto seq = YAML::LoadFile(std::string(STA_SOURCE_DIR) + "/sequences/workbench_handover.yaml");
+  const auto config = YAML::LoadFile(s.config.string());
+  const Pose T_base_wb = pose_from_yaml(config["simulation"]["world"]["workbench"]["T_base_target"]);
+  ASSERT_TRUE(icd().workbench.tube_rest_center_m.has_value());
+  const Eigen::Vector3d truth = T_base_wb * *icd().workbench.tube_rest_center_m;
+  const json approach = run_step(run, "approach")["outcome"]["result"];
+  for (const auto& stage : approach["stages"]) {
+    const std::string vp = stage.value("viewpoint", "");
+    SCOPED_TRACE(vp);
+    ASSERT_TRUE(stage.contains("tube_rest")) << stage.dump();
+    const auto& p = stage["tube_rest"]["point_base_m"];
+    const Eigen::Vector3d est(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
+    const double err_mm = (est - truth).norm() * 1e3;
+    std::printf("workbench tube rest %-6s error vs truth %.5f mm, reported sigma %.5f %.5f %.5f mm\n", vp.c_str(), err_mm,
+                stage["tube_rest"]["sigma_base_mm"][0].get<double>(), stage["tube_rest"]["sigma_base_mm"][1].get<double>(),
+                stage["tube_rest"]["sigma_base_mm"][2].get<double>());
+    EXPECT_LE(err_mm, sequence_step(seq, "approach")["expect"]["stages"][vp]["tube_rest_error_mm"].as<double>());
+    for (int i = 0; i < 3; ++i) EXPECT_GT(stage["tube_rest"]["sigma_base_mm"][i].get<double>(), 0.0);
+  }
+  ASSERT_TRUE(approach.contains("tube_rest"));
+  EXPECT_EQ(approach["tube_rest"], approach["stages"].back()["tube_rest"]);  // from the close estimate
+  EXPECT_EQ(count_captures(s.archive), 2);
+  expect_consistent_archive(s.archive);
+}
+
+// Bad input for the tag boards through the daemon: rejected naming what is wrong, before any
+// motion; a capture that shows no tag is localized `failed` with the reason, and archived.
+TEST(Egsed, TagBoardBadInputIsRejectedNamingWhatIsWrong) {
+  Server s("tag-bad", 225, 0.25, false, "sim-lid.yaml");
+  s.start();
+  const std::vector<std::pair<std::vector<std::string>, std::string>> cases = {
+      {{"send", "localize", "--target", "lid"}, "target: 'lid' is not configured (configured: os_lid)"},
+      {{"send", "localize", "--target", "os_lid", "--slot", "2"}, "slot: only os_container takes a slot, not target 'os_lid'"},
+      {{"send", "approach", "--target", "os_lid", "--slot", "0"}, "slot: only os_container takes a slot"},
+      {{"send", "approach", "--params", R"({"target":"os_lid","viewpoints":["far","intermediate","close"]})"},
+       "viewpoints: 'intermediate' is not a viewpoint of os_lid (its viewpoints: far, close)"},
+      {{"send", "pick_place"}, "target: no estimate of os_lid yet: localize or approach it first"},
+      {{"send", "pick_place", "--target", "workbench"}, "target: 'workbench' is not configured"},
+      {{"send", "pick_place", "--target", "os_lid", "--slot", "3"}, "slot: unknown parameter"},
+      {{"send", "move", "--target", "os_lid", "--viewpoint", "intermediate"}, "viewpoint"},
+  };
+  for (const auto& [args, reason] : cases) {
+    const auto r = console(s, args);
+    EXPECT_EQ(r.code, 3) << args[1] << ": " << r.out << r.err << s.log();
+    ASSERT_TRUE(r.j.is_object()) << r.out;
+    EXPECT_EQ(r.j["outcome"], "rejected");
+    EXPECT_NE(r.j.value("error", "").find(reason), std::string::npos) << r.j.dump();
+  }
+  EXPECT_EQ(count_captures(s.archive), 0);
+  // From the home pose the lid is out of view: no tag, so `failed` with the reason, archived.
+  const auto none = console(s, {"send", "localize", "--target", "os_lid"}, 300s, 60);
+  ASSERT_TRUE(none.j.is_object()) << none.out << none.err << s.log();
+  EXPECT_EQ(none.j["outcome"], "succeeded") << none.j.dump();
+  const json& res = none.j["result"]["result"];
+  EXPECT_EQ(res.value("status", ""), "failed") << res.dump();
+  EXPECT_FALSE(res.value("error", "").empty()) << res.dump();
+  EXPECT_FALSE(none.j["result"].contains("grasp"));
+  EXPECT_EQ(count_captures(s.archive), 1);
+  // Still no estimate: pick_place is still refused.
+  const auto pick = console(s, {"send", "pick_place"});
+  EXPECT_NE(pick.j.value("error", "").find("no estimate of os_lid"), std::string::npos) << pick.j.dump();
+  EXPECT_EQ(console(s, {"send", "ping"}).code, 0);
 }
 
 TEST(Egsed, ConsoleKilledMidCommandCollectsTheResultOnReconnect) {
