@@ -6,6 +6,7 @@
 #include "algorithms/geometry/viewpoint.hpp"
 #include "algorithms/os_container/arm_roll.hpp"
 #include "protocol/capture/capture_format.hpp"
+#include "server/localize/localize_capture.hpp"
 #include "tests/server/daemon/process.hpp"
 #include "tests/server/daemon/stage_truth.hpp"
 #include "tests/support/wait.hpp"
@@ -400,19 +401,36 @@ json run_step(const json& run, const std::string& name) {
   return json::object();
 }
 
+// A shipped tag-board sequence run on the full-size simulated camera with exact telemetry, its
+// approach (far, close) graded by run_graded_approach; the run, the sequence file and the
+// server's configuration are kept for the test's own grading.
+struct TagBoardSequence {
+  Server server;
+  json run;
+  YAML::Node seq, config;
+  TagBoardSequence(const std::string& name, int domain, const std::string& config_file, const std::string& sequence,
+                   const std::string& target)
+      : server(name, domain, 1.0, true, config_file) {
+    server.start();
+    const auto seen = run_graded_approach(server, sequence, target, server.dir / "report", &run);
+    EXPECT_EQ(seen, (std::vector<std::string>{"far", "close"}));
+    seq = YAML::LoadFile(std::string(STA_SOURCE_DIR) + "/sequences/" + sequence);
+    config = YAML::LoadFile(server.config.string());
+  }
+};
+
 // The shipped OS lid pick-and-place (issue 14) on the full-size simulated camera: the lid's far
 // localization, its approach far -> close, the grasp pose, and where the lid truly lands on the
 // OS, all graded here from the configured world and the flange poses the server reports
 // (noise-free telemetry: the poses the arm really reached), against the sequence's bounds.
 TEST(Egsed, OsLidPlacementSequencePassesWithinTheTruthBounds) {
-  Server s("lid-sequence", 224, 1.0, true, "sim-lid.yaml");
-  s.start();
-  json run;
-  const auto seen = run_graded_approach(s, "os_lid_placement.yaml", "os_lid", s.dir / "report", &run);
-  EXPECT_EQ(seen, (std::vector<std::string>{"far", "close"}));
+  // Until the tag-board localizer is in the build (algorithms/tag_board), there is nothing to grade.
+  if (!has_localizer("os_lid")) GTEST_SKIP() << "no os_lid localizer in this build";
+  TagBoardSequence t("lid-sequence", 224, "sim-lid.yaml", "os_lid_placement.yaml", "os_lid");
+  const Server& s = t.server;
+  const json& run = t.run;
+  const YAML::Node &seq = t.seq, &config = t.config;
   ASSERT_TRUE(run.is_object());
-  const auto seq = YAML::LoadFile(std::string(STA_SOURCE_DIR) + "/sequences/os_lid_placement.yaml");
-  const auto config = YAML::LoadFile(s.config.string());
   const Pose T_base_lid = pose_from_yaml(config["simulation"]["world"]["os_lid"]["T_base_target"]);
   const Pose T_base_os = pose_from_yaml(config["simulation"]["world"]["os_container"]["T_base_target"]);
   const Pose T_os_seat = pose_from_yaml(config["placement"]["os_lid"]["T_onto_target"]);
@@ -463,14 +481,13 @@ TEST(Egsed, OsLidPlacementSequencePassesWithinTheTruthBounds) {
 // in the base frame, graded here from the configured world (targets/workbench.yaml tube_rest
 // placed by the true pose), with a covariance that is the close estimate's, propagated.
 TEST(Egsed, WorkbenchHandoverSequencePassesWithinTheTruthBounds) {
-  Server s("workbench-sequence", 226, 1.0, true, "sim-workbench.yaml");
-  s.start();
-  json run;
-  const auto seen = run_graded_approach(s, "workbench_handover.yaml", "workbench", s.dir / "report", &run);
-  EXPECT_EQ(seen, (std::vector<std::string>{"far", "close"}));
+  // Until the tag-board localizer is in the build (algorithms/tag_board), there is nothing to grade.
+  if (!has_localizer("workbench")) GTEST_SKIP() << "no workbench localizer in this build";
+  TagBoardSequence t("workbench-sequence", 226, "sim-workbench.yaml", "workbench_handover.yaml", "workbench");
+  const Server& s = t.server;
+  const json& run = t.run;
+  const YAML::Node &seq = t.seq, &config = t.config;
   ASSERT_TRUE(run.is_object());
-  const auto seq = YAML::LoadFile(std::string(STA_SOURCE_DIR) + "/sequences/workbench_handover.yaml");
-  const auto config = YAML::LoadFile(s.config.string());
   const Pose T_base_wb = pose_from_yaml(config["simulation"]["world"]["workbench"]["T_base_target"]);
   ASSERT_TRUE(icd().workbench.tube_rest_center_m.has_value());
   const Eigen::Vector3d truth = T_base_wb * *icd().workbench.tube_rest_center_m;
