@@ -6,6 +6,7 @@
 #include "algorithms/os_container/stages.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -13,6 +14,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <stdexcept>
 #include <tuple>
 
 namespace sta {
@@ -205,6 +207,17 @@ nlohmann::json sigmas(const Eigen::Matrix<double, 6, 6>& C) {
   return s;
 }
 
+// The localizer's stage chain as the diagnostics list it (name, ms, and the stop reason).
+nlohmann::json stages_json(const StageTrace& trace) {
+  nlohmann::json stages = nlohmann::json::array();
+  for (const auto& s : trace.records()) {
+    nlohmann::json e = {{"stage", s.name}, {"ms", s.ms}};
+    if (!s.stop.empty()) e["stop"] = s.stop;
+    stages.push_back(e);
+  }
+  return stages;
+}
+
 // The pose part every target reports alike: status, pose and covariance_6x6 (measurement +
 // calibration), the fit's residual figures, and the CRB (the measurement-only bound that
 // worst_sigma_over_crb reads) beside the covariance's two parts.
@@ -279,21 +292,88 @@ void localize_os_container(const Capture& c, const Icd& icd, const PreprocessedC
   d["slot_candidates"] = L.detector.candidates;
   d["expected_boss_radius_px"] = {L.expected.boss_nominal_px, L.expected.boss_min_px, L.expected.boss_max_px};
   d["pnp_variant"] = to_string(opt.os_container.pnp.center_model) + ", " + to_string(opt.os_container.pnp.distortion);
-  nlohmann::json stages = nlohmann::json::array();
-  for (const auto& s : L.trace.records()) {
-    nlohmann::json e = {{"stage", s.name}, {"ms", s.ms}};
-    if (!s.stop.empty()) e["stop"] = s.stop;
-    stages.push_back(e);
-  }
-  d["stages"] = stages;
+  d["stages"] = stages_json(L.trace);
   d["time_ms"] = {{"load", pre.load_ms}, {"preprocess", pre.preprocess_ms}, {"detect", L.detect_ms}, {"match", L.match_ms},
                   {"pose", L.pose_ms}};
   if (detail) detail->os_container = L;
 }
 
+// Why no pose came from a tag-board capture when no layout tag was usable: what was seen
+// instead (nothing, other ids, duplicates, weak decodes), named with the layout's ids.
+std::string no_layout_tag_error(const TagBoardModel& model, const tag_board::DetectorStats& st) {
+  std::vector<int> ids;
+  for (const auto& t : model.tags) ids.push_back(t.id);
+  std::string seen = st.raw == 0 ? "no tag was detected at all"
+                                 : fmt::format("{} {} detected, none usable ({} of an id not in the layout, {} duplicate, {} weak)",
+                                               st.raw, st.raw == 1 ? "tag was" : "tags were", st.unknown_id, st.duplicate_id, st.weak);
+  return fmt::format("no {} tag of the {} layout (ids {}) found: {} (decimation {})", model.family, model.name,
+                     fmt::join(ids, ", "), seen, st.decimate);
+}
+
+void localize_tag_board(const Capture& c, const Icd& icd, const PreprocessedCapture& pre, const LocalizeOptions& opt,
+                        LocalizationResult& r, LocalizeDetail* detail) {
+  const TagBoardModel& model = tag_board_model(icd, c.manifest.target);
+  auto L = tag_board::localize(pre.image.tonemapped, pre.image.radiance, pre.invalid, c.camera, model,
+                               *c.manifest.prior_T_cam_target, opt.tag_board);
+  // No layout tag, no pose: a capture without one is `failed`, saying what was seen instead.
+  if (L.used_tags.empty()) {
+    L.status = "failed";
+    L.T_cam_target.reset();
+    if (L.error.empty()) L.error = no_layout_tag_error(model, L.detector);
+  }
+  adopt_pose_estimate(L, r);
+  auto& d = r.diagnostics;
+  nlohmann::json used_ids = nlohmann::json::array(), tags = nlohmann::json::array();
+  for (int i : L.used_tags)
+    if (i >= 0 && static_cast<size_t>(i) < model.tags.size()) used_ids.push_back(model.tags[static_cast<size_t>(i)].id);
+  for (const auto& t : L.detections) {
+    nlohmann::json corners = nlohmann::json::array();
+    for (const auto& p : t.corners_px) corners.push_back({p.x(), p.y()});
+    nlohmann::json e = {{"id", t.id}, {"used", t.tag_index >= 0 && t.rejected.empty()}, {"hamming", t.hamming},
+                        {"decision_margin", t.decision_margin}, {"refined_on_radiance", t.refined}, {"corners_px", corners},
+                        {"corner_sigma_px", t.corner_sigma_px}};
+    if (!t.rejected.empty()) e["ignored"] = t.rejected;
+    tags.push_back(e);
+  }
+  const auto& st = L.detector;
+  d["tags_detected"] = st.raw;
+  d["tags_used"] = L.used_tags.size();
+  d["used_tag_ids"] = used_ids;
+  d["tags_ignored"] = {{"unknown_id", st.unknown_id}, {"duplicate_id", st.duplicate_id}, {"weak", st.weak}};
+  d["decimation"] = st.decimate;
+  d["expected_tag_px"] = {st.expected_tag_px_min, st.expected_tag_px_max};
+  d["ambiguity_cost_ratio"] = L.ambiguity_cost_ratio;
+  d["tags"] = tags;  // every detection: corners (OpenCV pixel convention) and their 1-sigma per axis
+  d["stages"] = stages_json(L.trace);
+  d["time_ms"] = {{"load", pre.load_ms}, {"preprocess", pre.preprocess_ms}, {"detect", L.detect_ms}, {"refine", L.refine_ms},
+                  {"pose", L.pose_ms}};
+  if (detail) detail->tag_board = std::move(L);
+}
+
 }  // namespace
 
-bool has_localizer(const std::string& target) { return target == "bit_carousel" || target == "os_container"; }
+bool is_tag_board(const std::string& target) { return target == "os_lid" || target == "workbench"; }
+
+const TagBoardModel& tag_board_model(const Icd& icd, const std::string& target) {
+  if (target == "os_lid") return icd.os_lid;
+  if (target == "workbench") return icd.workbench;
+  throw std::invalid_argument("tag_board_model: " + target + " is not a tag board (os_lid, workbench)");
+}
+
+std::optional<std::array<Eigen::Vector2d, 4>> tag_corners_image(const CameraModel& cam, const TagMarker& tag, const Pose& T_cam_target) {
+  std::array<Eigen::Vector2d, 4> q;
+  const auto corners = tag_board::tag_corners_target(tag);
+  for (size_t k = 0; k < 4; ++k) {
+    const Eigen::Vector3d p = T_cam_target * corners[k];
+    if (p.z() <= 0) return std::nullopt;
+    q[k] = project_point<double>(cam, p);
+  }
+  return q;
+}
+
+bool has_localizer(const std::string& target) {
+  return target == "bit_carousel" || target == "os_container" || is_tag_board(target);
+}
 
 os_container::ViewContext os_view_context(const Capture& c, const Icd& icd) {
   os_container::ViewContext v;
@@ -349,6 +429,8 @@ LocalizationResult localize_preprocessed(const Capture& c, const Icd& icd, const
     localize_bit_carousel(c, icd, pre, opt, r, detail);
   } else if (c.manifest.target == "os_container") {
     localize_os_container(c, icd, pre, opt, r, detail);
+  } else if (is_tag_board(c.manifest.target)) {
+    localize_tag_board(c, icd, pre, opt, r, detail);
   } else {
     r.status = "failed";
     r.error = "localization is not implemented for target " + c.manifest.target + " yet";
@@ -501,10 +583,47 @@ cv::Mat os_container_overlay(const PreprocessedCapture& pre, const CameraModel& 
   return bgr;
 }
 
+cv::Mat tag_board_overlay(const PreprocessedCapture& pre, const CameraModel& cam, const TagBoardModel& model,
+                          const tag_board::Localization& loc) {
+  cv::Mat bgr = overlay_base(pre);
+  const auto pt = overlay_pt;
+  const int th = std::max(1, cam.width / 800);
+  auto outline = [&](const std::array<Eigen::Vector2d, 4>& q, const cv::Scalar& col) {
+    std::vector<cv::Point> poly;
+    for (const auto& p : q) poly.push_back(pt(p));
+    cv::polylines(bgr, poly, true, col, th);
+  };
+  // The layout reprojected for the estimate (red; corner 0 circled, the id at the centre).
+  if (loc.T_cam_target) {
+    for (const TagMarker& t : model.tags) {
+      const auto image = tag_corners_image(cam, t, *loc.T_cam_target);
+      if (!image) continue;
+      const auto& q = *image;
+      outline(q, {0, 0, 255});
+      cv::circle(bgr, pt(q[0]), 6 * th, {0, 0, 255}, th);
+      const Eigen::Vector2d centre = 0.25 * (q[0] + q[1] + q[2] + q[3]);
+      cv::putText(bgr, std::to_string(t.id), pt(centre), cv::FONT_HERSHEY_SIMPLEX, 0.8 * th, {0, 0, 255}, th);
+    }
+  }
+  // Detections: used (green) or ignored (orange, with the reason); corners crossed, the id.
+  for (const auto& d : loc.detections) {
+    const bool used = d.tag_index >= 0 && d.rejected.empty();
+    const cv::Scalar col = used ? cv::Scalar(0, 255, 0) : cv::Scalar(0, 140, 255);
+    outline(d.corners_px, col);
+    for (const auto& p : d.corners_px) cv::drawMarker(bgr, pt(p), col, cv::MARKER_CROSS, 14 * th, th);
+    const std::string label = "id " + std::to_string(d.id) + (used ? "" : " ignored: " + d.rejected);
+    cv::putText(bgr, label, pt(d.corners_px[3] + Eigen::Vector2d(0, -10.0 * th)), cv::FONT_HERSHEY_SIMPLEX, 0.7 * th, col, th);
+  }
+  overlay_label(bgr, loc.status, loc.error, th);
+  return bgr;
+}
+
 cv::Mat localization_overlay(const PreprocessedCapture& pre, const Capture& capture, const Icd& icd, const LocalizeDetail& detail) {
   if (detail.bit_carousel) return bit_carousel_overlay(pre, capture.camera, icd.bit_carousel, *detail.bit_carousel);
   if (detail.os_container)
     return os_container_overlay(pre, capture.camera, icd.os_container, os_view_context(capture, icd), *detail.os_container);
+  if (detail.tag_board)
+    return tag_board_overlay(pre, capture.camera, tag_board_model(icd, capture.manifest.target), *detail.tag_board);
   return {};
 }
 

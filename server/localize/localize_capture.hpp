@@ -1,12 +1,13 @@
 // "Localize a capture": frames -> preprocessing -> the target's localizer -> sta-result/1.
 // The very code the daemon runs after an acquisition, the offline `sta-localize` and
-// `sta-eval`: bit_carousel and os_container. Targets whose localizer has not landed answer
-// `failed` and say so.
+// `sta-eval`: bit_carousel, os_container and the tag boards (os_lid, workbench). Targets
+// whose localizer has not landed (rga) answer `failed` and say so.
 #pragma once
 
 #include "algorithms/bit_carousel/bit_carousel_localizer.hpp"
 #include "algorithms/os_container/os_container_localizer.hpp"
 #include "algorithms/preprocess/preprocessor.hpp"
+#include "algorithms/tag_board/tag_board_localizer.hpp"
 #include "protocol/capture/capture_format.hpp"
 
 #include <opencv2/core.hpp>
@@ -22,6 +23,7 @@ namespace sta {
 struct LocalizeOptions {
   bit_carousel::LocalizerOptions bit_carousel;
   os_container::LocalizerOptions os_container;
+  tag_board::LocalizerOptions tag_board;  // os_lid and workbench
 };
 
 // The localizer options the ICD implies (arm/viewpoints.yaml prior_error far: the Bit
@@ -116,6 +118,7 @@ PreprocessedCapture preprocess_capture(const Capture& capture, PreprocessorCache
 struct LocalizeDetail {
   std::optional<bit_carousel::Localization> bit_carousel;
   std::optional<os_container::Localization> os_container;
+  std::optional<tag_board::Localization> tag_board;  // os_lid or workbench
   double localize_ms = 0;
 };
 
@@ -135,6 +138,15 @@ os_container::ViewContext os_view_context(const Capture& capture, const Icd& icd
 // prior is not an error of the arm but of the request.
 std::string os_prior_problem(const Icd& icd, const CameraModel& cam, const Pose& prior,
                              const os_container::PriorBound& bound);
+
+// Whether `target` is a tag board (os_lid, workbench), and its layout in the ICD.
+bool is_tag_board(const std::string& target);
+const TagBoardModel& tag_board_model(const Icd& icd, const std::string& target);
+// A layout tag's four corners in the image for T_cam_target (distorted pixels, OpenCV
+// convention, tag_corners_target's order); nullopt when one lies behind the camera. What the
+// overlay draws for the estimate and what sta-eval and bench-localize compare corners with
+// for the truth.
+std::optional<std::array<Eigen::Vector2d, 4>> tag_corners_image(const CameraModel& cam, const TagMarker& tag, const Pose& T_cam_target);
 
 // Dispatches to the target's localizer. Never reads the capture's truth.
 LocalizationResult localize_preprocessed(const Capture& capture, const Icd& icd, const PreprocessedCapture& pre,
@@ -166,6 +178,12 @@ cv::Mat bit_carousel_overlay(const PreprocessedCapture& pre, const CameraModel& 
 // pose and the expected slots left unexplained.
 cv::Mat os_container_overlay(const PreprocessedCapture& pre, const CameraModel& cam, const OsContainerModel& model,
                              const os_container::ViewContext& view, const os_container::Localization& loc);
+
+// Operator overlay of a tag-board localization: every detection's outline and corners with
+// its id (green: used; orange: ignored, with the reason), the layout reprojected for the
+// estimated pose (red, with the ids), the status.
+cv::Mat tag_board_overlay(const PreprocessedCapture& pre, const CameraModel& cam, const TagBoardModel& model,
+                          const tag_board::Localization& loc);
 
 // The overlay of whichever target `detail` holds (empty when it holds none): what
 // sta-localize --overlay writes and the daemon archives.
