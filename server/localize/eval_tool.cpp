@@ -5,7 +5,9 @@
 // ratio to the published means, success rate, error against the reported sigma (Mahalanobis
 // distances, per-component ratios) and the Cramer-Rao bound, confident-wrong count, feature
 // recall, glove error, plots; for the OS container the success rate against the prior's
-// error. It says whether the data is development or held-out, from the seeds in the
+// error; for the tag boards (os_lid, workbench, one or both in a dataset) the table per
+// target and viewpoint, the goal lines of issue 14, tag recall and corner error against the
+// truth, and accuracy against the viewing angle and against the number of tags visible. It says whether the data is development or held-out, from the seeds in the
 // captures' truth (and reports each set apart), and which simulated effects it holds. Errors
 // are computed here from the estimate and the truth, never from what a localizer reports.
 #include "server/localize/localize_capture.hpp"
@@ -28,6 +30,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <optional>
 #include <set>
@@ -48,19 +51,25 @@ struct Variant {
 // reported beside the development figures. Bit Carousel (docs/bit-carousel.md): 900-999 held
 // out, every other seed development. OS container (docs/os-container.md): 1-99 development,
 // 1001 and up held out, the rest (e.g. the contrast study's seed 300) neither.
+// A dataset of both tag boards is evaluated together (its tables by target and viewpoint).
+const std::string kBothBoards = "os_lid, workbench";
+bool tag_dataset(const std::string& target) { return is_tag_board(target) || target == kBothBoards; }
+// The tag boards (docs/tag-boards.md) follow the OS container's rule.
+bool os_seed_rule(const std::string& target) { return target == "os_container" || tag_dataset(target); }
 std::string seed_set(const std::string& target, std::optional<std::uint64_t> seed) {
   if (!seed) return "no seed";
-  if (target == "os_container") return *seed >= 1001 ? "held-out" : *seed >= 1 && *seed <= 99 ? "development" : "other";
+  if (os_seed_rule(target)) return *seed >= 1001 ? "held-out" : *seed >= 1 && *seed <= 99 ? "development" : "other";
   return *seed >= 900 && *seed <= 999 ? "held-out" : "development";
 }
 std::string seed_rule(const std::string& target) {
-  return target == "os_container" ? "development seeds are 1-99, held-out seeds 1001 and up (never used while tuning)"
+  return os_seed_rule(target) ? "development seeds are 1-99, held-out seeds 1001 and up (never used while tuning)"
                                   : "held-out seeds are 900-999, never used while tuning; every other seed is development data";
 }
 const std::vector<std::string> kSetOrder = {"development", "held-out", "other", "no seed"};
 
 struct Outcome {
   std::string capture, target, viewpoint, status, error;
+  std::string group;                  // the table's column: the viewpoint (tag boards: target, viewpoint, tilt)
   std::optional<std::uint64_t> seed;  // truth.seed
   std::string set;                    // seed_set
   std::vector<std::string> effects;   // keys of truth.effects
@@ -83,6 +92,15 @@ struct Outcome {
   // to the right slot with such a centre; and matches to a wrong slot or to no slot at all.
   int slots_in_view = 0, slots_detected = 0, slots_matched = 0, slots_matched_wrong = 0;
   std::vector<int> slots_missed;
+  // Tag boards: the angle between the board normal and the line of sight to its origin at the
+  // true pose; layout tags visible (all four corners in the image and, where the truth records
+  // occluders, none hidden); of those, used by the pose; detections the localizer ignored;
+  // the used corners' error against the truth projection (px) and over their reported sigma.
+  double view_angle_deg = NAN;
+  int tags_visible = 0, tags_visible_used = 0, tags_used = 0, tags_ignored = 0;
+  std::vector<int> tags_missed;  // visible layout ids the pose did not use
+  double corner_sq_px = 0, corner_sq_norm = 0, corner_max_px = 0;
+  int corners = 0;
   // The prior's error against the truth (ICD definitions): magnitudes, NaN without truth.
   double prior_t_mm = NAN, prior_r_deg = NAN;
   double ms = 0;
@@ -127,7 +145,12 @@ const Published& published_for(const std::string& target) {
   return it == kPublishedByTarget.end() ? none : it->second;
 }
 std::string target_title(const std::string& target) {
-  return target == "bit_carousel" ? "Bit Carousel" : target == "os_container" ? "OS container" : target;
+  return target == "bit_carousel"   ? "Bit Carousel"
+         : target == "os_container" ? "OS container"
+         : target == "os_lid"       ? "OS lid (tag board)"
+         : target == "workbench"    ? "Workbench (tag board)"
+         : target == kBothBoards    ? "Tag boards (os_lid, workbench)"
+                                    : target;
 }
 std::string table_name(const std::string& target) {
   return target == "bit_carousel" ? "Table 1" : target == "os_container" ? "Table 2" : "table";
@@ -149,6 +172,8 @@ struct Summary {
   int glove_n = 0;
   int static_in_view = 0, static_detected = 0, static_used = 0;
   int slots_in_view = 0, slots_detected = 0, slots_matched = 0, slots_matched_wrong = 0;
+  int tags_visible = 0, tags_visible_used = 0, tags_used = 0, tags_ignored = 0, corners = 0;
+  double corner_rms_px = NAN, corner_rms_norm = NAN, corner_max_px = NAN;
   double mean_ms = NAN;
 };
 
@@ -167,6 +192,16 @@ Summary summarize(const std::vector<const Outcome*>& os) {
     s.slots_detected += o->slots_detected;
     s.slots_matched += o->slots_matched;
     s.slots_matched_wrong += o->slots_matched_wrong;
+    s.tags_visible += o->tags_visible;
+    s.tags_visible_used += o->tags_visible_used;
+    s.tags_used += o->tags_used;
+    s.tags_ignored += o->tags_ignored;
+    if (o->corners) {
+      s.corner_rms_px = (std::isnan(s.corner_rms_px) ? 0 : s.corner_rms_px) + o->corner_sq_px;  // sums until the end
+      s.corner_rms_norm = (std::isnan(s.corner_rms_norm) ? 0 : s.corner_rms_norm) + o->corner_sq_norm;
+      s.corner_max_px = std::max(std::isnan(s.corner_max_px) ? 0 : s.corner_max_px, o->corner_max_px);
+      s.corners += o->corners;
+    }
     if (o->status == "ok") ++s.ok;
     else if (o->status == "alarm") ++s.alarm;
     else ++s.failed;
@@ -209,6 +244,10 @@ Summary summarize(const std::vector<const Outcome*>& os) {
     s.d_max[k] = dist[k].empty() ? NAN : *std::max_element(dist[k].begin(), dist[k].end());
   }
   s.d2_pose_mean = mean(d2);
+  if (s.corners) {
+    s.corner_rms_px = std::sqrt(s.corner_rms_px / s.corners);
+    s.corner_rms_norm = std::sqrt(s.corner_rms_norm / s.corners);
+  }
   s.glove_mean_mm = mean(glove);
   s.glove_p95_mm = p95(glove);
   s.glove_n = static_cast<int>(glove.size());
@@ -247,6 +286,15 @@ json summary_json(const Summary& s) {
   j["slots_matched"] = s.slots_matched;
   j["slots_matched_wrong"] = s.slots_matched_wrong;
   j["slot_recall"] = s.slots_in_view ? static_cast<double>(s.slots_detected) / s.slots_in_view : NAN;
+  j["tags_visible"] = s.tags_visible;
+  j["tags_visible_used"] = s.tags_visible_used;
+  j["tags_used"] = s.tags_used;
+  j["tags_ignored"] = s.tags_ignored;
+  j["tag_recall"] = s.tags_visible ? static_cast<double>(s.tags_visible_used) / s.tags_visible : NAN;
+  j["corners_compared"] = s.corners;
+  j["corner_error_rms_px"] = s.corner_rms_px;
+  j["corner_error_max_px"] = s.corner_max_px;
+  j["corner_error_rms_vs_sigma"] = s.corner_rms_norm;
   j["mean_time_ms"] = s.mean_ms;
   return j;
 }
@@ -255,14 +303,30 @@ std::string fmt3(double v) { return std::isnan(v) ? "-" : fmt::format("{:.3f}", 
 // Error cells carry one decimal more than the published table: our errors reach 0.1 um.
 std::string fmt4(double v) { return std::isnan(v) ? "-" : fmt::format("{:.4f}", v); }
 
+// The groups of a table in reading order: far, intermediate, close (a tag board's group
+// "os_lid far tilted": by target, then viewpoint, the nominal view before the tilted one).
+template <class Map>
+std::vector<std::string> ordered_groups(const Map& by_view) {
+  auto key = [](const std::string& g) {
+    for (size_t r = 0; r < kViewOrder.size(); ++r) {
+      const std::string& v = kViewOrder[r];
+      for (size_t at = g.find(v); at != std::string::npos; at = g.find(v, at + 1)) {
+        const bool starts = at == 0 || g[at - 1] == ' ', ends = at + v.size() == g.size() || g[at + v.size()] == ' ';
+        if (starts && ends) return std::make_tuple(g.substr(0, at), r, g.substr(at + v.size()));
+      }
+    }
+    return std::make_tuple(g, kViewOrder.size(), std::string());
+  };
+  std::vector<std::string> views;
+  for (const auto& [v, s] : by_view) views.push_back(v);
+  std::sort(views.begin(), views.end(), [&](const std::string& a, const std::string& b) { return key(a) < key(b); });
+  return views;
+}
+
 // The published layout: X/Y/Z on one row, magnitude on the next.
 std::string table1(const std::map<std::string, Summary>& by_view, bool p95s) {
   std::string md = "| component |";
-  std::vector<std::string> views;
-  for (const auto& v : kViewOrder)
-    if (by_view.count(v)) views.push_back(v);
-  for (const auto& [v, s] : by_view)
-    if (std::find(kViewOrder.begin(), kViewOrder.end(), v) == kViewOrder.end()) views.push_back(v);
+  const std::vector<std::string> views = ordered_groups(by_view);
   for (const auto& v : views) md += " " + v + " |";
   md += "\n|---|";
   for (size_t i = 0; i < views.size(); ++i) md += "---|";
@@ -310,12 +374,13 @@ void plot_by_viewpoint(const std::map<std::string, Summary>& by_view, const Publ
   cv::line(img, {left, H - bottom}, {left, 40}, {0, 0, 0}, 1);
   for (int t = 0; t <= 4; ++t) {
     const int y = H - bottom - t * plot_h / 4;
-    cv::putText(img, fmt::format("{:.2f}", vmax * t / 4), {10, y + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.45, {0, 0, 0}, 1);
+    cv::putText(img, fmt::format("{:.3f}", vmax * t / 4), {10, y + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.45, {0, 0, 0}, 1);
   }
   int slot = 0;
-  const int group_w = (W - left - 40) / 3;
-  for (const auto& v : kViewOrder) {
-    if (!by_view.count(v)) continue;
+  const std::vector<std::string> groups = ordered_groups(by_view);
+  const int group_w = (W - left - 40) / std::max<int>(3, static_cast<int>(groups.size()));
+  const int bar_w = std::min(45, (group_w - 20) / 4 - 5);
+  for (const auto& v : groups) {
     const auto& s = by_view.at(v);
     const int x0 = left + 20 + slot * group_w;
     const double pt = pub.count(v) ? pub.at(v)[3] : NAN, pr = pub.count(v) ? pub.at(v)[7] : NAN;
@@ -323,9 +388,9 @@ void plot_by_viewpoint(const std::map<std::string, Summary>& by_view, const Publ
     const cv::Scalar colors[4] = {{200, 80, 0}, {230, 190, 150}, {0, 100, 220}, {150, 190, 250}};
     for (int b = 0; b < 4; ++b) {
       const int h = std::isnan(vals[b]) ? 0 : static_cast<int>(vals[b] / vmax * plot_h);
-      cv::rectangle(img, {x0 + b * 55, H - bottom - h}, {x0 + b * 55 + 45, H - bottom}, colors[b], cv::FILLED);
+      cv::rectangle(img, {x0 + b * (bar_w + 10), H - bottom - h}, {x0 + b * (bar_w + 10) + bar_w, H - bottom}, colors[b], cv::FILLED);
     }
-    cv::putText(img, v, {x0 + 60, H - bottom + 25}, cv::FONT_HERSHEY_SIMPLEX, 0.6, {0, 0, 0}, 1);
+    cv::putText(img, v, {x0, H - bottom + 25 + 15 * (slot % 2)}, cv::FONT_HERSHEY_SIMPLEX, groups.size() > 3 ? 0.4 : 0.6, {0, 0, 0}, 1);
     ++slot;
   }
   cv::putText(img, "mean error by viewpoint: trans mag mm (ours dark blue, published light) / rot mag deg (ours orange, published light)",
@@ -478,6 +543,72 @@ void os_slot_recall(const Capture& c, const Icd& icd, const Pose& truth, const o
   }
 }
 
+// The layout tags a detector that misses nothing would find at the true pose: all four
+// corners of the black square inside the image and, where the truth records occluders
+// (truth.tags.list, role "layout"), none of them hidden.
+std::vector<size_t> tags_visible(const CameraModel& cam, const TagBoardModel& m, const Pose& truth, const json& t) {
+  std::set<int> hidden;
+  if (t.contains("tags") && t["tags"].is_object() && t["tags"].contains("list") && t["tags"]["list"].is_array())
+    for (const auto& e : t["tags"]["list"])
+      if (e.is_object() && e.value("role", "") == "layout" && e.contains("unoccluded_corners") && e["id"].is_number_integer() &&
+          e["unoccluded_corners"].is_number_integer() && e["unoccluded_corners"].get<int>() < 4)
+        hidden.insert(e["id"].get<int>());
+  std::vector<size_t> out;
+  for (size_t i = 0; i < m.tags.size(); ++i) {
+    const auto q = tag_corners_image(cam, m.tags[i], truth);
+    if (!q || hidden.count(m.tags[i].id)) continue;
+    if (std::all_of(q->begin(), q->end(), [&](const Eigen::Vector2d& p) {
+          return p.x() >= -0.5 && p.y() >= -0.5 && p.x() <= cam.width - 0.5 && p.y() <= cam.height - 0.5;
+        }))
+      out.push_back(i);
+  }
+  return out;
+}
+
+// Angle between the board normal and the line of sight to its origin (deg).
+double viewing_angle_deg(const Pose& T_cam_target) {
+  const Eigen::Vector3d to_cam = -T_cam_target.translation().normalized();
+  return rad2deg(std::acos(std::clamp(T_cam_target.linear().col(2).dot(to_cam), -1.0, 1.0)));
+}
+
+// The tag figures of Outcome from the truth and the result's diagnostics (sta-localize's
+// "tags" list: id, used, corners_px, corner_sigma_px), so that a result.json read back is
+// judged like one localized here.
+void tag_recall(const Capture& c, const Icd& icd, const Pose& truth, const LocalizationResult& r, Outcome& o) {
+  const TagBoardModel& m = tag_board_model(icd, c.manifest.target);
+  o.view_angle_deg = viewing_angle_deg(truth);
+  const auto visible = tags_visible(c.camera, m, truth, c.manifest.truth);
+  o.tags_visible = static_cast<int>(visible.size());
+  std::set<int> used_ids;
+  const auto it = r.diagnostics.find("tags");
+  if (it != r.diagnostics.end() && it->is_array())
+    for (const auto& d : *it) {
+      if (!d.is_object() || !d.value("used", false)) {
+        ++o.tags_ignored;
+        continue;
+      }
+      const int id = d.value("id", -1);
+      const auto tag = std::find_if(m.tags.begin(), m.tags.end(), [&](const TagMarker& k) { return k.id == id; });
+      if (tag == m.tags.end()) continue;
+      used_ids.insert(id);
+      ++o.tags_used;
+      const auto q = tag_corners_image(c.camera, *tag, truth);
+      if (!q || !d.contains("corners_px") || !d["corners_px"].is_array() || d["corners_px"].size() != 4) continue;
+      for (size_t k = 0; k < 4; ++k) {
+        const Eigen::Vector2d e = Eigen::Vector2d(d["corners_px"][k][0].get<double>(), d["corners_px"][k][1].get<double>()) - (*q)[k];
+        o.corner_sq_px += e.squaredNorm();
+        o.corner_max_px = std::max(o.corner_max_px, e.norm());
+        const double sigma = d.contains("corner_sigma_px") && d["corner_sigma_px"].size() == 4 ? d["corner_sigma_px"][k].get<double>() : NAN;
+        o.corner_sq_norm += sigma > 0 ? e.squaredNorm() / (sigma * sigma) / 2.0 : NAN;  // per axis
+        ++o.corners;
+      }
+    }
+  for (size_t i : visible) {
+    if (used_ids.count(m.tags[i].id)) ++o.tags_visible_used;
+    else o.tags_missed.push_back(m.tags[i].id);
+  }
+}
+
 // `localized`: r comes from localizing here (detail holds the detections), not from a
 // result.json, so that feature recall can be counted.
 Outcome evaluate(const Capture& c, const Icd& icd, const LocalizationResult& r, const LocalizeDetail& detail, double ms,
@@ -490,6 +621,7 @@ Outcome evaluate(const Capture& c, const Icd& icd, const LocalizationResult& r, 
   o.ms = ms;
   const json& t = c.manifest.truth;
   o.viewpoint = t.value("viewpoint", "unknown");
+  o.group = is_tag_board(o.target) ? o.target + " " + o.viewpoint + (t.contains("view_perturbation") ? " tilted" : "") : o.viewpoint;
   if (t.contains("seed") && t["seed"].is_number_unsigned()) o.seed = t["seed"].get<std::uint64_t>();
   o.set = seed_set(o.target, o.seed);
   if (t.contains("effects") && t["effects"].is_object())
@@ -532,6 +664,8 @@ Outcome evaluate(const Capture& c, const Icd& icd, const LocalizationResult& r, 
   if (localized && t.contains("T_cam_target") && c.manifest.target == "os_container")
     os_slot_recall(c, icd, pose_from_json(t["T_cam_target"], "truth.T_cam_target"),
                    detail.os_container ? &*detail.os_container : nullptr, o);
+  if (t.contains("T_cam_target") && is_tag_board(c.manifest.target))
+    tag_recall(c, icd, pose_from_json(t["T_cam_target"], "truth.T_cam_target"), r, o);
   if (localized && t.contains("T_cam_target") && c.manifest.target == "bit_carousel") {
     const auto in_view = static_bolts_in_view(c.camera, icd.bit_carousel, pose_from_json(t["T_cam_target"], "truth.T_cam_target"));
     o.static_in_view = static_cast<int>(in_view.size());
@@ -574,16 +708,20 @@ std::string report_tables(const std::map<std::string, Summary>& sums, const std:
             ratio_table(sums, pub) + "\n";
   }
   md += "95th percentile:\n\n" + table1(sums, true) + "\n";
-  const bool os = target == "os_container";
+  const bool os = target == "os_container", tag = tag_dataset(target);
   md += std::string("| viewpoint | captures | ok | alarm | failed | success rate | confident wrong (>5 sigma) | RMS err/sigma | max err/sigma | RMS err/CRB | ") +
-        (os ? "slots in view / detected (measured centre) / matched right (any slot, partly hidden ones too) / matched wrong | slot recall (detected / in view)"
-            : "glove err mean / p95 [mm] | static bolts in view / detected / used by PnP") +
-        " | mean time ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|" + (os ? "---|" : "") + "\n";
-  for (const auto& [name, s] : sums) {
+        (os    ? "slots in view / detected (measured centre) / matched right (any slot, partly hidden ones too) / matched wrong | slot recall (detected / in view)"
+         : tag ? "layout tags visible / used of those / used in all / detections ignored | corner error vs truth RMS / max [px], RMS err/sigma"
+               : "glove err mean / p95 [mm] | static bolts in view / detected / used by PnP") +
+        " | mean time ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|" + (os || tag ? "---|" : "") + "\n";
+  for (const auto& name : ordered_groups(sums)) {
+    const Summary& s = sums.at(name);
     const std::string features =
-        os ? fmt::format("{} / {} / {} / {} | {}", s.slots_in_view, s.slots_detected, s.slots_matched, s.slots_matched_wrong,
-                         s.slots_in_view ? fmt::format("{:.1f} %", 100.0 * s.slots_detected / s.slots_in_view) : "-")
-           : fmt::format("{} / {} | {} / {} / {}", fmt3(s.glove_mean_mm), fmt3(s.glove_p95_mm), s.static_in_view, s.static_detected, s.static_used);
+        os    ? fmt::format("{} / {} / {} / {} | {}", s.slots_in_view, s.slots_detected, s.slots_matched, s.slots_matched_wrong,
+                            s.slots_in_view ? fmt::format("{:.1f} %", 100.0 * s.slots_detected / s.slots_in_view) : "-")
+        : tag ? fmt::format("{} / {} / {} / {} | {} / {}, {}", s.tags_visible, s.tags_visible_used, s.tags_used, s.tags_ignored,
+                            fmt4(s.corner_rms_px), fmt4(s.corner_max_px), fmt3(s.corner_rms_norm))
+              : fmt::format("{} / {} | {} / {} / {}", fmt3(s.glove_mean_mm), fmt3(s.glove_p95_mm), s.static_in_view, s.static_detected, s.static_used);
     md += fmt::format("| {} | {} | {} | {} | {} | {:.1f} % | {} | {} | {} | {} | {} | {} |\n", name, s.n, s.ok, s.alarm, s.failed,
                       s.n ? 100.0 * s.successes / s.n : 0.0, s.confident_wrong, fmt3(s.norm_rms_sigma), fmt3(s.norm_max_sigma),
                       fmt3(s.norm_rms_crb), features, std::isnan(s.mean_ms) ? std::string("-") : fmt::format("{:.0f}", s.mean_ms));
@@ -592,7 +730,8 @@ std::string report_tables(const std::map<std::string, Summary>& sums, const std:
         "chi-square, mean 3 for translation or rotation, 6 for the pose; 3 sigma per component leaves 1 % of poses out):\n\n"
         "| viewpoint | d translation mean / p95 / max | d rotation mean / p95 / max | d pose mean / p95 / max | mean d^2 pose | "
         "RMS err/sigma | > 3 sigma | > 5 sigma (confident wrong) |\n|---|---|---|---|---|---|---|---|\n";
-  for (const auto& [name, s] : sums) {
+  for (const auto& name : ordered_groups(sums)) {
+    const Summary& s = sums.at(name);
     auto cell = [&](size_t k) { return fmt3(s.d_mean[k]) + " / " + fmt3(s.d_p95[k]) + " / " + fmt3(s.d_max[k]); };
     md += fmt::format("| {} | {} | {} | {} | {} | {} | {} | {} |\n", name, cell(0), cell(1), cell(2), fmt3(s.d2_pose_mean),
                       fmt3(s.norm_rms_sigma), s.over_3_sigma, s.confident_wrong);
@@ -600,9 +739,153 @@ std::string report_tables(const std::map<std::string, Summary>& sums, const std:
   return md + "\n";
 }
 
+// Issue 14's goals, per group: success >= 99 % at every ICD viewpoint, no confident wrong
+// pose, and at the close viewpoints mean translation < 0.1 mm and rotation < 0.05 deg. A
+// tilted group (scripts/tag-dataset.sh's steep set) is not an ICD viewpoint: reported, not
+// judged. Sets `all_met` false when an ICD viewpoint misses a goal.
+constexpr double kGoalSuccess = 0.99, kGoalCloseTransMm = 0.1, kGoalCloseRotDeg = 0.05;
+std::string tag_goal_lines(const std::map<std::string, Summary>& sums, json& out, bool& all_met) {
+  std::string md = fmt::format("Goals (issue 14): success >= {:.0f} % at every ICD viewpoint, no confident wrong pose; at the close "
+                               "viewpoints mean translation < {} mm and rotation < {} deg (magnitudes).\n\n",
+                               100 * kGoalSuccess, kGoalCloseTransMm, kGoalCloseRotDeg);
+  all_met = true;
+  for (const auto& name : ordered_groups(sums)) {
+    const Summary& s = sums.at(name);
+    const bool tilted = name.find("tilted") != std::string::npos;
+    const bool close = name.find("close") != std::string::npos;
+    const double rate = s.n ? static_cast<double>(s.successes) / s.n : 0.0;
+    auto verdict = [](bool met) { return met ? "met" : "NOT MET"; };
+    const bool ok_rate = rate >= kGoalSuccess, ok_cw = s.confident_wrong == 0;
+    std::string line = fmt::format("- {}{}: success {:.1f} % ({}), confident wrong {} ({})", name,
+                                   tilted ? " (steep stress set, not an ICD viewpoint: not judged)" : "", 100 * rate,
+                                   verdict(ok_rate), s.confident_wrong, verdict(ok_cw));
+    bool met = ok_rate && ok_cw;
+    json g = {{"success_rate", rate}, {"success_met", ok_rate}, {"confident_wrong", s.confident_wrong}, {"judged", !tilted}};
+    if (close) {
+      const bool ok_t = s.mean_err[3] < kGoalCloseTransMm, ok_r = s.mean_err[7] < kGoalCloseRotDeg;
+      line += fmt::format(", mean translation {} mm ({}), mean rotation {} deg ({})", fmt4(s.mean_err[3]), verdict(ok_t),
+                          fmt4(s.mean_err[7]), verdict(ok_r));
+      met = met && ok_t && ok_r;
+      g["translation_mean_mm"] = s.mean_err[3];
+      g["rotation_mean_deg"] = s.mean_err[7];
+      g["accuracy_met"] = ok_t && ok_r;
+    }
+    g["met"] = met;
+    out[name] = g;
+    if (!tilted) all_met = all_met && met;
+    md += line + "\n";
+  }
+  return md + fmt::format("\nAll goals at the ICD viewpoints: **{}**.\n\n", all_met ? "met" : "NOT MET");
+}
+
+// Accuracy of a tag-board dataset binned by a figure of each capture's truth (the viewing
+// angle, the tags visible): per target and bin, the Summary of its captures.
+using Bins = std::map<std::pair<std::string, int>, std::vector<const Outcome*>>;
+std::string binned_table(const Bins& bins, const std::string& what, const std::function<std::string(int)>& label, json& out) {
+  std::string md = "| target | " + what +
+                   " | captures | success rate | failed / alarm | confident wrong | Trans Mag mean / p95 [mm] | Rot Mag mean / p95 [deg] | "
+                   "tags used of visible |\n|---|---|---|---|---|---|---|---|---|\n";
+  for (const auto& [key, os] : bins) {
+    const Summary s = summarize(os);
+    md += fmt::format("| {} | {} | {} | {:.1f} % | {} / {} | {} | {} / {} | {} / {} | {} / {} |\n", key.first, label(key.second), s.n,
+                      s.n ? 100.0 * s.successes / s.n : 0.0, s.failed, s.alarm, s.confident_wrong, fmt4(s.mean_err[3]),
+                      fmt4(s.p95_err[3]), fmt4(s.mean_err[7]), fmt4(s.p95_err[7]), s.tags_visible_used, s.tags_visible);
+    out.push_back({{"target", key.first}, {"bin", label(key.second)}, {"summary", summary_json(s)}});
+  }
+  return md + "\n";
+}
+
+// Error magnitudes (translation mm left, rotation deg right) against a per-capture figure:
+// blue far, red close (hollow: tilted); circles os_lid, squares workbench; x on the axis:
+// no pose or not ok.
+void plot_tag_scatter(const std::vector<const Outcome*>& outs, const std::function<double(const Outcome&)>& x_of, double x_max,
+                      const std::string& x_label, const std::string& path) {
+  const int W = 1200, H = 520, pw = 540, left = 70, bottom = 60, top = 40;
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  double tmax = 0, rmax = 0;
+  for (const auto* o : outs)
+    if (o->status == "ok" && o->has_pose) {
+      tmax = std::max(tmax, o->trans_mm.norm());
+      rmax = std::max(rmax, o->rot_deg.norm());
+    }
+  const double vmax[2] = {tmax > 0 ? tmax * 1.1 : 1.0, rmax > 0 ? rmax * 1.1 : 1.0};
+  const char* names[2] = {"translation error magnitude [mm]", "rotation error magnitude [deg]"};
+  const int plot_h = H - bottom - top;
+  for (int panel = 0; panel < 2; ++panel) {
+    const int x0 = left + panel * (pw + 60);
+    cv::line(img, {x0, H - bottom}, {x0 + pw, H - bottom}, {0, 0, 0}, 1);
+    cv::line(img, {x0, H - bottom}, {x0, top}, {0, 0, 0}, 1);
+    for (int t = 0; t <= 4; ++t) {
+      const int y = H - bottom - t * plot_h / 4;
+      cv::putText(img, fmt::format("{:.3f}", vmax[panel] * t / 4), {x0 - 60, y + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.4, {0, 0, 0}, 1);
+      cv::putText(img, fmt::format("{:.0f}", x_max * t / 4), {x0 + t * pw / 4 - 8, H - bottom + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.45,
+                  {0, 0, 0}, 1);
+    }
+    cv::putText(img, names[panel], {x0 + 10, top - 8}, cv::FONT_HERSHEY_SIMPLEX, 0.5, {0, 0, 0}, 1);
+    for (const auto* o : outs) {
+      const double xv = x_of(*o);
+      if (std::isnan(xv)) continue;
+      const int x = x0 + static_cast<int>(std::clamp(xv / x_max, 0.0, 1.0) * pw);
+      const cv::Scalar c = o->viewpoint == "close" ? cv::Scalar(0, 0, 220) : cv::Scalar(200, 80, 0);
+      const bool hollow = o->group.find("tilted") != std::string::npos;
+      if (o->status == "ok" && o->has_pose) {
+        const double v = panel == 0 ? o->trans_mm.norm() : o->rot_deg.norm();
+        const int y = H - bottom - static_cast<int>(std::min(1.0, v / vmax[panel]) * plot_h);
+        const int fill = hollow ? 1 : cv::FILLED;
+        if (o->target == "workbench") cv::rectangle(img, {x - 4, y - 4}, {x + 4, y + 4}, c, fill);
+        else cv::circle(img, {x, y}, 4, c, fill);
+      } else {
+        cv::drawMarker(img, {x, H - bottom - 8}, c, cv::MARKER_TILTED_CROSS, 10, 2);
+      }
+    }
+  }
+  cv::putText(img, "x: " + x_label + "; blue far, red close, hollow tilted; circle os_lid, square workbench; x mark: not ok",
+              {10, H - 12}, cv::FONT_HERSHEY_SIMPLEX, 0.45, {0, 0, 0}, 1);
+  cv::imwrite(path, img);
+}
+
+// The tag-board sections of the report: goals, accuracy against the viewing angle and
+// against the tags visible (tables and plots), the captures whose visible tags were not all
+// used. Returns the plots' names.
+std::string tag_sections(const std::vector<const Outcome*>& all, const std::map<std::string, Summary>& sums,
+                         const std::filesystem::path& out, json& j, std::string& md, bool& goals_met) {
+  json goals = json::object();
+  md += tag_goal_lines(sums, goals, goals_met);
+  j["goals"] = goals;
+  j["goals_met"] = goals_met;
+  Bins by_angle, by_tags;
+  double angle_max = 60;
+  for (const auto* o : all) {
+    if (o->status == "unreadable" || std::isnan(o->view_angle_deg)) continue;
+    by_angle[{o->target, static_cast<int>(std::floor(o->view_angle_deg / 10.0))}].push_back(o);
+    by_tags[{o->target, o->tags_visible}].push_back(o);
+    angle_max = std::max(angle_max, 10.0 * std::ceil(o->view_angle_deg / 10.0));
+  }
+  json ja = json::array(), jt = json::array();
+  md += "Accuracy against the viewing angle (between the board normal and the line of sight to its origin, true pose; bins "
+        "10 deg wide):\n\n" +
+        binned_table(by_angle, "viewing angle [deg]", [](int b) { return fmt::format("{}-{}", 10 * b, 10 * b + 10); }, ja);
+  md += "Accuracy against the layout tags visible (all four corners in the image and, where the truth records occluders, "
+        "none hidden; true pose):\n\n" +
+        binned_table(by_tags, "tags visible", [](int b) { return std::to_string(b); }, jt);
+  j["accuracy_vs_viewing_angle"] = ja;
+  j["accuracy_vs_tags_visible"] = jt;
+  plot_tag_scatter(all, [](const Outcome& o) { return o.view_angle_deg; }, angle_max, "viewing angle [deg]",
+                   (out / "error_vs_viewing_angle.png").string());
+  plot_tag_scatter(all, [](const Outcome& o) { return o.status == "unreadable" ? NAN : static_cast<double>(o.tags_visible); }, 4.0,
+                   "layout tags visible", (out / "error_vs_tags_visible.png").string());
+  std::string missed;
+  for (const auto* o : all)
+    if (!o->tags_missed.empty()) missed += fmt::format("| {} | {} | {} | {} |\n", o->capture, o->group, o->status, fmt::join(o->tags_missed, ", "));
+  if (!missed.empty())
+    md += "Layout tags visible at the true pose but not used by the pose:\n\n| capture | group | status | tag ids |\n|---|---|---|---|\n" +
+          missed + "\n";
+  return ", `error_vs_viewing_angle.png`, `error_vs_tags_visible.png`";
+}
+
 std::map<std::string, Summary> by_viewpoint(const std::vector<const Outcome*>& os) {
   std::map<std::string, std::vector<const Outcome*>> by;
-  for (const auto* o : os) by[o->viewpoint].push_back(o);
+  for (const auto* o : os) by[o->group.empty() ? o->viewpoint : o->group].push_back(o);
   std::map<std::string, Summary> sums;
   for (const auto& [name, v] : by) sums[name] = summarize(v);
   return sums;
@@ -659,14 +942,21 @@ int eval_tool_main(int argc, char** argv) {
       unreadable[i] = e.what();
     }
   }
-  if (targets.size() > 1) {
+  const bool tags = !targets.empty() && std::all_of(targets.begin(), targets.end(), is_tag_board);
+  if (targets.size() > 1 && !tags) {
     std::fprintf(stderr, "sta-eval: %s holds captures of %s: evaluate one target at a time\n", dataset.c_str(),
                  fmt::format("{}", fmt::join(targets, ", ")).c_str());
     return 2;
   }
-  const std::string target = targets.empty() ? "unknown" : *targets.begin();
+  const std::string target = targets.empty() ? "unknown" : targets.size() > 1 ? kBothBoards : *targets.begin();
+  if (variants && tags) {
+    std::fprintf(stderr, "sta-eval: --variants compares the circle-centre PnP variants; tag corners are points: leave it out for %s\n",
+                 target.c_str());
+    return 2;
+  }
   const CirclePnpOptions& pnp = target == "os_container" ? base.os_container.pnp : base.bit_carousel.pnp;
   std::vector<Variant> vs = {{pnp.center_model, pnp.distortion}};
+  auto variant_name = [&](size_t v) { return tags ? std::string("tag corners as points") : vs[v].name(); };
   if (variants)
     for (const auto cm : {CenterModel::kEllipseCenter, CenterModel::kPointProjection})
       for (const auto dh : {DistortionHandling::kInModel, DistortionHandling::kUndistortedPoints})
@@ -755,8 +1045,8 @@ int eval_tool_main(int argc, char** argv) {
     std::vector<const Outcome*> all;
     for (const auto& o : results[v]) all.push_back(&o);
     const auto sums = by_viewpoint(all);
-    j["variants"][vs[v].name()] = sums_json(sums);
-    md += "## " + std::string(v == 0 ? "Default variant: " : "Variant: ") + vs[v].name() + (set_counts.size() > 1 ? ", every set together" : "") +
+    j["variants"][variant_name(v)] = sums_json(sums);
+    md += "## " + std::string(v == 0 ? "Default variant: " : "Variant: ") + variant_name(v) + (set_counts.size() > 1 ? ", every set together" : "") +
           "\n\n" + report_tables(sums, target, v == 0);
     if (v != 0) continue;
     for (const auto& [name, s] : sums) confident_wrong_default += s.confident_wrong;
@@ -772,7 +1062,17 @@ int eval_tool_main(int argc, char** argv) {
         const auto ss = by_viewpoint(in);
         j["sets"][set] = sums_json(ss);
         md += "## Set: " + set + "\n\n" + report_tables(ss, target, true);
+        if (tags) {
+          bool met = true;
+          json g = json::object();
+          md += tag_goal_lines(ss, g, met);
+          j["set_goals"][set] = g;
+        }
       }
+    if (tags) {
+      bool met = true;
+      plots += tag_sections(all, sums, out, j, md, met);
+    }
     if (target == "os_container") {
       const auto bins = success_vs_prior(all);
       json jb = json::array();
@@ -791,7 +1091,7 @@ int eval_tool_main(int argc, char** argv) {
     std::string bad;
     for (const auto& o : results[0])
       if (o.status != "ok" || (o.has_pose && o.confident_wrong()))
-        bad += "| " + o.capture + " | " + o.viewpoint + " | " + o.status + " | " + fmt3(o.sun_el) + " | " + o.error + " |\n";
+        bad += "| " + o.capture + " | " + o.group + " | " + o.status + " | " + fmt3(o.sun_el) + " | " + o.error + " |\n";
     if (!bad.empty()) md += "Captures not ok or confidently wrong:\n\n| capture | viewpoint | status | sun el | reason |\n|---|---|---|---|---|\n" + bad + "\n";
     std::string missed;
     for (const auto& o : results[0]) {
@@ -823,7 +1123,17 @@ int eval_tool_main(int argc, char** argv) {
       e["success"] = o.success();
     }
     if (o.has_glove) e["glove_err_mm"] = {o.glove_err_mm.x(), o.glove_err_mm.y()};
-    if (target == "os_container") {
+    if (tags) {
+      e["target"] = o.target;
+      e["group"] = o.group;
+      if (!std::isnan(o.view_angle_deg)) e["viewing_angle_deg"] = o.view_angle_deg;
+      e["tags_visible"] = o.tags_visible;
+      e["tags_visible_used"] = o.tags_visible_used;
+      e["tags_used"] = o.tags_used;
+      e["tags_ignored"] = o.tags_ignored;
+      e["tags_missed"] = o.tags_missed;
+      if (o.corners) e["corner_error_rms_px"] = std::sqrt(o.corner_sq_px / o.corners);
+    } else if (target == "os_container") {
       e["slots_in_view"] = o.slots_in_view;
       e["slots_detected"] = o.slots_detected;
       e["slots_matched"] = o.slots_matched;
@@ -843,7 +1153,9 @@ int eval_tool_main(int argc, char** argv) {
   write_file_atomic(out / "eval.md", md);
   std::fputs(md.c_str(), stdout);
   std::printf("written: %s/{eval.json,eval.md,error_vs_viewpoint.png,error_vs_sun_elevation.png%s}\n", out.string().c_str(),
-              target == "os_container" ? ",success_vs_prior_error.png" : "");
+              target == "os_container" ? ",success_vs_prior_error.png"
+              : tags                   ? ",error_vs_viewing_angle.png,error_vs_tags_visible.png"
+                                       : "");
   return unreadable_list.empty() && confident_wrong_default == 0 ? 0 : 1;
 }
 
