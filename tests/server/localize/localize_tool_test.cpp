@@ -122,15 +122,18 @@ TEST(StaLocalize, NonOrthonormalPriorIsExit2AndWritesNothing) {
 
 TEST(StaLocalize, TargetWithoutALocalizerYetFailsHonestly) {
   ASSERT_TRUE(fs::exists(sim_capture() / "capture.json"));
+  // rga is the one target without a localizer (two views or more, its prior a base pose).
   const fs::path d = edited_copy("other_target", [](json& m, const fs::path&) {
-    m["target"] = "os_lid";
+    m["target"] = "rga";
+    m["views"].push_back(m["views"][0]);
+    m["prior"] = {{"T_base_target", m["prior"]["T_cam_target"]}};
     m.erase("truth");
   });
   const auto r = run("localize " + d.string());
   EXPECT_EQ(r.rc, 1) << r.out;
   const json res = read_json(d / "result.json");
   EXPECT_EQ(res["status"], "failed");
-  EXPECT_NE(res["error"].get<std::string>().find("not implemented for target os_lid"), std::string::npos);
+  EXPECT_NE(res["error"].get<std::string>().find("not implemented for target rga"), std::string::npos);
   EXPECT_FALSE(res.contains("T_cam_target"));
 }
 

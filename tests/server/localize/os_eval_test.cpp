@@ -33,20 +33,9 @@ const fs::path& os_far() {
   return dir;
 }
 
-const std::array<std::string, 8> kComponents = {"Trans X [mm]", "Trans Y [mm]", "Trans Z [mm]", "Trans Mag [mm]",
-                                                "Rot X [deg]",  "Rot Y [deg]",  "Rot Z [deg]",  "Rot Mag [deg]"};
-
-// |error| components (mm, deg) in kComponents order, from an estimate and the truth.
-std::array<double, 8> abs_errors(const Pose& est, const Pose& truth) {
-  const PoseError e = pose_error(est, truth);
-  const Eigen::Vector3d t = e.translation_m * 1000.0, r = e.rotation_rad * 180.0 / M_PI;
-  return {std::abs(t.x()), std::abs(t.y()), std::abs(t.z()), t.norm(), std::abs(r.x()), std::abs(r.y()), std::abs(r.z()), r.norm()};
-}
-
-double nearest_rank_p95(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[static_cast<size_t>(std::ceil(0.95 * static_cast<double>(v.size()))) - 1];
-}
+using test::abs_errors;
+using test::kComponents;
+using test::nearest_rank_p95;
 
 struct Expected {
   int n = 0, successes = 0, confident_wrong = 0;
@@ -98,21 +87,8 @@ TEST(StaEvalOs, Table2PerSetRecomputedFromTruthOnGivenResults) {
     LocalizationResult r;
     r.target = "os_container";
     r.status = k.status;
-    if (k.status != "failed") {
-      const Eigen::Vector3d rv = k.dr_deg * M_PI / 180.0;
-      const Eigen::Matrix3d dR = rv.norm() > 0 ? Eigen::AngleAxisd(rv.norm(), rv.normalized()).toRotationMatrix() : Eigen::Matrix3d::Identity();
-      r.T_cam_target = make_pose(dR * truth.linear(), truth.translation() + k.dt_mm / 1000.0);
-      Eigen::Matrix<double, 6, 6> C = Eigen::Matrix<double, 6, 6>::Zero();
-      for (int i = 0; i < 3; ++i) {
-        C(i, i) = std::pow(deg2rad(k.sigma_r_deg), 2);
-        C(3 + i, 3 + i) = std::pow(k.sigma_t_mm / 1000.0, 2);
-      }
-      r.covariance_6x6 = C;
-      r.diagnostics["crb_sigma_rotvec_rad_t_m"] = {deg2rad(k.sigma_r_deg) / 2, deg2rad(k.sigma_r_deg) / 2, deg2rad(k.sigma_r_deg) / 2,
-                                                   k.sigma_t_mm / 2000.0, k.sigma_t_mm / 2000.0, k.sigma_t_mm / 2000.0};
-    } else {
-      r.error = "synthetic failure";
-    }
+    if (k.status != "failed") r = test::result_off_truth("os_container", k.status, truth, k.dt_mm, k.dr_deg, k.sigma_t_mm, k.sigma_r_deg);
+    else r.error = "synthetic failure";
     std::ofstream(d / "result.json") << result_to_json(r).dump(2);
     // The expectation, from the truth and the estimate as written.
     const std::string set = k.seed >= 1001 ? "held-out" : k.seed <= 99 ? "development" : "other";

@@ -2,6 +2,7 @@
 // tool, read a JSON file, render one simulated far capture once per test binary.
 #pragma once
 
+#include "algorithms/geometry/pose.hpp"
 #include "protocol/capture/capture_format.hpp"
 #include "tests/test_support.hpp"
 
@@ -10,12 +11,16 @@
 
 #include <sys/wait.h>
 
+#include <algorithm>
+#include <array>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <functional>
 #include <sstream>
 #include <string>
+#include <vector>
 
 namespace sta::test {
 
@@ -67,6 +72,56 @@ inline std::filesystem::path sim_os_capture(const std::string& name, const std::
         " --sun 20,40 --supersample 3 --threads 2 --out " + d.string());
   }
   return d;
+}
+
+// A simulated tag-board capture (os_lid or workbench, sun 20,40) in test-scratch/NAME,
+// rendered when absent. The binaries that share one NAME share its rendering.
+inline std::filesystem::path sim_tag_capture(const std::string& name, const std::string& target, const std::string& viewpoint,
+                                             int seed) {
+  const std::filesystem::path d = std::filesystem::path(STA_BINARY_DIR) / "test-scratch" / name;
+  if (!std::filesystem::exists(d / "capture.json")) {
+    std::filesystem::create_directories(d.parent_path());
+    run("sim capture --target " + target + " --viewpoint " + viewpoint + " --seed " + std::to_string(seed) +
+        " --sun 20,40 --supersample 3 --threads 2 --out " + d.string());
+  }
+  return d;
+}
+
+// The error components sta-eval tables, in its order and with its names: |error| in mm and
+// deg from an estimate and the truth (ICD definitions), and the nearest-rank 95th percentile.
+inline const std::array<std::string, 8> kComponents = {"Trans X [mm]", "Trans Y [mm]", "Trans Z [mm]", "Trans Mag [mm]",
+                                                       "Rot X [deg]",  "Rot Y [deg]",  "Rot Z [deg]",  "Rot Mag [deg]"};
+inline std::array<double, 8> abs_errors(const Pose& est, const Pose& truth) {
+  const PoseError e = pose_error(est, truth);
+  const Eigen::Vector3d t = e.translation_m * 1000.0, r = e.rotation_rad * 180.0 / M_PI;
+  return {std::abs(t.x()), std::abs(t.y()), std::abs(t.z()), t.norm(), std::abs(r.x()), std::abs(r.y()), std::abs(r.z()), r.norm()};
+}
+inline double nearest_rank_p95(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[static_cast<size_t>(std::ceil(0.95 * static_cast<double>(v.size()))) - 1];
+}
+
+// A result of `status` whose pose is `truth` moved by dt_mm and turned by the rotation vector
+// dr_deg, with a diagonal covariance of these sigmas and a CRB half of them: the estimates
+// sta-eval --results is checked on.
+inline LocalizationResult result_off_truth(const std::string& target, const std::string& status, const Pose& truth,
+                                           const Eigen::Vector3d& dt_mm, const Eigen::Vector3d& dr_deg, double sigma_t_mm,
+                                           double sigma_r_deg) {
+  LocalizationResult r;
+  r.target = target;
+  r.status = status;
+  const Eigen::Vector3d rv = dr_deg * M_PI / 180.0;
+  const Eigen::Matrix3d dR = rv.norm() > 0 ? Eigen::AngleAxisd(rv.norm(), rv.normalized()).toRotationMatrix() : Eigen::Matrix3d::Identity();
+  r.T_cam_target = make_pose(dR * truth.linear(), truth.translation() + dt_mm / 1000.0);
+  Eigen::Matrix<double, 6, 6> C = Eigen::Matrix<double, 6, 6>::Zero();
+  for (int i = 0; i < 3; ++i) {
+    C(i, i) = std::pow(deg2rad(sigma_r_deg), 2);
+    C(3 + i, 3 + i) = std::pow(sigma_t_mm / 1000.0, 2);
+  }
+  r.covariance_6x6 = C;
+  const double sr = deg2rad(sigma_r_deg) / 2, st = sigma_t_mm / 2000.0;
+  r.diagnostics["crb_sigma_rotvec_rad_t_m"] = {sr, sr, sr, st, st, st};
+  return r;
 }
 
 // The truth pose of a capture folder (truth.T_cam_target).
