@@ -535,7 +535,9 @@ TEST(Egsed, TagBoardBadInputIsRejectedNamingWhatIsWrong) {
     EXPECT_NE(r.j.value("error", "").find(reason), std::string::npos) << r.j.dump();
   }
   EXPECT_EQ(count_captures(s.archive), 0);
-  // From the home pose the lid is out of view: no tag, so `failed` with the reason, archived.
+  // Turned away from the lid (0.45 m to its side of home): no tag, so `failed` with the reason, archived.
+  ASSERT_EQ(console(s, {"send", "move", "--T_base_flange", "[[0,0,1,0.40],[-1,0,0,0.45],[0,-1,0,0.30],[0,0,0,1]]"}).code, 0)
+      << s.log();
   const auto none = console(s, {"send", "localize", "--target", "os_lid"}, 300s, 60);
   ASSERT_TRUE(none.j.is_object()) << none.out << none.err << s.log();
   EXPECT_EQ(none.j["outcome"], "succeeded") << none.j.dump();
