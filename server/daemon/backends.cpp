@@ -113,10 +113,11 @@ Hardware make_hardware(const DaemonConfig& config, const Icd& icd) {
           {"sun", {{"azimuth_deg", p.spec.sun_azimuth_deg}, {"elevation_deg", p.spec.sun_elevation_deg}}},
           {"seed", sim.seed}};
     }
-    hw.truth = [truths](const std::string& t) -> std::optional<nlohmann::json> {
-      const auto it = truths.find(t);
-      if (it == truths.end()) return std::nullopt;
-      return it->second;
+    // A world target that is not rendered (the OS a lid is placed on) has its pose only.
+    hw.truth = [truths, world_poses = sim.world_T_base_target](const std::string& t) -> std::optional<nlohmann::json> {
+      if (const auto it = truths.find(t); it != truths.end()) return it->second;
+      if (const auto it = world_poses.find(t); it != world_poses.end()) return nlohmann::json{{"T_base_target", pose_to_json(it->second)}};
+      return std::nullopt;
     };
     hw.true_T_base_flange = pose;
   } else {
