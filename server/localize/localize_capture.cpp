@@ -333,6 +333,7 @@ void localize_tag_board(const Capture& c, const Icd& icd, const PreprocessedCapt
                         {"decision_margin", t.decision_margin}, {"refined_on_radiance", t.refined}, {"corners_px", corners},
                         {"corner_sigma_px", t.corner_sigma_px}};
     if (!t.rejected.empty()) e["ignored"] = t.rejected;
+    if (!t.refine_failure.empty()) e["refine_failure"] = t.refine_failure;  // libapriltag's corners kept, and why
     tags.push_back(e);
   }
   const auto& st = L.detector;
