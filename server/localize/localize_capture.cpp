@@ -315,11 +315,12 @@ void localize_tag_board(const Capture& c, const Icd& icd, const PreprocessedCapt
   const TagBoardModel& model = tag_board_model(icd, c.manifest.target);
   auto L = tag_board::localize(pre.image.tonemapped, pre.image.radiance, pre.invalid, c.camera, model,
                                *c.manifest.prior_T_cam_target, opt.tag_board);
-  // No layout tag, no pose: a capture without one is `failed`, saying what was seen instead.
+  // No layout tag, no pose: a capture without one is `failed`, saying what was seen instead
+  // (the localizer's own sentence, if any, after it).
   if (L.used_tags.empty()) {
     L.status = "failed";
     L.T_cam_target.reset();
-    if (L.error.empty()) L.error = no_layout_tag_error(model, L.detector);
+    L.error = no_layout_tag_error(model, L.detector) + (L.error.empty() ? "" : " (" + L.error + ")");
   }
   adopt_pose_estimate(L, r);
   auto& d = r.diagnostics;

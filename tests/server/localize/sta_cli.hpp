@@ -75,14 +75,15 @@ inline std::filesystem::path sim_os_capture(const std::string& name, const std::
 }
 
 // A simulated tag-board capture (os_lid or workbench, sun 20,40) in test-scratch/NAME,
-// rendered when absent. The binaries that share one NAME share its rendering.
+// rendered when absent. The binaries that share one NAME share its rendering. The default
+// supersampling (8): at 3 the tags' edges alias enough to move their corners ~0.8 px.
 inline std::filesystem::path sim_tag_capture(const std::string& name, const std::string& target, const std::string& viewpoint,
                                              int seed) {
   const std::filesystem::path d = std::filesystem::path(STA_BINARY_DIR) / "test-scratch" / name;
   if (!std::filesystem::exists(d / "capture.json")) {
     std::filesystem::create_directories(d.parent_path());
     run("sim capture --target " + target + " --viewpoint " + viewpoint + " --seed " + std::to_string(seed) +
-        " --sun 20,40 --supersample 3 --threads 2 --out " + d.string());
+        " --sun 20,40 --threads 2 --out " + d.string());
   }
   return d;
 }
