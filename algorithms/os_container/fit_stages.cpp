@@ -538,10 +538,15 @@ std::vector<SlotDetection> guided_slot_search(const FitImages& img, const Camera
       d.rough_px = gs.predicted;
       d.radius_px = f * model.chamfer_radius_m / p.z();
       d.center_px = g.ray_fit->ellipse.center;
-      if (g.model_fit) {
-        d.center_px = g.model_fit->ellipse.center;
-        d.center_undist_px = g.model_fit->undistorted->center;
-        d.sigma_px = std::sqrt(0.5 * g.model_fit->center_covariance.trace());
+      // Measured only when the step fit agrees with the edge the pixels show (a shadow edge
+      // across its band pulls it: slot_detector.hpp agreed_center).
+      if (const auto agreed = g.model_fit ? agreed_center(img.radiance, img.invalid, g.model_fit->ellipse,
+                                                          std::sqrt(0.5 * g.model_fit->center_covariance.trace()), blur)
+                                          : std::nullopt) {
+        d.center_px = g.model_fit->ellipse.center + agreed->shift_px;
+        d.center_undist_px = g.model_fit->undistorted->center + undistort_pixel(cam, d.center_px) -
+                             undistort_pixel(cam, g.model_fit->ellipse.center);
+        d.sigma_px = agreed->sigma_px;
       }
       finds.push_back(d);
       break;

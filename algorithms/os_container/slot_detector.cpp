@@ -146,6 +146,39 @@ DarkSpot dark_spot(const cv::Mat& radiance, const cv::Mat& invalid, const Eigen:
   return out;
 }
 
+// Median over angles of the ratio, along the same ray, of the mean radiance over the radii
+// [in0, in1] to that over [out0, out1] about c (NaN with fewer than half the rays usable): a
+// material's albedo against its neighbour's in the same light. A cast shadow that takes part
+// of a slot darkens both ends of its rays alike, where a ratio of medians over all angles
+// would compare a shaded inside with a sunlit outside.
+double ray_ratio(const cv::Mat& radiance, const cv::Mat& invalid, const Eigen::Vector2d& c, double in0, double in1,
+                 double out0, double out1) {
+  constexpr int kAngles = 48;
+  std::vector<double> ratios;
+  ratios.reserve(kAngles);
+  auto mean_along = [&](const Eigen::Vector2d& dir, double r0, double r1, double& m) {
+    const int n = std::max(2, static_cast<int>(std::ceil(r1 - r0)) + 1);
+    double sum = 0.0;
+    for (int j = 0; j < n; ++j) {
+      const Eigen::Vector2d p = c + (r0 + (r1 - r0) * j / (n - 1)) * dir;
+      if (invalid_at(invalid, p.x(), p.y())) return false;
+      const auto v = sample_bilinear(radiance, p.x(), p.y());
+      if (!v) return false;
+      sum += *v;
+    }
+    m = sum / n;
+    return true;
+  };
+  for (int k = 0; k < kAngles; ++k) {
+    const double a = 2.0 * std::numbers::pi * (k + 0.5) / kAngles;
+    const Eigen::Vector2d dir(std::cos(a), std::sin(a));
+    double in = 0, out = 0;
+    if (mean_along(dir, in0, in1, in) && mean_along(dir, out0, out1, out) && out > 0) ratios.push_back(in / out);
+  }
+  if (2 * static_cast<int>(ratios.size()) < kAngles) return std::numeric_limits<double>::quiet_NaN();
+  return median(std::move(ratios));
+}
+
 // Statistics of a profile over the radii [r0, r1] (NaN samples left out).
 double profile_stat(const std::vector<double>& prof, double step, double r0, double r1, int kind /* -1 min, 0 median, 1 max */) {
   std::vector<double> v;
@@ -197,6 +230,127 @@ ExpectedSlotSize expected_slot_size(const CameraModel& cam, const OsContainerMod
   s.boss_min_px = f * model.chamfer_radius_m / z_hi - s.blur_px - 1.0;
   s.boss_max_px = f * model.chamfer_radius_m / z_lo + s.blur_px + 1.0;
   return s;
+}
+
+EdgeAgreement edge_agreement(const cv::Mat& radiance, const cv::Mat& invalid, const Ellipse2& fit, double blur_px,
+                             int polarity, int rays, double min_step_ratio) {
+  EdgeAgreement out;
+  const double b = std::max(blur_px, 0.7);
+  const double w = 3.0 * b + 2.0;       // window either side of the fitted edge
+  const double s = 1.5 * b + 1.0;       // the step is read this far either side of its position
+  constexpr double kStep = 0.25;
+  const int n = static_cast<int>(std::ceil((w + s + 1.0) / kStep));
+  const double ca = std::cos(fit.angle_rad), sa = std::sin(fit.angle_rad);
+  const double min_step = std::log(min_step_ratio);
+  std::vector<double> f(static_cast<size_t>(2 * n + 1));
+  std::vector<Eigen::Vector3d> rows;  // (1, n_x, n_y)
+  std::vector<double> offs;
+  for (int k = 0; k < rays; ++k) {
+    const double phi = 2.0 * std::numbers::pi * (k + 0.5) / rays;
+    const Eigen::Vector2d q(fit.semi_major * std::cos(phi), fit.semi_minor * std::sin(phi));
+    const Eigen::Vector2d p = fit.center + Eigen::Vector2d(ca * q.x() - sa * q.y(), sa * q.x() + ca * q.y());
+    const Eigen::Vector2d g(std::cos(phi) / fit.semi_major, std::sin(phi) / fit.semi_minor);
+    const Eigen::Vector2d nrm = Eigen::Vector2d(ca * g.x() - sa * g.y(), sa * g.x() + ca * g.y()).normalized();
+    bool usable = true;
+    for (int j = -n; j <= n && usable; ++j) {
+      const Eigen::Vector2d x = p + j * kStep * nrm;
+      const auto v = sample_bilinear(radiance, x.x(), x.y());
+      if (!v || invalid_at(invalid, x.x(), x.y())) usable = false;
+      else f[static_cast<size_t>(j + n)] = std::log(std::max(static_cast<double>(*v), 1e-6));
+    }
+    if (!usable) continue;
+    ++out.rays;
+    // The derivative over +-1 px (the log of a dark hole is noisy), strongest in the window.
+    const int d = static_cast<int>(std::lround(1.0 / kStep)), jw = static_cast<int>(w / kStep);
+    auto deriv = [&](int j) { return polarity * (f[static_cast<size_t>(j + n + d)] - f[static_cast<size_t>(j + n - d)]); };
+    int best = 0;
+    double best_d = -1e300;
+    for (int j = -jw; j <= jw; ++j)
+      if (const double dv = deriv(j); dv > best_d) best_d = dv, best = j;
+    if (best == -jw || best == jw) continue;  // still rising at the window's end: no edge in it
+    const int js = static_cast<int>(std::lround(s / kStep));
+    const int lo = std::max(-n, best - js), hi = std::min(n, best + js);
+    if (polarity * (f[static_cast<size_t>(hi + n)] - f[static_cast<size_t>(lo + n)]) < min_step) continue;
+    const double dm = deriv(best - 1), d0 = deriv(best), dp = deriv(best + 1), den = dm - 2 * d0 + dp;
+    const double sub = den < 0 ? std::clamp(0.5 * (dm - dp) / den, -0.5, 0.5) : 0.0;
+    ++out.with_edge;
+    rows.emplace_back(1.0, nrm.x(), nrm.y());
+    offs.push_back((best + sub) * kStep);
+  }
+  if (rows.size() < 8) return out;
+  // Least squares in (c0, shift), then once more without the rays beyond 3 robust sigmas (a
+  // ray that took a shadow's edge near the rim).
+  std::vector<char> keep(rows.size(), 1);
+  Eigen::Vector3d x = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d N = Eigen::Matrix3d::Zero();
+  double rms = 0.0;
+  int m = 0;
+  for (int round = 0; round < 2; ++round) {
+    N.setZero();
+    Eigen::Vector3d r = Eigen::Vector3d::Zero();
+    for (size_t i = 0; i < rows.size(); ++i)
+      if (keep[i]) N += rows[i] * rows[i].transpose(), r += rows[i] * offs[i];
+    if (std::abs(N.determinant()) < 1e-9) return out;
+    x = N.ldlt().solve(r);
+    std::vector<double> res;
+    for (size_t i = 0; i < rows.size(); ++i) res.push_back(std::abs(offs[i] - rows[i].dot(x)));
+    const double lim = std::max(3.0 * 1.4826 * median(res), 0.3);
+    double ss = 0.0;
+    m = 0;
+    for (size_t i = 0; i < rows.size(); ++i) {
+      keep[i] = res[i] <= lim;
+      if (keep[i] && round == 1) ss += res[i] * res[i], ++m;
+    }
+    if (round == 1) rms = m > 3 ? std::sqrt(ss / (m - 3)) : std::numeric_limits<double>::quiet_NaN();
+  }
+  if (!(m >= 8) || !std::isfinite(rms)) return out;
+  out.shift_px = x.tail<2>();
+  out.radius_offset_px = x[0];
+  const Eigen::Matrix3d cov = N.ldlt().solve(Eigen::Matrix3d::Identity()) * (rms * rms);
+  out.shift_sigma_px = std::sqrt(0.5 * (cov(1, 1) + cov(2, 2)));
+  out.residual_rms_px = rms;
+  return out;
+}
+
+std::optional<AgreedCenter> agreed_center(const cv::Mat& radiance, const cv::Mat& invalid, const Ellipse2& fit,
+                                          double fit_sigma_px, double blur_px, int polarity) {
+  // At least half the fitted edge must show the step. The rays' own sampling (bilinear
+  // interpolation locks them towards the pixel grid) leaves their centre within about 0.1 px
+  // of a clean edge's, so a shift within kAgreePx or 2.5 of its sigmas is agreement (clean
+  // rims measured: up to 0.06 px and 2.4 sigmas; rims pulled by a shadow edge 0.16-3 px).
+  // Their residuals about the edge they settle on are a few tenths of a pixel on a rim
+  // (0.12-0.16 px measured on clean ones): a larger scatter is not one circle.
+  constexpr double kAgreePx = 0.1, kRayBiasPx = 0.1, kAgreeSigmas = 2.5, kMaxRimRmsPx = 0.6, kFollowPx = 0.5;
+  auto usable = [](const EdgeAgreement& a) { return a.rays > 0 && 2 * a.with_edge >= a.rays && std::isfinite(a.shift_sigma_px); };
+  EdgeAgreement a = edge_agreement(radiance, invalid, fit, blur_px, polarity);
+  if (!usable(a)) return std::nullopt;
+  AgreedCenter c;
+  c.sigma_px = fit_sigma_px;
+  const double shift = a.shift_px.norm();
+  if (shift <= std::max(kAgreePx, kAgreeSigmas * a.shift_sigma_px))
+    return a.residual_rms_px <= kMaxRimRmsPx ? std::optional<AgreedCenter>(c) : std::nullopt;
+  // A few tenths of a pixel: which of the two is right is not known (the rays' own bias is
+  // of that order where the shading varies along the rim): the claim covers both.
+  if (shift < kFollowPx) {
+    c.sigma_px = std::hypot(fit_sigma_px, shift);
+    return a.residual_rms_px <= kMaxRimRmsPx ? std::optional<AgreedCenter>(c) : std::nullopt;
+  }
+  // Pulled: follow the rays' edge (a shift of several pixels leaves part of the edge outside
+  // the first window) until it stays.
+  Ellipse2 e = fit;
+  for (int it = 0; it < 4; ++it) {
+    e.center += a.shift_px;
+    c.shift_px += a.shift_px;
+    e.semi_major = std::max(1.0, e.semi_major + a.radius_offset_px);
+    e.semi_minor = std::max(1.0, e.semi_minor + a.radius_offset_px);
+    if (a.shift_px.norm() < 0.05) break;
+    a = edge_agreement(radiance, invalid, e, blur_px, polarity);
+    if (!usable(a)) return std::nullopt;
+  }
+  // It must settle, on one circle.
+  if (a.shift_px.norm() > std::max(kAgreePx, kAgreeSigmas * a.shift_sigma_px) || a.residual_rms_px > kMaxRimRmsPx) return std::nullopt;
+  c.sigma_px = std::hypot(a.shift_sigma_px, kRayBiasPx);
+  return c;
 }
 
 std::vector<SlotDetection> detect_slots(const cv::Mat& tonemapped, const cv::Mat& radiance, const cv::Mat& invalid,
@@ -326,7 +480,11 @@ std::vector<SlotDetection> detect_slots(const cv::Mat& tonemapped, const cv::Mat
     // Content from the rings' levels, radii on the target (metres) times k.
     auto band = [&](double r0_m, double r1_m, int kind) { return profile_stat(prof, step, k * r0_m, k * r1_m, kind); };
     const double chamfer = band(Rh + 0.25 * (Rb - Rh), Rb - 0.25 * (Rb - Rh), 0);
-    const double hole_inside = band(0.3 * Rh, 0.85 * Rh, 0);
+    // The hole's inside and the cap against the chamfer, ray by ray (in the same light).
+    const double chamfer_r0 = k * (Rh + 0.25 * (Rb - Rh)), chamfer_r1 = k * (Rb - 0.25 * (Rb - Rh));
+    const double hole_ratio = ray_ratio(radiance, invalid, centre, k * 0.3 * Rh, k * 0.85 * Rh, chamfer_r0, chamfer_r1);
+    const double cap_ratio = ray_ratio(radiance, invalid, centre, k * (Rz + 0.25 * (Rk - Rz)), k * (Rk - 0.25 * (Rk - Rz)),
+                                       chamfer_r0, chamfer_r1);
     const double cap = band(Rz + 0.25 * (Rk - Rz), Rk - 0.25 * (Rk - Rz), 1);
     const DarkSpot core = dark_spot(radiance, invalid, centre, k * (Rk - 0.5 * Rz), std::max(1.0, step), dark_core);
     const double rim_inside = band(Rk, Rh, -1);
@@ -339,8 +497,8 @@ std::vector<SlotDetection> detect_slots(const cv::Mat& tonemapped, const cv::Mat
     SlotDetection& d = c.d;
     d.rough_px = centre;
     d.radius_px = big.major;
-    if (hole_inside < dark_hole * chamfer) d.content = SlotContent::kEmpty;
-    else if (cap > bright_cap * chamfer && core.q10 < dark_core * cap && core.n_dark > 0) {
+    if (hole_ratio < dark_hole) d.content = SlotContent::kEmpty;
+    else if (cap_ratio > bright_cap && core.q10 < dark_core * cap && core.n_dark > 0) {
       d.content = SlotContent::kTube;
       c.core_px = core.centroid;
     }
@@ -387,9 +545,16 @@ std::vector<SlotDetection> detect_slots(const cv::Mat& tonemapped, const cv::Mat
       if (!ec || !ec->undistorted || std::abs(ec->ellipse.semi_major / (c.k * d.feature_radius_m) - 1.0) >= 0.2 ||
           (ec->ellipse.center - start).norm() >= 0.3 * c.k * Rb)
         return false;
-      d.center_px = ec->ellipse.center;
-      d.center_undist_px = ec->undistorted->center;
-      d.sigma_px = std::sqrt(0.5 * ec->center_covariance.trace());
+      // The fit must agree with the edge the rays see in the log radiance (a cast shadow's
+      // edge across its band pulls it while its own covariance stays small).
+      const auto agreed = agreed_center(radiance, invalid, ec->ellipse, std::sqrt(0.5 * ec->center_covariance.trace()),
+                                        size.blur_px, c.eo.polarity);
+      if (!agreed) return false;
+      d.center_px = ec->ellipse.center + agreed->shift_px;
+      // The undistortion is smooth over a shift of a few pixels: move the undistorted centre
+      // by the shift's image there.
+      d.center_undist_px = ec->undistorted->center + undistort_pixel(cam, d.center_px) - undistort_pixel(cam, ec->ellipse.center);
+      d.sigma_px = agreed->sigma_px;
       strength = ec->edge_strength;
       return true;
     };

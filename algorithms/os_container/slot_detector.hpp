@@ -7,11 +7,13 @@
 // Pure: images and the ICD model in, detections out.
 #pragma once
 
+#include "algorithms/common/conic_fit.hpp"
 #include "algorithms/model/icd_types.hpp"
 
 #include <opencv2/core.hpp>
 
 #include <limits>
+#include <optional>
 #include <vector>
 
 namespace sta::os_container {
@@ -69,6 +71,38 @@ struct DetectorStats {
   int refined = 0;
   double edges_ms = 0, cluster_ms = 0, refine_ms = 0;
 };
+
+// Does an edge fit agree with the edge the pixels show? Rays along the fitted ellipse's normals
+// look for the strongest step of the named polarity in the log radiance within a few blur
+// widths of it: in log a rim's step is the same on both sides of a cast shadow's edge, where
+// in linear radiance its shaded part is many times weaker than the shadow's own edge (which
+// the blurred-step fit, affine in its shading, then follows). The step found per ray must be a
+// real one (a factor `min_step_ratio` across it). Their offsets from the fitted ellipse,
+// least squares in a common offset and a centre shift (offset_i = c0 + n_i . shift), say where
+// the edge's centre lies relative to the fit and how well the fit is known.
+struct EdgeAgreement {
+  int rays = 0;       // rays on usable pixels
+  int with_edge = 0;  // of those, rays that found a real step of the polarity in the window
+  Eigen::Vector2d shift_px = Eigen::Vector2d::Zero();  // the rays' edge centre minus the fit's
+  double radius_offset_px = 0.0;                       // their common offset (outwards)
+  double shift_sigma_px = std::numeric_limits<double>::infinity();  // per axis, from the residuals
+  double residual_rms_px = std::numeric_limits<double>::quiet_NaN();
+};
+EdgeAgreement edge_agreement(const cv::Mat& radiance, const cv::Mat& invalid, const Ellipse2& fit, double blur_px,
+                             int polarity = +1, int rays = 64, double min_step_ratio = 2.0);
+
+// What a refined feature may claim given its edge fit (ellipse, centre sigma): nullopt when the
+// fitted ellipse is not an edge on most of its length (not the named circle: a shadow's
+// outline, a neighbour). A shift beyond what the rays' noise and their sampling bias explain
+// means the fit was pulled (by a shadow edge across its band): by less than half a pixel the
+// sigma covers the shift; by more the centre follows the rays' edge (re-cast about it until
+// it stays) and its sigma is theirs, bias included.
+struct AgreedCenter {
+  Eigen::Vector2d shift_px = Eigen::Vector2d::Zero();  // to add to the fit's centre
+  double sigma_px = 0.0;
+};
+std::optional<AgreedCenter> agreed_center(const cv::Mat& radiance, const cv::Mat& invalid, const Ellipse2& fit,
+                                          double fit_sigma_px, double blur_px, int polarity = +1);
 
 // `tonemapped`: CV_32F 0..1 or CV_8U, distorted, as preprocessing gives it; `radiance`:
 // CV_32F linear; `invalid` (CV_8U, non-zero = unusable, e.g. the held tube's mask) may be empty.

@@ -168,6 +168,81 @@ TEST_P(SlotDetectorView, ReportsNothingFromAnInvalidRegion) {
 
 INSTANTIATE_TEST_SUITE_P(Viewpoints, SlotDetectorView, ::testing::Values("far", "close"));
 
+// A low sun's long shadows: deep (sky light a twentieth of the sun's, as the low-sun renders
+// show) with their edges across the rims, holes and caps of every other slot at various
+// angles and offsets, so that the rim's step in linear radiance is many times weaker on the
+// shaded side than the shadow's own edge next to it.
+const Scene& shadowed_scene() {
+  static const Scene s = [] {
+    Scene sc;
+    sc.cam = icd().camera;
+    const Pose vp = viewpoint_T_cam_target(icd(), "os_container", "close", 17);
+    sc.truth = pose_from_rotvec(Eigen::Vector3d(0.06, -0.08, 0.2), Eigen::Vector3d(0.003, -0.004, 0.005)) * vp;
+    sc.occupied = occupancy();
+    test::SynthOs opt;
+    opt.occupied = sc.occupied;
+    opt.blur_sigma_px = 0.5 * sc.cam.defocus_blur_px(sc.truth.translation().z()) / 2.0 + 0.5;
+    opt.sky = 0.05;
+    for (int i = 0; i < os().slot_count(); i += 2) {
+      const Eigen::Vector3d c = sc.truth * os().slot_center(i);
+      const Eigen::Vector2d q = project_point<double>(sc.cam, c);
+      const double r = sc.cam.fx * os().hole_radius_m / c.z();
+      const double a = 0.9 * i + 0.3;
+      test::SynthOs::ShadowBand b;
+      b.normal = Eigen::Vector2d(std::cos(a), std::sin(a));
+      b.point = q + (0.2 + 0.3 * ((i / 2) % 3)) * r * b.normal;  // the edge 0.2-0.8 hole radii off the centre
+      b.width_px = 1.6 * r;
+      b.penumbra_px = 3.0;
+      opt.shadow_bands.push_back(b);
+    }
+    sc.radiance = test::render_os(sc.cam, os(), sc.truth, opt);
+    preprocess::Tonemapper tm;
+    tm.apply(sc.radiance, 5.0, sc.tonemapped, CV_32F);
+    return sc;
+  }();
+  return s;
+}
+
+TEST(SlotDetector, CastShadowEdgesNeitherPullCentresNorFlipContent) {
+  const Scene& s = shadowed_scene();
+  const auto sz = expected_slot_size(s.cam, os(), s.truth, PriorBound{});
+  const auto det = detect_slots(s.tonemapped, s.radiance, cv::Mat(), s.cam, os(), sz);
+  int in_view = 0, measured = 0, wrong_content = 0, confident_wrong = 0;
+  double worst_over_sigma = 0.0;
+  for (int i = 0; i < os().slot_count(); ++i) {
+    const Eigen::Vector3d c = s.truth * os().slot_center(i);
+    const Eigen::Vector2d q = project_point<double>(s.cam, c);
+    const double r = s.cam.fx * os().chamfer_radius_m / c.z();
+    if (q.x() < r + 3 || q.y() < r + 3 || q.x() > s.cam.width - 4 - r || q.y() > s.cam.height - 4 - r) continue;
+    ++in_view;
+    for (const auto& d : det) {
+      if ((d.rough_px - q).norm() > 0.5 * r) continue;
+      const SlotContent want = s.occupied[static_cast<size_t>(i)] ? SlotContent::kTube : SlotContent::kEmpty;
+      if (d.content != SlotContent::kUnknown && d.content != want) {
+        ++wrong_content;
+        std::printf("slot %d: content %s, truth %s\n", i, d.content == SlotContent::kTube ? "tube" : "empty",
+                    want == SlotContent::kTube ? "tube" : "empty");
+      }
+      if (!std::isfinite(d.sigma_px)) continue;
+      ++measured;
+      // The centre may be off only by what its sigma claims (with the localizer's floor).
+      const double e = (d.center_undist_px - truth_center(s, i, d.content)).norm();
+      const double sig = std::hypot(d.sigma_px, 0.02);
+      worst_over_sigma = std::max(worst_over_sigma, e / sig);
+      if (e > std::max(0.1, 5.0 * sig)) {
+        ++confident_wrong;
+        std::printf("slot %d: centre %.3f px off, sigma %.4f px\n", i, e, d.sigma_px);
+      }
+    }
+  }
+  std::printf("shadowed close: %d slots in view, %d measured, worst error/sigma %.2f\n", in_view, measured, worst_over_sigma);
+  EXPECT_EQ(wrong_content, 0);
+  EXPECT_EQ(confident_wrong, 0);
+  // Shadows this deep across every other slot leave few rims the blurred-step fit can measure
+  // (6 of 30 measured); the others stay rough finds, which the pose does not use.
+  EXPECT_GE(measured, 4);
+}
+
 TEST(SlotDetector, EmptyImageGivesNothing) {
   const CameraModel& cam = icd().camera;
   const cv::Mat flat(cam.height, cam.width, CV_32F, cv::Scalar(300.0f));

@@ -26,6 +26,15 @@ struct SynthOs {
   double noise_rel = 0.01;                           // Gaussian noise relative to the chamfer's radiance
   int supersample = 3;
   unsigned seed = 1;
+  // Cast shadows laid in the image: the sun is blocked inside each straight band (its edges
+  // ramp over penumbra_px), so shadow edges cross rims, holes and caps as a low sun's long
+  // shadows lay them (this renderer casts none of its own); sky light stays.
+  struct ShadowBand {
+    Eigen::Vector2d point = Eigen::Vector2d::Zero();   // on the band's first edge, pixels
+    Eigen::Vector2d normal = Eigen::Vector2d::UnitX();  // across the band, into it
+    double width_px = 40.0, penumbra_px = 2.0;
+  };
+  std::vector<ShadowBand> shadow_bands;
 };
 
 namespace synth_os_detail {
@@ -67,7 +76,17 @@ inline cv::Mat render_os(const CameraModel& cam, const OsContainerModel& m, cons
   for (double a : m.distractor_bolts.angles_deg)
     bolts.emplace_back(m.distractor_bolts.ring_radius_m * std::cos(deg2rad(a)), m.distractor_bolts.ring_radius_m * std::sin(deg2rad(a)));
   const Eigen::Vector3d s = opt.sun_target.normalized();
-  auto shade = [&](const Eigen::Vector3d& n) { return opt.sky + std::max(0.0, n.dot(s)); };
+  double sun_seen = 1.0;  // of the current sample: the shadow bands' share of the sun
+  auto shade = [&](const Eigen::Vector3d& n) { return opt.sky + sun_seen * std::max(0.0, n.dot(s)); };
+  auto sun_at = [&](double x, double y) {
+    double lit = 1.0;
+    for (const auto& b : opt.shadow_bands) {
+      const double d = b.normal.normalized().dot(Eigen::Vector2d(x, y) - b.point), h = 0.5 * b.penumbra_px;
+      auto ramp = [&](double t) { return std::clamp(0.5 + t / std::max(2.0 * h, 1e-9), 0.0, 1.0); };
+      lit *= 1.0 - ramp(d) * ramp(b.width_px - d);  // inside: both ramps 1
+    }
+    return lit;
+  };
   const double Rc = m.curvature_radius_m;
 
   // Radiance along one ray (target frame).
@@ -163,7 +182,9 @@ inline cv::Mat render_os(const CameraModel& cam, const OsContainerModel& m, cons
       double acc = 0.0;
       for (int sy = 0; sy < ss; ++sy)
         for (int sx = 0; sx < ss; ++sx) {
-          const Eigen::Vector2d n = undist(x - 0.5 + (sx + 0.5) / ss, y - 0.5 + (sy + 0.5) / ss);
+          const double px = x - 0.5 + (sx + 0.5) / ss, py = y - 0.5 + (sy + 0.5) / ss;
+          const Eigen::Vector2d n = undist(px, py);
+          sun_seen = opt.shadow_bands.empty() ? 1.0 : sun_at(px, py);
           acc += radiance(o, Ti.linear() * Eigen::Vector3d(n.x(), n.y(), 1.0));
         }
       img.at<float>(y, x) = static_cast<float>(norm * acc / (ss * ss));
