@@ -74,16 +74,19 @@ inline std::filesystem::path sim_os_capture(const std::string& name, const std::
   return d;
 }
 
-// A simulated tag-board capture (os_lid or workbench, sun 20,40) in test-scratch/NAME,
+// A simulated tag-board capture (os_lid or workbench, sun 60,40) in test-scratch/NAME,
 // rendered when absent. The binaries that share one NAME share its rendering. The default
 // supersampling (8): at 3 the tags' edges alias enough to move their corners ~0.8 px.
+// The sun stands 60 deg to the side so that the arm's wrist shadow (at 20,40 it cuts the
+// lid's tag 3, which libapriltag then misses) stays off the board: these tests expect every
+// layout tag; shadows across tags are the datasets' job (scripts/tag-dataset.sh).
 inline std::filesystem::path sim_tag_capture(const std::string& name, const std::string& target, const std::string& viewpoint,
                                              int seed) {
   const std::filesystem::path d = std::filesystem::path(STA_BINARY_DIR) / "test-scratch" / name;
   if (!std::filesystem::exists(d / "capture.json")) {
     std::filesystem::create_directories(d.parent_path());
     run("sim capture --target " + target + " --viewpoint " + viewpoint + " --seed " + std::to_string(seed) +
-        " --sun 20,40 --threads 2 --out " + d.string());
+        " --sun 60,40 --threads 2 --out " + d.string());
   }
   return d;
 }
