@@ -13,30 +13,8 @@
 #   --effects all, --supersample 4. Expects a built tree (scripts/build.sh); STA_BINARY names
 #   another sta. Either folder that exists already is refused by sta-sim (nothing overwritten).
 set -euo pipefail
-root=$(cd "$(dirname "$0")/.." && pwd)
-sta=${STA_BINARY:-$root/build/server/sta}
-if [ $# -lt 2 ] || [ "${1:0:1}" = - ] || [ "${2:0:1}" = - ]; then
-  sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//' >&2
-  exit 2
-fi
-dev=$1
-held=$2
-shift 2
-jobs=$(nproc)
-suns=30
-held_seed=1001
-extra=()
-while [ $# -gt 0 ]; do
-  case "$1" in
-    -j|--jobs) jobs=$2; shift 2 ;;
-    --suns) suns=$2; shift 2 ;;
-    --held-out-seed) held_seed=$2; shift 2 ;;
-    *) extra+=("$1"); shift ;;
-  esac
-done
-for d in "$dev" "$held"; do
-  if [ -e "$d" ]; then echo "os-dataset: $d exists; not overwriting it" >&2; exit 2; fi
-done
+. "$(dirname "$0")/lib/dataset-args.sh"
+parse_dataset_args os-dataset '2,13p' "$@"
 
 run() {  # FIRST_SEED OUT
   "$sta" sim --icd "$root/config/icd" --config "$root/config/sim/sim.yaml" dataset --target os_container \

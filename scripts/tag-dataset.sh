@@ -16,34 +16,16 @@
 # os_lid_steep, workbench_steep. Expects a built tree (scripts/build.sh); STA_BINARY names
 # another sta. A folder that exists already is refused (nothing overwritten).
 set -euo pipefail
-root=$(cd "$(dirname "$0")/.." && pwd)
-sta=${STA_BINARY:-$root/build/server/sta}
-if [ $# -lt 2 ] || [ "${1:0:1}" = - ] || [ "${2:0:1}" = - ]; then
-  sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//' >&2
-  exit 2
-fi
-dev=$1
-held=$2
-shift 2
-jobs=$(nproc)
-suns=30
-held_seed=1001
 tilt=60
 steep=1
-extra=()
-while [ $# -gt 0 ]; do
+own_option() {
   case "$1" in
-    -j|--jobs) jobs=$2; shift 2 ;;
-    --suns) suns=$2; shift 2 ;;
-    --held-out-seed) held_seed=$2; shift 2 ;;
-    --tilt-max-deg) tilt=$2; shift 2 ;;
-    --no-steep) steep=0; shift ;;
-    *) extra+=("$1"); shift ;;
+    --tilt-max-deg) tilt=$2; consumed=2 ;;
+    --no-steep) steep=0; consumed=1 ;;
   esac
-done
-for d in "$dev" "$held"; do
-  if [ -e "$d" ]; then echo "tag-dataset: $d exists; not overwriting it" >&2; exit 2; fi
-done
+}
+. "$(dirname "$0")/lib/dataset-args.sh"
+parse_dataset_args tag-dataset '2,17p' "$@"
 
 run() {  # TARGET FIRST_SEED OUT [options]
   local target=$1 seed=$2 out=$3
