@@ -48,7 +48,7 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
     pred.push_back(circle_feature_prediction(cam, cf, T, po));
   }
   // A blob filter tuned to a mark (Laplacian of Gaussian at the mark's scale, sign flipped
-  // so bright marks respond positively) on the linear radiance. No albedo threshold: the
+  // so bright marks respond positively) on the log radiance. No albedo threshold: the
   // glove's specular sheen and sky light change the mark/face ratio, not the blob shape.
   const double blob_sigma = std::sqrt(0.5 * mark_r * mark_r + e * e);
   // The marks move together with the glove: the offset of the whole pattern that best
@@ -68,8 +68,13 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
     if (local.empty()) continue;
     const cv::Rect padded =
         cv::Rect(local.x - 1, local.y - 1, local.width + 2, local.height + 2) & cv::Rect(0, 0, roi.width, roi.height);
-    cv::Mat smooth, lap;
-    cv::GaussianBlur(radiance(padded + roi.tl()), smooth, cv::Size(0, 0), blob_sigma, blob_sigma, cv::BORDER_REPLICATE);
+    // On the log radiance: a mark's step over the glove face is the same in sun and in the
+    // arm's shadow, so a shadow across the glove does not let the sunlit marks outvote the
+    // shaded ones in the pattern search.
+    cv::Mat log_rad, smooth, lap;
+    cv::max(radiance(padded + roi.tl()), 1e-12, log_rad);
+    cv::log(log_rad, log_rad);
+    cv::GaussianBlur(log_rad, smooth, cv::Size(0, 0), blob_sigma, blob_sigma, cv::BORDER_REPLICATE);
     cv::Laplacian(smooth, lap, CV_32F, 3);
     lap(local - padded.tl()).convertTo(response(local), CV_32F, -1.0);
   }
