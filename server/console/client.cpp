@@ -127,15 +127,18 @@ std::string Client::next_command_id() { return fmt::format("{}:{}:{}", console_i
 bool Client::wait_for_server(std::chrono::milliseconds timeout) {
   const auto deadline = std::chrono::steady_clock::now() + timeout;
   if (!commands_.wait_for_readers(1, timeout)) return false;
+  // Wait for the server's Status (transient-local: it comes as soon as the Status reader
+  // matches, which it does on its own, after the Command reader): it states the heartbeat
+  // period, without which a server that dies before one arrives is never noticed as lost.
+  // Several servers may share the domain, and the Command reader that matched first may be
+  // another's: a command written before the addressed server's reader matches is lost to it
+  // (volatile). So with a named server, also wait for a Command reader per server heard.
+  while (!last_status_) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    if (left <= 0ms) return false;
+    for (auto& s : status_.wait_take(std::min<std::chrono::milliseconds>(left, 50ms))) heard(s);
+  }
   if (!server_id_.empty()) {
-    // Several servers may share the domain, and the Command reader that matched first may be
-    // another's: a command written before the addressed server's reader matches is lost to it
-    // (volatile). Wait for that server's Status, then for a Command reader per server heard.
-    while (!last_status_) {
-      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
-      if (left <= 0ms) return false;
-      for (auto& s : status_.wait_take(std::min<std::chrono::milliseconds>(left, 50ms))) heard(s);
-    }
     const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
     if (!commands_.wait_for_readers(static_cast<uint32_t>(servers_heard_.size()), std::max(left, 0ms))) return false;
   }
