@@ -125,6 +125,15 @@ void CommandRecords::load() {
   }
   loaded_.records = records_.size();
   forget_oldest();
+  // Quarantined lines leave the file (they are kept in the quarantine file), or every restart
+  // would quarantine them again and the quarantine file would grow by them each time.
+  if (!quarantine.empty()) {
+    try {
+      rewrite();
+    } catch (const std::exception& e) {
+      if (on_error_) on_error_(std::string("command records not rewritten without the quarantined lines: ") + e.what());
+    }
+  }
 }
 
 const CommandRecord* CommandRecords::find(const std::string& command_id) const {
@@ -158,24 +167,26 @@ std::vector<CommandRecord> CommandRecords::newest(size_t n) const {
 void CommandRecords::persist(const json& line) {
   if (file_.empty()) return;
   try {
-    if (file_lines_ + 1 > 2 * window_ + 64) {
-      // Bounded: the records kept, rewritten atomically (a crash leaves the old file or this).
-      std::string text;
-      for (const auto& id : order_) {
-        const auto it = records_.find(id);
-        if (it == records_.end()) continue;
-        text += line_text({{"ack", ack_json(it->second.ack)}});
-        if (it->second.result) text += line_text({{"result", result_json(*it->second.result)}});
-      }
-      write_file_atomic(file_, text);
-      file_lines_ = 0;
-      for (const char ch : text) file_lines_ += ch == '\n';
-    }
+    if (file_lines_ + 1 > 2 * window_ + 64) rewrite();
     append_file_synced(file_, line_text(line));
     ++file_lines_;
   } catch (const std::exception& e) {
     if (on_error_) on_error_(std::string("command record not persisted: ") + e.what());
   }
+}
+
+void CommandRecords::rewrite() {
+  // The records kept, rewritten atomically (a crash leaves the old file or this).
+  std::string text;
+  for (const auto& id : order_) {
+    const auto it = records_.find(id);
+    if (it == records_.end()) continue;
+    text += line_text({{"ack", ack_json(it->second.ack)}});
+    if (it->second.result) text += line_text({{"result", result_json(*it->second.result)}});
+  }
+  write_file_atomic(file_, text);
+  file_lines_ = 0;
+  for (const char ch : text) file_lines_ += ch == '\n';
 }
 
 void CommandRecords::forget_oldest() {

@@ -8,7 +8,8 @@
 // fsynced before it goes out, and a restart loads them back, so that "never executed twice"
 // survives kill -9. A command that was in flight when the server died is answered
 // "lost with the server" (failed; it is not run again). The file is bounded: rewritten with
-// the window's records when it holds more than 2 x window + 64 lines.
+// the window's records when it holds more than 2 x window + 64 lines, and after a load that
+// quarantined lines (so that they are quarantined once, not at every restart).
 #pragma once
 
 #include "protocol/dds/messages.hpp"
@@ -65,6 +66,7 @@ class CommandRecords {
   void forget_oldest();
   void load();
   void persist(const nlohmann::json& line);
+  void rewrite();  // the file from the records kept (atomic)
 
   size_t window_;
   std::filesystem::path file_;

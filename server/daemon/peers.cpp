@@ -10,6 +10,9 @@ ServerPeers::ServerPeers(std::string own_id, int64_t started_ns, Clock::duration
 void ServerPeers::observe(const dds::Status& s, Clock::time_point now) {
   if (s.server_id != own_id_) {
     heard_[s.server_id] = now;
+    // Bounded by the servers live now: one gone (or restarted under another id) is forgotten,
+    // so a server that runs for months among benches that come and go keeps no trail of them.
+    std::erase_if(heard_, [&](const auto& h) { return now - h.second > live_for_; });
     return;
   }
   if (s.stamp_ns <= started_ns_ || conflict_) return;

@@ -30,6 +30,8 @@ class ServerPeers {
   [[nodiscard]] const std::optional<std::string>& conflict() const { return conflict_; }
   // The other server ids heard within live_for of `now`.
   [[nodiscard]] std::vector<std::string> others(Clock::time_point now) const;
+  // Ids remembered: those heard within live_for of the newest sample (bounded by the live ones).
+  [[nodiscard]] size_t remembered() const { return heard_.size(); }
 
  private:
   std::string own_id_;

@@ -120,6 +120,12 @@ TEST(CommandRecords, PersistedRecordsSurviveARestartAndInFlightOnesAreLost) {
   EXPECT_TRUE(std::filesystem::exists(file.parent_path() / "commands.quarantine.jsonl"));
   CommandRecords third(8, file);
   EXPECT_TRUE(third.loaded().lost.empty());
+  // Quarantined once: the file no longer holds the bad lines, so the restart skips none.
+  EXPECT_TRUE(third.loaded().skipped.empty());
+  std::ifstream q(file.parent_path() / "commands.quarantine.jsonl");
+  size_t quarantined = 0;
+  for (std::string line; std::getline(q, line);) ++quarantined;
+  EXPECT_EQ(quarantined, 2u);
   EXPECT_NE(third.find("running")->result->error.find("lost with the server"), std::string::npos);
   const auto newest = third.newest(2);
   ASSERT_EQ(newest.size(), 2u);

@@ -41,5 +41,14 @@ TEST(ServerPeers, OtherIdsAreLiveWhileHeard) {
   EXPECT_FALSE(p.conflict());
 }
 
+TEST(ServerPeers, ServersGoneAreForgottenSoTheMemoryIsBoundedByTheLiveOnes) {
+  // A thousand benches restarted under new ids over the months: only the live ones are kept.
+  const auto t0 = ServerPeers::Clock::now();
+  ServerPeers p("a", 0, 4s);
+  for (int i = 0; i < 1000; ++i) p.observe(status("bench-" + std::to_string(i), 5), t0 + i * 1s);
+  EXPECT_LE(p.remembered(), 5u);
+  EXPECT_EQ(p.others(t0 + 999s), (std::vector<std::string>{"bench-995", "bench-996", "bench-997", "bench-998", "bench-999"}));
+}
+
 }  // namespace
 }  // namespace sta::daemon
