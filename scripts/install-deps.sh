@@ -16,6 +16,10 @@ PACKAGES=(
   libgtest-dev libgmock-dev
   procps ccache
 )
+# Opt-in: a single-node Slurm for the campaign job-array test (docs/evaluation-campaigns.md).
+# Not by default: measured here, about 45 s to install and about 60 s of test time, against a
+# CI run of about 15 minutes; without it that test skips and the shard-merge test covers it.
+if [ "${STA_WITH_SLURM:-0}" = 1 ]; then PACKAGES+=(slurmctld slurmd slurm-client munge); fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

@@ -11,6 +11,7 @@
 // captures' truth (and reports each set apart), and which simulated effects it holds. Errors
 // are computed here from the estimate and the truth, never from what a localizer reports.
 #include "server/localize/localize_capture.hpp"
+#include "server/shard.hpp"
 #include "server/tools.hpp"
 
 #include "algorithms/common/parallel.hpp"
@@ -114,6 +115,59 @@ struct Outcome {
   // Success: ok and not confidently wrong.
   [[nodiscard]] bool success() const { return status == "ok" && has_pose && !confident_wrong(); }
 };
+
+// Every field of an Outcome, for the outcomes file a sharded evaluation leaves and --merge
+// reads back (outcomes.json, "sta-eval-outcomes/1"). A field added to Outcome goes here too,
+// or a merged report loses it (the shard-merge test compares merged and unsharded reports).
+#define STA_EVAL_OUTCOME_FIELDS(X)                                                                                            \
+  X(capture) X(target) X(viewpoint) X(status) X(error) X(group) X(seed) X(set) X(effects) X(d_trans) X(d_rot) X(d_pose)   \
+  X(sun_el) X(sun_az) X(has_pose) X(rot_deg) X(trans_mm) X(rot_sigma_deg) X(trans_sigma_mm) X(rot_crb_deg) X(trans_crb_mm) \
+  X(has_glove) X(glove_err_mm) X(static_in_view) X(static_detected) X(static_used) X(static_missed) X(slots_in_view)        \
+  X(slots_detected) X(slots_matched) X(slots_matched_wrong) X(slots_missed) X(view_angle_deg) X(tags_visible)               \
+  X(tags_visible_used) X(tags_used) X(tags_ignored) X(tags_missed) X(corner_sq_px) X(corner_sq_norm) X(corner_max_px)       \
+  X(corners) X(prior_t_mm) X(prior_r_deg) X(ms)
+
+// Doubles are written exactly (shortest round-trip form); NaN and infinities as strings.
+json exact(double x) { return std::isfinite(x) ? json(x) : json(std::isnan(x) ? "nan" : x > 0 ? "inf" : "-inf"); }
+template <class T>
+json exact(const T& x) { return x; }
+json exact_vector(const double* v, int n) {
+  json a = json::array();
+  for (int i = 0; i < n; ++i) a.push_back(exact(v[i]));
+  return a;
+}
+json exact(const Eigen::Vector3d& v) { return exact_vector(v.data(), 3); }
+json exact(const Eigen::Vector2d& v) { return exact_vector(v.data(), 2); }
+json exact(const std::optional<std::uint64_t>& x) { return x ? json(*x) : json(nullptr); }
+void read_exact(const json& j, double& x) {
+  x = j.is_number() ? j.get<double>() : j == "inf" ? INFINITY : j == "-inf" ? -INFINITY : NAN;
+}
+template <class T>
+void read_exact(const json& j, T& x) { x = j.get<T>(); }
+void read_exact_vector(const json& j, double* v, int n) {
+  if (!j.is_array() || j.size() != static_cast<size_t>(n)) throw std::invalid_argument("expected " + std::to_string(n) + " numbers");
+  for (int i = 0; i < n; ++i) read_exact(j[static_cast<size_t>(i)], v[i]);
+}
+void read_exact(const json& j, Eigen::Vector3d& v) { read_exact_vector(j, v.data(), 3); }
+void read_exact(const json& j, Eigen::Vector2d& v) { read_exact_vector(j, v.data(), 2); }
+void read_exact(const json& j, std::optional<std::uint64_t>& x) {
+  x = j.is_null() ? std::nullopt : std::optional<std::uint64_t>(j.get<std::uint64_t>());
+}
+
+json outcome_json(const Outcome& o) {
+  json j;
+#define STA_PUT(f) j[#f] = exact(o.f);
+  STA_EVAL_OUTCOME_FIELDS(STA_PUT)
+#undef STA_PUT
+  return j;
+}
+Outcome outcome_from_json(const json& j) {
+  Outcome o;
+#define STA_GET(f) read_exact(j.at(#f), o.f);
+  STA_EVAL_OUTCOME_FIELDS(STA_GET)
+#undef STA_GET
+  return o;
+}
 
 double mean(const std::vector<double>& v) {
   double s = 0;
@@ -897,25 +951,162 @@ json sums_json(const std::map<std::string, Summary>& sums) {
   return jv;
 }
 
+// What the report is made from: every capture's outcome per variant, in the dataset's order.
+struct Evaluated {
+  std::string dataset;             // as named in the report
+  std::vector<std::string> paths;  // capture folders relative to the dataset, sorted
+  std::vector<std::string> variants;
+  std::vector<std::vector<Outcome>> results;  // [variant][capture]
+  std::vector<std::string> unreadable;        // per capture: why it could not be read, or empty
+  std::string target;
+  bool tags = false, from_results = false, timing = true;
+  json shard;  // {index, count} when these are one shard's captures, else null
+};
+
+// The dataset's target: one target's, or both tag boards together; nullopt for a mix.
+std::optional<std::string> dataset_target(const std::set<std::string>& targets) {
+  const bool tags = !targets.empty() && std::all_of(targets.begin(), targets.end(), is_tag_board);
+  if (targets.size() > 1 && !tags) return std::nullopt;
+  return targets.empty() ? "unknown" : targets.size() > 1 ? kBothBoards : *targets.begin();
+}
+
+int report(const Evaluated& e, const LocalizeOptions& base, const std::string& out_dir);
+
+// The outcomes files of shards evaluated apart (sta eval --shard I/N, or sta eval of a
+// dataset made with sta sim dataset --shard I/N), as one evaluation of the whole campaign:
+// the captures in the order an unsharded run takes them, so that the report is the same bytes.
+// Every shard must be there once, and all evaluated alike; std::runtime_error names what is not.
+Evaluated merge_outcomes(const std::vector<std::string>& dirs, const std::string& label) {
+  Evaluated m;
+  std::map<std::string, std::pair<std::vector<Outcome>, std::string>> by_path;
+  std::set<std::string> targets;
+  std::set<int> shards;
+  int shard_count = 0;
+  for (size_t d = 0; d < dirs.size(); ++d) {
+    const std::filesystem::path f = std::filesystem::path(dirs[d]) / "outcomes.json";
+    json j;
+    try {
+      std::ifstream in(f);
+      if (!in) throw std::runtime_error("cannot be read (evaluate the shard with sta eval first)");
+      j = json::parse(in);
+      if (j.value("format", "") != "sta-eval-outcomes/1") throw std::runtime_error("not an sta-eval-outcomes/1 file");
+      const std::vector<std::string> variants = j.at("variants");
+      const bool from_results = j.at("source") == "result.json", timing = j.at("timing");
+      const std::string dataset = j.at("dataset");
+      if (d == 0) {
+        m.variants = variants;
+        m.from_results = from_results;
+        m.timing = timing;
+        m.dataset = label.empty() ? dataset : label;
+      } else if (variants != m.variants || from_results != m.from_results || timing != m.timing) {
+        throw std::runtime_error("evaluated unlike " + dirs[0] + " (variants, --results or --no-timing differ)");
+      } else if (label.empty() && dataset != m.dataset) {
+        throw std::runtime_error("names dataset '" + dataset + "', " + dirs[0] + " names '" + m.dataset +
+                                 "': give --label NAME for the merged report");
+      }
+      const json& sh = j.at("shard");
+      const int count = sh.is_null() ? 0 : sh.at("count").get<int>();
+      if (d > 0 && count != shard_count) throw std::runtime_error("is a shard of another split than " + dirs[0]);
+      shard_count = count;
+      if (count > 0 && !shards.insert(sh.at("index").get<int>()).second)
+        throw std::runtime_error("is shard " + sh.at("index").dump() + "/" + std::to_string(count) + " again");
+      for (const auto& c : j.at("captures")) {
+        std::vector<Outcome> os;
+        for (const auto& o : c.at("outcomes")) os.push_back(outcome_from_json(o));
+        if (os.size() != m.variants.size()) throw std::runtime_error("a capture without an outcome per variant");
+        targets.insert(c.at("target").get<std::string>());
+        if (!by_path.emplace(c.at("path").get<std::string>(), std::pair{os, c.at("unreadable").get<std::string>()}).second)
+          throw std::runtime_error("holds capture " + c.at("path").get<std::string>() + " that another shard holds too");
+      }
+    } catch (const std::exception& e) {
+      throw std::runtime_error(f.string() + ": " + e.what());
+    }
+  }
+  if (shard_count > 0 && static_cast<int>(shards.size()) != shard_count) {
+    std::string missing;
+    for (int i = 0; i < shard_count; ++i)
+      if (!shards.count(i)) missing += (missing.empty() ? "" : ", ") + std::to_string(i) + "/" + std::to_string(shard_count);
+    throw std::runtime_error("shard(s) " + missing + " missing: the merged report would not be the whole campaign");
+  }
+  targets.erase("");
+  const auto target = dataset_target(targets);
+  if (!target) throw std::runtime_error("the shards hold captures of several targets");
+  m.target = *target;
+  m.tags = tag_dataset(m.target);
+  m.results.resize(m.variants.size());
+  // std::map orders the paths as find_capture_dirs orders the folders (path element by
+  // element under one root).
+  std::vector<std::pair<std::filesystem::path, const std::pair<std::vector<Outcome>, std::string>*>> order;
+  for (const auto& [path, v] : by_path) order.emplace_back(path, &v);
+  std::sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  for (const auto& [path, v] : order) {
+    m.paths.push_back(path.generic_string());
+    for (size_t k = 0; k < m.variants.size(); ++k) m.results[k].push_back(v->first[k]);
+    m.unreadable.push_back(v->second);
+  }
+  return m;
+}
+
 }  // namespace
 
 int eval_tool_main(int argc, char** argv) {
   CLI::App app{"Evaluate localization on a simulated dataset against its truth (the published tables' layout: Table 1 for "
                "the Bit Carousel, Table 2 for the OS container)"};
-  std::string dataset, out_dir;
+  std::string dataset, out_dir, shard_text, label;
+  std::vector<std::string> merge_dirs;
   int jobs = 1;
-  bool variants = false, from_results = false;
-  app.add_option("DATASET_DIR", dataset, "folder of capture folders of one target (e.g. from sta-sim dataset)")->required();
+  bool variants = false, from_results = false, no_timing = false;
+  app.add_option("DATASET_DIR", dataset, "folder of capture folders of one target (e.g. from sta-sim dataset)");
   app.add_option("--out", out_dir, "where eval.json, eval.md and the plots go (default DATASET_DIR/eval)");
   app.add_option("-j,--jobs", jobs, "captures evaluated in parallel")->check(CLI::PositiveNumber);
   app.add_flag("--variants", variants, "also compare the PnP variants (naive centre vs ellipse centre, distortion in model vs undistorted points)");
   app.add_flag("--results", from_results,
                "evaluate the result.json each capture already holds (sta-localize's, the daemon archive's or another "
                "localizer's) instead of localizing; feature recall needs the detections and is left out");
+  app.add_option("--shard", shard_text,
+                 "I/N: evaluate only the captures k (in the dataset's sorted order) with k mod N = I; every evaluation "
+                 "leaves outcomes.json for --merge");
+  app.add_option("--merge", merge_dirs,
+                 "EVAL_DIR...: instead of evaluating, merge the outcomes.json of shards evaluated apart into the report "
+                 "an unsharded run gives (docs/evaluation-campaigns.md)")
+      ->expected(1, -1);
+  app.add_option("--label", label, "the dataset's name in the report (default: DATASET_DIR as given; with --merge the shards')");
+  app.add_flag("--no-timing", no_timing,
+               "leave the localization time out (the tables' ms column is -): a campaign's shards run on unlike machines, and "
+               "without timing a merged report is byte-identical to the unsharded one");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;
+  }
+  if (merge_dirs.empty() == dataset.empty()) {
+    std::fprintf(stderr, "sta-eval: give DATASET_DIR, or --merge EVAL_DIR... (not both)\n");
+    return 2;
+  }
+  if (!merge_dirs.empty() && (!shard_text.empty() || variants || from_results || no_timing)) {
+    std::fprintf(stderr, "sta-eval: --merge takes the shards' own options: leave out --shard, --variants, --results and --no-timing\n");
+    return 2;
+  }
+  Shard shard;
+  try {
+    if (!shard_text.empty()) shard = parse_shard(shard_text);
+  } catch (const std::invalid_argument& e) {
+    std::fprintf(stderr, "sta-eval: %s\n", e.what());
+    return 2;
+  }
+  if (!merge_dirs.empty()) {
+    Evaluated m;
+    try {
+      m = merge_outcomes(merge_dirs, label);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "sta-eval: --merge: %s\n", e.what());
+      return 2;
+    }
+    if (out_dir.empty()) {
+      std::fprintf(stderr, "sta-eval: --merge needs --out DIR\n");
+      return 2;
+    }
+    return report(m, localize_options_from_icd(load_icd(default_icd_dir())), out_dir);
   }
   if (variants && from_results) {
     std::fprintf(stderr, "sta-eval: --variants localizes each capture; it cannot be combined with --results\n");
@@ -930,6 +1121,24 @@ int eval_tool_main(int argc, char** argv) {
     std::fprintf(stderr, "sta-eval: %s\n", e.what());
     return 2;
   }
+  // A dataset made as one shard (sta sim dataset --shard) is that shard of its campaign.
+  json shard_json = nullptr;
+  if (std::ifstream idx(std::filesystem::path(dataset) / "index.json"); idx) {
+    const json ij = json::parse(idx, nullptr, false);
+    if (ij.is_object() && ij.contains("shard")) shard_json = ij["shard"];
+  }
+  if (!shard.whole()) {
+    if (!shard_json.is_null()) {
+      std::fprintf(stderr, "sta-eval: %s is already shard %s of its campaign (sta sim dataset --shard): evaluate it whole\n",
+                   dataset.c_str(), shard_json.dump().c_str());
+      return 2;
+    }
+    std::vector<std::filesystem::path> mine;
+    for (size_t k = 0; k < caps.size(); ++k)
+      if (shard.takes(k)) mine.push_back(caps[k]);
+    caps = mine;
+    shard_json = {{"index", shard.index}, {"count", shard.count}};
+  }
   // The manifests first: a dataset is one target's (its published table, its seed rule).
   std::vector<std::optional<Capture>> captures(caps.size());
   std::vector<std::string> unreadable(caps.size());
@@ -942,13 +1151,14 @@ int eval_tool_main(int argc, char** argv) {
       unreadable[i] = e.what();
     }
   }
-  const bool tags = !targets.empty() && std::all_of(targets.begin(), targets.end(), is_tag_board);
-  if (targets.size() > 1 && !tags) {
+  const auto one_target = dataset_target(targets);
+  if (!one_target) {
     std::fprintf(stderr, "sta-eval: %s holds captures of %s: evaluate one target at a time\n", dataset.c_str(),
                  fmt::format("{}", fmt::join(targets, ", ")).c_str());
     return 2;
   }
-  const std::string target = targets.empty() ? "unknown" : targets.size() > 1 ? kBothBoards : *targets.begin();
+  const std::string target = *one_target;
+  const bool tags = tag_dataset(target);
   if (variants && tags) {
     std::fprintf(stderr, "sta-eval: --variants compares the circle-centre PnP variants; tag corners are points: leave it out for %s\n",
                  target.c_str());
@@ -988,7 +1198,7 @@ int eval_tool_main(int argc, char** argv) {
         o.bit_carousel.pnp.distortion = o.os_container.pnp.distortion = vs[v].distortion;
         LocalizeDetail det;
         const auto r = localize_preprocessed(c, icd, pre, o, &det);
-        results[v][i] = evaluate(c, icd, r, det, det.localize_ms, true);
+        results[v][i] = evaluate(c, icd, r, det, no_timing ? NAN : det.localize_ms, true);
       }
     } catch (const CaptureError& e) {
       unreadable[i] = e.what();  // each index is written by its own worker only
@@ -1000,18 +1210,39 @@ int eval_tool_main(int argc, char** argv) {
       }
     }
   });
+  Evaluated e;
+  e.dataset = label.empty() ? dataset : label;
+  for (const auto& c : caps) e.paths.push_back(std::filesystem::relative(c, dataset).generic_string());
+  for (size_t v = 0; v < vs.size(); ++v) e.variants.push_back(variant_name(v));
+  e.results = std::move(results);
+  e.unreadable = std::move(unreadable);
+  e.target = target;
+  e.tags = tags;
+  e.from_results = from_results;
+  e.timing = !no_timing;
+  e.shard = shard_json;
+  return report(e, base, out_dir.empty() ? (std::filesystem::path(dataset) / "eval").string() : out_dir);
+}
+
+namespace {
+
+int report(const Evaluated& ev, const LocalizeOptions& base, const std::string& out_dir) {
+  const std::string& dataset = ev.dataset;
+  const std::string& target = ev.target;
+  const auto& results = ev.results;
+  const bool tags = ev.tags, from_results = ev.from_results;
   std::vector<std::string> unreadable_list;
-  for (const auto& u : unreadable)
+  for (const auto& u : ev.unreadable)
     if (!u.empty()) unreadable_list.push_back(u);
 
-  const std::filesystem::path out = out_dir.empty() ? std::filesystem::path(dataset) / "eval" : std::filesystem::path(out_dir);
+  const std::filesystem::path out(out_dir);
   std::filesystem::create_directories(out);
   json j;
   j["dataset"] = dataset;
   j["target"] = target;
-  j["captures"] = caps.size();
+  j["captures"] = ev.paths.size();
   j["source"] = from_results ? "result.json" : "localized";
-  std::string md = "# " + target_title(target) + " evaluation\n\nDataset `" + dataset + "`, " + std::to_string(caps.size()) + " captures" +
+  std::string md = "# " + target_title(target) + " evaluation\n\nDataset `" + dataset + "`, " + std::to_string(ev.paths.size()) + " captures" +
                    (from_results ? " (each capture's result.json as found, not localized here)" : "") + ".\n\n";
   std::map<std::string, int> set_counts;
   {
@@ -1041,12 +1272,12 @@ int eval_tool_main(int argc, char** argv) {
     md += "Simulated model errors in the truth (`truth.effects`): " + (eff.empty() ? std::string("none") : eff) + ".\n\n";
   }
   int confident_wrong_default = 0;
-  for (size_t v = 0; v < vs.size(); ++v) {
+  for (size_t v = 0; v < ev.variants.size(); ++v) {
     std::vector<const Outcome*> all;
     for (const auto& o : results[v]) all.push_back(&o);
     const auto sums = by_viewpoint(all);
-    j["variants"][variant_name(v)] = sums_json(sums);
-    md += "## " + std::string(v == 0 ? "Default variant: " : "Variant: ") + variant_name(v) + (set_counts.size() > 1 ? ", every set together" : "") +
+    j["variants"][ev.variants[v]] = sums_json(sums);
+    md += "## " + std::string(v == 0 ? "Default variant: " : "Variant: ") + ev.variants[v] + (set_counts.size() > 1 ? ", every set together" : "") +
           "\n\n" + report_tables(sums, target, v == 0);
     if (v != 0) continue;
     for (const auto& [name, s] : sums) confident_wrong_default += s.confident_wrong;
@@ -1149,6 +1380,18 @@ int eval_tool_main(int argc, char** argv) {
   }
   j["per_capture"] = per;
   j["unreadable"] = unreadable_list;
+  // Every capture's outcome, exactly, for sta eval --merge (the report of a shard is its own).
+  json oc = json::array();
+  for (size_t i = 0; i < ev.paths.size(); ++i) {
+    json os = json::array();
+    for (const auto& rv : results) os.push_back(outcome_json(rv[i]));
+    oc.push_back({{"path", ev.paths[i]}, {"target", results[0][i].status == "unreadable" ? "" : results[0][i].target},
+                  {"unreadable", ev.unreadable[i]}, {"outcomes", os}});
+  }
+  write_file_atomic(out / "outcomes.json",
+                    json{{"format", "sta-eval-outcomes/1"}, {"dataset", dataset}, {"source", from_results ? "result.json" : "localized"},
+                         {"variants", ev.variants}, {"timing", ev.timing}, {"shard", ev.shard}, {"captures", oc}}
+                            .dump(1) + "\n");
   write_file_atomic(out / "eval.json", j.dump(2) + "\n");
   write_file_atomic(out / "eval.md", md);
   std::fputs(md.c_str(), stdout);
@@ -1158,5 +1401,7 @@ int eval_tool_main(int argc, char** argv) {
                                        : "");
   return unreadable_list.empty() && confident_wrong_default == 0 ? 0 : 1;
 }
+
+}  // namespace
 
 }  // namespace sta

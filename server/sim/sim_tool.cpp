@@ -3,6 +3,7 @@
 #include "algorithms/geometry/pose.hpp"
 #include "protocol/capture/capture_format.hpp"
 #include "protocol/icd/icd_loader.hpp"
+#include "server/shard.hpp"
 #include "server/tools.hpp"
 #include "simulators/render/effects.hpp"
 #include "simulators/render/renderer.hpp"
@@ -115,8 +116,11 @@ int run_capture(const Common& common, const sim::CaptureRequest& req, const std:
   return 0;
 }
 
+// shard: only the cases k (in the campaign's order below) with k mod N = I, each rendered
+// exactly as in the whole dataset (the same name, seed, sun and occupancy).
 int run_dataset(const Common& common, const sim::CaptureRequest& base, const std::vector<std::string>& viewpoints,
-                int suns, int seeds, const std::string& out, int jobs, bool seed_per_case, bool occupancy_given) {
+                int suns, int seeds, const std::string& out, int jobs, bool seed_per_case, bool occupancy_given,
+                const Shard& shard) {
   if (suns < 1 || seeds < 1) throw sim::SimInputError("--suns and --seeds must be >= 1");
   if (fs::exists(out)) throw sim::SimInputError("output folder '" + out + "' already exists; not overwriting it");
   const sim::SimContext ctx = load_context(common, jobs);
@@ -144,6 +148,10 @@ int run_dataset(const Common& common, const sim::CaptureRequest& base, const std
         c.dir = fmt::format("{}_{}_sun{:02d}_seed{}", base.target, rga ? "multi" : v, s, c.seed);
         cases.push_back(c);
       }
+  std::vector<size_t> mine;  // indices into cases
+  for (size_t k = 0; k < cases.size(); ++k)
+    if (shard.takes(k)) mine.push_back(k);
+  if (mine.empty()) throw sim::SimInputError("--shard " + shard.text() + ": the dataset has only " + std::to_string(cases.size()) + " case(s); this shard has none");
   const fs::path tmp = fs::path(out).parent_path() / (".tmp-" + fs::path(out).filename().string());
   fs::remove_all(tmp);
   fs::create_directories(tmp);
@@ -151,14 +159,15 @@ int run_dataset(const Common& common, const sim::CaptureRequest& base, const std
   std::atomic<int> done{0};
   std::mutex mutex;
   std::vector<std::string> failures;
-  const int n = static_cast<int>(cases.size());
+  const int n = static_cast<int>(mine.size());
   progress(0, n, 0);
   // One case per worker at a time, each rendering single-threaded: the most throughput.
   // OS datasets include the worst case: unless --occupancy is given, every 5th case (index 4, 9,
   // ...) has every slot but the served one full.
   const bool os = base.target == "os_container";
   auto all_full = [&](int i) { return os && !occupancy_given && i % 5 == 4; };
-  parallel_for(n, jobs, [&](int i) {
+  parallel_for(n, jobs, [&](int m) {
+    const int i = static_cast<int>(mine[static_cast<size_t>(m)]);
     sim::CaptureRequest req = base;
     if (all_full(i)) req.occupancy = {sim::Occupancy::Mode::all, {}};
     req.viewpoint = cases[static_cast<size_t>(i)].viewpoint;
@@ -189,7 +198,9 @@ int run_dataset(const Common& common, const sim::CaptureRequest& base, const std
   }
   if (base.clutter || base.tilt_max_deg > 0)  // absent otherwise: the index is as before
     index["tag_scene"] = {{"clutter", base.clutter}, {"tilt_max_deg", base.tilt_max_deg}};
-  for (size_t i = 0; i < cases.size(); ++i) {
+  if (!shard.whole())  // absent for a whole dataset: its index is as before
+    index["shard"] = {{"index", shard.index}, {"count", shard.count}, {"cases", cases.size()}};
+  for (const size_t i : mine) {
     const Case& c = cases[i];
     index["cases"].push_back({{"dir", c.dir}, {"viewpoint", rga ? "multi_view" : c.viewpoint}, {"sun_index", c.sun},
                               {"sun_azimuth_deg", c.az}, {"sun_elevation_deg", c.el}, {"seed", c.seed}});
@@ -200,9 +211,10 @@ int run_dataset(const Common& common, const sim::CaptureRequest& base, const std
   write_file_atomic(tmp / "index.json", index.dump(2) + "\n");
   fs::rename(tmp, out);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  fmt::print("dataset {}: {} captures ({} viewpoint(s) x {} suns x {} seeds) in {:.1f} s, {:.2f} s per capture "
+  fmt::print("dataset {}: {} captures ({} viewpoint(s) x {} suns x {} seeds{}) in {:.1f} s, {:.2f} s per capture "
              "({} workers)\n",
-             out, n, vps.size(), suns, seeds, secs, secs / n, jobs);
+             out, n, vps.size(), suns, seeds, shard.whole() ? "" : fmt::format(", shard {} of {} cases", shard.text(), cases.size()),
+             secs, secs / n, jobs);
   return 0;
 }
 
@@ -296,6 +308,10 @@ int sim_tool_main(int argc, char** argv) {
   ds->add_option("--suns", suns, "sun directions (Fibonacci lattice over the upper hemisphere)")->capture_default_str();
   ds->add_option("--seeds", seeds, "seeds per viewpoint and sun (seed, seed+1, ...)")->capture_default_str();
   ds->add_option("-j,--jobs", jobs, "parallel captures")->capture_default_str();
+  std::string shard_text;
+  ds->add_option("--shard", shard_text,
+                 "I/N: only the cases k with k mod N = I (0 <= I < N), rendered as in the whole dataset; a campaign "
+                 "split over N machines (a Slurm array: I = SLURM_ARRAY_TASK_ID); sta eval --merge joins the results");
   ds->add_flag("--seed-per-case", seed_per_case,
                "every case its own seed (seed + case index) instead of seed .. seed + seeds - 1 for each viewpoint and sun");
   auto* fl = app.add_subcommand("flat", "a flat-field frame (uniform Lambertian target)");
@@ -365,8 +381,16 @@ int sim_tool_main(int argc, char** argv) {
       if (!req.viewpoint.empty()) throw sim::SimInputError("give --viewpoint or --pose, not both");
     }
     if (*cap) return run_capture(common, req, out);
-    if (*ds)
-      return run_dataset(common, req, split(viewpoints), suns, seeds, out, std::max(1, jobs), seed_per_case, occupancy_given);
+    if (*ds) {
+      Shard shard;
+      try {
+        if (!shard_text.empty()) shard = parse_shard(shard_text);
+      } catch (const std::invalid_argument& e) {
+        throw sim::SimInputError(e.what());
+      }
+      return run_dataset(common, req, split(viewpoints), suns, seeds, out, std::max(1, jobs), seed_per_case, occupancy_given,
+                         shard);
+    }
     return run_flat(common, flat_out, flat_noise, req.seed);
   } catch (const sim::SimInputError& e) {
     fmt::print(stderr, "sta-sim: {}\n", e.what());

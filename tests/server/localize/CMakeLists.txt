@@ -11,3 +11,10 @@ sta_add_test_binary(sta_test_eval_tool
   SOURCES eval_tool_test.cpp os_eval_test.cpp tag_eval_test.cpp
   LIBS sta_localize sta_capture sta_icd
   TIMEOUT 600)
+
+# Campaigns split into shards (sta sim dataset --shard, sta eval --shard) and merged (sta eval
+# --merge) against the unsharded run, byte for byte: build `sta` first.
+sta_add_test_binary(sta_test_eval_shards
+  SOURCES eval_shard_test.cpp
+  LIBS sta_capture
+  TIMEOUT 600)

@@ -31,8 +31,9 @@ struct Run {
   std::string out;  // stdout and stderr together
 };
 
-inline Run run(const std::string& args) {
-  const std::string cmd = "timeout 300 " + kSta.string() + " " + args + " 2>&1";
+// A shell command line (bounded at 600 s), its stdout and stderr together.
+inline Run run_shell(const std::string& command) {
+  const std::string cmd = "timeout 600 " + command + " 2>&1";
   Run r;
   FILE* p = popen(cmd.c_str(), "r");
   if (!p) return r;
@@ -42,6 +43,8 @@ inline Run run(const std::string& args) {
   r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
   return r;
 }
+
+inline Run run(const std::string& args) { return run_shell("timeout 300 " + kSta.string() + " " + args); }
 
 inline nlohmann::json read_json(const std::filesystem::path& p) {
   std::ifstream in(p);
