@@ -4,3 +4,11 @@ sta_add_test_binary(server_daemon_test
   TIMEOUT 240 LABELS dds e2e)
 # The end-to-end tests run the sta executable as separate processes.
 add_dependencies(server_daemon_test sta)
+# Load and soak (issue 15): many consoles against one sta-egsed, every answer counted, and the
+# server's memory, file descriptors and threads over thousands of commands. Own binary: its
+# cases take minutes, not seconds.
+sta_add_test_binary(server_daemon_load_test
+  SOURCES load_test.cpp soak_test.cpp
+  LIBS sta_console sta_dds nlohmann_json::nlohmann_json
+  TIMEOUT 900)
+add_dependencies(server_daemon_load_test sta)
