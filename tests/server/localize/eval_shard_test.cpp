@@ -46,18 +46,16 @@ std::set<std::string> capture_folders(const fs::path& dataset) {
 // Three far captures of the Bit Carousel under three suns: a campaign in miniature.
 const std::string kCampaign = "sim dataset --target bit_carousel --viewpoints far --suns 3 --seeds 1 --seed 200 --supersample 1 -j 2";
 
-// The whole campaign and its unsharded evaluation (campaign/, eval/), made once per run of
-// this binary (the scratch folder is cleared first: never a report of an older build).
-const fs::path& whole_campaign() {
-  static const fs::path d = [] {
-    const fs::path dir = test::scratch_dir("eval_shards_whole");
-    const auto r = run(kCampaign + " --out " + (dir / "campaign").string());
-    EXPECT_EQ(r.rc, 0) << r.out;
-    const auto e = run("eval " + (dir / "campaign").string() + " --no-timing --out " + (dir / "eval").string());
-    EXPECT_EQ(e.rc, 0) << e.out;
-    return dir;
-  }();
-  return d;
+// The whole campaign and its unsharded evaluation (campaign/, eval/) in test-scratch/NAME,
+// made afresh (never a report of an older build). Each test its own NAME: CTest runs the
+// cases of this binary in parallel processes.
+fs::path whole_campaign(const std::string& name) {
+  const fs::path dir = test::scratch_dir(name);
+  const auto r = run(kCampaign + " --out " + (dir / "campaign").string());
+  EXPECT_EQ(r.rc, 0) << r.out;
+  const auto e = run("eval " + (dir / "campaign").string() + " --no-timing --out " + (dir / "eval").string());
+  EXPECT_EQ(e.rc, 0) << e.out;
+  return dir;
 }
 
 void expect_same_files(const fs::path& a, const fs::path& b) {
@@ -71,7 +69,7 @@ void expect_same_files(const fs::path& a, const fs::path& b) {
 
 TEST(StaEvalShards, ShardedDatasetAndEvaluationMergeToTheUnshardedBytes) {
   const fs::path d = test::scratch_dir("eval_shards");
-  const fs::path whole = whole_campaign() / "campaign", whole_eval = whole_campaign() / "eval";
+  const fs::path whole = whole_campaign("eval_shards_whole") / "campaign", whole_eval = whole.parent_path() / "eval";
   const auto names = capture_folders(whole);
   ASSERT_EQ(names.size(), 3u);
   ASSERT_TRUE(fs::exists(whole_eval / "eval.md"));
@@ -130,7 +128,7 @@ TEST(StaEvalShards, ASlurmJobArrayRunsTheCampaignAndMergesToTheUnshardedBytes) {
       GTEST_SKIP() << tool << " not installed (scripts/install-deps.sh installs Slurm): the shard-merge test alone covers "
                    << "the campaign split";
   const fs::path d = test::scratch_dir("eval_shards_slurm");
-  const fs::path& whole = whole_campaign();
+  const fs::path whole = whole_campaign("eval_shards_slurm_whole");
   const std::string src = STA_SOURCE_DIR;
   const auto t0 = std::chrono::steady_clock::now();
   // The options of kCampaign after "sim dataset", each task adding its --shard and --out.
