@@ -52,10 +52,12 @@ TEST(EgsedSoak, ThousandsOfCommandsAndHundredsOfCapturesLeaveMemoryFdsAndThreads
   std::atomic<bool> finished{false};
   std::vector<std::pair<int, ProcUsage>> samples;
   std::thread sampler([&] {
-    for (int next = 1; next <= 10 && !finished;) {
+    for (int next = 1; next <= 10;) {
       if (done.load() >= next * kConsoles * steps / 10) {
         samples.emplace_back(done.load(), proc_usage(pid));
         ++next;
+      } else if (finished) {
+        break;  // the consoles stopped short (a failure the test reports)
       } else {
         std::this_thread::sleep_for(5ms);  // polling a counter, not waiting for an outcome
       }
@@ -87,7 +89,10 @@ TEST(EgsedSoak, ThousandsOfCommandsAndHundredsOfCapturesLeaveMemoryFdsAndThreads
         << x.id << " (" << x.kind << "): " << x.outcome << " " << x.error;
   }
   ASSERT_EQ(sent.size(), static_cast<size_t>(kConsoles * steps));
-  EXPECT_EQ(refused, kConsoles * steps / 20);
+  int planned_refusals = 0;
+  for (int c = 0; c < kConsoles; ++c)
+    for (int k = 0; k < steps; ++k) planned_refusals += soak_step(c, k).params.value("exposure_us", 0) == 5;
+  EXPECT_EQ(refused, planned_refusals);
   ASSERT_EQ(samples.size(), 10u);
 
   std::string table = "| commands answered | RSS [MiB] | open fds | threads |\n|---|---|---|---|\n";
