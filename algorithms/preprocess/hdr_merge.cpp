@@ -6,6 +6,10 @@
 
 #include <opencv2/core/utility.hpp>
 
+#if STA_SIMD_X86
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -14,7 +18,7 @@
 
 namespace sta::preprocess {
 
-using simd::avx2_available;
+using simd::Isa;
 
 namespace {
 std::string size_text(const cv::Size& s) { return std::to_string(s.width) + "x" + std::to_string(s.height); }
@@ -245,19 +249,177 @@ STA_SIMD_INLINE RowCounts merge_any_chunk(const MergeConst& mc, bool fixed, cons
   return merge_chunk(mc, dn_rows, len, inv_resp, out, fl, ws);
 }
 
-// Rows [y0, y1) (whole bands of log->block rows when log is set): the same loop body
-// compiled for the x86-64 baseline and for AVX2. With `log`, each chunk's radiance is logged
-// and summed into the band's column sums while it is still in L1.
+// The constants of a bracket of N frames for the vector kernels (merge_kernel.inc), in the
+// order of increasing exposure.
+template <int N>
+struct MergeKernelConst {
+  float off[N], sat[N], pred[N], e_per_us[N], t[N], tt[N], var0[N];
+  float gain, sat_lower_bound, dark_limit, floor;
+};
+
+template <int N>
+MergeKernelConst<N> kernel_const(const MergeConst& mc, float floor) {
+  MergeKernelConst<N> kc;
+  for (int k = 0; k < N; ++k) {
+    const FrameConst& c = mc.fc[k];
+    kc.off[k] = c.offset;
+    kc.sat[k] = c.sat_dn;
+    kc.pred[k] = c.pred_limit;
+    kc.e_per_us[k] = c.e_per_us;
+    kc.t[k] = c.t;
+    kc.tt[k] = c.t * c.t;  // the same float product weighted_sum_step forms
+    kc.var0[k] = c.var0;
+  }
+  kc.gain = mc.gain;
+  kc.sat_lower_bound = mc.sat_lower_bound;
+  kc.dark_limit = mc.dark_limit_dn;
+  kc.floor = floor;
+  return kc;
+}
+
+#if STA_SIMD_X86
+// The vector operations of merge_kernel.inc for AVX2: 8 lanes, masks as all-ones lanes.
+#pragma GCC push_options
+#pragma GCC target("avx2")
+namespace avx2 {
+struct Ops {
+  static constexpr int W = 8;
+  using F = __m256;
+  using M = __m256;
+  using I = __m256i;
+  using Count = __m256i;
+  static F set1(float v) { return _mm256_set1_ps(v); }
+  static F load(const float* p) { return _mm256_loadu_ps(p); }
+  static F load_u16(const uint16_t* p) {
+    return _mm256_cvtepi32_ps(_mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p))));
+  }
+  static void store(float* p, F v) { _mm256_storeu_ps(p, v); }
+  static void stream(float* p, F v) { _mm256_stream_ps(p, v); }
+  static F add(F a, F b) { return _mm256_add_ps(a, b); }
+  static F sub(F a, F b) { return _mm256_sub_ps(a, b); }
+  static F mul(F a, F b) { return _mm256_mul_ps(a, b); }
+  static F div(F a, F b) { return _mm256_div_ps(a, b); }
+  static F max(F a, F b) { return _mm256_max_ps(a, b); }  // a > b ? a : b
+  static M lt(F a, F b) { return _mm256_cmp_ps(a, b, _CMP_LT_OQ); }
+  static M le(F a, F b) { return _mm256_cmp_ps(a, b, _CMP_LE_OQ); }
+  static M gt(F a, F b) { return _mm256_cmp_ps(a, b, _CMP_GT_OQ); }
+  static M both(M a, M b) { return _mm256_and_ps(a, b); }
+  static M and_not(M a, M b) { return _mm256_andnot_ps(a, b); }  // !a && b
+  static F select(M m, F a, F b) { return _mm256_blendv_ps(b, a, m); }
+  static F zero_unless(M m, F a) { return _mm256_and_ps(m, a); }
+  static Count count_zero() { return _mm256_setzero_si256(); }
+  static Count count(Count c, M m) { return _mm256_sub_epi32(c, _mm256_castps_si256(m)); }
+  static int count_total(Count c) {
+    const __m128i s = _mm_add_epi32(_mm256_castsi256_si128(c), _mm256_extracti128_si256(c, 1));
+    const __m128i t = _mm_add_epi32(s, _mm_shuffle_epi32(s, 0x4e));
+    return _mm_cvtsi128_si32(_mm_add_epi32(t, _mm_shuffle_epi32(t, 0xb1)));
+  }
+  // is_sat + 2 dark per pixel, 8 bytes.
+  static void store_flags(uint8_t* p, M sat, M dark) {
+    const __m256i v = _mm256_or_si256(_mm256_and_si256(_mm256_castps_si256(sat), _mm256_set1_epi32(1)),
+                                      _mm256_and_si256(_mm256_castps_si256(dark), _mm256_set1_epi32(2)));
+    const __m128i w = _mm_packs_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
+    _mm_storel_epi64(reinterpret_cast<__m128i*>(p), _mm_packus_epi16(w, w));
+  }
+  static I bits(F v) { return _mm256_castps_si256(v); }
+  static F from_bits(I v) { return _mm256_castsi256_ps(v); }
+  static I set1_i(int v) { return _mm256_set1_epi32(v); }
+  static I sub_i(I a, I b) { return _mm256_sub_epi32(a, b); }
+  static I and_i(I a, I b) { return _mm256_and_si256(a, b); }
+  static I or_i(I a, I b) { return _mm256_or_si256(a, b); }
+  static I shift_right_23(I a) { return _mm256_srli_epi32(a, 23); }
+  static I decrement_where(M m, I e) { return _mm256_add_epi32(e, _mm256_castps_si256(m)); }
+  static F to_float(I e) { return _mm256_cvtepi32_ps(e); }
+};
+#include "algorithms/preprocess/merge_kernel.inc"
+}  // namespace avx2
+#pragma GCC pop_options
+
+// The same operations for AVX-512 (F, BW, VL, DQ): 16 lanes, masks in k registers.
+#pragma GCC push_options
+#pragma GCC target("avx2,avx512f,avx512bw,avx512vl,avx512dq")
+namespace avx512 {
+struct Ops {
+  static constexpr int W = 16;
+  using F = __m512;
+  using M = __mmask16;
+  using I = __m512i;
+  using Count = __m512i;
+  static F set1(float v) { return _mm512_set1_ps(v); }
+  static F load(const float* p) { return _mm512_loadu_ps(p); }
+  static F load_u16(const uint16_t* p) {
+    return _mm512_cvtepi32_ps(_mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p))));
+  }
+  static void store(float* p, F v) { _mm512_storeu_ps(p, v); }
+  static void stream(float* p, F v) { _mm512_stream_ps(p, v); }
+  static F add(F a, F b) { return _mm512_add_ps(a, b); }
+  static F sub(F a, F b) { return _mm512_sub_ps(a, b); }
+  static F mul(F a, F b) { return _mm512_mul_ps(a, b); }
+  static F div(F a, F b) { return _mm512_div_ps(a, b); }
+  static F max(F a, F b) { return _mm512_max_ps(a, b); }  // a > b ? a : b
+  static M lt(F a, F b) { return _mm512_cmp_ps_mask(a, b, _CMP_LT_OQ); }
+  static M le(F a, F b) { return _mm512_cmp_ps_mask(a, b, _CMP_LE_OQ); }
+  static M gt(F a, F b) { return _mm512_cmp_ps_mask(a, b, _CMP_GT_OQ); }
+  static M both(M a, M b) { return _kand_mask16(a, b); }
+  static M and_not(M a, M b) { return _kandn_mask16(a, b); }  // !a && b
+  static F select(M m, F a, F b) { return _mm512_mask_blend_ps(m, b, a); }
+  static F zero_unless(M m, F a) { return _mm512_maskz_mov_ps(m, a); }
+  static Count count_zero() { return _mm512_setzero_si512(); }
+  static Count count(Count c, M m) { return _mm512_mask_add_epi32(c, m, c, _mm512_set1_epi32(1)); }
+  static int count_total(Count c) { return _mm512_reduce_add_epi32(c); }
+  static void store_flags(uint8_t* p, M sat, M dark) {
+    const __m128i v = _mm_mask_mov_epi8(_mm_maskz_mov_epi8(sat, _mm_set1_epi8(1)), dark, _mm_set1_epi8(2));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(p), v);
+  }
+  static I bits(F v) { return _mm512_castps_si512(v); }
+  static F from_bits(I v) { return _mm512_castsi512_ps(v); }
+  static I set1_i(int v) { return _mm512_set1_epi32(v); }
+  static I sub_i(I a, I b) { return _mm512_sub_epi32(a, b); }
+  static I and_i(I a, I b) { return _mm512_and_si512(a, b); }
+  static I or_i(I a, I b) { return _mm512_or_si512(a, b); }
+  static I shift_right_23(I a) { return _mm512_srli_epi32(a, 23); }
+  static I decrement_where(M m, I e) { return _mm512_mask_sub_epi32(e, m, e, _mm512_set1_epi32(1)); }
+  static F to_float(I e) { return _mm512_cvtepi32_ps(e); }
+};
+#include "algorithms/preprocess/merge_kernel.inc"
+}  // namespace avx512
+#pragma GCC pop_options
+#endif
+
 // Finished rows out by streaming stores, 8 floats per store on the AVX2 path.
-template <bool Avx2>
+template <Isa L>
 STA_SIMD_INLINE void stream_out(const float* src, float* dst, int n) {
-  if constexpr (Avx2)
+  if constexpr (L != Isa::kBaseline)
     simd::stream_copy_avx2(src, dst, n);
   else
     simd::stream_copy(src, dst, n);
 }
 
-template <bool Avx2>
+// The vector kernel's part of row y in the ISA L (AVX2 or AVX-512): returns the pixels it
+// did (a multiple of its width) and adds its counts. One call per row, not inlined: a
+// function without the target cannot inline one with it.
+template <Isa L>
+STA_SIMD_INLINE int kernel_row(const MergeConst& mc, float floor, const uint16_t* const* dn, const float* inv_resp, int w,
+                               float* out, uint8_t* fl, float* lg, bool band_first, float* colsum, RowCounts& total) {
+#if STA_SIMD_X86
+  if constexpr (L == Isa::kAvx512)
+    return avx512::merge_row(mc, floor, dn, inv_resp, w, out, fl, lg, band_first, colsum, total);
+  else
+    return avx2::merge_row(mc, floor, dn, inv_resp, w, out, fl, lg, band_first, colsum, total);
+#else
+  (void)mc, (void)floor, (void)dn, (void)inv_resp, (void)w, (void)out, (void)fl, (void)lg, (void)band_first, (void)colsum,
+      (void)total;
+  return 0;
+#endif
+}
+
+// Rows [y0, y1) (whole bands of log->block rows when log is set), compiled for the x86-64
+// baseline, AVX2 and AVX-512. With `log`, each chunk's radiance is logged and summed into the
+// band's column sums while it is still in L1. On AVX2 and AVX-512 a row whose radiance and
+// log rows are aligned for streaming stores goes through the vector kernel
+// (merge_kernel.inc) up to a multiple of its width; the rest of the row, and every row
+// otherwise, through the chunk loops.
+template <Isa L>
 STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance,
                                           cv::Mat& flags, LogRadiance* log) {
   std::vector<float> ws(static_cast<size_t>(7 + mc.n) * kChunk);
@@ -267,13 +429,27 @@ STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, 
   const int w = radiance.cols, h = radiance.rows;
   std::vector<float> colsum(log ? static_cast<size_t>(w) : 0);
   const float floor = log ? static_cast<float>(log->floor) : 0.0f;
+  // The vector kernel: AVX2 or AVX-512, a bracket of 1 to 8 frames, the log asked for.
+  const bool kernel = L != Isa::kBaseline && log && mc.fixed && mc.n >= 1 && mc.n <= 8;
+  constexpr uintptr_t kStreamAlign = L == Isa::kAvx512 ? 64 : 32;
+  // Without a flat field the kernel multiplies by ones: r * 1 is r, the same bits.
+  std::vector<float> ones(kernel && !flat ? static_cast<size_t>(w) : 0, 1.0f);
   RowCounts total;
   for (int y = y0; y < y1; ++y) {
     const float* inv_resp = flat ? flat->inverse_response.ptr<float>(y) : nullptr;
     float* out = radiance.ptr<float>(y);
     uint8_t* fl = flags.ptr<uint8_t>(y);
     const bool band_start = log && y % log->block == 0;
-    for (int x0 = 0; x0 < w; x0 += kChunk) {
+    int x_start = 0;
+    if constexpr (L != Isa::kBaseline) if (kernel) {
+      float* lrow = log->log.ptr<float>(y);
+      if ((reinterpret_cast<uintptr_t>(out) | reinterpret_cast<uintptr_t>(lrow)) % kStreamAlign == 0) {
+        for (int k = 0; k < mc.n; ++k) dn[static_cast<size_t>(k)] = mc.fc[k].image->ptr<uint16_t>(y);
+        x_start = kernel_row<L>(mc, floor, dn.data(), inv_resp ? inv_resp : ones.data(), w, out, fl, lrow,
+                                    band_start, colsum.data(), total);
+      }
+    }
+    for (int x0 = x_start; x0 < w; x0 += kChunk) {
       for (int k = 0; k < mc.n; ++k) dn[static_cast<size_t>(k)] = mc.fc[k].image->ptr<uint16_t>(y) + x0;
       const int len = std::min(kChunk, w - x0);
       // The chunk is finished in L1 and streamed out: radiance and log are written once and
@@ -282,11 +458,11 @@ STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, 
           merge_any_chunk(mc, mc.fixed, dn.data(), len, inv_resp ? inv_resp + x0 : nullptr, rad, fl + x0, ws.data());
       total.saturated += rc.saturated;
       total.dark += rc.dark;
-      stream_out<Avx2>(rad, out + x0, len);
+      stream_out<L>(rad, out + x0, len);
       if (log) {
         log_floor_span(rad, floor, len, lg);
         column_sum_span(lg, len, band_start, colsum.data() + x0);
-        stream_out<Avx2>(lg, log->log.ptr<float>(y) + x0, len);
+        stream_out<L>(lg, log->log.ptr<float>(y) + x0, len);
       }
     }
     if (log && (y % log->block == log->block - 1 || y == h - 1)) {
@@ -300,11 +476,15 @@ STA_SIMD_INLINE RowCounts merge_rows_body(const MergeConst& mc, int y0, int y1, 
 
 RowCounts merge_rows_sse2(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance, cv::Mat& flags,
                           LogRadiance* log) {
-  return merge_rows_body<false>(mc, y0, y1, flat, radiance, flags, log);
+  return merge_rows_body<Isa::kBaseline>(mc, y0, y1, flat, radiance, flags, log);
 }
 STA_TARGET_AVX2 RowCounts merge_rows_avx2(const MergeConst& mc, int y0, int y1, const FlatField* flat, cv::Mat& radiance,
                                           cv::Mat& flags, LogRadiance* log) {
-  return merge_rows_body<true>(mc, y0, y1, flat, radiance, flags, log);
+  return merge_rows_body<Isa::kAvx2>(mc, y0, y1, flat, radiance, flags, log);
+}
+STA_TARGET_AVX512 RowCounts merge_rows_avx512(const MergeConst& mc, int y0, int y1, const FlatField* flat,
+                                              cv::Mat& radiance, cv::Mat& flags, LogRadiance* log) {
+  return merge_rows_body<Isa::kAvx512>(mc, y0, y1, flat, radiance, flags, log);
 }
 
 }  // namespace
@@ -366,7 +546,8 @@ MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const dou
   // Bands of rows over OpenCV's thread pool (cv::setNumThreads; one thread runs them in
   // turn). Pixels are independent, the counts integers and a band's block sums its own: any
   // split gives the same result.
-  const auto rows = avx2_available() ? merge_rows_avx2 : merge_rows_sse2;
+  const Isa isa = simd::isa_up_to(options_.max_isa);
+  const auto rows = isa == Isa::kAvx512 ? merge_rows_avx512 : isa == Isa::kAvx2 ? merge_rows_avx2 : merge_rows_sse2;
   const int band = log ? log->block : 1;
   const int bands = (size.height + band - 1) / band;
   std::atomic<int64_t> saturated{0}, dark{0};

@@ -20,6 +20,7 @@
 //    radiance holds the estimate, clamped at 0). Neither is a measurement.
 #pragma once
 
+#include "algorithms/common/cpu_dispatch.hpp"
 #include "algorithms/preprocess/flat_field.hpp"
 #include "algorithms/preprocess/log_base.hpp"
 #include "algorithms/preprocess/sensor_model.hpp"
@@ -40,6 +41,9 @@ struct MergeOptions {
   // values stay in registers); false takes the general loop for any count. Both give the
   // same bits (tested); the switch is there for that test.
   bool fixed_count_loops = true;
+  // The best instruction set the merge may use (simd::best_isa() caps it further): every
+  // level gives the same bits (tested); the option is there for that test.
+  simd::Isa max_isa = simd::Isa::kAvx512;
 };
 
 struct MergeStats {

@@ -270,5 +270,61 @@ TEST(HdrMerge, FixedCountLoopsGiveTheGeneralLoopsBits) {
   EXPECT_GT(total_dark, 0);
 }
 
+// Every instruction set the CPU has (baseline, AVX2 vector kernel, AVX-512 vector kernel)
+// gives the same bits for every bracket size, with and without a flat field, on a width
+// that leaves a tail for the kernels (700: 700 % 16 = 12) and rows whose alignment takes
+// the kernel on some rows and the chunk loops on others, and on an aligned width (704).
+// The levels the CPU lacks fall back to the best it has (the ctest entries with
+// STA_SIMD_DISABLE_AVX512 / STA_SIMD_DISABLE_AVX2 run this on one machine with fewer).
+TEST(HdrMerge, EveryInstructionSetGivesTheSameBits) {
+  auto same = [](const cv::Mat& a, const cv::Mat& c) {
+    if (a.size() != c.size() || a.type() != c.type()) return false;
+    for (int y = 0; y < a.rows; ++y)
+      if (std::memcmp(a.ptr(y), c.ptr(y), a.cols * a.elemSize()) != 0) return false;
+    return true;
+  };
+  int64_t total_sat = 0, total_dark = 0;
+  for (const int width : {700, 704}) {
+    const CameraModel cam = test::small_camera(test::icd().camera, width, 120);
+    const test::SyntheticSensor sensor(cam);
+    std::vector<std::pair<cv::Rect, double>> patches;
+    const cv::Mat truth = patch_scene(cam.width, cam.height, 20, 3e1, 3e9, patches);
+    const FlatField flat = flat_field_from_vignetting(cam);
+    const SensorModel sm = SensorModel::from_camera(cam);
+    for (int n = 1; n <= 9; ++n) {
+      std::vector<double> exposures;
+      for (int k = 0; k < n; ++k) exposures.push_back(20.0 * std::pow(4.0, (k * 5) % n));
+      const Bracket b = take(sensor, truth, exposures, 70 + static_cast<uint64_t>(n));
+      for (const FlatField* ff : {&flat, static_cast<const FlatField*>(nullptr)}) {
+        cv::Mat r0, f0;
+        LogRadiance l0;
+        MergeOptions base_opt;
+        base_opt.max_isa = simd::Isa::kBaseline;
+        const MergeStats s0 = HdrMerger(sm, base_opt).merge(b.frames, b.exposures, ff, r0, f0, &l0);
+        total_sat += s0.saturated_everywhere;
+        total_dark += s0.dark_everywhere;
+        for (const simd::Isa isa : {simd::Isa::kAvx2, simd::Isa::kAvx512}) {
+          MergeOptions opt;
+          opt.max_isa = isa;
+          cv::Mat r, f;
+          LogRadiance l;
+          const MergeStats st = HdrMerger(sm, opt).merge(b.frames, b.exposures, ff, r, f, &l);
+          const std::string what = std::to_string(n) + " frames, width " + std::to_string(width) + ", " +
+                                   simd::isa_name(simd::isa_up_to(isa)) + (ff ? ", flat" : ", no flat");
+          EXPECT_TRUE(same(r, r0)) << what;
+          EXPECT_TRUE(same(f, f0)) << what;
+          EXPECT_TRUE(same(l.log, l0.log)) << what;
+          EXPECT_TRUE(same(l.block_mean, l0.block_mean)) << what;
+          EXPECT_EQ(st.saturated_everywhere, s0.saturated_everywhere) << what;
+          EXPECT_EQ(st.dark_everywhere, s0.dark_everywhere) << what;
+        }
+      }
+    }
+  }
+  EXPECT_GT(total_sat, 0);
+  EXPECT_GT(total_dark, 0);
+  RecordProperty("best_isa", simd::isa_name(simd::best_isa()));
+}
+
 }  // namespace
 }  // namespace sta::preprocess

@@ -1,0 +1,115 @@
+// The merge's per-pixel arithmetic (hdr_merge.cpp, merge_chunk_n) written once over a small
+// set of vector operations `O` (O::W lanes), included by hdr_merge.cpp once per instruction
+// set inside `#pragma GCC target` regions (AVX2, AVX-512), each with its own O. It does the
+// same IEEE operations in the same order as merge_chunk_n and log_positive, so every path
+// gives the same bits (HdrMerge.EveryInstructionSetGivesTheSameBits). One pass over a row:
+// frames in, radiance, flags, log radiance and the band's column sums out, with no work
+// buffers; radiance and log leave by streaming stores (the caller checks their alignment).
+// Not a header: no include guard, included only by hdr_merge.cpp.
+
+// Cephes' logf exactly as simd::log_positive (fast_log.hpp) does it, on O's vectors.
+template <class O>
+STA_SIMD_INLINE typename O::F log_positive_kernel(typename O::F v) {
+  using F = typename O::F;
+  const typename O::I bits = O::bits(v);
+  typename O::I e = O::sub_i(O::shift_right_23(bits), O::set1_i(126));
+  F m = O::from_bits(O::or_i(O::and_i(bits, O::set1_i(0x007FFFFF)), O::set1_i(0x3F000000)));
+  const typename O::M small = O::lt(m, O::set1(0.70710678118654752f));
+  e = O::decrement_where(small, e);
+  // m + small * m - 1: m + 0 * m is m and m + 1 * m is m + m, exactly.
+  m = O::sub(O::select(small, O::add(m, m), m), O::set1(1.0f));
+  const F z = O::mul(m, m);
+  F y = O::set1(7.0376836292e-2f);
+  y = O::sub(O::mul(y, m), O::set1(1.1514610310e-1f));
+  y = O::add(O::mul(y, m), O::set1(1.1676998740e-1f));
+  y = O::sub(O::mul(y, m), O::set1(1.2420140846e-1f));
+  y = O::add(O::mul(y, m), O::set1(1.4249322787e-1f));
+  y = O::sub(O::mul(y, m), O::set1(1.6668057665e-1f));
+  y = O::add(O::mul(y, m), O::set1(2.0000714765e-1f));
+  y = O::sub(O::mul(y, m), O::set1(2.4999993993e-1f));
+  y = O::add(O::mul(y, m), O::set1(3.3333331174e-1f));
+  y = O::mul(O::mul(y, m), z);
+  const F fe = O::to_float(e);
+  y = O::add(y, O::mul(O::set1(-2.12194440e-4f), fe));
+  y = O::add(y, O::mul(O::set1(-0.5f), z));
+  return O::add(O::add(m, y), O::mul(O::set1(0.693359375f), fe));
+}
+
+// Pixels [0, len - len % O::W) of one row; returns the counts, the caller does the rest.
+template <class O, int N>
+STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const uint16_t* const* dn, const float* inv_resp,
+                                           int len, float* out, uint8_t* fl, float* lg, bool band_first, float* colsum) {
+  using F = typename O::F;
+  using M = typename O::M;
+  constexpr int W = O::W;
+  const F zero = O::set1(0.0f), one = O::set1(1.0f), never = O::set1(1e30f);
+  const F gain = O::set1(kc.gain), sat_lb = O::set1(kc.sat_lower_bound), dark_limit = O::set1(kc.dark_limit);
+  const F floor = O::set1(kc.floor), tiny = O::set1(1e-30f), mega = O::set1(1e6f);
+  typename O::Count n_sat = O::count_zero(), n_dark = O::count_zero();
+  const int end = len - len % W;
+  for (int x = 0; x < end; x += W) {
+    F s[N];
+    M used[N];
+    // Which frames are used, and R^ from the longest used one (merge_chunk_n).
+    const F v0 = O::load_u16(dn[0] + x);
+    s[0] = O::sub(v0, O::set1(kc.off[0]));
+    used[0] = O::lt(v0, O::set1(kc.sat[0]));
+    F prev = O::select(used[0], s[0], never);
+    F rhat = O::zero_unless(used[0], O::mul(s[0], O::set1(kc.e_per_us[0])));
+    F best = O::zero_unless(used[0], s[0]);
+#pragma GCC unroll 8
+    for (int k = 1; k < N; ++k) {
+      const F v = O::load_u16(dn[k] + x);
+      s[k] = O::sub(v, O::set1(kc.off[k]));
+      const M u = O::both(O::lt(prev, O::set1(kc.pred[k])), O::lt(v, O::set1(kc.sat[k])));
+      used[k] = u;
+      prev = O::select(u, s[k], never);
+      rhat = O::select(u, O::mul(s[k], O::set1(kc.e_per_us[k])), rhat);
+      best = O::select(u, s[k], best);
+    }
+    // Inverse-variance weights with the shared estimate R^ (weighted_sum_step).
+    rhat = O::max(zero, rhat);  // std::max(rhat, 0): maxps returns its second operand unless the first is larger
+    F num = zero, den = zero;
+#pragma GCC unroll 8
+    for (int k = 0; k < N; ++k) {
+      const F t = O::set1(kc.t[k]);
+      const F inv_var = O::div(O::zero_unless(used[k], one), O::add(O::mul(rhat, t), O::set1(kc.var0[k])));
+      num = O::add(num, O::mul(O::mul(t, O::mul(s[k], gain)), inv_var));
+      den = O::add(den, O::mul(O::set1(kc.tt[k]), inv_var));
+    }
+    // radiance_of, the flat field, the flags (merge_chunk_n).
+    const F q = O::max(zero, O::div(num, O::max(tiny, den)));
+    const F r = O::mul(O::select(O::gt(den, zero), O::mul(q, mega), sat_lb), O::load(inv_resp + x));
+    O::stream(out + x, r);
+    const M is_sat = O::le(den, zero);
+    const M dark = O::and_not(is_sat, O::lt(best, dark_limit));
+    O::store_flags(fl + x, is_sat, dark);
+    n_sat = O::count(n_sat, is_sat);
+    n_dark = O::count(n_dark, dark);
+    // The log radiance (log_floor_span) and the band's column sums (column_sum_span).
+    const F l = log_positive_kernel<O>(O::max(r, floor));  // r > floor ? r : floor
+    O::stream(lg + x, l);
+    O::store(colsum + x, band_first ? l : O::add(O::load(colsum + x), l));
+  }
+  return {O::count_total(n_sat), O::count_total(n_dark)};
+}
+
+// One row for a bracket of 1 to 8 frames (mc.n): the kernel compiled for that count.
+// Returns the pixels done (a multiple of O::W) and adds the counts to `total`.
+inline int merge_row(const MergeConst& mc, float floor, const uint16_t* const* dn, const float* inv_resp, int w, float* out,
+                     uint8_t* fl, float* lg, bool band_first, float* colsum, RowCounts& total) {
+  RowCounts rc;
+  switch (mc.n) {
+#define STA_MERGE_ROW(n)                                                                                 \
+  case n:                                                                                                \
+    rc = merge_row_kernel<Ops, n>(kernel_const<n>(mc, floor), dn, inv_resp, w, out, fl, lg, band_first, colsum); \
+    break;
+    STA_MERGE_ROW(1) STA_MERGE_ROW(2) STA_MERGE_ROW(3) STA_MERGE_ROW(4)
+    STA_MERGE_ROW(5) STA_MERGE_ROW(6) STA_MERGE_ROW(7) STA_MERGE_ROW(8)
+#undef STA_MERGE_ROW
+    default: return 0;
+  }
+  total.saturated += rc.saturated;
+  total.dark += rc.dark;
+  return w - w % Ops::W;
+}
