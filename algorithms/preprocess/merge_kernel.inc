@@ -2,9 +2,10 @@
 // set of vector operations `O` (O::W lanes), included by hdr_merge.cpp once per instruction
 // set inside `#pragma GCC target` regions (AVX2, AVX-512), each with its own O. It does the
 // same IEEE operations in the same order as merge_chunk_n and log_positive, so every path
-// gives the same bits (HdrMerge.EveryInstructionSetGivesTheSameBits). One pass over a row:
-// frames in, radiance, flags, log radiance and the band's column sums out, with no work
-// buffers; radiance and log leave by streaming stores (the caller checks their alignment).
+// gives the same bits (HdrMerge.EveryInstructionSetGivesTheSameBits). One call per row:
+// frames in, radiance, flags, log radiance and the band's column sums out, every per-frame
+// term in registers; radiance and log leave by streaming stores (the caller checks their
+// alignment).
 // Not a header: no include guard, included only by hdr_merge.cpp.
 
 // Cephes' logf exactly as simd::log_positive (fast_log.hpp) does it, on O's vectors.
@@ -47,49 +48,60 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
   const F floor = O::set1(kc.floor), tiny = O::set1(1e-30f), mega = O::set1(1e6f);
   typename O::Count n_sat = O::count_zero(), n_dark = O::count_zero();
   const int end = len - len % W;
-  for (int x = 0; x < end; x += W) {
-    F s[N];
-    M used[N];
-    // Which frames are used, and R^ from the longest used one (merge_chunk_n).
-    const F v0 = O::load_u16(dn[0] + x);
-    s[0] = O::sub(v0, O::set1(kc.off[0]));
-    used[0] = O::lt(v0, O::set1(kc.sat[0]));
-    F prev = O::select(used[0], s[0], never);
-    F rhat = O::zero_unless(used[0], O::mul(s[0], O::set1(kc.e_per_us[0])));
-    F best = O::zero_unless(used[0], s[0]);
+  // Two loops per 256-pixel piece: the merge, then the log of the piece's radiance (back from
+  // L1). One fused loop made each step one long chain of dependent operations (selects, the
+  // divisions, the sums, the division, the log) and the out-of-order window held too few
+  // steps to hide it: on AVX2 it ran slower than the chunk loops with fewer instructions.
+  alignas(64) float rad[256];
+  for (int x0 = 0; x0 < end; x0 += 256) {
+    const int x1 = std::min(end, x0 + 256);
+    for (int x = x0; x < x1; x += W) {
+      F s[N];
+      M used[N];
+      // Which frames are used, and R^ from the longest used one (merge_chunk_n).
+      const F v0 = O::load_u16(dn[0] + x);
+      s[0] = O::sub(v0, O::set1(kc.off[0]));
+      used[0] = O::lt(v0, O::set1(kc.sat[0]));
+      F prev = O::select(used[0], s[0], never);
+      F rhat = O::zero_unless(used[0], O::mul(s[0], O::set1(kc.e_per_us[0])));
+      F best = O::zero_unless(used[0], s[0]);
 #pragma GCC unroll 8
-    for (int k = 1; k < N; ++k) {
-      const F v = O::load_u16(dn[k] + x);
-      s[k] = O::sub(v, O::set1(kc.off[k]));
-      const M u = O::both(O::lt(prev, O::set1(kc.pred[k])), O::lt(v, O::set1(kc.sat[k])));
-      used[k] = u;
-      prev = O::select(u, s[k], never);
-      rhat = O::select(u, O::mul(s[k], O::set1(kc.e_per_us[k])), rhat);
-      best = O::select(u, s[k], best);
-    }
-    // Inverse-variance weights with the shared estimate R^ (weighted_sum_step).
-    rhat = O::max(zero, rhat);  // std::max(rhat, 0): maxps returns its second operand unless the first is larger
-    F num = zero, den = zero;
+      for (int k = 1; k < N; ++k) {
+        const F v = O::load_u16(dn[k] + x);
+        s[k] = O::sub(v, O::set1(kc.off[k]));
+        const M u = O::both(O::lt(prev, O::set1(kc.pred[k])), O::lt(v, O::set1(kc.sat[k])));
+        used[k] = u;
+        prev = O::select(u, s[k], never);
+        rhat = O::select(u, O::mul(s[k], O::set1(kc.e_per_us[k])), rhat);
+        best = O::select(u, s[k], best);
+      }
+      // Inverse-variance weights with the shared estimate R^ (weighted_sum_step).
+      rhat = O::max(zero, rhat);  // std::max(rhat, 0): maxps returns its second operand unless the first is larger
+      F num = zero, den = zero;
 #pragma GCC unroll 8
-    for (int k = 0; k < N; ++k) {
-      const F t = O::set1(kc.t[k]);
-      const F inv_var = O::div(O::zero_unless(used[k], one), O::add(O::mul(rhat, t), O::set1(kc.var0[k])));
-      num = O::add(num, O::mul(O::mul(t, O::mul(s[k], gain)), inv_var));
-      den = O::add(den, O::mul(O::set1(kc.tt[k]), inv_var));
+      for (int k = 0; k < N; ++k) {
+        const F t = O::set1(kc.t[k]);
+        const F inv_var = O::div(O::zero_unless(used[k], one), O::add(O::mul(rhat, t), O::set1(kc.var0[k])));
+        num = O::add(num, O::mul(O::mul(t, O::mul(s[k], gain)), inv_var));
+        den = O::add(den, O::mul(O::set1(kc.tt[k]), inv_var));
+      }
+      // radiance_of, the flat field, the flags (merge_chunk_n).
+      const F q = O::max(zero, O::div(num, O::max(tiny, den)));
+      const F r = O::mul(O::select(O::gt(den, zero), O::mul(q, mega), sat_lb), O::load(inv_resp + x));
+      O::stream(out + x, r);
+      O::store(rad + (x - x0), r);
+      const M is_sat = O::le(den, zero);
+      const M dark = O::and_not(is_sat, O::lt(best, dark_limit));
+      O::store_flags(fl + x, is_sat, dark);
+      n_sat = O::count(n_sat, is_sat);
+      n_dark = O::count(n_dark, dark);
     }
-    // radiance_of, the flat field, the flags (merge_chunk_n).
-    const F q = O::max(zero, O::div(num, O::max(tiny, den)));
-    const F r = O::mul(O::select(O::gt(den, zero), O::mul(q, mega), sat_lb), O::load(inv_resp + x));
-    O::stream(out + x, r);
-    const M is_sat = O::le(den, zero);
-    const M dark = O::and_not(is_sat, O::lt(best, dark_limit));
-    O::store_flags(fl + x, is_sat, dark);
-    n_sat = O::count(n_sat, is_sat);
-    n_dark = O::count(n_dark, dark);
     // The log radiance (log_floor_span) and the band's column sums (column_sum_span).
-    const F l = log_positive_kernel<O>(O::max(r, floor));  // r > floor ? r : floor
-    O::stream(lg + x, l);
-    O::store(colsum + x, band_first ? l : O::add(O::load(colsum + x), l));
+    for (int x = x0; x < x1; x += W) {
+      const F l = log_positive_kernel<O>(O::max(O::load(rad + (x - x0)), floor));  // r > floor ? r : floor
+      O::stream(lg + x, l);
+      O::store(colsum + x, band_first ? l : O::add(O::load(colsum + x), l));
+    }
   }
   return {O::count_total(n_sat), O::count_total(n_dark)};
 }

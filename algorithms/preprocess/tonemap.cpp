@@ -117,9 +117,26 @@ STA_SIMD_INLINE void t_row_body(const BaseGrid& g, const float* l, int y, float*
   }
 }
 void t_rows_sse2(const BaseGrid& g, const float* l, int y, float* bl, float* t) { t_row_body(g, l, y, bl, t); }
+#if STA_SIMD_X86
+// The same operations as t_row_body, 8 pixels per step within each low-resolution interval
+// (16 pixels at the default block): GCC's own vectorisation of the interval loop spent about
+// 4 instructions per pixel on alias checks, peeling and the remainder, this about 1.
 STA_TARGET_AVX2 void t_rows_avx2(const BaseGrid& g, const float* l, int y, float* bl, float* t) {
-  t_row_body(g, l, y, bl, t);
+  g.low_row(y, bl);
+  const float* cw = g.col_weight;
+  for (int i = 0; i < g.lw; ++i) {
+    const float a = bl[i], d = bl[i + 1] - bl[i];
+    const __m256 va = _mm256_set1_ps(a), vd = _mm256_set1_ps(d);
+    int x = g.col_start[i];
+    const int end = g.col_start[i + 1];
+    for (; x + 8 <= end; x += 8)
+      _mm256_storeu_ps(t + x, _mm256_sub_ps(_mm256_loadu_ps(l + x), _mm256_add_ps(va, _mm256_mul_ps(vd, _mm256_loadu_ps(cw + x)))));
+    for (; x < end; ++x) t[x] = l[x] - (a + d * cw[x]);
+  }
 }
+#else
+void t_rows_avx2(const BaseGrid& g, const float* l, int y, float* bl, float* t) { t_row_body(g, l, y, bl, t); }
+#endif
 }  // namespace
 
 Tonemapper::Tonemapper(TonemapOptions options) : options_(options) {
