@@ -1,9 +1,10 @@
 // Run-time choice of the instruction set for the per-pixel loops. The build targets plain
 // x86-64 (SSE2) so that one binary runs on every bench PC; a hot loop is compiled a second
-// time for AVX2 (STA_TARGET_AVX2 on a wrapper that inlines the shared loop body) and the
-// wrapper is picked once per call by `avx2_available()`. No FMA in the AVX2 target: without
-// contraction both paths do the same IEEE operations in the same order, so they give
-// bit-identical results (the tests run whichever path the CPU takes).
+// time for AVX2 (STA_TARGET_AVX2 on a wrapper that inlines the shared loop body), the merge
+// also for AVX-512 (STA_TARGET_AVX512), and the wrapper is picked once per call by
+// `best_isa()` / `avx2_available()`. No FMA in these targets (and -ffp-contract=off where
+// AVX-512 code is built, since AVX-512F has FMA): without contraction every path does the
+// same IEEE operations in the same order, so they give bit-identical results (tested).
 #pragma once
 
 #include <cstdlib>
