@@ -8,3 +8,9 @@ max_m: [1.40, 1.00, 1.20]
 approach_axis_base: [1.0, 0.0, 0.0] # the tool points ahead...
 max_tilt_deg: 120.0                 # ...or down at the terrain, never back at the lander
 max_speed_m_s: 0.25
+# Volumes the flange origin never enters, checked along the straight path of every move
+# (not only at its end). A zone holds the margin for the tool, the camera and the arm's links.
+# The arm's own base column: every target view lies ahead of it (tests/drivers/arm/workspace_test.cpp).
+keep_out:
+  - name: arm_base_column
+    cylinder: {center_xy_m: [0.0, 0.0], radius_m: 0.15, z_min_m: -0.60, z_max_m: 0.20}

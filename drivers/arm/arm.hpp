@@ -50,18 +50,44 @@ struct ArmTelemetry {
   uint64_t sequence = 0;
 };
 
+// A volume the flange origin must never enter (base frame): an axis-aligned box, or a
+// cylinder about a vertical (base z) axis. The flange origin is what is checked, so a zone
+// includes the margin for the tool, the camera and the arm around it.
+struct KeepOutZone {
+  enum class Shape { box, cylinder };
+  std::string name;  // from the configuration, in every refusal
+  Shape shape = Shape::box;
+  Eigen::Vector3d min_m = Eigen::Vector3d::Zero();  // box
+  Eigen::Vector3d max_m = Eigen::Vector3d::Zero();
+  Eigen::Vector2d center_xy_m = Eigen::Vector2d::Zero();  // cylinder: axis through (x, y), along base z
+  double radius_m = 0.0;
+  double z_min_m = 0.0, z_max_m = 0.0;
+};
+std::string describe(const KeepOutZone& z);
+
 // Axis-aligned box for the flange origin in the base frame, plus a cone on the flange z
-// axis (the tool must point within max_tilt_deg of `approach_axis_base`).
+// axis (the tool must point within max_tilt_deg of `approach_axis_base`), and keep-out zones.
 struct WorkspaceLimits {
   Eigen::Vector3d min_m{-1.0, -1.0, -1.0};
   Eigen::Vector3d max_m{1.0, 1.0, 1.0};
   Eigen::Vector3d approach_axis_base{0.0, 0.0, 1.0};
   double max_tilt_deg = 180.0;
   double max_speed_m_s = 0.25;
+  std::vector<KeepOutZone> keep_out;
 };
 
 // Returns an empty string when T_base_flange is inside the limits, else the reason.
 std::string workspace_violation(const WorkspaceLimits& limits, const Pose& T_base_flange);
+
+// The first point (path parameter in [0, 1]) where the straight segment a -> b enters the
+// zone, or nothing when it stays clear. The arm moves its flange on a straight line
+// (simulators/arm/motion_model.hpp, and the controller's Cartesian mode), so the segment is
+// the whole path.
+std::optional<double> segment_enters(const KeepOutZone& zone, const Eigen::Vector3d& a, const Eigen::Vector3d& b);
+
+// workspace_violation of the end pose, then every keep-out zone along the straight path from
+// `from_m` (the flange origin now) to it: empty when the move may go, else the reason.
+std::string path_violation(const WorkspaceLimits& limits, const Eigen::Vector3d& from_m, const Pose& T_base_flange);
 
 class Arm {
  public:

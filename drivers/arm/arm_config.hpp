@@ -10,7 +10,9 @@
 
 namespace sta {
 
-// Keys: min_m [x,y,z], max_m [x,y,z], approach_axis_base [x,y,z], max_tilt_deg, max_speed_m_s.
+// Keys: min_m [x,y,z], max_m [x,y,z], approach_axis_base [x,y,z], max_tilt_deg, max_speed_m_s,
+// and keep_out (optional): a list of {name, box: {min_m, max_m}} or
+// {name, cylinder: {center_xy_m [x,y], radius_m, z_min_m, z_max_m}} (base frame, metres).
 WorkspaceLimits parse_workspace_limits(const YamlNode& node);
 WorkspaceLimits load_workspace_limits(const std::filesystem::path& file);
 

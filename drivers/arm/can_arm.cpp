@@ -276,6 +276,19 @@ void CanArm::throw_if_rejected(const can::Ack& ack, const std::string& what) con
 void CanArm::move_to(const Pose& T_base_flange, double speed_m_s) {
   if (const auto why = workspace_violation(options_.limits, T_base_flange); !why.empty())
     throw ArmError(ArmErrorKind::workspace_violation, "move refused: " + why);
+  if (!options_.limits.keep_out.empty()) {
+    // The path starts where the telemetry last put the flange; without telemetry it is unknown.
+    std::optional<Eigen::Vector3d> from;
+    {
+      std::lock_guard lock(mutex_);
+      if (telemetry_count_ > 0) from = latest_.T_base_flange.translation();
+    }
+    if (!from)
+      throw ArmError(ArmErrorKind::workspace_violation,
+                     "move refused: no telemetry yet, so the path cannot be checked against the keep-out zones");
+    if (const auto why = path_violation(options_.limits, *from, T_base_flange); !why.empty())
+      throw ArmError(ArmErrorKind::workspace_violation, "move refused: " + why);
+  }
   if (!std::isfinite(speed_m_s) || speed_m_s <= 0.0)
     throw ArmError(ArmErrorKind::workspace_violation, fmt::format("move refused: speed {} m/s must be positive", speed_m_s));
   if (speed_m_s > options_.limits.max_speed_m_s)

@@ -136,6 +136,10 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
     c.arm.T_base_flange_home = parse_pose(arm["T_base_flange_home"]);
     if (const auto why = workspace_violation(c.arm.workspace, c.arm.T_base_flange_home); !why.empty())
       arm["T_base_flange_home"].fail("the home pose is outside arm.workspace: " + why);
+    const Eigen::Vector3d home = c.arm.T_base_flange_home.translation();
+    for (const auto& zone : c.arm.workspace.keep_out)
+      if (segment_enters(zone, home, home))
+        arm["T_base_flange_home"].fail("the home pose is inside arm.workspace.keep_out " + describe(zone));
   }
 
   if (root.has("acquisition")) {

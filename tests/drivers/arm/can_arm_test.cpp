@@ -135,6 +135,28 @@ TEST(CanArm, WorkspaceRefusalSendsNothing) {
       test::kGenerous, 0ms));
 }
 
+// A keep-out zone across the straight path is refused by the client itself (whatever the
+// caller checked), though the end pose is clear; a waypoint around the zone goes.
+TEST(CanArm, AMoveWhosePathCrossesAKeepOutZoneIsRefusedByTheClient) {
+  CanArmOptions o = options();
+  KeepOutZone post;
+  post.name = "post";
+  post.min_m = home().translation() + Eigen::Vector3d(-0.05, 0.05, -0.05);
+  post.max_m = home().translation() + Eigen::Vector3d(0.05, 0.10, 0.05);
+  o.limits.keep_out = {post};
+  Rig rig(fast_sim(), o);
+  ASSERT_TRUE(test::wait_until([&] { return rig.arm->stats().telemetry_received > 0; }));
+  const Pose across = offset(home(), {0, 0.2, 0});
+  const auto e = expect_arm_error([&] { rig.arm->move_to(across, 0.2); }, ArmErrorKind::workspace_violation);
+  EXPECT_NE(std::string(e.what()).find("enters keep-out zone 'post'"), std::string::npos) << e.what();
+  EXPECT_EQ(rig.sim.status().moves_accepted, 0u);
+  for (const Pose& leg : {offset(home(), {0, 0, 0.1}), offset(home(), {0, 0.2, 0.1}), across}) {
+    rig.arm->move_to(leg, 0.25);
+    rig.arm->wait_until_settled(30s);
+  }
+  EXPECT_EQ(rig.sim.status().moves_accepted, 3u);
+}
+
 TEST(CanArm, NoReplyIsATimeout) {
   CanArmOptions o = options();
   o.ack_timeout = 300ms;  // it expires here whatever the load: nothing replies

@@ -147,5 +147,114 @@ TEST(WorkspaceConfig, ShippedLimitsAdmitTheRgaViewsOnTheTerrainAhead) {
     }
 }
 
+// ---- keep-out zones ---------------------------------------------------------------------
+
+KeepOutZone box_zone(const std::string& name, const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) {
+  KeepOutZone z;
+  z.name = name;
+  z.shape = KeepOutZone::Shape::box;
+  z.min_m = lo;
+  z.max_m = hi;
+  return z;
+}
+
+KeepOutZone cylinder_zone(const std::string& name, const Eigen::Vector2d& c, double r, double z0, double z1) {
+  KeepOutZone z;
+  z.name = name;
+  z.shape = KeepOutZone::Shape::cylinder;
+  z.center_xy_m = c;
+  z.radius_m = r;
+  z.z_min_m = z0;
+  z.z_max_m = z1;
+  return z;
+}
+
+TEST(KeepOut, ASegmentThroughABoxEntersItAtItsFace) {
+  const KeepOutZone box = box_zone("post", {0.3, 0.1, 0.2}, {0.5, 0.2, 0.4});
+  const auto t = segment_enters(box, {0.4, 0.0, 0.3}, {0.4, 0.3, 0.3});
+  ASSERT_TRUE(t.has_value());
+  EXPECT_NEAR(*t, 1.0 / 3.0, 1e-12);  // y = 0.1 of 0 -> 0.3
+  EXPECT_FALSE(segment_enters(box, {0.4, 0.0, 0.5}, {0.4, 0.3, 0.5}));  // passes above
+  EXPECT_FALSE(segment_enters(box, {0.4, 0.0, 0.3}, {0.4, 0.09, 0.3}));  // stops short
+  EXPECT_TRUE(segment_enters(box, {0.4, 0.15, 0.3}, {0.4, 0.15, 0.3}));  // a point inside
+  // Diagonal past a corner: clear although both ends' boxes overlap the zone's extent.
+  EXPECT_FALSE(segment_enters(box, {0.25, 0.0, 0.3}, {0.35, 0.05, 0.3}));
+}
+
+TEST(KeepOut, ASegmentPastACylinderIsClearAndThroughItIsNot) {
+  const KeepOutZone mast = cylinder_zone("mast", {0.6, 0.0}, 0.05, 0.0, 0.5);
+  const auto t = segment_enters(mast, {0.4, 0.0, 0.3}, {0.8, 0.0, 0.3});
+  ASSERT_TRUE(t.has_value());
+  EXPECT_NEAR(*t, 0.375, 1e-12);  // x = 0.55 of 0.4 -> 0.8
+  EXPECT_FALSE(segment_enters(mast, {0.4, 0.06, 0.3}, {0.8, 0.06, 0.3}));  // beside it
+  EXPECT_FALSE(segment_enters(mast, {0.4, 0.0, 0.6}, {0.8, 0.0, 0.6}));    // above it
+  // Down through the top: enters at z = 0.5, a quarter of the way from 0.6 to 0.2.
+  const auto down = segment_enters(mast, {0.6, 0.0, 0.6}, {0.6, 0.0, 0.2});
+  ASSERT_TRUE(down.has_value());
+  EXPECT_NEAR(*down, 0.25, 1e-12);
+}
+
+TEST(KeepOut, PathViolationNamesTheZoneAndWhereThePathEntersIt) {
+  WorkspaceLimits w;
+  w.keep_out = {box_zone("lander_deck", {-1.0, -1.0, -1.0}, {0.0, 1.0, 0.0}), box_zone("post", {0.3, 0.1, 0.2}, {0.5, 0.2, 0.4})};
+  const std::string why = path_violation(w, {0.4, 0.0, 0.3}, pointing_ahead({0.4, 0.3, 0.3}));
+  EXPECT_NE(why.find("keep-out zone 'post'"), std::string::npos) << why;
+  EXPECT_NE(why.find("at [0.400, 0.100, 0.300] m (33 % of the way)"), std::string::npos) << why;
+  // The same end pose by a waypoint above the post: each leg is clear.
+  EXPECT_EQ(path_violation(w, {0.4, 0.0, 0.3}, pointing_ahead({0.4, 0.0, 0.5})), "");
+  EXPECT_EQ(path_violation(w, {0.4, 0.0, 0.5}, pointing_ahead({0.4, 0.3, 0.5})), "");
+  EXPECT_EQ(path_violation(w, {0.4, 0.3, 0.5}, pointing_ahead({0.4, 0.3, 0.3})), "");
+  // The end pose's own limits come first.
+  EXPECT_NE(path_violation(w, {0.4, 0.0, 0.3}, pointing_ahead({0.4, 0.0, 1.5})).find("max_m.z"), std::string::npos);
+}
+
+TEST(KeepOutConfig, ZonesLoadAndEveryBadKeyIsNamed) {
+  const std::string base = "min_m: [-1,-1,-1]\nmax_m: [1,1,1]\napproach_axis_base: [1,0,0]\nmax_tilt_deg: 90\nmax_speed_m_s: 0.2\n";
+  const auto w = parse_workspace_limits(YamlNode::load_string(
+      base + "keep_out:\n  - {name: deck, box: {min_m: [-1,-1,-1], max_m: [0,1,0]}}\n"
+             "  - {name: mast, cylinder: {center_xy_m: [0.6, 0], radius_m: 0.05, z_min_m: 0, z_max_m: 0.5}}\n",
+      "arm.yaml"));
+  ASSERT_EQ(w.keep_out.size(), 2u);
+  EXPECT_EQ(w.keep_out[1].name, "mast");
+  EXPECT_EQ(w.keep_out[1].shape, KeepOutZone::Shape::cylinder);
+  EXPECT_DOUBLE_EQ(w.keep_out[1].radius_m, 0.05);
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {"keep_out: {name: x}\n", "keep_out: expected a list of zones"},
+      {"keep_out:\n  - {box: {min_m: [0,0,0], max_m: [1,1,1]}}\n", "keep_out[0].name: missing required key"},
+      {"keep_out:\n  - {name: x}\n", "keep_out[0]: expected exactly one of box or cylinder"},
+      {"keep_out:\n  - {name: x, box: {min_m: [0,0,0], max_m: [1,0,1]}}\n", "keep_out[0].box.max_m: the y limit must be above"},
+      {"keep_out:\n  - {name: x, cylinder: {center_xy_m: [0,0], radius_m: 0, z_min_m: 0, z_max_m: 1}}\n",
+       "keep_out[0].cylinder.radius_m"},
+      {"keep_out:\n  - {name: x, cylinder: {center_xy_m: [0,0], radius_m: 1, z_min_m: 1, z_max_m: 0}}\n",
+       "keep_out[0].cylinder.z_max_m: z_max_m must be above"},
+      {"keep_out:\n  - {name: x, cylinder: {center_xy_m: [0,0,0], radius_m: 1, z_min_m: 0, z_max_m: 1}}\n",
+       "keep_out[0].cylinder.center_xy_m: expected a list of 2 numbers"},
+      {"keep_out:\n  - {name: x, box: {min_m: [0,0,0], max_m: [1,1,1]}, colour: red}\n", "keep_out[0].colour: unknown key"},
+      {"keep_out:\n  - {name: x, box: {min_m: [0,0,0], max_m: [1,1,1]}}\n  - {name: x, box: {min_m: [0,0,0], max_m: [1,1,1]}}\n",
+       "keep_out[1].name: 'x' names two zones"},
+  };
+  for (const auto& [yaml, want] : bad) {
+    const std::string got = parse_error(base + yaml);
+    EXPECT_NE(got.find(want), std::string::npos) << yaml << " -> " << got;
+  }
+}
+
+TEST(KeepOutConfig, ShippedZonesLeaveTheIcdViewpointsAndHomeReachable) {
+  const WorkspaceLimits w = load_workspace_limits(kWorkspaceFile);
+  ASSERT_FALSE(w.keep_out.empty());
+  const Icd& icd = test::icd();
+  const Eigen::Vector3d home = Eigen::Vector3d(0.4, 0.0, 0.3);  // the simulator's and the servers' home
+  for (const double x : {0.6, 0.9, 1.2})
+    for (const double y : {-0.3, 0.0, 0.3}) {
+      const Pose T_base_target = T_base_target_facing_arm(x, y, 0.3);
+      for (const auto& [target, tv] : icd.viewpoints.targets)
+        for (const auto& [name, vp] : tv.named) {
+          const auto slot = target == "os_container" ? std::optional<int>(0) : std::nullopt;
+          const Pose T_base_flange = T_base_target * viewpoint_T_target_flange(icd, target, name, slot);
+          EXPECT_EQ(path_violation(w, home, T_base_flange), "") << target << "/" << name;
+        }
+    }
+}
+
 }  // namespace
 }  // namespace sta
