@@ -551,7 +551,9 @@ Pose Daemon::move_pose(const json& p) const {
       throw ParamError(std::string("viewpoint: ") + e.what());
     }
   }
-  if (const auto why = workspace_violation(hw_.arm->limits(), T); !why.empty())
+  // Checked along the straight path from where the arm is now: motion is refused while busy,
+  // so this is where the move will start.
+  if (const auto why = path_violation(hw_.arm->limits(), hw_.arm->telemetry().T_base_flange.translation(), T); !why.empty())
     throw ParamError("the pose is outside the arm workspace: " + why);
   return T;
 }
@@ -637,11 +639,16 @@ Daemon::PickPlace Daemon::plan_pick_place(const json& p) const {
     }
   }
   pp.plan = daemon::plan_pick_place(icd_.hand_eye, pp.T_base_target_est, T_base_onto, pl.T_onto_target, pl.hover_m);
+  // The legs in the order do_pick_place moves them, each along its straight path.
   const std::pair<const char*, const Pose*> moves[] = {{"pre_grasp", &pp.plan.pre_grasp}, {"grasp", &pp.plan.grasp},
-                                                       {"over", &pp.plan.over}, {"place", &pp.plan.place}};
-  for (const auto& [name, T] : moves)
-    if (const auto why = workspace_violation(hw_.arm->limits(), *T); !why.empty())
+                                                       {"lift", &pp.plan.lift},           {"over", &pp.plan.over},
+                                                       {"place", &pp.plan.place}};
+  Eigen::Vector3d from = hw_.arm->telemetry().T_base_flange.translation();
+  for (const auto& [name, T] : moves) {
+    if (const auto why = path_violation(hw_.arm->limits(), from, *T); !why.empty())
       throw ParamError(fmt::format("target: the {} pose of {} is outside the arm workspace: {}", name, pp.target, why));
+    from = T->translation();
+  }
   return pp;
 }
 
@@ -879,9 +886,15 @@ void Daemon::move_and_settle(JobContext& ctx, const Pose& T_base_flange, double 
   const Eigen::Vector3d from = hw_.arm->telemetry().T_base_flange.translation();
   const double distance = (T_base_flange.translation() - from).norm();
   ctx.progress("move", f0, fmt::format("moving {:.3f} m at {:.3f} m/s", distance, speed));
-  hw_.arm->move_to(T_base_flange, speed);
-  const auto deadline = std::chrono::steady_clock::now() +
-                        std::chrono::milliseconds(static_cast<int>(config_.arm.settle_timeout_s * 1000));
+  const auto started = std::chrono::steady_clock::now();
+  try {
+    hw_.arm->move_to(T_base_flange, speed);
+  } catch (const ArmError& e) {
+    // Unanswered, the move may have been taken all the same (a lost ack): stop it.
+    if (e.kind() != ArmErrorKind::timeout && e.kind() != ArmErrorKind::transport) throw;
+    stop_after_arm_error(e, started);
+  }
+  const auto deadline = started + std::chrono::milliseconds(static_cast<int>(config_.arm.settle_timeout_s * 1000));
   for (;;) {
     ctx.check_abort();
     try {
@@ -890,7 +903,7 @@ void Daemon::move_and_settle(JobContext& ctx, const Pose& T_base_flange, double 
       break;
     } catch (const ArmError& e) {
       if (ctx.job->abort->load()) throw Aborted("aborted during the move");
-      if (e.kind() != ArmErrorKind::timeout || std::chrono::steady_clock::now() > deadline) throw;
+      if (e.kind() != ArmErrorKind::timeout || std::chrono::steady_clock::now() > deadline) stop_after_arm_error(e, started);
     }
     const double left = (T_base_flange.translation() - hw_.arm->telemetry().T_base_flange.translation()).norm();
     ctx.progress("move", f0 + (f1 - f0) * std::clamp(1.0 - left / std::max(distance, 1e-9), 0.0, 1.0),
@@ -898,6 +911,40 @@ void Daemon::move_and_settle(JobContext& ctx, const Pose& T_base_flange, double 
   }
   ctx.check_abort();
   ctx.progress("move", f1, "settled");
+}
+
+void Daemon::stop_after_arm_error(const ArmError& e, std::chrono::steady_clock::time_point move_started) {
+  const auto detected = std::chrono::steady_clock::now();
+  std::string after;
+  switch (e.kind()) {
+    case ArmErrorKind::fault:
+    case ArmErrorKind::estop:
+      after = "the controller halted the arm itself";
+      break;
+    case ArmErrorKind::final_pose_mismatch:
+      after = "the arm is at rest";
+      break;
+    default:
+      // Silent or unreachable controller, or no settle in time: a stop, then an emergency stop
+      // (resent until acknowledged) when the stop is not acknowledged.
+      try {
+        hw_.arm->stop();
+        after = "the arm was stopped";
+      } catch (const std::exception& stop_error) {
+        try {
+          hw_.arm->emergency_stop();
+          after = std::string("stop failed (") + stop_error.what() + "): emergency stop acknowledged";
+        } catch (const std::exception& estop_error) {
+          after = std::string("stop and emergency stop not acknowledged (") + estop_error.what() +
+                  "): the controller's own heartbeat supervision must halt the arm";
+        }
+      }
+  }
+  const auto ms = [](auto d) { return std::chrono::duration<double, std::milli>(d).count(); };
+  const std::string what = fmt::format("{}; {} ({:.0f} ms after the move began, stop handling {:.0f} ms)", e.what(), after,
+                                       ms(detected - move_started), ms(std::chrono::steady_clock::now() - detected));
+  log_->error("arm: the move failed: {}", what);
+  throw ArmError(e.kind(), what.substr(std::string(to_string(e.kind())).size() + 2), e.fault_code());
 }
 
 Daemon::JobOutput Daemon::do_move(JobContext& ctx) {
@@ -1082,7 +1129,8 @@ Daemon::JobOutput Daemon::do_approach(JobContext& ctx) {
   for (size_t i = 0; i < stages.size(); ++i) {
     const double f0 = per * static_cast<double>(i);
     const Pose T_base_flange = viewpoint_T_base_flange(best_T_base_target, target, stages[i], slot);
-    if (const auto why = workspace_violation(hw_.arm->limits(), T_base_flange); !why.empty())
+    if (const auto why = path_violation(hw_.arm->limits(), hw_.arm->telemetry().T_base_flange.translation(), T_base_flange);
+        !why.empty())
       throw std::runtime_error(stages[i] + " viewpoint placed by the previous estimate is outside the workspace: " + why);
     move_and_settle(ctx, T_base_flange, speed, f0, f0 + per * 0.3);
     auto stage = localize_here(ctx, target, slot, stages[i], best_T_base_target, f0 + per * 0.3, f0 + per);

@@ -128,6 +128,9 @@ class Daemon {
   // for the other targets.
   nlohmann::json tag_board_outputs(const std::string& target, const Pose& T_base_cam, const LocalizationResult& r) const;
   void move_and_settle(JobContext& ctx, const Pose& T_base_flange, double speed, double f0, double f1);
+  // An arm error during a move: stops the arm when the controller did not halt it itself,
+  // logs it (Event), and throws it again with what was done and when.
+  [[noreturn]] void stop_after_arm_error(const ArmError& e, std::chrono::steady_clock::time_point move_started);
   LocalizeOutput localize_here(JobContext& ctx, const std::string& target, std::optional<int> slot,
                                const std::string& label, const Pose& prior_T_base_target, double f0, double f1);
   // camera_ms: the camera's own time in it (TimedCamera).

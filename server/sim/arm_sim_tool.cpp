@@ -54,8 +54,12 @@ int arm_sim_tool_main(int argc, char** argv) {
     sigwait(&stop_signals, &sig);
     sim.stop();
     const auto st = sim.status();
-    fmt::print("arm-sim: stopped by signal {}: {} moves accepted, {} rejected, {} telemetry samples, {} torn transfers\n",
-               sig, st.moves_accepted, st.moves_rejected, st.telemetry_sent, st.torn_transfers);
+    // The state and pose it ended in: what a fault test checks when the controller was silent.
+    const Eigen::Vector3d at = sim.T_base_flange().translation();
+    fmt::print("arm-sim: stopped by signal {}: {} moves accepted, {} rejected, {} telemetry samples, {} torn transfers; "
+               "final state {}, flange at [{:.4f}, {:.4f}, {:.4f}] m\n",
+               sig, st.moves_accepted, st.moves_rejected, st.telemetry_sent, st.torn_transfers, can::to_string(st.state),
+               at.x(), at.y(), at.z());
     return 0;
   } catch (const std::exception& e) {
     fmt::print(stderr, "sta arm-sim: {}\n", e.what());
