@@ -25,6 +25,7 @@ std::span<const ToolEntry> tools() {
       ToolEntry{"egsed", "the EGSE server: camera, arm, archive, DDS (sta-egsed --config FILE)", &egsed_tool_main},
       ToolEntry{"console", "EGSE console: send commands, watch, run sequences (sta-console send ping)", &console_tool_main},
       ToolEntry{"bench-daemon", "sta-egsed from a console: localization latency split, heartbeat jitter, Image throughput vs ddsperf [--json]", &bench_daemon_tool_main},
+      ToolEntry{"archive", "the capture archive: prove every capture whole and indexed (sta archive verify DIR [--json])", &archive_tool_main},
   };
   return kTools;
 }

@@ -20,4 +20,5 @@ int egsed_tool_main(int argc, char** argv);
 int console_tool_main(int argc, char** argv);
 int bench_daemon_tool_main(int argc, char** argv);
 int sim_gige_tool_main(int argc, char** argv);
+int archive_tool_main(int argc, char** argv);
 }  // namespace sta

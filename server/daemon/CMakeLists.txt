@@ -2,6 +2,8 @@
 add_library(sta_daemon
   config.cpp
   archive.cpp
+  archive_verify.cpp
+  archive_tool.cpp
   png_writer.cpp
   event_log.cpp
   command_records.cpp

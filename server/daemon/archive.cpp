@@ -12,6 +12,8 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include <cerrno>
+#include <csignal>
+#include <cstdlib>
 #include <chrono>
 #include <cstring>
 #include <ctime>
@@ -61,23 +63,24 @@ namespace {
 void write_synced(const fs::path& path, int flags, const void* data, size_t size) {
   const int fd = ::open(path.c_str(), flags | O_WRONLY | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) throw std::runtime_error("cannot open '" + path.string() + "' to write: " + std::strerror(errno));
+  // An append that fails part way (a full disk) is cut back to the length before it: a torn
+  // line would otherwise join the next line appended, and both would be lost.
+  const off_t before = (flags & O_APPEND) ? ::lseek(fd, 0, SEEK_END) : 0;
+  const auto fail = [&](const char* what) {
+    const int err = errno;
+    if (flags & O_APPEND) (void)::ftruncate(fd, before);
+    ::close(fd);
+    throw std::runtime_error(std::string("cannot ") + what + " '" + path.string() + "': " + std::strerror(err));
+  };
   const auto* bytes = static_cast<const uint8_t*>(data);
   size_t done = 0;
   while (done < size) {
     const ssize_t n = ::write(fd, bytes + done, size - done);
     if (n < 0 && errno == EINTR) continue;
-    if (n < 0) {
-      const int err = errno;
-      ::close(fd);
-      throw std::runtime_error("cannot write '" + path.string() + "': " + std::strerror(err));
-    }
+    if (n < 0) fail("write");
     done += static_cast<size_t>(n);
   }
-  if (::fsync(fd) != 0) {
-    const int err = errno;
-    ::close(fd);
-    throw std::runtime_error("cannot fsync '" + path.string() + "': " + std::strerror(err));
-  }
+  if (::fsync(fd) != 0) fail("fsync");
   ::close(fd);
 }
 
@@ -97,7 +100,7 @@ std::string camera_model_yaml(const CameraModel& c) {
 }
 
 Archive::Archive(fs::path dir, std::function<void(const std::string&)> notify)
-    : dir_(std::move(dir)), notify_(std::move(notify)) {
+    : dir_(std::move(dir)), notify_(std::move(notify)), stop_in_write_(std::getenv(kStopInWriteVariable) != nullptr) {
   std::error_code ec;
   recovery_.created = !fs::exists(dir_, ec);
   fs::create_directories(dir_, ec);
@@ -277,22 +280,36 @@ void Archive::write(const StagedCapture& s) {
   recorded("archive write", [&] { write_unrecorded(s); });
 }
 
+json file_record(const std::vector<uint8_t>& bytes) {
+  return {{"bytes", bytes.size()}, {"crc32", fmt::format("{:08x}", libdeflate_crc32(0, bytes.data(), bytes.size()))}};
+}
+
 void Archive::write_unrecorded(const StagedCapture& s) {
   const fs::path& dir = s.pending.tmp_dir;
   try {
-    write_file_synced(dir / "camera.yaml", std::vector<uint8_t>(s.camera_text.begin(), s.camera_text.end()));
+    // Every file's size and CRC-32 go into the manifest (`files`), written last: `sta archive
+    // verify` proves each capture whole against them.
+    json files = json::object();
+    const std::vector<uint8_t> camera(s.camera_text.begin(), s.camera_text.end());
+    write_file_synced(dir / "camera.yaml", camera);
+    files["camera.yaml"] = file_record(camera);
     if (!s.flat.empty()) {
-      write_file_synced(dir / "flat.png", *flat_png(s.flat));
+      const auto png = flat_png(s.flat);
+      write_file_synced(dir / "flat.png", *png);
+      files["flat.png"] = file_record(*png);
     }
     // One task per frame, encoded and fsynced side by side: the encoding is most of the
     // time, and a thread that finished localizing lends its core to it.
     const auto& frames = s.capture.manifest.views.at(0).frames;
     std::mutex error_mutex;
     std::exception_ptr error;
+    std::vector<json> frame_files(s.frames.size());
     cv::parallel_for_(cv::Range(0, static_cast<int>(s.frames.size())), [&](const cv::Range& r) {
       for (int i = r.start; i < r.end; ++i) {
         try {
-          write_file_synced(dir / frames[static_cast<size_t>(i)].file, encode_png(s.frames[static_cast<size_t>(i)]));
+          const auto png = encode_png(s.frames[static_cast<size_t>(i)]);
+          write_file_synced(dir / frames[static_cast<size_t>(i)].file, png);
+          frame_files[static_cast<size_t>(i)] = file_record(png);
         } catch (...) {
           std::lock_guard lock(error_mutex);
           if (!error) error = std::current_exception();
@@ -300,7 +317,14 @@ void Archive::write_unrecorded(const StagedCapture& s) {
       }
     }, static_cast<double>(s.frames.size()));
     if (error) std::rethrow_exception(error);
-    write_file_synced(dir / "capture.json", std::vector<uint8_t>(s.manifest_text.begin(), s.manifest_text.end()));
+    for (size_t i = 0; i < frames.size(); ++i) files[frames[i].file] = frame_files[i];
+    // Fault tests only: the writer stops (SIGSTOP) with the frames on disk and the manifest
+    // not yet, so that a kill -9 lands in the middle of the archive write every time.
+    if (stop_in_write_) ::raise(SIGSTOP);
+    json manifest = json::parse(s.manifest_text);
+    manifest["files"] = std::move(files);
+    const std::string text = manifest.dump(2);
+    write_file_synced(dir / "capture.json", std::vector<uint8_t>(text.begin(), text.end()));
     fsync_path(dir, O_RDONLY | O_DIRECTORY);
   } catch (...) {
     fs::remove_all(dir);

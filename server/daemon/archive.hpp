@@ -137,10 +137,19 @@ class Archive {
   };
   std::mutex flat_mutex_;
   FlatPng flat_png_;
+  bool stop_in_write_ = false;
 };
+
+// Set in the server's environment (fault tests only), the archive writer stops the process
+// with SIGSTOP after a capture's frames are written and before its manifest is.
+inline constexpr const char* kStopInWriteVariable = "STA_FAULT_STOP_IN_ARCHIVE_WRITE";
 
 // The camera model in the ICD's camera YAML layout (read back by load_camera_model).
 std::string camera_model_yaml(const CameraModel& c);
+
+// A file's entry in a manifest's `files`: {"bytes": N, "crc32": "8 hex digits"} (the writer's
+// and `sta archive verify`'s one definition).
+nlohmann::json file_record(const std::vector<uint8_t>& bytes);
 
 // Writes bytes to a new file and fsyncs it (inside a temporary capture folder).
 void write_file_synced(const std::filesystem::path& path, const std::vector<uint8_t>& bytes);
