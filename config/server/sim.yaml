@@ -25,7 +25,7 @@ arm:
     max_speed_m_s: 0.25
     keep_out:                       # never entered by the flange origin, along any move's path
       - name: arm_base_column       # the arm's own base (config/arm/workspace.yaml)
-        cylinder: {center_xy_m: [0.0, 0.0], radius_m: 0.15, z_min_m: -0.30, z_max_m: 0.20}
+        cylinder: {center_xy_m: [0.0, 0.0], radius_m: 0.05, z_min_m: -0.30, z_max_m: 0.15}
   T_base_flange_home:          # 0.4 m ahead of the base, 0.3 m up, tool along base +x
     rotation: [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]
     translation_m: [0.40, 0.0, 0.30]

@@ -313,7 +313,16 @@ ArmTelemetry CanArm::wait_until_settled(milliseconds timeout) {
   std::unique_lock lock(mutex_);
   const std::optional<Pose> target = move_target_;
   const uint64_t baseline = target ? move_baseline_ : telemetry_count_;
-  move_target_.reset();
+  // The target is kept across a wait that times out, so that a caller waiting in short slices
+  // (the daemon, to notice an abort) still has the settled pose checked against it.
+  bool keep_target = false;
+  struct ForgetTarget {
+    std::optional<Pose>& target;
+    const bool& keep;
+    ~ForgetTarget() {
+      if (!keep) target.reset();
+    }
+  } forget{move_target_, keep_target};
   for (;;) {
     const auto now = Clock::now();
     if (!transport_error_.empty()) throw ArmError(ArmErrorKind::transport, transport_error_);
@@ -338,9 +347,11 @@ ArmTelemetry CanArm::wait_until_settled(milliseconds timeout) {
       }
       return latest_;
     }
-    if (now >= deadline)
+    if (now >= deadline) {
+      keep_target = true;
       throw ArmError(ArmErrorKind::timeout, fmt::format("the arm did not settle within {} ms (state {}, {} telemetry frames since the move)",
                                                         timeout.count(), to_string(latest_.state), telemetry_count_ - baseline));
+    }
     cv_.wait_until(lock, std::min(deadline, now + milliseconds(20)));
   }
 }
