@@ -18,7 +18,11 @@ int archive_tool_main(int argc, char** argv) {
   bool as_json = false;
   verify->add_option("DIR", dir, "the archive folder (archive_dir of the server configuration)")->required();
   verify->add_flag("--json", as_json, "print the report as one JSON object");
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;  // --help is 0; every usage error is 2
+  }
 
   daemon::ArchiveVerifyReport r;
   try {

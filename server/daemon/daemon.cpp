@@ -935,8 +935,7 @@ void Daemon::stop_after_arm_error(const ArmError& e, std::chrono::steady_clock::
           hw_.arm->emergency_stop();
           after = std::string("stop failed (") + stop_error.what() + "): emergency stop acknowledged";
         } catch (const std::exception& estop_error) {
-          after = std::string("stop and emergency stop not acknowledged (") + estop_error.what() +
-                  "): the controller's own heartbeat supervision must halt the arm";
+          after = std::string("stop and emergency stop sent, neither acknowledged (") + estop_error.what() + ")";
         }
       }
   }

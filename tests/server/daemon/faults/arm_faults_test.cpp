@@ -1,0 +1,186 @@
+// Arm faults against the real server: `sta egsed` driving a separate `sta arm-sim --fault ...`
+// process over its CAN socket (the simulated camera renders from the arm's telemetry), and
+// the motion checks of the in-process arm. Each fault: the command fails with its typed
+// error, the server does what the fault needs (stops the arm when the controller did not
+// halt it itself), stays up, and says so; each test prints its figure.
+#include "tests/server/daemon/egsed_server.hpp"
+
+#include <fmt/core.h>
+
+#include <chrono>
+#include <regex>
+
+namespace sta::test {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using namespace std::chrono_literals;
+
+// The home pose's rotation (tool along base +x) at `t`, as a console's --T_base_flange.
+std::string flange_at(double x, double y, double z) {
+  return fmt::format("[[0,0,1,{}],[-1,0,0,{}],[0,-1,0,{}],[0,0,0,1]]", x, y, z);
+}
+
+// `sta arm-sim --socket DIR/arm.sock --fault SPEC`, and a server whose arm is that process.
+struct FaultyArm {
+  Server server;
+  std::string socket;
+  std::unique_ptr<Process> sim;
+
+  FaultyArm(const std::string& name, int domain, const std::string& fault) : server(name, domain) {
+    socket = (server.dir / "arm.sock").string();
+    sim = std::make_unique<Process>(std::vector<std::string>{"arm-sim", "--socket", socket, "--fault", fault},
+                                    (server.dir / "arm-sim.out").string(), (server.dir / "arm-sim.err").string());
+    EXPECT_TRUE(wait_until([&] { return sim->out().find("listening") != std::string::npos; })) << sim->err();
+    server.edit_config("backend: sim( +# sim \\| sim:<socket path>)", "backend: sim:" + socket + "$1");
+    server.start();
+    const auto ping = console(server, {"send", "ping"});
+    EXPECT_EQ(ping.code, 0) << ping.out << ping.err << server.log();
+  }
+  // Stops the simulator and returns its last line: the state and pose it ended in.
+  std::string stop_sim() {
+    sim->signal(SIGTERM);
+    EXPECT_EQ(sim->wait(20s), 0) << sim->err();
+    return sim->out();
+  }
+};
+
+double number_in(const std::string& text, const std::string& pattern) {
+  std::smatch m;
+  if (!std::regex_search(text, m, std::regex(pattern))) {
+    ADD_FAILURE() << "no '" << pattern << "' in: " << text;
+    return -1;
+  }
+  return std::stod(m[1].str());
+}
+
+// The server's own timing of a failed move: "(N ms after the move began, stop handling M ms)".
+std::pair<double, double> failure_timing(const std::string& error) {
+  return {number_in(error, "\\(([0-9.]+) ms after the move began"), number_in(error, "stop handling ([0-9.]+) ms\\)")};
+}
+
+// After a fault the server stays up, answers, and abort always passes.
+void expect_server_up_and_abort_passes(const Server& s) {
+  EXPECT_TRUE(s.proc->running()) << s.log();
+  EXPECT_EQ(console(s, {"send", "ping"}).code, 0) << s.log();
+  const auto abort = console(s, {"send", "abort"});
+  EXPECT_EQ(abort.code, 0) << abort.out << abort.err;
+}
+
+// No reply: the controller takes nothing (no ack, no motion) while its heartbeat goes on.
+TEST(ArmFaults, NoReplyFailsTheMoveAsATimeoutAndTheServerStopsTheArm) {
+  FaultyArm rig("arm-noreply", 178, "no-reply");
+  const auto r = console(rig.server, {"send", "move", "--T_base_flange", flange_at(0.4, 0.1, 0.3), "--id", "nr:1"});
+  ASSERT_EQ(r.code, 1) << r.out << r.err << rig.server.log();
+  const std::string error = r.j.value("error", "");
+  EXPECT_NE(error.find("timeout: no reply from the arm controller to move"), std::string::npos) << error;
+  EXPECT_NE(error.find("stop and emergency stop sent, neither acknowledged"), std::string::npos) << error;
+  EXPECT_NE(rig.server.log().find("arm: the move failed: timeout"), std::string::npos) << rig.server.log();
+  const auto [detect_ms, stop_ms] = failure_timing(error);
+  std::printf("FIGURE arm no-reply: detected %.0f ms after the move was sent (ack timeout 300 ms), stop + e-stop attempts %.0f ms\n",
+              detect_ms, stop_ms);
+  RecordProperty("detect_ms", static_cast<int>(detect_ms));
+  expect_server_up_and_abort_passes(rig.server);
+  EXPECT_NE(rig.stop_sim().find("0 moves accepted"), std::string::npos);
+}
+
+// A fault code during motion: the controller halts the arm itself and reports the code.
+TEST(ArmFaults, AFaultCodeDuringMotionFailsTheMoveWithTheCode) {
+  FaultyArm rig("arm-faultcode", 179, "fault:0x05");
+  const auto r = console(rig.server, {"send", "move", "--T_base_flange", flange_at(0.4, 0.15, 0.3), "--speed_m_s", "0.05"});
+  ASSERT_EQ(r.code, 1) << r.out << r.err << rig.server.log();
+  const std::string error = r.j.value("error", "");
+  EXPECT_NE(error.find("fault: the arm controller reported fault 0x05 (collision)"), std::string::npos) << error;
+  EXPECT_NE(error.find("the controller halted the arm itself"), std::string::npos) << error;
+  const auto [detect_ms, stop_ms] = failure_timing(error);
+  std::printf("FIGURE arm fault code 0x05 (injected 50 ms into the move): failed %.0f ms after the move began\n", detect_ms);
+  RecordProperty("detect_ms", static_cast<int>(detect_ms));
+  const json st = wait_for_status(rig.server, "idle", "fault");
+  EXPECT_EQ(st.value("arm_state", ""), "fault") << st.dump();
+  // The next move is refused by the faulted controller, typed as such.
+  const auto again = console(rig.server, {"send", "move", "--T_base_flange", flange_at(0.4, 0.0, 0.35)});
+  EXPECT_NE(again.code, 0) << again.out;
+  EXPECT_NE(again.j.value("error", "").find("fault"), std::string::npos) << again.j.dump();
+  expect_server_up_and_abort_passes(rig.server);
+  EXPECT_NE(rig.stop_sim().find("final state fault"), std::string::npos);
+}
+
+// Heartbeat loss during motion: the controller goes silent after taking the move (it keeps
+// moving). The server notices the lost heartbeat, stops the arm (stop, then emergency stop,
+// neither acknowledged by a silent controller, both acted on) and reports it.
+TEST(ArmFaults, HeartbeatLossDuringMotionStopsTheArmAndIsReported) {
+  FaultyArm rig("arm-heartbeat", 180, "heartbeat-loss");
+  const double y_target = 0.15;
+  const auto r = console(rig.server, {"send", "move", "--T_base_flange", flange_at(0.4, y_target, 0.3), "--speed_m_s", "0.05"});
+  ASSERT_EQ(r.code, 1) << r.out << r.err << rig.server.log();
+  const std::string error = r.j.value("error", "");
+  EXPECT_NE(error.find("heartbeat_lost: no heartbeat from the arm controller"), std::string::npos) << error;
+  EXPECT_NE(error.find("emergency stop"), std::string::npos) << error;
+  EXPECT_NE(rig.server.log().find("arm: the move failed: heartbeat_lost"), std::string::npos) << rig.server.log();
+  const double silent_ms = number_in(error, "for ([0-9]+) ms \\(limit 500 ms\\)");
+  const auto [detect_ms, stop_ms] = failure_timing(error);
+  expect_server_up_and_abort_passes(rig.server);
+  // The simulator acted on the emergency stop: latched, and short of the target (3 s away).
+  const std::string sim_out = rig.stop_sim();
+  EXPECT_NE(sim_out.find("final state estopped"), std::string::npos) << sim_out;
+  const double y_final = number_in(sim_out, "flange at \\[[-0-9.]+, ([-0-9.]+),");
+  EXPECT_LT(y_final, y_target - 0.01) << sim_out;
+  std::printf("FIGURE arm heartbeat loss: detected after %.0f ms of silence (limit 500 ms), %.0f ms after the move began; "
+              "stop + e-stop sent in %.0f ms; the arm halted %.0f mm short of the target\n",
+              silent_ms, detect_ms, stop_ms, (y_target - y_final) * 1e3);
+  RecordProperty("silence_ms", static_cast<int>(silent_ms));
+  RecordProperty("stop_ms", static_cast<int>(stop_ms));
+}
+
+// A final pose off by more than the tolerance (0.5 mm): caught from the telemetry.
+TEST(ArmFaults, AFinalPoseOffByMoreThanTheToleranceIsCaughtFromTelemetry) {
+  FaultyArm rig("arm-wrongpose", 230, "wrong-pose:2");
+  const auto r = console(rig.server, {"send", "move", "--T_base_flange", flange_at(0.4, 0.05, 0.3)});
+  ASSERT_EQ(r.code, 1) << r.out << r.err << rig.server.log();
+  const std::string error = r.j.value("error", "");
+  EXPECT_NE(error.find("final_pose_mismatch: the arm settled"), std::string::npos) << error;
+  EXPECT_NE(error.find("(tolerance 0.500 mm"), std::string::npos) << error;
+  EXPECT_NE(error.find("the arm is at rest"), std::string::npos) << error;
+  const double off_mm = number_in(error, "settled ([0-9.]+) mm");
+  EXPECT_NEAR(off_mm, 2.0, 0.1);  // the injected 2 mm, through 5 um telemetry noise
+  std::printf("FIGURE arm wrong final pose: settled %.3f mm from the commanded pose (2 mm injected, tolerance 0.5 mm), "
+              "caught %.0f ms after the move began\n",
+              off_mm, failure_timing(error).first);
+  RecordProperty("off_um", static_cast<int>(off_mm * 1e3));
+  expect_server_up_and_abort_passes(rig.server);
+  rig.stop_sim();
+}
+
+// Keep-out zones from the configuration: a move whose straight path crosses one is refused at
+// acceptance though its end pose is clear, naming the zone; the same end pose by a waypoint
+// goes; abort passes whatever the arm's state.
+TEST(ArmFaults, AMoveWhosePathCrossesAKeepOutZoneIsRefusedNamingTheZone) {
+  Server s("arm-keepout", 210);
+  s.edit_config("(    keep_out:[^\\n]*\\n)",
+                "$1      - name: test_post\n        box: {min_m: [0.35, 0.05, 0.25], max_m: [0.45, 0.10, 0.35]}\n");
+  s.start();
+  ASSERT_EQ(console(s, {"send", "ping"}).code, 0) << s.log();
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto refused = console(s, {"send", "move", "--T_base_flange", flange_at(0.4, 0.2, 0.3)});
+  const double refused_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  ASSERT_EQ(refused.code, 3) << refused.out << refused.err << s.log();
+  const std::string why = refused.j.value("error", "");
+  EXPECT_NE(why.find("enters keep-out zone 'test_post'"), std::string::npos) << why;
+  EXPECT_NE(why.find("at [0.400, 0.050, 0.300] m"), std::string::npos) << why;
+  EXPECT_EQ(console(s, {"send", "abort"}).code, 0);
+  for (const auto& leg : {flange_at(0.4, 0.0, 0.45), flange_at(0.4, 0.2, 0.45), flange_at(0.4, 0.2, 0.3)}) {
+    const auto r = console(s, {"send", "move", "--T_base_flange", leg});
+    EXPECT_EQ(r.code, 0) << leg << ": " << r.out << r.err;
+  }
+  // Back across the post in one move: refused from where the arm is now.
+  const auto back = console(s, {"send", "move", "--T_base_flange", flange_at(0.4, 0.0, 0.3)});
+  EXPECT_EQ(back.code, 3) << back.out;
+  EXPECT_NE(back.j.value("error", "").find("test_post"), std::string::npos) << back.j.dump();
+  std::printf("FIGURE keep-out: a path through the zone refused at acceptance (console round trip %.0f ms, "
+              "nothing sent to the arm); the same end pose by 3 clear legs reached\n",
+              refused_ms);
+}
+
+}  // namespace
+}  // namespace sta::test
