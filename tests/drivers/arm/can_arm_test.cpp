@@ -210,24 +210,18 @@ TEST(CanArm, WrongFinalPoseIsAMismatch) {
   const std::string what = e.what();
   ASSERT_TRUE(std::regex_search(what, m, std::regex("settled ([0-9.]+) mm"))) << what;
   EXPECT_NEAR(std::stod(m[1].str()), 2.0, 0.05) << what;  // 2 mm off, give or take the telemetry noise
-}
 
-// The daemon waits in short slices (to notice an abort): the settled pose must still be
-// checked against the target of the move, not only on the first slice.
-TEST(CanArm, AWrongFinalPoseIsCaughtWhenWaitingInShortSlices) {
-  Rig rig;
-  ArmSimFaults f;
-  f.final_offset_m = {0.002, 0, 0};
-  rig.sim.set_faults(f);
-  rig.arm->move_to(offset(home(), {0, 0.05, 0}), 0.1);
+  // The daemon waits in short slices (to notice an abort): the settled pose must still be
+  // checked against the move's target, not only on the first slice (it was accepted before).
+  rig.arm->move_to(offset(home(), {0.03, 0.05, 0}), 0.1);
   std::optional<ArmError> error;
   const bool ended = test::wait_until([&] {
     try {
       rig.arm->wait_until_settled(20ms);
       return true;
-    } catch (const ArmError& e) {
-      if (e.kind() != ArmErrorKind::timeout) error = e;
-      return e.kind() != ArmErrorKind::timeout;
+    } catch (const ArmError& slice) {
+      if (slice.kind() != ArmErrorKind::timeout) error = slice;
+      return slice.kind() != ArmErrorKind::timeout;
     }
   });
   ASSERT_TRUE(ended);

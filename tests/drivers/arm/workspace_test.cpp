@@ -107,10 +107,12 @@ Pose T_base_target_facing_arm(double x_m, double y_m, double z_m) {
   return make_pose(R, Eigen::Vector3d(x_m, y_m, z_m));
 }
 
-TEST(WorkspaceConfig, ShippedLimitsAdmitEveryIcdViewpointOfTheBenchTargets) {
-  const WorkspaceLimits w = load_workspace_limits(kWorkspaceFile);
+// Calls f(T_base_flange, what) for every ICD viewpoint of targets placed on a grid ahead of
+// the arm, where the bench puts them; returns how many.
+template <class F>
+int for_each_bench_viewpoint(F&& f) {
   const Icd& icd = test::icd();
-  int checked = 0;
+  int n = 0;
   for (const double x : {0.6, 0.9, 1.2})
     for (const double y : {-0.3, 0.0, 0.3})
       for (const double z : {0.0, 0.3}) {
@@ -118,12 +120,19 @@ TEST(WorkspaceConfig, ShippedLimitsAdmitEveryIcdViewpointOfTheBenchTargets) {
         for (const auto& [target, tv] : icd.viewpoints.targets)
           for (const auto& [name, vp] : tv.named) {
             const auto slot = target == "os_container" ? std::optional<int>(0) : std::nullopt;
-            const Pose T_base_flange = T_base_target * viewpoint_T_target_flange(icd, target, name, slot);
-            EXPECT_EQ(workspace_violation(w, T_base_flange), "")
-                << target << "/" << name << " with the target at (" << x << ", " << y << ", " << z << ")";
-            ++checked;
+            f(T_base_target * viewpoint_T_target_flange(icd, target, name, slot),
+              target + "/" + name + " with the target at (" + std::to_string(x) + ", " + std::to_string(y) + ", " +
+                  std::to_string(z) + ")");
+            ++n;
           }
       }
+  return n;
+}
+
+TEST(WorkspaceConfig, ShippedLimitsAdmitEveryIcdViewpointOfTheBenchTargets) {
+  const WorkspaceLimits w = load_workspace_limits(kWorkspaceFile);
+  const int checked =
+      for_each_bench_viewpoint([&](const Pose& T, const std::string& what) { EXPECT_EQ(workspace_violation(w, T), "") << what; });
   EXPECT_GT(checked, 100);
 }
 
@@ -242,22 +251,13 @@ TEST(KeepOutConfig, ZonesLoadAndEveryBadKeyIsNamed) {
 TEST(KeepOutConfig, ShippedZonesLeaveTheIcdViewpointsAndHomeClear) {
   const WorkspaceLimits w = load_workspace_limits(kWorkspaceFile);
   ASSERT_FALSE(w.keep_out.empty());
-  const Icd& icd = test::icd();
   const Eigen::Vector3d home(0.4, 0.0, 0.3);  // the simulator's and the servers' home
   for (const auto& zone : w.keep_out) EXPECT_FALSE(segment_enters(zone, home, home)) << zone.name;
-  for (const double x : {0.6, 0.9, 1.2})
-    for (const double y : {-0.3, 0.0, 0.3})
-      for (const double z : {0.0, 0.3}) {
-        const Pose T_base_target = T_base_target_facing_arm(x, y, z);
-        for (const auto& [target, tv] : icd.viewpoints.targets)
-          for (const auto& [name, vp] : tv.named) {
-            const auto slot = target == "os_container" ? std::optional<int>(0) : std::nullopt;
-            const Pose T_base_flange = T_base_target * viewpoint_T_target_flange(icd, target, name, slot);
-            // The view itself is clear; the path to it is the server's to check from where the
-            // arm is (a view of a near target from far back may need a waypoint).
-            EXPECT_EQ(path_violation(w, T_base_flange.translation(), T_base_flange), "") << target << "/" << name;
-          }
-      }
+  // The views themselves are clear; the path to one is the server's to check from where the
+  // arm is (a view of a near target from far back may need a waypoint).
+  for_each_bench_viewpoint([&](const Pose& T, const std::string& what) {
+    EXPECT_EQ(path_violation(w, T.translation(), T), "") << what;
+  });
 }
 
 }  // namespace

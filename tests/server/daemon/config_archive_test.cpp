@@ -111,6 +111,9 @@ TEST(DaemonConfig, OutOfRangeValuesAndBadPathsNameTheirKey) {
   const std::vector<std::tuple<std::string, std::string, std::string>> cases = {
       {"home", replaced("translation_m: [0.40, 0.0, 0.30]", "translation_m: [1.40, 0.0, 0.30]"),
        "arm.T_base_flange_home: the home pose is outside arm.workspace"},
+      {"home-in-keep-out", replaced("radius_m: 0.05, z_min_m: -0.30, z_max_m: 0.15", "radius_m: 0.45, z_min_m: -0.30, z_max_m: 0.40"),
+       "arm.T_base_flange_home: the home pose is inside arm.workspace.keep_out keep-out zone 'arm_base_column'"},
+      {"keep-out-radius", replaced("radius_m: 0.05", "radius_m: -1"), "arm.workspace.keep_out[0].cylinder.radius_m"},
       {"queue0", replaced("queue_depth: 4", "queue_depth: 0"), "queue_depth: expected 1-64"},
       {"threads", replaced("render_threads: 2", "render_threads: 512"), "camera.render_threads: expected 1-64 threads"},
       {"threads0", replaced("render_threads: 2", "render_threads: 0"), "camera.render_threads: expected 1-64 threads"},
