@@ -134,7 +134,8 @@ TEST(ServerFaults, KillNineInTheMiddleOfASequence) {
                              "  - {name: a2, command: acquire, params: {exposure_us: 600}, timeout_s: 300}\n"
                              "  - {name: bracket, command: acquire_hdr, timeout_s: 600}\n"
                              "  - {name: a3, command: acquire, params: {exposure_us: 1200}, timeout_s: 300}\n";
-  Process run({"console", "--json", "--domain", std::to_string(s.domain), "--wait-server", "60", "run", sequence.string()},
+  Process run({"console", "--json", "--domain", std::to_string(s.domain), "--wait-server", "60", "run", sequence.string(),
+               "--report", (s.dir / "report").string()},
               (s.dir / "run.out").string(), (s.dir / "run.err").string());
   const std::regex bracket("command (\\S+) from \\S+: acquire_hdr");
   std::string in_flight;
