@@ -276,6 +276,19 @@ void CanArm::throw_if_rejected(const can::Ack& ack, const std::string& what) con
 void CanArm::move_to(const Pose& T_base_flange, double speed_m_s) {
   if (const auto why = workspace_violation(options_.limits, T_base_flange); !why.empty())
     throw ArmError(ArmErrorKind::workspace_violation, "move refused: " + why);
+  if (!options_.limits.keep_out.empty()) {
+    // The path starts where the telemetry last put the flange; without telemetry it is unknown.
+    std::optional<Eigen::Vector3d> from;
+    {
+      std::lock_guard lock(mutex_);
+      if (telemetry_count_ > 0) from = latest_.T_base_flange.translation();
+    }
+    if (!from)
+      throw ArmError(ArmErrorKind::workspace_violation,
+                     "move refused: no telemetry yet, so the path cannot be checked against the keep-out zones");
+    if (const auto why = path_violation(options_.limits, *from, T_base_flange); !why.empty())
+      throw ArmError(ArmErrorKind::workspace_violation, "move refused: " + why);
+  }
   if (!std::isfinite(speed_m_s) || speed_m_s <= 0.0)
     throw ArmError(ArmErrorKind::workspace_violation, fmt::format("move refused: speed {} m/s must be positive", speed_m_s));
   if (speed_m_s > options_.limits.max_speed_m_s)
@@ -300,7 +313,16 @@ ArmTelemetry CanArm::wait_until_settled(milliseconds timeout) {
   std::unique_lock lock(mutex_);
   const std::optional<Pose> target = move_target_;
   const uint64_t baseline = target ? move_baseline_ : telemetry_count_;
-  move_target_.reset();
+  // The target is kept across a wait that times out, so that a caller waiting in short slices
+  // (the daemon, to notice an abort) still has the settled pose checked against it.
+  bool keep_target = false;
+  struct ForgetTarget {
+    std::optional<Pose>& target;
+    const bool& keep;
+    ~ForgetTarget() {
+      if (!keep) target.reset();
+    }
+  } forget{move_target_, keep_target};
   for (;;) {
     const auto now = Clock::now();
     if (!transport_error_.empty()) throw ArmError(ArmErrorKind::transport, transport_error_);
@@ -325,9 +347,11 @@ ArmTelemetry CanArm::wait_until_settled(milliseconds timeout) {
       }
       return latest_;
     }
-    if (now >= deadline)
+    if (now >= deadline) {
+      keep_target = true;
       throw ArmError(ArmErrorKind::timeout, fmt::format("the arm did not settle within {} ms (state {}, {} telemetry frames since the move)",
                                                         timeout.count(), to_string(latest_.state), telemetry_count_ - baseline));
+    }
     cv_.wait_until(lock, std::min(deadline, now + milliseconds(20)));
   }
 }

@@ -8,6 +8,7 @@
 
 #include <gtest/gtest.h>
 
+#include <optional>
 #include <regex>
 #include <thread>
 
@@ -135,6 +136,28 @@ TEST(CanArm, WorkspaceRefusalSendsNothing) {
       test::kGenerous, 0ms));
 }
 
+// A keep-out zone across the straight path is refused by the client itself (whatever the
+// caller checked), though the end pose is clear; a waypoint around the zone goes.
+TEST(CanArm, AMoveWhosePathCrossesAKeepOutZoneIsRefusedByTheClient) {
+  CanArmOptions o = options();
+  KeepOutZone post;
+  post.name = "post";
+  post.min_m = home().translation() + Eigen::Vector3d(-0.05, 0.05, -0.05);
+  post.max_m = home().translation() + Eigen::Vector3d(0.05, 0.10, 0.05);
+  o.limits.keep_out = {post};
+  Rig rig(fast_sim(), o);
+  ASSERT_TRUE(test::wait_until([&] { return rig.arm->stats().telemetry_received > 0; }));
+  const Pose across = offset(home(), {0, 0.2, 0});
+  const auto e = expect_arm_error([&] { rig.arm->move_to(across, 0.2); }, ArmErrorKind::workspace_violation);
+  EXPECT_NE(std::string(e.what()).find("enters keep-out zone 'post'"), std::string::npos) << e.what();
+  EXPECT_EQ(rig.sim.status().moves_accepted, 0u);
+  for (const Pose& leg : {offset(home(), {0, 0, 0.1}), offset(home(), {0, 0.2, 0.1}), across}) {
+    rig.arm->move_to(leg, 0.25);
+    rig.arm->wait_until_settled(30s);
+  }
+  EXPECT_EQ(rig.sim.status().moves_accepted, 3u);
+}
+
 TEST(CanArm, NoReplyIsATimeout) {
   CanArmOptions o = options();
   o.ack_timeout = 300ms;  // it expires here whatever the load: nothing replies
@@ -187,6 +210,23 @@ TEST(CanArm, WrongFinalPoseIsAMismatch) {
   const std::string what = e.what();
   ASSERT_TRUE(std::regex_search(what, m, std::regex("settled ([0-9.]+) mm"))) << what;
   EXPECT_NEAR(std::stod(m[1].str()), 2.0, 0.05) << what;  // 2 mm off, give or take the telemetry noise
+
+  // The daemon waits in short slices (to notice an abort): the settled pose must still be
+  // checked against the move's target, not only on the first slice (it was accepted before).
+  rig.arm->move_to(offset(home(), {0.03, 0.05, 0}), 0.1);
+  std::optional<ArmError> error;
+  const bool ended = test::wait_until([&] {
+    try {
+      rig.arm->wait_until_settled(20ms);
+      return true;
+    } catch (const ArmError& slice) {
+      if (slice.kind() != ArmErrorKind::timeout) error = slice;
+      return slice.kind() != ArmErrorKind::timeout;
+    }
+  });
+  ASSERT_TRUE(ended);
+  ASSERT_TRUE(error.has_value()) << "the move settled 2 mm off and was taken as done";
+  EXPECT_EQ(error->kind(), ArmErrorKind::final_pose_mismatch) << error->what();
 }
 
 TEST(CanArm, EmergencyStopDuringMotionHaltsTheArm) {

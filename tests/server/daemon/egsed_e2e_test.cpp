@@ -30,24 +30,6 @@ namespace fs = std::filesystem;
 using json = nlohmann::json;
 using namespace std::chrono_literals;
 
-ConsoleRun console(const Server& s, const std::vector<std::string>& args, std::chrono::seconds timeout = 60s,
-                   int wait_server_s = 20) {
-  return run_console(s.dir.string(), s.domain, args, timeout, wait_server_s);
-}
-
-// The state a console reads from the Status: polled until `state` and `arm_state` are as
-// wanted (each poll is a console started afterwards: a late joiner), or the deadline.
-json wait_for_status(const Server& s, const std::string& state, const std::string& arm_state) {
-  json st;
-  wait_until(
-      [&] {
-        st = console(s, {"status"}).j;
-        return st.is_object() && st.value("state", "") == state && st.value("arm_state", "") == arm_state;
-      },
-      kGenerous, 0ms);
-  return st;
-}
-
 // A pose block of the server configuration (rotation rows, translation_m).
 Pose pose_from_yaml(const YAML::Node& n) {
   Pose T = Pose::Identity();
@@ -56,31 +38,6 @@ Pose pose_from_yaml(const YAML::Node& n) {
     T.translation()(r) = n["translation_m"][r].as<double>();
   }
   return T;
-}
-
-// Whole captures only, and the index lists exactly the capture folders.
-void expect_consistent_archive(const fs::path& archive) {
-  std::set<std::string> folders, indexed;
-  for (const auto& e : fs::directory_iterator(archive)) {
-    if (!e.is_directory()) continue;
-    const auto name = e.path().filename().string();
-    EXPECT_NE(name[0], '.') << "partial capture left: " << name;
-    folders.insert(name);
-    EXPECT_NO_THROW(read_capture(e.path())) << name;
-  }
-  std::ifstream in(archive / "index.jsonl");
-  std::string line;
-  while (std::getline(in, line)) {
-    const auto j = json::parse(line);
-    indexed.insert(j["capture"].get<std::string>());
-  }
-  EXPECT_EQ(folders, indexed);
-}
-
-int count_captures(const fs::path& archive) {
-  int n = 0;
-  for (const auto& e : fs::directory_iterator(archive)) n += e.is_directory() && e.path().filename().string()[0] != '.';
-  return n;
 }
 
 TEST(Egsed, LateJoiningConsoleGetsStatusAndPingWorks) {
