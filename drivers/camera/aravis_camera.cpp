@@ -9,6 +9,8 @@
 namespace sta {
 namespace {
 
+constexpr std::chrono::milliseconds kStallCheckPeriod{100};
+
 int64_t steady_ns() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
@@ -370,7 +372,11 @@ std::optional<CapturedFrame> AravisCamera::wait_frame(std::chrono::milliseconds 
     stream = stream_;
     if (stream) g_object_ref(stream);  // a ROI change may swap the stream meanwhile
   }
-  ArvBuffer* b = stream ? arv_stream_timeout_pop_buffer(stream, static_cast<guint64>(timeout.count()) * 1000) : nullptr;
+  // At most a slice of the caller's timeout: a grab waits in one call for up to its whole
+  // timeout (60 s on the bench), and the stall and heartbeat checks below must run meanwhile,
+  // or a camera that died mid-grab is noticed only when the grab's time is up.
+  const auto slice = std::min(timeout, kStallCheckPeriod);
+  ArvBuffer* b = stream ? arv_stream_timeout_pop_buffer(stream, static_cast<guint64>(slice.count()) * 1000) : nullptr;
   std::optional<CapturedFrame> out;
   if (b) {
     out = capture(b);

@@ -8,7 +8,11 @@
 
 #include <gtest/gtest.h>
 
+#include <arv.h>
+
 #include <atomic>
+#include <cstdio>
+#include <future>
 #include <cmath>
 #include <mutex>
 #include <vector>
@@ -266,6 +270,48 @@ TEST_F(AravisFakeCamera, KilledCameraIsDisconnectedAndReconnectResumesStreaming)
   EXPECT_EQ(f.format, PixelFormat::mono8);
   EXPECT_NEAR(f.exposure_us, 5000.0, 1.0);
   EXPECT_NEAR(cv::mean(f.image)[0], fake_mean_mono8(5000), 3.0);
+}
+
+// A grab waits for frames with a long timeout (60 s on the bench); the camera dies meanwhile:
+// the grab ends `disconnected` within the stall and heartbeat checks (seconds), not when its
+// timeout is up. The fake camera waits for software triggers here, so no frame ever comes.
+TEST_F(AravisFakeCamera, AGrabEndsDisconnectedSoonAfterTheCameraDiesNotAtItsTimeout) {
+  {
+    // Settings persist in the fake camera between connections.
+    GError* error = nullptr;
+    ArvCamera* c = arv_camera_new(test::FakeGigeCamera::kAddress, &error);
+    ASSERT_NE(c, nullptr) << (error ? error->message : "");
+    arv_camera_set_string(c, "TriggerSelector", "FrameStart", nullptr);
+    arv_camera_set_string(c, "TriggerSource", "Software", nullptr);
+    arv_camera_set_string(c, "TriggerMode", "On", &error);
+    ASSERT_EQ(error, nullptr) << error->message;
+    g_object_unref(c);
+  }
+  AravisCamera cam(test::FakeGigeCamera::kAddress);
+  cam.open();
+  constexpr auto kGrabTimeout = 60s;
+  const auto t0 = std::chrono::steady_clock::now();
+  auto grab = std::async(std::launch::async, [&] {
+    try {
+      cam.grab(kGrabTimeout);
+      return std::string("a frame");
+    } catch (const CameraError& e) {
+      return std::string(to_string(e.kind()));
+    }
+  });
+  // The grab is under way (its stream started) or about to be: either way it must end soon.
+  EXPECT_EQ(grab.wait_for(1s), std::future_status::timeout) << "a frame arrived without a trigger";
+  fake.kill_now();
+  const auto t_kill = std::chrono::steady_clock::now();
+  ASSERT_EQ(grab.wait_for(kGrabTimeout), std::future_status::ready);
+  const double after_kill_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_kill).count();
+  EXPECT_EQ(grab.get(), "disconnected");
+  // Stall check 1.5 s + one control read (5 x 500 ms), or the heartbeat (about 5 s); far below
+  // the 60 s timeout, with room for a loaded machine.
+  EXPECT_LT(after_kill_s, 30.0);
+  std::printf("grab ended disconnected %.1f s after the camera died (grab timeout %lld s, started %.1f s before)\n",
+              after_kill_s, static_cast<long long>(kGrabTimeout.count()),
+              std::chrono::duration<double>(t_kill - t0).count());
 }
 
 }  // namespace
