@@ -163,9 +163,13 @@ inline constexpr std::array<CommandSpec, 11> kCommands = {{
     {"set_exposure", BusyPolicy::queue, dictionary_detail::kSetExposure, "sets the camera's exposure",
      "`exposure_us`: the exposure applied"},
     {"acquire", BusyPolicy::queue, dictionary_detail::kAcquire, "one frame at the current pose, archived",
-     "`capture`, `exposures_us`, `T_base_flange`"},
+     "`capture`, `exposures_us`, `T_base_flange`, `camera_retries` (0, or 1 when a camera timeout or loss had the "
+     "frame retaken on a re-opened camera), `camera_stats` (the camera's counters: frames delivered and dropped, GigE "
+     "packets missing and resent, reconnects)"},
     {"acquire_hdr", BusyPolicy::queue, dictionary_detail::kTargetSlot,
-     "an auto-exposed bracket at the current pose (server/acquisition), archived", "`capture`, `exposures_us`, `T_base_flange`"},
+     "an auto-exposed bracket at the current pose (server/acquisition), archived",
+     "`capture`, `exposures_us`, `T_base_flange`, `camera_retries` (0, or 1 when a camera timeout or loss had the "
+     "bracket retaken from the start on a re-opened camera), `camera_stats` (as `acquire`)"},
     {"localize", BusyPolicy::queue, dictionary_detail::kTargetSlot,
      "a bracket at the current pose, archived and localized from exactly what the archive holds; the prior is the newest "
      "estimate of the target, else its teach point",

@@ -331,7 +331,14 @@ void Daemon::worker_loop() {
     Job job;
     {
       std::unique_lock lock(mutex_);
-      cv_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+      // While idle, a lost camera is re-opened every heartbeat: Status says when it is back.
+      const auto period = std::chrono::duration<double>(config_.heartbeat_s);
+      while (!cv_.wait_for(lock, period, [&] { return stopping_ || !queue_.empty(); }))
+        if (camera_lost_at_) {
+          lock.unlock();
+          reconnect_camera();
+          lock.lock();
+        }
       if (queue_.empty()) return;  // stopping with nothing left
       active_ = std::move(queue_.front());
       queue_.pop_front();
@@ -733,6 +740,7 @@ const Daemon::Binding& Daemon::binding(std::string_view kind) {
 }
 
 Daemon::JobOutput Daemon::do_set_exposure(JobContext& ctx) {
+  require_camera();
   const double applied = hw_.camera->set_exposure_us(ctx.job->params["exposure_us"].get<double>());
   {
     std::lock_guard lock(mutex_);
@@ -741,28 +749,84 @@ Daemon::JobOutput Daemon::do_set_exposure(JobContext& ctx) {
   return {{{"exposure_us", applied}}, {}};
 }
 
-std::vector<FrameToArchive> Daemon::acquire_frames(JobContext& ctx, bool hdr, double f0, double f1, double* camera_ms) {
+namespace {
+// The camera's counters since it was opened (resent and missing packets: GigE only).
+nlohmann::json camera_stats_json(const CameraStats& s) {
+  return {{"frames_delivered", s.frames_delivered}, {"frames_dropped", s.frames_dropped},
+          {"missing_packets", s.missing_packets},   {"resent_packets", s.resent_packets},
+          {"stale_frames_discarded", s.stale_frames_discarded}, {"reconnects", s.reconnects}};
+}
+}  // namespace
+
+void Daemon::note_camera_error(const CameraError& e) {
+  std::lock_guard lock(mutex_);
+  camera_health_ = e.what();
+  if (e.kind() == CameraErrorKind::disconnected && !camera_lost_at_) camera_lost_at_ = std::chrono::steady_clock::now();
+}
+
+bool Daemon::reconnect_camera(bool force) {
+  if (!force && hw_.camera->is_open()) return true;
+  const auto t0 = std::chrono::steady_clock::now();
+  const bool back = hw_.camera->reconnect();
+  std::lock_guard lock(mutex_);
+  if (!back) {
+    if (!camera_lost_at_) camera_lost_at_ = t0;
+    camera_health_ = "disconnected: " + config_.camera.backend + " does not answer (reconnecting every heartbeat)";
+    return false;
+  }
+  const double lost_s =
+      camera_lost_at_ ? std::chrono::duration<double>(std::chrono::steady_clock::now() - *camera_lost_at_).count() : 0.0;
+  log_->info("camera {} reconnected in {:.0f} ms ({:.1f} s after it was lost)", config_.camera.backend, ms_since(t0), lost_s);
+  camera_lost_at_.reset();
+  camera_health_ = "ok";
+  return true;
+}
+
+void Daemon::require_camera(bool force) {
+  if (!reconnect_camera(force))
+    throw CameraError(CameraErrorKind::disconnected, "camera " + config_.camera.backend + " is lost and does not answer");
+}
+
+std::vector<FrameToArchive> Daemon::acquire_frames(JobContext& ctx, bool hdr, double f0, double f1, double* camera_ms,
+                                                   int* camera_retries) {
+  constexpr int kRetakes = 1;
   std::vector<FrameToArchive> frames;
-  TimedCamera camera(*hw_.camera);
-  try {
-    if (hdr) {
-      AcquisitionRequest req{&config_.acquisition, ctx.job->abort.get(),
-                             [&](const std::string& stage, double f, const std::string& m) {
-                               ctx.progress(stage, f0 + (f1 - f0) * f, m);
-                             }};
-      frames = hw_.bracket(camera, req);
-    } else {
-      ctx.progress("acquire", f0, "one frame");
-      const auto frame = camera.grab(std::chrono::milliseconds(static_cast<int>(config_.acquisition.frame_timeout_s * 1000)));
-      frames.push_back({frame.image, frame.exposure_us});
+  for (int attempt = 0;; ++attempt) {
+    TimedCamera camera(*hw_.camera);
+    try {
+      require_camera(attempt > 0);
+      if (hdr) {
+        AcquisitionRequest req{&config_.acquisition, ctx.job->abort.get(),
+                               [&](const std::string& stage, double f, const std::string& m) {
+                                 ctx.progress(stage, f0 + (f1 - f0) * f, m);
+                               }};
+        frames = hw_.bracket(camera, req);
+      } else {
+        ctx.progress("acquire", f0, "one frame");
+        const auto frame = camera.grab(std::chrono::milliseconds(static_cast<int>(config_.acquisition.frame_timeout_s * 1000)));
+        frames.push_back({frame.image, frame.exposure_us});
+      }
+      if (camera_ms) *camera_ms = camera.grab_ms();
+      if (camera_retries) *camera_retries = attempt;
+      std::lock_guard lock(mutex_);
+      camera_health_ = "ok";
+      break;
+    } catch (const CameraError& e) {
+      note_camera_error(e);
+      const bool transient = e.kind() == CameraErrorKind::disconnected || e.kind() == CameraErrorKind::timeout;
+      if (!transient || ctx.job->abort->load()) throw;
+      if (attempt >= kRetakes) {
+        // The kind stays the camera's; the message says the retake failed too.
+        const std::string prefix = std::string(to_string(e.kind())) + ": ";
+        const std::string what = e.what();
+        throw CameraError(e.kind(), (what.rfind(prefix, 0) == 0 ? what.substr(prefix.size()) : what) + " (after " +
+                                        std::to_string(attempt) + " retake on a re-opened camera)");
+      }
+      log_->warn("command {}: {} failed ({}); re-opening the camera and taking it again from the start",
+                 ctx.job->command.command_id, hdr ? "bracket" : "frame", e.what());
+      ctx.progress("acquire", f0, std::string("camera ") + to_string(e.kind()) + ": retaking");
+      frames.clear();
     }
-    if (camera_ms) *camera_ms = camera.grab_ms();
-    std::lock_guard lock(mutex_);
-    camera_health_ = "ok";
-  } catch (const CameraError& e) {
-    std::lock_guard lock(mutex_);
-    camera_health_ = e.what();
-    throw;
   }
   ctx.check_abort();
   for (const auto& f : frames)
@@ -842,13 +906,15 @@ Daemon::JobOutput Daemon::do_acquire(JobContext& ctx, bool hdr) {
   const auto target = target_param(p);
   const auto slot = slot_param(p, target);
   if (!hdr && p.contains("exposure_us")) {
+    require_camera();
     const double applied = hw_.camera->set_exposure_us(p["exposure_us"].get<double>());
     std::lock_guard lock(mutex_);
     exposure_us_ = applied;
   }
   const auto tel = hw_.arm->telemetry();
   const Pose T_base_cam = tel.T_base_flange * hw_.hand_eye.T_flange_cam;
-  auto frames = acquire_frames(ctx, hdr, 0.0, 0.8);
+  int camera_retries = 0;
+  auto frames = acquire_frames(ctx, hdr, 0.0, 0.8, nullptr, &camera_retries);
   CaptureToArchive c;
   c.target = target;
   c.slot = slot;
@@ -870,7 +936,11 @@ Daemon::JobOutput Daemon::do_acquire(JobContext& ctx, bool hdr) {
   publish_image(ctx.job->command.command_id, frames.back());
   json exposures = json::array();
   for (const auto& f : frames) exposures.push_back(f.exposure_us);
-  return {{{"capture", path.string()}, {"exposures_us", exposures}, {"T_base_flange", pose_to_json(tel.T_base_flange)}},
+  return {{{"capture", path.string()},
+           {"exposures_us", exposures},
+           {"T_base_flange", pose_to_json(tel.T_base_flange)},
+           {"camera_retries", camera_retries},
+           {"camera_stats", camera_stats_json(hw_.camera->stats())}},
           {path.string()}};
 }
 

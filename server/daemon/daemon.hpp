@@ -131,7 +131,17 @@ class Daemon {
   LocalizeOutput localize_here(JobContext& ctx, const std::string& target, std::optional<int> slot,
                                const std::string& label, const Pose& prior_T_base_target, double f0, double f1);
   // camera_ms: the camera's own time in it (TimedCamera).
-  std::vector<FrameToArchive> acquire_frames(JobContext& ctx, bool hdr, double f0, double f1, double* camera_ms = nullptr);
+  // A bracket (or frame) lost to a camera `disconnected` or `timeout` is retaken from the start
+  // once, on a re-opened camera (a bracket never mixes frames of two connections);
+  // camera_retries: how many times.
+  std::vector<FrameToArchive> acquire_frames(JobContext& ctx, bool hdr, double f0, double f1, double* camera_ms = nullptr,
+                                             int* camera_retries = nullptr);
+  // Worker thread only (the camera's one user): re-opens a camera that reported
+  // `disconnected`; true when it is open. The worker also calls it every heartbeat while idle.
+  bool reconnect_camera(bool force = false);
+  // reconnect_camera, or CameraError `disconnected` naming the camera.
+  void require_camera(bool force = false);
+  void note_camera_error(const CameraError& e);
   void publish_image(const std::string& command_id, const FrameToArchive& f);
   // The typed sta_Localization sample beside the JSON result (never fails a command).
   void publish_localization(const std::string& command_id, const std::string& viewpoint, const std::string& capture,
@@ -189,6 +199,7 @@ class Daemon {
   uint64_t executed_ = 0;
   double exposure_us_ = 0.0;
   std::string camera_health_ = "ok", arm_health_ = "ok";
+  std::optional<std::chrono::steady_clock::time_point> camera_lost_at_;  // worker thread
 
   // Live frames go out from their own thread: a slow display throttles the Image writer,
   // never a job. A newer frame replaces one still waiting (the display wants the newest).
