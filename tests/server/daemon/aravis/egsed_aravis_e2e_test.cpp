@@ -8,7 +8,7 @@
 #include "algorithms/geometry/pose.hpp"
 #include "protocol/capture/capture_format.hpp"
 #include "simulators/gige/gige_world.hpp"
-#include "tests/server/daemon/process.hpp"
+#include "tests/server/daemon/aravis/aravis_bench.hpp"
 #include "tests/server/daemon/stage_truth.hpp"
 #include "tests/support/wait.hpp"
 #include "tests/test_support.hpp"
@@ -31,114 +31,6 @@ namespace {
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 using namespace std::chrono_literals;
-
-constexpr int kDomain = 181;
-constexpr uint64_t kSeed = 7;
-constexpr double kSunAzimuthDeg = 25, kSunElevationDeg = 35;
-
-std::string source_path(const std::string& rel) { return std::string(STA_SOURCE_DIR) + "/" + rel; }
-
-// The world exactly as sim-gige is asked to build it below.
-gige::GigeWorldRequest world_request() {
-  gige::GigeWorldRequest r;
-  r.icd_dir = STA_TEST_ICD_DIR;
-  r.config_file = source_path("config/sim/sim.yaml");
-  r.target = "bit_carousel";
-  r.seed = kSeed;
-  r.sun_azimuth_deg = kSunAzimuthDeg;
-  r.sun_elevation_deg = kSunElevationDeg;
-  return r;
-}
-
-// The three processes; every one is stopped (SIGTERM, then SIGKILL by ~Process) whatever
-// happens in the test.
-class AravisBench {
- public:
-  AravisBench() {
-    dir_ = scratch_dir("egsed-aravis");
-    archive_ = dir_ / "archive";
-    // A short path of its own (sun_path holds 108 bytes; build trees can be deep).
-    socket_ = (fs::temp_directory_path() / ("sta-e2e-aravis-" + std::to_string(::getpid()) + ".sock")).string();
-    fs::remove(socket_);
-    // No telemetry noise: sim-gige renders from the pose the daemon archives.
-    std::ofstream(dir_ / "arm_sim.yaml") << "noise_position_m: 0\nnoise_rotation_deg: 0\n";
-  }
-  ~AravisBench() {
-    for (auto* p : {&egsed_, &gige_, &arm_})
-      if (*p && (*p)->running()) {
-        (*p)->signal(SIGTERM);
-        (*p)->wait(10s);
-      }
-    fs::remove(socket_);
-  }
-  AravisBench(const AravisBench&) = delete;
-  AravisBench& operator=(const AravisBench&) = delete;
-
-  // Starts arm-sim, then sim-gige once the arm listens, then egsed once the camera serves.
-  void start() {
-    arm_ = std::make_unique<Process>(
-        std::vector<std::string>{"arm-sim", "--socket", socket_, "--config", (dir_ / "arm_sim.yaml").string()},
-        file("arm.out"), file("arm.err"));
-    if (!wait_until([&] { return fs::exists(socket_) || !arm_->running(); }) || !arm_->running())
-      throw std::runtime_error("sta arm-sim did not listen on " + socket_ + ": " + arm_->err());
-    const auto w = world_request();
-    gige_ = std::make_unique<Process>(
-        std::vector<std::string>{"sim-gige", "--arm-socket", socket_, "--icd", w.icd_dir, "--config", w.config_file,
-                                 "--target", w.target, "--seed", std::to_string(w.seed), "--sun",
-                                 std::to_string(kSunAzimuthDeg) + "," + std::to_string(kSunElevationDeg), "--threads",
-                                 "2"},
-        file("gige.out"), file("gige.err"));
-    // It prints "serving" once the device answers on 127.0.0.1.
-    if (!wait_until([&] { return gige_->out().find("serving") != std::string::npos || !gige_->running(); }, 60s) ||
-        !gige_->running())
-      throw std::runtime_error("sta sim-gige did not start serving: " + gige_->err());
-    config_ = dir_ / "egsed.yaml";
-    std::ofstream(config_) << egsed_config();
-    egsed_ = std::make_unique<Process>(std::vector<std::string>{"egsed", "--config", config_.string()}, file("egsed.out"),
-                                       file("egsed.err"));
-  }
-
-  ConsoleRun console(const std::vector<std::string>& args, std::chrono::seconds timeout) const {
-    return run_console(dir_.string(), kDomain, args, timeout, 60);
-  }
-
-  [[nodiscard]] std::string logs() const {
-    return "\n--- egsed stderr:\n" + Process::slurp(file("egsed.err")) + "\n--- sim-gige stderr:\n" +
-           Process::slurp(file("gige.err")) + "\n--- arm-sim stderr:\n" + Process::slurp(file("arm.err"));
-  }
-  [[nodiscard]] const fs::path& dir() const { return dir_; }
-  [[nodiscard]] const fs::path& archive() const { return archive_; }
-  Process& egsed() { return *egsed_; }
-  Process& gige() { return *gige_; }
-
- private:
-  [[nodiscard]] std::string file(const std::string& name) const { return (dir_ / name).string(); }
-
-  // config/server/sim-gige.yaml with absolute paths, this test's socket, domain and archive.
-  [[nodiscard]] std::string egsed_config() const {
-    std::string y = Process::slurp(source_path("config/server/sim-gige.yaml"));
-    const std::string src = source_path("config/");
-    const std::pair<const char*, std::string> edits[] = {
-        {"icd_dir: \\.\\./icd", "icd_dir: " + src + "icd"},
-        {"config: \\.\\./dds/loopback.xml", "config: " + src + "dds/loopback.xml"},
-        {"model: \\.\\./icd/", "model: " + src + "icd/"},
-        {"archive_dir: [^\\n]*", "archive_dir: " + archive_.string()},
-        {"domain: 0", "domain: " + std::to_string(kDomain)},
-        {"backend: sim:[^ ]*", "backend: sim:" + socket_},
-        {"server_id: [^\\n]*", "server_id: egsed-aravis-e2e"},
-    };
-    for (const auto& [pattern, replacement] : edits) {
-      const std::string before = y;
-      y = std::regex_replace(y, std::regex(pattern), replacement);
-      if (y == before) throw std::runtime_error(std::string("config/server/sim-gige.yaml: no '") + pattern + "' to replace");
-    }
-    return y;
-  }
-
-  fs::path dir_, archive_, config_;
-  std::string socket_;
-  std::unique_ptr<Process> arm_, gige_, egsed_;
-};
 
 std::array<double, 16> pose_numbers(const json& j) {
   std::array<double, 16> a{};
@@ -245,7 +137,7 @@ TEST(EgsedAravis, ProgressiveApproachThroughAravisCameraMatchesTheSimulatorTruth
   const json& stages = run.j["result"]["stages"];
   ASSERT_EQ(stages.size(), 3u) << run.out;
 
-  const gige::GigeWorld world = gige::make_gige_world(world_request());
+  const gige::GigeWorld world = gige::make_gige_world(aravis_world_request(bench.options()));
   std::vector<std::string> viewpoints, captures;
   std::vector<StageErrors> errors;
   for (const auto& stage : stages) {
