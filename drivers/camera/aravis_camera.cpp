@@ -1,5 +1,7 @@
 #include "drivers/camera/aravis_camera.hpp"
 
+#include "drivers/camera/frame_info_stamp.hpp"
+
 #include <arv.h>
 
 #include <algorithm>
@@ -359,6 +361,7 @@ CapturedFrame AravisCamera::capture(ArvBuffer* b) {
   } else {
     c.frame.image = cv::Mat(h, w, type, const_cast<void*>(data)).clone();
   }
+  if (const auto stamp = take_frame_info_stamp(c.frame.image)) c.reported_exposure_us = stamp->exposure_us;
   c.frame.format = *fmt;
   c.frame.device_timestamp_ns = arv_buffer_get_timestamp(b);
   c.frame.roi = {arv_buffer_get_image_x(b), arv_buffer_get_image_y(b), w, h};

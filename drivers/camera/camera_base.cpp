@@ -174,7 +174,10 @@ std::optional<Frame> CameraBase::screen(CapturedFrame&& c) {
     return std::nullopt;
   }
   Frame f = std::move(c.frame);
-  f.exposure_us = exposure_us_;  // a fresh frame was taken at what is applied now
+  // A fresh frame was taken at what is applied now, unless it says otherwise (its stamp holds
+  // whole microseconds): then the frame's own word is what it carries.
+  f.exposure_us = c.reported_exposure_us && std::abs(*c.reported_exposure_us - exposure_us_) > 1.0 ? *c.reported_exposure_us
+                                                                                                   : exposure_us_;
   f.gain = gain_;
   f.frame_id = frame_id;
   next_id_ = frame_id + 1;

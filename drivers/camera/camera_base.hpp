@@ -63,6 +63,8 @@ struct CapturedFrame {
   uint64_t stamp_ns = 0;   // in the transport's clock_ns(): what the stale rule compares
   std::optional<uint64_t> device_id;  // the device's (possibly wrapping) id; complete frames have one
   bool complete = true;    // false: incomplete or flagged bad by the device, counted as dropped
+  // The exposure the frame itself reports (a frame information stamp), when it carries one.
+  std::optional<double> reported_exposure_us;
 };
 
 class CameraBase : public Camera {

@@ -60,9 +60,9 @@ AcquiredFrame ExposureSequencer::take(double planned_us, AcquisitionResult& resu
     }
     ++result.frames_rejected;
     if (attempt >= options_.max_retakes)
-      throw AcquisitionError("camera frame " + std::to_string(f.frame_id) + " reports exposure " +
-                             us_text(f.exposure_us) + " instead of " + us_text(accepted) + " after " +
-                             std::to_string(attempt + 1) + " tries");
+      throw ExposureNotApplied("camera frame " + std::to_string(f.frame_id) + " reports exposure " +
+                               us_text(f.exposure_us) + " instead of " + us_text(accepted) + " after " +
+                               std::to_string(attempt + 1) + " tries");
   }
 }
 

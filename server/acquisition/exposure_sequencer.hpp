@@ -22,6 +22,13 @@ class AcquisitionError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// The camera acknowledged an exposure but its frames say they were taken at another (after
+// every retake): "exposure not applied: ...".
+class ExposureNotApplied : public AcquisitionError {
+ public:
+  explicit ExposureNotApplied(const std::string& what) : AcquisitionError("exposure not applied: " + what) {}
+};
+
 struct AcquisitionOptions {
   preprocess::ExposureControlOptions exposure;
   double start_exposure_us = 0.0;  // 0: the geometric middle of the exposure range
@@ -65,8 +72,9 @@ class ExposureSequencer {
 
   ExposureSequencer(Camera& camera, const CameraModel& model, AcquisitionOptions options = {});
 
-  // Throws AcquisitionError (exposure not applied, wrong pixel format, too many retakes) or
-  // CameraError from the device.
+  // Throws ExposureNotApplied (frames at another exposure than the accepted one after
+  // max_retakes), AcquisitionError (wrong pixel format, an exposure rounded beyond tolerance)
+  // or CameraError from the device.
   AcquisitionResult acquire(const ProgressFn& progress = {});
 
  private:

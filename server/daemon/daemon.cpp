@@ -5,6 +5,7 @@
 #include "algorithms/geometry/viewpoint.hpp"
 #include "algorithms/os_container/arm_roll.hpp"
 #include "drivers/camera/timed_camera.hpp"
+#include "server/acquisition/exposure_sequencer.hpp"
 #include "server/daemon/event_log.hpp"
 
 #include <fmt/core.h>
@@ -782,6 +783,12 @@ bool Daemon::reconnect_camera(bool force) {
   return true;
 }
 
+void Daemon::log_retake(JobContext& ctx, bool hdr, double f0, const std::string& why) {
+  log_->warn("command {}: {} failed ({}); re-opening the camera and taking it again from the start",
+             ctx.job->command.command_id, hdr ? "bracket" : "frame", why);
+  ctx.progress("acquire", f0, "camera: " + why.substr(0, why.find(':')) + ": retaking");
+}
+
 void Daemon::require_camera(bool force) {
   if (!reconnect_camera(force))
     throw CameraError(CameraErrorKind::disconnected, "camera " + config_.camera.backend + " is lost and does not answer");
@@ -822,11 +829,20 @@ std::vector<FrameToArchive> Daemon::acquire_frames(JobContext& ctx, bool hdr, do
         throw CameraError(e.kind(), (what.rfind(prefix, 0) == 0 ? what.substr(prefix.size()) : what) + " (after " +
                                         std::to_string(attempt) + " retake on a re-opened camera)");
       }
-      log_->warn("command {}: {} failed ({}); re-opening the camera and taking it again from the start",
-                 ctx.job->command.command_id, hdr ? "bracket" : "frame", e.what());
-      ctx.progress("acquire", f0, std::string("camera ") + to_string(e.kind()) + ": retaking");
-      frames.clear();
+      log_retake(ctx, hdr, f0, e.what());
+    } catch (const acquisition::ExposureNotApplied& e) {
+      // Re-opening re-applies every setting: a camera that missed one may take it then.
+      {
+        std::lock_guard lock(mutex_);
+        camera_health_ = e.what();
+      }
+      if (ctx.job->abort->load()) throw;
+      if (attempt >= kRetakes)
+        throw acquisition::ExposureNotApplied(std::string(e.what()).substr(std::string("exposure not applied: ").size()) +
+                                              " (after " + std::to_string(attempt) + " retake on a re-opened camera)");
+      log_retake(ctx, hdr, f0, e.what());
     }
+    frames.clear();
   }
   ctx.check_abort();
   for (const auto& f : frames)

@@ -131,8 +131,9 @@ class Daemon {
   LocalizeOutput localize_here(JobContext& ctx, const std::string& target, std::optional<int> slot,
                                const std::string& label, const Pose& prior_T_base_target, double f0, double f1);
   // camera_ms: the camera's own time in it (TimedCamera).
-  // A bracket (or frame) lost to a camera `disconnected` or `timeout` is retaken from the start
-  // once, on a re-opened camera (a bracket never mixes frames of two connections);
+  // A bracket (or frame) lost to a camera `disconnected` or `timeout`, or whose frames say an
+  // exposure was not applied, is retaken from the start once, on a re-opened camera (a
+  // bracket never mixes frames of two connections);
   // camera_retries: how many times.
   std::vector<FrameToArchive> acquire_frames(JobContext& ctx, bool hdr, double f0, double f1, double* camera_ms = nullptr,
                                              int* camera_retries = nullptr);
@@ -142,6 +143,7 @@ class Daemon {
   // reconnect_camera, or CameraError `disconnected` naming the camera.
   void require_camera(bool force = false);
   void note_camera_error(const CameraError& e);
+  void log_retake(JobContext& ctx, bool hdr, double f0, const std::string& why);
   void publish_image(const std::string& command_id, const FrameToArchive& f);
   // The typed sta_Localization sample beside the JSON result (never fails a command).
   void publish_localization(const std::string& command_id, const std::string& viewpoint, const std::string& capture,

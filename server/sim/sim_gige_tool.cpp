@@ -44,6 +44,12 @@ int sim_gige_tool_main(int argc, char** argv) {
   app.add_option("--max-fill-wait-ms", max_fill_wait_ms, "longest a frame waits for the render of a new pose")
       ->check(CLI::Range(1, 60000))
       ->capture_default_str();
+  app.add_flag("--frame-info", options.frame_info,
+               "stamp the applied exposure and gain into the first 5 pixels of Mono12/Mono16 frames");
+  app.add_option("--miss-exposure-after", options.miss_exposure_after,
+                 "fault injection: the first ExposureTime change at or after this frame is acknowledged but not applied "
+                 "(frames keep the previous exposure until the next change)")
+      ->check(CLI::Range(0, 1 << 30));
   CLI11_PARSE(app, argc, argv);
 
   try {
@@ -90,9 +96,10 @@ int sim_gige_tool_main(int argc, char** argv) {
     arm.disconnect();
     const auto st = camera.stats();
     fmt::print("sim-gige: stopped by signal {}: {} frames served ({} waited for a new pose, {} during motion, {} late), "
-               "{} renders (last {:.0f} ms), longest fill wait {:.0f} ms, last exposure {:.0f} ms\n",
+               "{} renders (last {:.0f} ms), longest fill wait {:.0f} ms, last exposure {:.0f} ms, {} at a missed "
+               "exposure\n",
                sig, st.frames_served, st.waited_frames, st.motion_frames, st.late_frames, st.renders,
-               st.last_render_ms, st.max_fill_wait_ms, st.last_expose_ms);
+               st.last_render_ms, st.max_fill_wait_ms, st.last_expose_ms, st.missed_exposure_frames);
     return 0;
   } catch (const std::exception& e) {
     fmt::print(stderr, "sta sim-gige: {}\n", e.what());

@@ -2,6 +2,7 @@
 
 #include "algorithms/common/clock.hpp"
 #include "algorithms/geometry/pose.hpp"
+#include "drivers/camera/frame_info_stamp.hpp"
 
 #include <arv.h>
 #include <arpa/inet.h>
@@ -266,6 +267,16 @@ void SimGigeCamera::fill(ArvBuffer* buffer, unsigned exposure_us, unsigned gain_
     stats_.max_fill_wait_ms = std::max(stats_.max_fill_wait_ms, ms_since(t0));
     r = latest_;
     frame_index = frame_index_++;
+    if (options_.miss_exposure_after >= 0) {
+      const bool changed = exposure_us != register_exposure_us_;
+      const bool miss = changed && !exposure_missed_ && frame_index > 0 &&
+                        frame_index >= static_cast<uint64_t>(options_.miss_exposure_after);
+      if (miss) exposure_missed_ = true;  // once
+      if (changed && !miss) sensor_exposure_us_ = exposure_us;
+      register_exposure_us_ = exposure_us;
+      if (sensor_exposure_us_ != exposure_us) ++stats_.missed_exposure_frames;
+      exposure_us = sensor_exposure_us_;
+    }
   }
 
   // The window the client asked for, clipped to the sensor.
@@ -291,6 +302,10 @@ void SimGigeCamera::fill(ArvBuffer* buffer, unsigned exposure_us, unsigned gain_
   const auto t1 = Clock::now();
   const cv::Mat dn = expose_window(world_, r->e_per_s, prnu_, roi, static_cast<double>(exposure_us), gain, frame_index);
   if (!encode_pixels(dn, pixel_format, data, size)) return;
+  const bool sixteen_bit = pixel_format == ARV_PIXEL_FORMAT_MONO_16 || pixel_format == ARV_PIXEL_FORMAT_MONO_12;
+  if (options_.frame_info && sixteen_bit && roi.area() >= kFrameInfoWords) {
+    write_frame_info_stamp(data, exposure_us, gain);
+  }
   std::lock_guard lock(mutex_);
   ++stats_.frames_served;
   stats_.last_expose_ms = ms_since(t1);

@@ -64,7 +64,15 @@ struct SimGigeOptions {
   double settled_jump_m = 1e-4;
   double settled_jump_deg = 0.01;
   std::chrono::milliseconds poll_period{10};
+  // Frame information stamped into the first pixels of Mono12/Mono16 frames
+  // (drivers/camera/frame_info_stamp.hpp): what the sensor really applied to the frame.
+  bool frame_info = false;
+  // Fault injection: the first ExposureTime change seen at or after frame
+  // `miss_exposure_after` (-1: never) is not applied by the sensor (the write was acknowledged
+  // and reads back): frames keep the exposure before it until ExposureTime changes again.
+  int miss_exposure_after = -1;
 };
+
 
 struct SimGigeStats {
   uint64_t frames_served = 0;
@@ -75,6 +83,7 @@ struct SimGigeStats {
   double max_fill_wait_ms = 0;
   double last_render_ms = 0;
   double last_expose_ms = 0;
+  uint64_t missed_exposure_frames = 0;  // frames exposed at a stale exposure (fault injection)
 };
 
 class SimGigeCamera {
@@ -117,6 +126,10 @@ class SimGigeCamera {
   std::optional<Pose> epoch_pose_;
   std::shared_ptr<const Render> latest_;
   uint64_t frame_index_ = 0;
+  // The sensor's exposure as the fault injection sees it: the register's last value, and what
+  // is applied (they differ while a missed change holds).
+  unsigned register_exposure_us_ = 0, sensor_exposure_us_ = 0;
+  bool exposure_missed_ = false;
   SimGigeStats stats_;
   bool warned_format_ = false;
 

@@ -31,6 +31,7 @@ struct AravisBenchOptions {
   double sun_azimuth_deg = 25, sun_elevation_deg = 35;
   // Extra edits of config/server/sim-gige.yaml: regex -> replacement (each must match).
   std::vector<std::pair<std::string, std::string>> config_edits;
+  std::vector<std::string> gige_args;  // more `sta sim-gige` options (fault injection)
 };
 
 // The world exactly as sim-gige is asked to build it.
@@ -90,12 +91,12 @@ class AravisBench {
     using namespace std::chrono_literals;
     const auto w = aravis_world_request(o_);
     const std::string k = std::to_string(gige_starts_++);
-    gige_ = std::make_unique<Process>(
-        std::vector<std::string>{"sim-gige", "--arm-socket", socket_, "--icd", w.icd_dir, "--config", w.config_file,
-                                 "--target", w.target, "--seed", std::to_string(w.seed), "--sun",
-                                 std::to_string(o_.sun_azimuth_deg) + "," + std::to_string(o_.sun_elevation_deg),
-                                 "--threads", "2"},
-        file("gige" + k + ".out"), file("gige" + k + ".err"));
+    std::vector<std::string> args = {"sim-gige", "--arm-socket", socket_, "--icd", w.icd_dir, "--config", w.config_file,
+                                     "--target", w.target, "--seed", std::to_string(w.seed), "--sun",
+                                     std::to_string(o_.sun_azimuth_deg) + "," + std::to_string(o_.sun_elevation_deg),
+                                     "--threads", "2"};
+    args.insert(args.end(), o_.gige_args.begin(), o_.gige_args.end());
+    gige_ = std::make_unique<Process>(args, file("gige" + k + ".out"), file("gige" + k + ".err"));
     if (!wait_until([&] { return gige_->out().find("serving") != std::string::npos || !gige_->running(); }, 60s) ||
         !gige_->running())
       throw std::runtime_error("sta sim-gige did not start serving: " + gige_->err());

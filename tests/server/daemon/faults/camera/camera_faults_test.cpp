@@ -248,5 +248,40 @@ TEST(CameraFaults, AStalledStreamIsRetakenOnAReopenedCameraAndArchivedWhole) {
               static_cast<unsigned long long>(s.stalled), stall_to_retake_s, kFrameTimeoutS, seconds_since(t_test));
 }
 
+// The camera acknowledges an exposure (ExposureTime reads back the new value) but the sensor
+// keeps the old one: the frames' own information (sim-gige --frame-info) disagrees with the
+// exposure the camera accepted, every retake of the frame says so, and the bracket fails
+// `exposure not applied`; the server re-opens the camera (every setting written again) and
+// retakes the bracket from the start, which the camera now applies: archived whole, answered
+// with camera_retries 1.
+TEST(CameraFaults, AnExposureTheCameraDidNotApplyIsCaughtFromTheFrameAndRetakenOnAReopenedCamera) {
+  const auto t_test = std::chrono::steady_clock::now();
+  GigeRelay relay({});
+  relay.start();
+  AravisBenchOptions o = bench_options("camfault-exposure", 187, 20);
+  o.gige_args = {"--frame-info", "--miss-exposure-after", "2"};
+  AravisBench bench(o);
+  bench.start();
+  const auto t_cmd = std::chrono::steady_clock::now();
+  const ConsoleRun ok = acquire_hdr(bench, 150);
+  const double command_s = seconds_since(t_cmd);
+  ASSERT_EQ(ok.j.value("outcome", ""), "succeeded") << ok.out << bench.logs();
+  EXPECT_EQ(ok.j["result"].value("camera_retries", -1), 1);
+  const std::string log = bench.egsed_log();
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(log, m, std::regex("bracket failed \\((exposure not applied: [^)]*)\\)"))) << bench.logs();
+  const std::string why = m[1];
+  EXPECT_NE(why.find("after 4 tries"), std::string::npos) << why;  // the sequencer's three retakes, then the error
+  expect_archive_holds(bench.archive(), {folder_of(ok.j)});
+  // The archived frames are at the exposures the answer names (the retaken bracket's).
+  const Capture c = read_capture(bench.archive() / folder_of(ok.j));
+  std::vector<double> archived;
+  for (const auto& f : c.manifest.views.at(0).frames) archived.push_back(f.exposure_us);
+  EXPECT_EQ(json(archived), ok.j["result"]["exposures_us"]);
+  std::printf("camera fault: exposure acknowledged but not applied: `%s`; camera re-opened, bracket retaken once and "
+              "archived whole (%zu frames); acquire_hdr %.1f s; test %.1f s\n",
+              why.c_str(), archived.size(), command_s, seconds_since(t_test));
+}
+
 }  // namespace
 }  // namespace sta::test
