@@ -188,7 +188,12 @@ TEST(ExposureSequencer, RetakesFramesNotTakenAtThePlannedExposure) {
   AcquisitionOptions strict;
   strict.max_retakes = 0;
   ExposureSequencer no_retake(camera, cam, strict);
-  EXPECT_THROW(no_retake.acquire(), AcquisitionError);
+  try {
+    no_retake.acquire();
+    ADD_FAILURE() << "a frame at the old exposure was accepted";
+  } catch (const ExposureNotApplied& e) {  // typed: the daemon retakes the bracket on it
+    EXPECT_EQ(std::string(e.what()).rfind("exposure not applied: ", 0), 0u) << e.what();
+  }
 }
 
 }  // namespace
