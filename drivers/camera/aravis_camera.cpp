@@ -299,6 +299,7 @@ void AravisCamera::stream_start(int buffers) {
   }
   stream_ = stream;
   last_buffer_ns_ = steady_ns();
+  failed_probes_ = 0;
 }
 
 void AravisCamera::harvest_stream_stats_locked() {
@@ -318,16 +319,17 @@ void AravisCamera::stream_stop() noexcept {
   stream_ = nullptr;
 }
 
-bool AravisCamera::device_alive() {
+bool AravisCamera::control_answers() {
   std::lock_guard lock(mutex());
-  if (control_lost_) return false;
   if (!camera_) return false;
   GError* error = nullptr;
   arv_camera_get_integer(camera_, "Width", &error);
   const bool alive = error == nullptr || !is_link_error(error);
   g_clear_error(&error);
-  return alive && !control_lost_;
+  return alive;
 }
+
+bool AravisCamera::device_alive() { return !control_lost_ && control_answers() && !control_lost_; }
 
 uint64_t AravisCamera::clock_ns() const { return realtime_ns(); }  // as arv_buffer_get_system_timestamp
 
@@ -387,12 +389,22 @@ std::optional<CapturedFrame> AravisCamera::wait_frame(std::chrono::milliseconds 
     last_buffer_ns_ = steady_ns();
   }
   if (stream) g_object_unref(stream);
-  if (out) return out;
-  if (control_lost_) throw CameraError(CameraErrorKind::disconnected, name() + ": control channel lost (heartbeat failed)");
+  if (out) {
+    failed_probes_ = 0;
+    return out;
+  }
+  // No frame for stall_timeout: is the device still there? A control read that answers says
+  // yes, even after the heartbeat's control-lost (a device busy for a few seconds: sim-gige's
+  // control thread waits for renders); two failed in a row, a stall_timeout apart, say no.
   if (steady_ns() - last_buffer_ns_ > std::chrono::nanoseconds(options_.stall_timeout).count()) {
-    if (!device_alive())
-      throw CameraError(CameraErrorKind::disconnected, name() + ": no frame for " + std::to_string(options_.stall_timeout.count()) +
-                                                           " ms and the control channel does not answer");
+    if (control_answers()) {
+      failed_probes_ = 0;
+      control_lost_ = false;
+    } else if (++failed_probes_ >= 2) {
+      throw CameraError(CameraErrorKind::disconnected,
+                        name() + ": no frame for " + std::to_string(options_.stall_timeout.count()) + " ms and the control " +
+                            "channel did not answer twice" + (control_lost_ ? " (heartbeat failed)" : ""));
+    }
     last_buffer_ns_ = steady_ns();
   }
   return std::nullopt;

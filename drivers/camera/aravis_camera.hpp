@@ -18,8 +18,8 @@ struct AravisOptions {
   int packet_size = 0;        // GigE packet size in bytes; 0 = keep what the device negotiated
   bool auto_packet_size = false;  // ask Aravis for the largest size the path allows
   double frame_rate_hz = 0;   // AcquisitionFrameRate when the device has it; 0 = leave it
-  // Streaming: no frame for this long makes the camera probe its control channel and
-  // report `disconnected` if it does not answer.
+  // No frame for this long (streaming or in a grab) makes the camera probe its control
+  // channel; two probes a stall_timeout apart that get no answer report `disconnected`.
   std::chrono::milliseconds stall_timeout{1500};
 };
 
@@ -58,6 +58,7 @@ class AravisCamera final : public CameraBase {
   std::optional<CapturedFrame> wait_frame(std::chrono::milliseconds timeout) override;
   [[nodiscard]] uint64_t clock_ns() const override;
   bool device_alive() override;
+  bool control_answers();  // one control read (Width), whatever the heartbeat said
   void add_device_stats(CameraStats& stats) const override;
 
   [[noreturn]] void fail(const char* what, _GError* error);
@@ -79,6 +80,7 @@ class AravisCamera final : public CameraBase {
   std::optional<double> frame_rate_hz_;
   int packet_size_ = 0;
   std::atomic<int64_t> last_buffer_ns_{0};  // steady clock: the stall watch of wait_frame()
+  std::atomic<int> failed_probes_{0};       // control reads in a row that got no answer
   uint64_t harvested_missing_ = 0, harvested_resent_ = 0;
   std::atomic<bool> control_lost_{false};
 };
