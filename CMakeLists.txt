@@ -11,6 +11,7 @@ endif()
 
 option(STA_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(STA_WERROR "Treat warnings as errors" ON)
+option(STA_FUZZ "Build only the libFuzzer targets of tests/fuzz (clang-14, ASan + UBSan): scripts/fuzz.sh" OFF)
 
 find_program(CCACHE ccache)
 if(CCACHE)
@@ -33,6 +34,11 @@ endif()
 # -O3 for the per-pixel loops of the renderer and the preprocessing.
 string(REPLACE "-O2" "-O3" CMAKE_CXX_FLAGS_RELWITHDEBINFO "${CMAKE_CXX_FLAGS_RELWITHDEBINFO}")
 string(REPLACE "-O2" "-O3" CMAKE_CXX_FLAGS_RELEASE "${CMAKE_CXX_FLAGS_RELEASE}")
+
+if(STA_FUZZ)
+  include(tests/fuzz/fuzz_build.cmake)
+  return()
+endif()
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc imgcodecs calib3d photo ximgproc dnn)

@@ -6,6 +6,9 @@ add_library(sta_model
   geometry/viewpoint.cpp)
 target_include_directories(sta_model PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_model PUBLIC Eigen3::Eigen PRIVATE sta_warnings)
+if(STA_FUZZ)
+  return()  # the fuzz build needs the model types only (tests/fuzz/fuzz_build.cmake)
+endif()
 
 foreach(sub common preprocess bit_carousel os_container tag_board)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)

@@ -15,6 +15,7 @@ PACKAGES=(
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev
   procps ccache
+  clang-14 libclang-rt-14-dev  # the libFuzzer targets (scripts/fuzz.sh, tests/fuzz)
 )
 
 missing=()

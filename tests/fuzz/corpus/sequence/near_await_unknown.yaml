@@ -1,0 +1,3 @@
+name: x
+steps:
+  - {name: a, await: nothing}

@@ -1,0 +1,3 @@
+name: x
+steps:
+  - {name: a, command: set_exposure, params: {exposure_us: [1]}}

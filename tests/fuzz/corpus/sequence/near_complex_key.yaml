@@ -1,0 +1,5 @@
+name: x
+steps:
+  - name: a
+    command: move
+    params: {? [target] : bit_carousel, viewpoint: far}
