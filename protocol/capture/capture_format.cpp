@@ -210,8 +210,11 @@ CaptureManifest parse_capture_manifest(const std::string& text, const std::strin
     if (m.truth.contains("views") && m.truth["views"].is_array()) {
       for (size_t v = 0; v < m.truth["views"].size() && v < m.views.size(); ++v) {
         const json& tv = m.truth["views"][v];
-        if (tv.is_object() && tv.contains("T_cam_target"))
-          m.views[v].truth_T_cam_target = pose_from_json(tv["T_cam_target"], "truth.views[" + std::to_string(v) + "].T_cam_target");
+        if (tv.is_object() && tv.contains("T_cam_target")) try {
+            m.views[v].truth_T_cam_target = pose_from_json(tv["T_cam_target"], "truth.views[" + std::to_string(v) + "].T_cam_target");
+          } catch (const CaptureError& e) {
+            throw CaptureError(source + ": " + e.what());  // name the file, as every other error does (fuzzing)
+          }
       }
     }
   }

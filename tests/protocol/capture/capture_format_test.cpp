@@ -76,6 +76,12 @@ TEST(CaptureFormat, RejectionsNameTheKey) {
   EXPECT_EQ(parse_error(j), "capture.json: views: rga takes two or more views");
 
   EXPECT_NE(parse_error(json("not an object")).find("expected a JSON object"), std::string::npos);
+
+  // Found by fuzzing (tests/fuzz/corpus/capture_manifest/near_bad_truth_pose.json): the truth
+  // pose's error named its key but not the file.
+  j = example_manifest();
+  j["truth"]["views"] = json::array({{{"T_cam_target", json::array({json::array({1, 0, 0})})}}});
+  EXPECT_EQ(parse_error(j), "capture.json: truth.views[0].T_cam_target: expected a 4x4 matrix (4 rows of 4 numbers)");
 }
 
 TEST(CaptureFormat, ReadCaptureChecksFramesAndCamera) {
