@@ -21,15 +21,21 @@ namespace fs = std::filesystem;
 
 namespace {
 
-json yaml_to_json(const YAML::Node& n) {
+// `at` names the file and key in errors.
+json yaml_to_json(const YAML::Node& n, const YamlNode& at) {
   if (n.IsMap()) {
     json j = json::object();
-    for (const auto& kv : n) j[kv.first.as<std::string>()] = yaml_to_json(kv.second);
+    for (const auto& kv : n) {
+      // A complex key (`? [a, b] : v`) names no parameter (found by fuzzing: it threw a bare
+      // yaml-cpp bad conversion).
+      if (!kv.first.IsScalar()) at.fail("expected parameter names as keys, got a list or map as a key");
+      j[kv.first.as<std::string>()] = yaml_to_json(kv.second, at);
+    }
     return j;
   }
   if (n.IsSequence()) {
     json j = json::array();
-    for (const auto& v : n) j.push_back(yaml_to_json(v));
+    for (const auto& v : n) j.push_back(yaml_to_json(v, at));
     return j;
   }
   if (n.IsNull()) return nullptr;
@@ -67,7 +73,7 @@ Step parse_step(const YamlNode& n, const std::set<std::string>& earlier_backgrou
   if (n.has("params")) {
     if (!s.await.empty()) n["params"].fail("an await step sends no command");
     if (!n["params"].raw().IsMap()) n["params"].fail("expected a map of command parameters");
-    s.params = yaml_to_json(n["params"].raw());
+    s.params = yaml_to_json(n["params"].raw(), n["params"]);
   }
   if (n.has("timeout_s")) s.timeout_s = n["timeout_s"].as_positive();
   if (n.has("delay_s")) s.delay_s = n["delay_s"].as_non_negative();

@@ -188,6 +188,9 @@ TEST(SequenceLoad, BadSequencesNameTheFileAndTheKey) {
        "steps[0].expect", "checked by its await step"},
       {"teardown_bad", "name: x\nsteps:\n" + ping + "teardown:\n  - {name: t, command: retreat}\n", "teardown[0].command",
        "unknown command kind 'retreat'"},
+      // Found by fuzzing (tests/fuzz/corpus/sequence/near_complex_key.yaml): a bare yaml-cpp bad conversion.
+      {"param_complex_key", "name: x\nsteps:\n  - {name: m, command: move, params: {? [target] : bit_carousel, viewpoint: far}}\n",
+       "steps[0].params", "expected parameter names as keys"},
       {"setup_bad", "name: x\nsetup:\n  - {name: t, command: ping, timeout_s: []}\nsteps:\n" + ping, "setup[0].timeout_s",
        "expected a number"},
   };
