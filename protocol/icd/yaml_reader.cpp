@@ -51,7 +51,12 @@ size_t YamlNode::size() const {
 std::vector<std::string> YamlNode::keys() const {
   if (!node_.IsMap()) fail("expected a map");
   std::vector<std::string> out;
-  for (const auto& kv : node_) out.push_back(kv.first.as<std::string>());
+  for (const auto& kv : node_) {
+    // A complex key (`? [a] : v`, or a tagged flow map `!x {a: 1}` as a key) names nothing: it
+    // threw a bare yaml-cpp bad conversion (found by fuzzing the sequence loader).
+    if (!kv.first.IsScalar()) fail("expected names as keys, got a list or map as a key");
+    out.push_back(kv.first.as<std::string>());
+  }
   return out;
 }
 

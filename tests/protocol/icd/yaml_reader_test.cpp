@@ -29,6 +29,15 @@ TEST(YamlReader, RejectUnknownKeysNamesFileKeyPathAndTheAllowedKeys) {
   EXPECT_NE(error_of([&] { reject_unknown_keys(root["arm"]["speed_m_s"], {"x"}); }).find("expected a map"), std::string::npos);
 }
 
+// Found by fuzzing (tests/fuzz/corpus/sequence/regress_tagged_map_key.yaml): a list or map as a
+// key threw a bare yaml-cpp bad conversion out of every reader.
+TEST(YamlReader, AListOrMapAsAKeyIsAnErrorNamingTheFileAndKey) {
+  const YamlNode root = YamlNode::load_string("steps:\n  - {name: a, !params: {exposure_us: [1]}}\n  - {? [x] : 1}\n", "seq.yaml");
+  EXPECT_EQ(error_of([&] { reject_unknown_keys(root["steps"].at(0), {"name"}); }),
+            "seq.yaml: steps[0]: expected names as keys, got a list or map as a key");
+  EXPECT_EQ(error_of([&] { (void)root["steps"].at(1).keys(); }), "seq.yaml: steps[1]: expected names as keys, got a list or map as a key");
+}
+
 TEST(YamlReader, PoseIsRotationAndTranslation) {
   const YamlNode n = YamlNode::load_string(
       "good: {rotation: [[0, -1, 0], [1, 0, 0], [0, 0, 1]], translation_m: [0.1, 0.2, 0.3]}\n"
