@@ -46,6 +46,20 @@ std::map<std::string, Pose> parse_target_poses(const YamlNode& n) {
   return out;
 }
 
+// A path's status; one the system cannot look up at all (a name past NAME_MAX, a folder that
+// cannot be searched) is the key's error, not a bare std::filesystem_error (found writing the fuzz
+// seeds: tests/fuzz/corpus/daemon_config/regress_name_too_long.yaml).
+std::filesystem::file_status status_of(const std::filesystem::path& p, const YamlNode& key) {
+  std::error_code ec;
+  const auto st = std::filesystem::status(p, ec);
+  if (ec && st.type() != std::filesystem::file_type::not_found) key.fail("cannot look up '" + p.string() + "': " + ec.message());
+  return st;
+}
+bool exists(const std::filesystem::path& p, const YamlNode& key) { return std::filesystem::exists(status_of(p, key)); }
+bool is_directory(const std::filesystem::path& p, const YamlNode& key) {
+  return std::filesystem::is_directory(status_of(p, key));
+}
+
 bool is_sim(const std::string& backend) { return backend == "sim" || backend.rfind("sim:", 0) == 0; }
 
 std::string digest_of(const std::string& bytes) {
@@ -72,7 +86,7 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
   if (root.has("server_id")) c.server_id = root["server_id"].as_string();
   if (c.server_id.empty()) root["server_id"].fail("must not be empty");
   c.icd_dir = root.has("icd_dir") ? resolve(base, root["icd_dir"].as_string()) : default_icd_dir();
-  if (!std::filesystem::is_directory(c.icd_dir))
+  if (!is_directory(c.icd_dir, root.has("icd_dir") ? root["icd_dir"] : root))
     (root.has("icd_dir") ? root["icd_dir"] : root)
         .fail((root.has("icd_dir") ? "" : "icd_dir: not given, and the default ") + std::string("ICD folder '") +
               c.icd_dir.string() + "' does not exist");
@@ -83,16 +97,16 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
   if (domain < 0 || domain > 232) dds["domain"].fail("expected a DDS domain id 0-232");
   c.dds_domain = static_cast<uint32_t>(domain);
   c.dds_config = resolve(base, dds["config"].as_string());
-  if (!std::filesystem::exists(c.dds_config)) dds["config"].fail("no such file '" + c.dds_config.string() + "'");
+  if (!exists(c.dds_config, dds["config"])) dds["config"].fail("no such file '" + c.dds_config.string() + "'");
 
   c.archive_dir = resolve(base, root["archive_dir"].as_string());
   // The server creates a missing folder; a file in its place, or no folder to make it in, is
   // this key's error rather than a bare filesystem error at start.
-  if (std::filesystem::exists(c.archive_dir) && !std::filesystem::is_directory(c.archive_dir))
+  if (exists(c.archive_dir, root["archive_dir"]) && !is_directory(c.archive_dir, root["archive_dir"]))
     root["archive_dir"].fail("'" + c.archive_dir.string() + "' exists and is not a folder");
   for (auto up = c.archive_dir.parent_path(); !up.empty(); up = up.parent_path()) {
-    if (std::filesystem::exists(up)) {
-      if (!std::filesystem::is_directory(up))
+    if (exists(up, root["archive_dir"])) {
+      if (!is_directory(up, root["archive_dir"]))
         root["archive_dir"].fail("cannot create '" + c.archive_dir.string() + "': '" + up.string() + "' is not a folder");
       break;
     }
@@ -106,10 +120,10 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
     cam["backend"].fail("expected sim, aravis:<address> or v4l2:/dev/videoN, got '" + c.camera.backend + "'");
   c.camera.model_file =
       cam.has("model") ? resolve(base, cam["model"].as_string()) : c.icd_dir / "camera" / "sta_reference_camera.yaml";
-  if (!std::filesystem::exists(c.camera.model_file)) cam["model"].fail("no such file '" + c.camera.model_file.string() + "'");
+  if (!exists(c.camera.model_file, cam.has("model") ? cam["model"] : cam)) cam["model"].fail("no such file '" + c.camera.model_file.string() + "'");
   if (cam.has("flat_field")) {
     c.camera.flat_field_file = resolve(base, cam["flat_field"].as_string());
-    if (!std::filesystem::exists(*c.camera.flat_field_file))
+    if (!exists(*c.camera.flat_field_file, cam["flat_field"]))
       cam["flat_field"].fail("no such file '" + c.camera.flat_field_file->string() + "'");
   }
   if (cam.has("sim_scale")) {

@@ -123,6 +123,13 @@ TEST(DaemonConfig, OutOfRangeValuesAndBadPathsNameTheirKey) {
        "archive_dir: cannot create"},
       {"icd", std::regex_replace(base, std::regex(R"(icd_dir:[^\n]*)"), "icd_dir: /no/such/icd"),
        "icd_dir: ICD folder '/no/such/icd' does not exist"},
+      // A name past NAME_MAX threw a bare std::filesystem_error (found writing the fuzz seeds:
+      // tests/fuzz/corpus/daemon_config/regress_name_too_long.yaml).
+      {"dds-name-too-long", replaced("config: ../dds/loopback.xml", "config: " + std::string(300, 'd')),
+       "dds.config: cannot look up"},
+      {"archive-name-too-long",
+       std::regex_replace(base, std::regex(R"(archive_dir:[^\n]*)"), "archive_dir: " + std::string(300, 'a') + "/archive"),
+       "archive_dir: cannot look up"},
   };
   for (const auto& [name, text, expected] : cases) {
     SCOPED_TRACE(name);
