@@ -29,7 +29,9 @@ void expect_protocol_error_or_ok(F&& decode) {
 
 void decode_payload(const can::TransferPayload& p) {
   expect_protocol_error_or_ok([&] {
-    if (p.id == can::kIdMove) (void)can::encode(can::decode_move(p));
+    // A move's speed is not re-encoded: the wire carries speed 0, which the controller answers
+    // bad_speed (docs/can-protocol.md), while encode refuses to send it.
+    if (p.id == can::kIdMove) (void)can::decode_move(p);
     if (p.id == can::kIdTelemetry) (void)can::encode(can::decode_telemetry(p));
     if (p.id == can::kIdJoints) (void)can::decode_joints(p);
   });
