@@ -8,9 +8,8 @@ add_library(sta_fuzz_targets STATIC
   rejection.cpp
   scratch_file.cpp
   capture_manifest_target.cpp
-  daemon_config_target.cpp
   command_params_target.cpp
-  sequence_target.cpp
+  yaml_file_targets.cpp
   can_frames_target.cpp)
 target_include_directories(sta_fuzz_targets PUBLIC ${CMAKE_SOURCE_DIR})
 target_compile_definitions(sta_fuzz_targets PRIVATE STA_FUZZ_ICD_DIR="${STA_ICD_DIR}")

@@ -13,7 +13,8 @@ find_package(Threads REQUIRED)
 find_package(CycloneDDS REQUIRED)
 set(STA_ICD_DIR "${CMAKE_SOURCE_DIR}/config/icd")
 
-add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
+add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+                    -Wno-unknown-warning-option)  # sta_warnings has GCC-only -Wno-restrict
 add_link_options(-fsanitize=address,undefined)
 enable_testing()
 
