@@ -115,7 +115,7 @@ CaptureManifest parse_capture_manifest(const std::string& text, const std::strin
   json j;
   try {
     j = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for a number past double (found by fuzzing)
     throw CaptureError(source + ": malformed JSON: " + e.what());
   }
   if (!j.is_object()) throw CaptureError(source + ": expected a JSON object");

@@ -82,6 +82,17 @@ TEST(CaptureFormat, RejectionsNameTheKey) {
   j = example_manifest();
   j["truth"]["views"] = json::array({{{"T_cam_target", json::array({json::array({1, 0, 0})})}}});
   EXPECT_EQ(parse_error(j), "capture.json: truth.views[0].T_cam_target: expected a 4x4 matrix (4 rows of 4 numbers)");
+
+  // Found by the fuzzer (tests/fuzz/corpus/capture_manifest/regress_number_overflow.json): a
+  // number past the double range threw nlohmann's out_of_range.406, not a CaptureError.
+  try {
+    parse_capture_manifest(R"({"format": "sta-capture/1", "slot": 1e400})", "capture.json");
+    ADD_FAILURE() << "accepted a number past the double range";
+  } catch (const CaptureError& e) {
+    EXPECT_NE(std::string(e.what()).find("capture.json: malformed JSON: [json.exception.out_of_range.406] number overflow"),
+              std::string::npos)
+        << e.what();
+  }
 }
 
 TEST(CaptureFormat, ReadCaptureChecksFramesAndCamera) {
