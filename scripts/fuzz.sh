@@ -33,8 +33,10 @@ export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 run_one() {  # target: writes $B/fuzz-<target>.log and .summary
   local t=$1 work=$B/fuzz-corpus/$1 log=$B/fuzz-$1.log rc=0 start end runs eps
   mkdir -p "$work"
+  # The scratch files of the file targets: libFuzzer ends with _Exit, so atexit cannot remove them.
+  rm -rf "$B/fuzz-tmp/$t" && mkdir -p "$B/fuzz-tmp/$t"
   start=$(date +%s.%N)
-  "$B"/tests/fuzz/fuzz_"$t" "${flags[@]}" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
+  TMPDIR=$PWD/$B/fuzz-tmp/$t "$B"/tests/fuzz/fuzz_"$t" "${flags[@]}" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
     -artifact_prefix="$B/fuzz-artifacts-$t-" "$work" "tests/fuzz/corpus/$t" >"$log" 2>&1 || rc=$?
   end=$(date +%s.%N)
   runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)

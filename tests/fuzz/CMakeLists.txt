@@ -24,12 +24,12 @@ if(STA_FUZZ)
     target_link_options(fuzz_${t} PRIVATE -fsanitize=fuzzer)
     # New inputs go to the build folder's work corpus; the committed one is read only.
     set(work ${CMAKE_BINARY_DIR}/fuzz-corpus/${t})
-    file(MAKE_DIRECTORY ${work})
+    file(MAKE_DIRECTORY ${work} ${CMAKE_BINARY_DIR}/fuzz-tmp/${t})
     add_test(NAME Fuzz.${t}
       COMMAND fuzz_${t} -max_total_time=${STA_FUZZ_SECONDS} -timeout=10 -rss_limit_mb=2048 -print_final_stats=1
               -artifact_prefix=${CMAKE_BINARY_DIR}/fuzz-artifacts-${t}- ${work} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${t})
     set_tests_properties(Fuzz.${t} PROPERTIES TIMEOUT 600
-      ENVIRONMENT "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
+      ENVIRONMENT "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1;TMPDIR=${CMAKE_BINARY_DIR}/fuzz-tmp/${t}")
   endforeach()
 else()
   target_link_libraries(sta_fuzz_targets PUBLIC sta_capture sta_daemon sta_console sta_dds sta_arm PRIVATE sta_warnings)
