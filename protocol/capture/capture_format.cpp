@@ -115,7 +115,7 @@ CaptureManifest parse_capture_manifest(const std::string& text, const std::strin
   json j;
   try {
     j = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for a number past double (found by fuzzing)
     throw CaptureError(source + ": malformed JSON: " + e.what());
   }
   if (!j.is_object()) throw CaptureError(source + ": expected a JSON object");
@@ -210,8 +210,11 @@ CaptureManifest parse_capture_manifest(const std::string& text, const std::strin
     if (m.truth.contains("views") && m.truth["views"].is_array()) {
       for (size_t v = 0; v < m.truth["views"].size() && v < m.views.size(); ++v) {
         const json& tv = m.truth["views"][v];
-        if (tv.is_object() && tv.contains("T_cam_target"))
-          m.views[v].truth_T_cam_target = pose_from_json(tv["T_cam_target"], "truth.views[" + std::to_string(v) + "].T_cam_target");
+        if (tv.is_object() && tv.contains("T_cam_target")) try {
+            m.views[v].truth_T_cam_target = pose_from_json(tv["T_cam_target"], "truth.views[" + std::to_string(v) + "].T_cam_target");
+          } catch (const CaptureError& e) {
+            throw CaptureError(source + ": " + e.what());  // name the file, as every other error does (fuzzing)
+          }
       }
     }
   }
