@@ -80,6 +80,7 @@ struct GloveMarkMatch {
   int mark = -1;
   Eigen::Vector2d predicted_px = Eigen::Vector2d::Zero();  // nominal glove, estimated pose
   Eigen::Vector2d detected_px = Eigen::Vector2d::Zero();
+  double sigma_px = 0.0;  // 1-sigma of the detected centre (the edge fit's own)
 };
 
 // The pose fields (PoseEstimate) come from the static bolts; the rest is the glove and diagnostics.

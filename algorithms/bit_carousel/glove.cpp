@@ -95,7 +95,6 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
       }
     }
   std::vector<GloveMarkMatch> matches;
-  std::vector<double> sigma_px;  // per match: 1-sigma of its centre (the edge fit's own)
   for (size_t k = 0; k < pred.size(); ++k) {
     EdgeCircleOptions eo;
     eo.r_min_px = 0.4 * mark_r;
@@ -108,8 +107,8 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
     if (!ec || (ec->ellipse.center - pred[k] - shift).norm() > mark_r) continue;
     const double r_fit = std::sqrt(ec->ellipse.semi_major * ec->ellipse.semi_minor);
     if (r_fit < 0.5 * mark_r * std::sqrt(bolt_size.min_axis_ratio) || r_fit > 1.5 * mark_r + e) continue;
-    matches.push_back({static_cast<int>(k), pred[k], ec->ellipse.center});
-    sigma_px.push_back(std::sqrt(std::max(0.0, 0.5 * ec->center_covariance.trace())));
+    matches.push_back({static_cast<int>(k), pred[k], ec->ellipse.center,
+                       std::sqrt(std::max(0.0, 0.5 * ec->center_covariance.trace()))});
   }
   // All marks move together: a match whose shift disagrees with the median by more than a
   // mark radius belongs to something else.
@@ -122,15 +121,7 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
     std::nth_element(sx.begin(), sx.begin() + static_cast<std::ptrdiff_t>(sx.size() / 2), sx.end());
     std::nth_element(sy.begin(), sy.begin() + static_cast<std::ptrdiff_t>(sy.size() / 2), sy.end());
     const Eigen::Vector2d med(sx[sx.size() / 2], sy[sy.size() / 2]);
-    std::vector<GloveMarkMatch> kept;
-    std::vector<double> kept_sigma;
-    for (size_t i = 0; i < matches.size(); ++i)
-      if ((matches[i].detected_px - matches[i].predicted_px - med).norm() < mark_r) {
-        kept.push_back(matches[i]);
-        kept_sigma.push_back(sigma_px[i]);
-      }
-    matches = kept;
-    sigma_px = kept_sigma;
+    std::erase_if(matches, [&](const GloveMarkMatch& m) { return (m.detected_px - m.predicted_px - med).norm() >= mark_r; });
   }
   // The marks are a few pixels apart on one plane, so a glove offset shifts them all by the
   // same vector to well under their noise. A mark whose shift disagrees with the others' mean
@@ -145,11 +136,11 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
       for (size_t j = 0; j < matches.size(); ++j)
         if (j != i) {
           others += matches[j].detected_px - matches[j].predicted_px;
-          var_others += sigma_px[j] * sigma_px[j];
+          var_others += matches[j].sigma_px * matches[j].sigma_px;
         }
       const double n = static_cast<double>(matches.size() - 1);
       others /= n;
-      const double tol = std::max(0.3, 6.0 * std::sqrt(sigma_px[i] * sigma_px[i] + var_others / (n * n)));
+      const double tol = std::max(0.3, 6.0 * std::sqrt(matches[i].sigma_px * matches[i].sigma_px + var_others / (n * n)));
       const double excess = (matches[i].detected_px - matches[i].predicted_px - others).norm() / tol;
       if (excess > worst_excess) {
         worst_excess = excess;
@@ -158,7 +149,6 @@ GloveResult refine_glove(const cv::Mat& radiance, const cv::Mat& invalid, const 
     }
     if (worst_excess <= 1.0) break;
     matches.erase(matches.begin() + static_cast<std::ptrdiff_t>(worst));
-    sigma_px.erase(sigma_px.begin() + static_cast<std::ptrdiff_t>(worst));
   }
   g.marks = matches;
   // One mark alone cannot be told from a glint: two or more that move together can.

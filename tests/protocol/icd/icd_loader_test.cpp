@@ -160,38 +160,40 @@ TEST(IcdLoader, MissingFileIsNamed) {
 }
 
 // Tag layouts (issue 14): every error names the layout file and the key of the offending tag.
-TEST(IcdLoader, DuplicateTagIdNamesFileAndKey) {
-  const auto dir = mutated_icd("tagdup", "targets/os_lid.yaml", "{id: 2, center_m", "{id: 0, center_m");
-  EXPECT_EQ(load_error(dir), "targets/os_lid.yaml: tags[2].id: duplicate tag id 0 (also tags[0])");
-}
+// One edit of a shipped layout per row; an empty error means the edited layout must load.
+struct TagLayoutEdit {
+  const char* name;
+  const char* file;
+  const char* from;
+  const char* to;
+  const char* error;
+};
 
-TEST(IcdLoader, NonPositiveTagSizeNamesFileAndKey) {
-  const auto dir = mutated_icd("tagsize", "targets/workbench.yaml", "0.050, 0.0], size_m: 0.040}", "0.050, 0.0], size_m: 0}");
-  EXPECT_EQ(load_error(dir), "targets/workbench.yaml: tags[0].size_m: expected a positive number, got 0");
-  const auto neg = mutated_icd("tagsizeneg", "targets/os_lid.yaml", "-0.045, 0.0], size_m: 0.030}", "-0.045, 0.0], size_m: -0.03}");
-  EXPECT_EQ(load_error(neg), "targets/os_lid.yaml: tags[2].size_m: expected a positive number, got -0.03");
-}
+constexpr TagLayoutEdit kTagLayoutEdits[] = {
+    {"tagdup", "targets/os_lid.yaml", "{id: 2, center_m", "{id: 0, center_m",
+     "targets/os_lid.yaml: tags[2].id: duplicate tag id 0 (also tags[0])"},
+    {"tagsize", "targets/workbench.yaml", "0.050, 0.0], size_m: 0.040}", "0.050, 0.0], size_m: 0}",
+     "targets/workbench.yaml: tags[0].size_m: expected a positive number, got 0"},
+    {"tagsizeneg", "targets/os_lid.yaml", "-0.045, 0.0], size_m: 0.030}", "-0.045, 0.0], size_m: -0.03}",
+     "targets/os_lid.yaml: tags[2].size_m: expected a positive number, got -0.03"},
+    {"tagfam", "targets/os_lid.yaml", "family: tag36h11", "family: tag25h9",
+     "targets/os_lid.yaml: family: unknown tag family 'tag25h9' (known: tag36h11)"},
+    {"tagid", "targets/workbench.yaml", "{id: 13,", "{id: 587,",
+     "targets/workbench.yaml: tags[3].id: tag id 587 is not in tag36h11 (0-586)"},
+    // Tag 1 moved to 30 mm right of tag 0: the black squares are 30 mm, the printed squares
+    // (white ring included) 37.5 mm, so they overlap by 7.5 mm.
+    {"tagoverlap", "targets/os_lid.yaml", "[ 0.045,  0.045, 0.0]", "[-0.015,  0.045, 0.0]",
+     "targets/os_lid.yaml: tags[1]: tag 1 overlaps tag 0 (tags[0]): their printed squares, white ring included, "
+     "intersect"},
+    // Touching rings are allowed: 37.5 mm apart.
+    {"tagtouch", "targets/os_lid.yaml", "[ 0.045,  0.045, 0.0]", "[-0.0075,  0.045, 0.0]", ""},
+};
 
-TEST(IcdLoader, UnknownTagFamilyNamesFileAndKey) {
-  const auto dir = mutated_icd("tagfam", "targets/os_lid.yaml", "family: tag36h11", "family: tag25h9");
-  EXPECT_EQ(load_error(dir), "targets/os_lid.yaml: family: unknown tag family 'tag25h9' (known: tag36h11)");
-}
-
-TEST(IcdLoader, TagIdOutsideTheFamilyNamesFileAndKey) {
-  const auto dir = mutated_icd("tagid", "targets/workbench.yaml", "{id: 13,", "{id: 587,");
-  EXPECT_EQ(load_error(dir), "targets/workbench.yaml: tags[3].id: tag id 587 is not in tag36h11 (0-586)");
-}
-
-TEST(IcdLoader, OverlappingTagsNameFileAndKey) {
-  // Tag 1 moved to 30 mm right of tag 0: the black squares are 30 mm, the printed squares
-  // (white ring included) 37.5 mm, so they overlap by 7.5 mm.
-  const auto dir = mutated_icd("tagoverlap", "targets/os_lid.yaml", "[ 0.045,  0.045, 0.0]", "[-0.015,  0.045, 0.0]");
-  EXPECT_EQ(load_error(dir),
-            "targets/os_lid.yaml: tags[1]: tag 1 overlaps tag 0 (tags[0]): their printed squares, white ring included, "
-            "intersect");
-  // Touching rings are allowed: 37.5 mm apart.
-  const auto touching = mutated_icd("tagtouch", "targets/os_lid.yaml", "[ 0.045,  0.045, 0.0]", "[-0.0075,  0.045, 0.0]");
-  EXPECT_EQ(load_error(touching), "");
+TEST(IcdLoader, TagLayoutErrorsNameFileAndKey) {
+  for (const auto& edit : kTagLayoutEdits) {
+    SCOPED_TRACE(edit.name);
+    EXPECT_EQ(load_error(mutated_icd(edit.name, edit.file, edit.from, edit.to)), edit.error);
+  }
 }
 
 TEST(IcdLoader, EmptyTagListIsRejected) {
