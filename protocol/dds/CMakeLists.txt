@@ -16,6 +16,6 @@ set_source_files_properties(${STA_IDL_OUT}/sta.c PROPERTIES LANGUAGE C)
 target_include_directories(sta_dds_idl PUBLIC ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(sta_dds_idl PUBLIC CycloneDDS::ddsc)
 
-add_library(sta_dds dds.cpp messages.cpp command_dictionary.cpp)
+add_library(sta_dds dds.cpp messages.cpp command_dictionary.cpp roles.cpp)
 target_include_directories(sta_dds PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sta_dds PUBLIC sta_dds_idl CycloneDDS::ddsc nlohmann_json::nlohmann_json PRIVATE fmt::fmt sta_warnings)

@@ -65,6 +65,30 @@ Qos& Qos::ignore_local() {
   return *this;
 }
 
+Qos& Qos::partition(const std::string& name) {
+  dds_qset_partition1(qos_, name.c_str());
+  return *this;
+}
+
+bool config_enables_security(const std::string& xml) {
+  std::string text;
+  for (size_t i = 0; i < xml.size();) {
+    if (xml.compare(i, 4, "<!--") == 0) {
+      const size_t end = xml.find("-->", i + 4);
+      if (end == std::string::npos) break;
+      i = end + 3;
+    } else {
+      text += xml[i++];
+    }
+  }
+  for (const std::string tag : {"<Security", "<DDSSecurity"})
+    for (size_t at = text.find(tag); at != std::string::npos; at = text.find(tag, at + 1)) {
+      const char next = at + tag.size() < text.size() ? text[at + tag.size()] : '\0';
+      if (next == '>' || next == ' ' || next == '\n' || next == '\t' || next == '\r') return true;
+    }
+  return false;
+}
+
 // One explicit domain per id and process: dds_create_domain refuses a second one.
 class Domain {
  public:
@@ -109,6 +133,7 @@ std::shared_ptr<Domain> acquire_domain(uint32_t id, const std::string& config_fi
 
 Participant::Participant(uint32_t domain_id, const std::string& config_file)
     : domain_id_(domain_id), domain_(config_file.empty() ? nullptr : acquire_domain(domain_id, config_file)) {
+  secure_ = domain_ != nullptr && config_enables_security(domain_->config());
   participant_ = Entity(check(dds_create_participant(domain_id, nullptr, nullptr),
                               "dds_create_participant on domain " + std::to_string(domain_id)));
 }

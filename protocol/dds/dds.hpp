@@ -79,6 +79,9 @@ class Qos {
   // A reader that does not receive what its own participant writes (a server looking for
   // other servers on its own Status topic).
   Qos& ignore_local();
+  // One partition (a reader or writer in it matches only endpoints in it; "" is the default).
+  // Under DDS Security a partition is what permissions can restrict per role (docs/protocol.md).
+  Qos& partition(const std::string& name);
   [[nodiscard]] const dds_qos_t* get() const { return qos_; }
 
  private:
@@ -89,15 +92,22 @@ class Qos {
 // participant of the process on that domain id.
 class Domain;
 
+// Whether a Cyclone configuration (XML text) turns DDS Security on: a <Security> (or the older
+// <DDSSecurity>) element outside comments.
+bool config_enables_security(const std::string& xml);
+
 class Participant {
  public:
   // config_file: a Cyclone XML file; empty = Cyclone's defaults (CYCLONEDDS_URI).
   Participant(uint32_t domain_id, const std::string& config_file);
   [[nodiscard]] dds_entity_t handle() const { return participant_.handle(); }
   [[nodiscard]] uint32_t domain_id() const { return domain_id_; }
+  // DDS Security on for this participant (its configuration file says so).
+  [[nodiscard]] bool secure() const { return secure_; }
 
  private:
   uint32_t domain_id_;
+  bool secure_ = false;
   std::shared_ptr<Domain> domain_;
   Entity participant_;
 };

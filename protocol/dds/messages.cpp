@@ -127,7 +127,8 @@ constexpr auto fields<Status>() {
                     STA_F(Status, active_kind),   STA_F(Status, queued_commands), STA_F(Status, camera_health),
                     STA_F(Status, arm_health),    STA_F(Status, archive_health), STA_F(Status, arm_state),       STA_F(Status, config_digest),
                     STA_F(Status, archive_dir),   STA_F(Status, uptime_s),        STA_F(Status, heartbeat_s),   STA_F(Status, heartbeat_seq),
-                    STA_F(Status, commands_executed), STA_F(Status, periodic),    STA_F(Status, stamp_ns)};
+                    STA_F(Status, commands_executed), STA_F(Status, periodic),    STA_F(Status, stamp_ns),
+                    STA_F(Status, dds_security)};
 }
 template <>
 constexpr auto fields<Telemetry>() {

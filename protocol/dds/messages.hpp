@@ -104,6 +104,7 @@ struct Status {
   uint64_t heartbeat_seq = 0, commands_executed = 0;
   bool periodic = false;  // the heartbeat publication (not a change): consoles time it
   int64_t stamp_ns = 0;
+  std::string dds_security;  // "on: ..." or "off: ..." (docs/protocol.md, "Security")
 };
 
 struct Telemetry {

@@ -93,16 +93,19 @@ std::string host() {
 }
 }  // namespace
 
-Client::Client(uint32_t domain, const std::string& dds_config, std::string server_id)
+Client::Client(uint32_t domain, const std::string& dds_config, std::string server_id, std::optional<dds::Role> role)
     : participant_(domain, dds_config),
       console_id_(fmt::format("console-{}-{}", host(), ::getpid())),
       epoch_ns_(dds::now_ns()),
-      commands_(participant_),
+      role_(role),
       acks_(participant_),
       results_(participant_),
       status_(participant_),
       answers_(participant_),
       server_id_(std::move(server_id)) {
+  if (!role_ && !participant_.secure()) role_ = dds::Role::development;
+  if (role_ && *role_ != dds::Role::observer)
+    commands_.emplace(participant_, dds::TopicTraits<dds::Command>::writer_qos().partition(dds::command_partition(*role_)));
   answers_.attach(acks_.condition(), 1);
   answers_.attach(results_.condition(), 2);
   answers_.attach(status_.condition(), 3);  // a heartbeat wakes await() to note it
@@ -122,11 +125,17 @@ std::optional<std::chrono::nanoseconds> Client::lost_after() const {
   return std::max<std::chrono::nanoseconds>(*heartbeat_period_ * kLostHeartbeats, 2s);
 }
 
+std::optional<std::string> Client::cannot_command() const {
+  if (commands_) return std::nullopt;
+  if (role_ == dds::Role::observer) return "the observer role sends no commands";
+  return "DDS Security is on: name the role this console's identity holds (--role operator|sequencer, or STA_DDS_ROLE)";
+}
+
 std::string Client::next_command_id() { return fmt::format("{}:{}:{}", console_id_, epoch_ns_, ++counter_); }
 
 bool Client::wait_for_server(std::chrono::milliseconds timeout) {
   const auto deadline = std::chrono::steady_clock::now() + timeout;
-  if (!commands_.wait_for_readers(1, timeout)) return false;
+  if (commands_ && !commands_->wait_for_readers(1, timeout)) return false;
   // Wait for the server's Status (transient-local: it comes as soon as the Status reader
   // matches, which it does on its own, after the Command reader): it states the heartbeat
   // period, without which a server that dies before one arrives is never noticed as lost.
@@ -138,12 +147,13 @@ bool Client::wait_for_server(std::chrono::milliseconds timeout) {
     if (left <= 0ms) return false;
     for (auto& s : status_.wait_take(std::min<std::chrono::milliseconds>(left, 50ms))) heard(s);
   }
+  if (!commands_) return true;  // a reading console: the Status is all it waits for
   if (!server_id_.empty()) {
     const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
-    if (!commands_.wait_for_readers(static_cast<uint32_t>(servers_heard_.size()), std::max(left, 0ms))) return false;
+    if (!commands_->wait_for_readers(static_cast<uint32_t>(servers_heard_.size()), std::max(left, 0ms))) return false;
   }
   // The server's answer writers must match our readers too, or the first answer is lost.
-  return dds::wait_for_publication_match(commands_.handle(), 1, timeout);
+  return dds::wait_for_publication_match(commands_->handle(), 1, timeout);
 }
 
 std::string Client::send(const std::string& kind, const nlohmann::json& params, const std::string& command_id) {
@@ -157,7 +167,8 @@ std::string Client::send(const std::string& kind, const nlohmann::json& params, 
   sent_ns_[c.command_id] = c.sent_ns;
   seen_acks_.erase(c.command_id);
   seen_results_.erase(c.command_id);
-  commands_.write(c);
+  if (const auto why = cannot_command()) throw std::runtime_error("sta-console: " + *why);
+  commands_->write(c);
   return c.command_id;
 }
 

@@ -2,6 +2,7 @@
 #pragma once
 
 #include "protocol/dds/messages.hpp"
+#include "protocol/dds/roles.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -56,7 +57,15 @@ nlohmann::json params_from_extras(const std::vector<std::string>& extras, std::s
 class Client {
  public:
   // server_id: the server every command is for (Command.server_id); empty = the only one.
-  Client(uint32_t domain, const std::string& dds_config, std::string server_id = "");
+  // role: the role this console's DDS identity holds (docs/protocol.md, "Security"): its
+  // commands go out in that role's partition. None: the default partition without DDS
+  // Security; under DDS Security no Command writer at all (status and watch only). Observer:
+  // no Command writer.
+  Client(uint32_t domain, const std::string& dds_config, std::string server_id = "",
+         std::optional<dds::Role> role = std::nullopt);
+
+  // Whether this console can send commands at all (why not otherwise, for the usage error).
+  [[nodiscard]] std::optional<std::string> cannot_command() const;
 
   [[nodiscard]] const std::string& console_id() const { return console_id_; }
   std::string next_command_id();
@@ -89,7 +98,8 @@ class Client {
   std::string console_id_;
   int64_t epoch_ns_;
   uint64_t counter_ = 0;
-  dds::Writer<dds::Command> commands_;
+  std::optional<dds::Role> role_;
+  std::optional<dds::Writer<dds::Command>> commands_;  // none for a console that may not command
   dds::Reader<dds::CommandAck> acks_;
   dds::Reader<dds::CommandResult> results_;
   dds::Reader<dds::Status> status_;

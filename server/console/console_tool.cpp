@@ -3,7 +3,8 @@
 //   sta-console status | watch [--duration S] [--telemetry] | result ID | run SEQUENCE.yaml
 //   sta-console kinds [--json | --markdown]   (the command dictionary; no server needed)
 // Global: --domain N (or STA_DDS_DOMAIN, 0-232), --dds-config FILE (or STA_DDS_CONFIG),
-// --server ID (or STA_SERVER_ID: the server commands are for), --json.
+// --server ID (or STA_SERVER_ID: the server commands are for), --role R (or STA_DDS_ROLE: the
+// DDS Security role of this console's identity, docs/protocol.md "Security"), --json.
 // Exit codes (server/console/client.hpp): 0 succeeded, 1 failed, 2 usage, 3 rejected,
 // 4 aborted, 5 timeout / no server, 6 DDS error, 7 lost with the server (its heartbeat
 // stopped), 130 interrupted (SIGINT / SIGTERM) while waiting.
@@ -76,11 +77,15 @@ int console_tool_main(int argc, char** argv) {
   std::string domain_text = std::getenv("STA_DDS_DOMAIN") ? std::getenv("STA_DDS_DOMAIN") : "0";
   std::string server_id = std::getenv("STA_SERVER_ID") ? std::getenv("STA_SERVER_ID") : "";
   std::string dds_config = std::getenv("STA_DDS_CONFIG") ? std::getenv("STA_DDS_CONFIG") : STA_DEFAULT_DDS_CONFIG;
+  std::string role_text = std::getenv("STA_DDS_ROLE") ? std::getenv("STA_DDS_ROLE") : "";
   bool as_json = false;
   double wait_server_s = 10.0;
   app.add_option("--domain", domain_text, "DDS domain id 0-232 (STA_DDS_DOMAIN)")->capture_default_str();
   app.add_option("--server", server_id, "the server_id commands are for (STA_SERVER_ID; default: the only server)");
   app.add_option("--dds-config", dds_config, "Cyclone DDS configuration (STA_DDS_CONFIG)")->capture_default_str();
+  app.add_option("--role", role_text,
+                 "operator | sequencer | observer: the role of this console's DDS Security identity (STA_DDS_ROLE; "
+                 "commands go out in the role's partition)");
   app.add_flag("--json", as_json, "machine-readable output, one JSON object per line");
   app.add_option("--wait-server", wait_server_s, "seconds to wait for a server")->capture_default_str();
 
@@ -143,6 +148,14 @@ int console_tool_main(int argc, char** argv) {
     return ExitCode::kUsage;
   }
   const uint32_t domain = *parsed_domain;
+  std::optional<dds::Role> role;
+  if (!role_text.empty()) {
+    role = dds::parse_role(role_text);
+    if (!role) {
+      fmt::print(stderr, "sta-console: --role / STA_DDS_ROLE: '{}' is not a role (operator, sequencer, observer)\n", role_text);
+      return ExitCode::kUsage;
+    }
+  }
   std::signal(SIGINT, on_interrupt);
   std::signal(SIGTERM, on_interrupt);
   try {
@@ -154,7 +167,11 @@ int console_tool_main(int argc, char** argv) {
         fmt::print(stderr, "sta-console: {}\n", e.what());
         return ExitCode::kUsage;
       }
-      console::Client client(domain, dds_config, server_id);
+      console::Client client(domain, dds_config, server_id, role);
+      if (const auto why = client.cannot_command()) {
+        fmt::print(stderr, "sta-console run: {}\n", *why);
+        return ExitCode::kUsage;
+      }
       if (!client.wait_for_server(seconds(wait_server_s))) {
         fmt::print(stderr, "sta-console: no server on DDS domain {} within {} s\n", domain, wait_server_s);
         return ExitCode::kTimeout;
@@ -173,8 +190,12 @@ int console_tool_main(int argc, char** argv) {
       return report.passed() ? ExitCode::kSucceeded : ExitCode::kFailed;
     }
 
-    console::Client client(domain, dds_config, server_id);
+    console::Client client(domain, dds_config, server_id, role);
     if (*send) {
+      if (const auto why = client.cannot_command()) {
+        fmt::print(stderr, "sta-console send: {}\n", *why);
+        return ExitCode::kUsage;
+      }
       std::string err;
       json params = console::params_from_extras(send->remaining(), err);
       if (!err.empty()) {
@@ -218,7 +239,7 @@ int console_tool_main(int argc, char** argv) {
                       {"archive_health", st->archive_health},
                       {"config_digest", st->config_digest}, {"archive_dir", st->archive_dir},
                       {"uptime_s", st->uptime_s},           {"heartbeat_seq", st->heartbeat_seq},
-                      {"commands_executed", st->commands_executed}};
+                      {"commands_executed", st->commands_executed}, {"dds_security", st->dds_security}};
       fmt::print("{}\n", as_json ? j.dump(-1, ' ', false, console::kReplaceInvalidUtf8) : j.dump(2, ' ', false, console::kReplaceInvalidUtf8));
       return ExitCode::kSucceeded;
     }

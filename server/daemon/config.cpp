@@ -2,6 +2,8 @@
 
 #include "algorithms/geometry/pose.hpp"
 #include "drivers/arm/arm_config.hpp"
+#include "protocol/dds/command_dictionary.hpp"
+#include "protocol/dds/dds.hpp"
 #include "protocol/icd/icd_loader.hpp"
 #include "protocol/icd/yaml_reader.hpp"
 
@@ -13,6 +15,13 @@
 #include <sstream>
 
 namespace sta::daemon {
+
+std::vector<std::string> default_sequencer_kinds() {
+  std::vector<std::string> kinds;
+  for (const auto& spec : dds::kCommands)
+    if (spec.kind != "shutdown") kinds.emplace_back(spec.kind);
+  return kinds;
+}
 
 namespace {
 
@@ -78,12 +87,39 @@ DaemonConfig load_daemon_config(const std::filesystem::path& file) {
               c.icd_dir.string() + "' does not exist");
 
   const auto dds = root["dds"];
-  reject_unknown_keys(dds, {"domain", "config"});
+  reject_unknown_keys(dds, {"domain", "config", "security", "sequencer_kinds"});
   const int domain = dds["domain"].as_int();
   if (domain < 0 || domain > 232) dds["domain"].fail("expected a DDS domain id 0-232");
   c.dds_domain = static_cast<uint32_t>(domain);
   c.dds_config = resolve(base, dds["config"].as_string());
   if (!std::filesystem::exists(c.dds_config)) dds["config"].fail("no such file '" + c.dds_config.string() + "'");
+  if (dds.has("security")) {
+    const std::string sec = dds["security"].as_string();
+    if (sec == "required") c.dds_security = DaemonConfig::Security::required;
+    else if (sec == "off") c.dds_security = DaemonConfig::Security::off;
+    else dds["security"].fail("expected required or off, not '" + sec + "'");
+  }
+  if (c.dds_security != DaemonConfig::Security::as_configured) {
+    std::ifstream xml_in(c.dds_config);
+    std::stringstream xml;
+    xml << xml_in.rdbuf();
+    const bool secure = dds::config_enables_security(xml.str());
+    if (c.dds_security == DaemonConfig::Security::required && !secure)
+      dds["config"].fail("dds.security is required, and '" + c.dds_config.string() +
+                         "' has no <Security> section (config/dds/bench-network.xml has one)");
+    if (c.dds_security == DaemonConfig::Security::off && secure)
+      dds["config"].fail("dds.security is off, and '" + c.dds_config.string() + "' turns DDS Security on");
+  }
+  if (dds.has("sequencer_kinds")) {
+    const auto kinds = dds["sequencer_kinds"];
+    if (!kinds.raw().IsSequence()) kinds.fail("expected a list of command kinds");
+    c.sequencer_kinds.clear();
+    for (size_t i = 0; i < kinds.size(); ++i) {
+      const std::string k = kinds.at(i).as_string();
+      if (dds::find_command(k) == nullptr) kinds.at(i).fail("unknown command kind '" + k + "' (known: " + dds::known_kinds() + ")");
+      c.sequencer_kinds.push_back(k);
+    }
+  }
 
   c.archive_dir = resolve(base, root["archive_dir"].as_string());
   // The server creates a missing folder; a file in its place, or no folder to make it in, is

@@ -57,6 +57,9 @@ struct PlacementConfig {
   double hover_m = 0.10;               // approach and retreat distance along the target's z
 };
 
+// The kinds the shipped sequences (sequences/*.yaml) send: every kind but shutdown.
+std::vector<std::string> default_sequencer_kinds();
+
 struct DaemonConfig {
   std::filesystem::path file;
   std::string digest;  // of the file's bytes, published in Status
@@ -64,6 +67,11 @@ struct DaemonConfig {
   std::filesystem::path icd_dir;
   uint32_t dds_domain = 0;
   std::filesystem::path dds_config;
+  // dds.security: required = refuse to start unless dds.config turns DDS Security on (the
+  // bench); off = refuse a secure dds.config; absent = whatever dds.config says.
+  enum class Security { as_configured, required, off } dds_security = Security::as_configured;
+  // dds.sequencer_kinds: what the sequencer role may send (docs/protocol.md, "Security").
+  std::vector<std::string> sequencer_kinds = default_sequencer_kinds();
   std::filesystem::path archive_dir;
   CameraConfig camera;
   ArmConfig arm;

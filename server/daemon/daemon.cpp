@@ -60,7 +60,7 @@ Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
       log_(make_event_logger(participant_, config_.server_id)),
       hw_(std::move(hardware)),
       archive_(config_.archive_dir, [this](const std::string& notice) { log_->warn("{}", notice); }),
-      commands_(participant_),
+      command_waitset_(participant_),
       acks_(participant_),
       results_(participant_),
       progress_(participant_),
@@ -74,6 +74,7 @@ Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
       peers_(config_.server_id, dds::now_ns(),
              std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                  std::chrono::duration<double>(3 * config_.heartbeat_s + 1.0))) {
+  open_command_readers();
   const auto& rec = archive_.recovery();
   if (rec.created) log_->warn("{}", archive_.health());
   if (rec.removed_partial + rec.indexed_missing + rec.dropped_stale > 0)
@@ -135,14 +136,16 @@ void Daemon::run(const std::atomic<bool>& stop) {
       stopping_ = true;
       break;
     }
-    for (const auto& c : commands_.wait_take(100ms)) {
-      try {
-        handle(c);
-      } catch (const std::exception& e) {
-        // A bug in handling one command must not take the server down.
-        log_->error("command {} ({}): internal error: {}", c.command_id, c.kind, e.what());
+    command_waitset_.wait(100ms);
+    for (auto& rr : command_readers_)
+      for (const auto& c : rr.reader.take()) {
+        try {
+          handle(c, rr.role);
+        } catch (const std::exception& e) {
+          // A bug in handling one command must not take the server down.
+          log_->error("command {} ({}): internal error: {}", c.command_id, c.kind, e.what());
+        }
       }
-    }
   }
   {
     std::lock_guard lock(mutex_);
@@ -161,9 +164,42 @@ void Daemon::run(const std::atomic<bool>& stop) {
   log_->info("sta-egsed {} stopped", config_.server_id);
 }
 
-void Daemon::handle(const dds::Command& c) {
+std::string Daemon::security_text() const {
+  if (participant_.secure())
+    return "on: authenticated participants only; commands by role partition (operator: every kind; sequencer: " +
+           std::to_string(config_.sequencer_kinds.size()) + " kinds; observers write nothing)";
+  return "off: any participant on domain " + std::to_string(config_.dds_domain) +
+         " may command this server (development configuration)";
+}
+
+void Daemon::open_command_readers() {
+  std::vector<dds::Role> roles = {dds::Role::operator_, dds::Role::sequencer};
+  // Without DDS Security nobody is authenticated, so the default partition (every console
+  // that names no role) is served as before; the role partitions still limit their kinds.
+  if (!participant_.secure()) roles.insert(roles.begin(), dds::Role::development);
+  for (const dds::Role r : roles) {
+    command_readers_.push_back(
+        {r, dds::Reader<dds::Command>(participant_, dds::TopicTraits<dds::Command>::qos().partition(dds::command_partition(r)))});
+    command_waitset_.attach(command_readers_.back().reader.condition(), static_cast<dds_attach_t>(r));
+  }
+  if (participant_.secure())
+    log_->info("DDS SECURITY ON ({}): {}", config_.dds_config.string(), security_text());
+  else
+    log_->warn("DDS SECURITY OFF ({}): {}", config_.dds_config.string(), security_text());
+}
+
+std::optional<std::string> Daemon::refused_by_role(dds::Role role, const std::string& kind) const {
+  if (role != dds::Role::sequencer) return std::nullopt;  // operator and development: every kind
+  const auto& allowed = config_.sequencer_kinds;
+  if (std::find(allowed.begin(), allowed.end(), kind) != allowed.end()) return std::nullopt;
+  std::string list;
+  for (const auto& k : allowed) list += (list.empty() ? "" : ", ") + k;
+  return "role: the sequencer role may not send " + kind + " (dds.sequencer_kinds: " + list + ")";
+}
+
+void Daemon::handle(const dds::Command& c, dds::Role role) {
   if (!c.server_id.empty() && c.server_id != config_.server_id) return;  // another server's: not ours to answer
-  log_->info("command {} from {}: {} {}", c.command_id, c.console_id, c.kind, c.params_json);
+  log_->info("command {} from {} ({}): {} {}", c.command_id, c.console_id, dds::role_name(role), c.kind, c.params_json);
   if (c.command_id.empty()) {
     log_->warn("command without command_id from '{}' ignored: nothing can answer it", c.console_id);
     return;
@@ -179,6 +215,7 @@ void Daemon::handle(const dds::Command& c) {
   }
   const dds::CommandSpec* spec = dds::find_command(c.kind);
   if (spec == nullptr) return reject(c, "unknown command kind '" + c.kind + "' (known: " + dds::known_kinds() + ")");
+  if (const auto why = refused_by_role(role, c.kind)) return reject(c, *why);
   json params = json::parse(c.params_json.empty() ? "{}" : c.params_json, nullptr, false);
   if (params.is_discarded() || !params.is_object()) return reject(c, "params_json: expected a JSON object");
   const Binding& bound = binding(c.kind);
@@ -432,6 +469,7 @@ void Daemon::publish_status(bool periodic) {
     s.heartbeat_seq = ++heartbeat_seq_;
     s.commands_executed = executed_;
   }
+  s.dds_security = security_text();
   s.archive_health = archive_.health();
   s.heartbeat_s = config_.heartbeat_s;
   s.arm_state = to_dds(hw_.arm->telemetry().state);
@@ -470,6 +508,7 @@ json Daemon::status_json() const {
           {"archive_health", archive_.health()},
           {"server_id_conflict", conflict_},
           {"config_digest", config_.digest},
+          {"dds_security", security_text()},
           {"commands_executed", executed_},
           {"uptime_s", std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count()}};
 }

@@ -10,6 +10,7 @@
 #include "algorithms/model/icd_types.hpp"
 #include "protocol/dds/command_dictionary.hpp"
 #include "protocol/dds/messages.hpp"
+#include "protocol/dds/roles.hpp"
 #include "server/daemon/archive.hpp"
 #include "server/daemon/command_records.hpp"
 #include "server/daemon/config.hpp"
@@ -72,7 +73,12 @@ class Daemon {
     nlohmann::json board;  // tag_board_outputs of the estimate (null when none)
   };
 
-  void handle(const dds::Command& c);
+  void handle(const dds::Command& c, dds::Role role);
+  // Why `role` may not send `kind` ("role: ..."), or nothing when it may.
+  [[nodiscard]] std::optional<std::string> refused_by_role(dds::Role role, const std::string& kind) const;
+  void open_command_readers();
+  // Status.dds_security: which the server runs, said in words.
+  [[nodiscard]] std::string security_text() const;
   void answer_duplicate(const CommandRecord& r);
   void reject(const dds::Command& c, const std::string& reason);
   dds::CommandAck accept(const dds::Command& c, int32_t position);
@@ -161,7 +167,14 @@ class Daemon {
   std::shared_ptr<spdlog::logger> log_;
   Hardware hw_;
   Archive archive_;
-  dds::Reader<dds::Command> commands_;
+  // One Command reader per role partition (the role is the partition a command came in);
+  // the default partition only without DDS Security. Woken together by one waitset.
+  struct RoleReader {
+    dds::Role role;
+    dds::Reader<dds::Command> reader;
+  };
+  std::vector<RoleReader> command_readers_;
+  dds::WaitSet command_waitset_;
   dds::Writer<dds::CommandAck> acks_;
   dds::Writer<dds::CommandResult> results_;
   dds::Writer<dds::Progress> progress_;
