@@ -1,6 +1,7 @@
 // Round trips of every topic of the dictionary, in one process and across processes, on
 // the loopback configuration; a late joiner gets the Status; errors are typed.
 #include "protocol/dds/messages.hpp"
+#include "protocol/dds/roles.hpp"
 #include "tests/support/wait.hpp"
 
 #include <gtest/gtest.h>
@@ -59,6 +60,7 @@ Status sample_status() {
   s.heartbeat_seq = 42;
   s.commands_executed = 3;
   s.stamp_ns = now_ns();
+  s.dds_security = "on: roles by partition";
   return s;
 }
 
@@ -104,6 +106,7 @@ TEST(Dds, EveryTopicRoundTripsBetweenTwoParticipants) {
   EXPECT_DOUBLE_EQ(s2.heartbeat_s, 0.5);
   EXPECT_EQ(s2.state, ServerState::busy);
   EXPECT_EQ(s2.arm_state, ArmState::moving);
+  EXPECT_EQ(s2.dds_security, "on: roles by partition");
 
   Telemetry t;
   t.server_id = "egsed-test";
@@ -252,6 +255,34 @@ TEST(Dds, LateConsoleCollectsMissedResults) {
   ASSERT_EQ(all.size(), 5u);
   EXPECT_EQ(all.front().command_id, "c:0");
   EXPECT_EQ(all.back().command_id, "c:4");
+}
+
+// A command role is a partition (docs/protocol.md, "Security"): a writer in one matches only
+// readers in it, so the reader a command arrives on names the partition it was written in.
+TEST(Dds, APartitionedCommandReachesOnlyTheReaderOfItsPartition) {
+  Participant server(kDomainInProcess, kConfig);
+  Participant console(kDomainInProcess, kConfig);
+  EXPECT_FALSE(server.secure());
+  Reader<Command> operator_reader(server, TopicTraits<Command>::qos().partition(command_partition(Role::operator_)));
+  Reader<Command> sequencer_reader(server, TopicTraits<Command>::qos().partition(command_partition(Role::sequencer)));
+  Reader<Command> default_reader(server);
+  Writer<Command> writer(console, TopicTraits<Command>::writer_qos().partition(command_partition(Role::sequencer)));
+  ASSERT_TRUE(writer.wait_for_readers(1, test::kGenerous));
+  Command c;
+  c.command_id = "seq:1";
+  c.kind = "ping";
+  writer.write(c);
+  const auto got = take_one(sequencer_reader);
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_EQ(got.front().command_id, "seq:1");
+  test::observe_for(300ms);  // an absence: the others must stay empty
+  EXPECT_TRUE(operator_reader.take().empty());
+  EXPECT_TRUE(default_reader.take().empty());
+  EXPECT_EQ(writer.matched().current, 1u);
+  EXPECT_EQ(command_partition(Role::operator_), "sta.operator");
+  EXPECT_EQ(parse_role("sequencer"), Role::sequencer);
+  EXPECT_FALSE(parse_role("admin").has_value());
+  EXPECT_THROW(command_partition(Role::observer), std::logic_error);
 }
 
 TEST(Dds, ErrorsAreTypedAndCarryCycloneText) {
