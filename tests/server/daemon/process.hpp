@@ -27,8 +27,10 @@ inline std::string sta_binary() { return std::string(STA_BINARY_DIR) + "/server/
 
 class Process {
  public:
-  // Runs `sta ARGS...` with stdout to out_file and stderr to err_file.
-  Process(const std::vector<std::string>& args, const std::string& out_file, const std::string& err_file)
+  // Runs `sta ARGS...` with stdout to out_file and stderr to err_file; with a wrapper, runs
+  // `WRAPPER... sta ARGS...` (e.g. `ip netns exec NS`: a process on another network).
+  Process(const std::vector<std::string>& args, const std::string& out_file, const std::string& err_file,
+          const std::vector<std::string>& wrapper = {})
       : out_(out_file), err_(err_file) {
     pid_ = fork();
     if (pid_ == 0) {
@@ -39,13 +41,13 @@ class Process {
       const int e = ::open(err_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
       dup2(o, 1);
       dup2(e, 2);
+      std::vector<std::string> copy = wrapper;
+      copy.push_back(sta_binary());
+      copy.insert(copy.end(), args.begin(), args.end());
       std::vector<char*> argv;
-      std::string bin = sta_binary();
-      argv.push_back(bin.data());
-      std::vector<std::string> copy = args;
       for (auto& a : copy) argv.push_back(a.data());
       argv.push_back(nullptr);
-      execv(bin.c_str(), argv.data());
+      execvp(copy[0].c_str(), argv.data());
       _exit(127);
     }
   }
@@ -109,12 +111,12 @@ struct ConsoleRun {
 };
 
 inline ConsoleRun run_console(const std::string& dir, uint32_t domain, const std::vector<std::string>& args,
-                              std::chrono::seconds timeout, int wait_server_s) {
+                              std::chrono::seconds timeout, int wait_server_s, const std::vector<std::string>& wrapper = {}) {
   static std::atomic<int> n{0};
   const std::string k = std::to_string(n++);
   std::vector<std::string> a = {"console", "--json", "--domain", std::to_string(domain), "--wait-server", std::to_string(wait_server_s)};
   a.insert(a.end(), args.begin(), args.end());
-  Process p(a, dir + "/console" + k + ".out", dir + "/console" + k + ".err");
+  Process p(a, dir + "/console" + k + ".out", dir + "/console" + k + ".err", wrapper);
   ConsoleRun r;
   r.code = p.wait(timeout);
   r.out = p.out();
