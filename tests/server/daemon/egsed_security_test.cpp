@@ -88,6 +88,29 @@ TEST(EgsedSecurity, TheSequencerMaySendWhatTheShippedSequencesSendByDefault) {
   EXPECT_EQ(std::set<std::string>(kinds.begin(), kinds.end()), used);
 }
 
+// dds.security and dds.sequencer_kinds are checked at load, naming the key.
+TEST(EgsedSecurity, SecurityConfigurationKeysAreChecked) {
+  Server s("sec-config", 226);  // writes the configuration only; nothing is started
+  const std::string y = Process::slurp(s.config.string());
+  auto load_with = [&](const std::string& extra) -> std::string {
+    std::ofstream(s.config) << std::regex_replace(y, std::regex("(  config: [^\\n]*loopback.xml)"), "$1\n" + extra);
+    try {
+      daemon::load_daemon_config(s.config);
+    } catch (const std::exception& e) {
+      return e.what();
+    }
+    return "";
+  };
+  EXPECT_NE(load_with("  security: required").find("dds.config: dds.security is required"), std::string::npos)
+      << load_with("  security: required");
+  EXPECT_EQ(load_with("  security: off"), "");
+  EXPECT_NE(load_with("  security: maybe").find("expected required or off"), std::string::npos);
+  EXPECT_NE(load_with("  sequencer_kinds: [ping, fly]").find("unknown command kind 'fly'"), std::string::npos)
+      << load_with("  sequencer_kinds: [ping, fly]");
+  EXPECT_EQ(load_with("  sequencer_kinds: [ping, move]"), "");
+  EXPECT_EQ(daemon::load_daemon_config(s.config).sequencer_kinds, (std::vector<std::string>{"ping", "move"}));
+}
+
 // Nobody without an identity from the bench CA reads or writes anything: not a participant
 // without DDS Security (this test process), not an operator certificate from another CA.
 TEST(EgsedSecurity, AnUnauthenticatedParticipantCannotReadOrWriteAnyTopic) {
