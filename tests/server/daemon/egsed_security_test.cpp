@@ -90,7 +90,7 @@ TEST(EgsedSecurity, TheSequencerMaySendWhatTheShippedSequencesSendByDefault) {
 
 // dds.security and dds.sequencer_kinds are checked at load, naming the key.
 TEST(EgsedSecurity, SecurityConfigurationKeysAreChecked) {
-  Server s("sec-config", 226);  // writes the configuration only; nothing is started
+  Server s("sec-config", 214);  // writes the configuration only; nothing is started
   const std::string y = Process::slurp(s.config.string());
   auto load_with = [&](const std::string& extra) -> std::string {
     std::ofstream(s.config) << std::regex_replace(y, std::regex("(  config: [^\\n]*loopback.xml)"), "$1\n" + extra);
@@ -114,7 +114,7 @@ TEST(EgsedSecurity, SecurityConfigurationKeysAreChecked) {
 // Nobody without an identity from the bench CA reads or writes anything: not a participant
 // without DDS Security (this test process), not an operator certificate from another CA.
 TEST(EgsedSecurity, AnUnauthenticatedParticipantCannotReadOrWriteAnyTopic) {
-  SecureServer s("sec-unauth", 226);
+  SecureServer s("sec-unauth", 206);
   const auto st = as(s, "observer", "observer", {"status"});
   ASSERT_EQ(st.code, 0) << st.out << st.err << s.log();
   EXPECT_EQ(st.j.value("dds_security", "").rfind("on:", 0), 0u) << st.j.dump();
@@ -172,7 +172,7 @@ TEST(EgsedSecurity, AnUnauthenticatedParticipantCannotReadOrWriteAnyTopic) {
 // The observer reads Status; no Command it tries reaches the server: its permissions allow
 // writing none, in any partition, whatever role its console claims.
 TEST(EgsedSecurity, AnObserverReadsStatusAndItsCommandsAreNeverExecuted) {
-  SecureServer s("sec-observer", 227);
+  SecureServer s("sec-observer", 207);
   const auto st = as(s, "observer", "observer", {"status"});
   ASSERT_EQ(st.code, 0) << st.out << st.err << s.log();
   EXPECT_EQ(st.j.value("state", ""), "idle") << st.j.dump();
@@ -201,7 +201,7 @@ TEST(EgsedSecurity, AnObserverReadsStatusAndItsCommandsAreNeverExecuted) {
 }
 
 TEST(EgsedSecurity, TheOperatorCommandsMotionAndTheSequencerOnlyItsKinds) {
-  SecureServer s("sec-roles", 228);
+  SecureServer s("sec-roles", 208);
   const auto move = as(s, "operator", "operator", {"send", "move", "--target", "bit_carousel", "--viewpoint", "far", "--id", "op:move"});
   ASSERT_EQ(move.code, 0) << move.out << move.err << s.log();
   EXPECT_NE(s.log().find("command op:move from console-"), std::string::npos);
@@ -232,8 +232,8 @@ TEST(EgsedSecurity, TheOperatorCommandsMotionAndTheSequencerOnlyItsKinds) {
 // The cost of DDS Security, both servers in one run: discovery (a console's start to the
 // server's Status, process start included: the same in both) and a ping round trip.
 TEST(EgsedSecurity, CostOfSecurityDiscoveryAndRoundTrip) {
-  SecureServer plain("sec-cost-plain", 229, false);
-  SecureServer secure("sec-cost-secure", 230, true);
+  SecureServer plain("sec-cost-plain", 209, false);
+  SecureServer secure("sec-cost-secure", 216, true);
   auto measure = [](const std::function<ConsoleRun(const std::vector<std::string>&)>& run, std::vector<double>& disc,
                     std::vector<double>& rtt) {
     for (int i = 0; i < 5; ++i) {
