@@ -20,8 +20,11 @@
 #include <set>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace sta::test {
+
+using namespace std::chrono_literals;
 
 inline std::string shipped_config(const std::string& file) {
   return Process::slurp(std::string(STA_SOURCE_DIR) + "/config/server/" + file);
