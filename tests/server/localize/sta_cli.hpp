@@ -91,6 +91,12 @@ inline std::filesystem::path sim_tag_capture(const std::string& name, const std:
   return d;
 }
 
+// The os_lid close capture (seed 1) the tag localize and eval tests share, rendered once.
+inline const std::filesystem::path& lid_close() {
+  static const std::filesystem::path dir = sim_tag_capture("tag_os_lid_close_seed1", "os_lid", "close", 1);
+  return dir;
+}
+
 // The error components sta-eval tables, in its order and with its names: |error| in mm and
 // deg from an estimate and the truth (ICD definitions), and the nearest-rank 95th percentile.
 inline const std::array<std::string, 8> kComponents = {"Trans X [mm]", "Trans Y [mm]", "Trans Z [mm]", "Trans Mag [mm]",

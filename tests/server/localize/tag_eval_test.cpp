@@ -30,10 +30,7 @@ using json = nlohmann::json;
 using test::read_json;
 using test::run;
 
-const fs::path& lid_close() {
-  static const fs::path dir = test::sim_tag_capture("tag_os_lid_close_seed1", "os_lid", "close", 1);
-  return dir;
-}
+using test::lid_close;
 
 using test::abs_errors;
 using test::kComponents;

@@ -60,10 +60,7 @@ TEST(TagLocalizeDispatch, LayoutCornersInTheImageAreTheTagsSquare) {
 
 // ---- sta-localize on rendered tag captures --------------------------------------------
 
-const fs::path& lid_close() {
-  static const fs::path dir = test::sim_tag_capture("tag_os_lid_close_seed1", "os_lid", "close", 1);
-  return dir;
-}
+using test::lid_close;
 
 fs::path lid_copy(const std::string& name, const std::function<void(json&, const fs::path&)>& edit) {
   return test::edited_copy_of(lid_close(), "tag_localize_" + name, edit);
