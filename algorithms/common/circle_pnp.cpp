@@ -60,11 +60,15 @@ Eigen::Matrix<T, 2, 1> predict(const CameraModel& cam, const CircleFeature& f, c
   return normalized_to_pixel(cam, n);
 }
 
+bool has_full_covariance(const CircleFeature& f) { return !f.covariance_px.isZero(0.0); }
+
 struct Residual {
   const CameraModel* cam;
   const CircleFeature* f;
   CirclePnpOptions opt;
   Eigen::Matrix3d R0;  // the pose is exp(delta) * R0: a left perturbation in the camera frame
+  bool full = false;   // f->covariance_px in use (W below); else the isotropic sigma_px
+  Eigen::Matrix2d W = Eigen::Matrix2d::Identity();
 
   template <typename T>
   bool operator()(const T* delta, const T* t, T* res) const {
@@ -77,6 +81,12 @@ struct Residual {
     const Eigen::Matrix<T, 3, 1> tv(t[0], t[1], t[2]);
     const Eigen::Matrix<T, 2, 1> p = predict<T>(*cam, *f, R, tv, opt);
     const Eigen::Vector2d& m = opt.distortion == DistortionHandling::kInModel ? f->measured_px : f->measured_undist_px;
+    if (full) {
+      const T dx = p.x() - T(m.x()), dy = p.y() - T(m.y());
+      res[0] = T(W(0, 0)) * dx + T(W(0, 1)) * dy;
+      res[1] = T(W(1, 0)) * dx + T(W(1, 1)) * dy;
+      return true;
+    }
     res[0] = (p.x() - T(m.x())) / T(f->sigma_px);
     res[1] = (p.y() - T(m.y())) / T(f->sigma_px);
     return true;
@@ -92,7 +102,9 @@ Eigen::VectorXd residuals_for_camera(const CameraModel& c, std::span<const Circl
   for (size_t i = 0; i < features.size(); ++i) {
     const Eigen::Vector2d p = predict<double>(c, features[i], T.linear(), T.translation(), opt);
     const Eigen::Vector2d m = opt.distortion == DistortionHandling::kInModel ? distorted[i] : undistort_pixel(c, distorted[i]);
-    r.segment<2>(2 * static_cast<Eigen::Index>(i)) = (p - m) / features[i].sigma_px;
+    r.segment<2>(2 * static_cast<Eigen::Index>(i)) =
+        has_full_covariance(features[i]) ? Eigen::Vector2d(feature_whitening(features[i]) * (p - m))
+                                         : Eigen::Vector2d((p - m) / features[i].sigma_px);
   }
   return r;
 }
@@ -120,6 +132,22 @@ Eigen::MatrixXd residual_intrinsics_jacobian(const CameraModel& cam, std::span<c
 }
 
 }  // namespace
+
+Eigen::Matrix2d feature_whitening(const CircleFeature& f) {
+  if (!has_full_covariance(f)) return Eigen::Matrix2d::Identity() / f.sigma_px;
+  // C = V L V^T, so W = L^-1/2 V^T gives W^T W = C^-1 (eigenvectors, not Cholesky: a corner
+  // whose one edge is poorly fitted has a covariance too ill-conditioned for LLT's rounding).
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(0.5 * (f.covariance_px + f.covariance_px.transpose()));
+  const Eigen::Vector2d ev = es.eigenvalues();
+  if (!(ev.minCoeff() > 0) || !ev.allFinite())
+    throw std::invalid_argument("circle_pnp: a feature's covariance_px is not positive definite");
+  return ev.cwiseSqrt().cwiseInverse().asDiagonal() * es.eigenvectors().transpose();
+}
+
+double whitened_norm2(const CircleFeature& f, const Eigen::Vector2d& r_px) {
+  if (!has_full_covariance(f)) return r_px.squaredNorm() / (f.sigma_px * f.sigma_px);
+  return (feature_whitening(f) * r_px).squaredNorm();
+}
 
 CameraModel perturb_intrinsic(CameraModel cam, int index, double delta) {
   switch (index) {
@@ -181,7 +209,9 @@ std::optional<CirclePnpSolution> circle_pnp_refine(const CameraModel& cam, std::
 
   auto build = [&](ceres::Problem& problem, const Eigen::Matrix3d& R) {
     for (const auto& f : features) {
-      auto* cost = new ceres::AutoDiffCostFunction<Residual, 2, 3, 3>(new Residual{&cam, &f, opt, R});
+      const bool full = has_full_covariance(f);
+      auto* cost = new ceres::AutoDiffCostFunction<Residual, 2, 3, 3>(
+          new Residual{&cam, &f, opt, R, full, full ? feature_whitening(f) : Eigen::Matrix2d::Identity()});
       problem.AddResidualBlock(cost, nullptr, delta, t);
     }
   };
@@ -235,7 +265,10 @@ std::optional<CirclePnpSolution> circle_pnp_refine(const CameraModel& cam, std::
   sol.covariance = sol.measurement_covariance + sol.calibration_covariance;
   double ss = 0.0;
   for (size_t i = 0; i < features.size(); ++i) {
-    const Eigen::Vector2d r(res[2 * i] * features[i].sigma_px, res[2 * i + 1] * features[i].sigma_px);
+    const Eigen::Vector2d w(res[2 * i], res[2 * i + 1]);
+    const Eigen::Vector2d r = has_full_covariance(features[i])
+                                  ? Eigen::Vector2d(feature_whitening(features[i]).inverse() * w)
+                                  : Eigen::Vector2d(w * features[i].sigma_px);
     sol.residuals_px.push_back(r);
     ss += r.squaredNorm();
   }

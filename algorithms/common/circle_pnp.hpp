@@ -42,7 +42,19 @@ struct CircleFeature {
   Eigen::Vector2d measured_px = Eigen::Vector2d::Zero();         // image (distorted) pixels
   Eigen::Vector2d measured_undist_px = Eigen::Vector2d::Zero();  // undistorted pixels (same K)
   double sigma_px = 0.1;  // 1-sigma per axis of the measured centre
+  // The measurement's full 2x2 covariance (px^2, in the units `distortion` implies: undistorted
+  // px by default) when it is not isotropic, e.g. a corner from two fitted edge lines, whose
+  // error lies mostly across the edges; zero: isotropic sigma_px. sigma_px should still hold
+  // sqrt(trace / 2) (what a reader of one number sees).
+  Eigen::Matrix2d covariance_px = Eigen::Matrix2d::Zero();
 };
+
+// W with W^T W = covariance^-1 (W (prediction - measurement) is the whitened residual); the
+// isotropic I / sigma_px when the feature has no full covariance.
+Eigen::Matrix2d feature_whitening(const CircleFeature& f);
+
+// The feature's squared Mahalanobis length of a residual r (px).
+double whitened_norm2(const CircleFeature& f, const Eigen::Vector2d& r_px);
 
 struct CirclePnpOptions {
   CenterModel center_model = CenterModel::kEllipseCenter;

@@ -14,7 +14,7 @@ OutlierTestResult reject_outliers(const CameraModel& cam, std::vector<CircleFeat
     size_t worst = 0;
     double wr = -1;
     for (size_t i = 0; i < features.size(); ++i) {
-      const double r2 = solution.residuals_px[i].squaredNorm() / (features[i].sigma_px * features[i].sigma_px);
+      const double r2 = whitened_norm2(features[i], solution.residuals_px[i]);
       if (r2 > wr) {
         wr = r2;
         worst = i;
