@@ -42,6 +42,7 @@ ExpectedTags expected_tags(const CameraModel& cam, const TagBoardModel& model, c
     double edge = 0;
     bool in_front = true;
     std::array<Eigen::Vector2d, 4> px;
+    px.fill(Eigen::Vector2d::Zero());
     for (int k = 0; k < 4; ++k) {
       const Eigen::Vector3d p = prior * c[static_cast<size_t>(k)];
       in_front &= p.z() > 1e-6;
@@ -95,35 +96,24 @@ std::string input_problem(const cv::Mat& tonemapped, const cv::Mat& radiance, co
   return {};
 }
 
-std::vector<TagDetection> find_tags(const cv::Mat& tonemapped, const CameraModel& cam, const TagBoardModel& model,
-                                    const ExpectedTags& expected, const DetectorOptions& opt, DetectorStats& stats) {
-  (void)cam;
-  stats = DetectorStats{};
-  stats.decimate = choose_decimation(expected, opt);
-  stats.expected_tag_px_min = expected.edge_px_min;
-  stats.expected_tag_px_max = expected.edge_px_max;
+namespace {
 
-  cv::Mat img8;
-  if (tonemapped.type() == CV_8UC1) {
-    img8 = tonemapped;
-  } else {
-    tonemapped.convertTo(img8, CV_8U, 255.0);
-  }
-  if (!img8.isContinuous()) img8 = img8.clone();
-
-  // One detector per call, destroyed on every path: no state outlives the call.
+// libapriltag on one region of the 8-bit image (a detector made and destroyed in the call):
+// corners moved to the OpenCV convention and to full-image pixels, nothing classified yet.
+std::vector<TagDetection> run_apriltag(const cv::Mat& img8, const cv::Rect& roi, int decimate, const DetectorOptions& opt) {
+  cv::Mat part = img8(roi);
+  if (!part.isContinuous()) part = part.clone();
   const std::unique_ptr<apriltag_family_t, void (*)(apriltag_family_t*)> family(tag36h11_create(), tag36h11_destroy);
   const std::unique_ptr<apriltag_detector_t, void (*)(apriltag_detector_t*)> td(apriltag_detector_create(),
                                                                                apriltag_detector_destroy);
   apriltag_detector_add_family_bits(td.get(), family.get(), opt.max_hamming);
   td->nthreads = 1;
-  td->quad_decimate = static_cast<float>(stats.decimate);
+  td->quad_decimate = static_cast<float>(decimate);
   td->quad_sigma = 0.0f;
   td->refine_edges = opt.refine_edges;
-  image_u8_t im{img8.cols, img8.rows, static_cast<int32_t>(img8.step), img8.data};
+  image_u8_t im{part.cols, part.rows, static_cast<int32_t>(part.step), part.data};
   const std::unique_ptr<zarray_t, void (*)(zarray_t*)> dets(apriltag_detector_detect(td.get(), &im),
                                                             apriltag_detections_destroy);
-
   std::vector<TagDetection> out;
   for (int i = 0; i < zarray_size(dets.get()); ++i) {
     apriltag_detection_t* d = nullptr;
@@ -133,16 +123,49 @@ std::vector<TagDetection> find_tags(const cv::Mat& tonemapped, const CameraModel
     t.hamming = d->hamming;
     t.decision_margin = d->decision_margin;
     // libapriltag puts pixel centres at 0.5 (apriltag #121); OpenCV and the ICD at 0.
-    for (int k = 0; k < 4; ++k) t.corners_px[static_cast<size_t>(k)] = Eigen::Vector2d(d->p[k][0] - 0.5, d->p[k][1] - 0.5);
+    for (int k = 0; k < 4; ++k)
+      t.corners_px[static_cast<size_t>(k)] = Eigen::Vector2d(d->p[k][0] - 0.5 + roi.x, d->p[k][1] - 0.5 + roi.y);
     t.corner_sigma_px.fill(kDetectorCornerSigmaPx);
     out.push_back(t);
   }
-  stats.raw = static_cast<int>(out.size());
+  return out;
+}
 
+cv::Mat to_8bit(const cv::Mat& tonemapped) {
+  cv::Mat img8;
+  if (tonemapped.type() == CV_8UC1) {
+    img8 = tonemapped;
+  } else {
+    tonemapped.convertTo(img8, CV_8U, 255.0);
+  }
+  return img8;
+}
+
+}  // namespace
+
+std::vector<TagDetection> find_tags(const cv::Mat& tonemapped, const CameraModel& cam, const TagBoardModel& model,
+                                    const ExpectedTags& expected, const DetectorOptions& opt, DetectorStats& stats) {
+  (void)cam;
+  stats = DetectorStats{};
+  stats.decimate = choose_decimation(expected, opt);
+  stats.expected_tag_px_min = expected.edge_px_min;
+  stats.expected_tag_px_max = expected.edge_px_max;
+  const cv::Mat img8 = to_8bit(tonemapped);
+  std::vector<TagDetection> out = run_apriltag(img8, cv::Rect(0, 0, img8.cols, img8.rows), stats.decimate, opt);
+  stats.raw = static_cast<int>(out.size());
+  classify_detections(out, model, opt, stats);
+  return out;
+}
+
+void classify_detections(std::vector<TagDetection>& out, const TagBoardModel& model, const DetectorOptions& opt,
+                         DetectorStats& stats) {
+  stats.used = stats.unknown_id = stats.duplicate_id = stats.weak = 0;
   std::map<int, int> index_of_id;
   for (size_t i = 0; i < model.tags.size(); ++i) index_of_id[model.tags[i].id] = static_cast<int>(i);
   std::map<int, int> seen;  // strong decodes of layout ids
   for (auto& t : out) {
+    t.tag_index = -1;
+    t.rejected.clear();
     if (t.decision_margin < opt.min_decision_margin) {
       t.rejected = "weak decode (decision margin " + std::to_string(std::lround(t.decision_margin)) + ")";
       ++stats.weak;
@@ -163,7 +186,59 @@ std::vector<TagDetection> find_tags(const cv::Mat& tonemapped, const CameraModel
     t.tag_index = index_of_id[t.id];
     ++stats.used;
   }
-  return out;
+}
+
+int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapped, const CameraModel& cam,
+                        const TagBoardModel& model, const Pose& guide, double margin_edges, const DetectorOptions& opt,
+                        DetectorStats& stats) {
+  if (!opt.search_missing) return 0;
+  std::vector<bool> seen(model.tags.size(), false);
+  for (const auto& d : dets)  // any strong decode of a layout id, used or not (a duplicate stays a duplicate)
+    for (size_t i = 0; i < model.tags.size(); ++i)
+      if (d.id == model.tags[i].id && d.decision_margin >= opt.min_decision_margin) seen[i] = true;
+  const cv::Mat img8 = to_8bit(tonemapped);
+  int found = 0;
+  for (size_t i = 0; i < model.tags.size(); ++i) {
+    if (seen[i]) continue;
+    const auto c = tag_corners_target(model.tags[i]);
+    double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300, edge = 0;
+    bool ok = true;
+    std::array<Eigen::Vector2d, 4> q;
+    q.fill(Eigen::Vector2d::Zero());
+    for (size_t k = 0; k < 4 && ok; ++k) {
+      const Eigen::Vector3d p = guide * c[k];
+      ok = p.z() > 1e-6;
+      if (ok) q[k] = project_point<double>(cam, p);
+    }
+    if (!ok) continue;
+    for (size_t k = 0; k < 4; ++k) {
+      x0 = std::min(x0, q[k].x()), x1 = std::max(x1, q[k].x());
+      y0 = std::min(y0, q[k].y()), y1 = std::max(y1, q[k].y());
+      edge += (q[k] - q[(k + 1) % 4]).norm() / 4;
+    }
+    // The whole tag (black square and its white cell) must be in the image to be decoded.
+    if (x0 < 0 || y0 < 0 || x1 > img8.cols - 1 || y1 > img8.rows - 1) continue;
+    const double m = margin_edges * edge + edge / 4;
+    const cv::Rect roi = cv::Rect(static_cast<int>(std::floor(x0 - m)), static_cast<int>(std::floor(y0 - m)),
+                                  static_cast<int>(std::ceil(x1 - x0 + 2 * m)), static_cast<int>(std::ceil(y1 - y0 + 2 * m))) &
+                         cv::Rect(0, 0, img8.cols, img8.rows);
+    if (roi.width < 16 || roi.height < 16) continue;
+    // A finer decimation than the first pass: a shadow edge or an occluder across the white
+    // cell breaks the quad at the coarse one.
+    const int dec = std::clamp(static_cast<int>(std::floor(edge / opt.search_decimated_tag_px)), 1, 8);
+    for (TagDetection& t : run_apriltag(img8, roi, dec, opt)) {
+      if (t.id != model.tags[i].id || t.decision_margin < opt.min_decision_margin) continue;
+      t.found_by_search = true;
+      t.tag_index = static_cast<int>(i);
+      dets.push_back(t);
+      ++stats.raw;
+      ++stats.used;
+      ++stats.found_by_search;
+      ++found;
+      break;
+    }
+  }
+  return found;
 }
 
 void refine_detections(std::vector<TagDetection>& dets, const cv::Mat& radiance, const cv::Mat& invalid,
@@ -174,10 +249,14 @@ void refine_detections(std::vector<TagDetection>& dets, const cv::Mat& radiance,
     if (t.tag_index < 0) continue;
     const double blur = expected.blur_px[static_cast<size_t>(t.tag_index)];
     const auto r = refine_tag_corners(radiance, invalid, cam, t.corners_px, kCellsAcross, blur, ro, &t.refine_failure);
-    if (!r) continue;
+    if (!r) {
+      if (t.refine_failure != "the tag is too small for the edge fit") t.corner_sigma_px.fill(kSuspectCornerSigmaPx);
+      continue;
+    }
     t.refine_failure.clear();
     for (size_t k = 0; k < 4; ++k) {
       t.corners_px[k] = r->corners_px[k];
+      t.corner_covariance_px[k] = r->corner_covariance[k];
       t.corner_sigma_px[k] = std::sqrt(std::max(0.0, r->corner_covariance[k].trace() / 2));
     }
     t.refined = true;
@@ -194,6 +273,7 @@ std::vector<TagDetection> detect_tags(const cv::Mat& tonemapped, const cv::Mat& 
   const auto expected = detail::expected_tags(cam, model, prior_T_cam_target);
   DetectorStats s;
   auto dets = detail::find_tags(tonemapped, cam, model, expected, opt, s);
+  detail::search_missing_tags(dets, tonemapped, cam, model, prior_T_cam_target, detail::kSearchMarginPriorEdges, opt, s);
   if (opt.refine_on_radiance) detail::refine_detections(dets, radiance, invalid, cam, model, expected);
   if (stats) *stats = s;
   return dets;

@@ -14,6 +14,8 @@
 
 #include <opencv2/calib3d.hpp>
 
+#include <Eigen/Eigenvalues>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -22,11 +24,8 @@ namespace sta::tag_board {
 
 namespace {
 
-// The ratio reported when the flip start refines into the chosen minimum (no rival minimum).
-constexpr double kNoRivalRatio = 1e6;
-
 std::vector<CircleFeature> tag_features(const CameraModel& cam, const TagBoardModel& model, const TagDetection& d,
-                                        double sigma_floor) {
+                                        double sigma_floor, bool full_covariance) {
   std::vector<CircleFeature> f;
   const auto c = tag_corners_target(model.tags[static_cast<size_t>(d.tag_index)]);
   for (size_t k = 0; k < 4; ++k) {
@@ -37,6 +36,13 @@ std::vector<CircleFeature> tag_features(const CameraModel& cam, const TagBoardMo
     x.measured_px = d.corners_px[k];
     x.measured_undist_px = undistort_pixel(cam, d.corners_px[k]);
     x.sigma_px = std::hypot(d.corner_sigma_px[k], sigma_floor);
+    // The floor is isotropic (what the edge model leaves out), added to the fitted covariance.
+    if (full_covariance && !d.corner_covariance_px[k].isZero(0.0) && d.corner_covariance_px[k].allFinite()) {
+      // Symmetrised, negative rounding clipped: the floor then keeps it positive definite.
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(0.5 * (d.corner_covariance_px[k] + d.corner_covariance_px[k].transpose()));
+      const Eigen::Vector2d ev = es.eigenvalues().cwiseMax(0.0).array() + sigma_floor * sigma_floor;
+      if (ev.minCoeff() > 0) x.covariance_px = es.eigenvectors() * ev.asDiagonal() * es.eigenvectors().transpose();
+    }
     f.push_back(x);
   }
   return f;
@@ -101,6 +107,18 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
     return stop(why);
   const auto expected = detail::expected_tags(cam, model, prior_T_cam_target);
   L.detections = detail::find_tags(tonemapped, cam, model, expected, opt.detector, L.detector);
+  {
+    // The guided search looks where the tags found put the missing ones (their raw corners
+    // suffice for a few px), else where the prior does.
+    std::vector<CircleFeature> found;
+    for (const auto& d : L.detections)
+      if (d.tag_index >= 0)
+        for (auto& f : tag_features(cam, model, d, opt.corner_sigma_floor_px, false)) found.push_back(f);
+    const std::optional<Pose> guide = circle_pnp_initial(cam, found);
+    detail::search_missing_tags(L.detections, tonemapped, cam, model, guide ? *guide : prior_T_cam_target,
+                                guide ? detail::kSearchMarginTagsEdges : detail::kSearchMarginPriorEdges, opt.detector,
+                                L.detector);
+  }
   if (L.detector.used == 0) return stop("no layout tag detected");
 
   L.trace.start("refine");
@@ -112,25 +130,28 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   for (size_t i = 0; i < L.detections.size(); ++i) {
     if (L.detections[i].tag_index < 0) continue;
     cand.push_back(static_cast<int>(i));
-    feats.push_back(tag_features(cam, model, L.detections[i], opt.corner_sigma_floor_px));
+    feats.push_back(tag_features(cam, model, L.detections[i], opt.corner_sigma_floor_px, opt.full_corner_covariance));
   }
   // Tag consensus: every single-tag IPPE pose is a hypothesis; a tag agrees with it when its
   // corners reproject within a few pixels (a single small tag's pose carries a fraction of a
   // pixel to its neighbours; a wrong id or the planar flip misses them by tens).
   std::vector<bool> best_in;
+  std::vector<double> best_rms;
   {
     int best_count = -1;
     double best_err = std::numeric_limits<double>::infinity();
     for (size_t h = 0; h < feats.size(); ++h) {
       for (const Pose& T : ippe_poses(cam, feats[h])) {
         std::vector<bool> in(feats.size(), false);
+        std::vector<double> rms(feats.size(), 0.0);
         int count = 0;
         double err = 0;
         for (size_t j = 0; j < feats.size(); ++j) {
           const TagMarker& tm = model.tags[static_cast<size_t>(L.detections[static_cast<size_t>(cand[j])].tag_index)];
           const double edge_px = cam.fx * tm.size_m / std::max(1e-6, (T * tm.center_m).z());
           const double e = tag_rms_px(cam, feats[j], T);
-          if (e < std::max(3.0, 0.03 * edge_px)) {
+          rms[j] = e;
+          if (e < std::max(opt.consensus_min_px, opt.consensus_edge_fraction * edge_px)) {
             in[j] = true;
             ++count;
             err += e * e;
@@ -140,6 +161,7 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
           best_count = count;
           best_err = err;
           best_in = in;
+          best_rms = rms;
         }
       }
     }
@@ -149,6 +171,7 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   std::vector<int> feature_det;  // detection index per feature
   int dropped_tags = 0;
   for (size_t j = 0; j < feats.size(); ++j) {
+    L.detections[static_cast<size_t>(cand[j])].consensus_rms_px = best_rms[j];
     if (!best_in[j]) {
       L.detections[static_cast<size_t>(cand[j])].rejected = "its corners disagree with the other tags";
       L.detections[static_cast<size_t>(cand[j])].tag_index = -1;
@@ -177,11 +200,11 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   // Costs against the best's expectation (its dof): a near-perfect best fit must not make any
   // rival look far worse than it is.
   const double best_cost = std::max(sols[0].chi2, static_cast<double>(std::max(1, sols[0].dof)));
-  L.ambiguity_cost_ratio = rival ? std::min(kNoRivalRatio, rival->chi2 / best_cost) : kNoRivalRatio;
+  L.ambiguity_cost_ratio = rival ? rival->chi2 / best_cost : 0.0;
   size_t chosen = 0;
   const int kept_tags = static_cast<int>(feats.size()) - dropped_tags;
-  const bool ambiguous = kept_tags == 1 && L.ambiguity_cost_ratio < opt.ambiguity_ratio_alarm;
-  if (ambiguous && rival) {
+  const bool ambiguous = kept_tags == 1 && rival && L.ambiguity_cost_ratio < opt.ambiguity_ratio_alarm;
+  if (ambiguous) {
     // The prior breaks the tie (it is all it is trusted with).
     const size_t r = static_cast<size_t>(rival - sols.data());
     if (rotation_between_rad(sols[r].T_cam_target, prior_T_cam_target) <
@@ -196,6 +219,8 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
     if (std::find(L.used_tags.begin(), L.used_tags.end(), t) == L.used_tags.end()) L.used_tags.push_back(t);
   }
   std::sort(L.used_tags.begin(), L.used_tags.end());
+  int refined_kept = 0;
+  for (const size_t k : o.kept) refined_kept += L.detections[static_cast<size_t>(feature_det[k])].refined ? 1 : 0;
 
   PoseStatusRules rules;
   rules.features = "tag corners";
@@ -214,6 +239,14 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   if (ambiguous)
     v.alarm("one tag alone: its two planar pose solutions fit nearly alike (cost ratio " +
             std::to_string(L.ambiguity_cost_ratio).substr(0, 4) + ")");
+  // libapriltag's corners of a tag whose edges could not be fitted were measured 0.5-8 px off
+  // (an occluder or a shadow on them): a pose on those alone is no bench figure.
+  if (opt.detector.refine_on_radiance && refined_kept == 0)
+    v.alarm("no corner of the pose could be refined on the radiance (" +
+            (L.detections[static_cast<size_t>(feature_det[o.kept.front()])].refine_failure.empty()
+                 ? std::string("not refined")
+                 : L.detections[static_cast<size_t>(feature_det[o.kept.front()])].refine_failure) +
+            "): libapriltag's corners alone");
   if (dropped_tags > 0 && dropped_tags >= kept_tags)
     v.alarm("the tags disagree: " + std::to_string(dropped_tags) + " of " + std::to_string(feats.size()) +
             " do not fit the pose of the others");

@@ -34,6 +34,18 @@ std::string input_problem(const cv::Mat& tonemapped, const cv::Mat& radiance, co
 std::vector<TagDetection> find_tags(const cv::Mat& tonemapped, const CameraModel& cam, const TagBoardModel& model,
                                     const ExpectedTags& expected, const DetectorOptions& opt, DetectorStats& stats);
 
+// Sorts detections against the layout (used / unknown id / duplicate / weak), counting in stats.
+void classify_detections(std::vector<TagDetection>& dets, const TagBoardModel& model, const DetectorOptions& opt,
+                         DetectorStats& stats);
+
+// The guided search (DetectorOptions::search_missing): every layout tag with no strong decode
+// in `dets` that `guide` puts wholly in the image is sought in its region (the projected tag
+// grown by margin_edges of its edge); a decode of that id is appended as used. Returns how
+// many were found.
+int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapped, const CameraModel& cam,
+                        const TagBoardModel& model, const Pose& guide, double margin_edges, const DetectorOptions& opt,
+                        DetectorStats& stats);
+
 // The radiance edge fit on every used detection; a tag whose edges cannot be fitted keeps
 // libapriltag's corners (refined = false).
 void refine_detections(std::vector<TagDetection>& dets, const cv::Mat& radiance, const cv::Mat& invalid,
@@ -42,5 +54,15 @@ void refine_detections(std::vector<TagDetection>& dets, const cv::Mat& radiance,
 // libapriltag's corners: 1-sigma per axis assumed when the radiance fit is not used (its edge
 // refinement on the tonemapped image: a few hundredths of a pixel on sharp tags, more when blurred).
 inline constexpr double kDetectorCornerSigmaPx = 0.15;
+// A tag whose edge fit failed for another reason than its size: something (an occluder, a
+// shadow edge) sits on its edges, and libapriltag's corners were measured 0.5-8 px off on the
+// development set (tag-dev os_lid, e.g. seeds 22, 34, 51): 1 px per axis, and the outlier test
+// drops the worst of them.
+inline constexpr double kSuspectCornerSigmaPx = 1.0;
+// The margin of the guided search about a tag's predicted place, in tag edges: from the prior
+// (its error: 2 cm on 30-40 mm tags) and from the tags found (a few px; the planar flip of one
+// small tag, tens).
+inline constexpr double kSearchMarginPriorEdges = 1.0;
+inline constexpr double kSearchMarginTagsEdges = 0.5;
 
 }  // namespace sta::tag_board::detail

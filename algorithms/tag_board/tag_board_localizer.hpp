@@ -31,6 +31,12 @@ struct DetectorOptions {
   int max_hamming = 1;                // bits corrected; more lets a wrong id through
   double min_decision_margin = 20.0;  // weaker decodes are rejected (counted)
   bool refine_on_radiance = true;     // the edge-line corner refinement on the linear radiance
+  // Guided search: a layout tag that the first pass missed but that the tags found (else the
+  // prior) put wholly in the image is sought again in its region, at a finer decimation that
+  // keeps it about this big (px): a shadow edge or an occluder across its white cell breaks
+  // the quad at the first pass's coarse one.
+  bool search_missing = true;
+  double search_decimated_tag_px = 100;
 };
 
 struct TagDetection {
@@ -40,10 +46,19 @@ struct TagDetection {
   // Image pixels, OpenCV convention (pixel centres at integer coordinates: libapriltag's
   // half-pixel offset is removed once, in detect_tags), in tag_corners_target's order.
   std::array<Eigen::Vector2d, 4> corners_px{};
-  std::array<double, 4> corner_sigma_px{};  // 1 sigma per axis of each corner
+  std::array<double, 4> corner_sigma_px{};  // 1 sigma per axis of each corner: sqrt(trace / 2) of its covariance
+  // Each refined corner's 2x2 covariance (undistorted px^2) from its two edge lines' fits: the
+  // error lies mostly across the edges, less along them; zero when not refined (isotropic
+  // corner_sigma_px). The pose weighs each corner by it (the correlation between corners that
+  // share an edge is not carried).
+  std::array<Eigen::Matrix2d, 4> corner_covariance_px{};
   bool refined = false;                     // corners from the radiance edge fit (else libapriltag's)
   std::string refine_failure;               // why the edge fit was not used (empty when refined or not tried)
   int tag_index = -1;                       // index into TagBoardModel::tags; -1 when not used
+  bool found_by_search = false;             // by the guided search, not the first pass
+  // Tag consensus: this tag's corner RMS (px) under the single-tag pose hypothesis that won
+  // (the one explaining most tags); -1 when not evaluated.
+  double consensus_rms_px = -1.0;
   std::string rejected;                     // why it is not used (empty when used)
 };
 
@@ -55,6 +70,7 @@ struct DetectorStats {
   int unknown_id = 0;    // not in this layout (another layout's tag, a stray)
   int duplicate_id = 0;  // one id seen twice: every copy is dropped
   int weak = 0;          // below min_decision_margin
+  int found_by_search = 0;  // layout tags the guided search found (counted in raw and used)
 };
 
 // Detects the layout's tags. tonemapped: CV_8U or CV_32F in [0, 1]; radiance: CV_32F linear;
@@ -70,12 +86,19 @@ struct LocalizerOptions {
   double corner_sigma_floor_px = 0.02;  // added in quadrature to each corner's fitted sigma
   // One tag alone: the two planar solutions closer in cost than this ratio -> alarm.
   double ambiguity_ratio_alarm = 4.0;
+  // Tag consensus: a tag agrees with a single-tag pose hypothesis when its corners reproject
+  // within max(consensus_min_px, consensus_edge_fraction x its black-square edge in px).
+  double consensus_min_px = 3.0;
+  double consensus_edge_fraction = 0.03;
+  bool full_corner_covariance = true;  // false: isotropic corner sigmas (the old weighting; for comparison)
 };
 
 struct Localization : PoseEstimate {
   std::vector<TagDetection> detections;  // every detection, used or not
   std::vector<int> used_tags;            // layout tag indices in the pose
-  // The other planar (flip) solution's cost over the chosen one's; 0 when not computed.
+  // The other planar (flip) minimum's cost over the chosen one's. 0 when there is no rival
+  // minimum: the flipped starts refined into the chosen pose, which is what several tags (and
+  // strong perspective on one tag) do; the ambiguity is then resolved, not measured.
   double ambiguity_cost_ratio = 0.0;
   DetectorStats detector;
   StageTrace trace;

@@ -101,6 +101,13 @@ struct Outcome {
   std::vector<int> tags_missed;  // visible layout ids the pose did not use
   double corner_sq_px = 0, corner_sq_norm = 0, corner_max_px = 0;
   int corners = 0;
+  // The same corners' squared Mahalanobis distance under their reported 2x2 covariance (the
+  // error taken to undistorted px, the covariance's units); corners that have one.
+  double corner_d2_full = 0;
+  int corners_full = 0;
+  // Per used corner: error (undistorted px) and its reported covariance [xx, xy, yy] (zero
+  // when isotropic: then sigma^2 on the diagonal), for calibration studies (eval.json).
+  std::vector<std::array<double, 5>> corner_records;
   // The prior's error against the truth (ICD definitions): magnitudes, NaN without truth.
   double prior_t_mm = NAN, prior_r_deg = NAN;
   double ms = 0;
@@ -174,6 +181,8 @@ struct Summary {
   int slots_in_view = 0, slots_detected = 0, slots_matched = 0, slots_matched_wrong = 0;
   int tags_visible = 0, tags_visible_used = 0, tags_used = 0, tags_ignored = 0, corners = 0;
   double corner_rms_px = NAN, corner_rms_norm = NAN, corner_max_px = NAN;
+  double corner_rms_norm_full = NAN;  // sqrt(mean d^2 / 2) under the 2x2 covariances: 1 when they are right
+  int corners_full = 0;
   double mean_ms = NAN;
 };
 
@@ -201,6 +210,10 @@ Summary summarize(const std::vector<const Outcome*>& os) {
       s.corner_rms_norm = (std::isnan(s.corner_rms_norm) ? 0 : s.corner_rms_norm) + o->corner_sq_norm;
       s.corner_max_px = std::max(std::isnan(s.corner_max_px) ? 0 : s.corner_max_px, o->corner_max_px);
       s.corners += o->corners;
+      if (o->corners_full) {
+        s.corner_rms_norm_full = (std::isnan(s.corner_rms_norm_full) ? 0 : s.corner_rms_norm_full) + o->corner_d2_full;
+        s.corners_full += o->corners_full;
+      }
     }
     if (o->status == "ok") ++s.ok;
     else if (o->status == "alarm") ++s.alarm;
@@ -247,6 +260,9 @@ Summary summarize(const std::vector<const Outcome*>& os) {
   if (s.corners) {
     s.corner_rms_px = std::sqrt(s.corner_rms_px / s.corners);
     s.corner_rms_norm = std::sqrt(s.corner_rms_norm / s.corners);
+  }
+  if (s.corners_full) {
+    s.corner_rms_norm_full = std::sqrt(s.corner_rms_norm_full / s.corners_full / 2.0);
   }
   s.glove_mean_mm = mean(glove);
   s.glove_p95_mm = p95(glove);
@@ -295,6 +311,7 @@ json summary_json(const Summary& s) {
   j["corner_error_rms_px"] = s.corner_rms_px;
   j["corner_error_max_px"] = s.corner_max_px;
   j["corner_error_rms_vs_sigma"] = s.corner_rms_norm;
+  j["corner_error_rms_vs_covariance"] = s.corner_rms_norm_full;
   j["mean_time_ms"] = s.mean_ms;
   return j;
 }
@@ -601,6 +618,29 @@ void tag_recall(const Capture& c, const Icd& icd, const Pose& truth, const Local
         const double sigma = d.contains("corner_sigma_px") && d["corner_sigma_px"].size() == 4 ? d["corner_sigma_px"][k].get<double>() : NAN;
         o.corner_sq_norm += sigma > 0 ? e.squaredNorm() / (sigma * sigma) / 2.0 : NAN;  // per axis
         ++o.corners;
+        {
+          const Eigen::Vector2d eu0 = undistort_pixel(c.camera, Eigen::Vector2d(d["corners_px"][k][0].get<double>(),
+                                                                                  d["corners_px"][k][1].get<double>())) -
+                                      undistort_pixel(c.camera, (*q)[k]);
+          const auto cv2 = d.find("corner_covariance_px2");
+          if (cv2 != d.end() && cv2->is_array() && cv2->size() == 4)
+            o.corner_records.push_back({eu0.x(), eu0.y(), (*cv2)[k][0].get<double>(), (*cv2)[k][1].get<double>(), (*cv2)[k][2].get<double>()});
+          else
+            o.corner_records.push_back({eu0.x(), eu0.y(), sigma * sigma, 0.0, sigma * sigma});
+        }
+        const auto cov = d.find("corner_covariance_px2");
+        if (cov != d.end() && cov->is_array() && cov->size() == 4 && (*cov)[k].is_array() && (*cov)[k].size() == 3) {
+          Eigen::Matrix2d C;
+          C << (*cov)[k][0].get<double>(), (*cov)[k][1].get<double>(), (*cov)[k][1].get<double>(), (*cov)[k][2].get<double>();
+          const Eigen::Vector2d eu = undistort_pixel(c.camera, Eigen::Vector2d(d["corners_px"][k][0].get<double>(),
+                                                                                 d["corners_px"][k][1].get<double>())) -
+                                     undistort_pixel(c.camera, (*q)[k]);
+          const Eigen::LDLT<Eigen::Matrix2d> ldlt(C);
+          if (ldlt.isPositive() && C.determinant() > 0) {
+            o.corner_d2_full += eu.dot(ldlt.solve(eu));
+            ++o.corners_full;
+          }
+        }
       }
     }
   for (size_t i : visible) {
@@ -711,7 +751,7 @@ std::string report_tables(const std::map<std::string, Summary>& sums, const std:
   const bool os = target == "os_container", tag = tag_dataset(target);
   md += std::string("| viewpoint | captures | ok | alarm | failed | success rate | confident wrong (>5 sigma) | RMS err/sigma | max err/sigma | RMS err/CRB | ") +
         (os    ? "slots in view / detected (measured centre) / matched right (any slot, partly hidden ones too) / matched wrong | slot recall (detected / in view)"
-         : tag ? "layout tags visible / used of those / used in all / detections ignored | corner error vs truth RMS / max [px], RMS err/sigma"
+         : tag ? "layout tags visible / used of those / used in all / detections ignored | corner error vs truth RMS / max [px], RMS err/sigma (isotropic; under the 2x2 covariance)"
                : "glove err mean / p95 [mm] | static bolts in view / detected / used by PnP") +
         " | mean time ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|" + (os || tag ? "---|" : "") + "\n";
   for (const auto& name : ordered_groups(sums)) {
@@ -719,8 +759,8 @@ std::string report_tables(const std::map<std::string, Summary>& sums, const std:
     const std::string features =
         os    ? fmt::format("{} / {} / {} / {} | {}", s.slots_in_view, s.slots_detected, s.slots_matched, s.slots_matched_wrong,
                             s.slots_in_view ? fmt::format("{:.1f} %", 100.0 * s.slots_detected / s.slots_in_view) : "-")
-        : tag ? fmt::format("{} / {} / {} / {} | {} / {}, {}", s.tags_visible, s.tags_visible_used, s.tags_used, s.tags_ignored,
-                            fmt4(s.corner_rms_px), fmt4(s.corner_max_px), fmt3(s.corner_rms_norm))
+        : tag ? fmt::format("{} / {} / {} / {} | {} / {}, {}; {}", s.tags_visible, s.tags_visible_used, s.tags_used, s.tags_ignored,
+                            fmt4(s.corner_rms_px), fmt4(s.corner_max_px), fmt3(s.corner_rms_norm), fmt3(s.corner_rms_norm_full))
               : fmt::format("{} / {} | {} / {} / {}", fmt3(s.glove_mean_mm), fmt3(s.glove_p95_mm), s.static_in_view, s.static_detected, s.static_used);
     md += fmt::format("| {} | {} | {} | {} | {} | {:.1f} % | {} | {} | {} | {} | {} | {} |\n", name, s.n, s.ok, s.alarm, s.failed,
                       s.n ? 100.0 * s.successes / s.n : 0.0, s.confident_wrong, fmt3(s.norm_rms_sigma), fmt3(s.norm_max_sigma),
@@ -1133,6 +1173,7 @@ int eval_tool_main(int argc, char** argv) {
       e["tags_ignored"] = o.tags_ignored;
       e["tags_missed"] = o.tags_missed;
       if (o.corners) e["corner_error_rms_px"] = std::sqrt(o.corner_sq_px / o.corners);
+      if (!o.corner_records.empty()) e["corners"] = o.corner_records;  // [ex, ey (undistorted px), cov xx, xy, yy]
     } else if (target == "os_container") {
       e["slots_in_view"] = o.slots_in_view;
       e["slots_detected"] = o.slots_detected;

@@ -333,6 +333,13 @@ void localize_tag_board(const Capture& c, const Icd& icd, const PreprocessedCapt
     nlohmann::json e = {{"id", t.id}, {"used", t.tag_index >= 0 && t.rejected.empty()}, {"hamming", t.hamming},
                         {"decision_margin", t.decision_margin}, {"refined_on_radiance", t.refined}, {"corners_px", corners},
                         {"corner_sigma_px", t.corner_sigma_px}};
+    if (t.refined) {  // the full 2x2 (undistorted px^2) per corner: [xx, xy, yy]
+      nlohmann::json cov = nlohmann::json::array();
+      for (const auto& C : t.corner_covariance_px) cov.push_back({C(0, 0), C(0, 1), C(1, 1)});
+      e["corner_covariance_px2"] = cov;
+    }
+    if (t.consensus_rms_px >= 0) e["consensus_rms_px"] = t.consensus_rms_px;
+    if (t.found_by_search) e["found_by_search"] = true;
     if (!t.rejected.empty()) e["ignored"] = t.rejected;
     if (!t.refine_failure.empty()) e["refine_failure"] = t.refine_failure;  // libapriltag's corners kept, and why
     tags.push_back(e);
@@ -343,8 +350,16 @@ void localize_tag_board(const Capture& c, const Icd& icd, const PreprocessedCapt
   d["used_tag_ids"] = used_ids;
   d["tags_ignored"] = {{"unknown_id", st.unknown_id}, {"duplicate_id", st.duplicate_id}, {"weak", st.weak}};
   d["decimation"] = st.decimate;
+  d["tags_found_by_search"] = st.found_by_search;
   d["expected_tag_px"] = {st.expected_tag_px_min, st.expected_tag_px_max};
-  d["ambiguity_cost_ratio"] = L.ambiguity_cost_ratio;
+  // null when there is no rival planar minimum (several tags, or one tag in strong perspective:
+  // the flipped starts refine into the chosen pose), with the reason beside it.
+  if (L.ambiguity_cost_ratio > 0) {
+    d["ambiguity_cost_ratio"] = L.ambiguity_cost_ratio;
+  } else {
+    d["ambiguity_cost_ratio"] = nullptr;
+    d["ambiguity"] = "no rival planar minimum: the flipped starts refined into the chosen pose";
+  }
   d["tags"] = tags;  // every detection: corners (OpenCV pixel convention) and their 1-sigma per axis
   d["stages"] = stages_json(L.trace);
   d["time_ms"] = {{"load", pre.load_ms}, {"preprocess", pre.preprocess_ms}, {"detect", L.detect_ms}, {"refine", L.refine_ms},

@@ -159,7 +159,9 @@ TEST(TagBoardLocalize, OneTwoAndFourTagsGiveOneConsistentPose) {
   // More tags, a tighter pose.
   EXPECT_LT(Ls[0].covariance(5, 5), Ls[1].covariance(5, 5));
   EXPECT_LT(Ls[1].covariance.trace(), Ls[2].covariance.trace());
-  EXPECT_GT(Ls[0].ambiguity_cost_ratio, 4.0);
+  // Four tags leave no rival planar minimum (0), or one far worse: never the 1e6 sentinel.
+  EXPECT_TRUE(Ls[0].ambiguity_cost_ratio == 0.0 || (Ls[0].ambiguity_cost_ratio > 4.0 && Ls[0].ambiguity_cost_ratio < 1e5))
+      << Ls[0].ambiguity_cost_ratio;
 }
 
 // One small tag seen face-on from far, on the line of sight: its two planar solutions (tilted
