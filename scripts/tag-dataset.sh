@@ -9,8 +9,11 @@
 #            and prior errors drawn alike) seen from the tilted viewpoint
 # Seeds: development 1-60 (the 1-99 range we tune on); held-out 1001-1060 (--held-out-seed N:
 # N..N+59), NEVER tuned on: look at them only to report, separately.
+# The nominal sets (the ICD viewpoints, which the goals judge) are rendered first, both
+# development and held-out, then the steep ones (reported, not judged), which may take fewer
+# suns (--steep-suns N, default --suns) where time is short.
 #
-# scripts/tag-dataset.sh DEV_DIR HELDOUT_DIR [-j JOBS] [--suns N] [--held-out-seed N]
+# scripts/tag-dataset.sh DEV_DIR HELDOUT_DIR [-j JOBS] [--suns N] [--steep-suns N] [--held-out-seed N]
 #     [--tilt-max-deg DEG] [--no-steep] [more sta-sim dataset options, e.g. --effects all]
 # Each of DEV_DIR and HELDOUT_DIR gets four sta-dataset/1 folders: os_lid, workbench,
 # os_lid_steep, workbench_steep. Expects a built tree (scripts/build.sh); STA_BINARY names
@@ -18,28 +21,33 @@
 set -euo pipefail
 tilt=60
 steep=1
+steep_suns=
 own_option() {
   case "$1" in
     --tilt-max-deg) tilt=$2; consumed=2 ;;
+    --steep-suns) steep_suns=$2; consumed=2 ;;
     --no-steep) steep=0; consumed=1 ;;
   esac
 }
 . "$(dirname "$0")/lib/dataset-args.sh"
-parse_dataset_args tag-dataset '2,17p' "$@"
+parse_dataset_args tag-dataset '2,21p' "$@"
+steep_suns=${steep_suns:-$suns}
 
-run() {  # TARGET FIRST_SEED OUT [options]
-  local target=$1 seed=$2 out=$3
-  shift 3
+run() {  # TARGET FIRST_SEED SUNS OUT [options]
+  local target=$1 seed=$2 n=$3 out=$4
+  shift 4
   "$sta" sim --icd "$root/config/icd" --config "$root/config/sim/sim.yaml" dataset --target "$target" \
-    --viewpoints far,close --suns "$suns" --seeds 1 --seed-per-case --seed "$seed" -j "$jobs" --clutter \
+    --viewpoints far,close --suns "$n" --seeds 1 --seed-per-case --seed "$seed" -j "$jobs" --clutter \
     "$@" ${extra[@]+"${extra[@]}"} --out "$out"
 }
+mkdir -p "$dev" "$held"
 for set in "$dev:1" "$held:$held_seed"; do
-  dir=${set%:*}
-  seed=${set##*:}
-  mkdir -p "$dir"
-  for target in os_lid workbench; do
-    run "$target" "$seed" "$dir/$target"
-    if [ "$steep" = 1 ]; then run "$target" "$seed" "$dir/${target}_steep" --tilt-max-deg "$tilt"; fi
-  done
+  for target in os_lid workbench; do run "$target" "${set##*:}" "$suns" "${set%:*}/$target"; done
 done
+if [ "$steep" = 1 ]; then
+  for set in "$dev:1" "$held:$held_seed"; do
+    for target in os_lid workbench; do
+      run "$target" "${set##*:}" "$steep_suns" "${set%:*}/${target}_steep" --tilt-max-deg "$tilt"
+    done
+  done
+fi
