@@ -132,7 +132,7 @@ struct Outcome {
   X(has_glove) X(glove_err_mm) X(static_in_view) X(static_detected) X(static_used) X(static_missed) X(slots_in_view)        \
   X(slots_detected) X(slots_matched) X(slots_matched_wrong) X(slots_missed) X(view_angle_deg) X(tags_visible)               \
   X(tags_visible_used) X(tags_used) X(tags_ignored) X(tags_missed) X(corner_sq_px) X(corner_sq_norm) X(corner_max_px)       \
-  X(corners) X(prior_t_mm) X(prior_r_deg) X(ms)
+  X(corners) X(corner_d2_full) X(corners_full) X(corner_records) X(prior_t_mm) X(prior_r_deg) X(ms)
 
 // Doubles are written exactly (shortest round-trip form); NaN and infinities as strings.
 json exact(double x) { return std::isfinite(x) ? json(x) : json(std::isnan(x) ? "nan" : x > 0 ? "inf" : "-inf"); }
