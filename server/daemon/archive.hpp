@@ -137,11 +137,12 @@ class Archive {
   };
   std::mutex flat_mutex_;
   FlatPng flat_png_;
-  bool stop_in_write_ = false;
+  int stop_in_write_ = 0;  // the capture write (1 = the first) that stops; 0 never
+  std::atomic<int> writes_{0};
 };
 
-// Set in the server's environment (fault tests only), the archive writer stops the process
-// with SIGSTOP after a capture's frames are written and before its manifest is.
+// Set in the server's environment to N (fault tests only), the archive writer stops the
+// process with SIGSTOP in its Nth capture write, after the frames and before the manifest.
 inline constexpr const char* kStopInWriteVariable = "STA_FAULT_STOP_IN_ARCHIVE_WRITE";
 
 // The camera model in the ICD's camera YAML layout (read back by load_camera_model).

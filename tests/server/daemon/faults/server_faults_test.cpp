@@ -123,10 +123,12 @@ TEST(ServerFaults, KillNineDuringTheArchiveWriteLeavesNoHalfCaptureAfterRestart)
 }
 
 // A sequence killed under the console running it: the steps done are archived whole, the step
-// in flight is reported lost, and nothing runs twice after the restart.
+// in flight is reported lost, and nothing runs twice after the restart. The fault hook stops
+// the server in its third capture write (the bracket), so the kill lands mid-step every time:
+// at scale 0.25 a bracket takes about 50 ms, too short to hit by watching the log.
 TEST(ServerFaults, KillNineInTheMiddleOfASequence) {
   Server s("kill-sequence", 213);
-  s.start();
+  s.start({{daemon::kStopInWriteVariable, "3"}});
   const fs::path sequence = s.dir / "sequence.yaml";
   std::ofstream(sequence) << "name: kill_mid_sequence\nstop_on_failure: true\nsetup:\n  - {name: alive, command: ping, timeout_s: 30}\n"
                              "steps:\n"
@@ -137,17 +139,13 @@ TEST(ServerFaults, KillNineInTheMiddleOfASequence) {
   Process run({"console", "--json", "--domain", std::to_string(s.domain), "--wait-server", "60", "run", sequence.string(),
                "--report", (s.dir / "report").string()},
               (s.dir / "run.out").string(), (s.dir / "run.err").string());
-  const std::regex bracket("command (\\S+) from \\S+: acquire_hdr");
-  std::string in_flight;
-  ASSERT_TRUE(wait_until(
-      [&] {
-        const std::string log = s.log();
-        std::smatch m;
-        if (std::regex_search(log, m, bracket)) in_flight = m[1].str();
-        return !in_flight.empty();
-      },
-      120s, 1ms))
-      << s.log();
+  ASSERT_TRUE(wait_until([&] { return process_state(s.proc->pid()) == 'T'; }, 120s, 10ms)) << s.log();
+  // The log line names the sender's role after its id ("from X (development): ...").
+  const std::regex bracket("command (\\S+) from [^:]*: acquire_hdr");
+  std::smatch m;
+  const std::string log = s.log();
+  ASSERT_TRUE(std::regex_search(log, m, bracket)) << log;
+  const std::string in_flight = m[1].str();
   s.proc->signal(SIGKILL);
   const auto killed = Clock::now();
   s.proc->wait(5s);
