@@ -83,7 +83,10 @@ std::vector<TagDetection> detect_tags(const cv::Mat& tonemapped, const cv::Mat& 
 struct LocalizerOptions {
   DetectorOptions detector;
   CirclePnpOptions pnp;                 // corners are point features (radius 0)
-  double corner_sigma_floor_px = 0.02;  // added in quadrature to each corner's fitted sigma
+  // Added in quadrature to each corner's fitted sigma. 0.05 px: with 0.02 the corners' error
+  // under their 2x2 covariance was 2.1 times its stated size on the development tag set (the fitted
+  // sigmas alone are about 0.005 px against a median error of 0.046 px); 0.05 gave 0.98 there.
+  double corner_sigma_floor_px = 0.05;
   // One tag alone: the two planar solutions closer in cost than this ratio -> alarm.
   double ambiguity_ratio_alarm = 4.0;
   // Tag consensus: a tag agrees with a single-tag pose hypothesis when its corners reproject

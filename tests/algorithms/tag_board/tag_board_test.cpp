@@ -260,8 +260,12 @@ TEST(TagBoardRefine, InvalidPixelsAreLeftOut) {
 }
 
 // The stated covariance against the scatter of the errors over noise draws: whitened squared
-// pose errors average their 6 dof (a covariance too small by 2x in sigma would give 24).
+// pose errors average their 6 dof (a covariance too small by 2x in sigma would give 24). The
+// corner floor is off: it stands for what the edge model leaves out on real renders, and these
+// synthetic tags have only the noise.
 TEST(TagBoardLocalize, CovarianceMatchesTheErrorsOverNoiseDraws) {
+  LocalizerOptions opt;
+  opt.corner_sigma_floor_px = 0.0;
   const CameraModel cam = exact_camera();
   const TagBoardModel& m = icd().workbench;
   const Pose T = face_on(0.45, Eigen::Vector3d(0.25, -0.15, 0.3), 0.004, -0.006);
@@ -274,7 +278,7 @@ TEST(TagBoardLocalize, CovarianceMatchesTheErrorsOverNoiseDraws) {
   for (int r = 0; r < runs; ++r) {
     so.seed = 100 + static_cast<unsigned>(r);
     const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
-    const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+    const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, opt);
     ASSERT_TRUE(L.T_cam_target) << L.error;
     const auto err = pose_error(*L.T_cam_target, T);
     Eigen::Matrix<double, 6, 1> e;
@@ -283,6 +287,7 @@ TEST(TagBoardLocalize, CovarianceMatchesTheErrorsOverNoiseDraws) {
     ++n;
   }
   const double mean = sum / n;
+  std::printf("mean whitened squared pose error over %d draws: %.2f (6 expected)\n", n, mean);
   EXPECT_GT(mean, 6.0 / 3.0);
   EXPECT_LT(mean, 6.0 * 3.0);
 }
