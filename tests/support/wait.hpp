@@ -13,6 +13,11 @@ namespace sta::test {
 // take seconds on 2 busy cores.
 inline constexpr std::chrono::milliseconds kGenerous{30000};
 
+// Seconds from t0 to now on the steady clock (the figures the fault tests print).
+inline double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
 // Polls `pred` until it holds (true) or `deadline` has passed (false, after one last look).
 template <class Pred>
 bool wait_until(Pred&& pred, std::chrono::milliseconds deadline = kGenerous,

@@ -39,10 +39,6 @@ std::array<double, 16> pose_numbers(const json& j) {
   return a;
 }
 
-double seconds_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
 // One localization (a stage of the approach) against the simulator's truth and the archive:
 // the truth is where sim-gige's world puts the target, seen from the camera at the flange pose
 // the arm reported for this view (noise-free telemetry: the pose sim-gige rendered from).

@@ -16,8 +16,6 @@ using json = nlohmann::json;
 using namespace std::chrono_literals;
 using Clock = std::chrono::steady_clock;
 
-double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
-
 std::vector<fs::path> temporary_folders(const fs::path& archive) {
   std::vector<fs::path> out;
   for (const auto& e : fs::directory_iterator(archive))

@@ -26,10 +26,6 @@ namespace fs = std::filesystem;
 using json = nlohmann::json;
 using namespace std::chrono_literals;
 
-double seconds_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
 // A frame is 2448 x 2048 Mono16 (10 MB) in 7354 GVSP packets (the fake camera's 1400 bytes).
 constexpr uint64_t kPacketsPerFrame = 7354;
 
