@@ -37,6 +37,14 @@ Bracket take(const test::SyntheticSensor& sensor, const cv::Mat& radiance, std::
   return b;
 }
 
+// Same size, type and bytes, row by row (a Mat's rows may be padded).
+bool same(const cv::Mat& a, const cv::Mat& c) {
+  if (a.size() != c.size() || a.type() != c.type()) return false;
+  for (int y = 0; y < a.rows; ++y)
+    if (std::memcmp(a.ptr(y), c.ptr(y), a.cols * a.elemSize()) != 0) return false;
+  return true;
+}
+
 TEST(HdrMerge, PatchMeansWithinTwoPercentWhereSomeFrameExposedThemWell) {
   const CameraModel cam = test::small_camera(test::icd().camera, 320, 256);
   const test::SyntheticSensor sensor(cam);
@@ -239,12 +247,6 @@ TEST(HdrMerge, FixedCountLoopsGiveTheGeneralLoopsBits) {
   const cv::Mat truth = patch_scene(cam.width, cam.height, 20, 3e1, 3e9, patches);
   const FlatField flat = flat_field_from_vignetting(cam);
   const SensorModel sm = SensorModel::from_camera(cam);
-  auto same = [](const cv::Mat& a, const cv::Mat& c) {
-    if (a.size() != c.size() || a.type() != c.type()) return false;
-    for (int y = 0; y < a.rows; ++y)
-      if (std::memcmp(a.ptr(y), c.ptr(y), a.cols * a.elemSize()) != 0) return false;
-    return true;
-  };
   int64_t total_sat = 0, total_dark = 0;
   for (int n = 1; n <= 9; ++n) {
     std::vector<double> exposures;
@@ -277,12 +279,6 @@ TEST(HdrMerge, FixedCountLoopsGiveTheGeneralLoopsBits) {
 // The levels the CPU lacks fall back to the best it has (the ctest entries with
 // STA_SIMD_DISABLE_AVX512 / STA_SIMD_DISABLE_AVX2 run this on one machine with fewer).
 TEST(HdrMerge, EveryInstructionSetGivesTheSameBits) {
-  auto same = [](const cv::Mat& a, const cv::Mat& c) {
-    if (a.size() != c.size() || a.type() != c.type()) return false;
-    for (int y = 0; y < a.rows; ++y)
-      if (std::memcmp(a.ptr(y), c.ptr(y), a.cols * a.elemSize()) != 0) return false;
-    return true;
-  };
   int64_t total_sat = 0, total_dark = 0;
   for (const int width : {700, 704}) {
     const CameraModel cam = test::small_camera(test::icd().camera, width, 120);

@@ -52,15 +52,11 @@ TEST(EgsedSoak, ThousandsOfCommandsAndHundredsOfCapturesLeaveMemoryFdsAndThreads
   std::atomic<bool> finished{false};
   std::vector<std::pair<int, ProcUsage>> samples;
   std::thread sampler([&] {
-    for (int next = 1; next <= 10;) {
-      if (done.load() >= next * kConsoles * steps / 10) {
-        samples.emplace_back(done.load(), proc_usage(pid));
-        ++next;
-      } else if (finished) {
-        break;  // the consoles stopped short (a failure the test reports)
-      } else {
-        std::this_thread::sleep_for(5ms);  // polling a counter, not waiting for an outcome
-      }
+    for (int next = 1; next <= 10; ++next) {
+      const int at = next * kConsoles * steps / 10;
+      wait_until([&] { return done.load() >= at || finished.load(); }, 600s, 5ms);
+      if (done.load() < at) break;  // the consoles stopped short (a failure the test reports)
+      samples.emplace_back(done.load(), proc_usage(pid));
     }
   });
   const std::string load_before = Process::slurp("/proc/loadavg");
