@@ -34,6 +34,21 @@ endif()
 # -O3 for the per-pixel loops of the renderer and the preprocessing.
 string(REPLACE "-O2" "-O3" CMAKE_CXX_FLAGS_RELWITHDEBINFO "${CMAKE_CXX_FLAGS_RELWITHDEBINFO}")
 string(REPLACE "-O2" "-O3" CMAKE_CXX_FLAGS_RELEASE "${CMAKE_CXX_FLAGS_RELEASE}")
+# Line tables (-g1) by default: backtraces, sanitizer reports and profilers keep functions, files
+# and lines, and a compile takes 30-40 % less CPU than with full -g (measured on daemon.cpp and
+# circle_pnp.cpp: 31.6 -> 22.7 s, 38.8 -> 23.0 s). For variables in a debugger: -DSTA_FULL_DEBUG_INFO=ON.
+option(STA_FULL_DEBUG_INFO "Full debug information (-g) in RelWithDebInfo instead of line tables (-g1)" OFF)
+if(NOT STA_FULL_DEBUG_INFO)
+  foreach(lang C CXX)
+    string(REGEX REPLACE "(^| )-g( |$)" "\\1-g1\\2" CMAKE_${lang}_FLAGS_RELWITHDEBINFO "${CMAKE_${lang}_FLAGS_RELWITHDEBINFO}")
+  endforeach()
+endif()
+# lld when it is installed (install-deps.sh installs it): it links one 280 MB test binary in
+# 1.6 s of CPU against GNU ld's 7.5 s, and the suite has about thirty of them.
+find_program(STA_LLD ld.lld)
+if(STA_LLD)
+  add_link_options(-fuse-ld=lld)
+endif()
 
 if(STA_FUZZ)
   include(tests/fuzz/fuzz_build.cmake)

@@ -4,6 +4,8 @@
 #   scripts/fuzz.sh                 every target for 20 s (STA_FUZZ_SECONDS)
 #   scripts/fuzz.sh -runs=1000000   every target for 10^6 inputs (the benchmark)
 #   scripts/fuzz.sh -max_total_time=300 sequence daemon_config   named targets only
+#   STA_FUZZ_STEP=build / run       only build the targets / only run the built ones (scripts/test.sh
+#                                   builds them beside the test suite, then runs them)
 # Arguments starting with '-' go to libFuzzer; the others name targets. Prints, per target,
 # the inputs run, the time and exec/s; exits non-zero on any finding (its reproducer is left
 # as build-fuzz/fuzz-artifacts-<target>-*; add it to tests/fuzz/corpus/<target>/ with the fix).
@@ -21,11 +23,17 @@ done
 [ ${#targets[@]} -gt 0 ] || targets=(capture_manifest daemon_config command_params sequence can_frames)
 [ ${#flags[@]} -gt 0 ] || flags=("-max_total_time=${STA_FUZZ_SECONDS:-20}")
 
-build_start=$(date +%s)
-cmake -S . -B "$B" -G Ninja -DSTA_FUZZ=ON -DSTA_WERROR=OFF -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DCMAKE_C_COMPILER=clang-14 -DCMAKE_CXX_COMPILER=clang++-14 >/dev/null
-cmake --build "$B" -j "$jobs" --target $(printf 'fuzz_%s ' "${targets[@]}")
-echo "fuzz build: $(($(date +%s) - build_start)) s"
+step=${STA_FUZZ_STEP:-both}
+case $step in build | run | both) ;; *) echo "fuzz.sh: STA_FUZZ_STEP must be build, run or both, not '$step'" >&2; exit 2 ;; esac
+
+if [ "$step" != run ]; then
+  build_start=$(date +%s)
+  cmake -S . -B "$B" -G Ninja -DSTA_FUZZ=ON -DSTA_WERROR=OFF -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+    -DCMAKE_C_COMPILER=clang-14 -DCMAKE_CXX_COMPILER=clang++-14 >/dev/null
+  cmake --build "$B" -j "$jobs" --target $(printf 'fuzz_%s ' "${targets[@]}")
+  echo "fuzz build: $(($(date +%s) - build_start)) s"
+fi
+[ "$step" != build ] || exit 0
 
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}

@@ -15,6 +15,7 @@ PACKAGES=(
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev
   procps ccache
+  lld  # links the test binaries in a fifth of GNU ld's time (CMakeLists.txt)
   clang-14 libclang-rt-14-dev  # the libFuzzer targets (scripts/fuzz.sh, tests/fuzz)
 )
 # Opt-in: a single-node Slurm for the campaign job-array test (docs/evaluation-campaigns.md).
