@@ -29,7 +29,13 @@ const fs::path& scratch_dir() {
 
 fs::path write_scratch(const std::string& name, const uint8_t* data, size_t size) {
   const fs::path p = scratch_dir() / name;
-  std::ofstream out(p, std::ios::binary | std::ios::trunc);
+  // A new file for every input, not the old one truncated: ext4 writes a file that was
+  // truncated to 0 and rewritten back to the disk when it is closed (auto_da_alloc), so each
+  // input cost a disk write, and on a busy disk the YAML targets ran at 64-79 inputs/s. A new
+  // file, removed by the next input, stays in the page cache; the loaders read it as before.
+  std::error_code ignored;
+  fs::remove(p, ignored);
+  std::ofstream out(p, std::ios::binary);
   out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
   if (!out.flush()) throw std::runtime_error("cannot write the scratch file " + p.string());
   return p;

@@ -1,5 +1,5 @@
 // The loaders that read a file (configuration, sequence) are fuzzed through a file: one scratch
-// folder per process, rewritten for every input.
+// folder per process, written anew for every input.
 #pragma once
 
 #include <cstddef>
