@@ -5,7 +5,7 @@
 #   scripts/fuzz.sh -runs=1000000   every target for 10^6 inputs (the benchmark)
 #   scripts/fuzz.sh -max_total_time=300 sequence daemon_config   named targets only
 # Arguments starting with '-' go to libFuzzer; the others name targets. Prints, per target,
-# the inputs run, the time and exec/s; exits non-zero on any finding (its reproducer is left
+# the inputs run, the time, exec/s and the CPU time; exits non-zero on any finding (its reproducer is left
 # as build-fuzz/fuzz-artifacts-<target>-*; add it to tests/fuzz/corpus/<target>/ with the fix).
 # New inputs the fuzzer keeps go to build-fuzz/fuzz-corpus/<target>, never into the committed
 # corpus.
@@ -13,6 +13,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 jobs=${STA_JOBS:-$(nproc)}
 B=${STA_FUZZ_BUILD:-build-fuzz}  # the build folder
+[[ $B == /* ]] || B=$PWD/$B  # absolute: TMPDIR below must name it from anywhere
 flags=()
 targets=()
 for a in "$@"; do
@@ -31,18 +32,23 @@ export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 
 run_one() {  # target: writes $B/fuzz-<target>.log and .summary
-  local t=$1 work=$B/fuzz-corpus/$1 log=$B/fuzz-$1.log rc=0 start end runs eps
+  local t=$1 work=$B/fuzz-corpus/$1 log=$B/fuzz-$1.log rc=0 start end runs eps cpu
   mkdir -p "$work"
   # The scratch files of the file targets: libFuzzer ends with _Exit, so atexit cannot remove them.
   rm -rf "$B/fuzz-tmp/$t" && mkdir -p "$B/fuzz-tmp/$t"
   start=$(date +%s.%N)
-  TMPDIR=$PWD/$B/fuzz-tmp/$t "$B"/tests/fuzz/fuzz_"$t" "${flags[@]}" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
+  TMPDIR=$B/fuzz-tmp/$t "$B"/tests/fuzz/fuzz_"$t" "${flags[@]}" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
     -artifact_prefix="$B/fuzz-artifacts-$t-" "$work" "tests/fuzz/corpus/$t" >"$log" 2>&1 || rc=$?
   end=$(date +%s.%N)
+  # The fuzzer's CPU time (user + system; the builtin, in this subshell: its only child so
+  # far): on a shared machine exec/s follows the load, inputs per CPU second do not.
+  times >"$B/fuzz-$t.times"
+  cpu=$(awk 'NR == 2 { s = 0; for (i = 1; i <= 2; ++i) { split($i, a, /[ms]/); s += a[1] * 60 + a[2] } print s }' "$B/fuzz-$t.times")
   runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
   eps=$(sed -n 's/^stat::average_exec_per_sec: *//p' "$log" | tail -1)
-  printf '%-17s runs %9s  time %7.1f s  exec/s %6s  %s\n' "$t" "${runs:-?}" \
-    "$(awk -v a="$start" -v b="$end" 'BEGIN{print b-a}')" "${eps:-?}" \
+  printf '%-17s runs %9s  time %7.1f s  exec/s %6s  cpu %7.1f s (%s/cpu-s)  %s\n' "$t" "${runs:-?}" \
+    "$(awk -v a="$start" -v b="$end" 'BEGIN{print b-a}')" "${eps:-?}" "$cpu" \
+    "$(awk -v r="${runs:-0}" -v c="$cpu" 'BEGIN{printf "%.0f", (c > 0 ? r / c : 0)}')" \
     "$([ $rc -eq 0 ] && echo ok || echo "FINDING (rc $rc, see $log)")" >"$B/fuzz-$t.summary"
   return $rc
 }
