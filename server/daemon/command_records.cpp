@@ -167,7 +167,10 @@ std::vector<CommandRecord> CommandRecords::newest(size_t n) const {
 void CommandRecords::persist(const json& line) {
   if (file_.empty()) return;
   try {
-    if (file_lines_ + 1 > 2 * window_ + 64) rewrite();
+    // A full window is 2 lines a record (ack, result): rewrite once about a window of commands
+    // more has been appended. At 2 x window + 64 lines it was rewritten every 32 commands, each
+    // time the whole window, fsynced: about 30 rewrites per 1000 commands, now about 1.
+    if (file_lines_ + 1 > 4 * window_ + 64) rewrite();
     append_file_synced(file_, line_text(line));
     ++file_lines_;
   } catch (const std::exception& e) {

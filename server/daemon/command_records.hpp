@@ -8,7 +8,8 @@
 // fsynced before it goes out, and a restart loads them back, so that "never executed twice"
 // survives kill -9. A command that was in flight when the server died is answered
 // "lost with the server" (failed; it is not run again). The file is bounded: rewritten with
-// the window's records when it holds more than 2 x window + 64 lines, and after a load that
+// the window's records when it holds more than 4 x window + 64 lines (a full
+// window is 2 x window: ack and result), and after a load that
 // quarantined lines (so that they are quarantined once, not at every restart).
 #pragma once
 

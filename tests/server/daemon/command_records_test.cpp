@@ -142,7 +142,7 @@ TEST(CommandRecords, ThePersistedFileIsBounded) {
   std::ifstream in(file);
   size_t lines = 0;
   for (std::string line; std::getline(in, line);) ++lines;
-  EXPECT_LE(lines, 2u * 4 + 64 + 1);
+  EXPECT_LE(lines, 4u * 4 + 64 + 1);  // 2 lines a record; rewritten past 4 x window + 64
   CommandRecords again(4, file);
   EXPECT_NE(again.find("c199"), nullptr);
   EXPECT_EQ(again.find("c0"), nullptr);
