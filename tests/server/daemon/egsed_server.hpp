@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include <chrono>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -24,6 +25,10 @@
 
 namespace sta::test {
 
+// The preamble every daemon and fault test shares.
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 
 inline std::string shipped_config(const std::string& file) {

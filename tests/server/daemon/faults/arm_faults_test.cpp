@@ -9,13 +9,10 @@
 
 #include <chrono>
 #include <regex>
+#include <sstream>
 
 namespace sta::test {
 namespace {
-
-namespace fs = std::filesystem;
-using json = nlohmann::json;
-using namespace std::chrono_literals;
 
 // The home pose's rotation (tool along base +x) at `t`, as a console's --T_base_flange.
 std::string flange_at(double x, double y, double z) {

@@ -11,11 +11,6 @@
 namespace sta::test {
 namespace {
 
-namespace fs = std::filesystem;
-using json = nlohmann::json;
-using namespace std::chrono_literals;
-using Clock = std::chrono::steady_clock;
-
 std::vector<fs::path> temporary_folders(const fs::path& archive) {
   std::vector<fs::path> out;
   for (const auto& e : fs::directory_iterator(archive))

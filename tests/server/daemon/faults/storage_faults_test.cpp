@@ -17,11 +17,6 @@
 namespace sta::test {
 namespace {
 
-namespace fs = std::filesystem;
-using json = nlohmann::json;
-using namespace std::chrono_literals;
-using Clock = std::chrono::steady_clock;
-
 struct TmpfsMount {
   fs::path dir;
   int error = 0;
