@@ -108,6 +108,9 @@ class Arm {
   virtual void stop() = 0;
   virtual void emergency_stop() = 0;
   virtual void reset_fault() = 0;  // clears a fault or a released e-stop
+  // Whether a fault code is the controller's own reaction to a lost link (it stopped the arm
+  // because our heartbeat stopped): the server may clear it once the link is back.
+  [[nodiscard]] virtual bool link_loss_fault(int code) const = 0;
 };
 
 }  // namespace sta

@@ -53,6 +53,7 @@ class CanArm final : public Arm {
   void stop() override;
   void emergency_stop() override;
   void reset_fault() override;
+  [[nodiscard]] bool link_loss_fault(int code) const override { return code == can::fault_code::heartbeat_lost; }
 
   // One ping round trip (send to ack), for the latency benchmark.
   std::chrono::nanoseconds ping();

@@ -370,13 +370,23 @@ void Daemon::worker_loop() {
     {
       std::unique_lock lock(mutex_);
       // While idle, a lost camera is re-opened every heartbeat: Status says when it is back.
+      // An arm heard again after a loss is resynchronised at once.
       const auto period = std::chrono::duration<double>(config_.heartbeat_s);
-      while (!cv_.wait_for(lock, period, [&] { return stopping_ || !queue_.empty(); }))
+      for (;;) {
+        const bool woken = cv_.wait_for(lock, period, [&] { return stopping_ || !queue_.empty() || arm_back_; });
+        if (arm_back_ && !stopping_) {
+          lock.unlock();
+          resync_arm();
+          lock.lock();
+          continue;
+        }
+        if (woken) break;
         if (camera_lost_at_) {
           lock.unlock();
           reconnect_camera();
           lock.lock();
         }
+      }
       if (queue_.empty()) return;  // stopping with nothing left
       active_ = std::move(queue_.front());
       queue_.pop_front();
@@ -452,9 +462,18 @@ void Daemon::telemetry_loop() {
     t.stamp_ns = dds::now_ns();
     telemetry_.write(t);
     lock.lock();
+    if (tel.state == ArmState::disconnected) {
+      if (!arm_lost_at_) arm_lost_at_ = std::chrono::steady_clock::now();
+    } else if (arm_lost_at_ && !arm_back_) {
+      arm_back_ = true;  // heard again: the worker resynchronises
+      cv_.notify_all();
+    }
     arm_health_ = (tel.state == ArmState::fault || tel.state == ArmState::disconnected || tel.state == ArmState::estopped)
                       ? fmt::format("{} (fault code {})", to_string(tel.state), tel.fault_code)
                       : "ok";
+    if (arm_lost_at_ && tel.state == ArmState::disconnected)
+      arm_health_ = fmt::format("disconnected: no heartbeat from the arm controller for {:.1f} s",
+                                std::chrono::duration<double>(std::chrono::steady_clock::now() - *arm_lost_at_).count());
   }
 }
 
@@ -1006,8 +1025,65 @@ Daemon::JobOutput Daemon::do_acquire(JobContext& ctx, bool hdr) {
           {path.string()}};
 }
 
+void Daemon::resync_arm() {
+  std::optional<std::chrono::steady_clock::time_point> lost_at;
+  bool estop_by_server = false;
+  {
+    std::lock_guard lock(mutex_);
+    if (!arm_back_) return;
+    lost_at = arm_lost_at_;
+    estop_by_server = arm_estop_by_server_;
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  // The state and pose of a telemetry sample sent since the link came back, not the last one
+  // before the silence (the heartbeat is heard first; a sample follows within a period).
+  ArmTelemetry tel = hw_.arm->telemetry();
+  while (tel.state != ArmState::disconnected && tel.received < t0 && std::chrono::steady_clock::now() - t0 < 2s) {
+    std::this_thread::sleep_for(5ms);
+    tel = hw_.arm->telemetry();
+  }
+  if (tel.state == ArmState::disconnected || tel.received < t0) {  // silent again: noticed again when it is back
+    std::lock_guard lock(mutex_);
+    arm_back_ = false;
+    return;
+  }
+  const double silent_s = lost_at ? std::chrono::duration<double>(t0 - *lost_at).count() : 0.0;
+  const bool latched_by_loss = (tel.state == ArmState::estopped && estop_by_server) ||
+                               (tel.state == ArmState::fault && hw_.arm->link_loss_fault(tel.fault_code));
+  const std::string found = fmt::format("{}{}", to_string(tel.state),
+                                        tel.fault_code != 0 ? fmt::format(" (fault code {})", tel.fault_code) : "");
+  std::string done = "nothing to reset";
+  bool cleared = false;
+  if (latched_by_loss) {
+    try {
+      hw_.arm->reset_fault();
+      cleared = hw_.arm->telemetry().state == ArmState::idle;
+      done = fmt::format("{} reset: {}",
+                         tel.state == ArmState::estopped ? "the emergency stop this server sent when it lost the link"
+                                                         : "the controller's link-loss fault",
+                         to_string(hw_.arm->telemetry().state));
+    } catch (const std::exception& e) {
+      done = std::string("resetting the latch the lost link left failed: ") + e.what();
+    }
+  } else if (tel.state == ArmState::fault || tel.state == ArmState::estopped) {
+    done = "not reset by the server: the lost link did not cause it";
+  }
+  {
+    std::lock_guard lock(mutex_);
+    arm_back_ = false;
+    arm_lost_at_.reset();
+    if (cleared) arm_estop_by_server_ = false;
+  }
+  const Eigen::Vector3d at = tel.T_base_flange.translation();
+  log_->warn("arm: the controller is back after {:.1f} s without its heartbeat; resynchronised in {:.0f} ms: found {}, {}; "
+             "flange at [{:.4f}, {:.4f}, {:.4f}] m",
+             silent_s, ms_since(t0), found, done, at.x(), at.y(), at.z());
+  publish_status();
+}
+
 void Daemon::move_and_settle(JobContext& ctx, const Pose& T_base_flange, double speed, double f0, double f1) {
   ctx.check_abort();
+  resync_arm();  // the link came back while this job waited: clear what its loss left first
   const Eigen::Vector3d from = hw_.arm->telemetry().T_base_flange.translation();
   const double distance = (T_base_flange.translation() - from).norm();
   ctx.progress("move", f0, fmt::format("moving {:.3f} m at {:.3f} m/s", distance, speed));
@@ -1056,6 +1132,10 @@ void Daemon::stop_after_arm_error(const ArmError& e, std::chrono::steady_clock::
         hw_.arm->stop();
         after = "the arm was stopped";
       } catch (const std::exception& stop_error) {
+        {
+          std::lock_guard lock(mutex_);
+          arm_estop_by_server_ = true;  // latched by this server: resync_arm() may clear it
+        }
         try {
           hw_.arm->emergency_stop();
           after = std::string("stop failed (") + stop_error.what() + "): emergency stop acknowledged";

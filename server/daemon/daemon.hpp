@@ -152,6 +152,12 @@ class Daemon {
   // reconnect_camera, or CameraError `disconnected` naming the camera.
   void require_camera(bool force = false);
   void note_camera_error(const CameraError& e);
+  // Worker thread only (the arm's one commander): the arm's heartbeat is heard again after a
+  // loss (the telemetry thread noticed). Clears the latch the loss left - the emergency stop
+  // this server sent because it lost the controller, or the controller's own link-loss fault -
+  // and nothing else (a collision fault or someone else's e-stop stays for the operator), then
+  // says what it found and did (Event, Status). Called while idle and before every move.
+  void resync_arm();
   void log_retake(JobContext& ctx, bool hdr, double f0, const std::string& why);
   void publish_image(const std::string& command_id, const FrameToArchive& f);
   // The typed sta_Localization sample beside the JSON result (never fails a command).
@@ -218,6 +224,12 @@ class Daemon {
   double exposure_us_ = 0.0;
   std::string camera_health_ = "ok", arm_health_ = "ok";
   std::optional<std::chrono::steady_clock::time_point> camera_lost_at_;  // worker thread
+  // The arm link: when the controller's heartbeat stopped (the telemetry thread sets it), whether
+  // it is heard again and awaits resync_arm(), and whether the server latched an emergency stop
+  // because of it (stop_after_arm_error).
+  std::optional<std::chrono::steady_clock::time_point> arm_lost_at_;
+  bool arm_back_ = false;
+  bool arm_estop_by_server_ = false;
 
   // Live frames go out from their own thread: a slow display throttles the Image writer,
   // never a job. A newer frame replaces one still waiting (the display wants the newest).

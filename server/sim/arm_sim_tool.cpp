@@ -1,7 +1,8 @@
 // `sta arm-sim --socket PATH`: the arm simulator as its own process, serving the CAN
 // protocol on a Unix SOCK_SEQPACKET socket. Any number of clients may connect; every
 // controller frame goes to all of them (a listen-only client just reads the telemetry).
-// SIGTERM or SIGINT stops it cleanly and removes the socket file.
+// SIGTERM or SIGINT stops it cleanly and removes the socket file; SIGUSR1 restores the link
+// after --fault heartbeat-loss (the controller talks again).
 #include "protocol/icd/yaml_reader.hpp"
 #include "server/tools.hpp"
 #include "simulators/arm/arm_sim.hpp"
@@ -22,7 +23,7 @@ int arm_sim_tool_main(int argc, char** argv) {
   double rate_hz = 0;
   int seed = -1;
   app.add_option("--socket", socket_path, "Unix socket path to listen on")->required();
-  app.add_option("--fault", fault_specs, "inject: no-reply, fault:CODE, heartbeat-loss, wrong-pose[:MM] (repeatable)");
+  app.add_option("--fault", fault_specs, "inject: no-reply, fault:CODE, heartbeat-loss (until SIGUSR1), wrong-pose[:MM] (repeatable)");
   app.add_option("--config", config_file, "simulator configuration YAML (config/arm/arm_sim.yaml)");
   app.add_option("--rate", rate_hz, "telemetry rate in Hz (overrides the configuration)")->check(CLI::Range(1.0, 1000.0));
   app.add_option("--seed", seed, "telemetry noise seed (overrides the configuration)")->check(CLI::NonNegativeNumber);
@@ -41,6 +42,7 @@ int arm_sim_tool_main(int argc, char** argv) {
     sigemptyset(&stop_signals);
     sigaddset(&stop_signals, SIGTERM);
     sigaddset(&stop_signals, SIGINT);
+    sigaddset(&stop_signals, SIGUSR1);  // not a stop: the silent link restored
     pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
 
     ArmSimulator sim(config);
@@ -51,7 +53,11 @@ int arm_sim_tool_main(int argc, char** argv) {
                config.heartbeat_period_s * 1e3);
     std::fflush(stdout);
     int sig = 0;
-    sigwait(&stop_signals, &sig);
+    while (sigwait(&stop_signals, &sig) == 0 && sig == SIGUSR1) {
+      sim.restore_link();
+      fmt::print("arm-sim: link restored (SIGUSR1): state {}\n", can::to_string(sim.status().state));
+      std::fflush(stdout);
+    }
     sim.stop();
     const auto st = sim.status();
     // The state and pose it ended in: what a fault test checks when the controller was silent.

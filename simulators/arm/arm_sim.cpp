@@ -139,6 +139,11 @@ void ArmSimCore::enter_fault(uint8_t code, double t, std::vector<can_frame>& out
   emit(out, can::encode(can::FaultEvent{code, WireState::fault, telemetry_seq_}));
 }
 
+void ArmSimCore::restore_link() {
+  faults_.heartbeat_loss = false;
+  status_.silent = false;
+}
+
 void ArmSimCore::on_frame(const can_frame& f, double t, std::vector<can_frame>& out) {
   step(t, out);
   try {
@@ -322,6 +327,11 @@ void ArmSimulator::stop() {
 void ArmSimulator::set_faults(const ArmSimFaults& f) {
   std::lock_guard lock(mutex_);
   core_.set_faults(f);
+}
+
+void ArmSimulator::restore_link() {
+  std::lock_guard lock(mutex_);
+  core_.restore_link();
 }
 
 Pose ArmSimulator::T_base_flange() const {

@@ -54,7 +54,7 @@ struct ArmSimFaults {
   bool no_reply = false;        // drop every command: no ack, no motion (heartbeat and telemetry go on)
   uint8_t fault_code = 0;       // non-zero: each move halts in fault with this code after fault_after_s
   double fault_after_s = 0.05;
-  bool heartbeat_loss = false;  // after accepting a move, send nothing more (no heartbeat, telemetry, acks)
+  bool heartbeat_loss = false;  // after accepting a move, send nothing more (no heartbeat, telemetry, acks) until restore_link()
   Eigen::Vector3d final_offset_m = Eigen::Vector3d::Zero();  // each move settles this far from its target
   double final_offset_deg = 0.0;                             // and rotated this much about flange z
 };
@@ -91,6 +91,9 @@ class ArmSimCore {
   [[nodiscard]] const ArmSimConfig& config() const { return config_; }
   void set_faults(const ArmSimFaults& f) { faults_ = f; }
   [[nodiscard]] const ArmSimFaults& faults() const { return faults_; }
+  // The link repaired after a heartbeat-loss fault: the controller talks again (heartbeat,
+  // telemetry, acks, in the state the silence left it in) and the next move stays audible.
+  void restore_link();
 
  private:
   void handle_move(const can::MoveCommand& m, double t, std::vector<can_frame>& out);
@@ -136,6 +139,7 @@ class ArmSimulator {
   void stop();
 
   void set_faults(const ArmSimFaults& f);
+  void restore_link();  // ArmSimCore::restore_link, thread-safe
   // The arm's true T_base_flange now (thread-safe), for the simulated camera.
   [[nodiscard]] Pose T_base_flange() const;
   [[nodiscard]] ArmSimStatus status() const;

@@ -179,5 +179,73 @@ TEST(ArmFaults, AMoveWhosePathCrossesAKeepOutZoneIsRefusedNamingTheZone) {
               refused_ms);
 }
 
+// The link back after a heartbeat loss during motion: the controller went silent after taking
+// the move (the server stopped the arm, as above), then its link is restored (SIGUSR1 to
+// arm-sim). The server hears the heartbeat again, resynchronises - it resets the emergency
+// stop it sent itself because of the loss, and nothing else - and says so; Telemetry shows the
+// arm again, Status says it is back, and the next move runs.
+TEST(ArmFaults, TheArmLinkBackAfterAHeartbeatLossIsResynchronisedAndTheNextMoveRuns) {
+  FaultyArm rig("arm-relink", 198, "heartbeat-loss");
+  Process watch({"console", "--json", "--domain", std::to_string(rig.server.domain), "watch", "--telemetry", "--duration", "300"},
+                (rig.server.dir / "watch.out").string(), (rig.server.dir / "watch.err").string());
+  const auto r = console(rig.server, {"send", "move", "--T_base_flange", flange_at(0.4, 0.15, 0.3), "--speed_m_s", "0.05"});
+  ASSERT_EQ(r.code, 1) << r.out << r.err << rig.server.log();
+  EXPECT_NE(r.j.value("error", "").find("heartbeat_lost: "), std::string::npos) << r.j.dump();
+  const json lost = wait_for_status(rig.server, "idle", "disconnected");
+  EXPECT_EQ(lost.value("arm_health", "").rfind("disconnected: no heartbeat from the arm controller for ", 0), 0u) << lost.dump();
+  // The watching console sees Telemetry saying the arm is disconnected.
+  auto telemetry_states = [&] {
+    std::vector<std::string> states;
+    std::istringstream lines(watch.out());
+    for (std::string line; std::getline(lines, line);) {
+      const json j = json::parse(line, nullptr, false);
+      if (j.is_object() && j.value("topic", "") == "telemetry") states.push_back(j.value("arm_state", ""));
+    }
+    return states;
+  };
+  ASSERT_TRUE(wait_until([&] {
+    const auto st = telemetry_states();
+    return !st.empty() && st.back() == "disconnected";
+  })) << watch.out() << watch.err();
+  const size_t before = telemetry_states().size();
+
+  rig.sim->signal(SIGUSR1);
+  const auto restored = Clock::now();
+  ASSERT_TRUE(wait_until([&] { return rig.sim->out().find("link restored") != std::string::npos; })) << rig.sim->err();
+  ASSERT_TRUE(wait_until([&] { return rig.server.log().find("arm: the controller is back after") != std::string::npos; }, kGenerous,
+                         1ms))
+      << rig.server.log();
+  const double resync_s = seconds_since(restored);
+  ASSERT_TRUE(wait_until([&] {
+    const auto st = telemetry_states();
+    return st.size() > before && st.back() == "idle";
+  })) << watch.out();
+  const double telemetry_s = seconds_since(restored);
+  const std::string log = rig.server.log();
+  EXPECT_NE(log.find("found estopped, the emergency stop this server sent when it lost the link reset: idle"), std::string::npos) << log;
+  const double server_ms = number_in(log, "resynchronised in ([0-9]+) ms");
+  const double silent_s = number_in(log, "back after ([0-9.]+) s without its heartbeat");
+  const json back = wait_for_status(rig.server, "idle", "idle");
+  EXPECT_EQ(back.value("arm_health", ""), "ok") << back.dump();
+  const double status_s = seconds_since(restored);
+
+  // The next move runs to its target (the link stays: the fault was repaired).
+  const auto t_move = Clock::now();
+  const auto next = console(rig.server, {"send", "move", "--T_base_flange", flange_at(0.4, 0.05, 0.32)});
+  EXPECT_EQ(next.code, 0) << next.out << next.err << rig.server.log();
+  const double move_s = seconds_since(t_move);
+  watch.signal(SIGTERM);
+  watch.wait(20s);
+  const std::string sim_out = rig.stop_sim();
+  EXPECT_NE(sim_out.find("final state idle"), std::string::npos) << sim_out;
+  EXPECT_NE(sim_out.find("2 moves accepted"), std::string::npos) << sim_out;
+  std::printf("FIGURE arm link back after a heartbeat loss (/proc/loadavg %s): silent %.1f s; the server resynchronised "
+              "%.0f ms after the link was restored (its own reset of the e-stop it sent: %.0f ms); Telemetry showed the arm "
+              "idle after %.0f ms, a console's Status after %.1f s; the next move ran (%.1f s)\n",
+              Process::slurp("/proc/loadavg").substr(0, 14).c_str(), silent_s, resync_s * 1e3, server_ms, telemetry_s * 1e3,
+              status_s, move_s);
+  RecordProperty("resync_ms", static_cast<int>(resync_s * 1e3));
+}
+
 }  // namespace
 }  // namespace sta::test
