@@ -12,8 +12,6 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include <cerrno>
-#include <csignal>
-#include <cstdlib>
 #include <chrono>
 #include <cstring>
 #include <ctime>
@@ -100,7 +98,7 @@ std::string camera_model_yaml(const CameraModel& c) {
 }
 
 Archive::Archive(fs::path dir, std::function<void(const std::string&)> notify)
-    : dir_(std::move(dir)), notify_(std::move(notify)), stop_in_write_(std::getenv(kStopInWriteVariable) ? std::atoi(std::getenv(kStopInWriteVariable)) : 0) {
+    : dir_(std::move(dir)), notify_(std::move(notify)) {
   std::error_code ec;
   recovery_.created = !fs::exists(dir_, ec);
   fs::create_directories(dir_, ec);
@@ -318,9 +316,8 @@ void Archive::write_unrecorded(const StagedCapture& s) {
     }, static_cast<double>(s.frames.size()));
     if (error) std::rethrow_exception(error);
     for (size_t i = 0; i < frames.size(); ++i) files[frames[i].file] = frame_files[i];
-    // Fault tests only: the writer stops (SIGSTOP) with the frames on disk and the manifest
-    // not yet, so that a kill -9 lands in the middle of the archive write every time.
-    if (stop_in_write_ > 0 && ++writes_ == stop_in_write_) ::raise(SIGSTOP);
+    const int write = ++writes_;
+    if (hooks_.frames_written) hooks_.frames_written(write);
     json manifest = json::parse(s.manifest_text);
     manifest["files"] = std::move(files);
     const std::string text = manifest.dump(2);

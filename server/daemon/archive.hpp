@@ -70,6 +70,15 @@ struct ArchiveRecovery {
   std::vector<std::string> notes;
 };
 
+// Fault injection points of the archive writer (empty: none). The production code only calls
+// them; what they do (stop the process so that a kill -9 lands there) is the fault test's,
+// configured by `sta egsed --fault stop-in-archive-write:N` (server/daemon/egsed_tool.cpp).
+struct ArchiveFaultHooks {
+  // In every capture write, with its number (1 = the first), once the frames are on disk and
+  // before the manifest is.
+  std::function<void(int capture_write)> frames_written;
+};
+
 class Archive {
  public:
   // `notify` (may be empty) hears what the operator must be told when it happens: the archive
@@ -104,6 +113,9 @@ class Archive {
   // the next capture committed), else the folder recreated under the running server.
   [[nodiscard]] std::string health() const;
 
+  // Fault injection (set before the first capture; tests only, through `sta egsed --fault`).
+  void set_fault_hooks(ArchiveFaultHooks hooks) { hooks_ = std::move(hooks); }
+
  private:
   // Runs `f`; a failure is recorded for health() and rethrown.
   template <class F>
@@ -137,13 +149,10 @@ class Archive {
   };
   std::mutex flat_mutex_;
   FlatPng flat_png_;
-  int stop_in_write_ = 0;  // the capture write (1 = the first) that stops; 0 never
-  std::atomic<int> writes_{0};
+  ArchiveFaultHooks hooks_;
+  std::atomic<int> writes_{0};  // capture writes begun, for the hooks
 };
 
-// Set in the server's environment to N (fault tests only), the archive writer stops the
-// process with SIGSTOP in its Nth capture write, after the frames and before the manifest.
-inline constexpr const char* kStopInWriteVariable = "STA_FAULT_STOP_IN_ARCHIVE_WRITE";
 
 // The camera model in the ICD's camera YAML layout (read back by load_camera_model).
 std::string camera_model_yaml(const CameraModel& c);

@@ -53,7 +53,7 @@ void Daemon::JobContext::check_abort() const {
   if (job->abort->load()) throw Aborted("aborted");
 }
 
-Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
+Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware, ArchiveFaultHooks archive_faults)
     : config_(std::move(config)),
       icd_(std::move(icd)),
       started_(std::chrono::steady_clock::now()),
@@ -75,6 +75,7 @@ Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
       peers_(config_.server_id, dds::now_ns(),
              std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                  std::chrono::duration<double>(3 * config_.heartbeat_s + 1.0))) {
+  archive_.set_fault_hooks(std::move(archive_faults));
   open_command_readers();
   const auto& rec = archive_.recovery();
   if (rec.created) log_->warn("{}", archive_.health());

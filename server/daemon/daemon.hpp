@@ -36,7 +36,8 @@ using dds::ParamError;
 
 class Daemon {
  public:
-  Daemon(DaemonConfig config, Icd icd, Hardware hardware);
+  // archive_faults: fault injection into the archive writer (fault tests only; empty: none).
+  Daemon(DaemonConfig config, Icd icd, Hardware hardware, ArchiveFaultHooks archive_faults = {});
   ~Daemon();
   Daemon(const Daemon&) = delete;
   Daemon& operator=(const Daemon&) = delete;

@@ -1,6 +1,7 @@
 // `sta-egsed --config FILE`: the EGSE server. Exit status: 0 after a clean shutdown (shutdown
 // command, SIGTERM or SIGINT), 2 for a configuration error (the message names the key), 1
-// when a device cannot be brought up or the server fails.
+// when a device cannot be brought up or the server fails. `--fault` is for the fault tests
+// (tests/server/daemon/faults/): it injects a fault, said loudly at start.
 #include "protocol/icd/icd_loader.hpp"
 #include "server/daemon/daemon.hpp"
 #include "server/daemon/peers.hpp"
@@ -24,8 +25,31 @@ extern "C" void on_terminate(int) { g_stop.store(true); }
 int egsed_tool_main(int argc, char** argv) {
   CLI::App app{"STA EGSE server: drives the camera and the arm, serves the consoles over DDS"};
   std::string config_file;
+  std::vector<std::string> fault_specs;
   app.add_option("--config", config_file, "daemon configuration (YAML)")->required();
+  app.add_option("--fault", fault_specs,
+                 "fault tests only: stop-in-archive-write:N (SIGSTOP in the Nth capture write, frames on disk and "
+                 "the manifest not yet, so that a kill -9 lands there)");
   CLI11_PARSE(app, argc, argv);
+  daemon::ArchiveFaultHooks archive_faults;
+  for (const auto& spec : fault_specs) {
+    const std::string prefix = "stop-in-archive-write:";
+    int n = 0;
+    try {
+      size_t used = 0;
+      n = spec.rfind(prefix, 0) == 0 ? std::stoi(spec.substr(prefix.size()), &used) : 0;
+      if (used != spec.size() - prefix.size()) n = 0;
+    } catch (const std::exception&) {
+      n = 0;
+    }
+    if (n < 1) {
+      fmt::print(stderr, "sta-egsed: --fault '{}': expected stop-in-archive-write:N with N >= 1\n", spec);
+      return 2;
+    }
+    archive_faults.frames_written = [n](int write) {
+      if (write == n) ::raise(SIGSTOP);
+    };
+  }
 
   daemon::DaemonConfig config;
   Icd icd;
@@ -55,7 +79,8 @@ int egsed_tool_main(int argc, char** argv) {
       return 1;
     }
     auto hw = daemon::make_hardware(config, icd);
-    daemon::Daemon server(config, icd, std::move(hw));
+    if (archive_faults.frames_written) fmt::print(stderr, "sta-egsed: FAULT INJECTION ON: {}\n", fault_specs.back());
+    daemon::Daemon server(config, icd, std::move(hw), std::move(archive_faults));
     server.run(g_stop);
     return 0;
   } catch (const ConfigError& e) {

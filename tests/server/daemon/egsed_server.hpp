@@ -66,12 +66,11 @@ struct Server {
     config = dir / "egsed.yaml";
     std::ofstream(config) << y;
   }
-  // `env`: variables set for this server process only (the fault hooks).
-  void start(const std::map<std::string, std::string>& env = {}) {
-    for (const auto& [k, v] : env) setenv(k.c_str(), v.c_str(), 1);
-    proc = std::make_unique<Process>(std::vector<std::string>{"egsed", "--config", config.string()},
-                                     (dir / "egsed.out").string(), (dir / "egsed.err").string());
-    for (const auto& [k, v] : env) unsetenv(k.c_str());
+  // `args`: more `sta egsed` options (the fault injection: --fault SPEC).
+  void start(const std::vector<std::string>& args = {}) {
+    std::vector<std::string> argv = {"egsed", "--config", config.string()};
+    argv.insert(argv.end(), args.begin(), args.end());
+    proc = std::make_unique<Process>(argv, (dir / "egsed.out").string(), (dir / "egsed.err").string());
   }
   [[nodiscard]] std::string log() const { return Process::slurp((dir / "egsed.err").string()); }
   // Rewrites the configuration: every match of `pattern` becomes `replacement` (one at least).

@@ -2,7 +2,7 @@
 // middle of a sequence: after the restart the state is recovered, `sta archive verify` proves
 // every capture whole and indexed, and the console that was waiting gets a clear "lost with
 // the server" (never silence); the lost command is answered so, and never run again.
-#include "server/daemon/archive.hpp"
+#include "protocol/dds/messages.hpp"
 #include "tests/server/daemon/egsed_server.hpp"
 
 #include <chrono>
@@ -78,7 +78,7 @@ TEST(ServerFaults, KillNineDuringAnAcquisitionIsRecoveredAndTheWaitingConsoleTol
 // bracket's frames on disk and its manifest not yet, and the kill lands there.
 TEST(ServerFaults, KillNineDuringTheArchiveWriteLeavesNoHalfCaptureAfterRestart) {
   Server s("kill-write", 212);
-  s.start({{daemon::kStopInWriteVariable, "1"}});
+  s.start({"--fault", "stop-in-archive-write:1"});
   Process c({"console", "--json", "--domain", std::to_string(s.domain), "send", "acquire_hdr", "--id", "kw:1", "--timeout", "600"},
             (s.dir / "kw.out").string(), (s.dir / "kw.err").string());
   ASSERT_TRUE(wait_until([&] { return process_state(s.proc->pid()) == 'T'; }, 120s, 10ms)) << s.log();
@@ -121,7 +121,7 @@ TEST(ServerFaults, KillNineDuringTheArchiveWriteLeavesNoHalfCaptureAfterRestart)
 // at scale 0.25 a bracket takes about 50 ms, too short to hit by watching the log.
 TEST(ServerFaults, KillNineInTheMiddleOfASequence) {
   Server s("kill-sequence", 213);
-  s.start({{daemon::kStopInWriteVariable, "3"}});
+  s.start({"--fault", "stop-in-archive-write:3"});
   const fs::path sequence = s.dir / "sequence.yaml";
   std::ofstream(sequence) << "name: kill_mid_sequence\nstop_on_failure: true\nsetup:\n  - {name: alive, command: ping, timeout_s: 30}\n"
                              "steps:\n"
