@@ -1,7 +1,8 @@
 // `sta sim-gige --arm-socket PATH`: the simulated GigE Vision camera as its own process. It
 // serves renders of the simulated world, seen from the pose of a running `sta arm-sim`, as a
 // GigE Vision device on 127.0.0.1 (Aravis's fake GigE camera), so that AravisCamera drives it
-// exactly as it drives the bench camera. SIGTERM or SIGINT stops it cleanly.
+// exactly as it drives the bench camera. SIGTERM or SIGINT stops it cleanly; SIGUSR1 repairs
+// the injected faults (--miss-exposure-after, --stuck-exposure-after).
 #include "drivers/arm/can_arm.hpp"
 #include "drivers/arm/can_transport.hpp"
 #include "protocol/icd/yaml_reader.hpp"
@@ -50,6 +51,10 @@ int sim_gige_tool_main(int argc, char** argv) {
                  "fault injection: the first ExposureTime change at or after this frame is acknowledged but not applied "
                  "(frames keep the previous exposure until the next change)")
       ->check(CLI::Range(0, 1 << 30));
+  app.add_option("--stuck-exposure-after", options.stuck_exposure_after,
+                 "fault injection: from this frame on the sensor applies no ExposureTime change (acknowledged, read "
+                 "back, never applied) until SIGUSR1 repairs it")
+      ->check(CLI::Range(0, 1 << 30));
   CLI11_PARSE(app, argc, argv);
 
   try {
@@ -72,6 +77,7 @@ int sim_gige_tool_main(int argc, char** argv) {
     sigemptyset(&stop_signals);
     sigaddset(&stop_signals, SIGTERM);
     sigaddset(&stop_signals, SIGINT);
+    sigaddset(&stop_signals, SIGUSR1);  // not a stop: the injected faults repaired
     pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
 
     gige::GigeWorld world = gige::make_gige_world(world_request);
@@ -91,7 +97,11 @@ int sim_gige_tool_main(int argc, char** argv) {
                arm_socket);
     std::fflush(stdout);
     int sig = 0;
-    sigwait(&stop_signals, &sig);
+    while (sigwait(&stop_signals, &sig) == 0 && sig == SIGUSR1) {
+      camera.clear_faults();
+      fmt::print("sim-gige: faults cleared (SIGUSR1): exposures applied again\n");
+      std::fflush(stdout);
+    }
     camera.stop();
     arm.disconnect();
     const auto st = camera.stats();

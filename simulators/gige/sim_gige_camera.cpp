@@ -234,6 +234,11 @@ void SimGigeCamera::worker_loop() {
   }
 }
 
+void SimGigeCamera::clear_faults() {
+  std::lock_guard lock(mutex_);
+  faults_cleared_ = true;  // fill() then exposes every frame at the register's value
+}
+
 void SimGigeCamera::fill_trampoline(ArvBuffer* buffer, void* self, unsigned exposure_us, unsigned gain_raw,
                                     unsigned pixel_format) {
   static_cast<SimGigeCamera*>(self)->fill(buffer, exposure_us, gain_raw, pixel_format);
@@ -267,12 +272,14 @@ void SimGigeCamera::fill(ArvBuffer* buffer, unsigned exposure_us, unsigned gain_
     stats_.max_fill_wait_ms = std::max(stats_.max_fill_wait_ms, ms_since(t0));
     r = latest_;
     frame_index = frame_index_++;
-    if (options_.miss_exposure_after >= 0) {
+    if ((options_.miss_exposure_after >= 0 || options_.stuck_exposure_after >= 0) && !faults_cleared_) {
       const bool changed = exposure_us != register_exposure_us_;
-      const bool miss = changed && !exposure_missed_ && frame_index > 0 &&
+      const bool stuck = options_.stuck_exposure_after >= 0 && frame_index > 0 &&
+                         frame_index >= static_cast<uint64_t>(options_.stuck_exposure_after);
+      const bool miss = changed && !exposure_missed_ && frame_index > 0 && options_.miss_exposure_after >= 0 &&
                         frame_index >= static_cast<uint64_t>(options_.miss_exposure_after);
       if (miss) exposure_missed_ = true;  // once
-      if (changed && !miss) sensor_exposure_us_ = exposure_us;
+      if (changed && !miss && !stuck) sensor_exposure_us_ = exposure_us;
       register_exposure_us_ = exposure_us;
       if (sensor_exposure_us_ != exposure_us) ++stats_.missed_exposure_frames;
       exposure_us = sensor_exposure_us_;

@@ -71,6 +71,10 @@ struct SimGigeOptions {
   // `miss_exposure_after` (-1: never) is not applied by the sensor (the write was acknowledged
   // and reads back): frames keep the exposure before it until ExposureTime changes again.
   int miss_exposure_after = -1;
+  // Fault injection: from frame `stuck_exposure_after` (-1: never) on, the sensor applies no
+  // ExposureTime change at all (each write is acknowledged and reads back; the frames keep the
+  // exposure they had), until clear_faults(): a sensor stuck for good, not once.
+  int stuck_exposure_after = -1;
 };
 
 
@@ -98,6 +102,9 @@ class SimGigeCamera {
   void start();
   void stop();
   [[nodiscard]] SimGigeStats stats() const;
+  // The camera repaired in the field (thread-safe): the injected exposure faults end, and the
+  // next frame is exposed as ExposureTime says; the connection is untouched.
+  void clear_faults();
 
  private:
   struct Render {
@@ -130,6 +137,7 @@ class SimGigeCamera {
   // is applied (they differ while a missed change holds).
   unsigned register_exposure_us_ = 0, sensor_exposure_us_ = 0;
   bool exposure_missed_ = false;
+  bool faults_cleared_ = false;
   SimGigeStats stats_;
   bool warned_format_ = false;
 

@@ -279,5 +279,55 @@ TEST(CameraFaults, AnExposureTheCameraDidNotApplyIsCaughtFromTheFrameAndRetakenO
               why.c_str(), archived.size(), command_s, seconds_since(t_test));
 }
 
+// An exposure stuck for good (sim-gige --stuck-exposure-after: from frame 2 on the sensor
+// applies no ExposureTime change, each write acknowledged and read back): the first bracket
+// fails `exposure not applied`, the retake on the re-opened camera fails the same way, the
+// command fails with that typed error, nothing is archived and Status names the camera fault.
+// The camera repaired (SIGUSR1 to sim-gige: the fault ends, the connection untouched), the next
+// bracket is archived whole on the first take and Status says the camera is ok.
+TEST(CameraFaults, AnExposureStuckForGoodFailsTypedAfterOneRetakeArchivesNothingAndWorksOnceRepaired) {
+  const auto t_test = std::chrono::steady_clock::now();
+  GigeRelay relay({});
+  relay.start();
+  AravisBenchOptions o = bench_options("camfault-stuck", 197, 20);
+  o.gige_args = {"--frame-info", "--stuck-exposure-after", "2"};
+  AravisBench bench(o);
+  bench.start();
+  const auto t_cmd = std::chrono::steady_clock::now();
+  const ConsoleRun failed = acquire_hdr(bench, 150);
+  const double command_s = seconds_since(t_cmd);
+  ASSERT_EQ(failed.j.value("outcome", ""), "failed") << failed.out << bench.logs();
+  const std::string error = failed.j.value("error", "");
+  EXPECT_EQ(error.rfind("exposure not applied: ", 0), 0u) << error;
+  EXPECT_NE(error.find("(after 1 retake on a re-opened camera)"), std::string::npos) << error;
+  EXPECT_EQ(failed.j.value("archive_path", ""), "");
+  expect_archive_holds(bench.archive(), {});
+  // Both takes failed the same way (the first one is logged with its retake).
+  EXPECT_NE(bench.egsed_log().find("bracket failed (exposure not applied: "), std::string::npos) << bench.logs();
+  json st;
+  EXPECT_TRUE(wait_until([&] {
+    st = bench.console({"status"}, 60s).j;
+    return st.is_object() && st.value("camera_health", "").rfind("exposure not applied: ", 0) == 0;
+  })) << st.dump();
+  const std::string health = st.value("camera_health", "");
+
+  bench.gige().signal(SIGUSR1);
+  ASSERT_TRUE(wait_until([&] { return bench.gige().out().find("faults cleared") != std::string::npos; })) << bench.logs();
+  const auto t_fixed = std::chrono::steady_clock::now();
+  const ConsoleRun ok = acquire_hdr(bench, 150);
+  const double fixed_to_archived_s = seconds_since(t_fixed);
+  ASSERT_EQ(ok.j.value("outcome", ""), "succeeded") << ok.out << bench.logs();
+  EXPECT_EQ(ok.j["result"].value("camera_retries", -1), 0);
+  expect_archive_holds(bench.archive(), {folder_of(ok.j)});
+  EXPECT_TRUE(wait_until([&] {
+    st = bench.console({"status"}, 60s).j;
+    return st.is_object() && st.value("camera_health", "") == "ok";
+  })) << st.dump();
+  std::printf("camera fault: exposure stuck for good: answered `%s` after %.1f s, archive empty, Status camera_health "
+              "`%s`; repaired: next bracket archived whole on the first take %.1f s later; test %.1f s\n",
+              error.c_str(), command_s, health.substr(0, 80).c_str(), fixed_to_archived_s, seconds_since(t_test));
+  RecordProperty("stuck_failed_ms", static_cast<int>(command_s * 1e3));
+}
+
 }  // namespace
 }  // namespace sta::test
