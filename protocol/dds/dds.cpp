@@ -60,6 +60,10 @@ Qos& Qos::keep_all() {
   dds_qset_history(qos_, DDS_HISTORY_KEEP_ALL, 0);
   return *this;
 }
+Qos& Qos::lifespan(std::chrono::nanoseconds d) {
+  dds_qset_lifespan(qos_, d.count());
+  return *this;
+}
 Qos& Qos::ignore_local() {
   dds_qset_ignorelocal(qos_, DDS_IGNORELOCAL_PARTICIPANT);
   return *this;

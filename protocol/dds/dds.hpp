@@ -76,6 +76,9 @@ class Qos {
   Qos& transient_local();
   Qos& keep_last(int depth);
   Qos& keep_all();
+  // Samples expire this long after they were written: dropped from the writer's history
+  // (never sent to a reader that matches later) and from readers' caches.
+  Qos& lifespan(std::chrono::nanoseconds d);
   // A reader that does not receive what its own participant writes (a server looking for
   // other servers on its own Status topic).
   Qos& ignore_local();

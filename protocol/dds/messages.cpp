@@ -180,10 +180,15 @@ STA_DDS_CONVERSIONS(Image)
 
 // ---- QoS (docs/protocol.md) ---------------------------------------------------------------
 
-// Command: reliable so no command is lost; volatile because a command sent before the
-// server exists must not run when it starts later; keep-last 64 absorbs a burst from
-// many consoles while the server's reader thread drains it within milliseconds.
-Qos TopicTraits<Command>::qos() { return std::move(Qos().reliable().volatile_durability().keep_last(64)); }
+// Command: reliable so no command is lost; transient-local with a bounded history (keep-last
+// 64, which also absorbs a burst from many consoles) and a lifespan, so that a command written
+// while the link to the server was cut past the participant lease (the server's reader gone
+// from the writer's matches) is delivered when the server matches again, and a command older
+// than kCommandLifespan never reaches a server that joins late. The server deduplicates ids
+// (persisted) and ignores the same write delivered again (its sent_ns), so it runs once.
+Qos TopicTraits<Command>::qos() {
+  return std::move(Qos().reliable().transient_local().keep_last(64).lifespan(kCommandLifespan));
+}
 
 // Answers: reliable + transient-local with a deep keep-last history, so a console that
 // starts (or restarts) after its command was answered still collects the answer.

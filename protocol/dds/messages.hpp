@@ -6,6 +6,7 @@
 #include "protocol/dds/sta.h"
 
 #include <array>
+#include <chrono>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -149,6 +150,10 @@ struct Image {
 
 // Depth of the answer histories kept for consoles that (re)connect late.
 inline constexpr int kAnswerHistory = 256;
+// How long a command may wait to be delivered (a link cut, a server restarting): the Command
+// writer's history keeps it that long for a server that matches again (QoS lifespan), and a
+// server refuses one older than that (by its sent_ns) as expired instead of running it late.
+inline constexpr std::chrono::seconds kCommandLifespan{30};
 inline constexpr int kEventHistory = 200;
 
 // A C sample that points into the C++ message it was made from (valid while that lives).

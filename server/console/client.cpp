@@ -52,7 +52,7 @@ std::optional<uint32_t> parse_domain_id(const std::string& text) {
 int Outcome::exit_code() const {
   if (interrupted) return kInterrupted;
   if (lost && !(ack && (!ack->accepted || result))) return kLost;
-  if (timed_out || !ack) return kTimeout;
+  if (expired || timed_out || !ack) return kTimeout;
   if (!ack->accepted) return kRejected;
   if (!result) return kSucceeded;  // only the ack was asked for
   if (result->outcome == dds::Outcome::succeeded) return kSucceeded;
@@ -64,6 +64,7 @@ nlohmann::json Outcome::to_json() const {
   nlohmann::json j = {{"command_id", command_id}, {"elapsed_s", elapsed_s}, {"timed_out", timed_out}};
   if (interrupted) j["interrupted"] = true;
   if (lost) j["lost"] = *lost;
+  if (expired) j["expired"] = *expired;
   if (ack)
     j["ack"] = {{"accepted", ack->accepted}, {"reason", ack->reason}, {"queue_position", ack->queue_position},
                 {"duplicate", ack->duplicate}};
@@ -81,6 +82,9 @@ nlohmann::json Outcome::to_json() const {
   } else if (lost) {
     j["outcome"] = "lost";
     j["error"] = *lost;
+  } else if (expired) {
+    j["outcome"] = "expired";
+    j["error"] = *expired;
   }
   return j;
 }
@@ -164,26 +168,39 @@ std::string Client::send(const std::string& kind, const nlohmann::json& params, 
   c.params_json = params.dump(-1, ' ', false, kReplaceInvalidUtf8);
   c.sent_ns = dds::now_ns();
   c.server_id = server_id_;
-  sent_ns_[c.command_id] = c.sent_ns;
-  seen_acks_.erase(c.command_id);
-  seen_results_.erase(c.command_id);
   if (const auto why = cannot_command()) throw std::runtime_error("sta-console: " + *why);
+  track(c.command_id) = Tracked{c.sent_ns, {}, {}};  // a new send: earlier answers to the id are not its
   commands_->write(c);
   return c.command_id;
 }
 
+Client::Tracked& Client::track(const std::string& command_id) {
+  auto [it, inserted] = tracked_.try_emplace(command_id);
+  if (inserted) {
+    tracked_order_.push_back(command_id);
+    while (tracked_.size() > kTrackedCommands) {
+      tracked_.erase(tracked_order_.front());
+      tracked_order_.pop_front();
+    }
+  }
+  return tracked_.at(command_id);
+}
+
 void Client::drain() {
-  auto answers_this_send = [&](const std::string& id, bool duplicate, int64_t stamp_ns) {
-    const auto sent = sent_ns_.find(id);
-    return sent == sent_ns_.end() || duplicate || stamp_ns >= sent->second;
+  // Only answers to the commands tracked are kept (every console hears every answer on the
+  // domain); the first that answers this send counts.
+  auto answers_this_send = [](const Tracked& t, bool duplicate, int64_t stamp_ns) {
+    return t.sent_ns == 0 || duplicate || stamp_ns >= t.sent_ns;
   };
   const int64_t now = dds::now_ns();
   for (auto& a : acks_.take(256))
-    if (!seen_acks_.count(a.command_id) && answers_this_send(a.command_id, a.duplicate, a.stamp_ns))
-      seen_acks_.emplace(a.command_id, Received<dds::CommandAck>{a, now});  // the first ack counts
+    if (const auto it = tracked_.find(a.command_id);
+        it != tracked_.end() && !it->second.ack && answers_this_send(it->second, a.duplicate, a.stamp_ns))
+      it->second.ack = Received<dds::CommandAck>{a, now};
   for (auto& r : results_.take(256))
-    if (!seen_results_.count(r.command_id) && answers_this_send(r.command_id, r.duplicate, r.finished_ns))
-      seen_results_.emplace(r.command_id, Received<dds::CommandResult>{r, now});
+    if (const auto it = tracked_.find(r.command_id);
+        it != tracked_.end() && !it->second.result && answers_this_send(it->second, r.duplicate, r.finished_ns))
+      it->second.result = Received<dds::CommandResult>{r, now};
   for (auto& s : status_.take(16)) heard(s);
 }
 
@@ -193,15 +210,19 @@ Outcome Client::await(const std::string& command_id, std::chrono::milliseconds t
   o.command_id = command_id;
   const auto t0 = std::chrono::steady_clock::now();
   const auto deadline = t0 + timeout;
+  track(command_id);  // a `result ID` of a command this console did not send: its answers are kept from now
   for (;;) {
     drain();
-    if (auto a = seen_acks_.find(command_id); a != seen_acks_.end()) {
-      o.ack = a->second.message;
-      o.ack_received_ns = a->second.received_ns;
+    const auto it = tracked_.find(command_id);
+    if (it == tracked_.end()) break;  // forgotten: more than kTrackedCommands sent meanwhile (cannot happen in one await)
+    const Tracked& t = it->second;
+    if (t.ack) {
+      o.ack = t.ack->message;
+      o.ack_received_ns = t.ack->received_ns;
     }
-    if (auto r = seen_results_.find(command_id); r != seen_results_.end()) {
-      o.result = r->second.message;
-      o.result_received_ns = r->second.received_ns;
+    if (t.result) {
+      o.result = t.result->message;
+      o.result_received_ns = t.result->received_ns;
     }
     const bool done = o.ack && (!o.ack->accepted || !wait_result || o.result);
     const auto now = std::chrono::steady_clock::now();
@@ -210,7 +231,19 @@ Outcome Client::await(const std::string& command_id, std::chrono::milliseconds t
       o.interrupted = true;
       break;
     }
-    if (const auto limit = lost_after(); limit && now - std::max(last_heartbeat_, t0) > *limit) {
+    // Sent by this console and not acknowledged: it waits in the writer's history, for a server
+    // to match again, until its lifespan is over (and a little more: the server's clock decides).
+    if (t.sent_ns != 0 && !o.ack) {
+      const double age_s = static_cast<double>(dds::now_ns() - t.sent_ns) / 1e9;
+      const double limit_s = static_cast<double>(dds::kCommandLifespan.count()) + 1.0;
+      if (age_s > limit_s) {
+        o.expired = fmt::format("not delivered: no server acknowledged it in the {} s a command may wait to be delivered "
+                                "(no heartbeat from {} for {:.1f} s); it will not run",
+                                dds::kCommandLifespan.count(), last_status_ ? last_status_->server_id : std::string("a server"),
+                                std::chrono::duration<double>(now - std::max(last_heartbeat_, t0)).count());
+        break;
+      }
+    } else if (const auto limit = lost_after(); limit && now - std::max(last_heartbeat_, t0) > *limit) {
       o.lost = fmt::format("lost with the server: no heartbeat from {} for {:.1f} s ({} periods of {:.1f} s); "
                            "the command's fate is unknown until it restarts (`sta-console result {}`)",
                            last_status_ ? last_status_->server_id : std::string("the server"),
@@ -222,14 +255,14 @@ Outcome Client::await(const std::string& command_id, std::chrono::milliseconds t
     // them all, so this sleeps until the next answer arrives (bounded for the deadline).
     answers_.wait(std::min<std::chrono::nanoseconds>(deadline - now, 200ms));
   }
-  o.timed_out = !(o.ack && (!o.ack->accepted || !wait_result || o.result)) && !o.interrupted && !o.lost;
+  o.timed_out = !(o.ack && (!o.ack->accepted || !wait_result || o.result)) && !o.interrupted && !o.lost && !o.expired;
   o.elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return o;
 }
 
 int64_t Client::sent_ns(const std::string& command_id) const {
-  const auto it = sent_ns_.find(command_id);
-  return it == sent_ns_.end() ? 0 : it->second;
+  const auto it = tracked_.find(command_id);
+  return it == tracked_.end() ? 0 : it->second.sent_ns;
 }
 
 std::optional<dds::Status> Client::latest_status(std::chrono::milliseconds timeout) {

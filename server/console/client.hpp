@@ -8,6 +8,8 @@
 
 #include <atomic>
 #include <chrono>
+#include <deque>
+#include <map>
 #include <optional>
 #include <set>
 #include <string>
@@ -44,6 +46,9 @@ struct Outcome {
   bool interrupted = false;  // the wait was cut short by the caller (a signal)
   // The server's heartbeat stopped while this console waited: it died, or its link did.
   std::optional<std::string> lost;
+  // No server acknowledged the command before its lifespan (dds::kCommandLifespan) ran out:
+  // it was never delivered, and no server will run it now (why, in words).
+  std::optional<std::string> expired;
   double elapsed_s = 0.0;
   int64_t ack_received_ns = 0, result_received_ns = 0;  // wall clock when this console got them
   [[nodiscard]] int exit_code() const;
@@ -77,11 +82,17 @@ class Client {
   std::string send(const std::string& kind, const nlohmann::json& params, const std::string& command_id = "");
   // Waits for the ack, then (when accepted and wait_result) for the result; returns early when
   // *interrupted becomes true, or when the server's heartbeat stops: kLostHeartbeats of the
-  // periods its Status states (heartbeat_s) without a Status end the wait as lost instead of
-  // waiting out the whole timeout.
+  // periods its Status states (heartbeat_s) without a Status end the wait for an accepted
+  // command as lost instead of waiting out the whole timeout. A command this console sent that
+  // no server has acknowledged yet is not lost with a server: it waits in the Command writer's
+  // history for a server to match again (a link back, a restart), so the wait goes on until
+  // that history lets it go (its lifespan: `expired`) or the timeout.
   Outcome await(const std::string& command_id, std::chrono::milliseconds timeout, bool wait_result = true,
                 const std::atomic<bool>* interrupted = nullptr);
   static constexpr int kLostHeartbeats = 5;
+  // The commands whose answers this console keeps (sent or awaited), newest; older ones are
+  // forgotten, so a console that runs for weeks holds a bounded record.
+  static constexpr size_t kTrackedCommands = 1024;
 
   std::optional<dds::Status> latest_status(std::chrono::milliseconds timeout);
   // Wall clock at which this console sent command_id (0 if it did not).
@@ -109,11 +120,18 @@ class Client {
     M message;
     int64_t received_ns;
   };
-  std::map<std::string, Received<dds::CommandAck>> seen_acks_;
-  std::map<std::string, Received<dds::CommandResult>> seen_results_;
-  // When this console sent an id: answers older than the send (the transient-local history of
-  // an earlier execution under the same id) are not the answer to this send.
-  std::map<std::string, int64_t> sent_ns_;
+  // A command this console sent or awaits, and its answers as they came. sent_ns: when this
+  // console sent it (0: not sent by it, `result ID`); answers older than the send (the
+  // transient-local history of an earlier execution under the same id) are not its answers.
+  struct Tracked {
+    int64_t sent_ns = 0;
+    std::optional<Received<dds::CommandAck>> ack;
+    std::optional<Received<dds::CommandResult>> result;
+  };
+  // Starts tracking (or refreshes) an id; forgets the oldest past kTrackedCommands.
+  Tracked& track(const std::string& command_id);
+  std::map<std::string, Tracked> tracked_;
+  std::deque<std::string> tracked_order_;  // ids, oldest first
   std::optional<dds::Status> last_status_;
   std::string server_id_;
   std::set<std::string> servers_heard_;  // every server_id whose Status reached this console

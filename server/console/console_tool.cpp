@@ -48,6 +48,10 @@ void print_outcome(const console::Outcome& o, bool as_json) {
     fmt::print("{}: {}\n", o.command_id, *o.lost);
     return;
   }
+  if (o.expired) {
+    fmt::print("{}: {}\n", o.command_id, *o.expired);
+    return;
+  }
   if (o.timed_out && !o.ack) {
     fmt::print("{}: no acknowledgement (timeout)\n", o.command_id);
     return;

@@ -168,7 +168,7 @@ std::string check_bound(const std::string& what, const json& error, const ErrorB
 // check_outcome, then the server's state after the step.
 std::string evaluate(const Step& step, const Outcome& o, Client& client, StepReport& rep) {
   std::string msg = check_outcome(step, o, rep);
-  if (o.timed_out || o.lost) return msg;
+  if (o.timed_out || o.lost || o.expired) return msg;
   if (!step.expect.status_state.empty()) {
     // The state after the step: wait (bounded) for the server to report it.
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);

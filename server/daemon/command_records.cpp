@@ -53,6 +53,10 @@ dds::CommandResult result_from(const json& j) {
   return r;
 }
 
+json ack_line(const dds::CommandAck& a, int64_t command_sent_ns) {
+  return {{"ack", ack_json(a)}, {"command_sent_ns", command_sent_ns}};
+}
+
 std::string line_text(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace) + "\n"; }
 
 }  // namespace
@@ -76,6 +80,7 @@ void CommandRecords::load() {
         const auto a = ack_from(j["ack"]);
         auto [it, inserted] = records_.try_emplace(a.command_id);
         it->second.ack = a;
+        it->second.command_sent_ns = j.value("command_sent_ns", int64_t{0});
         if (inserted) order_.push_back(a.command_id);
       } else if (j.contains("result")) {
         const auto r = result_from(j["result"]);
@@ -141,10 +146,11 @@ const CommandRecord* CommandRecords::find(const std::string& command_id) const {
   return it == records_.end() ? nullptr : &it->second;
 }
 
-void CommandRecords::add(const dds::CommandAck& ack) {
-  persist({{"ack", ack_json(ack)}});
+void CommandRecords::add(const dds::CommandAck& ack, int64_t command_sent_ns) {
+  persist(ack_line(ack, command_sent_ns));
   auto [it, inserted] = records_.try_emplace(ack.command_id);
   it->second.ack = ack;
+  it->second.command_sent_ns = command_sent_ns;
   if (inserted) order_.push_back(ack.command_id);
   forget_oldest();
 }
@@ -181,7 +187,7 @@ void CommandRecords::rewrite() {
   for (const auto& id : order_) {
     const auto it = records_.find(id);
     if (it == records_.end()) continue;
-    text += line_text({{"ack", ack_json(it->second.ack)}});
+    text += line_text(ack_line(it->second.ack, it->second.command_sent_ns));
     if (it->second.result) text += line_text({{"result", result_json(*it->second.result)}});
   }
   write_file_atomic(file_, text);

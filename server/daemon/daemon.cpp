@@ -201,6 +201,19 @@ std::optional<std::string> Daemon::refused_by_role(dds::Role role, const std::st
 
 void Daemon::handle(const dds::Command& c, dds::Role role) {
   if (!c.server_id.empty() && c.server_id != config_.server_id) return;  // another server's: not ours to answer
+  {
+    std::unique_lock lock(mutex_);
+    if (const CommandRecord* rec = records_.find(c.command_id); rec && c.sent_ns != 0 && rec->command_sent_ns == c.sent_ns) {
+      // The same write again: the console's Command history, delivered when our reader matched
+      // it again (a link back, a restart). It was answered, and the answers are in their own
+      // history: nothing to run or to say.
+      lock.unlock();
+      log_->info("command {} from {}: the same write delivered again (the console's history after a new match): "
+                 "answered before, ignored",
+                 c.command_id, c.console_id);
+      return;
+    }
+  }
   log_->info("command {} from {} ({}): {} {}", c.command_id, c.console_id, dds::role_name(role), c.kind, c.params_json);
   if (c.command_id.empty()) {
     log_->warn("command without command_id from '{}' ignored: nothing can answer it", c.console_id);
@@ -215,6 +228,12 @@ void Daemon::handle(const dds::Command& c, dds::Role role) {
       return;
     }
   }
+  // A command that waited longer than its lifespan to arrive (a console whose clock is behind,
+  // a DDS without lifespan QoS) is refused, not run late.
+  if (const int64_t age_ns = dds::now_ns() - c.sent_ns; c.sent_ns > 0 && age_ns > std::chrono::nanoseconds(dds::kCommandLifespan).count())
+    return reject(c, fmt::format("expired: written {:.1f} s ago by the console's clock, past the {} s a command may wait to be "
+                                 "delivered; not run (send it again to run it)",
+                                 static_cast<double>(age_ns) / 1e9, dds::kCommandLifespan.count()));
   const dds::CommandSpec* spec = dds::find_command(c.kind);
   if (spec == nullptr) return reject(c, "unknown command kind '" + c.kind + "' (known: " + dds::known_kinds() + ")");
   if (const auto why = refused_by_role(role, c.kind)) return reject(c, *why);
@@ -300,7 +319,7 @@ void Daemon::reject(const dds::Command& c, const std::string& reason) {
   dds::CommandAck ack{c.command_id, c.console_id, c.kind, false, reason, -1, false, dds::now_ns()};
   {
     std::lock_guard lock(mutex_);
-    if (!c.command_id.empty()) records_.add(ack);
+    if (!c.command_id.empty()) records_.add(ack, c.sent_ns);
   }
   log_->warn("command {} rejected: {}", c.command_id, reason);
   acks_.write(ack);
@@ -310,7 +329,7 @@ dds::CommandAck Daemon::accept(const dds::Command& c, int32_t position) {
   dds::CommandAck ack{c.command_id, c.console_id, c.kind, true, "", position, false, dds::now_ns()};
   {
     std::lock_guard lock(mutex_);
-    records_.add(ack);
+    records_.add(ack, c.sent_ns);
   }
   acks_.write(ack);
   return ack;

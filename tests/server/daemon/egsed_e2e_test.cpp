@@ -555,9 +555,11 @@ TEST(Egsed, CommandRecordsSurviveKillNine) {
   s.start();
   const auto first = console(s, {"send", "acquire", "--exposure_us", "500", "--id", "persist:1"});
   ASSERT_EQ(first.code, 0) << first.out << first.err << s.log();
+  Watcher watch(s, "p2-watch");
   Process c({"console", "--json", "--domain", std::to_string(s.domain), "send", "acquire_hdr", "--id", "persist:2"},
             (s.dir / "p2.out").string(), (s.dir / "p2.err").string());
-  EXPECT_TRUE(wait_until([&] { return s.log().find("command persist:2 from") != std::string::npos; }, 60s)) << s.log();
+  // Killed once it runs: its accepted record is on disk then (persisted before the ack).
+  EXPECT_TRUE(watch.wait_progress("persist:2")) << watch.proc.out() << s.log();
   s.proc->signal(SIGKILL);
   s.proc->wait(5s);
   c.signal(SIGKILL);
@@ -584,11 +586,12 @@ TEST(Egsed, AConsoleWaitingOnADeadServerReportsItLost) {
   Server s("lost", 203);
   s.start();
   ASSERT_EQ(console(s, {"send", "move", "--target", "bit_carousel", "--viewpoint", "far"}).code, 0) << s.log();
-  // A slow move (about 20 s) to wait on.
+  // A slow move (about 20 s) to wait on, killed once it runs.
+  Watcher watch(s, "lost-watch");
   Process c({"console", "--json", "--domain", std::to_string(s.domain), "send", "move", "--target", "bit_carousel", "--viewpoint",
              "close", "--speed_m_s", "0.02", "--timeout", "600", "--id", "lost:1"},
             (s.dir / "lost.out").string(), (s.dir / "lost.err").string());
-  EXPECT_TRUE(wait_until([&] { return s.log().find("command lost:1 from") != std::string::npos; }, 60s)) << s.log();
+  EXPECT_TRUE(watch.wait_progress("lost:1")) << watch.proc.out() << s.log();
   s.proc->signal(SIGKILL);
   s.proc->wait(5s);
   const auto t0 = std::chrono::steady_clock::now();

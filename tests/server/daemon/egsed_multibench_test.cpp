@@ -11,6 +11,7 @@
 #include <unistd.h>
 
 #include <cstdlib>
+#include <future>
 #include <regex>
 
 namespace sta::test {
@@ -147,6 +148,21 @@ TEST(EgsedMultiBench, ServersOnOneDomainAcrossHostsSurviveALinkCutWithNothingLos
                 "--timeout", "120", "--id", "mb:long"},
                (dir / "long.out").string(), (dir / "long.err").string(), lan.on("console-1"));
   ASSERT_TRUE(wait_until([&] { return b1.log().find("command mb:long from") != std::string::npos; }, 60s)) << b1.log();
+  // A console that stays on the wire and writes a command while the cable is out, past the
+  // participants' 10 s lease (the server's reader has left its writer's matches): the Command
+  // writer's history (transient-local, lifespan dds::kCommandLifespan) delivers it when the
+  // server matches again, and the server runs it once. A sequence: a ping before the cut, then
+  // an acquire written 12 s after the ping (the cut follows the ping at once).
+  constexpr int kWriteAfterS = 12;
+  const fs::path seq = dir / "during-cut.yaml";
+  std::ofstream(seq) << "name: during_cut\nstop_on_failure: true\nsetup:\n  - {name: before, command: ping, timeout_s: 60}\n"
+                        "steps:\n  - {name: during, command: acquire, params: {exposure_us: 500}, delay_s: "
+                     << kWriteAfterS << ", timeout_s: 120}\n";
+  Process during_cut({"console", "--domain", std::to_string(kDomain), "--dds-config", xml.string(), "--server",
+                      "egsed-bench-1", "--wait-server", "60", "run", seq.string(), "--report", (dir / "during-cut").string()},
+                     (dir / "during-cut.out").string(), (dir / "during-cut.err").string(), lan.on("console-1"));
+  ASSERT_TRUE(wait_until([&] { return during_cut.err().find("[setup] PASS before") != std::string::npos; }, 60s, 1ms))
+      << during_cut.out() << during_cut.err();
   ASSERT_TRUE(lan.cut("bench-1"));
   const auto cut_at = std::chrono::steady_clock::now();
   EXPECT_EQ(b1.log().find("command mb:long (move) succeeded"), std::string::npos) << "the 5 s move ended before the cut";
@@ -158,8 +174,21 @@ TEST(EgsedMultiBench, ServersOnOneDomainAcrossHostsSurviveALinkCutWithNothingLos
   EXPECT_TRUE(wait_until([&] { return b1.log().find("command mb:long (move) succeeded") != std::string::npos; }, 14s))
       << b1.log();
   while (std::chrono::steady_clock::now() - cut_at < 15s) observe_for(100ms);
+  const std::regex acquire_taken("command (\\S+) from [^:]*: acquire ");
+  auto acquires_taken = [&] {
+    const std::string log = b1.log();
+    return std::distance(std::sregex_iterator(log.begin(), log.end(), acquire_taken), std::sregex_iterator());
+  };
+  // Written during the cut (12 s in), so nothing of it can have reached the bench yet.
+  EXPECT_EQ(acquires_taken(), 0) << b1.log();
+  EXPECT_TRUE(during_cut.running()) << during_cut.out() << during_cut.err();
   ASSERT_TRUE(lan.restore("bench-1"));
   const auto restored_at = std::chrono::steady_clock::now();
+  // Delivered once the cable is back (timed beside the result collection below), and run once.
+  auto delivered = std::async(std::launch::async, [&] {
+    const int code = during_cut.wait(120s);
+    return std::pair{code, std::chrono::duration<double>(std::chrono::steady_clock::now() - restored_at).count()};
+  });
 
   ConsoleRun result;
   EXPECT_TRUE(wait_until([&] { return (result = from("console-1", "bench-1", {"result", "mb:long"})).code == 0; }, 120s, 0ms))
@@ -168,12 +197,17 @@ TEST(EgsedMultiBench, ServersOnOneDomainAcrossHostsSurviveALinkCutWithNothingLos
   EXPECT_EQ(result.j.value("outcome", ""), "succeeded") << result.j.dump();
   EXPECT_EQ(result.j.value("kind", ""), "move") << result.j.dump();
 
+  const auto [during_code, delivered_s] = delivered.get();
+  EXPECT_EQ(during_code, 0) << during_cut.out() << during_cut.err() << b1.log();
+  EXPECT_EQ(acquires_taken(), 1) << b1.log();
+  EXPECT_EQ(count_captures(b1.archive), 1);
+
   const auto t0 = std::chrono::steady_clock::now();
   const auto late = from("console-2", "bench-1", {"status"});
   const double late_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   ASSERT_EQ(late.code, 0) << late.out << late.err;
   EXPECT_EQ(late.j.value("state", ""), "idle") << late.j.dump();
-  EXPECT_EQ(late.j.value("commands_executed", 0), before.value("commands_executed", 0) + 2) << late.j.dump() << before.dump();
+  EXPECT_EQ(late.j.value("commands_executed", 0), before.value("commands_executed", 0) + 3) << late.j.dump() << before.dump();
   // Each command ran once, on the bench it named.
   for (const std::string id : {"mb:short", "mb:long"}) {
     const std::string log = b1.log();
@@ -186,9 +220,11 @@ TEST(EgsedMultiBench, ServersOnOneDomainAcrossHostsSurviveALinkCutWithNothingLos
   EXPECT_TRUE(b2.proc->running());
   std::printf("multi-bench over veth (/proc/loadavg %s): short cut %.1f s (result written during it: %s), answer "
               "delivered after it; long cut 15 s: lost reported %.1f s after the cut (heartbeat 1 s), result collected "
+              "%.1f s after the cable was back; a command written %d s into the cut delivered, run once and answered "
               "%.1f s after the cable was back; late joiner's Status in %.2f s (console process start included)\n",
               Process::slurp("/proc/loadavg").substr(0, 14).c_str(), short_cut_s, short_done_during ? "yes" : "no",
-              lost_after_s, resync_s, late_s);
+              lost_after_s, resync_s, kWriteAfterS, delivered_s, late_s);
+  RecordProperty("written_during_cut_answered_s", std::to_string(delivered_s));
   RecordProperty("lost_reported_s", std::to_string(lost_after_s));
   RecordProperty("resync_result_s", std::to_string(resync_s));
   RecordProperty("late_joiner_status_s", std::to_string(late_s));

@@ -98,6 +98,26 @@ inline ConsoleRun console(const Server& s, const std::vector<std::string>& args,
   return run_console(s.dir.string(), s.domain, args, timeout, wait_server_s);
 }
 
+// A `sta console watch --json` on the server's domain, started and matched (it has printed
+// the server's Status): a test waits on it to know that a command runs (its Progress), which
+// also means its ack has gone out (the ack precedes the job). A command is killed "while it
+// runs" from there: before its ack a waiting console would not call it lost with the server
+// (docs/reliability.md, "A command written while the link is cut").
+struct Watcher {
+  Process proc;
+  Watcher(const Server& s, const std::string& name)
+      : proc({"console", "--json", "--domain", std::to_string(s.domain), "watch", "--duration", "600"},
+             (s.dir / (name + ".out")).string(), (s.dir / (name + ".err")).string()) {
+    if (!wait_until([&] { return proc.out().find("\"topic\":\"status\"") != std::string::npos; }, kGenerous))
+      ADD_FAILURE() << "the watching console saw no Status: " << proc.err();
+  }
+  // Progress of command `id` arrived (polled every millisecond, the deadline generous).
+  bool wait_progress(const std::string& id) {
+    return wait_until([&] { return proc.out().find("\"command_id\":\"" + id + "\"") != std::string::npos; }, kGenerous,
+                      std::chrono::milliseconds(1));
+  }
+};
+
 // The state a console reads from the Status: polled until `state` and `arm_state` are as
 // wanted (each poll is a console started afterwards: a late joiner), or the deadline.
 inline nlohmann::json wait_for_status(const Server& s, const std::string& state, const std::string& arm_state) {

@@ -135,9 +135,12 @@ Console::Console(const ConsoleOptions& options) : impl_(std::make_unique<Impl>()
 
   fdds::DataWriterQos wq = fdds::DATAWRITER_QOS_DEFAULT;
   wq.reliability().kind = fdds::RELIABLE_RELIABILITY_QOS;
-  wq.durability().kind = fdds::VOLATILE_DURABILITY_QOS;
+  // As docs/consoles.md asks: transient-local with a 30 s lifespan (the server's reader asks
+  // for transient-local, so a volatile writer would not match it).
+  wq.durability().kind = fdds::TRANSIENT_LOCAL_DURABILITY_QOS;
   wq.history().kind = fdds::KEEP_LAST_HISTORY_QOS;
   wq.history().depth = 64;
+  wq.lifespan().duration = eprosima::fastrtps::Duration_t(30, 0);
   wq.data_sharing().off();
   impl_->commands =
       impl_->publisher->create_datawriter(impl_->topic("sta_Command", plain_type<CommandPubSubType>()), wq, nullptr);

@@ -54,11 +54,12 @@ TEST(ServerFaults, KillNineDuringAnAcquisitionIsRecoveredAndTheWaitingConsoleTol
   Server s("kill-acquire", 211);
   s.start();
   ASSERT_EQ(console(s, {"send", "acquire", "--exposure_us", "500"}).code, 0) << s.log();
+  Watcher watch(s, "ka-watch");
   Process c({"console", "--json", "--domain", std::to_string(s.domain), "send", "acquire_hdr", "--id", "ka:1", "--timeout", "600"},
             (s.dir / "ka.out").string(), (s.dir / "ka.err").string());
-  // Killed as soon as the server has taken the command: the auto-exposure search and the
+  // Killed as soon as the acquisition shows progress: the auto-exposure search and the
   // bracket take it far longer than the look.
-  ASSERT_TRUE(wait_until([&] { return s.log().find("command ka:1 from") != std::string::npos; }, 60s, 1ms)) << s.log();
+  ASSERT_TRUE(watch.wait_progress("ka:1")) << watch.proc.out() << s.log();
   const bool writing = !temporary_folders(s.archive).empty();
   s.proc->signal(SIGKILL);
   const auto killed = Clock::now();
@@ -152,6 +153,54 @@ TEST(ServerFaults, KillNineInTheMiddleOfASequence) {
   std::printf("FIGURE kill -9 mid-sequence: 2 steps archived whole, the third (%s) reported lost %.1f s after the kill, "
               "the run stopped there (stop_on_failure); after restart verify exit 0, the lost id not run again\n",
               in_flight.c_str(), lost_s);
+}
+
+// A server that joins late gets the commands still in a console's Command history
+// (transient-local, lifespan dds::kCommandLifespan): one written just before it started runs,
+// one older than the lifespan (here a console whose clock says it was written 45 s ago: the
+// writer's own lifespan does not drop it) is refused as expired and never runs; the same writes
+// delivered again (the server restarted while the console still holds them) run nothing again.
+TEST(ServerFaults, ALateJoiningServerRunsTheFreshCommandsOfTheHistoryAndRefusesTheExpired) {
+  Server s("late-joiner", 217);
+  dds::Participant console_side(static_cast<uint32_t>(s.domain), std::string(STA_SOURCE_DIR) + "/config/dds/loopback.xml");
+  dds::Writer<dds::Command> commands(console_side);
+  const int64_t now = dds::now_ns();
+  auto command = [&](const std::string& id, const std::string& kind, const std::string& params, int64_t sent_ns) {
+    dds::Command c;
+    c.command_id = id;
+    c.console_id = "test-console";
+    c.kind = kind;
+    c.params_json = params;
+    c.sent_ns = sent_ns;
+    c.server_id = "egsed-late-joiner";
+    return c;
+  };
+  commands.write(command("late:stale", "acquire", R"({"exposure_us": 500})", now - 45'000'000'000LL));
+  commands.write(command("late:fresh", "acquire", R"({"exposure_us": 600})", now));
+  s.start();  // after the writes: a late joiner
+  const auto stale = console(s, {"result", "late:stale"});
+  EXPECT_EQ(stale.code, 3) << stale.out << stale.err << s.log();
+  EXPECT_EQ(stale.j.value("error", "").rfind("expired: written 4", 0), 0u) << stale.j.dump();
+  EXPECT_NE(stale.j.value("error", "").find("past the 30 s a command may wait"), std::string::npos) << stale.j.dump();
+  const auto fresh = console(s, {"result", "late:fresh"});
+  EXPECT_EQ(fresh.code, 0) << fresh.out << fresh.err << s.log();
+  EXPECT_EQ(count_captures(s.archive), 1);
+  // Restarted while the writer still holds both: the history comes again, nothing runs again.
+  s.proc->signal(SIGTERM);
+  ASSERT_EQ(s.proc->wait(30s), 0) << s.log();
+  s.start();
+  ASSERT_TRUE(wait_until([&] {
+    const std::string log = s.log();
+    return log.find("command late:fresh from test-console: the same write delivered again") != std::string::npos &&
+           log.find("command late:stale from test-console: the same write delivered again") != std::string::npos;
+  })) << s.log();
+  EXPECT_EQ(console(s, {"result", "late:fresh"}).code, 0);
+  EXPECT_EQ(count_captures(s.archive), 1);
+  const json st = console(s, {"status"}).j;
+  EXPECT_EQ(st.value("commands_executed", -1), 0) << st.dump();  // this run executed nothing
+  std::printf("FIGURE late-joining server: the Command history delivered 2 writes; the one written 45 s before (lifespan "
+              "%lld s) refused `%s`, the fresh one run; after a restart both delivered again and ignored (0 run)\n",
+              static_cast<long long>(dds::kCommandLifespan.count()), stale.j.value("error", "").substr(0, 40).c_str());
 }
 
 }  // namespace
