@@ -482,19 +482,23 @@ void Daemon::telemetry_loop() {
     t.stamp_ns = dds::now_ns();
     telemetry_.write(t);
     lock.lock();
-    if (tel.state == ArmState::disconnected) {
-      if (!arm_lost_at_) arm_lost_at_ = std::chrono::steady_clock::now();
-    } else if (arm_lost_at_ && !arm_back_) {
-      arm_back_ = true;  // heard again: the worker resynchronises
-      cv_.notify_all();
-    }
-    arm_health_ = (tel.state == ArmState::fault || tel.state == ArmState::disconnected || tel.state == ArmState::estopped)
-                      ? fmt::format("{} (fault code {})", to_string(tel.state), tel.fault_code)
-                      : "ok";
-    if (arm_lost_at_ && tel.state == ArmState::disconnected)
-      arm_health_ = fmt::format("disconnected: no heartbeat from the arm controller for {:.1f} s",
-                                std::chrono::duration<double>(std::chrono::steady_clock::now() - *arm_lost_at_).count());
+    note_arm_locked(tel);
   }
+}
+
+void Daemon::note_arm_locked(const ArmTelemetry& tel) {
+  if (tel.state == ArmState::disconnected) {
+    if (!arm_lost_at_) arm_lost_at_ = std::chrono::steady_clock::now();
+  } else if (arm_lost_at_ && !arm_back_) {
+    arm_back_ = true;  // heard again: the worker resynchronises
+    cv_.notify_all();
+  }
+  arm_health_ = (tel.state == ArmState::fault || tel.state == ArmState::disconnected || tel.state == ArmState::estopped)
+                    ? fmt::format("{} (fault code {})", to_string(tel.state), tel.fault_code)
+                    : "ok";
+  if (arm_lost_at_ && tel.state == ArmState::disconnected)
+    arm_health_ = fmt::format("disconnected: no heartbeat from the arm controller for {:.1f} s",
+                              std::chrono::duration<double>(std::chrono::steady_clock::now() - *arm_lost_at_).count());
 }
 
 void Daemon::publish_status(bool periodic) {
@@ -1089,10 +1093,12 @@ void Daemon::resync_arm() {
     done = "not reset by the server: the lost link did not cause it";
   }
   {
+    const ArmTelemetry now = hw_.arm->telemetry();
     std::lock_guard lock(mutex_);
     arm_back_ = false;
     arm_lost_at_.reset();
     if (cleared) arm_estop_by_server_ = false;
+    note_arm_locked(now);  // the Status below says what the arm is now, not the telemetry thread's last look
   }
   const Eigen::Vector3d at = tel.T_base_flange.translation();
   log_->warn("arm: the controller is back after {:.1f} s without its heartbeat; resynchronised in {:.0f} ms: found {}, {}; "

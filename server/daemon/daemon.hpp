@@ -159,6 +159,9 @@ class Daemon {
   // and nothing else (a collision fault or someone else's e-stop stays for the operator), then
   // says what it found and did (Event, Status). Called while idle and before every move.
   void resync_arm();
+  // arm_health_, arm_lost_at_ and arm_back_ from a look at the arm's telemetry (mutex_ held):
+  // the telemetry thread's every period, and resync_arm's when it is done.
+  void note_arm_locked(const ArmTelemetry& tel);
   void log_retake(JobContext& ctx, bool hdr, double f0, const std::string& why);
   void publish_image(const std::string& command_id, const FrameToArchive& f);
   // The typed sta_Localization sample beside the JSON result (never fails a command).
