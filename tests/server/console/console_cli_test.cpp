@@ -226,5 +226,15 @@ TEST(ConsoleSend, SigintAndSigtermEndTheWait) {
   }
 }
 
+// A console that runs for weeks keeps a bounded record: the send times and answers of the
+// newest kTrackedCommands commands it sent, and no more (no server needed: nothing answers).
+TEST(ConsoleClient, KeepsTheRecordOfItsNewestCommandsOnly) {
+  Client client(kNoServerDomain, test::kStandInDdsConfig);
+  std::vector<std::string> ids;
+  for (size_t i = 0; i < Client::kTrackedCommands + 10; ++i) ids.push_back(client.send("ping", json::object()));
+  for (size_t i = 0; i < 10; ++i) EXPECT_EQ(client.sent_ns(ids[i]), 0) << "command " << i << " should be forgotten";
+  for (size_t i = 10; i < ids.size(); ++i) ASSERT_GT(client.sent_ns(ids[i]), 0) << "command " << i << " should be kept";
+}
+
 }  // namespace
 }  // namespace sta::console
