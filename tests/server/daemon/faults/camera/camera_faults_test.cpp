@@ -244,6 +244,22 @@ TEST(CameraFaults, AStalledStreamIsRetakenOnAReopenedCameraAndArchivedWhole) {
               static_cast<unsigned long long>(s.stalled), stall_to_retake_s, kFrameTimeoutS, seconds_since(t_test));
 }
 
+// A bench behind a clean relay whose sim-gige stamps the applied exposure into every frame
+// (--frame-info) and injects an exposure fault (`fault`: its option, from frame 2 on).
+struct ExposureFaultBench {
+  GigeRelay relay{GigeRelayOptions{}};
+  AravisBench bench;
+  ExposureFaultBench(const std::string& name, uint32_t domain, const std::string& fault) : bench(options(name, domain, fault)) {
+    relay.start();
+    bench.start();
+  }
+  static AravisBenchOptions options(const std::string& name, uint32_t domain, const std::string& fault) {
+    AravisBenchOptions o = bench_options(name, domain, 20);
+    o.gige_args = {"--frame-info", fault, "2"};
+    return o;
+  }
+};
+
 // The camera acknowledges an exposure (ExposureTime reads back the new value) but the sensor
 // keeps the old one: the frames' own information (sim-gige --frame-info) disagrees with the
 // exposure the camera accepted, every retake of the frame says so, and the bracket fails
@@ -252,12 +268,8 @@ TEST(CameraFaults, AStalledStreamIsRetakenOnAReopenedCameraAndArchivedWhole) {
 // with camera_retries 1.
 TEST(CameraFaults, AnExposureTheCameraDidNotApplyIsCaughtFromTheFrameAndRetakenOnAReopenedCamera) {
   const auto t_test = std::chrono::steady_clock::now();
-  GigeRelay relay({});
-  relay.start();
-  AravisBenchOptions o = bench_options("camfault-exposure", 187, 20);
-  o.gige_args = {"--frame-info", "--miss-exposure-after", "2"};
-  AravisBench bench(o);
-  bench.start();
+  ExposureFaultBench rig("camfault-exposure", 187, "--miss-exposure-after");
+  AravisBench& bench = rig.bench;
   const auto t_cmd = std::chrono::steady_clock::now();
   const ConsoleRun ok = acquire_hdr(bench, 150);
   const double command_s = seconds_since(t_cmd);
@@ -287,12 +299,8 @@ TEST(CameraFaults, AnExposureTheCameraDidNotApplyIsCaughtFromTheFrameAndRetakenO
 // bracket is archived whole on the first take and Status says the camera is ok.
 TEST(CameraFaults, AnExposureStuckForGoodFailsTypedAfterOneRetakeArchivesNothingAndWorksOnceRepaired) {
   const auto t_test = std::chrono::steady_clock::now();
-  GigeRelay relay({});
-  relay.start();
-  AravisBenchOptions o = bench_options("camfault-stuck", 197, 20);
-  o.gige_args = {"--frame-info", "--stuck-exposure-after", "2"};
-  AravisBench bench(o);
-  bench.start();
+  ExposureFaultBench rig("camfault-stuck", 197, "--stuck-exposure-after");
+  AravisBench& bench = rig.bench;
   const auto t_cmd = std::chrono::steady_clock::now();
   const ConsoleRun failed = acquire_hdr(bench, 150);
   const double command_s = seconds_since(t_cmd);
