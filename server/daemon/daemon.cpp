@@ -53,7 +53,7 @@ void Daemon::JobContext::check_abort() const {
   if (job->abort->load()) throw Aborted("aborted");
 }
 
-Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
+Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware, ArchiveFaultHooks archive_faults)
     : config_(std::move(config)),
       icd_(std::move(icd)),
       started_(std::chrono::steady_clock::now()),
@@ -75,6 +75,7 @@ Daemon::Daemon(DaemonConfig config, Icd icd, Hardware hardware)
       peers_(config_.server_id, dds::now_ns(),
              std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                  std::chrono::duration<double>(3 * config_.heartbeat_s + 1.0))) {
+  archive_.set_fault_hooks(std::move(archive_faults));
   open_command_readers();
   const auto& rec = archive_.recovery();
   if (rec.created) log_->warn("{}", archive_.health());
@@ -200,6 +201,19 @@ std::optional<std::string> Daemon::refused_by_role(dds::Role role, const std::st
 
 void Daemon::handle(const dds::Command& c, dds::Role role) {
   if (!c.server_id.empty() && c.server_id != config_.server_id) return;  // another server's: not ours to answer
+  {
+    std::unique_lock lock(mutex_);
+    if (const CommandRecord* rec = records_.find(c.command_id); rec && c.sent_ns != 0 && rec->command_sent_ns == c.sent_ns) {
+      // The same write again: the console's Command history, delivered when our reader matched
+      // it again (a link back, a restart). It was answered, and the answers are in their own
+      // history: nothing to run or to say.
+      lock.unlock();
+      log_->info("command {} from {}: the same write delivered again (the console's history after a new match): "
+                 "answered before, ignored",
+                 c.command_id, c.console_id);
+      return;
+    }
+  }
   log_->info("command {} from {} ({}): {} {}", c.command_id, c.console_id, dds::role_name(role), c.kind, c.params_json);
   if (c.command_id.empty()) {
     log_->warn("command without command_id from '{}' ignored: nothing can answer it", c.console_id);
@@ -214,6 +228,12 @@ void Daemon::handle(const dds::Command& c, dds::Role role) {
       return;
     }
   }
+  // A command that waited longer than its lifespan to arrive (a console whose clock is behind,
+  // a DDS without lifespan QoS) is refused, not run late.
+  if (const int64_t age_ns = dds::now_ns() - c.sent_ns; c.sent_ns > 0 && age_ns > std::chrono::nanoseconds(dds::kCommandLifespan).count())
+    return reject(c, fmt::format("expired: written {:.1f} s ago by the console's clock, past the {} s a command may wait to be "
+                                 "delivered; not run (send it again to run it)",
+                                 static_cast<double>(age_ns) / 1e9, dds::kCommandLifespan.count()));
   const dds::CommandSpec* spec = dds::find_command(c.kind);
   if (spec == nullptr) return reject(c, "unknown command kind '" + c.kind + "' (known: " + dds::known_kinds() + ")");
   if (const auto why = refused_by_role(role, c.kind)) return reject(c, *why);
@@ -299,7 +319,7 @@ void Daemon::reject(const dds::Command& c, const std::string& reason) {
   dds::CommandAck ack{c.command_id, c.console_id, c.kind, false, reason, -1, false, dds::now_ns()};
   {
     std::lock_guard lock(mutex_);
-    if (!c.command_id.empty()) records_.add(ack);
+    if (!c.command_id.empty()) records_.add(ack, c.sent_ns);
   }
   log_->warn("command {} rejected: {}", c.command_id, reason);
   acks_.write(ack);
@@ -309,7 +329,7 @@ dds::CommandAck Daemon::accept(const dds::Command& c, int32_t position) {
   dds::CommandAck ack{c.command_id, c.console_id, c.kind, true, "", position, false, dds::now_ns()};
   {
     std::lock_guard lock(mutex_);
-    records_.add(ack);
+    records_.add(ack, c.sent_ns);
   }
   acks_.write(ack);
   return ack;
@@ -370,13 +390,23 @@ void Daemon::worker_loop() {
     {
       std::unique_lock lock(mutex_);
       // While idle, a lost camera is re-opened every heartbeat: Status says when it is back.
+      // An arm heard again after a loss is resynchronised at once.
       const auto period = std::chrono::duration<double>(config_.heartbeat_s);
-      while (!cv_.wait_for(lock, period, [&] { return stopping_ || !queue_.empty(); }))
+      for (;;) {
+        const bool woken = cv_.wait_for(lock, period, [&] { return stopping_ || !queue_.empty() || arm_back_; });
+        if (arm_back_ && !stopping_) {
+          lock.unlock();
+          resync_arm();
+          lock.lock();
+          continue;
+        }
+        if (woken) break;
         if (camera_lost_at_) {
           lock.unlock();
           reconnect_camera();
           lock.lock();
         }
+      }
       if (queue_.empty()) return;  // stopping with nothing left
       active_ = std::move(queue_.front());
       queue_.pop_front();
@@ -452,10 +482,23 @@ void Daemon::telemetry_loop() {
     t.stamp_ns = dds::now_ns();
     telemetry_.write(t);
     lock.lock();
-    arm_health_ = (tel.state == ArmState::fault || tel.state == ArmState::disconnected || tel.state == ArmState::estopped)
-                      ? fmt::format("{} (fault code {})", to_string(tel.state), tel.fault_code)
-                      : "ok";
+    note_arm_locked(tel);
   }
+}
+
+void Daemon::note_arm_locked(const ArmTelemetry& tel) {
+  if (tel.state == ArmState::disconnected) {
+    if (!arm_lost_at_) arm_lost_at_ = std::chrono::steady_clock::now();
+  } else if (arm_lost_at_ && !arm_back_) {
+    arm_back_ = true;  // heard again: the worker resynchronises
+    cv_.notify_all();
+  }
+  arm_health_ = (tel.state == ArmState::fault || tel.state == ArmState::disconnected || tel.state == ArmState::estopped)
+                    ? fmt::format("{} (fault code {})", to_string(tel.state), tel.fault_code)
+                    : "ok";
+  if (arm_lost_at_ && tel.state == ArmState::disconnected)
+    arm_health_ = fmt::format("disconnected: no heartbeat from the arm controller for {:.1f} s",
+                              std::chrono::duration<double>(std::chrono::steady_clock::now() - *arm_lost_at_).count());
 }
 
 void Daemon::publish_status(bool periodic) {
@@ -1006,8 +1049,67 @@ Daemon::JobOutput Daemon::do_acquire(JobContext& ctx, bool hdr) {
           {path.string()}};
 }
 
+void Daemon::resync_arm() {
+  std::optional<std::chrono::steady_clock::time_point> lost_at;
+  bool estop_by_server = false;
+  {
+    std::lock_guard lock(mutex_);
+    if (!arm_back_) return;
+    lost_at = arm_lost_at_;
+    estop_by_server = arm_estop_by_server_;
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  // The state and pose of a telemetry sample sent since the link came back, not the last one
+  // before the silence (the heartbeat is heard first; a sample follows within a period).
+  ArmTelemetry tel = hw_.arm->telemetry();
+  while (tel.state != ArmState::disconnected && tel.received < t0 && std::chrono::steady_clock::now() - t0 < 2s) {
+    std::this_thread::sleep_for(5ms);
+    tel = hw_.arm->telemetry();
+  }
+  if (tel.state == ArmState::disconnected || tel.received < t0) {  // silent again: noticed again when it is back
+    std::lock_guard lock(mutex_);
+    arm_back_ = false;
+    return;
+  }
+  const double silent_s = lost_at ? std::chrono::duration<double>(t0 - *lost_at).count() : 0.0;
+  const bool latched_by_loss = (tel.state == ArmState::estopped && estop_by_server) ||
+                               (tel.state == ArmState::fault && hw_.arm->link_loss_fault(tel.fault_code));
+  const std::string found = fmt::format("{}{}", to_string(tel.state),
+                                        tel.fault_code != 0 ? fmt::format(" (fault code {})", tel.fault_code) : "");
+  std::string done = "nothing to reset";
+  bool cleared = false;
+  if (latched_by_loss) {
+    try {
+      hw_.arm->reset_fault();
+      cleared = hw_.arm->telemetry().state == ArmState::idle;
+      done = fmt::format("{} reset: {}",
+                         tel.state == ArmState::estopped ? "the emergency stop this server sent when it lost the link"
+                                                         : "the controller's link-loss fault",
+                         to_string(hw_.arm->telemetry().state));
+    } catch (const std::exception& e) {
+      done = std::string("resetting the latch the lost link left failed: ") + e.what();
+    }
+  } else if (tel.state == ArmState::fault || tel.state == ArmState::estopped) {
+    done = "not reset by the server: the lost link did not cause it";
+  }
+  {
+    const ArmTelemetry now = hw_.arm->telemetry();
+    std::lock_guard lock(mutex_);
+    arm_back_ = false;
+    arm_lost_at_.reset();
+    if (cleared) arm_estop_by_server_ = false;
+    note_arm_locked(now);  // the Status below says what the arm is now, not the telemetry thread's last look
+  }
+  const Eigen::Vector3d at = tel.T_base_flange.translation();
+  log_->warn("arm: the controller is back after {:.1f} s without its heartbeat; resynchronised in {:.0f} ms: found {}, {}; "
+             "flange at [{:.4f}, {:.4f}, {:.4f}] m",
+             silent_s, ms_since(t0), found, done, at.x(), at.y(), at.z());
+  publish_status();
+}
+
 void Daemon::move_and_settle(JobContext& ctx, const Pose& T_base_flange, double speed, double f0, double f1) {
   ctx.check_abort();
+  resync_arm();  // the link came back while this job waited: clear what its loss left first
   const Eigen::Vector3d from = hw_.arm->telemetry().T_base_flange.translation();
   const double distance = (T_base_flange.translation() - from).norm();
   ctx.progress("move", f0, fmt::format("moving {:.3f} m at {:.3f} m/s", distance, speed));
@@ -1056,6 +1158,10 @@ void Daemon::stop_after_arm_error(const ArmError& e, std::chrono::steady_clock::
         hw_.arm->stop();
         after = "the arm was stopped";
       } catch (const std::exception& stop_error) {
+        {
+          std::lock_guard lock(mutex_);
+          arm_estop_by_server_ = true;  // latched by this server: resync_arm() may clear it
+        }
         try {
           hw_.arm->emergency_stop();
           after = std::string("stop failed (") + stop_error.what() + "): emergency stop acknowledged";

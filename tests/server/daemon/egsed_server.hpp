@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include <chrono>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -24,6 +25,10 @@
 
 namespace sta::test {
 
+// The preamble every daemon and fault test shares.
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 
 inline std::string shipped_config(const std::string& file) {
@@ -61,12 +66,11 @@ struct Server {
     config = dir / "egsed.yaml";
     std::ofstream(config) << y;
   }
-  // `env`: variables set for this server process only (the fault hooks).
-  void start(const std::map<std::string, std::string>& env = {}) {
-    for (const auto& [k, v] : env) setenv(k.c_str(), v.c_str(), 1);
-    proc = std::make_unique<Process>(std::vector<std::string>{"egsed", "--config", config.string()},
-                                     (dir / "egsed.out").string(), (dir / "egsed.err").string());
-    for (const auto& [k, v] : env) unsetenv(k.c_str());
+  // `args`: more `sta egsed` options (the fault injection: --fault SPEC).
+  void start(const std::vector<std::string>& args = {}) {
+    std::vector<std::string> argv = {"egsed", "--config", config.string()};
+    argv.insert(argv.end(), args.begin(), args.end());
+    proc = std::make_unique<Process>(argv, (dir / "egsed.out").string(), (dir / "egsed.err").string());
   }
   [[nodiscard]] std::string log() const { return Process::slurp((dir / "egsed.err").string()); }
   // Rewrites the configuration: every match of `pattern` becomes `replacement` (one at least).
@@ -93,6 +97,26 @@ inline ConsoleRun console(const Server& s, const std::vector<std::string>& args,
                           std::chrono::seconds timeout = std::chrono::seconds(60), int wait_server_s = 20) {
   return run_console(s.dir.string(), s.domain, args, timeout, wait_server_s);
 }
+
+// A `sta console watch --json` on the server's domain, started and matched (it has printed
+// the server's Status): a test waits on it to know that a command runs (its Progress), which
+// also means its ack has gone out (the ack precedes the job). A command is killed "while it
+// runs" from there: before its ack a waiting console would not call it lost with the server
+// (docs/reliability.md, "A command written while the link is cut").
+struct Watcher {
+  Process proc;
+  Watcher(const Server& s, const std::string& name)
+      : proc({"console", "--json", "--domain", std::to_string(s.domain), "watch", "--duration", "600"},
+             (s.dir / (name + ".out")).string(), (s.dir / (name + ".err")).string()) {
+    if (!wait_until([&] { return proc.out().find("\"topic\":\"status\"") != std::string::npos; }, kGenerous))
+      ADD_FAILURE() << "the watching console saw no Status: " << proc.err();
+  }
+  // Progress of command `id` arrived (polled every millisecond, the deadline generous).
+  bool wait_progress(const std::string& id) {
+    return wait_until([&] { return proc.out().find("\"command_id\":\"" + id + "\"") != std::string::npos; }, kGenerous,
+                      std::chrono::milliseconds(1));
+  }
+};
 
 // The state a console reads from the Status: polled until `state` and `arm_state` are as
 // wanted (each poll is a console started afterwards: a late joiner), or the deadline.
