@@ -13,6 +13,8 @@
 #endif
 
 #include <algorithm>
+#include <array>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <string>
@@ -23,10 +25,46 @@ namespace {
 // Rows per parallel stripe: fine enough to balance two to sixteen threads.
 constexpr int kRowsPerStripe = 32;
 
-float quantile(std::vector<float>& v, double q) {
-  const auto k = static_cast<size_t>(std::clamp(q, 0.0, 1.0) * static_cast<double>(v.size() - 1));
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(k), v.end());
-  return v[k];
+// The order statistics std::nth_element would put at index q (v.size() - 1) for q = qa and
+// q = qb: one histogram of the top 12 bits of order-preserving integer keys, then
+// nth_element only within the bin that holds each. The same values (an order statistic is
+// unique) for about half the instructions of two nth_element calls over the 200 000
+// samples. v is left unchanged.
+std::pair<float, float> quantiles(const std::vector<float>& v, double qa, double qb, std::vector<float>& scratch) {
+  const auto index = [&](double q) { return static_cast<size_t>(std::clamp(q, 0.0, 1.0) * static_cast<double>(v.size() - 1)); };
+  constexpr int kBits = 12;
+  // Negative floats: all bits flipped; positive: the sign bit set. Unsigned order = float order.
+  const auto bin = [](float f) {
+    const auto b = std::bit_cast<uint32_t>(f);
+    return (b ^ (static_cast<uint32_t>(static_cast<int32_t>(b) >> 31) | 0x80000000u)) >> (32 - kBits);
+  };
+  std::array<uint32_t, 1u << kBits> hist{};
+  for (const float f : v) ++hist[bin(f)];
+  const size_t ka = index(qa), kb = index(qb);
+  size_t below = 0, below_a = 0, below_b = 0;
+  uint32_t ba = 0, bb = 0;
+  for (uint32_t i = 0; i < hist.size(); ++i) {
+    if (below <= ka && ka < below + hist[i]) ba = i, below_a = below;
+    if (below <= kb && kb < below + hist[i]) bb = i, below_b = below;
+    below += hist[i];
+  }
+  // Bin a's members first, then bin b's (none again when they are the same bin).
+  scratch.clear();
+  for (const float f : v)
+    if (bin(f) == ba) scratch.push_back(f);
+  const size_t na = scratch.size();
+  if (bb != ba)
+    for (const float f : v)
+      if (bin(f) == bb) scratch.push_back(f);
+  const auto select = [&](size_t first, size_t last, size_t k) {
+    const auto b = scratch.begin();
+    std::nth_element(b + static_cast<std::ptrdiff_t>(first), b + static_cast<std::ptrdiff_t>(first + k),
+                     b + static_cast<std::ptrdiff_t>(last));
+    return scratch[first + k];
+  };
+  const float a = select(0, na, ka - below_a);
+  const float c = bb != ba ? select(na, scratch.size(), kb - below_b) : select(0, na, kb - below_b);
+  return {a, c};
 }
 
 // The base at full resolution, row by row: keep * B bilinearly upsampled from low_blur.
@@ -70,58 +108,60 @@ STA_TARGET_AVX2 void log_band_avx2(const cv::Mat& r, float f, int y0, int n, int
   log_band_body(r, f, y0, n, b, l, c, m);
 }
 
-// (t - lo) * scale rounded to the nearest integer (ties to even, as cvRound) and saturated to
-// 0..255. Adding and subtracting 1.5 * 2^23 rounds a float in that range in the current
-// (nearest) mode with plain arithmetic, so the loop vectorises on every x86-64.
-STA_SIMD_INLINE void to_u8_body(const float* t, float lo, float scale, int w, uint8_t* out) {
-  constexpr float kRound = 12582912.0f;
-  for (int x = 0; x < w; ++x) {
-    const float v = std::min(std::max((t[x] - lo) * scale, 0.0f), 255.0f);
-    out[x] = static_cast<uint8_t>(static_cast<int>((v + kRound) - kRound));
-  }
-}
-void to_u8_sse2(const float* t, float lo, float scale, int w, uint8_t* out) { to_u8_body(t, lo, scale, w, out); }
-#if STA_SIMD_X86
-// The same operations as to_u8_body, 32 pixels per step: the compiler's own narrowing of
-// to_u8_body took about 28 instructions per 8 pixels, this takes 9. The rounded value is an
-// exact integer in 0..255, so truncation and the saturating packs keep it unchanged.
-STA_TARGET_AVX2 inline __m256i u8_level_avx2(const float* p, __m256 lo, __m256 scale) {
-  const __m256 v = _mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(_mm256_sub_ps(_mm256_loadu_ps(p), lo), scale), _mm256_setzero_ps()),
-                                 _mm256_set1_ps(255.0f));
-  const __m256 round = _mm256_set1_ps(12582912.0f);
-  return _mm256_cvttps_epi32(_mm256_sub_ps(_mm256_add_ps(v, round), round));
-}
-STA_TARGET_AVX2 void to_u8_avx2(const float* t, float lo, float scale, int w, uint8_t* out) {
-  const __m256 vlo = _mm256_set1_ps(lo), vs = _mm256_set1_ps(scale);
-  int x = 0;
-  for (; x + 32 <= w; x += 32) {
-    // packs work per 128-bit lane; the permutation puts the 4-pixel groups back in order.
-    const __m256i a = _mm256_packs_epi32(u8_level_avx2(t + x, vlo, vs), u8_level_avx2(t + x + 8, vlo, vs));
-    const __m256i b = _mm256_packs_epi32(u8_level_avx2(t + x + 16, vlo, vs), u8_level_avx2(t + x + 24, vlo, vs));
-    const __m256i bytes = _mm256_permutevar8x32_epi32(_mm256_packus_epi16(a, b), _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7));
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + x), bytes);
-  }
-  to_u8_body(t + x, lo, scale, w - x, out + x);
-}
-#else
-void to_u8_avx2(const float* t, float lo, float scale, int w, uint8_t* out) { to_u8_body(t, lo, scale, w, out); }
-#endif
-
-// T = log - keep * B for row y into t; the same body for the x86-64 baseline and AVX2.
-STA_SIMD_INLINE void t_row_body(const BaseGrid& g, const float* l, int y, float* bl, float* t) {
+// keep * B of row y at every column into base: bilinear from the low-resolution row (bl, lw + 1
+// entries), a + d * cw within each low-resolution interval of columns.
+STA_SIMD_INLINE void base_row_body(const BaseGrid& g, int y, float* bl, float* base) {
   g.low_row(y, bl);
-  const float* cw = g.col_weight;
   for (int i = 0; i < g.lw; ++i) {
     const float a = bl[i], d = bl[i + 1] - bl[i];
-    for (int x = g.col_start[i]; x < g.col_start[i + 1]; ++x) t[x] = l[x] - (a + d * cw[x]);
+    for (int x = g.col_start[i]; x < g.col_start[i + 1]; ++x) base[x] = a + d * g.col_weight[x];
   }
 }
-void t_rows_sse2(const BaseGrid& g, const float* l, int y, float* bl, float* t) { t_row_body(g, l, y, bl, t); }
+
+// The output level of a pixel from its log l and base b: T = l - b, (T - lo) * scale clamped
+// to 0..255 and rounded to the nearest integer (ties to even, as cvRound) by adding and
+// subtracting 1.5 * 2^23: plain arithmetic, so the vector paths do the same operations.
+constexpr float kRound = 12582912.0f;
+STA_SIMD_INLINE uint8_t level_u8(float l, float b, float lo, float scale) {
+  const float v = std::min(std::max(((l - b) - lo) * scale, 0.0f), 255.0f);
+  return static_cast<uint8_t>(static_cast<int>((v + kRound) - kRound));
+}
+// Pixels [x0, w) of a row: 8-bit levels, or float levels clamped to 0..1.
+STA_SIMD_INLINE void levels_body(const float* l, const float* base, float lo, float scale, int x0, int w, int depth,
+                                 void* out) {
+  if (depth == CV_8U) {
+    auto* o = static_cast<uint8_t*>(out);
+    for (int x = x0; x < w; ++x) o[x] = level_u8(l[x], base[x], lo, scale);
+  } else {
+    auto* o = static_cast<float*>(out);
+    for (int x = x0; x < w; ++x) o[x] = std::min(std::max(((l[x] - base[x]) - lo) * scale, 0.0f), 1.0f);
+  }
+}
+
+// One output row: the base row, then the levels. The vector versions below do the same IEEE
+// operations in the same order per pixel (no FMA: -ffp-contract=off), so every path gives
+// the same bits (Tonemap.EveryInstructionSetGivesTheSameBits).
+using MapRow = void (*)(const BaseGrid&, const float*, int, float, float, int, float*, float*, void*);
+void map_row_sse2(const BaseGrid& g, const float* l, int y, float lo, float scale, int depth, float* bl, float* base,
+                  void* out) {
+  base_row_body(g, y, bl, base);
+  levels_body(l, base, lo, scale, 0, g.col_start[g.lw], depth, out);
+}
 #if STA_SIMD_X86
-// The same operations as t_row_body, 8 pixels per step within each low-resolution interval
-// (16 pixels at the default block): GCC's own vectorisation of the interval loop spent about
-// 4 instructions per pixel on alias checks, peeling and the remainder, this about 1.
-STA_TARGET_AVX2 void t_rows_avx2(const BaseGrid& g, const float* l, int y, float* bl, float* t) {
+// AVX2: 8 pixels per step within each interval (16 at the default block; GCC's own
+// vectorisation of the interval loop spent about 4 instructions per pixel on alias checks,
+// peeling and the remainder); levels 32 pixels per step (GCC's narrowing took about 28
+// instructions per 8 pixels, this 9). The rounded level is an exact integer in 0..255, so
+// truncation and the saturating packs keep it.
+STA_TARGET_AVX2 inline __m256i level_avx2(const float* l, const float* b, __m256 lo, __m256 scale) {
+  const __m256 t = _mm256_sub_ps(_mm256_loadu_ps(l), _mm256_loadu_ps(b));
+  const __m256 v = _mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(_mm256_sub_ps(t, lo), scale), _mm256_setzero_ps()),
+                                 _mm256_set1_ps(255.0f));
+  const __m256 round = _mm256_set1_ps(kRound);
+  return _mm256_cvttps_epi32(_mm256_sub_ps(_mm256_add_ps(v, round), round));
+}
+STA_TARGET_AVX2 void map_row_avx2(const BaseGrid& g, const float* l, int y, float lo, float scale, int depth, float* bl,
+                                  float* base, void* out) {
   g.low_row(y, bl);
   const float* cw = g.col_weight;
   for (int i = 0; i < g.lw; ++i) {
@@ -129,13 +169,63 @@ STA_TARGET_AVX2 void t_rows_avx2(const BaseGrid& g, const float* l, int y, float
     const __m256 va = _mm256_set1_ps(a), vd = _mm256_set1_ps(d);
     int x = g.col_start[i];
     const int end = g.col_start[i + 1];
-    for (; x + 8 <= end; x += 8)
-      _mm256_storeu_ps(t + x, _mm256_sub_ps(_mm256_loadu_ps(l + x), _mm256_add_ps(va, _mm256_mul_ps(vd, _mm256_loadu_ps(cw + x)))));
-    for (; x < end; ++x) t[x] = l[x] - (a + d * cw[x]);
+    for (; x + 8 <= end; x += 8) _mm256_storeu_ps(base + x, _mm256_add_ps(va, _mm256_mul_ps(vd, _mm256_loadu_ps(cw + x))));
+    for (; x < end; ++x) base[x] = a + d * cw[x];
+  }
+  const int w = g.col_start[g.lw];
+  int x = 0;
+  if (depth == CV_8U) {
+    const __m256 vlo = _mm256_set1_ps(lo), vs = _mm256_set1_ps(scale);
+    auto* o = static_cast<uint8_t*>(out);
+    for (; x + 32 <= w; x += 32) {
+      // packs work per 128-bit lane; the permutation puts the 4-pixel groups back in order.
+      const __m256i p = _mm256_packs_epi32(level_avx2(l + x, base + x, vlo, vs), level_avx2(l + x + 8, base + x + 8, vlo, vs));
+      const __m256i q =
+          _mm256_packs_epi32(level_avx2(l + x + 16, base + x + 16, vlo, vs), level_avx2(l + x + 24, base + x + 24, vlo, vs));
+      const __m256i bytes = _mm256_permutevar8x32_epi32(_mm256_packus_epi16(p, q), _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7));
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(o + x), bytes);
+    }
+  }
+  levels_body(l, base, lo, scale, x, w, depth, out);
+}
+// AVX-512: 16 pixels per step, the interval's remainder and the row's tail under a mask; the
+// levels leave by a saturating narrowing store (vpmovusdb).
+STA_TARGET_AVX512 void map_row_avx512(const BaseGrid& g, const float* l, int y, float lo, float scale, int depth,
+                                      float* bl, float* base, void* out) {
+  g.low_row(y, bl);
+  const float* cw = g.col_weight;
+  for (int i = 0; i < g.lw; ++i) {
+    const __m512 va = _mm512_set1_ps(bl[i]), vd = _mm512_set1_ps(bl[i + 1] - bl[i]);
+    const int end = g.col_start[i + 1];
+    for (int x = g.col_start[i]; x < end; x += 16) {
+      const __mmask16 m = end - x >= 16 ? __mmask16(0xFFFF) : static_cast<__mmask16>((1u << (end - x)) - 1u);
+      _mm512_mask_storeu_ps(base + x, m, _mm512_add_ps(va, _mm512_mul_ps(vd, _mm512_maskz_loadu_ps(m, cw + x))));
+    }
+  }
+  const int w = g.col_start[g.lw];
+  if (depth != CV_8U) {
+    levels_body(l, base, lo, scale, 0, w, depth, out);
+    return;
+  }
+  const __m512 vlo = _mm512_set1_ps(lo), vs = _mm512_set1_ps(scale), zero = _mm512_setzero_ps();
+  const __m512 top = _mm512_set1_ps(255.0f), round = _mm512_set1_ps(kRound);
+  auto* o = static_cast<uint8_t*>(out);
+  for (int x = 0; x < w; x += 16) {
+    const __mmask16 m = w - x >= 16 ? __mmask16(0xFFFF) : static_cast<__mmask16>((1u << (w - x)) - 1u);
+    const __m512 t = _mm512_sub_ps(_mm512_maskz_loadu_ps(m, l + x), _mm512_maskz_loadu_ps(m, base + x));
+    const __m512 v = _mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(_mm512_sub_ps(t, vlo), vs), zero), top);
+    _mm512_mask_cvtusepi32_storeu_epi8(o + x, m, _mm512_cvttps_epi32(_mm512_sub_ps(_mm512_add_ps(v, round), round)));
   }
 }
 #else
-void t_rows_avx2(const BaseGrid& g, const float* l, int y, float* bl, float* t) { t_row_body(g, l, y, bl, t); }
+void map_row_avx2(const BaseGrid& g, const float* l, int y, float lo, float scale, int depth, float* bl, float* base,
+                  void* out) {
+  map_row_sse2(g, l, y, lo, scale, depth, bl, base, out);
+}
+void map_row_avx512(const BaseGrid& g, const float* l, int y, float lo, float scale, int depth, float* bl, float* base,
+                    void* out) {
+  map_row_sse2(g, l, y, lo, scale, depth, bl, base, out);
+}
 #endif
 }  // namespace
 
@@ -205,7 +295,8 @@ TonemapStats Tonemapper::finish(const cv::Mat& log, const cv::Mat& low, cv::Mat&
 
   TonemapStats st;
   samples_.assign(low_blur_.begin<float>(), low_blur_.end<float>());
-  const double base_range = (quantile(samples_, 0.99) - quantile(samples_, 0.01)) / kLn2;
+  const auto [base_lo, base_hi] = quantiles(samples_, 0.01, 0.99, scratch_);
+  const double base_range = (base_hi - base_lo) / kLn2;
   st.base_compression = base_range > options_.base_range_stops ? options_.base_range_stops / base_range : 1.0;
   const float keep = static_cast<float>(1.0 - st.base_compression);  // share of B removed
 
@@ -227,21 +318,25 @@ TonemapStats Tonemapper::finish(const cv::Mat& log, const cv::Mat& low, cv::Mat&
 
   // 3. black and white points from a subsample of T (only the sampled pixels are computed,
   // by the same arithmetic as the full rows below).
-  samples_.clear();
   const int stride = options_.quantile_stride;
+  const int sw = (w + stride - 1) / stride, sh = (h + stride - 1) / stride;
+  samples_.resize(static_cast<size_t>(sw) * static_cast<size_t>(sh));
   std::vector<float> bl(static_cast<size_t>(lw) + 1);
-  for (int y = 0; y < h; y += stride) {
+  for (int row = 0; row < sh; ++row) {
+    const int y = row * stride;
     grid.low_row(y, bl.data());
     const float* l = log.ptr<float>(y);
     const float* cw = col_weight_.data();
-    for (int x = 0; x < w; x += stride) {
-      const int i = col_x0_[x];
-      samples_.push_back(l[x] - (bl[i] + (bl[i + 1] - bl[i]) * cw[x]));
+    float* smp = samples_.data() + static_cast<size_t>(row) * static_cast<size_t>(sw);
+    for (int col = 0, x = 0; col < sw; ++col, x += stride) {
+      const int i = col_x0_[static_cast<size_t>(x)];
+      smp[col] = l[x] - (bl[i] + (bl[i + 1] - bl[i]) * cw[x]);
     }
   }
   const float headroom = static_cast<float>(options_.headroom_stops * kLn2);
-  const float lo = quantile(samples_, options_.black_quantile) - headroom;
-  float hi = quantile(samples_, options_.white_quantile) + headroom;
+  const auto [black, white] = quantiles(samples_, options_.black_quantile, options_.white_quantile, scratch_);
+  const float lo = black - headroom;
+  float hi = white + headroom;
   if (hi <= lo) hi = lo + 1.0f;  // a uniform scene: any scale will do
   st.black_log2 = lo / kLn2;
   st.white_log2 = hi / kLn2;
@@ -251,20 +346,12 @@ TonemapStats Tonemapper::finish(const cv::Mat& log, const cv::Mat& low, cv::Mat&
   out.create(h, w, out_depth);
   const double top = out_depth == CV_8U ? 255.0 : 1.0;
   const double scale = top / (hi - lo);
-  const auto t_rows = simd::avx2_available() ? t_rows_avx2 : t_rows_sse2;
-  const auto to_u8 = simd::avx2_available() ? to_u8_avx2 : to_u8_sse2;
+  const simd::Isa isa = simd::isa_up_to(options_.max_isa);
+  const MapRow map_row = isa == simd::Isa::kAvx512 ? map_row_avx512 : isa == simd::Isa::kAvx2 ? map_row_avx2 : map_row_sse2;
   cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& r) {
-    std::vector<float> low_row(static_cast<size_t>(lw) + 1), t(static_cast<size_t>(w));
-    for (int y = r.start; y < r.end; ++y) {
-      t_rows(grid, log.ptr<float>(y), y, low_row.data(), t.data());
-      if (out_depth == CV_8U) {
-        to_u8(t.data(), lo, static_cast<float>(scale), w, out.ptr<uint8_t>(y));
-      } else {
-        float* o = out.ptr<float>(y);
-        const float fs = static_cast<float>(scale), flo = lo;
-        for (int x = 0; x < w; ++x) o[x] = std::min(std::max((t[static_cast<size_t>(x)] - flo) * fs, 0.0f), 1.0f);
-      }
-    }
+    std::vector<float> low_row(static_cast<size_t>(lw) + 1), base(static_cast<size_t>(w));
+    for (int y = r.start; y < r.end; ++y)
+      map_row(grid, log.ptr<float>(y), y, lo, static_cast<float>(scale), out_depth, low_row.data(), base.data(), out.ptr(y));
   }, stripes);
   return st;
 }

@@ -28,6 +28,9 @@ struct TonemapOptions {
   double white_quantile = 0.999;
   double headroom_stops = 1.0;     // specular glints more than this above the quantile clip
   int quantile_stride = 5;         // quantiles from every 5th pixel of every 5th row
+  // The best instruction set the row loops may use (simd::best_isa() caps it further): every
+  // level gives the same bits (tested); the option is there for that test.
+  simd::Isa max_isa = simd::Isa::kAvx512;
 };
 
 struct TonemapStats {
@@ -53,7 +56,7 @@ class Tonemapper {
 
   TonemapOptions options_;
   cv::Mat log_, low_, low_blur_;
-  std::vector<float> samples_, col_weight_;
+  std::vector<float> samples_, scratch_, col_weight_;
   std::vector<int> col_start_;  // first full-resolution column of each low-resolution interval
   std::vector<int> col_x0_;     // low-resolution interval of each full-resolution column
 };

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <string>
 
 namespace sta::preprocess {
 namespace {
@@ -84,6 +85,36 @@ TEST(Tonemap, KeepsLocalContrastInSunAndShadow) {
   cv::minMaxLoc(out, &mn, &mx);
   EXPECT_GE(mn, 0.0);
   EXPECT_LE(mx, 1.0);
+}
+
+// Every instruction set the CPU has (baseline, AVX2, AVX-512 row loops) gives the same bits,
+// 8-bit and float, on widths that leave tails for 8- and 16-pixel steps and low-resolution
+// intervals of every length (637 = 39 blocks of 16 + 13). The levels the CPU lacks fall back
+// to the best it has (the ctest entries with STA_SIMD_DISABLE_* run this with fewer).
+TEST(Tonemap, EveryInstructionSetGivesTheSameBits) {
+  std::vector<Disc> discs;
+  const cv::Mat scene = bolt_scene(discs, 14.0, 6.0);
+  for (const cv::Size size : {cv::Size(640, 400), cv::Size(637, 397), cv::Size(45, 31)}) {
+    const cv::Mat radiance = scene(cv::Rect(cv::Point(0, 0), size)).clone();
+    for (const int depth : {CV_8U, CV_32F}) {
+      TonemapOptions base_opt;
+      base_opt.max_isa = simd::Isa::kBaseline;
+      cv::Mat ref;
+      const TonemapStats s0 = Tonemapper(base_opt).apply(radiance, 1.0, ref, depth);
+      for (const simd::Isa isa : {simd::Isa::kAvx2, simd::Isa::kAvx512}) {
+        TonemapOptions opt;
+        opt.max_isa = isa;
+        cv::Mat out;
+        const TonemapStats st = Tonemapper(opt).apply(radiance, 1.0, out, depth);
+        const std::string what = std::to_string(size.width) + "x" + std::to_string(size.height) + " depth " +
+                                 std::to_string(depth) + " " + simd::isa_name(simd::isa_up_to(isa));
+        ASSERT_EQ(out.size(), ref.size()) << what;
+        EXPECT_EQ(cv::norm(out, ref, cv::NORM_INF), 0.0) << what;
+        EXPECT_EQ(st.black_log2, s0.black_log2) << what;
+        EXPECT_EQ(st.white_log2, s0.white_log2) << what;
+      }
+    }
+  }
 }
 
 TEST(Tonemap, RejectsBadInput) {
