@@ -12,29 +12,35 @@
 
 namespace sta::simd {
 
+// The constants of log_positive, the one home of this log: the vector kernels that compute it
+// in their own ISA (algorithms/preprocess/merge_kernel.inc) read them from here, so the paths
+// cannot drift apart (they must give the same bits).
+// Cephes' polynomial P, highest degree first: ln(1 + m) = m - m^2 / 2 + m^3 P(m) - ...
+inline constexpr float kLogPoly[] = {7.0376836292e-2f,  -1.1514610310e-1f, 1.1676998740e-1f,
+                                     -1.2420140846e-1f, 1.4249322787e-1f,  -1.6668057665e-1f,
+                                     2.0000714765e-1f,  -2.4999993993e-1f, 3.3333331174e-1f};
+inline constexpr int kLogPolyTerms = sizeof(kLogPoly) / sizeof(kLogPoly[0]);
+inline constexpr float kLogSqrtHalf = 0.70710678118654752f;  // mantissas below it use 2m, e - 1
+inline constexpr float kLogLn2Low = -2.12194440e-4f;         // ln 2 = kLogLn2High + kLogLn2Low
+inline constexpr float kLogLn2High = 0.693359375f;           // exact in 9 bits: e * it is exact
+
 // v must be positive, finite and normal (callers clamp to a positive floor first).
 STA_SIMD_INLINE float log_positive(float v) {
   const uint32_t bits = std::bit_cast<uint32_t>(v);
   int e = static_cast<int>(bits >> 23) - 126;  // v = m 2^e, m in [0.5, 1)
   float m = std::bit_cast<float>((bits & 0x007FFFFFu) | 0x3F000000u);
-  const int small = m < 0.70710678118654752f;  // m < sqrt(1/2): use 2m and e - 1
+  const int small = m < kLogSqrtHalf;  // m < sqrt(1/2): use 2m and e - 1
   e -= small;
   m = m + static_cast<float>(small) * m - 1.0f;
   const float z = m * m;
-  float y = 7.0376836292e-2f;
-  y = y * m - 1.1514610310e-1f;
-  y = y * m + 1.1676998740e-1f;
-  y = y * m - 1.2420140846e-1f;
-  y = y * m + 1.4249322787e-1f;
-  y = y * m - 1.6668057665e-1f;
-  y = y * m + 2.0000714765e-1f;
-  y = y * m - 2.4999993993e-1f;
-  y = y * m + 3.3333331174e-1f;
+  float y = kLogPoly[0];
+#pragma GCC unroll 16
+  for (int k = 1; k < kLogPolyTerms; ++k) y = y * m + kLogPoly[k];
   y = y * m * z;
   const float fe = static_cast<float>(e);
-  y += -2.12194440e-4f * fe;
+  y += kLogLn2Low * fe;
   y += -0.5f * z;
-  return (m + y) + 0.693359375f * fe;
+  return (m + y) + kLogLn2High * fe;
 }
 
 }  // namespace sta::simd

@@ -8,32 +8,27 @@
 // alignment).
 // Not a header: no include guard, included only by hdr_merge.cpp.
 
-// Cephes' logf exactly as simd::log_positive (fast_log.hpp) does it, on O's vectors.
+// simd::log_positive (fast_log.hpp, where its constants live) on O's vectors: the same IEEE
+// operations in the same order.
 template <class O>
 STA_SIMD_INLINE typename O::F log_positive_kernel(typename O::F v) {
   using F = typename O::F;
   const typename O::I bits = O::bits(v);
   typename O::I e = O::sub_i(O::shift_right_23(bits), O::set1_i(126));
   F m = O::from_bits(O::or_i(O::and_i(bits, O::set1_i(0x007FFFFF)), O::set1_i(0x3F000000)));
-  const typename O::M small = O::lt(m, O::set1(0.70710678118654752f));
+  const typename O::M small = O::lt(m, O::set1(simd::kLogSqrtHalf));
   e = O::decrement_where(small, e);
   // m + small * m - 1: m + 0 * m is m and m + 1 * m is m + m, exactly.
   m = O::sub(O::select(small, O::add(m, m), m), O::set1(1.0f));
   const F z = O::mul(m, m);
-  F y = O::set1(7.0376836292e-2f);
-  y = O::sub(O::mul(y, m), O::set1(1.1514610310e-1f));
-  y = O::add(O::mul(y, m), O::set1(1.1676998740e-1f));
-  y = O::sub(O::mul(y, m), O::set1(1.2420140846e-1f));
-  y = O::add(O::mul(y, m), O::set1(1.4249322787e-1f));
-  y = O::sub(O::mul(y, m), O::set1(1.6668057665e-1f));
-  y = O::add(O::mul(y, m), O::set1(2.0000714765e-1f));
-  y = O::sub(O::mul(y, m), O::set1(2.4999993993e-1f));
-  y = O::add(O::mul(y, m), O::set1(3.3333331174e-1f));
+  F y = O::set1(simd::kLogPoly[0]);
+#pragma GCC unroll 16
+  for (int k = 1; k < simd::kLogPolyTerms; ++k) y = O::add(O::mul(y, m), O::set1(simd::kLogPoly[k]));
   y = O::mul(O::mul(y, m), z);
   const F fe = O::to_float(e);
-  y = O::add(y, O::mul(O::set1(-2.12194440e-4f), fe));
+  y = O::add(y, O::mul(O::set1(simd::kLogLn2Low), fe));
   y = O::add(y, O::mul(O::set1(-0.5f), z));
-  return O::add(O::add(m, y), O::mul(O::set1(0.693359375f), fe));
+  return O::add(O::add(m, y), O::mul(O::set1(simd::kLogLn2High), fe));
 }
 
 // Pixels [0, len - len % O::W) of one row; returns the counts, the caller does the rest.
