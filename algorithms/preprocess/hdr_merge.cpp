@@ -59,8 +59,9 @@ struct FrameConst {
   const cv::Mat* image;
   float offset;      // DN: black + dark current
   float t;           // us
-  float e_per_us;    // gain / t: signal DN -> electrons per microsecond
-  float var0;        // e^2: read + quantisation + dark shot noise
+  float e_per_us;    // sigma gain / t: signal DN -> electrons per microsecond, times sigma (merge())
+  float c;           // sigma var0 / t: the signal-independent variance (read + quantisation + dark
+                     // shot noise, e^2) per microsecond of exposure, times sigma
   float pred_limit;  // signal DN of the previous frame above which this frame is not used
   float sat_dn;      // raw DN at or above which the frame itself is clipped
 };
@@ -68,7 +69,8 @@ struct FrameConst {
 struct MergeConst {
   const FrameConst* fc;
   int n;
-  float gain, dark_limit_dn, sat_lower_bound;
+  float e_per_s_per_dn;  // gain * 1e6: the weighted mean (DN per us) -> e-/s
+  float dark_limit_dn, sat_lower_bound;
   bool fixed;  // MergeOptions::fixed_count_loops
 };
 
@@ -81,19 +83,104 @@ struct RowCounts {
   int saturated = 0, dark = 0;
 };
 
-// One frame's term of the inverse-variance weighted mean with the shared estimate R^:
-// w_i R_i = t_i^2 / var_i * s_e,i / t_i and w_i = t_i^2 / var_i, var_i = R^ t_i + var0_i
-// (e^2); an unused frame adds 0. One home for the fixed-count and the general loops.
-STA_SIMD_INLINE void weighted_sum_step(const FrameConst& c, bool used, float rhat, float s_e, float& num, float& den) {
-  const float inv_var = (used ? 1.0f : 0.0f) / (rhat * c.t + c.var0);
-  num += c.t * s_e * inv_var;
-  den += c.t * c.t * inv_var;
+// The inverse-variance weighted mean with the shared estimate R^ (e-/us), without a division
+// per frame. var_k = R^ t_k + var0_k (e^2), w_k = t_k^2 / var_k and R_k = g s_k / t_k, so
+// sum w_k R_k = g sum s_k / e_k and sum w_k = sum t_k / e_k with e_k = R^ + var0_k / t_k.
+// Over a group of up to kGroup consecutive frames, with pi_k the product of the group's
+// other e_j and E the product of all of them: n = sum u_k s_k pi_k = E sum u_k s_k / e_k,
+// d = sum u_k t_k pi_k = E sum u_k t_k / e_k (u_k: frame k used). A bracket of one group
+// (up to 4 frames) needs no division before q = n / d; more groups divide once per group
+// (n / E, d / E). Every e_k is scaled by sigma, a power of two chosen per bracket so that the
+// products stay far from float's limits (merge()); the ratios do not change. Every path (the
+// general and fixed-count loops here, the vector kernels) forms these sums in this order.
+constexpr int kGroup = 4;
+struct GroupSums {
+  float n, d, e;
+};
+template <int G>
+STA_SIMD_INLINE GroupSums group_sums(const float* e, const bool* u, const float* s, const float* t) {
+  float pi[G];
+  GroupSums gs;
+  if constexpr (G == 1) {
+    pi[0] = 1.0f;
+    gs.e = e[0];
+  } else if constexpr (G == 2) {
+    pi[0] = e[1];
+    pi[1] = e[0];
+    gs.e = e[0] * e[1];
+  } else if constexpr (G == 3) {
+    const float p01 = e[0] * e[1];
+    pi[0] = e[1] * e[2];
+    pi[1] = e[0] * e[2];
+    pi[2] = p01;
+    gs.e = p01 * e[2];
+  } else {
+    static_assert(G == kGroup);
+    const float p01 = e[0] * e[1], p23 = e[2] * e[3];
+    pi[0] = e[1] * p23;
+    pi[1] = e[0] * p23;
+    pi[2] = p01 * e[3];
+    pi[3] = p01 * e[2];
+    gs.e = p01 * p23;
+  }
+  float m = u[0] ? pi[0] : 0.0f;
+  gs.n = m * s[0];
+  gs.d = m * t[0];
+  for (int k = 1; k < G; ++k) {
+    m = u[k] ? pi[k] : 0.0f;
+    gs.n += m * s[k];
+    gs.d += m * t[k];
+  }
+  return gs;
+}
+// Adds a group's sums to the bracket's (the first group sets them).
+STA_SIMD_INLINE void add_group(bool single, bool first, const GroupSums& gs, float& num, float& den) {
+  if (single) {
+    num = gs.n;
+    den = gs.d;
+    return;
+  }
+  const float inv = 1.0f / gs.e;
+  num = first ? gs.n * inv : num + gs.n * inv;
+  den = first ? gs.d * inv : den + gs.d * inv;
+}
+// The sums of a bracket of N frames at one pixel (the fixed-count loops), group by group.
+template <int N, int K = 0>
+STA_SIMD_INLINE void weighted_sums(const FrameConst* fc, float rhat, const bool* used, const float* s, float& num,
+                                   float& den) {
+  constexpr int G = N - K < kGroup ? N - K : kGroup;
+  float e[G], t[G];
+  for (int j = 0; j < G; ++j) {
+    e[j] = rhat + fc[K + j].c;
+    t[j] = fc[K + j].t;
+  }
+  add_group(N <= kGroup, K == 0, group_sums<G>(e, used + K, s + K, t), num, den);
+  if constexpr (K + G < N) weighted_sums<N, K + G>(fc, rhat, used, s, num, den);
 }
 
 // The merged radiance (e-/s) from the sums, or the saturation lower bound where no frame was
 // used (den is then exactly 0).
-STA_SIMD_INLINE float radiance_of(float num, float den, float sat_lower_bound) {
-  return den > 0.0f ? std::max(num / std::max(den, 1e-30f), 0.0f) * 1e6f : sat_lower_bound;
+STA_SIMD_INLINE float radiance_of(float num, float den, float e_per_s_per_dn, float sat_lower_bound) {
+  return den > 0.0f ? std::max(num / std::max(den, 1e-30f), 0.0f) * e_per_s_per_dn : sat_lower_bound;
+}
+
+// Group [k0, k0 + G) of merge_chunk's pass 2 over a chunk (work buffers as merge_chunk's).
+template <int G>
+STA_SIMD_INLINE void group_pass(const MergeConst& mc, int k0, const uint16_t* const* dn_rows, int len, const float* ws,
+                                float* num, float* den) {
+  const float* rhat = ws + kChunk;
+  for (int x = 0; x < len; ++x) {
+    float e[G], s[G], t[G];
+    bool u[G];
+    for (int j = 0; j < G; ++j) {
+      const FrameConst& c = mc.fc[k0 + j];
+      e[j] = rhat[x] + c.c;
+      s[j] = static_cast<float>(dn_rows[k0 + j][x]) - c.offset;
+      t[j] = c.t;
+      u[j] = ws[static_cast<size_t>(5 + k0 + j) * kChunk + static_cast<size_t>(x)] != 0.0f;
+    }
+    add_group(mc.n <= kGroup, k0 == 0, group_sums<G>(e, u, s, t), num[x], den[x]);
+  }
 }
 
 // Pixels [x0, x0 + len) of row y. ws holds (5 + n) * kChunk floats.
@@ -136,24 +223,19 @@ STA_SIMD_INLINE RowCounts merge_chunk(const MergeConst& mc, const uint16_t* cons
       }
     }
   }
-  // Pass 2: inverse-variance weights with the shared estimate R^.
-  for (int x = 0; x < len; ++x) {
-    num[x] = 0.0f;
-    den[x] = 0.0f;
-    rhat[x] = std::max(rhat[x], 0.0f);
-  }
-  const float gain = mc.gain;
-  for (int k = 0; k < n; ++k) {
-    const FrameConst& c = mc.fc[k];
-    const uint16_t* dn = dn_rows[k];
-    const float* used = ws + static_cast<size_t>(5 + k) * kChunk;
-    const float off = c.offset;
-    for (int x = 0; x < len; ++x)
-      weighted_sum_step(c, used[x] != 0.0f, rhat[x], (static_cast<float>(dn[x]) - off) * gain, num[x], den[x]);
+  // Pass 2: the weighted mean's sums with the shared estimate R^, group by group.
+  for (int x = 0; x < len; ++x) rhat[x] = std::max(rhat[x], 0.0f);
+  for (int k0 = 0; k0 < n; k0 += kGroup) {
+    switch (std::min(kGroup, n - k0)) {
+      case 1: group_pass<1>(mc, k0, dn_rows, len, ws, num, den); break;
+      case 2: group_pass<2>(mc, k0, dn_rows, len, ws, num, den); break;
+      case 3: group_pass<3>(mc, k0, dn_rows, len, ws, num, den); break;
+      default: group_pass<kGroup>(mc, k0, dn_rows, len, ws, num, den); break;
+    }
   }
   // Pass 3: radiance (e-/s at the optical centre, flat-fielded), then flags.
   const float sat_lower_bound = mc.sat_lower_bound;
-  for (int x = 0; x < len; ++x) out[x] = radiance_of(num[x], den[x], sat_lower_bound);
+  for (int x = 0; x < len; ++x) out[x] = radiance_of(num[x], den[x], mc.e_per_s_per_dn, sat_lower_bound);
   if (inv_resp)
     for (int x = 0; x < len; ++x) out[x] *= inv_resp[x];
   RowCounts rc;
@@ -186,7 +268,7 @@ STA_SIMD_INLINE RowCounts merge_chunk_n(const MergeConst& mc, const uint16_t* co
     pred[k] = mc.fc[k].pred_limit;
     e_per_us[k] = mc.fc[k].e_per_us;
   }
-  const float gain = mc.gain, sat_lower_bound = mc.sat_lower_bound, dark_limit = mc.dark_limit_dn;
+  const float e_per_s = mc.e_per_s_per_dn, sat_lower_bound = mc.sat_lower_bound, dark_limit = mc.dark_limit_dn;
   int n_sat = 0, n_dark = 0;
   // The frames' rows, the flat row and the outputs are distinct arrays.
 #pragma GCC ivdep
@@ -209,11 +291,10 @@ STA_SIMD_INLINE RowCounts merge_chunk_n(const MergeConst& mc, const uint16_t* co
       rhat = u ? s[k] * e_per_us[k] : rhat;
       best = u ? s[k] : best;
     }
-    float num = 0.0f, den = 0.0f;
+    float num, den;
     rhat = std::max(rhat, 0.0f);
-#pragma GCC unroll 8
-    for (int k = 0; k < N; ++k) weighted_sum_step(fc[k], used[k], rhat, s[k] * gain, num, den);
-    float r = radiance_of(num, den, sat_lower_bound);
+    weighted_sums<N>(fc, rhat, used, s, num, den);
+    float r = radiance_of(num, den, e_per_s, sat_lower_bound);
     if constexpr (Flat) r *= inv_resp[x];
     out[x] = r;
     const int is_sat = den <= 0.0f;
@@ -253,8 +334,8 @@ STA_SIMD_INLINE RowCounts merge_any_chunk(const MergeConst& mc, bool fixed, cons
 // order of increasing exposure.
 template <int N>
 struct MergeKernelConst {
-  float off[N], sat[N], pred[N], e_per_us[N], t[N], tt[N], var0[N];
-  float gain, sat_lower_bound, dark_limit, floor;
+  float off[N], sat[N], pred[N], e_per_us[N], t[N], c[N];
+  float e_per_s_per_dn, sat_lower_bound, dark_limit, floor;
 };
 
 template <int N>
@@ -267,10 +348,9 @@ MergeKernelConst<N> kernel_const(const MergeConst& mc, float floor) {
     kc.pred[k] = c.pred_limit;
     kc.e_per_us[k] = c.e_per_us;
     kc.t[k] = c.t;
-    kc.tt[k] = c.t * c.t;  // the same float product weighted_sum_step forms
-    kc.var0[k] = c.var0;
+    kc.c[k] = c.c;
   }
-  kc.gain = mc.gain;
+  kc.e_per_s_per_dn = mc.e_per_s_per_dn;
   kc.sat_lower_bound = mc.sat_lower_bound;
   kc.dark_limit = mc.dark_limit_dn;
   kc.floor = floor;
@@ -505,6 +585,20 @@ MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const dou
 
   std::vector<FrameConst> fc(static_cast<size_t>(n));  // n is a handful; one small allocation per call, not per pixel
   const double sat_dn = sensor_.saturation_dn();
+  // sigma (group_sums): a power of two that puts the geometric mean of the smallest and the
+  // largest e_k = R^ + var0_k / t_k this bracket can give at about 1, so that a group's
+  // product of four stays within (largest / smallest)^+-2 of 1, far from float's limits for
+  // any exposure range a camera has. Scaling by a power of two is exact.
+  double c_min = 0.0, c_max = 0.0;
+  for (int k = 0; k < n; ++k) {
+    const double t = exposures_us[order[static_cast<size_t>(k)]];
+    const double c = sensor_.signal_independent_variance_e2(t) / t;
+    c_min = k == 0 ? c : std::min(c_min, c);
+    c_max = k == 0 ? c : std::max(c_max, c);
+  }
+  const double t_shortest = exposures_us[order[0]];
+  const double rhat_max = std::max(0.0, sat_dn - sensor_.offset_dn(t_shortest)) * sensor_.gain_e_per_dn / t_shortest;
+  const double sigma = std::ldexp(1.0, static_cast<int>(std::lround(-0.5 * std::log2(c_min * (rhat_max + c_max)))));
   for (int k = 0; k < n; ++k) {
     const int i = order[static_cast<size_t>(k)];
     const double t = exposures_us[i];
@@ -512,8 +606,8 @@ MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const dou
     c.image = &frames[i];
     c.offset = static_cast<float>(sensor_.offset_dn(t));
     c.t = static_cast<float>(t);
-    c.e_per_us = static_cast<float>(sensor_.gain_e_per_dn / t);
-    c.var0 = static_cast<float>(sensor_.signal_independent_variance_e2(t));
+    c.e_per_us = static_cast<float>(sigma * sensor_.gain_e_per_dn / t);
+    c.c = static_cast<float>(sigma * sensor_.signal_independent_variance_e2(t) / t);
     c.sat_dn = static_cast<float>(sat_dn);
     const double clip_signal = sensor_.clip_dn - sensor_.offset_dn(t);
     c.pred_limit = k == 0 ? 0.0f
@@ -523,11 +617,12 @@ MergeStats HdrMerger::merge(std::span<const cv::Mat> frames, std::span<const dou
   MergeConst mc;
   mc.fc = fc.data();
   mc.n = n;
-  mc.gain = static_cast<float>(sensor_.gain_e_per_dn);
+  mc.e_per_s_per_dn = static_cast<float>(sensor_.gain_e_per_dn * 1e6);
   mc.fixed = options_.fixed_count_loops;
   mc.dark_limit_dn =
       static_cast<float>(sensor_.signal_for_snr_dn(options_.dark_snr, exposures_us[order[static_cast<size_t>(n - 1)]]));
-  mc.sat_lower_bound = static_cast<float>((sat_dn - fc[0].offset) * fc[0].e_per_us * 1e6);
+  const auto shortest_e_per_us = static_cast<float>(sensor_.gain_e_per_dn / t_shortest);
+  mc.sat_lower_bound = static_cast<float>((sat_dn - fc[0].offset) * shortest_e_per_us * 1e6);
 
   radiance.create(size, CV_32F);
   flags.create(size, CV_8U);

@@ -32,15 +32,73 @@ STA_SIMD_INLINE typename O::F log_positive_kernel(typename O::F v) {
 }
 
 // Pixels [0, len - len % O::W) of one row; returns the counts, the caller does the rest.
+// group_sums, add_group and weighted_sums (hdr_merge.cpp) on O's vectors: the same
+// operations in the same order.
+template <class O, int G>
+STA_SIMD_INLINE void group_sums_kernel(const typename O::F* e, const typename O::M* used, const typename O::F* s,
+                                       const float* t, typename O::F& n, typename O::F& d, typename O::F& prod) {
+  using F = typename O::F;
+  F pi[G];
+  if constexpr (G == 1) {
+    pi[0] = O::set1(1.0f);
+    prod = e[0];
+  } else if constexpr (G == 2) {
+    pi[0] = e[1];
+    pi[1] = e[0];
+    prod = O::mul(e[0], e[1]);
+  } else if constexpr (G == 3) {
+    const F p01 = O::mul(e[0], e[1]);
+    pi[0] = O::mul(e[1], e[2]);
+    pi[1] = O::mul(e[0], e[2]);
+    pi[2] = p01;
+    prod = O::mul(p01, e[2]);
+  } else {
+    const F p01 = O::mul(e[0], e[1]), p23 = O::mul(e[2], e[3]);
+    pi[0] = O::mul(e[1], p23);
+    pi[1] = O::mul(e[0], p23);
+    pi[2] = O::mul(p01, e[3]);
+    pi[3] = O::mul(p01, e[2]);
+    prod = O::mul(p01, p23);
+  }
+  F m = O::zero_unless(used[0], pi[0]);
+  n = O::mul(m, s[0]);
+  d = O::mul(m, O::set1(t[0]));
+#pragma GCC unroll 4
+  for (int k = 1; k < G; ++k) {
+    m = O::zero_unless(used[k], pi[k]);
+    n = O::add(n, O::mul(m, s[k]));
+    d = O::add(d, O::mul(m, O::set1(t[k])));
+  }
+}
+template <class O, int N, int K = 0>
+STA_SIMD_INLINE void weighted_sums_kernel(const MergeKernelConst<N>& kc, typename O::F rhat, const typename O::M* used,
+                                          const typename O::F* s, typename O::F& num, typename O::F& den) {
+  using F = typename O::F;
+  constexpr int G = N - K < kGroup ? N - K : kGroup;
+  F e[G], n, d, prod;
+#pragma GCC unroll 4
+  for (int j = 0; j < G; ++j) e[j] = O::add(rhat, O::set1(kc.c[K + j]));
+  group_sums_kernel<O, G>(e, used + K, s + K, kc.t + K, n, d, prod);
+  if constexpr (N <= kGroup) {
+    num = n;
+    den = d;
+  } else {
+    const F inv = O::div(O::set1(1.0f), prod);
+    num = K == 0 ? O::mul(n, inv) : O::add(num, O::mul(n, inv));
+    den = K == 0 ? O::mul(d, inv) : O::add(den, O::mul(d, inv));
+  }
+  if constexpr (K + G < N) weighted_sums_kernel<O, N, K + G>(kc, rhat, used, s, num, den);
+}
+
 template <class O, int N>
 STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const uint16_t* const* dn, const float* inv_resp,
                                            int len, float* out, uint8_t* fl, float* lg, bool band_first, float* colsum) {
   using F = typename O::F;
   using M = typename O::M;
   constexpr int W = O::W;
-  const F zero = O::set1(0.0f), one = O::set1(1.0f), never = O::set1(1e30f);
-  const F gain = O::set1(kc.gain), sat_lb = O::set1(kc.sat_lower_bound), dark_limit = O::set1(kc.dark_limit);
-  const F floor = O::set1(kc.floor), tiny = O::set1(1e-30f), mega = O::set1(1e6f);
+  const F zero = O::set1(0.0f), never = O::set1(1e30f);
+  const F e_per_s = O::set1(kc.e_per_s_per_dn), sat_lb = O::set1(kc.sat_lower_bound), dark_limit = O::set1(kc.dark_limit);
+  const F floor = O::set1(kc.floor), tiny = O::set1(1e-30f);
   typename O::Count n_sat = O::count_zero(), n_dark = O::count_zero();
   const int end = len - len % W;
   // Two loops per 256-pixel piece: the merge, then the log of the piece's radiance (back from
@@ -70,19 +128,13 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
         rhat = O::select(u, O::mul(s[k], O::set1(kc.e_per_us[k])), rhat);
         best = O::select(u, s[k], best);
       }
-      // Inverse-variance weights with the shared estimate R^ (weighted_sum_step).
+      // The weighted mean's sums with the shared estimate R^ (weighted_sums).
       rhat = O::max(zero, rhat);  // std::max(rhat, 0): maxps returns its second operand unless the first is larger
-      F num = zero, den = zero;
-#pragma GCC unroll 8
-      for (int k = 0; k < N; ++k) {
-        const F t = O::set1(kc.t[k]);
-        const F inv_var = O::div(O::zero_unless(used[k], one), O::add(O::mul(rhat, t), O::set1(kc.var0[k])));
-        num = O::add(num, O::mul(O::mul(t, O::mul(s[k], gain)), inv_var));
-        den = O::add(den, O::mul(O::set1(kc.tt[k]), inv_var));
-      }
+      F num, den;
+      weighted_sums_kernel<O, N>(kc, rhat, used, s, num, den);
       // radiance_of, the flat field, the flags (merge_chunk_n).
       const F q = O::max(zero, O::div(num, O::max(tiny, den)));
-      const F r = O::mul(O::select(O::gt(den, zero), O::mul(q, mega), sat_lb), O::load(inv_resp + x));
+      const F r = O::mul(O::select(O::gt(den, zero), O::mul(q, e_per_s), sat_lb), O::load(inv_resp + x));
       O::stream(out + x, r);
       O::store(rad + (x - x0), r);
       const M is_sat = O::le(den, zero);
