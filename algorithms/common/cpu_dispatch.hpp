@@ -1,7 +1,7 @@
 // Run-time choice of the instruction set for the per-pixel loops. The build targets plain
 // x86-64 (SSE2) so that one binary runs on every bench PC; a hot loop is compiled a second
-// time for AVX2 (STA_TARGET_AVX2 on a wrapper that inlines the shared loop body), the merge
-// also for AVX-512 (STA_TARGET_AVX512), and the wrapper is picked once per call by
+// time for AVX2 (STA_TARGET_AVX2 on a wrapper that inlines the shared loop body), the merge,
+// the tonemap rows and the 8-bit remap also for AVX-512 (STA_TARGET_AVX512), and the wrapper is picked once per call by
 // `best_isa()` / `avx2_available()`. No FMA in these targets (and -ffp-contract=off where
 // AVX-512 code is built, since AVX-512F has FMA): without contraction every path does the
 // same IEEE operations in the same order, so they give bit-identical results (tested).
@@ -25,7 +25,8 @@ namespace sta::simd {
 #define STA_SIMD_INLINE inline __attribute__((always_inline))
 
 // The instruction-set levels of the dispatched loops, in order. AVX-512 (F + BW + VL + DQ)
-// is taken only by the loops written for it (the merge); the others stop at AVX2.
+// is taken only by the loops written for it (merge, tonemap rows, 8-bit remap); the others
+// stop at AVX2.
 enum class Isa { kBaseline = 0, kAvx2 = 1, kAvx512 = 2 };
 
 // The best level this CPU has, read once (cpuid does not change while the process runs).
@@ -60,7 +61,7 @@ inline const char* isa_name(Isa isa) {
 }
 // The code path the dispatched loops take on this CPU, as benchmarks print it.
 inline const char* dispatched_isa() {
-  return best_isa() == Isa::kAvx512 ? "avx512 (merge; other loops avx2)" : isa_name(best_isa());
+  return best_isa() == Isa::kAvx512 ? "avx512 (merge, tonemap, remap; other loops avx2)" : isa_name(best_isa());
 }
 
 }  // namespace sta::simd

@@ -17,4 +17,4 @@ target_link_libraries(sta_preprocess PUBLIC sta_model opencv_core opencv_imgproc
 target_compile_options(sta_preprocess PRIVATE -fno-trapping-math -ffp-contract=off)
 # GCC 12's AVX-512 intrinsics initialise their "undefined" operands from themselves and warn
 # about it inside the header wherever they are inlined (GCC bug 105593).
-set_source_files_properties(hdr_merge.cpp tonemap.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
+set_source_files_properties(hdr_merge.cpp tonemap.cpp undistort.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)

@@ -75,14 +75,16 @@ STA_TARGET_AVX2 inline void remap_window_avx2(const uint8_t* p0, size_t step, co
 
 // One output row of the compact table: the window blocks by the vector path, the others
 // pixel by pixel.
-STA_TARGET_AVX2 void remap_row_avx2(const cv::Mat& src, const Undistorter::Block* blocks, const uint16_t* codes,
-                                    int blocks_per_row, const int16_t* xy, const uint16_t* frac, uint8_t* o) {
+// blocks and codes start at block `first` of the row (0: the whole row).
+STA_TARGET_AVX2 inline void remap_row_avx2(const cv::Mat& src, const Undistorter::Block* blocks, const uint16_t* codes,
+                                           int blocks_per_row, const int16_t* xy, const uint16_t* frac, uint8_t* o,
+                                           int first = 0) {
   using Kind = Undistorter::Kind;
   const size_t step = src.step[0];
   for (int bx = 0; bx < blocks_per_row; ++bx) {
     const Undistorter::Block& b = blocks[bx];
     const uint16_t* code = codes + 8 * bx;
-    const int x0 = 8 * bx;
+    const int x0 = 8 * (first + bx);
     switch (b.kind) {
       case Kind::kWindow:
       case Kind::kWindowRows:
@@ -95,6 +97,51 @@ STA_TARGET_AVX2 void remap_row_avx2(const cv::Mat& src, const Undistorter::Block
       case Kind::kRaw:
         for (int x = x0; x < std::min(x0 + 8, src.cols); ++x) o[x] = remap_pixel(src, xy[2 * x], xy[2 * x + 1], frac[x]);
         break;
+    }
+  }
+}
+
+// AVX-512 (BW): two neighbouring one-row-pair window blocks per step, 16 outputs: block A's
+// window in the low 256 bits, block B's in the high 256 bits, the same per-lane shuffles and
+// integer arithmetic as remap_window_avx2 (so the same bits as cv::remap); other blocks as
+// on the AVX2 path.
+STA_TARGET_AVX512 inline __m512i window_pair_row_avx512(const uint8_t* a, const uint8_t* b, __m512i pick) {
+  const __m512i w = _mm512_mask_broadcast_i32x4(_mm512_broadcast_i32x4(_mm_loadu_si128(reinterpret_cast<const __m128i*>(a))),
+                                                0xFF00, _mm_loadu_si128(reinterpret_cast<const __m128i*>(b)));
+  return _mm512_shuffle_epi8(w, pick);
+}
+STA_TARGET_AVX512 inline void remap_window_pair_avx512(const uint8_t* pa, const uint8_t* pb, size_t step, const uint16_t* code,
+                                                       uint8_t* out) {
+  const __m512i c = _mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(code)));
+  const __m512i dx = _mm512_and_si512(c, _mm512_set1_epi32(15));
+  const __m512i pick = _mm512_add_epi32(_mm512_or_si512(dx, _mm512_slli_epi32(dx, 16)),
+                                        _mm512_set1_epi32(static_cast<int>(0x80018000u)));
+  const __m512i top = window_pair_row_avx512(pa, pb, pick), bottom = window_pair_row_avx512(pa + step, pb + step, pick);
+  const __m512i tab = _mm512_set1_epi32(kTab), mask = _mm512_set1_epi32(kTab - 1);
+  const __m512i fx = _mm512_and_si512(_mm512_srli_epi32(c, 5), mask);
+  const __m512i fy = _mm512_and_si512(_mm512_srli_epi32(c, 5 + kTabBits), mask);
+  const __m512i wx = _mm512_or_si512(_mm512_sub_epi32(tab, fx), _mm512_slli_epi32(fx, 16));
+  const __m512i wy = _mm512_or_si512(_mm512_sub_epi32(tab, fy), _mm512_slli_epi32(fy, 16));
+  const __m512i h = _mm512_or_si512(_mm512_madd_epi16(top, wx), _mm512_slli_epi32(_mm512_madd_epi16(bottom, wx), 16));
+  __m512i sum = _mm512_madd_epi16(h, wy);
+  sum = _mm512_srli_epi32(_mm512_add_epi32(sum, _mm512_set1_epi32(1 << (2 * kTabBits - 1))), 2 * kTabBits);
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(out), _mm512_cvtepi32_epi8(sum));  // each sum is 0..255
+}
+STA_TARGET_AVX512 void remap_row_avx512(const cv::Mat& src, const Undistorter::Block* blocks, const uint16_t* codes,
+                                        int blocks_per_row, const int16_t* xy, const uint16_t* frac, uint8_t* o) {
+  using Kind = Undistorter::Kind;
+  const size_t step = src.step[0];
+  int bx = 0;
+  while (bx < blocks_per_row) {
+    const Undistorter::Block& b = blocks[bx];
+    if (b.kind == Kind::kWindow && bx + 1 < blocks_per_row && blocks[bx + 1].kind == Kind::kWindow) {
+      const Undistorter::Block& b2 = blocks[bx + 1];
+      remap_window_pair_avx512(src.ptr<uint8_t>(b.sy0) + b.sx0, src.ptr<uint8_t>(b2.sy0) + b2.sx0, step, codes + 8 * bx,
+                               o + 8 * bx);
+      bx += 2;
+    } else {
+      remap_row_avx2(src, blocks + bx, codes + 8 * bx, 1, xy, frac, o, bx);
+      bx += 1;
     }
   }
 }
@@ -170,13 +217,17 @@ void Undistorter::apply(const cv::Mat& in, cv::Mat& out) const {
 #if STA_SIMD_X86
   const cv::Mat src = in.data == out.data ? in.clone() : in;  // not in place
   out.create(size_, CV_8UC1);
+  const bool avx512 = simd::best_isa() == simd::Isa::kAvx512;
   cv::parallel_for_(cv::Range(0, size_.height), [&](const cv::Range& r) {
     for (int y = r.start; y < r.end; ++y) {
       const auto* xy = map_xy_.ptr<int16_t>(y);
       const auto* frac = map_frac_.ptr<uint16_t>(y);
       uint8_t* o = out.ptr<uint8_t>(y);
       const size_t row0 = static_cast<size_t>(y) * static_cast<size_t>(blocks_per_row_);
-      remap_row_avx2(src, blocks_.data() + row0, codes_.data() + 8 * row0, blocks_per_row_, xy, frac, o);
+      if (avx512)
+        remap_row_avx512(src, blocks_.data() + row0, codes_.data() + 8 * row0, blocks_per_row_, xy, frac, o);
+      else
+        remap_row_avx2(src, blocks_.data() + row0, codes_.data() + 8 * row0, blocks_per_row_, xy, frac, o);
     }
   }, std::max(1, size_.height / kRowsPerStripe));
 #endif

@@ -8,7 +8,8 @@
 // the window's corner and per pixel 2 bytes (offset in the window, fraction), 2.5 bytes per
 // pixel instead of OpenCV's 6, and the loop picks the source pixels from the window by byte
 // shuffles instead of gathers. Blocks the window does not hold, or that touch the border, are
-// done pixel by pixel. Other depths and CPUs go through cv::remap.
+// done pixel by pixel. With AVX-512 two neighbouring window blocks go through one 512-bit
+// step. Other depths and CPUs go through cv::remap.
 #pragma once
 
 #include "algorithms/model/icd_types.hpp"
