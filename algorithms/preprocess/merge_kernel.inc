@@ -96,7 +96,7 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
   using F = typename O::F;
   using M = typename O::M;
   constexpr int W = O::W;
-  const F zero = O::set1(0.0f), never = O::set1(1e30f);
+  const F zero = O::set1(0.0f);
   const F e_per_s = O::set1(kc.e_per_s_per_dn), sat_lb = O::set1(kc.sat_lower_bound), dark_limit = O::set1(kc.dark_limit);
   const F floor = O::set1(kc.floor), tiny = O::set1(1e-30f);
   typename O::Count n_sat = O::count_zero(), n_dark = O::count_zero();
@@ -111,23 +111,25 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
     for (int x = x0; x < x1; x += W) {
       F s[N];
       M used[N];
-      // Which frames are used, and R^ from the longest used one (merge_chunk_n).
+      // Which frames are used, and R^ from the longest used one (merge_chunk_n), with fewer
+      // operations and the same values: frame k - 1's prediction (s or "never") is below the
+      // limit exactly when it was used and its s is below; R^ = s e_per_us of the longest
+      // used frame is formed once from that frame's s and e_per_us (0 * 0 where none).
       const F v0 = O::load_u16(dn[0] + x);
       s[0] = O::sub(v0, O::set1(kc.off[0]));
       used[0] = O::lt(v0, O::set1(kc.sat[0]));
-      F prev = O::select(used[0], s[0], never);
-      F rhat = O::zero_unless(used[0], O::mul(s[0], O::set1(kc.e_per_us[0])));
       F best = O::zero_unless(used[0], s[0]);
+      F best_e = O::zero_unless(used[0], O::set1(kc.e_per_us[0]));
 #pragma GCC unroll 8
       for (int k = 1; k < N; ++k) {
         const F v = O::load_u16(dn[k] + x);
         s[k] = O::sub(v, O::set1(kc.off[k]));
-        const M u = O::both(O::lt(prev, O::set1(kc.pred[k])), O::lt(v, O::set1(kc.sat[k])));
+        const M u = O::both(used[k - 1], O::both(O::lt(s[k - 1], O::set1(kc.pred[k])), O::lt(v, O::set1(kc.sat[k]))));
         used[k] = u;
-        prev = O::select(u, s[k], never);
-        rhat = O::select(u, O::mul(s[k], O::set1(kc.e_per_us[k])), rhat);
         best = O::select(u, s[k], best);
+        best_e = O::select(u, O::set1(kc.e_per_us[k]), best_e);
       }
+      F rhat = O::mul(best, best_e);
       // The weighted mean's sums with the shared estimate R^ (weighted_sums).
       rhat = O::max(zero, rhat);  // std::max(rhat, 0): maxps returns its second operand unless the first is larger
       F num, den;
