@@ -8,44 +8,97 @@
 // alignment).
 // Not a header: no include guard, included only by hdr_merge.cpp.
 
-// Cephes' logf exactly as simd::log_positive (fast_log.hpp) does it, on O's vectors.
+// simd::log_positive (fast_log.hpp, where its constants live) on O's vectors: the same IEEE
+// operations in the same order.
 template <class O>
 STA_SIMD_INLINE typename O::F log_positive_kernel(typename O::F v) {
   using F = typename O::F;
   const typename O::I bits = O::bits(v);
   typename O::I e = O::sub_i(O::shift_right_23(bits), O::set1_i(126));
   F m = O::from_bits(O::or_i(O::and_i(bits, O::set1_i(0x007FFFFF)), O::set1_i(0x3F000000)));
-  const typename O::M small = O::lt(m, O::set1(0.70710678118654752f));
+  const typename O::M small = O::lt(m, O::set1(simd::kLogSqrtHalf));
   e = O::decrement_where(small, e);
   // m + small * m - 1: m + 0 * m is m and m + 1 * m is m + m, exactly.
   m = O::sub(O::select(small, O::add(m, m), m), O::set1(1.0f));
   const F z = O::mul(m, m);
-  F y = O::set1(7.0376836292e-2f);
-  y = O::sub(O::mul(y, m), O::set1(1.1514610310e-1f));
-  y = O::add(O::mul(y, m), O::set1(1.1676998740e-1f));
-  y = O::sub(O::mul(y, m), O::set1(1.2420140846e-1f));
-  y = O::add(O::mul(y, m), O::set1(1.4249322787e-1f));
-  y = O::sub(O::mul(y, m), O::set1(1.6668057665e-1f));
-  y = O::add(O::mul(y, m), O::set1(2.0000714765e-1f));
-  y = O::sub(O::mul(y, m), O::set1(2.4999993993e-1f));
-  y = O::add(O::mul(y, m), O::set1(3.3333331174e-1f));
+  F y = O::set1(simd::kLogPoly[0]);
+#pragma GCC unroll 16
+  for (int k = 1; k < simd::kLogPolyTerms; ++k) y = O::add(O::mul(y, m), O::set1(simd::kLogPoly[k]));
   y = O::mul(O::mul(y, m), z);
   const F fe = O::to_float(e);
-  y = O::add(y, O::mul(O::set1(-2.12194440e-4f), fe));
+  y = O::add(y, O::mul(O::set1(simd::kLogLn2Low), fe));
   y = O::add(y, O::mul(O::set1(-0.5f), z));
-  return O::add(O::add(m, y), O::mul(O::set1(0.693359375f), fe));
+  return O::add(O::add(m, y), O::mul(O::set1(simd::kLogLn2High), fe));
 }
 
 // Pixels [0, len - len % O::W) of one row; returns the counts, the caller does the rest.
+// group_sums, add_group and weighted_sums (hdr_merge.cpp) on O's vectors: the same
+// operations in the same order.
+template <class O, int G>
+STA_SIMD_INLINE void group_sums_kernel(const typename O::F* e, const typename O::M* used, const typename O::F* s,
+                                       const float* t, typename O::F& n, typename O::F& d, typename O::F& prod) {
+  using F = typename O::F;
+  F pi[G];
+  if constexpr (G == 1) {
+    pi[0] = O::set1(1.0f);
+    prod = e[0];
+  } else if constexpr (G == 2) {
+    pi[0] = e[1];
+    pi[1] = e[0];
+    prod = O::mul(e[0], e[1]);
+  } else if constexpr (G == 3) {
+    const F p01 = O::mul(e[0], e[1]);
+    pi[0] = O::mul(e[1], e[2]);
+    pi[1] = O::mul(e[0], e[2]);
+    pi[2] = p01;
+    prod = O::mul(p01, e[2]);
+  } else {
+    const F p01 = O::mul(e[0], e[1]), p23 = O::mul(e[2], e[3]);
+    pi[0] = O::mul(e[1], p23);
+    pi[1] = O::mul(e[0], p23);
+    pi[2] = O::mul(p01, e[3]);
+    pi[3] = O::mul(p01, e[2]);
+    prod = O::mul(p01, p23);
+  }
+  F m = O::zero_unless(used[0], pi[0]);
+  n = O::mul(m, s[0]);
+  d = O::mul(m, O::set1(t[0]));
+#pragma GCC unroll 4
+  for (int k = 1; k < G; ++k) {
+    m = O::zero_unless(used[k], pi[k]);
+    n = O::add(n, O::mul(m, s[k]));
+    d = O::add(d, O::mul(m, O::set1(t[k])));
+  }
+}
+template <class O, int N, int K = 0>
+STA_SIMD_INLINE void weighted_sums_kernel(const MergeKernelConst<N>& kc, typename O::F rhat, const typename O::M* used,
+                                          const typename O::F* s, typename O::F& num, typename O::F& den) {
+  using F = typename O::F;
+  constexpr int G = N - K < kGroup ? N - K : kGroup;
+  F e[G], n, d, prod;
+#pragma GCC unroll 4
+  for (int j = 0; j < G; ++j) e[j] = O::add(rhat, O::set1(kc.c[K + j]));
+  group_sums_kernel<O, G>(e, used + K, s + K, kc.t + K, n, d, prod);
+  if constexpr (N <= kGroup) {
+    num = n;
+    den = d;
+  } else {
+    const F inv = O::div(O::set1(1.0f), prod);
+    num = K == 0 ? O::mul(n, inv) : O::add(num, O::mul(n, inv));
+    den = K == 0 ? O::mul(d, inv) : O::add(den, O::mul(d, inv));
+  }
+  if constexpr (K + G < N) weighted_sums_kernel<O, N, K + G>(kc, rhat, used, s, num, den);
+}
+
 template <class O, int N>
 STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const uint16_t* const* dn, const float* inv_resp,
                                            int len, float* out, uint8_t* fl, float* lg, bool band_first, float* colsum) {
   using F = typename O::F;
   using M = typename O::M;
   constexpr int W = O::W;
-  const F zero = O::set1(0.0f), one = O::set1(1.0f), never = O::set1(1e30f);
-  const F gain = O::set1(kc.gain), sat_lb = O::set1(kc.sat_lower_bound), dark_limit = O::set1(kc.dark_limit);
-  const F floor = O::set1(kc.floor), tiny = O::set1(1e-30f), mega = O::set1(1e6f);
+  const F zero = O::set1(0.0f);
+  const F e_per_s = O::set1(kc.e_per_s_per_dn), sat_lb = O::set1(kc.sat_lower_bound), dark_limit = O::set1(kc.dark_limit);
+  const F floor = O::set1(kc.floor), tiny = O::set1(1e-30f);
   typename O::Count n_sat = O::count_zero(), n_dark = O::count_zero();
   const int end = len - len % W;
   // Two loops per 256-pixel piece: the merge, then the log of the piece's radiance (back from
@@ -58,36 +111,32 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
     for (int x = x0; x < x1; x += W) {
       F s[N];
       M used[N];
-      // Which frames are used, and R^ from the longest used one (merge_chunk_n).
+      // Which frames are used, and R^ from the longest used one (merge_chunk_n), with fewer
+      // operations and the same values: frame k - 1's prediction (s or "never") is below the
+      // limit exactly when it was used and its s is below; R^ = s e_per_us of the longest
+      // used frame is formed once from that frame's s and e_per_us (0 * 0 where none).
       const F v0 = O::load_u16(dn[0] + x);
       s[0] = O::sub(v0, O::set1(kc.off[0]));
       used[0] = O::lt(v0, O::set1(kc.sat[0]));
-      F prev = O::select(used[0], s[0], never);
-      F rhat = O::zero_unless(used[0], O::mul(s[0], O::set1(kc.e_per_us[0])));
       F best = O::zero_unless(used[0], s[0]);
+      F best_e = O::zero_unless(used[0], O::set1(kc.e_per_us[0]));
 #pragma GCC unroll 8
       for (int k = 1; k < N; ++k) {
         const F v = O::load_u16(dn[k] + x);
         s[k] = O::sub(v, O::set1(kc.off[k]));
-        const M u = O::both(O::lt(prev, O::set1(kc.pred[k])), O::lt(v, O::set1(kc.sat[k])));
+        const M u = O::both(used[k - 1], O::both(O::lt(s[k - 1], O::set1(kc.pred[k])), O::lt(v, O::set1(kc.sat[k]))));
         used[k] = u;
-        prev = O::select(u, s[k], never);
-        rhat = O::select(u, O::mul(s[k], O::set1(kc.e_per_us[k])), rhat);
         best = O::select(u, s[k], best);
+        best_e = O::select(u, O::set1(kc.e_per_us[k]), best_e);
       }
-      // Inverse-variance weights with the shared estimate R^ (weighted_sum_step).
+      F rhat = O::mul(best, best_e);
+      // The weighted mean's sums with the shared estimate R^ (weighted_sums).
       rhat = O::max(zero, rhat);  // std::max(rhat, 0): maxps returns its second operand unless the first is larger
-      F num = zero, den = zero;
-#pragma GCC unroll 8
-      for (int k = 0; k < N; ++k) {
-        const F t = O::set1(kc.t[k]);
-        const F inv_var = O::div(O::zero_unless(used[k], one), O::add(O::mul(rhat, t), O::set1(kc.var0[k])));
-        num = O::add(num, O::mul(O::mul(t, O::mul(s[k], gain)), inv_var));
-        den = O::add(den, O::mul(O::set1(kc.tt[k]), inv_var));
-      }
+      F num, den;
+      weighted_sums_kernel<O, N>(kc, rhat, used, s, num, den);
       // radiance_of, the flat field, the flags (merge_chunk_n).
       const F q = O::max(zero, O::div(num, O::max(tiny, den)));
-      const F r = O::mul(O::select(O::gt(den, zero), O::mul(q, mega), sat_lb), O::load(inv_resp + x));
+      const F r = O::mul(O::select(O::gt(den, zero), O::mul(q, e_per_s), sat_lb), O::load(inv_resp + x));
       O::stream(out + x, r);
       O::store(rad + (x - x0), r);
       const M is_sat = O::le(den, zero);
