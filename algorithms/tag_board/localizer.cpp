@@ -137,28 +137,38 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   // pixel to its neighbours; a wrong id or the planar flip misses them by tens).
   std::vector<bool> best_in;
   std::vector<double> best_rms;
+  auto consensus_px = [&](size_t j, const Pose& T) {
+    const TagMarker& tm = model.tags[static_cast<size_t>(L.detections[static_cast<size_t>(cand[j])].tag_index)];
+    const double edge_px = cam.fx * tm.size_m / std::max(1e-6, (T * tm.center_m).z());
+    return std::max(opt.consensus_min_px, opt.consensus_edge_fraction * edge_px);
+  };
+  auto suspect = [&](size_t j) { return detail::corners_suspect(L.detections[static_cast<size_t>(cand[j])]); };
   {
-    int best_count = -1;
+    // Most tags agreeing first, then most refined ones among them (a tag whose edge fit
+    // failed has corners 0.5-20 px off: against a refined tag it is the one to doubt), then
+    // the lowest error.
+    int best_count = -1, best_refined = -1;
     double best_err = std::numeric_limits<double>::infinity();
     for (size_t h = 0; h < feats.size(); ++h) {
       for (const Pose& T : ippe_poses(cam, feats[h])) {
         std::vector<bool> in(feats.size(), false);
         std::vector<double> rms(feats.size(), 0.0);
-        int count = 0;
+        int count = 0, refined = 0;
         double err = 0;
         for (size_t j = 0; j < feats.size(); ++j) {
-          const TagMarker& tm = model.tags[static_cast<size_t>(L.detections[static_cast<size_t>(cand[j])].tag_index)];
-          const double edge_px = cam.fx * tm.size_m / std::max(1e-6, (T * tm.center_m).z());
           const double e = tag_rms_px(cam, feats[j], T);
           rms[j] = e;
-          if (e < std::max(opt.consensus_min_px, opt.consensus_edge_fraction * edge_px)) {
+          if (e < consensus_px(j, T)) {
             in[j] = true;
             ++count;
+            refined += suspect(j) ? 0 : 1;
             err += e * e;
           }
         }
-        if (count > best_count || (count == best_count && err < best_err)) {
+        if (count > best_count || (count == best_count && refined > best_refined) ||
+            (count == best_count && refined == best_refined && err < best_err)) {
           best_count = count;
+          best_refined = refined;
           best_err = err;
           best_in = in;
           best_rms = rms;
@@ -167,17 +177,32 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
     }
   }
   if (best_in.empty()) return stop("no pose fits the detected tags' corners");
+  // Tags that agree but whose edge fit failed only vote (the planar flip below); refined
+  // tags carry the pose when there are any: the suspect corners' errors are systematic (the
+  // whole quad shifted or skewed by what sits on an edge) and, in the joint fit, bent the
+  // refined tags' residuals to many times their noise.
+  bool any_refined_in = false;
+  for (size_t j = 0; j < feats.size(); ++j) any_refined_in |= best_in[j] && !suspect(j);
   std::vector<CircleFeature> features;
   std::vector<int> feature_det;  // detection index per feature
-  int dropped_tags = 0;
+  std::vector<size_t> voters;    // agreeing suspect tags left out of the fit (index into feats)
+  int dropped_tags = 0, dropped_refined = 0, pose_tags = 0;
   for (size_t j = 0; j < feats.size(); ++j) {
-    L.detections[static_cast<size_t>(cand[j])].consensus_rms_px = best_rms[j];
+    TagDetection& d = L.detections[static_cast<size_t>(cand[j])];
+    d.consensus_rms_px = best_rms[j];
     if (!best_in[j]) {
-      L.detections[static_cast<size_t>(cand[j])].rejected = "its corners disagree with the other tags";
-      L.detections[static_cast<size_t>(cand[j])].tag_index = -1;
+      d.rejected = "its corners disagree with the other tags";
+      d.tag_index = -1;
       ++dropped_tags;
+      dropped_refined += suspect(j) ? 0 : 1;
       continue;
     }
+    if (any_refined_in && suspect(j)) {
+      d.rejected = "its edges could not be fitted (" + d.refine_failure + "): it agrees, but the refined tags carry the pose";
+      voters.push_back(j);
+      continue;
+    }
+    ++pose_tags;
     for (const auto& f : feats[j]) {
       features.push_back(f);
       feature_det.push_back(cand[j]);
@@ -202,8 +227,22 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   const double best_cost = std::max(sols[0].chi2, static_cast<double>(std::max(1, sols[0].dof)));
   L.ambiguity_cost_ratio = rival ? rival->chi2 / best_cost : 0.0;
   size_t chosen = 0;
-  const int kept_tags = static_cast<int>(feats.size()) - dropped_tags;
-  const bool ambiguous = kept_tags == 1 && rival && L.ambiguity_cost_ratio < opt.ambiguity_ratio_alarm;
+  bool ambiguous = pose_tags == 1 && rival && L.ambiguity_cost_ratio < opt.ambiguity_ratio_alarm;
+  if (ambiguous && !voters.empty()) {
+    // The agreeing tags left out of the fit still tell the two planar minima apart: the flip
+    // misses them by tens of pixels.
+    const size_t r = static_cast<size_t>(rival - sols.data());
+    auto explains = [&](const Pose& T) {
+      for (const size_t j : voters)
+        if (!(tag_rms_px(cam, feats[j], T) < consensus_px(j, T))) return false;
+      return true;
+    };
+    const bool best_ok = explains(sols[0].T_cam_target), rival_ok = explains(sols[r].T_cam_target);
+    if (best_ok != rival_ok) {
+      ambiguous = false;
+      chosen = best_ok ? 0 : r;
+    }
+  }
   if (ambiguous) {
     // The prior breaks the tie (it is all it is trusted with).
     const size_t r = static_cast<size_t>(rival - sols.data());
@@ -247,8 +286,11 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
                  ? std::string("not refined")
                  : L.detections[static_cast<size_t>(feature_det[o.kept.front()])].refine_failure) +
             "): libapriltag's corners alone");
-  if (dropped_tags > 0 && dropped_tags >= kept_tags)
-    v.alarm("the tags disagree: " + std::to_string(dropped_tags) + " of " + std::to_string(feats.size()) +
+  // A disagreeing tag whose edges could not be fitted is no evidence against refined tags.
+  const int kept_tags = static_cast<int>(feats.size()) - dropped_tags;
+  const int disagreeing = any_refined_in ? dropped_refined : dropped_tags;
+  if (disagreeing > 0 && disagreeing >= kept_tags)
+    v.alarm("the tags disagree: " + std::to_string(disagreeing) + " of " + std::to_string(feats.size()) +
             " do not fit the pose of the others");
   L.status = to_string(v.status);
   L.error = v.reason;

@@ -59,6 +59,8 @@ inline constexpr double kDetectorCornerSigmaPx = 0.15;
 // development set (tag-dev os_lid, e.g. seeds 22, 34, 51): 1 px per axis, and the outlier test
 // drops the worst of them.
 inline constexpr double kSuspectCornerSigmaPx = 1.0;
+// Such a tag's corners (its edge fit failed for another reason than its size).
+inline bool corners_suspect(const TagDetection& d) { return !d.refined && d.corner_sigma_px[0] >= kSuspectCornerSigmaPx; }
 // The margin of the guided search about a tag's predicted place, in tag edges: from the prior
 // (its error: 2 cm on 30-40 mm tags) and from the tags found (a few px; the planar flip of one
 // small tag, tens).

@@ -259,6 +259,36 @@ TEST(TagBoardRefine, InvalidPixelsAreLeftOut) {
   EXPECT_LT(corner_rms_px(masked, cam, m, T), corner_rms_px(unmasked, cam, m, T));
 }
 
+// A tag whose edges cannot be fitted (here: its edges hidden from the radiance, and the
+// detector's image of it 4 px off) keeps libapriltag's corners, which were 0.5-20 px off on
+// tag-dev: with refined tags beside it, it votes on the planar flip but is not fitted (it
+// pulled the refined tags' residuals to 8-20 times their noise: workbench close seed 43).
+TEST(TagBoardLocalize, ATagWhoseEdgesCannotBeFittedOnlyVotes) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.40, Eigen::Vector3d(0.15, 0.1, 0));
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.2;
+  const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+  auto shifted = test::layout_tags(m);
+  shifted[3].center_m.x() += 4.0 * 0.40 / cam.fx;  // 4 px
+  const auto moved = test::render_tags(cam, shifted, T, so);
+  cv::Mat invalid(im.radiance.size(), CV_8U, cv::Scalar(0));
+  std::vector<cv::Point> quad;
+  const auto c3 = test::true_corners_px(cam, m.tags[3], T);
+  for (const auto& p : c3) quad.emplace_back(static_cast<int>(p.x()), static_cast<int>(p.y()));
+  cv::fillConvexPoly(invalid, quad, cv::Scalar(255));
+  cv::dilate(invalid, invalid, cv::Mat::ones(41, 41, CV_8U));
+  const auto L = tag_board::localize(moved.tonemapped, im.radiance, invalid, cam, m, T, LocalizerOptions{});
+  ASSERT_TRUE(L.T_cam_target) << L.error;
+  EXPECT_EQ(L.status, "ok") << L.error;
+  EXPECT_EQ(L.used_tags, (std::vector<int>{0, 1, 2}));
+  bool voted = false;
+  for (const auto& d : L.detections) voted |= d.id == 3 && d.rejected.find("could not be fitted") != std::string::npos;
+  EXPECT_TRUE(voted);
+  EXPECT_LT(pose_error(*L.T_cam_target, T).translation_m.norm(), 5e-5);
+}
+
 // The stated covariance against the scatter of the errors over noise draws: whitened squared
 // pose errors average their 6 dof (a covariance too small by 2x in sigma would give 24). The
 // corner floor is off: it stands for what the edge model leaves out on real renders, and these
