@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <vector>
 
 namespace sta::tag_board::detail {
@@ -45,6 +46,15 @@ class LocalUndistort {
   Eigen::Vector2d u0_, x0_;
   Eigen::Matrix2d Jinv_;
 };
+
+// The robust refit cuts each edge into this many segments and keeps at least kMinSegments
+// (half the edge) of them; a segment is foreign when its residual RMS exceeds kSegmentRmsRatio
+// times what its brightness explains.
+constexpr int kRobustSegments = 6;
+constexpr int kMinSegments = 3;
+constexpr double kSegmentRmsRatio = 2.0;
+// A second pass may move a corner this far (cells) from the detector's (an occluded corner).
+constexpr double kMaxCornerMoveCells = 1.5;
 
 struct BandPixel {
   Eigen::Vector2d u;  // undistorted pixel
@@ -128,56 +138,95 @@ std::vector<BandPixel> band_pixels(const cv::Mat& radiance, const cv::Mat& inval
   return out;
 }
 
-// The blurred-step line fit of one edge (see the header). m0: a point on the initial line,
-// n0 its outward normal.
+// Per segment of an edge (the band cut into equal lengths along t) after a fit: what the
+// robust refit judges it by.
+struct SegmentStats {
+  int pixels = 0;
+  double rms = 0;       // residual RMS, radiance units
+  double level = 0;     // mean pixel value
+  double contrast = 0;  // the step B at the segment's centre
+};
+
+// The blurred-step line fit of one edge (see the header) with the band cut into `segments`
+// equal lengths along t, each with its own affine levels A, B (one segment: the plain model;
+// several: a cast-shadow edge across the tag edge changes the levels from one segment to the
+// next, not the line). Segments with active[k] false are left out. m0: a point on the initial
+// line, n0 its outward normal.
 std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eigen::Vector2d& m0, const Eigen::Vector2d& n0, double w,
-                                    double blur_guess, const CornerRefineOptions& opt, std::string* why) {
+                                    double blur_guess, const CornerRefineOptions& opt, std::string* why, int segments = 1,
+                                    const std::vector<bool>& active = {}, std::vector<SegmentStats>* seg_stats = nullptr,
+                                    int stat_bins = 1) {
   auto fail = [&](const std::string& s) -> std::optional<EdgeLineFit> {
     if (why) *why = s;
     return std::nullopt;
   };
-  if (static_cast<int>(px.size()) < 40) return fail("too few valid pixels along an edge");
-  // Initial levels from the two halves of the band.
-  double in_sum = 0, out_sum = 0;
-  int n_in = 0, n_out = 0;
+  const int K = std::max(1, segments);
+  auto seg_of = [&](double t) { return std::clamp(static_cast<int>((t + 1) / 2 * K), 0, K - 1); };
+  auto local_t = [&](double t, int k) { return (t + 1) * K - 2 * k - 1; };  // -1..1 over segment k
+  // Initial levels per segment from the two halves of the band; with several segments one
+  // that misses a side or shows no step is left out (the robust fit judges what is left).
+  std::vector<double> in_sum(static_cast<size_t>(K), 0), out_sum(static_cast<size_t>(K), 0);
+  std::vector<int> n_in(static_cast<size_t>(K), 0), n_out(static_cast<size_t>(K), 0);
   for (const auto& p : px) {
     const double d = n0.dot(p.u - m0);
-    if (d < -w / 2) in_sum += p.value, ++n_in;
-    if (d > w / 2) out_sum += p.value, ++n_out;
+    const auto k = static_cast<size_t>(seg_of(p.t));
+    if (d < -w / 2) in_sum[k] += p.value, ++n_in[k];
+    if (d > w / 2) out_sum[k] += p.value, ++n_out[k];
   }
-  if (n_in < 5 || n_out < 5) return fail("the band misses one side of an edge");
-  const double black = in_sum / n_in, white = out_sum / n_out;
-  if (!(white > black)) return fail("an edge is not dark inside, bright outside");
-
-  const Eigen::Vector2d e0(-n0.y(), n0.x());
   const double phi0 = std::atan2(n0.y(), n0.x());
-  // x = (dphi, r, a0, a1, b0, b1, log s); d = n(phi) . (u - m0) - r.
-  Eigen::Matrix<double, 7, 1> x;
-  x << 0, 0, black, 0, white - black, 0, std::log(std::clamp(blur_guess, 0.4, w / 3));
-  const int N = static_cast<int>(px.size());
+  // x = (dphi, r, log s, then per segment a0, a1, b0, b1); d = n(phi) . (u - m0) - r.
+  const int P = 3 + 4 * K;
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(P);
+  std::vector<bool> live(static_cast<size_t>(K), false);
+  for (int k = 0; k < K; ++k) {
+    const auto kk = static_cast<size_t>(k);
+    if (!active.empty() && !active[kk]) continue;
+    const bool sides = n_in[kk] >= 5 && n_out[kk] >= 5;
+    const double black = sides ? in_sum[kk] / n_in[kk] : 0, white = sides ? out_sum[kk] / n_out[kk] : 0;
+    if (K == 1 && !sides) return fail("the band misses one side of an edge");
+    if (K == 1 && !(white > black)) return fail("an edge is not dark inside, bright outside");
+    if (!sides || !(white > black)) continue;
+    x(3 + 4 * k) = black;
+    x(5 + 4 * k) = white - black;
+    live[kk] = true;
+  }
+  std::vector<BandPixel> use;
+  std::vector<int> seg;
+  std::vector<double> t_edge;  // t over the whole edge (the statistics' bins)
+  for (const auto& p : px) {
+    const int k = seg_of(p.t);
+    if (!live[static_cast<size_t>(k)]) continue;
+    use.push_back({p.u, local_t(p.t, k), p.value});
+    seg.push_back(k);
+    t_edge.push_back(p.t);
+  }
+  if (static_cast<int>(use.size()) < 40) return fail("too few valid pixels along an edge");
+  x(2) = std::log(std::clamp(blur_guess, 0.4, w / 3));
+  const int N = static_cast<int>(use.size());
   Eigen::VectorXd res(N), wts = Eigen::VectorXd::Ones(N), zv(N), Phiv(N), phiv(N);
-  Eigen::Matrix<double, Eigen::Dynamic, 7> J(N, 7);
+  Eigen::MatrixXd J = Eigen::MatrixXd::Zero(N, P);
   double sigma = 0;
-  auto evaluate = [&](const Eigen::Matrix<double, 7, 1>& p, bool jac) {
-    const double phi = phi0 + p(0), s = std::exp(p(6));
+  auto evaluate = [&](const Eigen::VectorXd& p, bool jac) {
+    const double phi = phi0 + p(0), s = std::exp(p(2));
     const Eigen::Vector2d n(std::cos(phi), std::sin(phi)), e(-std::sin(phi), std::cos(phi));
-    for (int i = 0; i < N; ++i) zv(i) = (n.dot(px[static_cast<size_t>(i)].u - m0) - p(1)) / s;
+    for (int i = 0; i < N; ++i) zv(i) = (n.dot(use[static_cast<size_t>(i)].u - m0) - p(1)) / s;
     ::sta::detail::normal_cdf_pdf(zv.data(), N, Phiv.data(), phiv.data());
     for (int i = 0; i < N; ++i) {
-      const BandPixel& q = px[static_cast<size_t>(i)];
+      const BandPixel& q = use[static_cast<size_t>(i)];
+      const int o = 3 + 4 * seg[static_cast<size_t>(i)];
       const Eigen::Vector2d r = q.u - m0;
       const double z = zv(i), Phi = Phiv(i);
-      const double B = p(4) + p(5) * q.t;
-      res(i) = p(2) + p(3) * q.t + B * Phi - q.value;
+      const double B = p(o + 2) + p(o + 3) * q.t;
+      res(i) = p(o) + p(o + 1) * q.t + B * Phi - q.value;
       if (!jac) continue;
       const double g = B * phiv(i) / s;  // dI/dd
       J(i, 0) = g * e.dot(r);
       J(i, 1) = -g;
-      J(i, 2) = 1;
-      J(i, 3) = q.t;
-      J(i, 4) = Phi;
-      J(i, 5) = q.t * Phi;
-      J(i, 6) = -g * s * z;
+      J(i, 2) = -g * s * z;
+      J(i, o) = 1;
+      J(i, o + 1) = q.t;
+      J(i, o + 2) = Phi;
+      J(i, o + 3) = q.t * Phi;
     }
   };
   auto robust_sigma = [&]() {
@@ -185,6 +234,10 @@ std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eige
     for (int i = 0; i < N; ++i) a[static_cast<size_t>(i)] = std::abs(res(i));
     return 1.4826 * median(a) + 1e-12;
   };
+  // A segment left out keeps its parameters: unit rows in the normal equations.
+  Eigen::VectorXd fixed_diag = Eigen::VectorXd::Zero(P);
+  for (int k = 0; k < K; ++k)
+    if (!live[static_cast<size_t>(k)]) fixed_diag.segment(3 + 4 * k, 4).setOnes();
   double lambda = 1e-3;
   evaluate(x, true);
   sigma = robust_sigma();
@@ -202,16 +255,17 @@ std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eige
       const double a = std::abs(res(i)) / sigma;
       wts(i) = a <= opt.huber_k ? 1.0 : opt.huber_k / a;
     }
-    const Eigen::Matrix<double, 7, 7> H = J.transpose() * wts.asDiagonal() * J;
-    const Eigen::Matrix<double, 7, 1> g = J.transpose() * (wts.array() * res.array()).matrix();
+    Eigen::MatrixXd H = J.transpose() * wts.asDiagonal() * J;
+    H.diagonal() += fixed_diag;
+    const Eigen::VectorXd g = J.transpose() * (wts.array() * res.array()).matrix();
     const double c0 = weighted_cost(res);
     bool stepped = false;
     for (int tries = 0; tries < 8 && !stepped; ++tries) {
-      Eigen::Matrix<double, 7, 7> Hd = H;
+      Eigen::MatrixXd Hd = H;
       Hd.diagonal() *= 1 + lambda;
-      const Eigen::Matrix<double, 7, 1> dx = -Hd.ldlt().solve(g);
-      Eigen::Matrix<double, 7, 1> xn = x + dx;
-      xn(6) = std::clamp(xn(6), std::log(0.3), std::log(w / 2));
+      const Eigen::VectorXd dx = -Hd.ldlt().solve(g);
+      Eigen::VectorXd xn = x + dx;
+      xn(2) = std::clamp(xn(2), std::log(0.3), std::log(w / 2));
       Eigen::VectorXd saved = res;
       evaluate(xn, false);
       if (weighted_cost(res) <= c0) {
@@ -232,20 +286,44 @@ std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eige
       break;
     }
   }
+  if (seg_stats) {
+    // Over stat_bins equal lengths of the edge (the segments themselves when segmented).
+    const int M = std::max(1, stat_bins);
+    seg_stats->assign(static_cast<size_t>(M), SegmentStats{});
+    std::vector<double> tsum(static_cast<size_t>(M), 0.0);
+    for (int i = 0; i < N; ++i) {
+      const auto b = static_cast<size_t>(std::clamp(static_cast<int>((t_edge[static_cast<size_t>(i)] + 1) / 2 * M), 0, M - 1));
+      SegmentStats& st = (*seg_stats)[b];
+      ++st.pixels;
+      st.rms += res(i) * res(i);
+      st.level += use[static_cast<size_t>(i)].value;
+      // The step B at this pixel's place: summed, its mean is the bin's contrast.
+      const int o = 3 + 4 * seg[static_cast<size_t>(i)];
+      tsum[b] += x(o + 2) + x(o + 3) * use[static_cast<size_t>(i)].t;
+    }
+    for (int b = 0; b < M; ++b) {
+      SegmentStats& st = (*seg_stats)[static_cast<size_t>(b)];
+      if (st.pixels == 0) continue;
+      st.rms = std::sqrt(st.rms / st.pixels);
+      st.level /= st.pixels;
+      st.contrast = tsum[static_cast<size_t>(b)] / st.pixels;
+    }
+  }
   if (!converged) return fail("an edge fit did not converge");
   for (int i = 0; i < N; ++i) {
     const double a = std::abs(res(i)) / sigma;
     wts(i) = a <= opt.huber_k ? 1.0 : opt.huber_k / a;
   }
-  const Eigen::Matrix<double, 7, 7> H = J.transpose() * wts.asDiagonal() * J;
+  Eigen::MatrixXd H = J.transpose() * wts.asDiagonal() * J;
+  H.diagonal() += fixed_diag;
   // Scaled to unit diagonal first: the angle's column is ~100x the levels' (its lever is the
   // edge's half-length), which a plain pivot threshold mistakes for rank loss.
-  const Eigen::Matrix<double, 7, 1> dg = H.diagonal();
+  const Eigen::VectorXd dg = H.diagonal();
   if (!(dg.minCoeff() > 0)) return fail("an edge fit is degenerate");
-  const Eigen::Matrix<double, 7, 1> sc = dg.cwiseSqrt().cwiseInverse();
-  Eigen::FullPivLU<Eigen::Matrix<double, 7, 7>> lu(sc.asDiagonal() * H * sc.asDiagonal());
+  const Eigen::VectorXd sc = dg.cwiseSqrt().cwiseInverse();
+  Eigen::FullPivLU<Eigen::MatrixXd> lu(sc.asDiagonal() * H * sc.asDiagonal());
   if (!lu.isInvertible()) return fail("an edge fit is degenerate");
-  const Eigen::Matrix<double, 7, 7> C = sigma * sigma * (sc.asDiagonal() * lu.inverse() * sc.asDiagonal());
+  const Eigen::MatrixXd C = sigma * sigma * (sc.asDiagonal() * lu.inverse() * sc.asDiagonal());
   EdgeLineFit f;
   const double phi = phi0 + x(0);
   f.normal = Eigen::Vector2d(std::cos(phi), std::sin(phi));
@@ -254,14 +332,69 @@ std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eige
   Eigen::Matrix2d A;
   A << 1, 0, Eigen::Vector2d(-std::sin(phi), std::cos(phi)).dot(m0), 1;
   f.covariance = A * C.topLeftCorner<2, 2>() * A.transpose();
-  f.blur_sigma_px = std::exp(x(6));
+  f.blur_sigma_px = std::exp(x(2));
   f.noise_rms = sigma;
-  f.contrast = x(4);
+  double contrast = std::numeric_limits<double>::infinity();
+  for (int k = 0; k < K; ++k)
+    if (live[static_cast<size_t>(k)]) contrast = std::min(contrast, x(5 + 4 * k));
+  f.contrast = contrast;
   f.pixels = N;
-  (void)e0;
   if (!(f.contrast > opt.min_contrast_snr * sigma)) return fail("an edge's step is lost in the noise");
   if (std::abs(x(1)) > w / 2) return fail("an edge fit wandered off the detected edge");
   return f;
+}
+
+// The segments that do not belong to the edge line: a segment's residual well above what its
+// brightness explains (photon noise: sigma^2 proportional to the level, the scale taken as
+// the segments' median) holds something else (an occluder's edge, a shadow edge's penumbra
+// running along the band), and a segment with no step of its own (an occluder over it, or
+// deep shadow) measures nothing. Returns the worst such live segment, or -1.
+int worst_segment(const std::vector<SegmentStats>& st, const std::vector<bool>& active, double min_contrast_snr) {
+  std::vector<double> scale;
+  for (size_t k = 0; k < st.size(); ++k)
+    if (active[k] && st[k].pixels > 0 && st[k].level > 0) scale.push_back(st[k].rms / std::sqrt(st[k].level));
+  if (scale.size() < 2) return -1;
+  const double c = median(scale);
+  int worst = -1;
+  double wv = 1.0;
+  for (size_t k = 0; k < st.size(); ++k) {
+    if (!active[k] || st[k].pixels == 0) continue;
+    const double expect = c * std::sqrt(std::max(st[k].level, 1e-12)) + 1e-12;
+    double badness = st[k].rms / (kSegmentRmsRatio * expect);
+    if (!(st[k].contrast > min_contrast_snr * st[k].rms)) badness = std::max(badness, 2.0);
+    if (badness > wv) {
+      wv = badness;
+      worst = static_cast<int>(k);
+    }
+  }
+  return worst;
+}
+
+// The robust fit of one edge: the segmented model, then segments that do not belong to the
+// edge left out one at a time (worst first) while at least kMinSegments remain.
+std::optional<EdgeLineFit> fit_edge_robust(const std::vector<BandPixel>& px, const Eigen::Vector2d& m0, const Eigen::Vector2d& n0,
+                                           double w, double blur_guess, const CornerRefineOptions& opt, std::string* why) {
+  std::vector<bool> active(static_cast<size_t>(kRobustSegments), true);
+  std::vector<SegmentStats> st;
+  std::string last;
+  for (;;) {
+    auto f = fit_edge(px, m0, n0, w, blur_guess, opt, &last, kRobustSegments, active, &st, kRobustSegments);
+    int live = 0;
+    for (size_t k = 0; k < st.size(); ++k) live += active[k] && st[k].pixels > 0 ? 1 : 0;
+    if (f && live < kMinSegments) {
+      f.reset();
+      last = "too much of an edge is covered";
+    }
+    // A fit that failed still says which segment is wrong when it got far enough.
+    const int worst = st.empty() ? -1 : worst_segment(st, active, opt.min_contrast_snr);
+    if (f && worst < 0) return f;
+    if (worst < 0 || live <= kMinSegments) break;
+    if (st.empty()) break;
+    active[static_cast<size_t>(worst)] = false;
+    st.clear();
+  }
+  if (why) *why = last.empty() ? "too much of an edge is covered" : last;
+  return std::nullopt;
 }
 
 Eigen::Vector2d intersect(double phi1, double rho1, double phi2, double rho2) {
@@ -288,55 +421,87 @@ std::optional<RefinedCorners> refine_tag_corners(const cv::Mat& radiance, const 
     u[k] = undistort_pixel(cam, corners_px[k]);
     uc += u[k] / 4;
   }
-  RefinedCorners out;
-  for (size_t k = 0; k < 4; ++k) {
-    const Eigen::Vector2d& a = u[k];
-    const Eigen::Vector2d& b = u[(k + 1) % 4];
-    const double L = (b - a).norm();
-    if (L < 4.0 * cells_across / 2) {
+  for (size_t k = 0; k < 4; ++k)
+    if ((u[(k + 1) % 4] - u[k]).norm() < 4.0 * cells_across / 2) {
       if (why) *why = "the tag is too small for the edge fit";
       return std::nullopt;
     }
-    const double cell = L / cells_across;
-    const Eigen::Vector2d e = (b - a) / L;
-    Eigen::Vector2d n(-e.y(), e.x());
-    if (n.dot((a + b) / 2 - uc) < 0) n = -n;
-    const double w = opt.band_cells * cell;
-    const double margin = opt.end_margin_cells * cell;
-    const auto px = band_pixels(radiance, invalid, U, a, e, n, margin, L - margin, w, opt.max_pixels_per_edge);
-    const auto f = fit_edge(px, (a + b) / 2, n, w, blur_guess_px, opt, why);
-    if (!f) return std::nullopt;
-    out.edges[k] = *f;
-  }
-  // Corner k is where edge k-1 (from corner k-1) meets edge k.
-  for (size_t k = 0; k < 4; ++k) {
-    const EdgeLineFit& l1 = out.edges[(k + 3) % 4];
-    const EdgeLineFit& l2 = out.edges[k];
-    const double p1 = std::atan2(l1.normal.y(), l1.normal.x()), p2 = std::atan2(l2.normal.y(), l2.normal.x());
-    if (std::abs(std::sin(p2 - p1)) < 0.2) {
-      if (why) *why = "two adjacent edges are nearly parallel";
-      return std::nullopt;
+  // One pass: the four edges fitted in bands placed from corners q, the corners intersected.
+  // An edge whose plain fit fails, or whose residual along it shows something that is not
+  // the edge (worst_segment), is refitted robustly.
+  auto pass = [&](const std::array<Eigen::Vector2d, 4>& q, std::string* fail_why) -> std::optional<RefinedCorners> {
+    Eigen::Vector2d qc = Eigen::Vector2d::Zero();
+    for (const auto& p : q) qc += p / 4;
+    RefinedCorners out;
+    for (size_t k = 0; k < 4; ++k) {
+      const Eigen::Vector2d& a = q[k];
+      const Eigen::Vector2d& b = q[(k + 1) % 4];
+      const double L = (b - a).norm();
+      const double cell = L / cells_across;
+      const Eigen::Vector2d e = (b - a) / L;
+      Eigen::Vector2d n(-e.y(), e.x());
+      if (n.dot((a + b) / 2 - qc) < 0) n = -n;
+      const double w = opt.band_cells * cell;
+      const double margin = opt.end_margin_cells * cell;
+      const auto px = band_pixels(radiance, invalid, U, a, e, n, margin, L - margin, w, opt.max_pixels_per_edge);
+      std::vector<SegmentStats> st;
+      auto f = fit_edge(px, (a + b) / 2, n, w, blur_guess_px, opt, fail_why, 1, {}, &st, kRobustSegments);
+      if (!f || worst_segment(st, std::vector<bool>(st.size(), true), opt.min_contrast_snr) >= 0) {
+        f = fit_edge_robust(px, (a + b) / 2, n, w, blur_guess_px, opt, fail_why);
+        if (!f) return std::nullopt;
+      }
+      out.edges[k] = *f;
     }
-    const Eigen::Vector2d x = intersect(p1, l1.rho, p2, l2.rho);
-    // Covariance through the intersection's Jacobian in (phi1, rho1, phi2, rho2).
-    Eigen::Matrix<double, 2, 4> Jx;
-    const double h[4] = {1e-7, 1e-4, 1e-7, 1e-4};
-    for (int i = 0; i < 4; ++i) {
-      double v[4] = {p1, l1.rho, p2, l2.rho}, m[4] = {p1, l1.rho, p2, l2.rho};
-      v[i] += h[i];
-      m[i] -= h[i];
-      Jx.col(i) = (intersect(v[0], v[1], v[2], v[3]) - intersect(m[0], m[1], m[2], m[3])) / (2 * h[i]);
+    // Corner k is where edge k-1 (from corner k-1) meets edge k.
+    for (size_t k = 0; k < 4; ++k) {
+      const EdgeLineFit& l1 = out.edges[(k + 3) % 4];
+      const EdgeLineFit& l2 = out.edges[k];
+      const double p1 = std::atan2(l1.normal.y(), l1.normal.x()), p2 = std::atan2(l2.normal.y(), l2.normal.x());
+      if (std::abs(std::sin(p2 - p1)) < 0.2) {
+        if (fail_why) *fail_why = "two adjacent edges are nearly parallel";
+        return std::nullopt;
+      }
+      const Eigen::Vector2d x = intersect(p1, l1.rho, p2, l2.rho);
+      // Covariance through the intersection's Jacobian in (phi1, rho1, phi2, rho2).
+      Eigen::Matrix<double, 2, 4> Jx;
+      const double h[4] = {1e-7, 1e-4, 1e-7, 1e-4};
+      for (int i = 0; i < 4; ++i) {
+        double v[4] = {p1, l1.rho, p2, l2.rho}, m[4] = {p1, l1.rho, p2, l2.rho};
+        v[i] += h[i];
+        m[i] -= h[i];
+        Jx.col(i) = (intersect(v[0], v[1], v[2], v[3]) - intersect(m[0], m[1], m[2], m[3])) / (2 * h[i]);
+      }
+      Eigen::Matrix4d C = Eigen::Matrix4d::Zero();
+      C.topLeftCorner<2, 2>() = l1.covariance;
+      C.bottomRightCorner<2, 2>() = l2.covariance;
+      out.corner_covariance[k] = Jx * C * Jx.transpose();
+      out.corners_undist_px[k] = x;
+      out.corners_px[k] = U.distort(x);
     }
-    Eigen::Matrix4d C = Eigen::Matrix4d::Zero();
-    C.topLeftCorner<2, 2>() = l1.covariance;
-    C.bottomRightCorner<2, 2>() = l2.covariance;
-    out.corner_covariance[k] = Jx * C * Jx.transpose();
-    out.corners_undist_px[k] = x;
-    out.corners_px[k] = U.distort(x);
-    if ((x - u[k]).norm() > 0.25 * (u[(k + 1) % 4] - u[k]).norm() / cells_across) {
+    return out;
+  };
+  auto moved = [&](const RefinedCorners& r, const std::array<Eigen::Vector2d, 4>& from) {
+    double m = 0;  // the largest corner move, in cells
+    for (size_t k = 0; k < 4; ++k)
+      m = std::max(m, (r.corners_undist_px[k] - from[k]).norm() / ((from[(k + 1) % 4] - from[k]).norm() / cells_across));
+    return m;
+  };
+  auto out = pass(u, why);
+  if (!out) return std::nullopt;
+  if (moved(*out, u) > 0.25) {
+    // A corner far from the detector's: an occluder over it bent the detector's quad, which
+    // placed the bands off the edges. Once more with the bands on the fitted lines: the
+    // result stands when the lines hold still (a quarter cell) and the corners stay within
+    // kMaxCornerMoveCells of the detector's.
+    std::array<Eigen::Vector2d, 4> q1;
+    for (size_t k = 0; k < 4; ++k) q1[k] = out->corners_undist_px[k];
+    auto again = pass(q1, why);
+    if (!again) return std::nullopt;
+    if (moved(*again, q1) > 0.25 || moved(*again, u) > kMaxCornerMoveCells) {
       if (why) *why = "a refined corner moved more than a quarter cell from the detector's";
       return std::nullopt;
     }
+    out = again;
   }
   return out;
 }

@@ -259,6 +259,64 @@ TEST(TagBoardRefine, InvalidPixelsAreLeftOut) {
   EXPECT_LT(corner_rms_px(masked, cam, m, T), corner_rms_px(unmasked, cam, m, T));
 }
 
+// A cast shadow across a tag (sun 20x brighter than the shade, a soft penumbra): the levels
+// step along the edges where the shadow edge crosses them, which the affine-levels model
+// cannot follow; the segmented robust refit keeps the edge lines (tag-dev, e.g. workbench far
+// seeds 3, 28).
+TEST(TagBoardRefine, ACastShadowAcrossATagLeavesItsCornersOnTheEdges) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  // Turned about the view axis: an edge along a pixel row shows a bias of its own (0.2 px).
+  const Pose T = face_on(0.40, Eigen::Vector3d(0.1, -0.15, 0.12));
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.2;
+  so.noise = 0.002;
+  auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+  // The shadow line through tag 0's centre at 30 deg off its edges; the shade keeps 5 %.
+  const auto c = test::true_corners_px(cam, m.tags[0], T);
+  const Eigen::Vector2d mid = (c[0] + c[1] + c[2] + c[3]) / 4;
+  const Eigen::Vector2d nrm(std::cos(0.52), std::sin(0.52));
+  cv::Mat light(im.radiance.size(), CV_32F);
+  for (int y = 0; y < light.rows; ++y)
+    for (int x = 0; x < light.cols; ++x) {
+      const double d = nrm.dot(Eigen::Vector2d(x, y) - mid);
+      light.at<float>(y, x) = static_cast<float>(0.05 + 0.95 * 0.5 * std::erfc(d / (2.0 * std::sqrt(2.0))));
+    }
+  cv::multiply(im.radiance, light, im.radiance);
+  const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+  ASSERT_TRUE(L.T_cam_target) << L.error;
+  EXPECT_EQ(L.status, "ok") << L.error;
+  for (const auto& d : L.detections) {
+    if (d.id != 0) continue;
+    ASSERT_TRUE(d.refined) << d.refine_failure;
+    for (size_t k = 0; k < 4; ++k) EXPECT_LT((d.corners_px[k] - c[k]).norm(), 0.1) << "corner " << k;
+  }
+}
+
+// An occluder over a tag's corner (a bright plate): the detector's quad bends toward it
+// (half a cell here; up to 9 px on tag-dev), the bands placed from it miss the edges near the
+// corner, and the hidden corner must come from the visible parts of its two edges.
+TEST(TagBoardRefine, AnOccludedCornerComesFromTheVisiblePartsOfItsEdges) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.40, Eigen::Vector3d(-0.1, 0.1, 0));
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.2;
+  so.noise = 0.002;
+  auto im = test::render_tags(cam, test::layout_tags(m, {0}), T, so);
+  const auto truth = test::true_corners_px(cam, m.tags[0], T);
+  const double cell = (truth[1] - truth[0]).norm() / 8;
+  cv::circle(im.radiance, cv::Point(static_cast<int>(truth[2].x()), static_cast<int>(truth[2].y())),
+             static_cast<int>(1.2 * cell), cv::Scalar(0.8), -1, cv::LINE_AA);
+  auto det = truth;
+  det[2] += 0.5 * cell * (truth[2] - truth[0]).normalized();
+  std::string why;
+  const auto r = tag_board::detail::refine_tag_corners(im.radiance, cv::Mat(), cam, det, 8, 1.2,
+                                                        tag_board::detail::CornerRefineOptions{}, &why);
+  ASSERT_TRUE(r) << why;
+  for (size_t k = 0; k < 4; ++k) EXPECT_LT((r->corners_px[k] - truth[k]).norm(), 0.15) << "corner " << k;
+}
+
 // A tag whose edges cannot be fitted (here: its edges hidden from the radiance, and the
 // detector's image of it 4 px off) keeps libapriltag's corners, which were 0.5-20 px off on
 // tag-dev: with refined tags beside it, it votes on the planar flip but is not fitted (it
