@@ -250,7 +250,7 @@ std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eige
     return c;
   };
   bool converged = false;
-  for (int it = 0; it < opt.max_iterations; ++it) {
+  for (int it = 0; it < (K == 1 ? opt.max_iterations : 2 * opt.max_iterations); ++it) {
     for (int i = 0; i < N; ++i) {
       const double a = std::abs(res(i)) / sigma;
       wts(i) = a <= opt.huber_k ? 1.0 : opt.huber_k / a;
@@ -340,7 +340,9 @@ std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eige
   f.contrast = contrast;
   f.pixels = N;
   if (!(f.contrast > opt.min_contrast_snr * sigma)) return fail("an edge's step is lost in the noise");
-  if (std::abs(x(1)) > w / 2) return fail("an edge fit wandered off the detected edge");
+  // Segmented, the band may lie askew on the edge (placed from a corner an occluder bent):
+  // the line need only stay inside it.
+  if (std::abs(x(1)) > (K == 1 ? w / 2 : w)) return fail("an edge fit wandered off the detected edge");
   return f;
 }
 

@@ -317,6 +317,30 @@ TEST(TagBoardRefine, AnOccludedCornerComesFromTheVisiblePartsOfItsEdges) {
   for (size_t k = 0; k < 4; ++k) EXPECT_LT((r->corners_px[k] - truth[k]).norm(), 0.15) << "corner " << k;
 }
 
+// The same with the detector's corner more than a cell off (20 px on tag-dev os_lid close
+// seed 48): the bands lie askew on the two edges at that corner, the segmented fit must follow
+// the line anywhere inside the band (not only within half of it) and converge.
+TEST(TagBoardRefine, ACornerACellOffIsRecoveredFromAskewBands) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.40, Eigen::Vector3d(-0.1, 0.1, 0));
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.2;
+  so.noise = 0.002;
+  auto im = test::render_tags(cam, test::layout_tags(m, {0}), T, so);
+  const auto truth = test::true_corners_px(cam, m.tags[0], T);
+  const double cell = (truth[1] - truth[0]).norm() / 8;
+  cv::circle(im.radiance, cv::Point(static_cast<int>(truth[2].x()), static_cast<int>(truth[2].y())),
+             static_cast<int>(1.2 * cell), cv::Scalar(0.8), -1, cv::LINE_AA);
+  auto det = truth;
+  det[2] += 1.2 * cell * (truth[2] - truth[0]).normalized();
+  std::string why;
+  const auto r = tag_board::detail::refine_tag_corners(im.radiance, cv::Mat(), cam, det, 8, 1.2,
+                                                        tag_board::detail::CornerRefineOptions{}, &why);
+  ASSERT_TRUE(r) << why;
+  for (size_t k = 0; k < 4; ++k) EXPECT_LT((r->corners_px[k] - truth[k]).norm(), 0.15) << "corner " << k;
+}
+
 // A tag whose edges cannot be fitted (here: its edges hidden from the radiance, and the
 // detector's image of it 4 px off) keeps libapriltag's corners, which were 0.5-20 px off on
 // tag-dev: with refined tags beside it, it votes on the planar flip but is not fitted (it
