@@ -7,6 +7,7 @@
 #include <apriltag/tag36h11.h>
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -188,7 +189,22 @@ void classify_detections(std::vector<TagDetection>& out, const TagBoardModel& mo
   }
 }
 
-int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapped, const CameraModel& cam,
+cv::Mat log_radiance_8bit(const cv::Mat& radiance, const cv::Rect& roi) {
+  cv::Mat r = radiance(roi), lg;
+  double lo = 0, hi = 0;
+  cv::minMaxLoc(r, &lo, &hi);
+  // Down to 1e-4 of the region's brightest: below that is noise (and non-positive pixels).
+  const double floor = std::max(hi * 1e-4, 1e-12);
+  cv::max(r, floor, lg);
+  cv::log(lg, lg);
+  cv::minMaxLoc(lg, &lo, &hi);
+  cv::Mat out;
+  lg.convertTo(out, CV_8U, hi > lo ? 255.0 / (hi - lo) : 1.0, hi > lo ? -255.0 * lo / (hi - lo) : 0.0);
+  return out;
+}
+
+int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapped, const cv::Mat& radiance,
+                        const CameraModel& cam,
                         const TagBoardModel& model, const Pose& guide, double margin_edges, const DetectorOptions& opt,
                         DetectorStats& stats) {
   if (!opt.search_missing) return 0;
@@ -226,16 +242,29 @@ int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapp
     // A finer decimation than the first pass: a shadow edge or an occluder across the white
     // cell breaks the quad at the coarse one.
     const int dec = std::clamp(static_cast<int>(std::floor(edge / opt.search_decimated_tag_px)), 1, 8);
-    for (TagDetection& t : run_apriltag(img8, roi, dec, opt)) {
-      if (t.id != model.tags[i].id || t.decision_margin < opt.min_decision_margin) continue;
-      t.found_by_search = true;
-      t.tag_index = static_cast<int>(i);
-      dets.push_back(t);
-      ++stats.raw;
-      ++stats.used;
-      ++stats.found_by_search;
-      ++found;
-      break;
+    auto seek = [&](const cv::Mat& img, const cv::Rect& r, int decimate) {
+      for (TagDetection& t : run_apriltag(img, r, decimate, opt)) {
+        if (t.id != model.tags[i].id || t.decision_margin < opt.min_decision_margin) continue;
+        if (img.size() != img8.size())  // the crop's own image: back to full-image pixels
+          for (auto& p : t.corners_px) p += Eigen::Vector2d(roi.x, roi.y);
+        t.found_by_search = true;
+        t.tag_index = static_cast<int>(i);
+        dets.push_back(t);
+        ++stats.raw;
+        ++stats.used;
+        ++stats.found_by_search;
+        ++found;
+        return true;
+      }
+      return false;
+    };
+    if (seek(img8, roi, dec)) continue;
+    // The log radiance at this decimation and the next coarser one (which merged the broken
+    // border of a shadow-crossed tag on tag-dev, os_lid close seed 48).
+    if (!radiance.empty() && radiance.type() == CV_32FC1 && radiance.size() == img8.size()) {
+      const cv::Mat lg = log_radiance_8bit(radiance, roi);
+      for (const int d : {dec, dec + 1})
+        if (seek(lg, cv::Rect(0, 0, roi.width, roi.height), d)) break;
     }
   }
   return found;
@@ -273,7 +302,7 @@ std::vector<TagDetection> detect_tags(const cv::Mat& tonemapped, const cv::Mat& 
   const auto expected = detail::expected_tags(cam, model, prior_T_cam_target);
   DetectorStats s;
   auto dets = detail::find_tags(tonemapped, cam, model, expected, opt, s);
-  detail::search_missing_tags(dets, tonemapped, cam, model, prior_T_cam_target, detail::kSearchMarginPriorEdges, opt, s);
+  detail::search_missing_tags(dets, tonemapped, radiance, cam, model, prior_T_cam_target, detail::kSearchMarginPriorEdges, opt, s);
   if (opt.refine_on_radiance) detail::refine_detections(dets, radiance, invalid, cam, model, expected);
   if (stats) *stats = s;
   return dets;

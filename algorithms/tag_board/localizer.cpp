@@ -115,7 +115,7 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
       if (d.tag_index >= 0)
         for (auto& f : tag_features(cam, model, d, opt.corner_sigma_floor_px, false)) found.push_back(f);
     const std::optional<Pose> guide = circle_pnp_initial(cam, found);
-    detail::search_missing_tags(L.detections, tonemapped, cam, model, guide ? *guide : prior_T_cam_target,
+    detail::search_missing_tags(L.detections, tonemapped, radiance, cam, model, guide ? *guide : prior_T_cam_target,
                                 guide ? detail::kSearchMarginTagsEdges : detail::kSearchMarginPriorEdges, opt.detector,
                                 L.detector);
   }

@@ -40,11 +40,19 @@ void classify_detections(std::vector<TagDetection>& dets, const TagBoardModel& m
 
 // The guided search (DetectorOptions::search_missing): every layout tag with no strong decode
 // in `dets` that `guide` puts wholly in the image is sought in its region (the projected tag
-// grown by margin_edges of its edge); a decode of that id is appended as used. Returns how
-// many were found.
-int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapped, const CameraModel& cam,
+// grown by margin_edges of its edge), on the tonemapped image and, where that finds nothing
+// and a radiance is given, on the region's log radiance (log_radiance_8bit); a decode of that
+// id is appended as used. Returns how many were found.
+int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapped, const cv::Mat& radiance,
+                        const CameraModel& cam,
                         const TagBoardModel& model, const Pose& guide, double margin_edges, const DetectorOptions& opt,
                         DetectorStats& stats);
+
+// A region of the linear radiance as 8 bits for the detector: its logarithm stretched over the
+// region's range. A cast shadow divides the light by tens (the sky's share); in the log it is
+// an offset, so the tag keeps its full ink-to-board contrast on both sides of a shadow edge,
+// where the tonemapped image put the shaded board below the sunlit ink.
+cv::Mat log_radiance_8bit(const cv::Mat& radiance, const cv::Rect& roi);
 
 // The radiance edge fit on every used detection; a tag whose edges cannot be fitted keeps
 // libapriltag's corners (refined = false).

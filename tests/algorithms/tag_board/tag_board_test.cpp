@@ -341,6 +341,23 @@ TEST(TagBoardRefine, ACornerACellOffIsRecoveredFromAskewBands) {
   for (size_t k = 0; k < 4; ++k) EXPECT_LT((r->corners_px[k] - truth[k]).norm(), 0.15) << "corner " << k;
 }
 
+// A tag the tonemapped image does not show as a tag (here: left out of it; on tag-dev a cast
+// shadow put the shaded board below the sunlit ink) is sought again on the log radiance of
+// its region, where a shadow is only an offset.
+TEST(TagBoardDetect, TheGuidedSearchLooksAtTheLogRadiance) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.40, Eigen::Vector3d(0.1, 0.15, 0.05));
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.2;
+  const auto all = test::render_tags(cam, test::layout_tags(m), T, so);
+  const auto three = test::render_tags(cam, test::layout_tags(m, {0, 1, 2}), T, so);
+  const auto L = tag_board::localize(three.tonemapped, all.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+  EXPECT_EQ(L.status, "ok") << L.error;
+  EXPECT_EQ(L.used_tags, (std::vector<int>{0, 1, 2, 3}));
+  EXPECT_EQ(L.detector.found_by_search, 1);
+}
+
 // A tag whose edges cannot be fitted (here: its edges hidden from the radiance, and the
 // detector's image of it 4 px off) keeps libapriltag's corners, which were 0.5-20 px off on
 // tag-dev: with refined tags beside it, it votes on the planar flip but is not fitted (it
