@@ -293,10 +293,10 @@ TEST(TagBoardRefine, ACastShadowAcrossATagLeavesItsCornersOnTheEdges) {
   }
 }
 
-// An occluder over a tag's corner (a bright plate): the detector's quad bends toward it
-// (half a cell here; up to 9 px on tag-dev), the bands placed from it miss the edges near the
-// corner, and the hidden corner must come from the visible parts of its two edges.
-TEST(TagBoardRefine, AnOccludedCornerComesFromTheVisiblePartsOfItsEdges) {
+// An occluder over a tag's corner (a bright plate): the detector's quad bends toward it, the
+// bands placed from it miss the edges near the corner, and the hidden corner must come from
+// the visible parts of its two edges: success when every corner is within max_error_px.
+::testing::AssertionResult occluded_corner_refines(double detector_off_cells, double max_error_px) {
   const CameraModel cam = exact_camera();
   const TagBoardModel& m = icd().os_lid;
   const Pose T = face_on(0.40, Eigen::Vector3d(-0.1, 0.1, 0));
@@ -309,37 +309,24 @@ TEST(TagBoardRefine, AnOccludedCornerComesFromTheVisiblePartsOfItsEdges) {
   cv::circle(im.radiance, cv::Point(static_cast<int>(truth[2].x()), static_cast<int>(truth[2].y())),
              static_cast<int>(1.2 * cell), cv::Scalar(0.8), -1, cv::LINE_AA);
   auto det = truth;
-  det[2] += 0.5 * cell * (truth[2] - truth[0]).normalized();
+  det[2] += detector_off_cells * cell * (truth[2] - truth[0]).normalized();
   std::string why;
   const auto r = tag_board::detail::refine_tag_corners(im.radiance, cv::Mat(), cam, det, 8, 1.2,
                                                         tag_board::detail::CornerRefineOptions{}, &why);
-  ASSERT_TRUE(r) << why;
-  for (size_t k = 0; k < 4; ++k) EXPECT_LT((r->corners_px[k] - truth[k]).norm(), 0.15) << "corner " << k;
+  if (!r) return ::testing::AssertionFailure() << "not refined: " << why;
+  for (size_t k = 0; k < 4; ++k)
+    if ((r->corners_px[k] - truth[k]).norm() >= max_error_px)
+      return ::testing::AssertionFailure() << "corner " << k << " off by " << (r->corners_px[k] - truth[k]).norm() << " px";
+  return ::testing::AssertionSuccess();
 }
 
-// The same with the detector's corner more than a cell off (20 px on tag-dev os_lid close
-// seed 48): the bands lie askew on the two edges at that corner, the segmented fit must follow
-// the line anywhere inside the band (not only within half of it) and converge.
-TEST(TagBoardRefine, ACornerACellOffIsRecoveredFromAskewBands) {
-  const CameraModel cam = exact_camera();
-  const TagBoardModel& m = icd().os_lid;
-  const Pose T = face_on(0.40, Eigen::Vector3d(-0.1, 0.1, 0));
-  test::SynthTagsOptions so;
-  so.blur_sigma_px = 1.2;
-  so.noise = 0.002;
-  auto im = test::render_tags(cam, test::layout_tags(m, {0}), T, so);
-  const auto truth = test::true_corners_px(cam, m.tags[0], T);
-  const double cell = (truth[1] - truth[0]).norm() / 8;
-  cv::circle(im.radiance, cv::Point(static_cast<int>(truth[2].x()), static_cast<int>(truth[2].y())),
-             static_cast<int>(1.2 * cell), cv::Scalar(0.8), -1, cv::LINE_AA);
-  auto det = truth;
-  det[2] += 1.2 * cell * (truth[2] - truth[0]).normalized();
-  std::string why;
-  const auto r = tag_board::detail::refine_tag_corners(im.radiance, cv::Mat(), cam, det, 8, 1.2,
-                                                        tag_board::detail::CornerRefineOptions{}, &why);
-  ASSERT_TRUE(r) << why;
-  for (size_t k = 0; k < 4; ++k) EXPECT_LT((r->corners_px[k] - truth[k]).norm(), 0.15) << "corner " << k;
-}
+// Half a cell off: up to 9 px on tag-dev.
+TEST(TagBoardRefine, AnOccludedCornerComesFromTheVisiblePartsOfItsEdges) { EXPECT_TRUE(occluded_corner_refines(0.5, 0.15)); }
+
+// More than a cell off (20 px on tag-dev os_lid close seed 48): the bands lie askew on the two
+// edges at that corner, the segmented fit must follow the line anywhere inside the band (not
+// only within half of it) and converge.
+TEST(TagBoardRefine, ACornerACellOffIsRecoveredFromAskewBands) { EXPECT_TRUE(occluded_corner_refines(1.2, 0.15)); }
 
 // A tag the tonemapped image does not show as a tag (here: left out of it; on tag-dev a cast
 // shadow put the shaded board below the sunlit ink) is sought again on the log radiance of
