@@ -259,6 +259,122 @@ TEST(TagBoardRefine, InvalidPixelsAreLeftOut) {
   EXPECT_LT(corner_rms_px(masked, cam, m, T), corner_rms_px(unmasked, cam, m, T));
 }
 
+// A cast shadow across a tag (sun 20x brighter than the shade, a soft penumbra): the levels
+// step along the edges where the shadow edge crosses them, which the affine-levels model
+// cannot follow; the segmented robust refit keeps the edge lines (tag-dev, e.g. workbench far
+// seeds 3, 28).
+TEST(TagBoardRefine, ACastShadowAcrossATagLeavesItsCornersOnTheEdges) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  // Turned about the view axis: an edge along a pixel row shows a bias of its own (0.2 px).
+  const Pose T = face_on(0.40, Eigen::Vector3d(0.1, -0.15, 0.12));
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.2;
+  so.noise = 0.002;
+  auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+  // The shadow line through tag 0's centre at 30 deg off its edges; the shade keeps 5 %.
+  const auto c = test::true_corners_px(cam, m.tags[0], T);
+  const Eigen::Vector2d mid = (c[0] + c[1] + c[2] + c[3]) / 4;
+  const Eigen::Vector2d nrm(std::cos(0.52), std::sin(0.52));
+  cv::Mat light(im.radiance.size(), CV_32F);
+  for (int y = 0; y < light.rows; ++y)
+    for (int x = 0; x < light.cols; ++x) {
+      const double d = nrm.dot(Eigen::Vector2d(x, y) - mid);
+      light.at<float>(y, x) = static_cast<float>(0.05 + 0.95 * 0.5 * std::erfc(d / (2.0 * std::sqrt(2.0))));
+    }
+  cv::multiply(im.radiance, light, im.radiance);
+  const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+  ASSERT_TRUE(L.T_cam_target) << L.error;
+  EXPECT_EQ(L.status, "ok") << L.error;
+  for (const auto& d : L.detections) {
+    if (d.id != 0) continue;
+    ASSERT_TRUE(d.refined) << d.refine_failure;
+    for (size_t k = 0; k < 4; ++k) EXPECT_LT((d.corners_px[k] - c[k]).norm(), 0.1) << "corner " << k;
+  }
+}
+
+// An occluder over a tag's corner (a bright plate): the detector's quad bends toward it, the
+// bands placed from it miss the edges near the corner, and the hidden corner must come from
+// the visible parts of its two edges: success when every corner is within max_error_px.
+::testing::AssertionResult occluded_corner_refines(double detector_off_cells, double max_error_px) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.40, Eigen::Vector3d(-0.1, 0.1, 0));
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.2;
+  so.noise = 0.002;
+  auto im = test::render_tags(cam, test::layout_tags(m, {0}), T, so);
+  const auto truth = test::true_corners_px(cam, m.tags[0], T);
+  const double cell = (truth[1] - truth[0]).norm() / 8;
+  cv::circle(im.radiance, cv::Point(static_cast<int>(truth[2].x()), static_cast<int>(truth[2].y())),
+             static_cast<int>(1.2 * cell), cv::Scalar(0.8), -1, cv::LINE_AA);
+  auto det = truth;
+  det[2] += detector_off_cells * cell * (truth[2] - truth[0]).normalized();
+  std::string why;
+  const auto r = tag_board::detail::refine_tag_corners(im.radiance, cv::Mat(), cam, det, 8, 1.2,
+                                                        tag_board::detail::CornerRefineOptions{}, &why);
+  if (!r) return ::testing::AssertionFailure() << "not refined: " << why;
+  for (size_t k = 0; k < 4; ++k)
+    if ((r->corners_px[k] - truth[k]).norm() >= max_error_px)
+      return ::testing::AssertionFailure() << "corner " << k << " off by " << (r->corners_px[k] - truth[k]).norm() << " px";
+  return ::testing::AssertionSuccess();
+}
+
+// Half a cell off: up to 9 px on tag-dev.
+TEST(TagBoardRefine, AnOccludedCornerComesFromTheVisiblePartsOfItsEdges) { EXPECT_TRUE(occluded_corner_refines(0.5, 0.15)); }
+
+// More than a cell off (20 px on tag-dev os_lid close seed 48): the bands lie askew on the two
+// edges at that corner, the segmented fit must follow the line anywhere inside the band (not
+// only within half of it) and converge.
+TEST(TagBoardRefine, ACornerACellOffIsRecoveredFromAskewBands) { EXPECT_TRUE(occluded_corner_refines(1.2, 0.15)); }
+
+// A tag the tonemapped image does not show as a tag (here: left out of it; on tag-dev a cast
+// shadow put the shaded board below the sunlit ink) is sought again on the log radiance of
+// its region, where a shadow is only an offset.
+TEST(TagBoardDetect, TheGuidedSearchLooksAtTheLogRadiance) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.40, Eigen::Vector3d(0.1, 0.15, 0.05));
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.2;
+  const auto all = test::render_tags(cam, test::layout_tags(m), T, so);
+  const auto three = test::render_tags(cam, test::layout_tags(m, {0, 1, 2}), T, so);
+  const auto L = tag_board::localize(three.tonemapped, all.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+  EXPECT_EQ(L.status, "ok") << L.error;
+  EXPECT_EQ(L.used_tags, (std::vector<int>{0, 1, 2, 3}));
+  EXPECT_EQ(L.detector.found_by_search, 1);
+}
+
+// A tag whose edges cannot be fitted (here: its edges hidden from the radiance, and the
+// detector's image of it 4 px off) keeps libapriltag's corners, which were 0.5-20 px off on
+// tag-dev: with refined tags beside it, it votes on the planar flip but is not fitted (it
+// pulled the refined tags' residuals to 8-20 times their noise: workbench close seed 43).
+TEST(TagBoardLocalize, ATagWhoseEdgesCannotBeFittedOnlyVotes) {
+  const CameraModel cam = exact_camera();
+  const TagBoardModel& m = icd().os_lid;
+  const Pose T = face_on(0.40, Eigen::Vector3d(0.15, 0.1, 0));
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = 1.2;
+  const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+  auto shifted = test::layout_tags(m);
+  shifted[3].center_m.x() += 4.0 * 0.40 / cam.fx;  // 4 px
+  const auto moved = test::render_tags(cam, shifted, T, so);
+  cv::Mat invalid(im.radiance.size(), CV_8U, cv::Scalar(0));
+  std::vector<cv::Point> quad;
+  const auto c3 = test::true_corners_px(cam, m.tags[3], T);
+  for (const auto& p : c3) quad.emplace_back(static_cast<int>(p.x()), static_cast<int>(p.y()));
+  cv::fillConvexPoly(invalid, quad, cv::Scalar(255));
+  cv::dilate(invalid, invalid, cv::Mat::ones(41, 41, CV_8U));
+  const auto L = tag_board::localize(moved.tonemapped, im.radiance, invalid, cam, m, T, LocalizerOptions{});
+  ASSERT_TRUE(L.T_cam_target) << L.error;
+  EXPECT_EQ(L.status, "ok") << L.error;
+  EXPECT_EQ(L.used_tags, (std::vector<int>{0, 1, 2}));
+  bool voted = false;
+  for (const auto& d : L.detections) voted |= d.id == 3 && d.rejected.find("could not be fitted") != std::string::npos;
+  EXPECT_TRUE(voted);
+  EXPECT_LT(pose_error(*L.T_cam_target, T).translation_m.norm(), 5e-5);
+}
+
 // The stated covariance against the scatter of the errors over noise draws: whitened squared
 // pose errors average their 6 dof (a covariance too small by 2x in sigma would give 24). The
 // corner floor is off: it stands for what the edge model leaves out on real renders, and these
