@@ -576,8 +576,11 @@ long long stat_value(const std::string& out, const std::string& name) {
 // closing statistics last), or fails the test.
 std::string run_arv_camera_test(std::vector<std::string> args, long long frames) {
   const fs::path out = fs::temp_directory_path() / ("sta-arv-camera-test-" + std::to_string(::getpid()) + ".out");
-  // Line-buffered: its per-second lines are what the wait below reads.
-  args.insert(args.begin(), {"stdbuf", "-oL", "arv-camera-test-0.8", "-n", kAddress});
+  // Line-buffered: its per-second lines are what the wait below reads. A frame may take 2 s to
+  // complete (Aravis's default retention is 100 ms): on a loaded machine the sender or the
+  // receiving thread can be descheduled that long, which is scheduling, not a lost frame (one
+  // frame timed out so beside a CI build at nice 15, with no packet actually missing).
+  args.insert(args.begin(), {"stdbuf", "-oL", "arv-camera-test-0.8", "-n", kAddress, "--frame-retention=2000"});
   const pid_t pid = fork();
   if (pid == 0) {
     prctl(PR_SET_PDEATHSIG, SIGKILL);
