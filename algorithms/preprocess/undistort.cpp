@@ -73,32 +73,97 @@ STA_TARGET_AVX2 inline void remap_window_avx2(const uint8_t* p0, size_t step, co
   _mm_storel_epi64(reinterpret_cast<__m128i*>(out), b);
 }
 
-// One output row of the compact table: the window blocks by the vector path, the others
-// pixel by pixel.
-// blocks and codes start at block `first` of the row (0: the whole row).
-STA_TARGET_AVX2 inline void remap_row_avx2(const cv::Mat& src, const Undistorter::Block* blocks, const uint16_t* codes,
-                                           int blocks_per_row, const int16_t* xy, const uint16_t* frac, uint8_t* o,
-                                           int first = 0) {
-  using Kind = Undistorter::Kind;
-  const size_t step = src.step[0];
-  for (int bx = 0; bx < blocks_per_row; ++bx) {
-    const Undistorter::Block& b = blocks[bx];
-    const uint16_t* code = codes + 8 * bx;
-    const int x0 = 8 * (first + bx);
-    switch (b.kind) {
-      case Kind::kWindow:
-      case Kind::kWindowRows:
-        remap_window_avx2(src.ptr<uint8_t>(b.sy0) + b.sx0, step, code, b.kind == Kind::kWindowRows, o + x0);
-        break;
-      case Kind::kBorder:
-        for (int i = 0; i < 8; ++i)
-          o[x0 + i] = remap_pixel(src, b.sx0 + (code[i] & 15), b.sy0 + ((code[i] >> 4) & 1), code[i] >> 5);
-        break;
-      case Kind::kRaw:
-        for (int x = x0; x < std::min(x0 + 8, src.cols); ++x) o[x] = remap_pixel(src, xy[2 * x], xy[2 * x + 1], frac[x]);
-        break;
-    }
+// Two neighbouring window blocks, 16 outputs, in 16-bit lanes: block A in the low 128 bits,
+// block B in the high 128 bits (byte shuffles stay within a 128-bit half, so each picks from
+// its own window). Per pixel the shuffle puts its (left, right) bytes side by side and one
+// maddubs gives the row's sum H = left (32 - fx) + right fx (at most 255 * 32: 16 bits).
+// OpenCV's (32 - fy) Ht + fy Hb = 32 Ht + fy (Hb - Ht) does not fit 16 bits, but its
+// rounding does: (32 Ht + X + 2^9) >> 10 == (Ht + floor(X / 32) + 16) >> 5 for integer X
+// (32 Ht is a multiple of 32), and floor(fy (Hb - Ht) / 32) is mulhi(2 (Hb - Ht), fy << 10)
+// (|2 (Hb - Ht)| <= 16320, fy << 10 <= 31744). So the same bits as remap_window_avx2 and
+// cv::remap, in about half its operations per output. `rows`: some pixel of A or B reads the
+// next row pair; a3 / b3 is then the third row (a block without that bit passes any row it
+// may read: its pixels never select it).
+STA_TARGET_AVX2 inline __m256i window_pair_row_avx2(const uint8_t* a, const uint8_t* b) {
+  return _mm256_inserti128_si256(_mm256_castsi128_si256(_mm_loadu_si128(reinterpret_cast<const __m128i*>(a))),
+                                 _mm_loadu_si128(reinterpret_cast<const __m128i*>(b)), 1);
+}
+STA_TARGET_AVX2 inline void remap_window_pair_avx2(const uint8_t* pa, const uint8_t* pb, size_t step, const uint16_t* code,
+                                                   bool rows, const uint8_t* a3, const uint8_t* b3, uint8_t* out) {
+  const __m256i c = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(code));
+  const __m256i dx = _mm256_and_si256(c, _mm256_set1_epi16(15));
+  const __m256i pick = _mm256_add_epi16(_mm256_or_si256(dx, _mm256_slli_epi16(dx, 8)), _mm256_set1_epi16(0x0100));
+  const __m256i fx = _mm256_and_si256(_mm256_srli_epi16(c, 5), _mm256_set1_epi16(kTab - 1));
+  const __m256i wx = _mm256_or_si256(_mm256_sub_epi16(_mm256_set1_epi16(kTab), fx), _mm256_slli_epi16(fx, 8));
+  const __m256i fy10 = _mm256_and_si256(c, _mm256_set1_epi16(static_cast<int16_t>((kTab - 1) << (5 + kTabBits))));
+  __m256i top = _mm256_shuffle_epi8(window_pair_row_avx2(pa, pb), pick);
+  __m256i bottom = _mm256_shuffle_epi8(window_pair_row_avx2(pa + step, pb + step), pick);
+  if (rows) {
+    const __m256i next = _mm256_cmpeq_epi16(_mm256_and_si256(c, _mm256_set1_epi16(16)), _mm256_set1_epi16(16));
+    const __m256i third = _mm256_shuffle_epi8(window_pair_row_avx2(a3, b3), pick);
+    top = _mm256_blendv_epi8(top, bottom, next);
+    bottom = _mm256_blendv_epi8(bottom, third, next);
   }
+  const __m256i ht = _mm256_maddubs_epi16(top, wx), hb = _mm256_maddubs_epi16(bottom, wx);
+  const __m256i q = _mm256_mulhi_epi16(_mm256_slli_epi16(_mm256_sub_epi16(hb, ht), 1), fy10);
+  const __m256i v = _mm256_srli_epi16(_mm256_add_epi16(_mm256_add_epi16(ht, q), _mm256_set1_epi16(16)), 5);
+  const __m128i bytes = _mm_packus_epi16(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(out), bytes);
+}
+
+// One block by its kind (the blocks that do not pair up). Not inlined: it keeps the pair
+// loop's registers free.
+STA_TARGET_AVX2 __attribute__((noinline)) void remap_block_avx2(const cv::Mat& src, const Undistorter::Block& b,
+                                                                const uint16_t* code, const int16_t* xy,
+                                                                const uint16_t* frac, uint8_t* o, int x0) {
+  using Kind = Undistorter::Kind;
+  switch (b.kind) {
+    case Kind::kWindow:
+    case Kind::kWindowRows:
+      remap_window_avx2(src.ptr<uint8_t>(b.sy0) + b.sx0, src.step[0], code, b.kind == Kind::kWindowRows, o + x0);
+      break;
+    case Kind::kBorder:
+      for (int i = 0; i < 8; ++i)
+        o[x0 + i] = remap_pixel(src, b.sx0 + (code[i] & 15), b.sy0 + ((code[i] >> 4) & 1), code[i] >> 5);
+      break;
+    case Kind::kRaw:
+      for (int x = x0; x < std::min(x0 + 8, src.cols); ++x) o[x] = remap_pixel(src, xy[2 * x], xy[2 * x + 1], frac[x]);
+      break;
+  }
+}
+
+// One output row of the compact table: pairs of neighbouring window blocks by
+// remap_window_pair_avx2 (the pair table gives both windows' offsets in a continuous image
+// and whether either reads the next row pair), the other blocks one by one.
+STA_TARGET_AVX2 inline void remap_row_avx2(const cv::Mat& src, const Undistorter::Block* blocks, const uint16_t* codes,
+                                           const Undistorter::Pair* pairs, int blocks_per_row, const int16_t* xy,
+                                           const uint16_t* frac, uint8_t* o) {
+  using Pair = Undistorter::Pair;
+  const size_t step = src.step[0];
+  const uint8_t* base = src.data;
+  const int n_pairs = blocks_per_row / 2;
+  // The pairs first, the other blocks in a second loop: a call inside the pair loop would make
+  // GCC rebuild the vector constants after it in every step.
+  bool singles = false;
+  for (int i = 0; i < n_pairs; ++i) {
+    const Pair p = pairs[i];
+    if ((p.a & Pair::kSingle) != 0) {
+      singles = true;
+      continue;
+    }
+    const uint8_t* pa = base + (p.a & Pair::kOffset);
+    const uint8_t* pb = base + p.b;
+    const bool rows = (p.a & (Pair::kRowsA | Pair::kRowsB)) != 0;
+    remap_window_pair_avx2(pa, pb, step, codes + 16 * i, rows, pa + ((p.a & Pair::kRowsA) ? 2 : 1) * step,
+                           pb + ((p.a & Pair::kRowsB) ? 2 : 1) * step, o + 16 * i);
+  }
+  for (int i = 0; singles && i < n_pairs; ++i)
+    if ((pairs[i].a & Pair::kSingle) != 0) {
+      remap_block_avx2(src, blocks[2 * i], codes + 16 * i, xy, frac, o, 16 * i);
+      remap_block_avx2(src, blocks[2 * i + 1], codes + 16 * i + 8, xy, frac, o, 16 * i + 8);
+    }
+  if (blocks_per_row % 2 != 0)
+    remap_block_avx2(src, blocks[blocks_per_row - 1], codes + 8 * (blocks_per_row - 1), xy, frac, o, 8 * (blocks_per_row - 1));
 }
 
 // AVX-512 (BW): two neighbouring one-row-pair window blocks per step, 16 outputs: block A's
@@ -140,7 +205,7 @@ STA_TARGET_AVX512 void remap_row_avx512(const cv::Mat& src, const Undistorter::B
                                o + 8 * bx);
       bx += 2;
     } else {
-      remap_row_avx2(src, blocks + bx, codes + 8 * bx, 1, xy, frac, o, bx);
+      remap_block_avx2(src, b, codes + 8 * bx, xy, frac, o, 8 * bx);
       bx += 1;
     }
   }
@@ -192,6 +257,22 @@ Undistorter::Undistorter(const CameraModel& camera) : size_(camera.width, camera
       b.kind = !inside ? Kind::kBorder : rows ? Kind::kWindowRows : Kind::kWindow;
     }
   }
+  // The pair table: window offsets in a continuous image (flags above them), or kSingle.
+  const int n_pairs = blocks_per_row_ / 2;
+  pairs_.assign(static_cast<size_t>(n_pairs) * static_cast<size_t>(h), Pair{Pair::kSingle, 0});
+  const bool offsets_fit = static_cast<int64_t>(w) * h <= static_cast<int64_t>(Pair::kOffset);
+  for (int y = 0; y < h && offsets_fit; ++y)
+    for (int i = 0; i < n_pairs; ++i) {
+      const size_t index = static_cast<size_t>(y) * static_cast<size_t>(blocks_per_row_) + 2 * static_cast<size_t>(i);
+      const Block& a = blocks_[index];
+      const Block& b = blocks_[index + 1];
+      const auto window = [](Kind k) { return k == Kind::kWindow || k == Kind::kWindowRows; };
+      if (!window(a.kind) || !window(b.kind)) continue;
+      Pair& p = pairs_[static_cast<size_t>(y) * static_cast<size_t>(n_pairs) + static_cast<size_t>(i)];
+      p.a = static_cast<uint32_t>(a.sy0 * w + a.sx0) | (a.kind == Kind::kWindowRows ? Pair::kRowsA : 0u) |
+            (b.kind == Kind::kWindowRows ? Pair::kRowsB : 0u);
+      p.b = static_cast<uint32_t>(b.sy0 * w + b.sx0);
+    }
 }
 
 Undistorter::BlockCounts Undistorter::block_counts() const {
@@ -215,7 +296,8 @@ void Undistorter::apply(const cv::Mat& in, cv::Mat& out) const {
     return;
   }
 #if STA_SIMD_X86
-  const cv::Mat src = in.data == out.data ? in.clone() : in;  // not in place
+  // Not in place, and continuous (the pair table's offsets assume rows of size_.width bytes).
+  const cv::Mat src = in.data == out.data || !in.isContinuous() ? in.clone() : in;
   out.create(size_, CV_8UC1);
   const bool avx512 = simd::best_isa() == simd::Isa::kAvx512;
   cv::parallel_for_(cv::Range(0, size_.height), [&](const cv::Range& r) {
@@ -227,7 +309,9 @@ void Undistorter::apply(const cv::Mat& in, cv::Mat& out) const {
       if (avx512)
         remap_row_avx512(src, blocks_.data() + row0, codes_.data() + 8 * row0, blocks_per_row_, xy, frac, o);
       else
-        remap_row_avx2(src, blocks_.data() + row0, codes_.data() + 8 * row0, blocks_per_row_, xy, frac, o);
+        remap_row_avx2(src, blocks_.data() + row0, codes_.data() + 8 * row0,
+                       pairs_.data() + static_cast<size_t>(y) * static_cast<size_t>(blocks_per_row_ / 2), blocks_per_row_, xy,
+                       frac, o);
     }
   }, std::max(1, size_.height / kRowsPerStripe));
 #endif

@@ -47,6 +47,13 @@ class Undistorter {
     int16_t sx0 = 0, sy0 = 0;
     Kind kind = Kind::kRaw;
   };
+  // Blocks 2i and 2i + 1 of a row when both are window blocks: a = offset of A's window in a
+  // continuous image | kRowsA / kRowsB (that block reads the next row pair), b = B's offset.
+  // kSingle: not both window blocks, each is done by its kind.
+  struct Pair {
+    static constexpr uint32_t kSingle = 1u << 31, kRowsA = 1u << 30, kRowsB = 1u << 29, kOffset = kRowsB - 1;
+    uint32_t a = kSingle, b = 0;
+  };
 
  private:
   cv::Size size_;
@@ -55,6 +62,7 @@ class Undistorter {
   int blocks_per_row_ = 0;
   std::vector<Block> blocks_;   // blocks_per_row_ per output row
   std::vector<uint16_t> codes_; // 8 per block
+  std::vector<Pair> pairs_;     // blocks_per_row_ / 2 per output row
 };
 
 }  // namespace sta::preprocess
