@@ -166,49 +166,92 @@ STA_TARGET_AVX2 inline void remap_row_avx2(const cv::Mat& src, const Undistorter
     remap_block_avx2(src, blocks[blocks_per_row - 1], codes + 8 * (blocks_per_row - 1), xy, frac, o, 8 * (blocks_per_row - 1));
 }
 
-// AVX-512 (BW): two neighbouring one-row-pair window blocks per step, 16 outputs: block A's
-// window in the low 256 bits, block B's in the high 256 bits, the same per-lane shuffles and
-// integer arithmetic as remap_window_avx2 (so the same bits as cv::remap); other blocks as
-// on the AVX2 path.
-STA_TARGET_AVX512 inline __m512i window_pair_row_avx512(const uint8_t* a, const uint8_t* b, __m512i pick) {
-  const __m512i w = _mm512_mask_broadcast_i32x4(_mm512_broadcast_i32x4(_mm_loadu_si128(reinterpret_cast<const __m128i*>(a))),
-                                                0xFF00, _mm_loadu_si128(reinterpret_cast<const __m128i*>(b)));
-  return _mm512_shuffle_epi8(w, pick);
+// AVX-512 (BW): two neighbouring pairs, 32 outputs, per 512-bit step: the four blocks'
+// windows in the four 128-bit quarters and the same 16-bit lane arithmetic as
+// remap_window_pair_avx2 (so the same bits as cv::remap); a pair next to a single one goes
+// through the AVX2 pair step, the single blocks through remap_block_avx2.
+STA_TARGET_AVX512 inline __m512i window_quad_row_avx512(const uint8_t* a, const uint8_t* b, const uint8_t* c,
+                                                        const uint8_t* d) {
+  const auto q = [](const uint8_t* p) { return _mm_loadu_si128(reinterpret_cast<const __m128i*>(p)); };
+  __m512i w = _mm512_castsi128_si512(q(a));
+  w = _mm512_inserti32x4(w, q(b), 1);
+  w = _mm512_inserti32x4(w, q(c), 2);
+  return _mm512_inserti32x4(w, q(d), 3);
 }
-STA_TARGET_AVX512 inline void remap_window_pair_avx512(const uint8_t* pa, const uint8_t* pb, size_t step, const uint16_t* code,
-                                                       uint8_t* out) {
-  const __m512i c = _mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(code)));
-  const __m512i dx = _mm512_and_si512(c, _mm512_set1_epi32(15));
-  const __m512i pick = _mm512_add_epi32(_mm512_or_si512(dx, _mm512_slli_epi32(dx, 16)),
-                                        _mm512_set1_epi32(static_cast<int>(0x80018000u)));
-  const __m512i top = window_pair_row_avx512(pa, pb, pick), bottom = window_pair_row_avx512(pa + step, pb + step, pick);
-  const __m512i tab = _mm512_set1_epi32(kTab), mask = _mm512_set1_epi32(kTab - 1);
-  const __m512i fx = _mm512_and_si512(_mm512_srli_epi32(c, 5), mask);
-  const __m512i fy = _mm512_and_si512(_mm512_srli_epi32(c, 5 + kTabBits), mask);
-  const __m512i wx = _mm512_or_si512(_mm512_sub_epi32(tab, fx), _mm512_slli_epi32(fx, 16));
-  const __m512i wy = _mm512_or_si512(_mm512_sub_epi32(tab, fy), _mm512_slli_epi32(fy, 16));
-  const __m512i h = _mm512_or_si512(_mm512_madd_epi16(top, wx), _mm512_slli_epi32(_mm512_madd_epi16(bottom, wx), 16));
-  __m512i sum = _mm512_madd_epi16(h, wy);
-  sum = _mm512_srli_epi32(_mm512_add_epi32(sum, _mm512_set1_epi32(1 << (2 * kTabBits - 1))), 2 * kTabBits);
-  _mm_storeu_si128(reinterpret_cast<__m128i*>(out), _mm512_cvtepi32_epi8(sum));  // each sum is 0..255
+STA_TARGET_AVX512 inline void remap_window_quad_avx512(const uint8_t* const* p, const uint8_t* const* p3, size_t step,
+                                                       const uint16_t* code, bool rows, uint8_t* out) {
+  const __m512i c = _mm512_loadu_si512(code);
+  const __m512i dx = _mm512_and_si512(c, _mm512_set1_epi16(15));
+  const __m512i pick = _mm512_add_epi16(_mm512_or_si512(dx, _mm512_slli_epi16(dx, 8)), _mm512_set1_epi16(0x0100));
+  const __m512i fx = _mm512_and_si512(_mm512_srli_epi16(c, 5), _mm512_set1_epi16(kTab - 1));
+  const __m512i wx = _mm512_or_si512(_mm512_sub_epi16(_mm512_set1_epi16(kTab), fx), _mm512_slli_epi16(fx, 8));
+  const __m512i fy10 = _mm512_and_si512(c, _mm512_set1_epi16(static_cast<int16_t>((kTab - 1) << (5 + kTabBits))));
+  __m512i top = _mm512_shuffle_epi8(window_quad_row_avx512(p[0], p[1], p[2], p[3]), pick);
+  __m512i bottom =
+      _mm512_shuffle_epi8(window_quad_row_avx512(p[0] + step, p[1] + step, p[2] + step, p[3] + step), pick);
+  if (rows) {
+    const __mmask32 next = _mm512_test_epi16_mask(c, _mm512_set1_epi16(16));
+    const __m512i third = _mm512_shuffle_epi8(window_quad_row_avx512(p3[0], p3[1], p3[2], p3[3]), pick);
+    top = _mm512_mask_mov_epi16(top, next, bottom);
+    bottom = _mm512_mask_mov_epi16(bottom, next, third);
+  }
+  const __m512i ht = _mm512_maddubs_epi16(top, wx), hb = _mm512_maddubs_epi16(bottom, wx);
+  const __m512i q = _mm512_mulhi_epi16(_mm512_slli_epi16(_mm512_sub_epi16(hb, ht), 1), fy10);
+  const __m512i v = _mm512_srli_epi16(_mm512_add_epi16(_mm512_add_epi16(ht, q), _mm512_set1_epi16(16)), 5);
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), _mm512_cvtepi16_epi8(v));  // each level is 0..255
 }
 STA_TARGET_AVX512 void remap_row_avx512(const cv::Mat& src, const Undistorter::Block* blocks, const uint16_t* codes,
-                                        int blocks_per_row, const int16_t* xy, const uint16_t* frac, uint8_t* o) {
-  using Kind = Undistorter::Kind;
+                                        const Undistorter::Pair* pairs, int blocks_per_row, const int16_t* xy,
+                                        const uint16_t* frac, uint8_t* o) {
+  using Pair = Undistorter::Pair;
   const size_t step = src.step[0];
-  int bx = 0;
-  while (bx < blocks_per_row) {
-    const Undistorter::Block& b = blocks[bx];
-    if (b.kind == Kind::kWindow && bx + 1 < blocks_per_row && blocks[bx + 1].kind == Kind::kWindow) {
-      const Undistorter::Block& b2 = blocks[bx + 1];
-      remap_window_pair_avx512(src.ptr<uint8_t>(b.sy0) + b.sx0, src.ptr<uint8_t>(b2.sy0) + b2.sx0, step, codes + 8 * bx,
-                               o + 8 * bx);
-      bx += 2;
-    } else {
-      remap_block_avx2(src, b, codes + 8 * bx, xy, frac, o, 8 * bx);
-      bx += 1;
+  const uint8_t* base = src.data;
+  const int n_pairs = blocks_per_row / 2;
+  const auto windows = [&](const Pair& pr, const uint8_t** p, const uint8_t** p3) {
+    p[0] = base + (pr.a & Pair::kOffset);
+    p[1] = base + pr.b;
+    p3[0] = p[0] + ((pr.a & Pair::kRowsA) ? 2 : 1) * step;
+    p3[1] = p[1] + ((pr.a & Pair::kRowsB) ? 2 : 1) * step;
+  };
+  bool singles = false;
+  int i = 0;
+  for (; i + 1 < n_pairs; i += 2) {
+    const Pair p0 = pairs[i], p1 = pairs[i + 1];
+    const uint8_t* p[4];
+    const uint8_t* p3[4];
+    if (((p0.a | p1.a) & Pair::kSingle) == 0) {
+      windows(p0, p, p3);
+      windows(p1, p + 2, p3 + 2);
+      remap_window_quad_avx512(p, p3, step, codes + 16 * i, ((p0.a | p1.a) & (Pair::kRowsA | Pair::kRowsB)) != 0,
+                               o + 16 * i);
+      continue;
     }
+    singles = true;
+    for (const int k : {i, i + 1})
+      if ((pairs[k].a & Pair::kSingle) == 0) {
+        windows(pairs[k], p, p3);
+        remap_window_pair_avx2(p[0], p[1], step, codes + 16 * k, (pairs[k].a & (Pair::kRowsA | Pair::kRowsB)) != 0, p3[0],
+                               p3[1], o + 16 * k);
+      }
   }
+  for (; i < n_pairs; ++i) {  // an odd pair out
+    if ((pairs[i].a & Pair::kSingle) != 0) {
+      singles = true;
+      continue;
+    }
+    const uint8_t* p[2];
+    const uint8_t* p3[2];
+    windows(pairs[i], p, p3);
+    remap_window_pair_avx2(p[0], p[1], step, codes + 16 * i, (pairs[i].a & (Pair::kRowsA | Pair::kRowsB)) != 0, p3[0],
+                           p3[1], o + 16 * i);
+  }
+  for (i = 0; singles && i < n_pairs; ++i)
+    if ((pairs[i].a & Pair::kSingle) != 0) {
+      remap_block_avx2(src, blocks[2 * i], codes + 16 * i, xy, frac, o, 16 * i);
+      remap_block_avx2(src, blocks[2 * i + 1], codes + 16 * i + 8, xy, frac, o, 16 * i + 8);
+    }
+  if (blocks_per_row % 2 != 0)
+    remap_block_avx2(src, blocks[blocks_per_row - 1], codes + 8 * (blocks_per_row - 1), xy, frac, o, 8 * (blocks_per_row - 1));
 }
 #endif
 
@@ -306,12 +349,11 @@ void Undistorter::apply(const cv::Mat& in, cv::Mat& out) const {
       const auto* frac = map_frac_.ptr<uint16_t>(y);
       uint8_t* o = out.ptr<uint8_t>(y);
       const size_t row0 = static_cast<size_t>(y) * static_cast<size_t>(blocks_per_row_);
+      const Pair* pairs = pairs_.data() + static_cast<size_t>(y) * static_cast<size_t>(blocks_per_row_ / 2);
       if (avx512)
-        remap_row_avx512(src, blocks_.data() + row0, codes_.data() + 8 * row0, blocks_per_row_, xy, frac, o);
+        remap_row_avx512(src, blocks_.data() + row0, codes_.data() + 8 * row0, pairs, blocks_per_row_, xy, frac, o);
       else
-        remap_row_avx2(src, blocks_.data() + row0, codes_.data() + 8 * row0,
-                       pairs_.data() + static_cast<size_t>(y) * static_cast<size_t>(blocks_per_row_ / 2), blocks_per_row_, xy,
-                       frac, o);
+        remap_row_avx2(src, blocks_.data() + row0, codes_.data() + 8 * row0, pairs, blocks_per_row_, xy, frac, o);
     }
   }, std::max(1, size_.height / kRowsPerStripe));
 #endif
