@@ -367,7 +367,6 @@ struct Ops {
   using F = __m256;
   using M = __m256;
   using I = __m256i;
-  using Count = __m256i;
   static F set1(float v) { return _mm256_set1_ps(v); }
   static F load(const float* p) { return _mm256_loadu_ps(p); }
   static F load_u16(const uint16_t* p) {
@@ -387,12 +386,15 @@ struct Ops {
   static M and_not(M a, M b) { return _mm256_andnot_ps(a, b); }  // !a && b
   static F select(M m, F a, F b) { return _mm256_blendv_ps(b, a, m); }
   static F zero_unless(M m, F a) { return _mm256_and_ps(m, a); }
-  static Count count_zero() { return _mm256_setzero_si256(); }
-  static Count count(Count c, M m) { return _mm256_sub_epi32(c, _mm256_castps_si256(m)); }
-  static int count_total(Count c) {
-    const __m128i s = _mm_add_epi32(_mm256_castsi256_si128(c), _mm256_extracti128_si256(c, 1));
-    const __m128i t = _mm_add_epi32(s, _mm_shuffle_epi32(s, 0x4e));
-    return _mm_cvtsi128_si32(_mm_add_epi32(t, _mm_shuffle_epi32(t, 0xb1)));
+  // Pixels [0, n) of a row's flags (n a multiple of W): how many are saturated (1) and dark (2).
+  static void count_flags(const uint8_t* p, int n, int& sat, int& dark) {
+    int x = 0;
+    for (; x + 32 <= n; x += 32) {
+      const __m256i v = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p + x));
+      sat += __builtin_popcount(static_cast<unsigned>(_mm256_movemask_epi8(_mm256_cmpeq_epi8(v, _mm256_set1_epi8(1)))));
+      dark += __builtin_popcount(static_cast<unsigned>(_mm256_movemask_epi8(_mm256_cmpeq_epi8(v, _mm256_set1_epi8(2)))));
+    }
+    for (; x < n; ++x) sat += p[x] == 1, dark += p[x] == 2;
   }
   // is_sat + 2 dark per pixel, 8 bytes.
   static void store_flags(uint8_t* p, M sat, M dark) {
@@ -424,7 +426,6 @@ struct Ops {
   using F = __m512;
   using M = __mmask16;
   using I = __m512i;
-  using Count = __m512i;
   static F set1(float v) { return _mm512_set1_ps(v); }
   static F load(const float* p) { return _mm512_loadu_ps(p); }
   static F load_u16(const uint16_t* p) {
@@ -444,9 +445,15 @@ struct Ops {
   static M and_not(M a, M b) { return _kandn_mask16(a, b); }  // !a && b
   static F select(M m, F a, F b) { return _mm512_mask_blend_ps(m, b, a); }
   static F zero_unless(M m, F a) { return _mm512_maskz_mov_ps(m, a); }
-  static Count count_zero() { return _mm512_setzero_si512(); }
-  static Count count(Count c, M m) { return _mm512_mask_add_epi32(c, m, c, _mm512_set1_epi32(1)); }
-  static int count_total(Count c) { return _mm512_reduce_add_epi32(c); }
+  static void count_flags(const uint8_t* p, int n, int& sat, int& dark) {
+    int x = 0;
+    for (; x + 64 <= n; x += 64) {
+      const __m512i v = _mm512_loadu_si512(p + x);
+      sat += __builtin_popcountll(_mm512_cmpeq_epi8_mask(v, _mm512_set1_epi8(1)));
+      dark += __builtin_popcountll(_mm512_cmpeq_epi8_mask(v, _mm512_set1_epi8(2)));
+    }
+    for (; x < n; ++x) sat += p[x] == 1, dark += p[x] == 2;
+  }
   static void store_flags(uint8_t* p, M sat, M dark) {
     const __m128i v = _mm_mask_mov_epi8(_mm_maskz_mov_epi8(sat, _mm_set1_epi8(1)), dark, _mm_set1_epi8(2));
     _mm_storeu_si128(reinterpret_cast<__m128i*>(p), v);

@@ -99,7 +99,6 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
   const F zero = O::set1(0.0f);
   const F e_per_s = O::set1(kc.e_per_s_per_dn), sat_lb = O::set1(kc.sat_lower_bound), dark_limit = O::set1(kc.dark_limit);
   const F floor = O::set1(kc.floor), tiny = O::set1(1e-30f);
-  typename O::Count n_sat = O::count_zero(), n_dark = O::count_zero();
   const int end = len - len % W;
   // Two loops per 256-pixel piece: the merge, then the log of the piece's radiance (back from
   // L1). One fused loop made each step one long chain of dependent operations (selects, the
@@ -142,8 +141,6 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
       const M is_sat = O::le(den, zero);
       const M dark = O::and_not(is_sat, O::lt(best, dark_limit));
       O::store_flags(fl + x, is_sat, dark);
-      n_sat = O::count(n_sat, is_sat);
-      n_dark = O::count(n_dark, dark);
     }
     // The log radiance (log_floor_span) and the band's column sums (column_sum_span).
     for (int x = x0; x < x1; x += W) {
@@ -152,7 +149,11 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
       O::store(colsum + x, band_first ? l : O::add(O::load(colsum + x), l));
     }
   }
-  return {O::count_total(n_sat), O::count_total(n_dark)};
+  // The counts from the row's flag bytes (still in L1): counting in the loop kept two more
+  // vector accumulators there, which AVX2's 16 registers could not hold (spilled each step).
+  RowCounts rc;
+  O::count_flags(fl, end, rc.saturated, rc.dark);
+  return rc;
 }
 
 // One row for a bracket of 1 to 8 frames (mc.n): the kernel compiled for that count.

@@ -48,14 +48,18 @@ std::pair<float, float> quantiles(const std::vector<float>& v, double qa, double
     if (below <= kb && kb < below + hist[i]) bb = i, below_b = below;
     below += hist[i];
   }
-  // Bin a's members first, then bin b's (none again when they are the same bin).
-  scratch.clear();
-  for (const float f : v)
-    if (bin(f) == ba) scratch.push_back(f);
-  const size_t na = scratch.size();
-  if (bb != ba)
-    for (const float f : v)
-      if (bin(f) == bb) scratch.push_back(f);
+  // Bin a's members first, then bin b's (none again when they are the same bin), in one
+  // pass: the histogram gives each bin's size.
+  const size_t na = hist[ba];
+  scratch.resize(na + (bb != ba ? hist[bb] : 0));
+  size_t ia = 0, ib = na;
+  for (const float f : v) {
+    const uint32_t k = bin(f);
+    if (k == ba)
+      scratch[ia++] = f;
+    else if (k == bb)
+      scratch[ib++] = f;
+  }
   const auto select = [&](size_t first, size_t last, size_t k) {
     const auto b = scratch.begin();
     std::nth_element(b + static_cast<std::ptrdiff_t>(first), b + static_cast<std::ptrdiff_t>(first + k),
@@ -157,8 +161,9 @@ STA_TARGET_AVX2 inline __m256i level_avx2(const float* l, const float* b, __m256
   const __m256 t = _mm256_sub_ps(_mm256_loadu_ps(l), _mm256_loadu_ps(b));
   const __m256 v = _mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(_mm256_sub_ps(t, lo), scale), _mm256_setzero_ps()),
                                  _mm256_set1_ps(255.0f));
-  const __m256 round = _mm256_set1_ps(kRound);
-  return _mm256_cvttps_epi32(_mm256_sub_ps(_mm256_add_ps(v, round), round));
+  // cvtps rounds as the MXCSR says, as the scalar (v + kRound) - kRound does for v in 0..255
+  // (an ulp of 1 there): the same integer in every rounding mode, in one instruction.
+  return _mm256_cvtps_epi32(v);
 }
 STA_TARGET_AVX2 void map_row_avx2(const BaseGrid& g, const float* l, int y, float lo, float scale, int depth, float* bl,
                                   float* base, void* out) {
@@ -208,13 +213,13 @@ STA_TARGET_AVX512 void map_row_avx512(const BaseGrid& g, const float* l, int y, 
     return;
   }
   const __m512 vlo = _mm512_set1_ps(lo), vs = _mm512_set1_ps(scale), zero = _mm512_setzero_ps();
-  const __m512 top = _mm512_set1_ps(255.0f), round = _mm512_set1_ps(kRound);
+  const __m512 top = _mm512_set1_ps(255.0f);
   auto* o = static_cast<uint8_t*>(out);
   for (int x = 0; x < w; x += 16) {
     const __mmask16 m = w - x >= 16 ? __mmask16(0xFFFF) : static_cast<__mmask16>((1u << (w - x)) - 1u);
     const __m512 t = _mm512_sub_ps(_mm512_maskz_loadu_ps(m, l + x), _mm512_maskz_loadu_ps(m, base + x));
     const __m512 v = _mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(_mm512_sub_ps(t, vlo), vs), zero), top);
-    _mm512_mask_cvtusepi32_storeu_epi8(o + x, m, _mm512_cvttps_epi32(_mm512_sub_ps(_mm512_add_ps(v, round), round)));
+    _mm512_mask_cvtusepi32_storeu_epi8(o + x, m, _mm512_cvtps_epi32(v));
   }
 }
 #else
