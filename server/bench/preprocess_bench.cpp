@@ -174,6 +174,9 @@ void print_stages(const StageTimes& s) {
 // with float maps, OpenCV's pool at `threads`. Wall ms per stage and the calling thread's CPU ms.
 struct Reference {
   double convert_ms = 0, merge_ms = 0, tonemap_ms = 0, remap_ms = 0, cpu_ms = 0, peak_mb = 0;
+  // The part of remap_ms / cpu_ms that builds the float maps: work ours does once per camera
+  // and leaves out of its figures, so the ratios without it compare the same per-frame work.
+  double table_ms = 0, table_cpu_ms = 0;
   [[nodiscard]] double total() const { return convert_ms + merge_ms + tonemap_ms + remap_ms; }
 };
 
@@ -207,7 +210,10 @@ Reference run_reference(const std::vector<cv::Mat>& frames, const std::vector<do
   const cv::Matx33d K(cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
   const cv::Vec<double, 5> dist(cam.k1, cam.k2, cam.p1, cam.p2, cam.k3);
   cv::Mat mx, my;
+  const double table_cpu0 = thread_cpu_ms();
   cv::initUndistortRectifyMap(K, dist, cv::noArray(), K, ldr.size(), CV_32FC1, mx, my);
+  r.table_cpu_ms = thread_cpu_ms() - table_cpu0;
+  r.table_ms = ms_since(t);
   cv::remap(ldr, out, mx, my, cv::INTER_LINEAR);
   r.remap_ms = ms_since(t);
   r.cpu_ms = thread_cpu_ms() - cpu0;
@@ -217,7 +223,7 @@ Reference run_reference(const std::vector<cv::Mat>& frames, const std::vector<do
 
 nlohmann::json reference_json(const Reference& r) {
   return {{"to_8bit_bgr", r.convert_ms}, {"merge_debevec", r.merge_ms}, {"tonemap_reinhard", r.tonemap_ms},
-          {"remap", r.remap_ms}};
+          {"remap", r.remap_ms}, {"remap_of_which_float_map_build", r.table_ms}};
 }
 
 }  // namespace
@@ -340,6 +346,8 @@ int preprocess_bench_main(int argc, char** argv) {
     j["speedup_cpu"] = speedup_cpu;
     j["speedup_over_target"] = speedup / kTargetSpeedup;
     j["speedup_cpu_over_target"] = speedup_cpu / kTargetSpeedup;
+    j["opencv_reference_cpu_ms_without_map_build"] = ref.cpu_ms - ref.table_cpu_ms;
+    j["speedup_cpu_without_reference_map_build"] = (ref.cpu_ms - ref.table_cpu_ms) / one.total_cpu;
     if (all) {
       j["all_threads"]["opencv_reference_ms"] = ref_all.total();
       j["all_threads"]["opencv_reference_stages_ms"] = reference_json(ref_all);
@@ -371,6 +379,11 @@ int preprocess_bench_main(int argc, char** argv) {
                   ref.convert_ms, ref.merge_ms, ref.tonemap_ms, ref.remap_ms, ref.peak_mb);
       std::printf("  one thread vs one thread: %.0fx the reference = %.2f of the target (>= %.0fx); by thread CPU time %.0fx = %.2f\n",
                   speedup, speedup / kTargetSpeedup, kTargetSpeedup, speedup_cpu, speedup_cpu / kTargetSpeedup);
+      // Ours builds its remap table once per camera (reported above, not in the total); the
+      // reference builds its float maps in every run. Without that build the reference does
+      // the same per-frame work (still on 3 channels: MergeDebevec and TonemapReinhard take BGR).
+      std::printf("  the reference's remap includes its float-map build, %.1f ms (%.1f ms CPU); without it, by thread CPU time %.0fx\n",
+                  ref.table_ms, ref.table_cpu_ms, (ref.cpu_ms - ref.table_cpu_ms) / one.total_cpu);
       if (all) {
         std::printf("OpenCV reference at %d threads: %.1f ms (to 8-bit BGR %.1f, MergeDebevec %.1f, TonemapReinhard %.1f, remap %.1f)\n",
                     all->threads, ref_all.total(), ref_all.convert_ms, ref_all.merge_ms, ref_all.tonemap_ms, ref_all.remap_ms);
