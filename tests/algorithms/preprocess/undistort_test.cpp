@@ -98,6 +98,21 @@ TEST(Undistort, EveryBlockKindEqualsOpenCvBitForBit) {
   }
 }
 
+// The pair table's window offsets assume a continuous image: a view into a wider image
+// (rows with a larger step) is copied first and gives the same bits as cv::remap.
+TEST(Undistort, ViewIntoAWiderImageEqualsOpenCvBitForBit) {
+  const CameraModel cam = test::icd().camera;
+  const Undistorter u(cam);
+  cv::Mat wide(cam.height, cam.width + 40, CV_8U);
+  cv::theRNG().state = 29;
+  cv::randu(wide, 0, 256);
+  const cv::Mat view = wide(cv::Rect(24, 0, cam.width, cam.height));
+  ASSERT_FALSE(view.isContinuous());
+  cv::Mat out;
+  u.apply(view, out);
+  EXPECT_EQ(cv::countNonZero(out != opencv_remap(cam, view.clone())), 0);
+}
+
 // Which input is more accurate for localization: circle centres from the distorted image
 // (centre or edge points undistorted afterwards) or from the remapped, undistorted image?
 // Discs are exact circles in the ideal (undistorted) plane, imaged through the ICD
