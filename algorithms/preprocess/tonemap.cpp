@@ -174,6 +174,11 @@ STA_TARGET_AVX2 void map_row_avx2(const BaseGrid& g, const float* l, int y, floa
     const __m256 va = _mm256_set1_ps(a), vd = _mm256_set1_ps(d);
     int x = g.col_start[i];
     const int end = g.col_start[i + 1];
+    if (end - x == 16) {  // every interval but the first and the last at the default block
+      _mm256_storeu_ps(base + x, _mm256_add_ps(va, _mm256_mul_ps(vd, _mm256_loadu_ps(cw + x))));
+      _mm256_storeu_ps(base + x + 8, _mm256_add_ps(va, _mm256_mul_ps(vd, _mm256_loadu_ps(cw + x + 8))));
+      continue;
+    }
     for (; x + 8 <= end; x += 8) _mm256_storeu_ps(base + x, _mm256_add_ps(va, _mm256_mul_ps(vd, _mm256_loadu_ps(cw + x))));
     for (; x < end; ++x) base[x] = a + d * cw[x];
   }

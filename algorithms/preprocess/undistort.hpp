@@ -7,9 +7,10 @@
 // a 16-pixel window of one or two source row pairs: the table stores per block of 8 outputs
 // the window's corner and per pixel 2 bytes (offset in the window, fraction), 2.5 bytes per
 // pixel instead of OpenCV's 6, and the loop picks the source pixels from the window by byte
-// shuffles instead of gathers. Blocks the window does not hold, or that touch the border, are
-// done pixel by pixel. With AVX-512 two neighbouring window blocks go through one 512-bit
-// step. Other depths and CPUs go through cv::remap.
+// shuffles instead of gathers, two neighbouring window blocks (16 outputs, 16-bit lanes) per
+// AVX2 step and four per AVX-512 step (a pair table holds both windows' offsets). Blocks the
+// window does not hold, or that touch the border, are done pixel by pixel. Other depths and
+// CPUs go through cv::remap.
 #pragma once
 
 #include "algorithms/model/icd_types.hpp"
