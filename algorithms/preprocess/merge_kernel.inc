@@ -31,6 +31,21 @@ STA_SIMD_INLINE typename O::F log_positive_kernel(typename O::F v) {
   return O::add(O::add(m, y), O::mul(O::set1(simd::kLogLn2High), fe));
 }
 
+// The log of a piece's radiance (rad holds pixels [x0, x1)) out to lg, and into the band's
+// column sums: copied on the band's first row, added on the others (First chosen outside the
+// loop: GCC tested the flag in every step).
+template <class O, bool First>
+STA_SIMD_INLINE void log_piece_kernel(const float* rad, int x0, int x1, typename O::F floor, float* lg, float* colsum) {
+  for (int x = x0; x < x1; x += O::W) {
+    const typename O::F l = log_positive_kernel<O>(O::max(O::load(rad + (x - x0)), floor));  // r > floor ? r : floor
+    O::stream(lg + x, l);
+    if constexpr (First)
+      O::store(colsum + x, l);
+    else
+      O::store(colsum + x, O::add(O::load(colsum + x), l));
+  }
+}
+
 // Pixels [0, len - len % O::W) of one row; returns the counts, the caller does the rest.
 // group_sums, add_group and weighted_sums (hdr_merge.cpp) on O's vectors: the same
 // operations in the same order.
@@ -143,11 +158,10 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
       O::store_flags(fl + x, is_sat, dark);
     }
     // The log radiance (log_floor_span) and the band's column sums (column_sum_span).
-    for (int x = x0; x < x1; x += W) {
-      const F l = log_positive_kernel<O>(O::max(O::load(rad + (x - x0)), floor));  // r > floor ? r : floor
-      O::stream(lg + x, l);
-      O::store(colsum + x, band_first ? l : O::add(O::load(colsum + x), l));
-    }
+    if (band_first)
+      log_piece_kernel<O, true>(rad, x0, x1, floor, lg, colsum);
+    else
+      log_piece_kernel<O, false>(rad, x0, x1, floor, lg, colsum);
   }
   // The counts from the row's flag bytes (still in L1): counting in the loop kept two more
   // vector accumulators there, which AVX2's 16 registers could not hold (spilled each step).
