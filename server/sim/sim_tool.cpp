@@ -197,7 +197,10 @@ int run_dataset(const Common& common, const sim::CaptureRequest& base, const std
     if (base.effects.calibration && !base.calibration_delta) index["calibration_scale"] = base.calibration_scale;
   }
   if (base.clutter || base.tilt_max_deg > 0)  // absent otherwise: the index is as before
+  {
     index["tag_scene"] = {{"clutter", base.clutter}, {"tilt_max_deg", base.tilt_max_deg}};
+    if (base.tilt_min_deg > 0) index["tag_scene"]["tilt_min_deg"] = base.tilt_min_deg;
+  }
   if (!shard.whole())  // absent for a whole dataset: its index is as before
     index["shard"] = {{"index", shard.index}, {"count", shard.count}, {"cases", cases.size()}};
   for (const size_t i : mine) {
@@ -280,6 +283,9 @@ int sim_tool_main(int argc, char** argv) {
     c->add_option("--tilt-max-deg", req.tilt_max_deg,
                   "os_lid / workbench: tilt the camera off the ICD viewpoint by up to this (deg, orbiting the board "
                   "origin; random azimuth, roll +-30 deg); default 0: the ICD viewpoint");
+    c->add_option("--tilt-min-deg", req.tilt_min_deg,
+                  "os_lid / workbench: with --tilt-max-deg, the tilt is drawn in [this, --tilt-max-deg] (a steep set); "
+                  "default 0");
     c->add_flag("--no-noise", no_noise, "noise-free frames (dark-current mean, PRNU and quantisation stay)");
     c->add_flag("--no-blur", no_blur, "no defocus or diffraction blur");
     c->add_flag("--no-flat", no_flat, "do not write flat.png");

@@ -270,6 +270,9 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
   if (!(req.tilt_max_deg >= 0 && req.tilt_max_deg <= kMaxTiltDeg))
     throw SimInputError("--tilt-max-deg must be in [0, " + std::to_string(static_cast<int>(kMaxTiltDeg)) + "] (got " +
                         std::to_string(req.tilt_max_deg) + ")");
+  if (!(req.tilt_min_deg >= 0 && req.tilt_min_deg <= req.tilt_max_deg))
+    throw SimInputError("--tilt-min-deg must be in [0, --tilt-max-deg] (got " + std::to_string(req.tilt_min_deg) +
+                        " with --tilt-max-deg " + std::to_string(req.tilt_max_deg) + ")");
   if (tag && req.tilt_max_deg > 0 && req.T_cam_target)
     throw SimInputError("--tilt-max-deg perturbs a viewpoint, not an explicit --pose");
 
@@ -413,7 +416,7 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
         // optical axis; planned through the believed hand-eye, like every move.
         std::mt19937_64 vrng(render::mix_seed(req.seed, 0x7117));
         std::uniform_real_distribution<double> U(0.0, 1.0);
-        const double tilt = U(vrng) * req.tilt_max_deg, az = -180.0 + 360.0 * U(vrng), roll = -30.0 + 60.0 * U(vrng);
+        const double tilt = req.tilt_min_deg + U(vrng) * (req.tilt_max_deg - req.tilt_min_deg), az = -180.0 + 360.0 * U(vrng), roll = -30.0 + 60.0 * U(vrng);
         const Vec3 axis(std::cos(deg2rad(az)), std::sin(deg2rad(az)), 0.0);
         const Pose orbit = make_pose(Eigen::AngleAxisd(deg2rad(tilt), axis).toRotationMatrix(), Vec3::Zero());
         const Pose spin = make_pose(Eigen::AngleAxisd(deg2rad(roll), Vec3::UnitZ()).toRotationMatrix(), Vec3::Zero());
@@ -422,6 +425,7 @@ CaptureSummary write_capture(const SimContext& ctx, const CaptureRequest& req, c
                                       {"roll_deg", roll},
                                       {"model", "camera orbits the target origin by tilt_deg about the in-plane axis at "
                                                 "tilt_azimuth_deg (from target +x), then rolls about its optical axis"}};
+        if (req.tilt_min_deg > 0) truth["view_perturbation"]["tilt_min_deg"] = req.tilt_min_deg;  // absent: as before
       }
       const Pose cmd = T_base_world * T_target_flange;
       v.T_base_flange = cmd * arm_error;

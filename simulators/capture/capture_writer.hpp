@@ -63,11 +63,13 @@ struct CaptureRequest {
   std::optional<double> roll_deg;
   // Tag boards only (SimInputError for another target). clutter: occluders, shadow casters and
   // stray tags drawn from the seed (render::random_tag_clutter). tilt_max_deg: the camera
-  // orbits the board origin off the ICD viewpoint by a tilt drawn uniformly in [0, tilt_max_deg]
-  // toward a random azimuth, then rolls about its optical axis by up to +-30 deg (0: the ICD
-  // viewpoint exactly).
+  // orbits the board origin off the ICD viewpoint by a tilt drawn uniformly in [tilt_min_deg,
+  // tilt_max_deg] toward a random azimuth, then rolls about its optical axis by up to +-30 deg
+  // (tilt_max_deg 0: the ICD viewpoint exactly). tilt_min_deg 0 draws exactly as before it
+  // existed (same seed, same bytes); above 0 it keeps a steep set steep.
   bool clutter = false;
   double tilt_max_deg = 0.0;
+  double tilt_min_deg = 0.0;
 };
 
 // The largest tilt_max_deg accepted: beyond it the far tags of a board shrink to slivers.

@@ -84,6 +84,19 @@ TEST(TagCapture, TiltedViewsAreSteepAndRecorded) {
   EXPECT_GT(steepest, 40.0);
 }
 
+TEST(TagCapture, TiltMinimumKeepsTheViewSteep) {
+  for (uint64_t seed = 1; seed <= 4; ++seed) {
+    CaptureRequest req = tag_request("os_lid", "far", seed);
+    req.tilt_max_deg = 70;
+    req.tilt_min_deg = 50;
+    const CaptureManifest m = write(req, "tiltmin" + std::to_string(seed));
+    const json& p = m.truth["view_perturbation"];
+    EXPECT_GE(p["tilt_deg"].get<double>(), 50.0) << "seed " << seed;
+    EXPECT_LE(p["tilt_deg"].get<double>(), 70.0) << "seed " << seed;
+    EXPECT_EQ(p["tilt_min_deg"].get<double>(), 50.0);
+  }
+}
+
 TEST(TagCapture, ClutterIsRecordedAndHidesOrShadowsTags) {
   int partly_hidden = 0, shadowed = 0, strays = 0;
   std::set<std::string> roles;
@@ -125,6 +138,9 @@ TEST(TagCapture, TagOptionsAreRejectedElsewhereAndOutOfRange) {
   expect_rejected(small_context(), steep, "--tilt-max-deg must be in [0, 75]", "tilt80");
   steep.tilt_max_deg = -1;
   expect_rejected(small_context(), steep, "--tilt-max-deg must be in [0, 75]", "tiltneg");
+  steep.tilt_max_deg = 40;
+  steep.tilt_min_deg = 50;
+  expect_rejected(small_context(), steep, "--tilt-min-deg must be in [0, --tilt-max-deg]", "tiltmin");
   CaptureRequest pose = tag_request("os_lid", "", 1);
   pose.T_cam_target = make_pose(Eigen::Matrix3d::Identity(), {0, 0, 0.4});
   pose.tilt_max_deg = 10;
