@@ -33,6 +33,25 @@ Pose face_on(double z, const Eigen::Vector3d& tilt_rotvec = Eigen::Vector3d::Zer
   return make_pose(R, Eigen::Vector3d(x, y, z));
 }
 
+// A test scene: the exact camera, a layout at pose T, rendering options with this blur and noise.
+struct TagScene {
+  CameraModel cam;
+  const TagBoardModel& m;
+  Pose T;
+  test::SynthTagsOptions so;
+};
+TagScene tag_scene(const TagBoardModel& m, const Pose& T, double blur_px, double noise = test::SynthTagsOptions{}.noise) {
+  test::SynthTagsOptions so;
+  so.blur_sigma_px = blur_px;
+  so.noise = noise;
+  return TagScene{exact_camera(), m, T, so};
+}
+// The os_lid face-on at 0.40 m, turned by rotvec, with the close view's blur (1.2 px): the
+// scene of the refinement, search and voting tests.
+TagScene lid_scene(const Eigen::Vector3d& rotvec, double noise = test::SynthTagsOptions{}.noise) {
+  return tag_scene(icd().os_lid, face_on(0.40, rotvec), 1.2, noise);
+}
+
 double corner_rms_px(const tag_board::Localization& L, const CameraModel& cam, const TagBoardModel& m, const Pose& T) {
   double ss = 0;
   int n = 0;
@@ -93,12 +112,7 @@ TEST(TagBoardDetect, CornersAreInTheOpenCvPixelConventionAndTheLayoutOrder) {
 }
 
 TEST(TagBoardRefine, EdgeLinesBeatTheDetectorCornersOnBlurredTags) {
-  const CameraModel cam = exact_camera();
-  const TagBoardModel& m = icd().os_lid;
-  const Pose T = face_on(0.42, Eigen::Vector3d(0.35, -0.25, 0.1), 0.01, -0.005);
-  test::SynthTagsOptions so;
-  so.blur_sigma_px = 2.5;
-  so.noise = 0.006;
+  const auto [cam, m, T, so] = tag_scene(icd().os_lid, face_on(0.42, Eigen::Vector3d(0.35, -0.25, 0.1), 0.01, -0.005), 2.5, 0.006);
   const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
   LocalizerOptions lo;
   lo.detector.refine_on_radiance = false;
@@ -121,12 +135,7 @@ TEST(TagBoardRefine, EdgeLinesBeatTheDetectorCornersOnBlurredTags) {
 // The lens distortion bends the edges: the fit must straighten them (and the corners then sit
 // where the distorting camera puts them) off-axis, where it bends them most.
 TEST(TagBoardRefine, CornersOfADistortedOffAxisTagAreUnbiased) {
-  const CameraModel cam = exact_camera();
-  const TagBoardModel& m = icd().workbench;
-  const Pose T = face_on(0.40, Eigen::Vector3d(0.1, 0.2, 0), 0.05, 0.04);
-  test::SynthTagsOptions so;
-  so.blur_sigma_px = 1.2;
-  so.noise = 0.002;
+  const auto [cam, m, T, so] = tag_scene(icd().workbench, face_on(0.40, Eigen::Vector3d(0.1, 0.2, 0), 0.05, 0.04), 1.2, 0.002);
   const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
   const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
   ASSERT_GE(L.detector.used, 3);
@@ -134,11 +143,7 @@ TEST(TagBoardRefine, CornersOfADistortedOffAxisTagAreUnbiased) {
 }
 
 TEST(TagBoardLocalize, OneTwoAndFourTagsGiveOneConsistentPose) {
-  const CameraModel cam = exact_camera();
-  const TagBoardModel& m = icd().os_lid;
-  const Pose T = face_on(0.40, Eigen::Vector3d(0.3, 0.2, 0.05), 0.005, 0.003);
-  test::SynthTagsOptions so;
-  so.blur_sigma_px = 1.5;
+  auto [cam, m, T, so] = tag_scene(icd().os_lid, face_on(0.40, Eigen::Vector3d(0.3, 0.2, 0.05), 0.005, 0.003), 1.5);
   std::vector<tag_board::Localization> Ls;
   for (const std::vector<int>& which : std::vector<std::vector<int>>{{0, 1, 2, 3}, {0, 2}, {1}}) {
     so.seed = static_cast<unsigned>(which.size());
@@ -167,12 +172,8 @@ TEST(TagBoardLocalize, OneTwoAndFourTagsGiveOneConsistentPose) {
 // One small tag seen face-on from far, on the line of sight: its two planar solutions (tilted
 // either way about the line of sight) fit its corners almost alike.
 TEST(TagBoardLocalize, OneSmallFaceOnTagIsAnAmbiguityAlarm) {
-  const CameraModel cam = exact_camera();
-  const TagBoardModel& m = icd().os_lid;
-  const Pose T = face_on(0.67, Eigen::Vector3d(0.06, 0.0, 0.0), -0.045, -0.045);  // tag 2 near the optical axis, 3.4 deg tilt
-  test::SynthTagsOptions so;
-  so.blur_sigma_px = 2.5;
-  so.noise = 0.04;
+  // Tag 2 near the optical axis, 3.4 deg tilt.
+  const auto [cam, m, T, so] = tag_scene(icd().os_lid, face_on(0.67, Eigen::Vector3d(0.06, 0.0, 0.0), -0.045, -0.045), 2.5, 0.04);
   const auto im = test::render_tags(cam, test::layout_tags(m, {2}), T, so);
   const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
   ASSERT_TRUE(L.T_cam_target) << L.error;
@@ -264,13 +265,8 @@ TEST(TagBoardRefine, InvalidPixelsAreLeftOut) {
 // cannot follow; the segmented robust refit keeps the edge lines (tag-dev, e.g. workbench far
 // seeds 3, 28).
 TEST(TagBoardRefine, ACastShadowAcrossATagLeavesItsCornersOnTheEdges) {
-  const CameraModel cam = exact_camera();
-  const TagBoardModel& m = icd().os_lid;
   // Turned about the view axis: an edge along a pixel row shows a bias of its own (0.2 px).
-  const Pose T = face_on(0.40, Eigen::Vector3d(0.1, -0.15, 0.12));
-  test::SynthTagsOptions so;
-  so.blur_sigma_px = 1.2;
-  so.noise = 0.002;
+  const auto [cam, m, T, so] = lid_scene(Eigen::Vector3d(0.1, -0.15, 0.12), 0.002);
   auto im = test::render_tags(cam, test::layout_tags(m), T, so);
   // The shadow line through tag 0's centre at 30 deg off its edges; the shade keeps 5 %.
   const auto c = test::true_corners_px(cam, m.tags[0], T);
@@ -297,12 +293,7 @@ TEST(TagBoardRefine, ACastShadowAcrossATagLeavesItsCornersOnTheEdges) {
 // bands placed from it miss the edges near the corner, and the hidden corner must come from
 // the visible parts of its two edges: success when every corner is within max_error_px.
 ::testing::AssertionResult occluded_corner_refines(double detector_off_cells, double max_error_px) {
-  const CameraModel cam = exact_camera();
-  const TagBoardModel& m = icd().os_lid;
-  const Pose T = face_on(0.40, Eigen::Vector3d(-0.1, 0.1, 0));
-  test::SynthTagsOptions so;
-  so.blur_sigma_px = 1.2;
-  so.noise = 0.002;
+  const auto [cam, m, T, so] = lid_scene(Eigen::Vector3d(-0.1, 0.1, 0), 0.002);
   auto im = test::render_tags(cam, test::layout_tags(m, {0}), T, so);
   const auto truth = test::true_corners_px(cam, m.tags[0], T);
   const double cell = (truth[1] - truth[0]).norm() / 8;
@@ -332,11 +323,7 @@ TEST(TagBoardRefine, ACornerACellOffIsRecoveredFromAskewBands) { EXPECT_TRUE(occ
 // shadow put the shaded board below the sunlit ink) is sought again on the log radiance of
 // its region, where a shadow is only an offset.
 TEST(TagBoardDetect, TheGuidedSearchLooksAtTheLogRadiance) {
-  const CameraModel cam = exact_camera();
-  const TagBoardModel& m = icd().os_lid;
-  const Pose T = face_on(0.40, Eigen::Vector3d(0.1, 0.15, 0.05));
-  test::SynthTagsOptions so;
-  so.blur_sigma_px = 1.2;
+  const auto [cam, m, T, so] = lid_scene(Eigen::Vector3d(0.1, 0.15, 0.05));
   const auto all = test::render_tags(cam, test::layout_tags(m), T, so);
   const auto three = test::render_tags(cam, test::layout_tags(m, {0, 1, 2}), T, so);
   const auto L = tag_board::localize(three.tonemapped, all.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
@@ -350,11 +337,7 @@ TEST(TagBoardDetect, TheGuidedSearchLooksAtTheLogRadiance) {
 // tag-dev: with refined tags beside it, it votes on the planar flip but is not fitted (it
 // pulled the refined tags' residuals to 8-20 times their noise: workbench close seed 43).
 TEST(TagBoardLocalize, ATagWhoseEdgesCannotBeFittedOnlyVotes) {
-  const CameraModel cam = exact_camera();
-  const TagBoardModel& m = icd().os_lid;
-  const Pose T = face_on(0.40, Eigen::Vector3d(0.15, 0.1, 0));
-  test::SynthTagsOptions so;
-  so.blur_sigma_px = 1.2;
+  const auto [cam, m, T, so] = lid_scene(Eigen::Vector3d(0.15, 0.1, 0));
   const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
   auto shifted = test::layout_tags(m);
   shifted[3].center_m.x() += 4.0 * 0.40 / cam.fx;  // 4 px
@@ -382,12 +365,7 @@ TEST(TagBoardLocalize, ATagWhoseEdgesCannotBeFittedOnlyVotes) {
 TEST(TagBoardLocalize, CovarianceMatchesTheErrorsOverNoiseDraws) {
   LocalizerOptions opt;
   opt.corner_sigma_floor_px = 0.0;
-  const CameraModel cam = exact_camera();
-  const TagBoardModel& m = icd().workbench;
-  const Pose T = face_on(0.45, Eigen::Vector3d(0.25, -0.15, 0.3), 0.004, -0.006);
-  test::SynthTagsOptions so;
-  so.blur_sigma_px = 1.8;
-  so.noise = 0.015;
+  auto [cam, m, T, so] = tag_scene(icd().workbench, face_on(0.45, Eigen::Vector3d(0.25, -0.15, 0.3), 0.004, -0.006), 1.8, 0.015);
   double sum = 0;
   const int runs = 8;
   int n = 0;
