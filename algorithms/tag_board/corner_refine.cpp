@@ -155,7 +155,7 @@ struct SegmentStats {
 std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eigen::Vector2d& m0, const Eigen::Vector2d& n0, double w,
                                     double blur_guess, const CornerRefineOptions& opt, std::string* why, int segments = 1,
                                     const std::vector<bool>& active = {}, std::vector<SegmentStats>* seg_stats = nullptr,
-                                    int stat_bins = 1) {
+                                    int stat_bins = 1, const EdgeLineFit* start = nullptr) {
   auto fail = [&](const std::string& s) -> std::optional<EdgeLineFit> {
     if (why) *why = s;
     return std::nullopt;
@@ -202,9 +202,25 @@ std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eige
   }
   if (static_cast<int>(use.size()) < 40) return fail("too few valid pixels along an edge");
   x(2) = std::log(std::clamp(blur_guess, 0.4, w / 3));
+  if (start) {
+    // A warm start from a fit of the same band (the plain fit, or the robust refit's previous
+    // round): its line and blur; the levels from the band as above. From the band's own
+    // line the segmented fits took about 30 iterations each.
+    const double phi_s = std::atan2(start->normal.y(), start->normal.x());
+    x(0) = std::remainder(phi_s - phi0, 2 * M_PI);
+    x(1) = start->rho - Eigen::Vector2d(std::cos(phi_s), std::sin(phi_s)).dot(m0);
+    x(2) = std::log(std::clamp(start->blur_sigma_px, 0.3, w / 2));
+  }
   const int N = static_cast<int>(use.size());
   Eigen::VectorXd res(N), wts = Eigen::VectorXd::Ones(N), zv(N), Phiv(N), phiv(N);
-  Eigen::MatrixXd J = Eigen::MatrixXd::Zero(N, P);
+  // A segment left out keeps its parameters: unit rows in the normal equations.
+  Eigen::VectorXd fixed_diag = Eigen::VectorXd::Zero(P);
+  for (int k = 0; k < K; ++k)
+    if (!live[static_cast<size_t>(k)]) fixed_diag.segment(3 + 4 * k, 4).setOnes();
+  // The Jacobian is sparse: a row depends on the three line parameters and on its own
+  // segment's four levels, whose derivatives are (1, t, Phi, t Phi); only the first three are
+  // stored, and the normal equations are summed row by row (normal_equations).
+  Eigen::Matrix<double, Eigen::Dynamic, 3> Jg(N, 3);
   double sigma = 0;
   auto evaluate = [&](const Eigen::VectorXd& p, bool jac) {
     const double phi = phi0 + p(0), s = std::exp(p(2));
@@ -220,24 +236,49 @@ std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eige
       res(i) = p(o) + p(o + 1) * q.t + B * Phi - q.value;
       if (!jac) continue;
       const double g = B * phiv(i) / s;  // dI/dd
-      J(i, 0) = g * e.dot(r);
-      J(i, 1) = -g;
-      J(i, 2) = -g * s * z;
-      J(i, o) = 1;
-      J(i, o + 1) = q.t;
-      J(i, o + 2) = Phi;
-      J(i, o + 3) = q.t * Phi;
+      Jg(i, 0) = g * e.dot(r);
+      Jg(i, 1) = -g;
+      Jg(i, 2) = -g * s * z;
     }
+  };
+  // H = J^T W J and g = J^T W res from the row structure: per row a 3x3, a 3x4 and a 4x4
+  // outer product instead of the dense P x P one (P = 27 with six segments: 15x the work).
+  std::vector<Eigen::Matrix<double, 3, 4>> Hgl(static_cast<size_t>(K));
+  std::vector<Eigen::Matrix4d> Hll(static_cast<size_t>(K));
+  auto normal_equations = [&](Eigen::MatrixXd& H, Eigen::VectorXd& g) {
+    Eigen::Matrix3d Hgg = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d gg = Eigen::Vector3d::Zero();
+    for (auto& b : Hgl) b.setZero();
+    for (auto& b : Hll) b.setZero();
+    g.setZero(P);
+    for (int i = 0; i < N; ++i) {
+      const auto k = static_cast<size_t>(seg[static_cast<size_t>(i)]);
+      const double t = use[static_cast<size_t>(i)].t, Phi = Phiv(i), wi = wts(i), wr = wi * res(i);
+      const Eigen::Vector3d a = Jg.row(i).transpose();
+      const Eigen::Vector4d l(1.0, t, Phi, t * Phi);
+      const Eigen::Vector3d wa = wi * a;
+      Hgg.noalias() += wa * a.transpose();
+      Hgl[k].noalias() += wa * l.transpose();
+      Hll[k].noalias() += (wi * l) * l.transpose();
+      gg += wr * a;
+      g.segment<4>(3 + 4 * static_cast<int>(k)) += wr * l;
+    }
+    H.setZero(P, P);
+    H.topLeftCorner<3, 3>() = Hgg;
+    g.head<3>() = gg;
+    for (int k = 0; k < K; ++k) {
+      const auto kk = static_cast<size_t>(k);
+      H.block<3, 4>(0, 3 + 4 * k) = Hgl[kk];
+      H.block<4, 3>(3 + 4 * k, 0) = Hgl[kk].transpose();
+      H.block<4, 4>(3 + 4 * k, 3 + 4 * k) = Hll[kk];
+    }
+    H.diagonal() += fixed_diag;
   };
   auto robust_sigma = [&]() {
     std::vector<double> a(static_cast<size_t>(N));
     for (int i = 0; i < N; ++i) a[static_cast<size_t>(i)] = std::abs(res(i));
     return 1.4826 * median(a) + 1e-12;
   };
-  // A segment left out keeps its parameters: unit rows in the normal equations.
-  Eigen::VectorXd fixed_diag = Eigen::VectorXd::Zero(P);
-  for (int k = 0; k < K; ++k)
-    if (!live[static_cast<size_t>(k)]) fixed_diag.segment(3 + 4 * k, 4).setOnes();
   double lambda = 1e-3;
   evaluate(x, true);
   sigma = robust_sigma();
@@ -255,9 +296,9 @@ std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eige
       const double a = std::abs(res(i)) / sigma;
       wts(i) = a <= opt.huber_k ? 1.0 : opt.huber_k / a;
     }
-    Eigen::MatrixXd H = J.transpose() * wts.asDiagonal() * J;
-    H.diagonal() += fixed_diag;
-    const Eigen::VectorXd g = J.transpose() * (wts.array() * res.array()).matrix();
+    Eigen::MatrixXd H;
+    Eigen::VectorXd g;
+    normal_equations(H, g);
     const double c0 = weighted_cost(res);
     bool stepped = false;
     for (int tries = 0; tries < 8 && !stepped; ++tries) {
@@ -269,7 +310,9 @@ std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eige
       Eigen::VectorXd saved = res;
       evaluate(xn, false);
       if (weighted_cost(res) <= c0) {
-        const bool small = std::abs(dx(1)) < 1e-4 && std::abs(dx(0)) < 1e-6;  // 1e-4 px over the edge
+        // 1e-3 px across the edge (a twentieth of the corners' noise, or less): the robust
+        // scale and weights move with the line, so the last digits come only linearly.
+        const bool small = std::abs(dx(1)) < 1e-3 && std::abs(dx(0)) < 1e-5;
         x = xn;
         lambda = std::max(1e-7, lambda / 4);
         stepped = true;
@@ -314,8 +357,9 @@ std::optional<EdgeLineFit> fit_edge(const std::vector<BandPixel>& px, const Eige
     const double a = std::abs(res(i)) / sigma;
     wts(i) = a <= opt.huber_k ? 1.0 : opt.huber_k / a;
   }
-  Eigen::MatrixXd H = J.transpose() * wts.asDiagonal() * J;
-  H.diagonal() += fixed_diag;
+  Eigen::MatrixXd H;
+  Eigen::VectorXd g_unused;
+  normal_equations(H, g_unused);
   // Scaled to unit diagonal first: the angle's column is ~100x the levels' (its lever is the
   // edge's half-length), which a plain pivot threshold mistakes for rank loss.
   const Eigen::VectorXd dg = H.diagonal();
@@ -373,14 +417,18 @@ int worst_segment(const std::vector<SegmentStats>& st, const std::vector<bool>& 
 }
 
 // The robust fit of one edge: the segmented model, then segments that do not belong to the
-// edge left out one at a time (worst first) while at least kMinSegments remain.
+// edge left out one at a time (worst first) while at least kMinSegments remain; each round
+// starts from the line the last ended on (the plain fit first, when it did not fail).
 std::optional<EdgeLineFit> fit_edge_robust(const std::vector<BandPixel>& px, const Eigen::Vector2d& m0, const Eigen::Vector2d& n0,
-                                           double w, double blur_guess, const CornerRefineOptions& opt, std::string* why) {
+                                           double w, double blur_guess, const CornerRefineOptions& opt, std::string* why,
+                                           const std::optional<EdgeLineFit>& plain) {
   std::vector<bool> active(static_cast<size_t>(kRobustSegments), true);
   std::vector<SegmentStats> st;
   std::string last;
+  std::optional<EdgeLineFit> start = plain;  // each round starts where the last fit ended
   for (;;) {
-    auto f = fit_edge(px, m0, n0, w, blur_guess, opt, &last, kRobustSegments, active, &st, kRobustSegments);
+    auto f = fit_edge(px, m0, n0, w, blur_guess, opt, &last, kRobustSegments, active, &st, kRobustSegments,
+                      start ? &*start : nullptr);
     int live = 0;
     for (size_t k = 0; k < st.size(); ++k) live += active[k] && st[k].pixels > 0 ? 1 : 0;
     if (f && live < kMinSegments) {
@@ -394,6 +442,7 @@ std::optional<EdgeLineFit> fit_edge_robust(const std::vector<BandPixel>& px, con
     if (st.empty()) break;
     active[static_cast<size_t>(worst)] = false;
     st.clear();
+    if (f) start = f;
   }
   if (why) *why = last.empty() ? "too much of an edge is covered" : last;
   return std::nullopt;
@@ -449,7 +498,7 @@ std::optional<RefinedCorners> refine_tag_corners(const cv::Mat& radiance, const 
       std::vector<SegmentStats> st;
       auto f = fit_edge(px, (a + b) / 2, n, w, blur_guess_px, opt, fail_why, 1, {}, &st, kRobustSegments);
       if (!f || worst_segment(st, std::vector<bool>(st.size(), true), opt.min_contrast_snr) >= 0) {
-        f = fit_edge_robust(px, (a + b) / 2, n, w, blur_guess_px, opt, fail_why);
+        f = fit_edge_robust(px, (a + b) / 2, n, w, blur_guess_px, opt, fail_why, f);
         if (!f) return std::nullopt;
       }
       out.edges[k] = *f;

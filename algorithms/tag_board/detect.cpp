@@ -97,24 +97,24 @@ std::string input_problem(const cv::Mat& tonemapped, const cv::Mat& radiance, co
   return {};
 }
 
-namespace {
+AprilTagDetector::AprilTagDetector(const DetectorOptions& opt) : family_(tag36h11_create()), td_(apriltag_detector_create()) {
+  apriltag_detector_add_family_bits(td_, family_, opt.max_hamming);
+  td_->nthreads = 1;
+  td_->quad_sigma = 0.0f;
+  td_->refine_edges = opt.refine_edges;
+}
 
-// libapriltag on one region of the 8-bit image (a detector made and destroyed in the call):
-// corners moved to the OpenCV convention and to full-image pixels, nothing classified yet.
-std::vector<TagDetection> run_apriltag(const cv::Mat& img8, const cv::Rect& roi, int decimate, const DetectorOptions& opt) {
-  cv::Mat part = img8(roi);
+AprilTagDetector::~AprilTagDetector() {
+  apriltag_detector_destroy(td_);
+  tag36h11_destroy(family_);
+}
+
+std::vector<TagDetection> AprilTagDetector::detect(const cv::Mat& img8, int decimate, const cv::Point& offset) {
+  cv::Mat part = img8;
   if (!part.isContinuous()) part = part.clone();
-  const std::unique_ptr<apriltag_family_t, void (*)(apriltag_family_t*)> family(tag36h11_create(), tag36h11_destroy);
-  const std::unique_ptr<apriltag_detector_t, void (*)(apriltag_detector_t*)> td(apriltag_detector_create(),
-                                                                               apriltag_detector_destroy);
-  apriltag_detector_add_family_bits(td.get(), family.get(), opt.max_hamming);
-  td->nthreads = 1;
-  td->quad_decimate = static_cast<float>(decimate);
-  td->quad_sigma = 0.0f;
-  td->refine_edges = opt.refine_edges;
+  td_->quad_decimate = static_cast<float>(decimate);
   image_u8_t im{part.cols, part.rows, static_cast<int32_t>(part.step), part.data};
-  const std::unique_ptr<zarray_t, void (*)(zarray_t*)> dets(apriltag_detector_detect(td.get(), &im),
-                                                            apriltag_detections_destroy);
+  const std::unique_ptr<zarray_t, void (*)(zarray_t*)> dets(apriltag_detector_detect(td_, &im), apriltag_detections_destroy);
   std::vector<TagDetection> out;
   for (int i = 0; i < zarray_size(dets.get()); ++i) {
     apriltag_detection_t* d = nullptr;
@@ -125,12 +125,14 @@ std::vector<TagDetection> run_apriltag(const cv::Mat& img8, const cv::Rect& roi,
     t.decision_margin = d->decision_margin;
     // libapriltag puts pixel centres at 0.5 (apriltag #121); OpenCV and the ICD at 0.
     for (int k = 0; k < 4; ++k)
-      t.corners_px[static_cast<size_t>(k)] = Eigen::Vector2d(d->p[k][0] - 0.5 + roi.x, d->p[k][1] - 0.5 + roi.y);
+      t.corners_px[static_cast<size_t>(k)] = Eigen::Vector2d(d->p[k][0] - 0.5 + offset.x, d->p[k][1] - 0.5 + offset.y);
     t.corner_sigma_px.fill(kDetectorCornerSigmaPx);
     out.push_back(t);
   }
   return out;
 }
+
+namespace {
 
 cv::Mat to_8bit(const cv::Mat& tonemapped) {
   cv::Mat img8;
@@ -144,15 +146,16 @@ cv::Mat to_8bit(const cv::Mat& tonemapped) {
 
 }  // namespace
 
-std::vector<TagDetection> find_tags(const cv::Mat& tonemapped, const CameraModel& cam, const TagBoardModel& model,
-                                    const ExpectedTags& expected, const DetectorOptions& opt, DetectorStats& stats) {
+std::vector<TagDetection> find_tags(AprilTagDetector& detector, const cv::Mat& tonemapped, const CameraModel& cam,
+                                    const TagBoardModel& model, const ExpectedTags& expected, const DetectorOptions& opt,
+                                    DetectorStats& stats) {
   (void)cam;
   stats = DetectorStats{};
   stats.decimate = choose_decimation(expected, opt);
   stats.expected_tag_px_min = expected.edge_px_min;
   stats.expected_tag_px_max = expected.edge_px_max;
   const cv::Mat img8 = to_8bit(tonemapped);
-  std::vector<TagDetection> out = run_apriltag(img8, cv::Rect(0, 0, img8.cols, img8.rows), stats.decimate, opt);
+  std::vector<TagDetection> out = detector.detect(img8, stats.decimate);
   stats.raw = static_cast<int>(out.size());
   classify_detections(out, model, opt, stats);
   return out;
@@ -203,7 +206,8 @@ cv::Mat log_radiance_8bit(const cv::Mat& radiance, const cv::Rect& roi) {
   return out;
 }
 
-int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapped, const cv::Mat& radiance,
+int search_missing_tags(AprilTagDetector& detector, std::vector<TagDetection>& dets, const cv::Mat& tonemapped,
+                        const cv::Mat& radiance,
                         const CameraModel& cam,
                         const TagBoardModel& model, const Pose& guide, double margin_edges, const DetectorOptions& opt,
                         DetectorStats& stats) {
@@ -212,7 +216,7 @@ int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapp
   for (const auto& d : dets)  // any strong decode of a layout id, used or not (a duplicate stays a duplicate)
     for (size_t i = 0; i < model.tags.size(); ++i)
       if (d.id == model.tags[i].id && d.decision_margin >= opt.min_decision_margin) seen[i] = true;
-  const cv::Mat img8 = to_8bit(tonemapped);
+  const cv::Size frame = tonemapped.size();
   int found = 0;
   for (size_t i = 0; i < model.tags.size(); ++i) {
     if (seen[i]) continue;
@@ -233,20 +237,20 @@ int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapp
       edge += (q[k] - q[(k + 1) % 4]).norm() / 4;
     }
     // The whole tag (black square and its white cell) must be in the image to be decoded.
-    if (x0 < 0 || y0 < 0 || x1 > img8.cols - 1 || y1 > img8.rows - 1) continue;
+    if (x0 < 0 || y0 < 0 || x1 > frame.width - 1 || y1 > frame.height - 1) continue;
     const double m = margin_edges * edge + edge / 4;
     const cv::Rect roi = cv::Rect(static_cast<int>(std::floor(x0 - m)), static_cast<int>(std::floor(y0 - m)),
                                   static_cast<int>(std::ceil(x1 - x0 + 2 * m)), static_cast<int>(std::ceil(y1 - y0 + 2 * m))) &
-                         cv::Rect(0, 0, img8.cols, img8.rows);
+                         cv::Rect(0, 0, frame.width, frame.height);
     if (roi.width < 16 || roi.height < 16) continue;
     // A finer decimation than the first pass: a shadow edge or an occluder across the white
     // cell breaks the quad at the coarse one.
     const int dec = std::clamp(static_cast<int>(std::floor(edge / opt.search_decimated_tag_px)), 1, 8);
-    auto seek = [&](const cv::Mat& img, const cv::Rect& r, int decimate) {
-      for (TagDetection& t : run_apriltag(img, r, decimate, opt)) {
+    // On the region alone (its 8 bits only: converting the whole frame again cost more than
+    // the search), corners back in frame pixels.
+    auto seek = [&](const cv::Mat& crop8, int decimate) {
+      for (TagDetection& t : detector.detect(crop8, decimate, roi.tl())) {
         if (t.id != model.tags[i].id || t.decision_margin < opt.min_decision_margin) continue;
-        if (img.size() != img8.size())  // the crop's own image: back to full-image pixels
-          for (auto& p : t.corners_px) p += Eigen::Vector2d(roi.x, roi.y);
         t.found_by_search = true;
         t.tag_index = static_cast<int>(i);
         dets.push_back(t);
@@ -258,13 +262,13 @@ int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapp
       }
       return false;
     };
-    if (seek(img8, roi, dec)) continue;
+    if (seek(to_8bit(tonemapped(roi)), dec)) continue;
     // The log radiance at this decimation and the next coarser one (which merged the broken
     // border of a shadow-crossed tag on tag-dev, os_lid close seed 48).
-    if (!radiance.empty() && radiance.type() == CV_32FC1 && radiance.size() == img8.size()) {
+    if (!radiance.empty() && radiance.type() == CV_32FC1 && radiance.size() == frame) {
       const cv::Mat lg = log_radiance_8bit(radiance, roi);
       for (const int d : {dec, dec + 1})
-        if (seek(lg, cv::Rect(0, 0, roi.width, roi.height), d)) break;
+        if (seek(lg, d)) break;
     }
   }
   return found;
@@ -301,8 +305,9 @@ std::vector<TagDetection> detect_tags(const cv::Mat& tonemapped, const cv::Mat& 
     throw std::invalid_argument("detect_tags: " + why);
   const auto expected = detail::expected_tags(cam, model, prior_T_cam_target);
   DetectorStats s;
-  auto dets = detail::find_tags(tonemapped, cam, model, expected, opt, s);
-  detail::search_missing_tags(dets, tonemapped, radiance, cam, model, prior_T_cam_target, detail::kSearchMarginPriorEdges, opt, s);
+  detail::AprilTagDetector detector(opt);
+  auto dets = detail::find_tags(detector, tonemapped, cam, model, expected, opt, s);
+  detail::search_missing_tags(detector, dets, tonemapped, radiance, cam, model, prior_T_cam_target, detail::kSearchMarginPriorEdges, opt, s);
   if (opt.refine_on_radiance) detail::refine_detections(dets, radiance, invalid, cam, model, expected);
   if (stats) *stats = s;
   return dets;

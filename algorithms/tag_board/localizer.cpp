@@ -106,7 +106,8 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   if (const std::string why = detail::input_problem(tonemapped, radiance, invalid, cam, model, opt.detector); !why.empty())
     return stop(why);
   const auto expected = detail::expected_tags(cam, model, prior_T_cam_target);
-  L.detections = detail::find_tags(tonemapped, cam, model, expected, opt.detector, L.detector);
+  detail::AprilTagDetector detector(opt.detector);
+  L.detections = detail::find_tags(detector, tonemapped, cam, model, expected, opt.detector, L.detector);
   {
     // The guided search looks where the tags found put the missing ones (their raw corners
     // suffice for a few px), else where the prior does.
@@ -115,7 +116,7 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
       if (d.tag_index >= 0)
         for (auto& f : tag_features(cam, model, d, opt.corner_sigma_floor_px, false)) found.push_back(f);
     const std::optional<Pose> guide = circle_pnp_initial(cam, found);
-    detail::search_missing_tags(L.detections, tonemapped, radiance, cam, model, guide ? *guide : prior_T_cam_target,
+    detail::search_missing_tags(detector, L.detections, tonemapped, radiance, cam, model, guide ? *guide : prior_T_cam_target,
                                 guide ? detail::kSearchMarginTagsEdges : detail::kSearchMarginPriorEdges, opt.detector,
                                 L.detector);
   }

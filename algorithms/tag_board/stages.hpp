@@ -9,7 +9,28 @@
 #include <string>
 #include <vector>
 
+struct apriltag_family;
+struct apriltag_detector;
+
 namespace sta::tag_board::detail {
+
+// libapriltag's tag36h11 detector, made once per localization and used by all its passes
+// (the family's decode table takes about a millisecond to build). One caller at a time.
+class AprilTagDetector {
+ public:
+  explicit AprilTagDetector(const DetectorOptions& opt);
+  ~AprilTagDetector();
+  AprilTagDetector(const AprilTagDetector&) = delete;
+  AprilTagDetector& operator=(const AprilTagDetector&) = delete;
+  // The detections in an 8-bit image at this decimation, corners moved to the OpenCV
+  // convention (pixel centres at integers) and shifted by `offset` (a crop's place in the
+  // frame); nothing classified yet.
+  std::vector<TagDetection> detect(const cv::Mat& img8, int decimate, const cv::Point& offset = {});
+
+ private:
+  apriltag_family* family_;
+  apriltag_detector* td_;
+};
 
 // What the prior says about each layout tag's image: the black square's edge in pixels and
 // the blur sigma expected at its depth (defocus disc, diffraction, pixel box).
@@ -31,8 +52,9 @@ std::string input_problem(const cv::Mat& tonemapped, const cv::Mat& radiance, co
 // libapriltag on the tonemapped image (a detector made and destroyed in the call), the
 // half-pixel offset removed, and every detection classified (used / unknown id / duplicate /
 // weak). Corners are libapriltag's with a nominal sigma; refined = false.
-std::vector<TagDetection> find_tags(const cv::Mat& tonemapped, const CameraModel& cam, const TagBoardModel& model,
-                                    const ExpectedTags& expected, const DetectorOptions& opt, DetectorStats& stats);
+std::vector<TagDetection> find_tags(AprilTagDetector& detector, const cv::Mat& tonemapped, const CameraModel& cam,
+                                    const TagBoardModel& model, const ExpectedTags& expected, const DetectorOptions& opt,
+                                    DetectorStats& stats);
 
 // Sorts detections against the layout (used / unknown id / duplicate / weak), counting in stats.
 void classify_detections(std::vector<TagDetection>& dets, const TagBoardModel& model, const DetectorOptions& opt,
@@ -43,7 +65,8 @@ void classify_detections(std::vector<TagDetection>& dets, const TagBoardModel& m
 // grown by margin_edges of its edge), on the tonemapped image and, where that finds nothing
 // and a radiance is given, on the region's log radiance (log_radiance_8bit); a decode of that
 // id is appended as used. Returns how many were found.
-int search_missing_tags(std::vector<TagDetection>& dets, const cv::Mat& tonemapped, const cv::Mat& radiance,
+int search_missing_tags(AprilTagDetector& detector, std::vector<TagDetection>& dets, const cv::Mat& tonemapped,
+                        const cv::Mat& radiance,
                         const CameraModel& cam,
                         const TagBoardModel& model, const Pose& guide, double margin_edges, const DetectorOptions& opt,
                         DetectorStats& stats);
