@@ -492,7 +492,12 @@ std::optional<RefinedCorners> refine_tag_corners(const cv::Mat& radiance, const 
       const Eigen::Vector2d e = (b - a) / L;
       Eigen::Vector2d n(-e.y(), e.x());
       if (n.dot((a + b) / 2 - qc) < 0) n = -n;
-      const double w = opt.band_cells * cell;
+      // Across the edge the black ring is one cell of the tag's other direction: seen steeply
+      // (foreshortened) that is much less than a cell along this edge, and a band as wide as
+      // a cell along it reached into the data cells (corners 0.4-0.6 px off at 60-70 deg on
+      // the steep set). The ring's width across is the adjacent edges' extent along n.
+      const double across = std::min(std::abs(n.dot(a - q[(k + 3) % 4])), std::abs(n.dot(q[(k + 2) % 4] - b))) / cells_across;
+      const double w = opt.band_cells * std::min(cell, across);
       const double margin = opt.end_margin_cells * cell;
       const auto px = band_pixels(radiance, invalid, U, a, e, n, margin, L - margin, w, opt.max_pixels_per_edge);
       std::vector<SegmentStats> st;

@@ -142,6 +142,19 @@ TEST(TagBoardRefine, CornersOfADistortedOffAxisTagAreUnbiased) {
   EXPECT_LT(corner_rms_px(L, cam, m, T), 0.03);
 }
 
+// Seen 65 deg off its normal a tag is foreshortened 2.4x: across its long edges the black ring
+// is far narrower than a cell along them, and a band sized from the edge's own length reached
+// into the data cells (corners 0.4-0.6 px off on the steep set, half of its views alarmed).
+TEST(TagBoardRefine, CornersOfASteeplySeenTagStayOnTheEdges) {
+  const auto [cam, m, T, so] = tag_scene(icd().os_lid, face_on(0.30, Eigen::Vector3d(1.13, 0.0, 0.1)), 1.0, 0.002);
+  const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+  const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+  ASSERT_GE(L.detector.used, 3);
+  for (const auto& d : L.detections) EXPECT_TRUE(d.tag_index < 0 || d.refined) << "tag " << d.id << ": " << d.refine_failure;
+  EXPECT_LT(corner_rms_px(L, cam, m, T), 0.05);
+  EXPECT_EQ(L.status, "ok") << L.error;
+}
+
 TEST(TagBoardLocalize, OneTwoAndFourTagsGiveOneConsistentPose) {
   auto [cam, m, T, so] = tag_scene(icd().os_lid, face_on(0.40, Eigen::Vector3d(0.3, 0.2, 0.05), 0.005, 0.003), 1.5);
   std::vector<tag_board::Localization> Ls;
@@ -170,18 +183,37 @@ TEST(TagBoardLocalize, OneTwoAndFourTagsGiveOneConsistentPose) {
 }
 
 // One small tag seen face-on from far, on the line of sight: its two planar solutions (tilted
-// either way about the line of sight) fit its corners almost alike.
-TEST(TagBoardLocalize, OneSmallFaceOnTagIsAnAmbiguityAlarm) {
-  // Tag 2 near the optical axis, 3.4 deg tilt.
-  const auto [cam, m, T, so] = tag_scene(icd().os_lid, face_on(0.67, Eigen::Vector3d(0.06, 0.0, 0.0), -0.045, -0.045), 2.5, 0.04);
-  const auto im = test::render_tags(cam, test::layout_tags(m, {2}), T, so);
-  const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
-  ASSERT_TRUE(L.T_cam_target) << L.error;
-  EXPECT_EQ(L.used_tags, std::vector<int>{2});
-  EXPECT_GT(L.ambiguity_cost_ratio, 0.0);
-  EXPECT_LT(L.ambiguity_cost_ratio, LocalizerOptions{}.ambiguity_ratio_alarm);
-  EXPECT_EQ(L.status, "alarm");
-  EXPECT_NE(L.error.find("planar"), std::string::npos) << L.error;
+// either way about the line of sight) fit its corners almost alike, or merge into one minimum.
+// Over noise draws: a distinct rival within the alarm ratio is an alarm naming the planar
+// ambiguity; an ok pose (the rival far worse, or merged: a minimum as wide as both) must have
+// a covariance that covers its error. Which of the two a draw gives turns on a few hundredths
+// of a pixel (the band placement of the edge fit moved seed 1 from the one to the other).
+TEST(TagBoardLocalize, OneSmallFaceOnTagIsAnAmbiguityAlarmOrHonest) {
+  int alarms = 0;
+  for (const unsigned seed : {1u, 2u, 3u}) {
+    // Tag 2 near the optical axis, 3.4 deg tilt.
+    auto [cam, m, T, so] = tag_scene(icd().os_lid, face_on(0.67, Eigen::Vector3d(0.06, 0.0, 0.0), -0.045, -0.045), 2.5, 0.04);
+    so.seed = seed;
+    const auto im = test::render_tags(cam, test::layout_tags(m, {2}), T, so);
+    const auto L = tag_board::localize(im.tonemapped, im.radiance, cv::Mat(), cam, m, T, LocalizerOptions{});
+    ASSERT_TRUE(L.T_cam_target) << L.error;
+    EXPECT_EQ(L.used_tags, std::vector<int>{2});
+    if (L.status == "alarm") {
+      ++alarms;
+      EXPECT_GT(L.ambiguity_cost_ratio, 0.0) << "seed " << seed;
+      EXPECT_LT(L.ambiguity_cost_ratio, LocalizerOptions{}.ambiguity_ratio_alarm) << "seed " << seed;
+      EXPECT_NE(L.error.find("planar"), std::string::npos) << L.error;
+      continue;
+    }
+    EXPECT_EQ(L.status, "ok") << L.error;
+    EXPECT_TRUE(L.ambiguity_cost_ratio == 0.0 || L.ambiguity_cost_ratio >= LocalizerOptions{}.ambiguity_ratio_alarm)
+        << "seed " << seed << ": ratio " << L.ambiguity_cost_ratio;
+    const auto err = pose_error(*L.T_cam_target, T);
+    Eigen::Matrix<double, 6, 1> e;
+    e << err.rotation_rad, err.translation_m;
+    EXPECT_LT(e.dot(L.covariance.ldlt().solve(e)), 16.8) << "seed " << seed << ": error " << e.transpose();  // chi2(6) p = 0.01
+  }
+  EXPECT_GE(alarms, 1);
 }
 
 TEST(TagBoardLocalize, WrongAndDuplicateIdsAreIgnoredAndCounted) {
