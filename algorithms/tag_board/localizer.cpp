@@ -112,13 +112,18 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
     // The guided search looks where the tags found put the missing ones (their raw corners
     // suffice for a few px), else where the prior does.
     std::vector<CircleFeature> found;
+    int found_tags = 0;
     for (const auto& d : L.detections)
-      if (d.tag_index >= 0)
+      if (d.tag_index >= 0) {
+        ++found_tags;
         for (auto& f : tag_features(cam, model, d, opt.corner_sigma_floor_px, false)) found.push_back(f);
+      }
     const std::optional<Pose> guide = circle_pnp_initial(cam, found);
+    const double margin = !guide            ? detail::kSearchMarginPriorEdges
+                          : found_tags >= 2 ? detail::kSearchMarginTwoTagsEdges
+                                            : detail::kSearchMarginTagsEdges;
     detail::search_missing_tags(detector, L.detections, tonemapped, radiance, cam, model, guide ? *guide : prior_T_cam_target,
-                                guide ? detail::kSearchMarginTagsEdges : detail::kSearchMarginPriorEdges, opt.detector,
-                                L.detector);
+                                margin, opt.detector, L.detector);
   }
   if (L.detector.used == 0) return stop("no layout tag detected");
 

@@ -94,8 +94,10 @@ inline constexpr double kSuspectCornerSigmaPx = 1.0;
 inline bool corners_suspect(const TagDetection& d) { return !d.refined && d.corner_sigma_px[0] >= kSuspectCornerSigmaPx; }
 // The margin of the guided search about a tag's predicted place, in tag edges: from the prior
 // (its error: 2 cm on 30-40 mm tags) and from the tags found (a few px; the planar flip of one
-// small tag, tens).
+// small tag, tens; from two tags or more there is no flip: a few px, and the region, which
+// libapriltag scans at a fine decimation, is 0.4x the area).
 inline constexpr double kSearchMarginPriorEdges = 1.0;
 inline constexpr double kSearchMarginTagsEdges = 0.5;
+inline constexpr double kSearchMarginTwoTagsEdges = 0.25;
 
 }  // namespace sta::tag_board::detail
