@@ -17,12 +17,14 @@ target_link_libraries(sta_tools PRIVATE sta_bench_tools)
 target_link_libraries(sta_tools PRIVATE sta_daemon)
 add_subdirectory(console)
 target_link_libraries(sta_tools PRIVATE sta_console)
+add_subdirectory(console/web)
+target_link_libraries(sta_tools PRIVATE sta_console_web)
 
 add_executable(sta main.cpp)
 target_link_libraries(sta PRIVATE sta_tools sta_warnings)
 
 # Tool names as symlinks next to the binary (sta-localize, sta-sim, ...).
-set(STA_TOOL_NAMES icd localize eval contrast bench-localize hwcheck arm-sim bench-can sim bench-render bench bench-camera egsed console sim-gige bench-daemon archive CACHE INTERNAL "")
+set(STA_TOOL_NAMES icd localize eval contrast bench-localize hwcheck arm-sim bench-can sim bench-render bench bench-camera egsed console console-web sim-gige bench-daemon archive CACHE INTERNAL "")
 foreach(tool ${STA_TOOL_NAMES})
   add_custom_command(TARGET sta POST_BUILD
     COMMAND ${CMAKE_COMMAND} -E create_symlink sta ${CMAKE_CURRENT_BINARY_DIR}/sta-${tool})

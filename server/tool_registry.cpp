@@ -24,6 +24,7 @@ std::span<const ToolEntry> tools() {
       ToolEntry{"bench-camera", "Aravis streaming rate, lost packets and CPU at 2048x2048 Mono16 on the fake GigE camera [--json]", &bench_camera_tool_main},
       ToolEntry{"egsed", "the EGSE server: camera, arm, archive, DDS (sta-egsed --config FILE)", &egsed_tool_main},
       ToolEntry{"console", "EGSE console: send commands, watch, run sequences (sta-console send ping)", &console_tool_main},
+      ToolEntry{"console-web", "the operator's browser console: live status, telemetry, events, commands over DDS (sta console-web --listen 127.0.0.1:8080)", &console_web_tool_main},
       ToolEntry{"bench-daemon", "sta-egsed from a console: localization latency split, heartbeat jitter, Image throughput vs ddsperf [--json]", &bench_daemon_tool_main},
       ToolEntry{"archive", "the capture archive: prove every capture whole and indexed (sta archive verify DIR [--json])", &archive_tool_main},
   };

@@ -18,6 +18,7 @@ int bench_tool_main(int argc, char** argv);
 int bench_camera_tool_main(int argc, char** argv);
 int egsed_tool_main(int argc, char** argv);
 int console_tool_main(int argc, char** argv);
+int console_web_tool_main(int argc, char** argv);
 int bench_daemon_tool_main(int argc, char** argv);
 int sim_gige_tool_main(int argc, char** argv);
 int archive_tool_main(int argc, char** argv);

@@ -204,58 +204,62 @@ void Client::drain() {
   for (auto& s : status_.take(16)) heard(s);
 }
 
-Outcome Client::await(const std::string& command_id, std::chrono::milliseconds timeout, bool wait_result,
-                      const std::atomic<bool>* interrupted) {
+Outcome Client::poll(const std::string& command_id, std::chrono::steady_clock::time_point waiting_since, bool wait_result) {
   Outcome o;
   o.command_id = command_id;
+  track(command_id);  // a `result ID` of a command this console did not send: its answers are kept from now
+  drain();
+  const Tracked& t = tracked_.at(command_id);
+  if (t.ack) {
+    o.ack = t.ack->message;
+    o.ack_received_ns = t.ack->received_ns;
+  }
+  if (t.result) {
+    o.result = t.result->message;
+    o.result_received_ns = t.result->received_ns;
+  }
+  if (o.answered(wait_result)) return o;
+  const auto now = std::chrono::steady_clock::now();
+  // Sent by this console and not acknowledged: it waits in the writer's history, for a server
+  // to match again, until its lifespan is over (and a little more: the server's clock decides).
+  if (t.sent_ns != 0 && !o.ack) {
+    const double age_s = static_cast<double>(dds::now_ns() - t.sent_ns) / 1e9;
+    const double limit_s = static_cast<double>(dds::kCommandLifespan.count()) + 1.0;
+    if (age_s > limit_s)
+      o.expired = fmt::format("not delivered: no server acknowledged it in the {} s a command may wait to be delivered "
+                              "(no heartbeat from {} for {:.1f} s); it will not run",
+                              dds::kCommandLifespan.count(), last_status_ ? last_status_->server_id : std::string("a server"),
+                              std::chrono::duration<double>(now - std::max(last_heartbeat_, waiting_since)).count());
+  } else if (const auto limit = lost_after(); limit && now - std::max(last_heartbeat_, waiting_since) > *limit) {
+    o.lost = fmt::format("lost with the server: no heartbeat from {} for {:.1f} s ({} periods of {:.1f} s); "
+                         "the command's fate is unknown until it restarts (`sta-console result {}`)",
+                         last_status_ ? last_status_->server_id : std::string("the server"),
+                         std::chrono::duration<double>(now - std::max(last_heartbeat_, waiting_since)).count(),
+                         kLostHeartbeats, std::chrono::duration<double>(*heartbeat_period_).count(), command_id);
+  }
+  return o;
+}
+
+void Client::wait_for_answers(std::chrono::nanoseconds timeout) { answers_.wait(timeout); }
+
+Outcome Client::await(const std::string& command_id, std::chrono::milliseconds timeout, bool wait_result,
+                      const std::atomic<bool>* interrupted) {
   const auto t0 = std::chrono::steady_clock::now();
   const auto deadline = t0 + timeout;
-  track(command_id);  // a `result ID` of a command this console did not send: its answers are kept from now
+  Outcome o;
   for (;;) {
-    drain();
-    const auto it = tracked_.find(command_id);
-    if (it == tracked_.end()) break;  // forgotten: more than kTrackedCommands sent meanwhile (cannot happen in one await)
-    const Tracked& t = it->second;
-    if (t.ack) {
-      o.ack = t.ack->message;
-      o.ack_received_ns = t.ack->received_ns;
-    }
-    if (t.result) {
-      o.result = t.result->message;
-      o.result_received_ns = t.result->received_ns;
-    }
-    const bool done = o.ack && (!o.ack->accepted || !wait_result || o.result);
+    o = poll(command_id, t0, wait_result);
     const auto now = std::chrono::steady_clock::now();
-    if (done || now >= deadline) break;
+    if (o.settled(wait_result) || now >= deadline) break;
     if (interrupted && interrupted->load()) {
       o.interrupted = true;
-      break;
-    }
-    // Sent by this console and not acknowledged: it waits in the writer's history, for a server
-    // to match again, until its lifespan is over (and a little more: the server's clock decides).
-    if (t.sent_ns != 0 && !o.ack) {
-      const double age_s = static_cast<double>(dds::now_ns() - t.sent_ns) / 1e9;
-      const double limit_s = static_cast<double>(dds::kCommandLifespan.count()) + 1.0;
-      if (age_s > limit_s) {
-        o.expired = fmt::format("not delivered: no server acknowledged it in the {} s a command may wait to be delivered "
-                                "(no heartbeat from {} for {:.1f} s); it will not run",
-                                dds::kCommandLifespan.count(), last_status_ ? last_status_->server_id : std::string("a server"),
-                                std::chrono::duration<double>(now - std::max(last_heartbeat_, t0)).count());
-        break;
-      }
-    } else if (const auto limit = lost_after(); limit && now - std::max(last_heartbeat_, t0) > *limit) {
-      o.lost = fmt::format("lost with the server: no heartbeat from {} for {:.1f} s ({} periods of {:.1f} s); "
-                           "the command's fate is unknown until it restarts (`sta-console result {}`)",
-                           last_status_ ? last_status_->server_id : std::string("the server"),
-                           std::chrono::duration<double>(now - std::max(last_heartbeat_, t0)).count(), kLostHeartbeats,
-                           std::chrono::duration<double>(*heartbeat_period_).count(), command_id);
       break;
     }
     // The read conditions stay triggered while samples wait in the cache, and drain() takes
     // them all, so this sleeps until the next answer arrives (bounded for the deadline).
     answers_.wait(std::min<std::chrono::nanoseconds>(deadline - now, 200ms));
   }
-  o.timed_out = !(o.ack && (!o.ack->accepted || !wait_result || o.result)) && !o.interrupted && !o.lost && !o.expired;
+  o.timed_out = !o.answered(wait_result) && !o.interrupted && !o.lost && !o.expired;
   o.elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return o;
 }

@@ -51,6 +51,11 @@ struct Outcome {
   std::optional<std::string> expired;
   double elapsed_s = 0.0;
   int64_t ack_received_ns = 0, result_received_ns = 0;  // wall clock when this console got them
+  // The answers asked for are in: the ack, and unless only the ack was asked for (or it was a
+  // rejection) the result.
+  [[nodiscard]] bool answered(bool wait_result = true) const { return ack && (!ack->accepted || !wait_result || result); }
+  // Nothing more will come for it: answered, lost with the server or expired undelivered.
+  [[nodiscard]] bool settled(bool wait_result = true) const { return answered(wait_result) || lost || expired; }
   [[nodiscard]] int exit_code() const;
   [[nodiscard]] nlohmann::json to_json() const;
 };
@@ -89,6 +94,14 @@ class Client {
   // that history lets it go (its lifespan: `expired`) or the timeout.
   Outcome await(const std::string& command_id, std::chrono::milliseconds timeout, bool wait_result = true,
                 const std::atomic<bool>* interrupted = nullptr);
+  // await()'s one look, without waiting: takes what has arrived and says where command_id
+  // stands (settled() or not). waiting_since: when the caller began waiting for it (the
+  // heartbeat is judged from then on). For a caller that follows several commands at once (the
+  // web console), with wait_for_answers() between looks; await() is this in a loop.
+  Outcome poll(const std::string& command_id, std::chrono::steady_clock::time_point waiting_since, bool wait_result = true);
+  // Sleeps until an ack, a result or a Status arrives, or the timeout. Safe beside send() in
+  // another thread (it touches only the wait set); every other call wants one thread at a time.
+  void wait_for_answers(std::chrono::nanoseconds timeout);
   static constexpr int kLostHeartbeats = 5;
   // The commands whose answers this console keeps (sent or awaited), newest; older ones are
   // forgotten, so a console that runs for weeks holds a bounded record.

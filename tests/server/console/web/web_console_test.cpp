@@ -1,0 +1,290 @@
+// `sta console-web` against a real `sta egsed` on the simulated hardware, both as processes,
+// spoken to over HTTP with httplib::Client: the event stream, commands to their results, the
+// request checks, token mode, and under DDS Security an observer's web console. Run in a
+// private network namespace (DDS on fixed domains): docs/consoles.md, "The web console".
+#include "server/console/web/web_console.hpp"
+#include "tests/server/daemon/egsed_server.hpp"
+#include "tests/support/wait.hpp"
+
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <nlohmann/json.hpp>
+#include <sys/stat.h>
+
+#include <mutex>
+#include <thread>
+
+namespace sta::test {
+namespace {
+
+// A web console process on a free loopback port (it prints the URL once bound).
+struct Web {
+  std::unique_ptr<Process> proc;
+  int port = 0;
+  Web(const fs::path& dir, const std::string& name, int domain, std::vector<std::string> args = {}) {
+    std::vector<std::string> argv = {"console-web", "--listen", "127.0.0.1:0", "--domain", std::to_string(domain), "--wait-server", "60"};
+    argv.insert(argv.end(), args.begin(), args.end());
+    proc = std::make_unique<Process>(argv, (dir / (name + ".out")).string(), (dir / (name + ".err")).string());
+    const std::regex url("listening on http://127\\.0\\.0\\.1:([0-9]+)/");
+    std::smatch m;
+    std::string out;
+    EXPECT_TRUE(wait_until([&] { return std::regex_search(out = proc->out(), m, url); })) << proc->err();
+    if (!m.empty()) port = std::stoi(m[1]);
+  }
+  ~Web() {
+    if (proc->running()) {
+      proc->signal(SIGTERM);
+      EXPECT_EQ(proc->wait(30s), 0) << "the web console did not stop cleanly: " << proc->err();
+    }
+  }
+  [[nodiscard]] httplib::Client client() const {
+    httplib::Client c("127.0.0.1", port);
+    c.set_read_timeout(120s);
+    return c;
+  }
+  // POST /api/commands[?wait=60]: the status and the body.
+  std::pair<int, json> post(const std::string& body, bool wait = true, const httplib::Headers& headers = {},
+                            const std::string& type = "application/json") const {
+    auto c = client();
+    const auto r = c.Post(wait ? "/api/commands?wait=60" : "/api/commands", headers, body, type.c_str());
+    if (!r) return {-1, json()};
+    return {r->status, json::parse(r->body, nullptr, false)};
+  }
+};
+
+// The event stream, read on a thread into one string.
+struct Stream {
+  std::mutex mutex;
+  std::string text;
+  std::atomic<bool> stop{false};
+  std::thread thread;
+  explicit Stream(const Web& web, httplib::Headers headers = {}) {
+    thread = std::thread([this, c = web.client(), headers]() mutable {
+      c.Get("/api/stream", headers, [&](const char* data, size_t n) {
+        std::lock_guard lock(mutex);
+        text.append(data, n);
+        return !stop.load();
+      });
+    });
+  }
+  ~Stream() {
+    stop.store(true);  // the next keep-alive or sample ends the read
+    thread.join();
+  }
+  bool has(const std::string& s) {
+    std::lock_guard lock(mutex);
+    return text.find(s) != std::string::npos;
+  }
+  std::string copy() {
+    std::lock_guard lock(mutex);
+    return text;
+  }
+};
+
+TEST(WebConsole, TheEventStreamDeliversTheStatusOfTheRunningServer) {
+  Server s("web-sse", 225);
+  s.start();
+  Web web(s.dir, "web", s.domain);
+  Stream stream(web);
+  // The stream opens with a snapshot, then pushes every Status as it comes (1 s heartbeat).
+  EXPECT_TRUE(wait_until([&] { return stream.has("event: snapshot"); })) << stream.copy() << web.proc->err();
+  EXPECT_TRUE(wait_until([&] { return stream.has("event: status") && stream.has("\"server_id\":\"egsed-web-sse\""); }))
+      << stream.copy() << web.proc->err() << s.log();
+  EXPECT_TRUE(wait_until([&] { return stream.has("event: telemetry"); })) << stream.copy();
+  // The page itself is served from the binary.
+  const auto page = web.client().Get("/");
+  ASSERT_TRUE(page);
+  EXPECT_EQ(page->status, 200);
+  EXPECT_NE(page->body.find("new EventSource(\"api/stream\")"), std::string::npos);
+  const auto state = json::parse(web.client().Get("/api/state")->body);
+  EXPECT_EQ(state["servers"]["egsed-web-sse"]["status"].value("state", ""), "idle") << state.dump();
+  // A stream that reconnects with Last-Event-ID gets what it missed, not a new snapshot.
+  const auto last = state["last_id"].get<uint64_t>();
+  Stream resumed(web, {{"Last-Event-ID", std::to_string(last)}});
+  EXPECT_TRUE(wait_until([&] { return resumed.has("event: status"); })) << resumed.copy();
+  EXPECT_FALSE(resumed.has("event: snapshot")) << resumed.copy();
+  EXPECT_TRUE(resumed.has("id: " + std::to_string(last + 1) + "\n")) << resumed.copy();
+}
+
+TEST(WebConsole, PingAndGetStatusAreAnsweredWithAckAndResult) {
+  Server s("web-cmd", 226);
+  s.start();
+  Web web(s.dir, "web", s.domain);
+  Stream stream(web);
+  const auto [code, ping] = web.post(R"({"kind": "ping", "server_id": "egsed-web-cmd"})");
+  ASSERT_EQ(code, 200) << ping.dump() << web.proc->err() << s.log();
+  EXPECT_EQ(ping.value("state", ""), "succeeded") << ping.dump();
+  EXPECT_TRUE(ping["outcome"]["ack"].value("accepted", false)) << ping.dump();
+  EXPECT_EQ(ping["outcome"]["result"].value("server_id", ""), "egsed-web-cmd") << ping.dump();
+  EXPECT_TRUE(ping["outcome"]["result"].contains("pong")) << ping.dump();
+
+  // Without a server_id: the only server on the domain. Without ?wait: 202 with the id, then
+  // the stream shows it settle.
+  const auto [code2, sent] = web.post(R"({"kind": "get_status"})", false);
+  ASSERT_EQ(code2, 202) << sent.dump();
+  const std::string id = sent.value("command_id", "");
+  ASSERT_FALSE(id.empty()) << sent.dump();
+  json rec;
+  EXPECT_TRUE(wait_until([&] {
+    rec = json::parse(web.client().Get("/api/commands/" + id)->body, nullptr, false);
+    return rec.is_object() && rec.value("settled", false);
+  })) << rec.dump();
+  EXPECT_EQ(rec.value("state", ""), "succeeded") << rec.dump();
+  EXPECT_EQ(rec["outcome"]["result"].value("state", ""), "idle") << rec.dump();
+  EXPECT_TRUE(wait_until([&] {
+    const auto t = stream.copy();
+    return t.find("event: command") != std::string::npos && t.find(id) != std::string::npos &&
+           t.find("\"state\":\"succeeded\",\"server_id\"") != std::string::npos;
+  })) << stream.copy();
+  // The stream also carries the domain's answers (every console's).
+  EXPECT_TRUE(wait_until([&] { return stream.has("event: result") && stream.has("\"kind\":\"get_status\""); })) << stream.copy();
+}
+
+TEST(WebConsole, ABadCommandBodyIs400NamingTheField) {
+  Server s("web-bad", 227);
+  s.start();
+  Web web(s.dir, "web", s.domain);
+  ASSERT_TRUE(wait_until([&] { return json::parse(web.client().Get("/api/state")->body)["servers"].contains("egsed-web-bad"); }));
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"{not json", "body"},
+      {R"(["ping"])", "body"},
+      {R"({"params": {}})", "kind"},
+      {R"({"kind": "fly"})", "kind"},
+      {R"({"kind": "ping", "prams": {}})", "prams"},
+      {R"({"kind": "ping", "params": [1]})", "params"},
+      {R"({"kind": "set_exposure", "params": {"exposure_us": "long"}})", "params.exposure_us"},
+      {R"({"kind": "set_exposure", "params": {}})", "params.exposure_us"},
+      {R"({"kind": "move", "params": {"viewpoint": "far", "speed_m_s": -1}})", "params.speed_m_s"},
+      {R"({"kind": "ping", "params": {"colour": 1}})", "params.colour"},
+      {R"({"kind": "ping", "server_id": "egsed-elsewhere"})", "server_id"},
+      {R"({"kind": "ping", "server_id": 7})", "server_id"},
+  };
+  for (const auto& [body, field] : cases) {
+    const auto [code, j] = web.post(body);
+    EXPECT_EQ(code, 400) << body << " -> " << j.dump();
+    EXPECT_EQ(j.value("field", ""), field) << body << " -> " << j.dump();
+    EXPECT_FALSE(j.value("error", "").empty()) << body;
+  }
+  EXPECT_NE(web.post(R"({"kind": "fly"})").second.value("error", "").find("unknown command kind 'fly'"), std::string::npos);
+  EXPECT_NE(web.post(R"({"kind": "ping", "server_id": "egsed-elsewhere"})").second.value("error", "").find("egsed-web-bad"),
+            std::string::npos);
+  // Not JSON by its type (what a cross-site form sends), too big, a foreign Host header.
+  EXPECT_EQ(web.post(R"({"kind": "ping"})", true, {}, "text/plain").first, 415);
+  EXPECT_EQ(web.post(R"({"kind": "ping", "params": {"x": ")" + std::string(70000, 'a') + "\"}}").first, 413);
+  auto c = web.client();
+  const auto rebound = c.Get("/api/state", {{"Host", "evil.example:80"}});
+  ASSERT_TRUE(rebound);
+  EXPECT_EQ(rebound->status, 403);
+  // None of them reached the server: it executed nothing.
+  const auto st = json::parse(web.client().Get("/api/state")->body)["servers"]["egsed-web-bad"]["status"];
+  EXPECT_EQ(st.value("commands_executed", -1), 0) << st.dump();
+}
+
+TEST(WebConsole, TokenModeRefusesARequestWithoutTheToken) {
+  const fs::path dir = scratch_dir("web-token");
+  const fs::path token = dir / "token";
+  std::ofstream(token) << "s3cret-bench-token-0123456789\n";
+  ::chmod(token.c_str(), 0600);
+  Web web(dir, "web", 228, {"--token-file", token.string()});
+  auto c = web.client();
+  const auto none = c.Get("/api/state");
+  ASSERT_TRUE(none);
+  EXPECT_EQ(none->status, 401);
+  EXPECT_EQ(json::parse(none->body).value("field", ""), "token") << none->body;
+  EXPECT_EQ(c.Get("/api/state", {{"Authorization", "Bearer s3cret-bench-token-012345678"}})->status, 401);  // one short
+  EXPECT_EQ(c.Get("/api/state", {{"Authorization", "Bearer s3cret-bench-token-0123456789x"}})->status, 401);
+  EXPECT_EQ(c.Get("/")->status, 401);
+  EXPECT_EQ(web.post(R"({"kind": "ping"})").first, 401);
+  EXPECT_EQ(c.Get("/api/state", {{"Authorization", "Bearer s3cret-bench-token-0123456789"}})->status, 200);
+  EXPECT_EQ(c.Get("/api/state", {{"Cookie", "a=b; sta_token=s3cret-bench-token-0123456789"}})->status, 200);
+  // Opening the page with ?token= hands the browser a cookie for the API and the stream.
+  const auto page = c.Get("/?token=s3cret-bench-token-0123456789");
+  ASSERT_TRUE(page);
+  EXPECT_EQ(page->status, 200);
+  EXPECT_NE(page->get_header_value("Set-Cookie").find("HttpOnly"), std::string::npos);
+
+  // Off loopback only with --allow-remote and a token; a token others can read is refused.
+  auto refused = [&](const std::vector<std::string>& args, const std::string& why) {
+    std::vector<std::string> a = {"console-web", "--domain", "228"};
+    a.insert(a.end(), args.begin(), args.end());
+    Process p(a, (dir / "refused.out").string(), (dir / "refused.err").string());
+    EXPECT_EQ(p.wait(30s), 2) << p.err();
+    EXPECT_NE(p.err().find(why), std::string::npos) << p.err();
+  };
+  refused({"--listen", "0.0.0.0:0"}, "is not a loopback address");
+  refused({"--listen", "0.0.0.0:0", "--token-file", token.string()}, "is not a loopback address");
+  refused({"--listen", "0.0.0.0:0", "--allow-remote"}, "--allow-remote needs --token-file");
+  refused({"--listen", "127.0.0.1:99999"}, "is not a port");
+  const fs::path open_token = dir / "open-token";
+  std::ofstream(open_token) << "s3cret-bench-token-0123456789\n";
+  ::chmod(open_token.c_str(), 0644);
+  refused({"--token-file", open_token.string()}, "others may read it");
+}
+
+// Constant-time compare and the listen parser, without a process.
+TEST(WebConsole, TokenCompareAndListenAddress) {
+  EXPECT_TRUE(console::web::constant_time_equal("abc", "abc"));
+  EXPECT_FALSE(console::web::constant_time_equal("abc", "abd"));
+  EXPECT_FALSE(console::web::constant_time_equal("abc", "abcd"));
+  EXPECT_FALSE(console::web::constant_time_equal("", "a"));
+  std::string err;
+  EXPECT_EQ(console::web::parse_listen("127.0.0.1:8080", err), std::make_pair(std::string("127.0.0.1"), 8080));
+  EXPECT_FALSE(console::web::parse_listen("8080", err));
+  EXPECT_FALSE(console::web::parse_listen("bench.example:80", err));
+  EXPECT_NE(err.find("not an IPv4 address"), std::string::npos) << err;
+  EXPECT_TRUE(console::web::is_loopback("127.0.0.2"));
+  EXPECT_FALSE(console::web::is_loopback("10.0.0.1"));
+}
+
+// Under DDS Security the web console's participants hold the identity it was started with. An
+// observer's web console sees the server but cannot command it: claiming the operator's role,
+// its permissions refuse the Command writer (403 with the DDS error); as an observer it has no
+// writer (403). The server executes nothing of it; an operator's web console then commands it.
+TEST(WebConsoleSecurity, AnObserversMotionCommandIsNeverExecuted) {
+  Server s("web-sec", 229);
+  const fs::path pki = s.dir / "pki";
+  const std::string script = "bash " + std::string(STA_SOURCE_DIR) + "/scripts/dds-security.sh " + pki.string() + " >/dev/null";
+  ASSERT_EQ(std::system(script.c_str()), 0);
+  const std::string secure_xml = std::string(STA_SOURCE_DIR) + "/config/dds/loopback-secure.xml";
+  s.edit_config("  config: [^\\n]*loopback.xml", "  config: " + secure_xml + "\n  security: required");
+  setenv("STA_DDS_SECURITY_DIR", pki.c_str(), 1);  // the XML's ${...}, read in every child
+  setenv("STA_DDS_IDENTITY", "server", 1);
+  s.start();
+  const std::string move = R"({"kind": "move", "params": {"target": "bit_carousel", "viewpoint": "far"}, "server_id": "egsed-web-sec"})";
+  json before;
+  for (const char* role : {"operator", "observer"}) {
+    setenv("STA_DDS_IDENTITY", "observer", 1);
+    Web web(s.dir, std::string("observer-as-") + role, s.domain, {"--dds-config", secure_xml, "--role", role});
+    ASSERT_TRUE(wait_until([&] {
+      before = json::parse(web.client().Get("/api/state")->body)["servers"]["egsed-web-sec"]["status"];
+      return before.is_object();
+    })) << web.proc->err() << s.log();
+    EXPECT_EQ(before.value("dds_security", "").rfind("on:", 0), 0u) << before.dump();
+    const auto [code, j] = web.post(move);
+    EXPECT_EQ(code, 403) << j.dump() << web.proc->err();
+    EXPECT_NE(j.value("error", "").find(std::string(role) == "operator" ? "Not Allowed By Security" : "the observer role sends no commands"),
+              std::string::npos)
+        << j.dump();
+    EXPECT_EQ(json::parse(web.client().Get("/api/commands")->body).size(), 0u) << "a refused command was recorded as sent";
+  }
+  setenv("STA_DDS_IDENTITY", "operator", 1);
+  Web op(s.dir, "operator", s.domain, {"--dds-config", secure_xml, "--role", "operator"});
+  const auto [code, set] = op.post(R"({"kind": "set_exposure", "params": {"exposure_us": 1000}, "server_id": "egsed-web-sec"})");
+  EXPECT_EQ(code, 200) << set.dump() << op.proc->err();
+  EXPECT_EQ(set.value("state", ""), "succeeded") << set.dump();
+  json after;
+  EXPECT_TRUE(wait_until([&] {
+    after = json::parse(op.client().Get("/api/state")->body)["servers"]["egsed-web-sec"]["status"];
+    return after.is_object() && after.value("commands_executed", 0) > before.value("commands_executed", 0);
+  })) << after.dump();
+  // The operator's set_exposure is all it executed (jobs count, immediate kinds do not): no
+  // move came in (the server logs every command it takes: "command ID from CONSOLE (ROLE): KIND"),
+  // and the arm never left idle.
+  EXPECT_EQ(after.value("commands_executed", 0), before.value("commands_executed", 0) + 1) << after.dump();
+  EXPECT_EQ(after.value("arm_state", ""), "idle") << after.dump();
+  EXPECT_EQ(s.log().find("): move"), std::string::npos) << s.log();
+  EXPECT_NE(s.log().find("(operator): set_exposure"), std::string::npos) << s.log();
+}
+
+}  // namespace
+}  // namespace sta::test
