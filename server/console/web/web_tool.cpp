@@ -54,10 +54,10 @@ int console_web_tool_main(int argc, char** argv) {
   if (!address) return usage("--listen: " + err);
   o.host = address->first;
   o.port = address->second;
+  if (allow_remote && token_file.empty()) return usage("--allow-remote needs --token-file FILE");
   if (!console::web::is_loopback(o.host) && !(allow_remote && !token_file.empty()))
     return usage("--listen " + listen + " is not a loopback address: anyone on that network could command the arm; "
                  "give --allow-remote and --token-file FILE to serve there");
-  if (allow_remote && token_file.empty()) return usage("--allow-remote needs --token-file FILE");
   if (!token_file.empty()) {
     try {
       o.token = console::web::read_token_file(token_file);

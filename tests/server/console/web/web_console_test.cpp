@@ -37,6 +37,13 @@ struct Web {
       EXPECT_EQ(proc->wait(30s), 0) << "the web console did not stop cleanly: " << proc->err();
     }
   }
+  // The console has heard the server's Status (a command may name it from then on).
+  void wait_for_server(const std::string& id) const {
+    EXPECT_TRUE(wait_until([&] {
+      const auto r = client().Get("/api/state");
+      return r && json::parse(r->body, nullptr, false)["servers"].contains(id);
+    })) << proc->err();
+  }
   [[nodiscard]] httplib::Client client() const {
     httplib::Client c("127.0.0.1", port);
     c.set_read_timeout(120s);
@@ -79,6 +86,22 @@ struct Stream {
     std::lock_guard lock(mutex);
     return text;
   }
+  // The data of every `event: TYPE` received so far.
+  std::vector<json> of(const std::string& type) {
+    std::vector<json> out;
+    const std::string t = copy();
+    const std::string mark = "event: " + type + "\ndata: ";
+    for (size_t at = t.find(mark); at != std::string::npos; at = t.find(mark, at + 1)) {
+      const size_t b = at + mark.size(), e = t.find('\n', b);
+      if (e != std::string::npos) out.push_back(json::parse(t.substr(b, e - b), nullptr, false));
+    }
+    return out;
+  }
+  // The last `limit` characters, for a failure message.
+  std::string tail(size_t limit = 2000) {
+    const std::string t = copy();
+    return t.size() > limit ? t.substr(t.size() - limit) : t;
+  }
 };
 
 TEST(WebConsole, TheEventStreamDeliversTheStatusOfTheRunningServer) {
@@ -87,10 +110,10 @@ TEST(WebConsole, TheEventStreamDeliversTheStatusOfTheRunningServer) {
   Web web(s.dir, "web", s.domain);
   Stream stream(web);
   // The stream opens with a snapshot, then pushes every Status as it comes (1 s heartbeat).
-  EXPECT_TRUE(wait_until([&] { return stream.has("event: snapshot"); })) << stream.copy() << web.proc->err();
+  EXPECT_TRUE(wait_until([&] { return stream.has("event: snapshot"); })) << stream.tail() << web.proc->err();
   EXPECT_TRUE(wait_until([&] { return stream.has("event: status") && stream.has("\"server_id\":\"egsed-web-sse\""); }))
-      << stream.copy() << web.proc->err() << s.log();
-  EXPECT_TRUE(wait_until([&] { return stream.has("event: telemetry"); })) << stream.copy();
+      << stream.tail() << web.proc->err() << s.log();
+  EXPECT_TRUE(wait_until([&] { return stream.has("event: telemetry"); })) << stream.tail();
   // The page itself is served from the binary.
   const auto page = web.client().Get("/");
   ASSERT_TRUE(page);
@@ -101,9 +124,9 @@ TEST(WebConsole, TheEventStreamDeliversTheStatusOfTheRunningServer) {
   // A stream that reconnects with Last-Event-ID gets what it missed, not a new snapshot.
   const auto last = state["last_id"].get<uint64_t>();
   Stream resumed(web, {{"Last-Event-ID", std::to_string(last)}});
-  EXPECT_TRUE(wait_until([&] { return resumed.has("event: status"); })) << resumed.copy();
-  EXPECT_FALSE(resumed.has("event: snapshot")) << resumed.copy();
-  EXPECT_TRUE(resumed.has("id: " + std::to_string(last + 1) + "\n")) << resumed.copy();
+  EXPECT_TRUE(wait_until([&] { return resumed.has("event: status"); })) << resumed.tail();
+  EXPECT_FALSE(resumed.has("event: snapshot")) << resumed.tail();
+  EXPECT_TRUE(resumed.has("id: " + std::to_string(last + 1) + "\n")) << resumed.tail();
 }
 
 TEST(WebConsole, PingAndGetStatusAreAnsweredWithAckAndResult) {
@@ -111,6 +134,9 @@ TEST(WebConsole, PingAndGetStatusAreAnsweredWithAckAndResult) {
   s.start();
   Web web(s.dir, "web", s.domain);
   Stream stream(web);
+  // A server not heard yet is a bad server id, like any other.
+  EXPECT_EQ(web.post(R"({"kind": "ping", "server_id": "egsed-web-cmd"})").first, 400);
+  web.wait_for_server("egsed-web-cmd");
   const auto [code, ping] = web.post(R"({"kind": "ping", "server_id": "egsed-web-cmd"})");
   ASSERT_EQ(code, 200) << ping.dump() << web.proc->err() << s.log();
   EXPECT_EQ(ping.value("state", ""), "succeeded") << ping.dump();
@@ -131,20 +157,28 @@ TEST(WebConsole, PingAndGetStatusAreAnsweredWithAckAndResult) {
   })) << rec.dump();
   EXPECT_EQ(rec.value("state", ""), "succeeded") << rec.dump();
   EXPECT_EQ(rec["outcome"]["result"].value("state", ""), "idle") << rec.dump();
-  EXPECT_TRUE(wait_until([&] {
-    const auto t = stream.copy();
-    return t.find("event: command") != std::string::npos && t.find(id) != std::string::npos &&
-           t.find("\"state\":\"succeeded\",\"server_id\"") != std::string::npos;
-  })) << stream.copy();
+  // The stream showed it sent, then settled.
+  auto states = [&] {
+    std::vector<std::string> seen;
+    for (const auto& c : stream.of("command"))
+      if (c.value("command_id", "") == id) seen.push_back(c.value("state", ""));
+    return seen;
+  };
+  EXPECT_TRUE(wait_until([&] { const auto seen = states(); return !seen.empty() && seen.back() == "succeeded"; })) << stream.tail();
+  EXPECT_EQ(states().front(), "sent");
   // The stream also carries the domain's answers (every console's).
-  EXPECT_TRUE(wait_until([&] { return stream.has("event: result") && stream.has("\"kind\":\"get_status\""); })) << stream.copy();
+  EXPECT_TRUE(wait_until([&] {
+    for (const auto& r : stream.of("result"))
+      if (r.value("command_id", "") == id && r.value("outcome", "") == "succeeded") return true;
+    return false;
+  })) << stream.tail();
 }
 
 TEST(WebConsole, ABadCommandBodyIs400NamingTheField) {
   Server s("web-bad", 227);
   s.start();
   Web web(s.dir, "web", s.domain);
-  ASSERT_TRUE(wait_until([&] { return json::parse(web.client().Get("/api/state")->body)["servers"].contains("egsed-web-bad"); }));
+  web.wait_for_server("egsed-web-bad");
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"{not json", "body"},
       {R"(["ping"])", "body"},
@@ -255,10 +289,8 @@ TEST(WebConsoleSecurity, AnObserversMotionCommandIsNeverExecuted) {
   for (const char* role : {"operator", "observer"}) {
     setenv("STA_DDS_IDENTITY", "observer", 1);
     Web web(s.dir, std::string("observer-as-") + role, s.domain, {"--dds-config", secure_xml, "--role", role});
-    ASSERT_TRUE(wait_until([&] {
-      before = json::parse(web.client().Get("/api/state")->body)["servers"]["egsed-web-sec"]["status"];
-      return before.is_object();
-    })) << web.proc->err() << s.log();
+    web.wait_for_server("egsed-web-sec");
+    before = json::parse(web.client().Get("/api/state")->body)["servers"]["egsed-web-sec"]["status"];
     EXPECT_EQ(before.value("dds_security", "").rfind("on:", 0), 0u) << before.dump();
     const auto [code, j] = web.post(move);
     EXPECT_EQ(code, 403) << j.dump() << web.proc->err();
@@ -269,6 +301,7 @@ TEST(WebConsoleSecurity, AnObserversMotionCommandIsNeverExecuted) {
   }
   setenv("STA_DDS_IDENTITY", "operator", 1);
   Web op(s.dir, "operator", s.domain, {"--dds-config", secure_xml, "--role", "operator"});
+  op.wait_for_server("egsed-web-sec");
   const auto [code, set] = op.post(R"({"kind": "set_exposure", "params": {"exposure_us": 1000}, "server_id": "egsed-web-sec"})");
   EXPECT_EQ(code, 200) << set.dump() << op.proc->err();
   EXPECT_EQ(set.value("state", ""), "succeeded") << set.dump();
