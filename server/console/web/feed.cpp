@@ -153,7 +153,8 @@ void Feed::keep(std::deque<json>& list, json j, size_t max) {
 std::vector<std::string> Feed::server_ids() const {
   std::lock_guard lock(mutex_);
   std::vector<std::string> ids;
-  for (const auto& [id, s] : servers_) ids.push_back(id);
+  for (const auto& [id, s] : servers_)
+    if (s.status.is_object()) ids.push_back(id);  // heard by its Status (Telemetry may come first)
   return ids;
 }
 

@@ -68,7 +68,7 @@ class Feed {
   Feed(const Feed&) = delete;
   Feed& operator=(const Feed&) = delete;
 
-  // Every server heard, in id order.
+  // Every server whose Status was heard, in id order.
   [[nodiscard]] std::vector<std::string> server_ids() const;
   // The current picture: servers (status, telemetry, alive), recent events, localizations and
   // answers; `last_id` the journal position it includes. The lock is held across `also` so a

@@ -292,7 +292,12 @@ void reply_error(httplib::Response& res, int status, const std::string& field, c
   reply(res, status, j);
 }
 
-std::string sse(const JournalEntry& e) { return fmt::format("id: {}\nevent: {}\ndata: {}\n\n", e.id, e.type, e.data); }
+// Event ids are RUN.N: N the journal's position, RUN this process's start, so that a browser
+// reconnecting to a restarted console (whose journal starts again at 1) gets a new snapshot
+// instead of a replay from a position that means something else now.
+std::string sse(const std::string& run, const JournalEntry& e) {
+  return fmt::format("id: {}.{}\nevent: {}\ndata: {}\n\n", run, e.id, e.type, e.data);
+}
 
 }  // namespace
 
@@ -304,6 +309,7 @@ struct WebConsole::Impl {
   std::mutex lanes_mutex;
   std::map<std::string, std::unique_ptr<Lane>> lanes;
   std::atomic<size_t> streams{0};
+  const std::string run = std::to_string(dds::now_ns());
   httplib::Server http;
 
   explicit Impl(Options o) : options(std::move(o)), feed(options.domain, options.dds_config, journal) {}
@@ -399,9 +405,12 @@ struct WebConsole::Impl {
     uint64_t last = 0;
     bool resume = false;
     const auto id_text = req.get_header_value("Last-Event-ID");
-    if (!id_text.empty() && id_text.find_first_not_of("0123456789") == std::string::npos && id_text.size() < 20) {
-      last = std::stoull(id_text);
-      resume = last <= journal.last_id();
+    if (id_text.rfind(run + ".", 0) == 0) {
+      const auto n = id_text.substr(run.size() + 1);
+      if (!n.empty() && n.size() < 20 && n.find_first_not_of("0123456789") == std::string::npos) {
+        last = std::stoull(n);
+        resume = last <= journal.last_id();
+      }
     }
     ++streams;
     res.set_header("Cache-Control", "no-store");
@@ -416,10 +425,10 @@ struct WebConsole::Impl {
             *fresh = false;
             json snap = snapshot();
             *position = snap["last_id"].get<uint64_t>();
-            return write(fmt::format("retry: 2000\nid: {}\nevent: snapshot\ndata: {}\n\n", *position,
+            return write(fmt::format("retry: 2000\nid: {}.{}\nevent: snapshot\ndata: {}\n\n", run, *position,
                                      snap.dump(-1, ' ', false, kReplaceInvalidUtf8)));
           }
-          const auto r = journal.read(*position, 15s);
+          const auto r = journal.read(*position, 5s);
           if (journal.closed()) return false;
           if (r.gap) {
             *fresh = true;
@@ -427,7 +436,7 @@ struct WebConsole::Impl {
           }
           if (r.entries.empty()) return write(": keep-alive\n\n");  // finds a browser gone
           std::string out;
-          for (const auto& e : r.entries) out += sse(e);
+          for (const auto& e : r.entries) out += sse(run, e);
           *position = r.entries.back().id;
           return write(out);
         },

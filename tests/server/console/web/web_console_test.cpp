@@ -37,12 +37,16 @@ struct Web {
       EXPECT_EQ(proc->wait(30s), 0) << "the web console did not stop cleanly: " << proc->err();
     }
   }
-  // The console has heard the server's Status (a command may name it from then on).
-  void wait_for_server(const std::string& id) const {
+  // The console has heard the server's Status (a command may name it from then on): it.
+  json wait_for_server(const std::string& id) const {
+    json status;
     EXPECT_TRUE(wait_until([&] {
       const auto r = client().Get("/api/state");
-      return r && json::parse(r->body, nullptr, false)["servers"].contains(id);
+      const auto j = r ? json::parse(r->body, nullptr, false) : json();
+      if (j.is_object() && j["servers"].contains(id)) status = j["servers"][id]["status"];
+      return status.is_object();
     })) << proc->err();
+    return status;
   }
   [[nodiscard]] httplib::Client client() const {
     httplib::Client c("127.0.0.1", port);
@@ -122,11 +126,18 @@ TEST(WebConsole, TheEventStreamDeliversTheStatusOfTheRunningServer) {
   const auto state = json::parse(web.client().Get("/api/state")->body);
   EXPECT_EQ(state["servers"]["egsed-web-sse"]["status"].value("state", ""), "idle") << state.dump();
   // A stream that reconnects with Last-Event-ID gets what it missed, not a new snapshot.
+  // Ids are RUN.N (RUN: the console process's start).
   const auto last = state["last_id"].get<uint64_t>();
-  Stream resumed(web, {{"Last-Event-ID", std::to_string(last)}});
+  const std::string first = stream.copy();
+  const auto id_at = first.find("id: ") + 4;
+  const std::string run = first.substr(id_at, first.find('.', id_at) - id_at);
+  Stream resumed(web, {{"Last-Event-ID", run + "." + std::to_string(last)}});
   EXPECT_TRUE(wait_until([&] { return resumed.has("event: status"); })) << resumed.tail();
   EXPECT_FALSE(resumed.has("event: snapshot")) << resumed.tail();
-  EXPECT_TRUE(resumed.has("id: " + std::to_string(last + 1) + "\n")) << resumed.tail();
+  EXPECT_TRUE(resumed.has("id: " + run + "." + std::to_string(last + 1) + "\n")) << resumed.tail();
+  // An id of another run (a console restarted since) gets a snapshot.
+  Stream other(web, {{"Last-Event-ID", "1." + std::to_string(last)}});
+  EXPECT_TRUE(wait_until([&] { return other.has("event: snapshot"); })) << other.tail();
 }
 
 TEST(WebConsole, PingAndGetStatusAreAnsweredWithAckAndResult) {
@@ -210,7 +221,7 @@ TEST(WebConsole, ABadCommandBodyIs400NamingTheField) {
   ASSERT_TRUE(rebound);
   EXPECT_EQ(rebound->status, 403);
   // None of them reached the server: it executed nothing.
-  const auto st = json::parse(web.client().Get("/api/state")->body)["servers"]["egsed-web-bad"]["status"];
+  const auto st = web.wait_for_server("egsed-web-bad");
   EXPECT_EQ(st.value("commands_executed", -1), 0) << st.dump();
 }
 
@@ -289,8 +300,8 @@ TEST(WebConsoleSecurity, AnObserversMotionCommandIsNeverExecuted) {
   for (const char* role : {"operator", "observer"}) {
     setenv("STA_DDS_IDENTITY", "observer", 1);
     Web web(s.dir, std::string("observer-as-") + role, s.domain, {"--dds-config", secure_xml, "--role", role});
-    web.wait_for_server("egsed-web-sec");
-    before = json::parse(web.client().Get("/api/state")->body)["servers"]["egsed-web-sec"]["status"];
+    before = web.wait_for_server("egsed-web-sec");
+    ASSERT_TRUE(before.is_object());
     EXPECT_EQ(before.value("dds_security", "").rfind("on:", 0), 0u) << before.dump();
     const auto [code, j] = web.post(move);
     EXPECT_EQ(code, 403) << j.dump() << web.proc->err();
