@@ -124,8 +124,9 @@ class CommandLog {
     std::lock_guard lock(mutex_);
     json j = {{"command_id", id}, {"kind", r.kind},       {"params", r.params}, {"server_id", server_id},
               {"sent_ns", sent_ns}, {"state", "sent"}, {"settled", false}};
+    // An id given again (the server answers it from its record) keeps its one place.
+    if (records_.find(id) == records_.end()) order_.push_back(id);
     records_[id] = j;
-    order_.push_back(id);
     while (order_.size() > kKept) {
       records_.erase(order_.front());
       order_.pop_front();
@@ -249,6 +250,7 @@ class Lane {
     ready_cv_.notify_all();
     std::map<std::string, std::string> last_state;  // what was last reported per command
     while (!stop_.load()) {
+      bool idle = false;
       {
         std::lock_guard lock(mutex_);
         for (auto it = pending_.begin(); it != pending_.end();) {
@@ -264,8 +266,10 @@ class Lane {
             ++it;
           }
         }
+        idle = pending_.empty();
       }
-      client_->wait_for_answers(pending_.empty() ? 200ms : 50ms);
+      // Wakes at once on an answer; the bound is for a command gone lost (no answer at all).
+      client_->wait_for_answers(idle ? 200ms : 50ms);
     }
   }
 
