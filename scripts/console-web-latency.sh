@@ -44,6 +44,7 @@ reader=$!
 http_ms=() console_ms=() cli_ms=()
 for _ in $(seq "$n"); do
   out=$(post '{"kind": "ping"}')
+  echo "$out" | head -1 | jq -e '.state == "succeeded"' >/dev/null || { echo "$0: ping through the web console: $out" >&2; exit 1; }
   http_ms+=("$(echo "$out" | tail -1 | awk '{print $1 * 1000}')")
   console_ms+=("$(echo "$out" | head -1 | jq '(.result_received_ns - .sent_ns) / 1e6')")
   cli_ms+=("$("$sta" console --json --domain $domain send ping 2>/dev/null | tail -1 | jq '.elapsed_s * 1000')")
