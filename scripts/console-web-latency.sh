@@ -13,7 +13,7 @@ cd "$(dirname "$0")/.."
 n=${1:-20}
 build=${2:-build}
 sta="$build/server/sta"
-domain=231
+domain=199
 for tool in curl jq; do command -v $tool >/dev/null || { echo "$0: needs $tool" >&2; exit 1; }; done
 [ -x "$sta" ] || { echo "$0: $sta not built" >&2; exit 1; }
 dir=$(mktemp -d /tmp/console-web-latency.XXXXXX)

@@ -49,6 +49,27 @@ std::optional<uint32_t> parse_domain_id(const std::string& text) {
   return d <= 232 ? std::optional<uint32_t>(static_cast<uint32_t>(d)) : std::nullopt;
 }
 
+nlohmann::json status_json(const dds::Status& s) {
+  return {{"server_id", s.server_id},
+          {"state", dds::to_string(s.state)},
+          {"active_command", s.active_command},
+          {"active_kind", s.active_kind},
+          {"queued_commands", s.queued_commands},
+          {"camera_health", s.camera_health},
+          {"arm_health", s.arm_health},
+          {"archive_health", s.archive_health},
+          {"arm_state", dds::to_string(s.arm_state)},
+          {"config_digest", s.config_digest},
+          {"archive_dir", s.archive_dir},
+          {"uptime_s", s.uptime_s},
+          {"heartbeat_s", s.heartbeat_s},
+          {"heartbeat_seq", s.heartbeat_seq},
+          {"commands_executed", s.commands_executed},
+          {"periodic", s.periodic},
+          {"stamp_ns", s.stamp_ns},
+          {"dds_security", s.dds_security}};
+}
+
 int Outcome::exit_code() const {
   if (interrupted) return kInterrupted;
   if (lost && !(ack && (!ack->accepted || result))) return kLost;

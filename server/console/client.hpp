@@ -38,6 +38,9 @@ enum ExitCode : int {
 // 0-232 (the ids Cyclone can map to ports). nullopt for anything else ("abc", "64x", "-1").
 std::optional<uint32_t> parse_domain_id(const std::string& text);
 
+// A Status as the consoles show it (`sta console status --json`, the web console's servers).
+nlohmann::json status_json(const dds::Status& s);
+
 struct Outcome {
   std::string command_id;
   std::optional<dds::CommandAck> ack;

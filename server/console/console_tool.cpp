@@ -236,14 +236,7 @@ int console_tool_main(int argc, char** argv) {
         fmt::print(stderr, "sta-console: no status from a server on DDS domain {} within {} s\n", domain, wait_server_s);
         return ExitCode::kTimeout;
       }
-      const json j = {{"server_id", st->server_id},         {"state", dds::to_string(st->state)},
-                      {"active_command", st->active_command}, {"active_kind", st->active_kind},
-                      {"queued_commands", st->queued_commands}, {"camera_health", st->camera_health},
-                      {"arm_health", st->arm_health},       {"arm_state", dds::to_string(st->arm_state)},
-                      {"archive_health", st->archive_health},
-                      {"config_digest", st->config_digest}, {"archive_dir", st->archive_dir},
-                      {"uptime_s", st->uptime_s},           {"heartbeat_seq", st->heartbeat_seq},
-                      {"commands_executed", st->commands_executed}, {"dds_security", st->dds_security}};
+      const json j = console::status_json(*st);
       fmt::print("{}\n", as_json ? j.dump(-1, ' ', false, console::kReplaceInvalidUtf8) : j.dump(2, ' ', false, console::kReplaceInvalidUtf8));
       return ExitCode::kSucceeded;
     }

@@ -47,27 +47,6 @@ void Journal::close() {
   cv_.notify_all();
 }
 
-json to_json(const dds::Status& s) {
-  return {{"server_id", s.server_id},
-          {"state", dds::to_string(s.state)},
-          {"active_command", s.active_command},
-          {"active_kind", s.active_kind},
-          {"queued_commands", s.queued_commands},
-          {"camera_health", s.camera_health},
-          {"arm_health", s.arm_health},
-          {"archive_health", s.archive_health},
-          {"arm_state", dds::to_string(s.arm_state)},
-          {"config_digest", s.config_digest},
-          {"archive_dir", s.archive_dir},
-          {"uptime_s", s.uptime_s},
-          {"heartbeat_s", s.heartbeat_s},
-          {"heartbeat_seq", s.heartbeat_seq},
-          {"commands_executed", s.commands_executed},
-          {"periodic", s.periodic},
-          {"stamp_ns", s.stamp_ns},
-          {"dds_security", s.dds_security}};
-}
-
 json to_json(const dds::Localization& l) {
   // covariance: row-major 6x6 of the rotation vector [rad], then the translation [m].
   std::array<double, 3> sigma_rot_deg{}, sigma_mm{};
@@ -223,7 +202,7 @@ void Feed::run() {
     for (const auto& st : status_.take()) {
       auto& s = servers_[st.server_id];
       const bool was_alive = s.alive;
-      s.status = to_json(st);
+      s.status = status_json(st);
       s.status["received_ns"] = received_ns;
       s.last_status = std::chrono::steady_clock::now();
       s.heartbeat_s = st.heartbeat_s;

@@ -52,8 +52,8 @@ class Journal {
   std::atomic<bool> closed_{false};
 };
 
-// The JSON forms the web console shows (docs/consoles.md, "The web console").
-nlohmann::json to_json(const dds::Status& s);
+// The JSON forms the web console shows (docs/consoles.md, "The web console"); a Status is
+// console::status_json's.
 nlohmann::json to_json(const dds::Localization& l);
 nlohmann::json to_json(const dds::Event& e);
 nlohmann::json to_json(const dds::Progress& p);

@@ -109,7 +109,7 @@ struct Stream {
 };
 
 TEST(WebConsole, TheEventStreamDeliversTheStatusOfTheRunningServer) {
-  Server s("web-sse", 225);
+  Server s("web-sse", 163);
   s.start();
   Web web(s.dir, "web", s.domain);
   Stream stream(web);
@@ -141,7 +141,7 @@ TEST(WebConsole, TheEventStreamDeliversTheStatusOfTheRunningServer) {
 }
 
 TEST(WebConsole, PingAndGetStatusAreAnsweredWithAckAndResult) {
-  Server s("web-cmd", 226);
+  Server s("web-cmd", 164);
   s.start();
   Web web(s.dir, "web", s.domain);
   Stream stream(web);
@@ -185,8 +185,38 @@ TEST(WebConsole, PingAndGetStatusAreAnsweredWithAckAndResult) {
   })) << stream.tail();
 }
 
+// The server dies under a running command: the console marks the server silent and the
+// command lost with it (the CLI console's rule: 5 heartbeat periods), and says so on the stream.
+TEST(WebConsole, AServerThatDiesMidCommandIsShownSilentAndItsCommandLost) {
+  Server s("web-lost", 165);
+  s.start();
+  Web web(s.dir, "web", s.domain);
+  web.wait_for_server("egsed-web-lost");
+  Stream stream(web);
+  const auto [code, sent] = web.post(R"({"kind": "approach", "params": {"target": "bit_carousel"}})", false);
+  ASSERT_EQ(code, 202) << sent.dump();
+  const std::string id = sent.value("command_id", "");
+  auto record = [&] { return json::parse(web.client().Get("/api/commands/" + id)->body, nullptr, false); };
+  ASSERT_TRUE(wait_until([&] { return record().value("state", "") == "accepted"; })) << record().dump();
+  s.proc->signal(SIGKILL);
+  EXPECT_EQ(s.proc->wait(30s), -SIGKILL);
+  json rec;
+  EXPECT_TRUE(wait_until([&] {
+    rec = record();
+    return rec.value("settled", false);
+  })) << rec.dump();
+  EXPECT_EQ(rec.value("state", ""), "lost") << rec.dump();
+  EXPECT_NE(rec["outcome"].value("error", "").find("lost with the server"), std::string::npos) << rec.dump();
+  EXPECT_TRUE(wait_until([&] {
+    for (const auto& e : stream.of("server"))
+      if (e.value("server_id", "") == "egsed-web-lost" && !e.value("alive", true)) return true;
+    return false;
+  })) << stream.tail();
+  EXPECT_FALSE(json::parse(web.client().Get("/api/state")->body)["servers"]["egsed-web-lost"].value("alive", true));
+}
+
 TEST(WebConsole, ABadCommandBodyIs400NamingTheField) {
-  Server s("web-bad", 227);
+  Server s("web-bad", 166);
   s.start();
   Web web(s.dir, "web", s.domain);
   web.wait_for_server("egsed-web-bad");
@@ -230,7 +260,7 @@ TEST(WebConsole, TokenModeRefusesARequestWithoutTheToken) {
   const fs::path token = dir / "token";
   std::ofstream(token) << "s3cret-bench-token-0123456789\n";
   ::chmod(token.c_str(), 0600);
-  Web web(dir, "web", 228, {"--token-file", token.string()});
+  Web web(dir, "web", 167, {"--token-file", token.string()});
   auto c = web.client();
   const auto none = c.Get("/api/state");
   ASSERT_TRUE(none);
@@ -250,7 +280,7 @@ TEST(WebConsole, TokenModeRefusesARequestWithoutTheToken) {
 
   // Off loopback only with --allow-remote and a token; a token others can read is refused.
   auto refused = [&](const std::vector<std::string>& args, const std::string& why) {
-    std::vector<std::string> a = {"console-web", "--domain", "228"};
+    std::vector<std::string> a = {"console-web", "--domain", "167"};
     a.insert(a.end(), args.begin(), args.end());
     Process p(a, (dir / "refused.out").string(), (dir / "refused.err").string());
     EXPECT_EQ(p.wait(30s), 2) << p.err();
@@ -286,7 +316,7 @@ TEST(WebConsole, TokenCompareAndListenAddress) {
 // its permissions refuse the Command writer (403 with the DDS error); as an observer it has no
 // writer (403). The server executes nothing of it; an operator's web console then commands it.
 TEST(WebConsoleSecurity, AnObserversMotionCommandIsNeverExecuted) {
-  Server s("web-sec", 229);
+  Server s("web-sec", 168);
   const fs::path pki = s.dir / "pki";
   const std::string script = "bash " + std::string(STA_SOURCE_DIR) + "/scripts/dds-security.sh " + pki.string() + " >/dev/null";
   ASSERT_EQ(std::system(script.c_str()), 0);
