@@ -1,14 +1,11 @@
 #include "algorithms/model/icd_types.hpp"
 
+#include "algorithms/geometry/pose.hpp"
+
 #include <cmath>
-#include <numbers>
 #include <stdexcept>
 
 namespace sta {
-
-namespace {
-double deg2rad(double d) { return d * std::numbers::pi / 180.0; }
-}  // namespace
 
 Eigen::Matrix<double, 6, 6> CalibrationUncertainty::covariance() const {
   const Eigen::Matrix<double, 6, 1> s = (Eigen::Matrix<double, 6, 1>() << fx, fy, cx, cy, k1, k2).finished();
