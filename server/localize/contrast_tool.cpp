@@ -79,7 +79,7 @@ struct Measured {
   preprocess::RimContrast rc;
 };
 
-struct Summary {
+struct RimSummary {
   int features = 0, clear = 0;
   std::vector<double> median_cnr, sectors_clear_frac;
 };
@@ -155,7 +155,7 @@ int contrast_tool_main(int argc, char** argv) {
 
   auto shown = [&](const Measured& m) { return m.rc.sectors_clear >= min_clear * m.rc.sectors_measured; };
   // Per viewpoint and rim kind; then per feature (shown when any of its rims is).
-  std::map<std::pair<std::string, std::string>, Summary> by_kind;
+  std::map<std::pair<std::string, std::string>, RimSummary> by_kind;
   std::map<std::string, std::map<std::pair<std::string, std::string>, bool>> feature_shown;  // viewpoint -> (capture, feature)
   for (const auto& m : all) {
     auto& s = by_kind[{m.viewpoint, m.rim_kind}];
