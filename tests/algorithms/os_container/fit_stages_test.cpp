@@ -34,7 +34,7 @@ Pose prior_off(const Pose& truth, const Eigen::Vector3d& dr, const Eigen::Vector
   return make_pose(pose_from_rotvec(dr, Eigen::Vector3d::Zero()).linear() * truth.linear(), truth.translation() + dt);
 }
 
-struct Scene {
+struct FitScene {
   Pose truth;
   std::vector<SlotDetection> detections;
   ViewContext view;
@@ -44,9 +44,9 @@ struct Scene {
 // Detections of every slot the truth shows (inside the frame, not behind the tube), with
 // Gaussian noise of sigma_px; then `bolts` distractors where the bolt heads are and `random`
 // ones anywhere in the frame.
-Scene make_scene(const std::string& viewpoint, int slot, std::mt19937_64& rng, double sigma_px = 0.05, bool bolts = true,
+FitScene make_fit_scene(const std::string& viewpoint, int slot, std::mt19937_64& rng, double sigma_px = 0.05, bool bolts = true,
                  int random = 4, double p_full = 0.5, double p_miss = 0.0, bool content_known = true) {
-  Scene s;
+  FitScene s;
   std::normal_distribution<double> g;
   s.truth = pose_from_rotvec(uniform_ball_shell(rng, deg2rad(2.0)), uniform_ball_shell(rng, 0.005)) *
             viewpoint_T_cam_target(test::icd(), "os_container", viewpoint, slot);
@@ -109,7 +109,7 @@ Scene make_scene(const std::string& viewpoint, int slot, std::mt19937_64& rng, d
   return s;
 }
 
-Localization run(const Scene& s, const Pose& prior) {
+Localization run(const FitScene& s, const Pose& prior) {
   Localization L;
   L.detections = s.detections;
   L.expected.blur_px = 2.0;
@@ -134,7 +134,7 @@ Stats sweep(const std::string& viewpoint, int runs, std::uint64_t seed, const Sw
   Stats st;
   for (int r = 0; r < runs; ++r) {
     const int slot = std::uniform_int_distribution<int>(0, 29)(rng);
-    const Scene s = make_scene(viewpoint, slot, rng, so.sigma_px, true, so.random, 0.5, so.p_miss, so.content_known);
+    const FitScene s = make_fit_scene(viewpoint, slot, rng, so.sigma_px, true, so.random, 0.5, so.p_miss, so.content_known);
     const Pose prior = prior_off(s.truth, uniform_ball_shell(rng, deg2rad(15.0)), uniform_ball_shell(rng, 0.15));
     const Localization L = run(s, prior);
     ++st.runs;
@@ -190,7 +190,7 @@ TEST(OsContainerFit, APriorOffByMoreThanHalfThePeriodIsNeverAConfidentOk) {
   for (int r = 0; r < 12; ++r) {
     const int slot = std::uniform_int_distribution<int>(0, 29)(rng);
     // All full half the time: the occupancy then says nothing about the period, the bolts do.
-    const Scene s = make_scene("far", slot, rng, 0.05, true, 4, r % 4 < 2 ? 1.0 : 0.5);
+    const FitScene s = make_fit_scene("far", slot, rng, 0.05, true, 4, r % 4 < 2 ? 1.0 : 0.5);
     // 25 deg about the face normal (camera frame), either way: the pattern one period round
     // is then closer to the prior than the truth.
     const Eigen::Vector3d axis = s.truth.linear().col(2);
@@ -207,7 +207,7 @@ TEST(OsContainerFit, APriorOffByMoreThanHalfThePeriodIsNeverAConfidentOk) {
 TEST(OsContainerFit, APriorFarOutsideTheBoundIsNeverOk) {
   std::mt19937_64 rng(21);
   for (int r = 0; r < 6; ++r) {
-    const Scene s = make_scene(r % 2 ? "far" : "close", std::uniform_int_distribution<int>(0, 29)(rng), rng);
+    const FitScene s = make_fit_scene(r % 2 ? "far" : "close", std::uniform_int_distribution<int>(0, 29)(rng), rng);
     const Eigen::Vector3d dr = uniform_ball_shell(rng, 1.0).normalized() * deg2rad(40.0);
     const Eigen::Vector3d dt = uniform_ball_shell(rng, 1.0).normalized() * 0.40;
     const Localization L = run(s, prior_off(s.truth, dr, dt));
@@ -218,7 +218,7 @@ TEST(OsContainerFit, APriorFarOutsideTheBoundIsNeverOk) {
 
 TEST(OsContainerFit, TooFewDetectionsFail) {
   std::mt19937_64 rng(5);
-  Scene s = make_scene("far", 3, rng, 0.05, false, 0);
+  FitScene s = make_fit_scene("far", 3, rng, 0.05, false, 0);
   s.detections.resize(3);
   const Localization L = run(s, s.truth);
   EXPECT_EQ(L.status, "failed");
@@ -230,7 +230,7 @@ TEST(OsContainerFit, TooFewDetectionsFail) {
 // the model to their stated precision, so the answer is not a confident ok.
 TEST(OsContainerFit, CentresFarNoisierThanTheirSigmasAreNotOk) {
   std::mt19937_64 rng(21);
-  Scene s = make_scene("intermediate", 7, rng, 0.5, false, 0);
+  FitScene s = make_fit_scene("intermediate", 7, rng, 0.5, false, 0);
   const Localization honest = run(s, s.truth);  // the sigmas say what the noise is
   EXPECT_EQ(honest.status, "ok") << honest.error;
   for (auto& d : s.detections) d.sigma_px = 0.02;
@@ -241,7 +241,7 @@ TEST(OsContainerFit, CentresFarNoisierThanTheirSigmasAreNotOk) {
 
 TEST(OsContainerFit, MissingSlotsTheyShouldShowAreNotOk) {
   std::mt19937_64 rng(9);
-  Scene s = make_scene("far", 12, rng, 0.05, false, 0);
+  FitScene s = make_fit_scene("far", 12, rng, 0.05, false, 0);
   // Keep 8 slot detections only: the pose is right but most expected slots are unexplained.
   s.detections.resize(8);
   const Localization L = run(s, s.truth);
