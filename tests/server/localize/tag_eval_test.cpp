@@ -38,7 +38,7 @@ using test::nearest_rank_p95;
 
 // One capture of the synthetic-result dataset (copies of one rendered os_lid close capture
 // with the labels, the truth pose and the result edited).
-struct Case {
+struct TagCase {
   std::string name;
   int seed;
   std::string viewpoint;
@@ -52,7 +52,7 @@ struct Case {
 
 TEST(StaEvalTag, TablesGoalsAndBinsRecomputedFromTruthOnGivenResults) {
   ASSERT_TRUE(fs::exists(lid_close() / "capture.json")) << "sta-sim did not produce an os_lid capture";
-  const std::vector<Case> cases = {
+  const std::vector<TagCase> cases = {
       {"c1", 1, "close", false, 0, -1, "ok", {0.01, -0.02, 0.03}, {0.005, -0.01, 0.002}, 0.02, 0.01},
       {"c2", 2, "close", false, 0, 2, "ok", {-0.03, 0.01, -0.05}, {0.01, 0.02, -0.004}, 0.02, 0.01},
       {"c3", 3, "close", false, 25, -1, "failed", {}, {}, 0, 0},
@@ -63,11 +63,11 @@ TEST(StaEvalTag, TablesGoalsAndBinsRecomputedFromTruthOnGivenResults) {
   const fs::path ds = test::scratch_dir("tag_eval_given");
   const Pose rendered = test::truth_pose(lid_close());
   const TagBoardModel& lid = test::icd().os_lid;
-  struct Expected {
+  struct TagExpected {
     int n = 0, successes = 0, confident_wrong = 0;
     std::array<std::vector<double>, 8> errors;
   };
-  std::map<std::string, Expected> expected;  // group
+  std::map<std::string, TagExpected> expected;  // group
   std::map<std::string, double> angle;       // capture -> viewing angle
   for (const auto& k : cases) {
     const fs::path d = ds / k.name;

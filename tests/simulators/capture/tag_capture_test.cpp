@@ -22,7 +22,7 @@ CaptureRequest tag_request(const std::string& target, const std::string& viewpoi
   return quick_request(target, viewpoint, seed);
 }
 
-CaptureManifest write(const CaptureRequest& req, const std::string& name) { return write_small(req, "tag_capture_" + name); }
+CaptureManifest write_tag_capture(const CaptureRequest& req, const std::string& name) { return write_small(req, "tag_capture_" + name); }
 
 const json& layout_entry(const json& tags, int id) {
   for (const json& t : tags["list"])
@@ -33,7 +33,7 @@ const json& layout_entry(const json& tags, int id) {
 TEST(TagCapture, NominalViewSeesEveryLayoutTagNearlyHeadOn) {
   for (const std::string target : {"os_lid", "workbench"})
     for (const std::string vp : {"far", "close"}) {
-      const CaptureManifest m = write(tag_request(target, vp, 7), target + "_" + vp);
+      const CaptureManifest m = write_tag_capture(tag_request(target, vp, 7), target + "_" + vp);
       const json& tags = m.truth["tags"];
       EXPECT_FALSE(tags["clutter"].get<bool>());
       EXPECT_FALSE(m.truth.contains("view_perturbation"));
@@ -64,7 +64,7 @@ TEST(TagCapture, TiltedViewsAreSteepAndRecorded) {
   for (uint64_t seed = 1; seed <= 6; ++seed) {
     CaptureRequest req = tag_request("workbench", "close", seed);
     req.tilt_max_deg = 60;
-    const CaptureManifest m = write(req, "tilt" + std::to_string(seed));
+    const CaptureManifest m = write_tag_capture(req, "tilt" + std::to_string(seed));
     const json& p = m.truth["view_perturbation"];
     const double tilt = p["tilt_deg"].get<double>();
     EXPECT_LE(tilt, 60.0);
@@ -76,7 +76,7 @@ TEST(TagCapture, TiltedViewsAreSteepAndRecorded) {
       steepest = std::max(steepest, t["viewing_angle_deg"].get<double>());
     }
     // The same seed untilted differs only by the view: prior sigma, arm and sun alike.
-    const CaptureManifest flat = write(tag_request("workbench", "close", seed), "untilt" + std::to_string(seed));
+    const CaptureManifest flat = write_tag_capture(tag_request("workbench", "close", seed), "untilt" + std::to_string(seed));
     EXPECT_EQ(flat.truth["sun_azimuth_deg"], m.truth["sun_azimuth_deg"]);
     const Pose a = pose_from_json(m.truth["T_cam_target"], "a"), b = pose_from_json(flat.truth["T_cam_target"], "b");
     EXPECT_NEAR(rad2deg(std::acos(std::clamp(a.linear().col(2).dot(b.linear().col(2)), -1.0, 1.0))), tilt, 0.5);
@@ -92,7 +92,7 @@ TEST(TagCapture, ClutterIsRecordedAndHidesOrShadowsTags) {
     req.clutter = true;
     req.sun_azimuth_deg = 20;
     req.sun_elevation_deg = 35;
-    const CaptureManifest m = write(req, "clutter" + std::to_string(seed));
+    const CaptureManifest m = write_tag_capture(req, "clutter" + std::to_string(seed));
     const json& tags = m.truth["tags"];
     EXPECT_TRUE(tags["clutter"].get<bool>());
     for (const json& t : tags["list"]) {
