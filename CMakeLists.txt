@@ -45,6 +45,15 @@ if(NOT STA_FULL_DEBUG_INFO)
 endif()
 # lld when it is installed (install-deps.sh installs it): it links one 280 MB test binary in
 # 1.6 s of CPU against GNU ld's 7.5 s, and the suite has about thirty of them.
+# Unity builds: each target compiles its sources in batches of up to 16 files, one translation
+# unit a batch, so the heavy headers (Eigen decompositions, Ceres, OpenCV, GoogleTest) are parsed
+# and instantiated once a batch, not once a file: the 12 estimation test files took 53.1 CPU-s
+# apart and 23.3 as one batch. A clean build (CI) is what this is for; for a tight edit-compile
+# loop on a few files, configure with -DSTA_UNITY_BUILD=OFF. Files with their own compile options
+# are left out of the batches by CMake.
+option(STA_UNITY_BUILD "Compile each target's sources as unity batches" ON)
+set(CMAKE_UNITY_BUILD ${STA_UNITY_BUILD})
+set(CMAKE_UNITY_BUILD_BATCH_SIZE 16)
 find_program(STA_LLD ld.lld)
 if(STA_LLD)
   add_link_options(-fuse-ld=lld)
