@@ -89,7 +89,7 @@ TEST(TagCapture, TiltMinimumKeepsTheViewSteep) {
     CaptureRequest req = tag_request("os_lid", "far", seed);
     req.tilt_max_deg = 70;
     req.tilt_min_deg = 50;
-    const CaptureManifest m = write(req, "tiltmin" + std::to_string(seed));
+    const CaptureManifest m = write_tag_capture(req, "tiltmin" + std::to_string(seed));
     const json& p = m.truth["view_perturbation"];
     EXPECT_GE(p["tilt_deg"].get<double>(), 50.0) << "seed " << seed;
     EXPECT_LE(p["tilt_deg"].get<double>(), 70.0) << "seed " << seed;
