@@ -99,7 +99,20 @@ class Arm {
   virtual void connect() = 0;
   virtual void disconnect() = 0;
   [[nodiscard]] virtual ArmTelemetry telemetry() const = 0;
+  // The first telemetry sample received at or after `since`, waiting up to `timeout` for it
+  // (woken by the sample itself); when none came, what telemetry() says (older, or disconnected).
+  [[nodiscard]] virtual ArmTelemetry telemetry_since(std::chrono::steady_clock::time_point since,
+                                                     std::chrono::milliseconds timeout) = 0;
   [[nodiscard]] virtual const WorkspaceLimits& limits() const = 0;
+
+  // Why the link itself is down (a read or write error, the peer closed it, a failed re-open),
+  // or empty while it works. A silent controller on a working link is not a transport
+  // failure: its telemetry says disconnected and it is heard again by itself.
+  [[nodiscard]] virtual std::string transport_error() const = 0;
+  // Opens the transport again (a new connection to the same socket or interface) and
+  // connects; ArmError (transport, or heartbeat_lost when the controller does not answer)
+  // when it cannot. The caller is the arm's one commander; nothing else may move it meanwhile.
+  virtual void reopen() = 0;
 
   // Checks the workspace, sends the move, returns once the controller accepted it.
   virtual void move_to(const Pose& T_base_flange, double speed_m_s) = 0;

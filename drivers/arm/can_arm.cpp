@@ -28,8 +28,8 @@ std::string fault_text(int code) {
 
 }  // namespace
 
-CanArm::CanArm(std::unique_ptr<can::CanTransport> transport, CanArmOptions options)
-    : transport_(std::move(transport)), options_(std::move(options)) {
+CanArm::CanArm(std::unique_ptr<can::CanTransport> transport, CanArmOptions options, TransportOpener open_again)
+    : transport_(std::move(transport)), options_(std::move(options)), open_again_(std::move(open_again)) {
   if (!transport_) throw std::invalid_argument("CanArm needs a transport");
 }
 
@@ -67,7 +67,38 @@ void CanArm::connect() {
   const bool transport_failed = !transport_error_.empty();
   lock.unlock();
   disconnect();
+  lock.lock();
+  transport_error_ = why;  // transport_error() says why the link is down until a connect succeeds
+  lock.unlock();
   throw ArmError(transport_failed ? ArmErrorKind::transport : ArmErrorKind::heartbeat_lost, why);
+}
+
+void CanArm::reopen() {
+  std::string failed;
+  {
+    std::lock_guard lock(mutex_);
+    failed = transport_->describe();
+  }
+  if (!open_again_) throw ArmError(ArmErrorKind::transport, "the link " + failed + " cannot be re-opened (a socket pair)");
+  disconnect();  // joins the threads of the failed connection
+  std::unique_ptr<can::CanTransport> fresh;
+  try {
+    fresh = open_again_();
+  } catch (const can::TransportError& e) {
+    std::lock_guard lock(mutex_);
+    transport_error_ = e.what();
+    throw ArmError(ArmErrorKind::transport, e.what());
+  }
+  {
+    // No thread uses the transport now but a stop() or emergency_stop() from another one,
+    // which sends under send_mutex_; describe() is read under mutex_.
+    std::scoped_lock lock(send_mutex_, mutex_);
+    transport_.swap(fresh);
+    last_seq8_.reset();  // a restarted controller counts its telemetry anew
+    acks_.clear();
+  }
+  fresh.reset();
+  connect();
 }
 
 void CanArm::disconnect() {
@@ -83,11 +114,28 @@ void CanArm::disconnect() {
   move_target_.reset();
 }
 
+ArmTelemetry CanArm::telemetry_locked(Clock::time_point now) const {
+  ArmTelemetry t = latest_;
+  if (link_down_locked(now)) t.state = ArmState::disconnected;
+  return t;
+}
+
 ArmTelemetry CanArm::telemetry() const {
   std::lock_guard lock(mutex_);
-  ArmTelemetry t = latest_;
-  if (!running_ || !transport_error_.empty() || heartbeat_lost_locked(Clock::now())) t.state = ArmState::disconnected;
-  return t;
+  return telemetry_locked(Clock::now());
+}
+
+ArmTelemetry CanArm::telemetry_since(Clock::time_point since, milliseconds timeout) {
+  std::unique_lock lock(mutex_);
+  // cv_ hears every frame handled, and the receive loop's every slice (20 ms) when none comes.
+  cv_.wait_for(lock, timeout, [&] { return latest_.received >= since || link_down_locked(Clock::now()); });
+  return telemetry_locked(Clock::now());
+}
+
+std::string CanArm::transport_error() const {
+  std::lock_guard lock(mutex_);
+  if (!transport_error_.empty() || running_) return transport_error_;
+  return "not connected to the arm controller on " + transport_->describe();
 }
 
 int CanArm::advertised_telemetry_rate_hz() const {
@@ -100,6 +148,10 @@ CanArmStats CanArm::stats() const {
   CanArmStats s = stats_;
   s.torn_transfers = telemetry_rx_.torn_count() + joints_rx_.torn_count();
   return s;
+}
+
+bool CanArm::link_down_locked(Clock::time_point now) const {
+  return !running_ || !transport_error_.empty() || heartbeat_lost_locked(now);
 }
 
 bool CanArm::heartbeat_lost_locked(Clock::time_point now) const {

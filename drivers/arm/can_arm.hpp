@@ -38,7 +38,12 @@ struct CanArmStats {
 
 class CanArm final : public Arm {
  public:
-  CanArm(std::unique_ptr<can::CanTransport> transport, CanArmOptions options);
+  using Clock = std::chrono::steady_clock;
+  // Opens a new transport to the same controller (reopen()); may throw can::TransportError.
+  using TransportOpener = std::function<std::unique_ptr<can::CanTransport>()>;
+
+  // `open_again` (may be empty: a socket pair cannot be re-opened) serves reopen().
+  CanArm(std::unique_ptr<can::CanTransport> transport, CanArmOptions options, TransportOpener open_again = {});
   ~CanArm() override;
 
   // Starts the receive and heartbeat threads and waits for the controller's first heartbeat
@@ -46,7 +51,10 @@ class CanArm final : public Arm {
   void connect() override;
   void disconnect() override;
   [[nodiscard]] ArmTelemetry telemetry() const override;
+  [[nodiscard]] ArmTelemetry telemetry_since(Clock::time_point since, std::chrono::milliseconds timeout) override;
   [[nodiscard]] const WorkspaceLimits& limits() const override { return options_.limits; }
+  [[nodiscard]] std::string transport_error() const override;
+  void reopen() override;
 
   void move_to(const Pose& T_base_flange, double speed_m_s) override;
   ArmTelemetry wait_until_settled(std::chrono::milliseconds timeout) override;
@@ -62,8 +70,7 @@ class CanArm final : public Arm {
   [[nodiscard]] CanArmStats stats() const;
 
  private:
-  using Clock = std::chrono::steady_clock;
-
+  [[nodiscard]] ArmTelemetry telemetry_locked(Clock::time_point now) const;
   void receive_loop();
   void heartbeat_loop();
   void handle(const can_frame& f);
@@ -72,11 +79,14 @@ class CanArm final : public Arm {
   can::Ack await_ack(can::Opcode op, uint8_t txn, const std::function<void()>& send, std::chrono::milliseconds resend);
   void throw_if_rejected(const can::Ack& ack, const std::string& what) const;
   [[nodiscard]] bool heartbeat_lost_locked(Clock::time_point now) const;
+  // Not running, the transport failed, or the controller silent: telemetry says disconnected.
+  [[nodiscard]] bool link_down_locked(Clock::time_point now) const;
   [[nodiscard]] std::string heartbeat_lost_message_locked(Clock::time_point now) const;
   uint8_t next_txn() { return txn_.fetch_add(1); }
 
-  std::unique_ptr<can::CanTransport> transport_;
+  std::unique_ptr<can::CanTransport> transport_;  // replaced by reopen() under both mutexes
   CanArmOptions options_;
+  TransportOpener open_again_;
 
   std::mutex send_mutex_;  // keeps the five frames of a transfer together
   mutable std::mutex mutex_;

@@ -57,10 +57,14 @@ Hardware make_hardware(const DaemonConfig& config, const Icd& icd) {
     sim_arm.true_T_base_flange = [simulator] { return simulator->T_base_flange(); };
     hw.teardown.push_back([simulator] { simulator->stop(); });
     hw.arm = std::make_unique<CanArm>(std::move(client), arm_options);
-  } else if (config.arm.backend.rfind("sim:", 0) == 0) {
-    hw.arm = std::make_unique<CanArm>(can::SeqPacketTransport::connect(config.arm.backend.substr(4)), arm_options);
   } else {
-    hw.arm = std::make_unique<CanArm>(std::make_unique<can::SocketCanTransport>(config.arm.backend.substr(10)), arm_options);
+    // A separate controller: the daemon re-opens the link with this when the transport dies.
+    CanArm::TransportOpener open;
+    if (config.arm.backend.rfind("sim:", 0) == 0)
+      open = [path = config.arm.backend.substr(4)] { return can::SeqPacketTransport::connect(path); };
+    else
+      open = [name = config.arm.backend.substr(10)] { return std::make_unique<can::SocketCanTransport>(name); };
+    hw.arm = std::make_unique<CanArm>(open(), arm_options, open);
   }
   hw.arm->connect();
   if (!sim_arm.true_T_base_flange) {

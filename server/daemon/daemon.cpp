@@ -390,13 +390,19 @@ void Daemon::worker_loop() {
     {
       std::unique_lock lock(mutex_);
       // While idle, a lost camera is re-opened every heartbeat: Status says when it is back.
-      // An arm heard again after a loss is resynchronised at once.
-      const auto period = std::chrono::duration<double>(config_.heartbeat_s);
+      // An arm heard again after a loss is resynchronised at once; a failed arm transport is
+      // re-opened at its back-off.
+      const auto period = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+          std::chrono::duration<double>(config_.heartbeat_s));
       for (;;) {
-        const bool woken = cv_.wait_for(lock, period, [&] { return stopping_ || !queue_.empty() || arm_back_; });
-        if (arm_back_ && !stopping_) {
+        const auto now = std::chrono::steady_clock::now();
+        const auto until = arm_link_ ? std::min(now + period, arm_link_->next_try) : now + period;
+        const auto reopen_due = [&] { return arm_link_ && std::chrono::steady_clock::now() >= arm_link_->next_try; };
+        const bool woken = cv_.wait_until(lock, until, [&] { return stopping_ || !queue_.empty() || arm_back_ || reopen_due(); });
+        if (const bool reopen = reopen_due(); !stopping_ && (arm_back_ || reopen)) {
           lock.unlock();
-          resync_arm();
+          if (reopen) reopen_arm();
+          else resync_arm();
           lock.lock();
           continue;
         }
@@ -482,23 +488,38 @@ void Daemon::telemetry_loop() {
     t.stamp_ns = dds::now_ns();
     telemetry_.write(t);
     lock.lock();
-    note_arm_locked(tel);
+    // Read under the lock: a re-open the worker finished is never undone by a stale look.
+    note_arm_locked(tel, hw_.arm->transport_error());
   }
 }
 
-void Daemon::note_arm_locked(const ArmTelemetry& tel) {
+void Daemon::note_arm_locked(const ArmTelemetry& tel, const std::string& transport_error) {
+  const auto now = std::chrono::steady_clock::now();
+  if (!transport_error.empty() && !arm_link_) {
+    arm_link_ = ArmLinkFailure{now, now + kArmReopenFirst, kArmReopenFirst, transport_error, {}, 0};
+    log_->error("arm: the link to the controller failed: {}; serving on without the arm, re-opening the link "
+                "(first try in {} ms, then backing off to every {} ms)",
+                transport_error, kArmReopenFirst.count(), kArmReopenMax.count());
+    cv_.notify_all();  // the worker re-opens it
+  }
+  const auto since = [&](auto t) { return std::chrono::duration<double>(now - t).count(); };
   if (tel.state == ArmState::disconnected) {
-    if (!arm_lost_at_) arm_lost_at_ = std::chrono::steady_clock::now();
+    if (!arm_lost_at_) arm_lost_at_ = now;
   } else if (arm_lost_at_ && !arm_back_) {
     arm_back_ = true;  // heard again: the worker resynchronises
     cv_.notify_all();
   }
-  arm_health_ = (tel.state == ArmState::fault || tel.state == ArmState::disconnected || tel.state == ArmState::estopped)
-                    ? fmt::format("{} (fault code {})", to_string(tel.state), tel.fault_code)
-                    : "ok";
-  if (arm_lost_at_ && tel.state == ArmState::disconnected)
-    arm_health_ = fmt::format("disconnected: no heartbeat from the arm controller for {:.1f} s",
-                              std::chrono::duration<double>(std::chrono::steady_clock::now() - *arm_lost_at_).count());
+  if (arm_link_)
+    arm_health_ = fmt::format("disconnected: the link to the arm controller failed {:.1f} s ago ({}); re-opening it, "
+                              "{} tries so far{}",
+                              since(arm_link_->since), arm_link_->error, arm_link_->tries,
+                              arm_link_->last_try_error.empty() ? "" : " (last: " + arm_link_->last_try_error + ")");
+  else if (tel.state == ArmState::disconnected)
+    arm_health_ = fmt::format("disconnected: no heartbeat from the arm controller for {:.1f} s", since(*arm_lost_at_));
+  else if (tel.state == ArmState::fault || tel.state == ArmState::estopped)
+    arm_health_ = fmt::format("{} (fault code {})", to_string(tel.state), tel.fault_code);
+  else
+    arm_health_ = "ok";
 }
 
 void Daemon::publish_status(bool periodic) {
@@ -1061,11 +1082,7 @@ void Daemon::resync_arm() {
   const auto t0 = std::chrono::steady_clock::now();
   // The state and pose of a telemetry sample sent since the link came back, not the last one
   // before the silence (the heartbeat is heard first; a sample follows within a period).
-  ArmTelemetry tel = hw_.arm->telemetry();
-  while (tel.state != ArmState::disconnected && tel.received < t0 && std::chrono::steady_clock::now() - t0 < 2s) {
-    std::this_thread::sleep_for(5ms);
-    tel = hw_.arm->telemetry();
-  }
+  const ArmTelemetry tel = hw_.arm->telemetry_since(t0, 2000ms);
   if (tel.state == ArmState::disconnected || tel.received < t0) {  // silent again: noticed again when it is back
     std::lock_guard lock(mutex_);
     arm_back_ = false;
@@ -1098,7 +1115,7 @@ void Daemon::resync_arm() {
     arm_back_ = false;
     arm_lost_at_.reset();
     if (cleared) arm_estop_by_server_ = false;
-    note_arm_locked(now);  // the Status below says what the arm is now, not the telemetry thread's last look
+    note_arm_locked(now, hw_.arm->transport_error());  // the Status below says what the arm is now, not the telemetry thread's last look
   }
   const Eigen::Vector3d at = tel.T_base_flange.translation();
   log_->warn("arm: the controller is back after {:.1f} s without its heartbeat; resynchronised in {:.0f} ms: found {}, {}; "
@@ -1107,8 +1124,50 @@ void Daemon::resync_arm() {
   publish_status();
 }
 
+bool Daemon::reopen_arm(bool now) {
+  {
+    std::lock_guard lock(mutex_);
+    if (!arm_link_) return true;
+    if (!now && std::chrono::steady_clock::now() < arm_link_->next_try) return false;
+    ++arm_link_->tries;
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  try {
+    hw_.arm->reopen();
+  } catch (const std::exception& e) {
+    std::lock_guard lock(mutex_);
+    arm_link_->last_try_error = e.what();
+    arm_link_->next_try = std::chrono::steady_clock::now() + arm_link_->backoff;
+    arm_link_->backoff = std::min(arm_link_->backoff * 2, kArmReopenMax);
+    note_arm_locked(hw_.arm->telemetry(), hw_.arm->transport_error());
+    return false;
+  }
+  // Status from a sample of the new connection, not the state the failed one left.
+  const ArmTelemetry tel = hw_.arm->telemetry_since(std::chrono::steady_clock::now(), 2000ms);
+  {
+    std::lock_guard lock(mutex_);
+    log_->warn("arm: the link to the controller re-opened {:.1f} s after it failed ({}), on try {} ({:.0f} ms)",
+               std::chrono::duration<double>(std::chrono::steady_clock::now() - arm_link_->since).count(), arm_link_->error,
+               arm_link_->tries, ms_since(t0));
+    arm_link_.reset();
+    note_arm_locked(tel, hw_.arm->transport_error());  // heard again: resync_arm() follows
+  }
+  publish_status();
+  return true;
+}
+
+void Daemon::require_arm_link() {
+  if (reopen_arm(true)) return;
+  std::lock_guard lock(mutex_);
+  throw ArmError(ArmErrorKind::transport,
+                 fmt::format("the link to the arm controller is down since {:.1f} s ({}); re-opening it failed ({})",
+                             std::chrono::duration<double>(std::chrono::steady_clock::now() - arm_link_->since).count(),
+                             arm_link_->error, arm_link_->last_try_error));
+}
+
 void Daemon::move_and_settle(JobContext& ctx, const Pose& T_base_flange, double speed, double f0, double f1) {
   ctx.check_abort();
+  require_arm_link();  // a failed link is tried again now, not at its back-off
   resync_arm();  // the link came back while this job waited: clear what its loss left first
   const Eigen::Vector3d from = hw_.arm->telemetry().T_base_flange.translation();
   const double distance = (T_base_flange.translation() - from).norm();

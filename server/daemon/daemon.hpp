@@ -159,9 +159,16 @@ class Daemon {
   // and nothing else (a collision fault or someone else's e-stop stays for the operator), then
   // says what it found and did (Event, Status). Called while idle and before every move.
   void resync_arm();
-  // arm_health_, arm_lost_at_ and arm_back_ from a look at the arm's telemetry (mutex_ held):
-  // the telemetry thread's every period, and resync_arm's when it is done.
-  void note_arm_locked(const ArmTelemetry& tel);
+  // arm_health_, arm_lost_at_, arm_back_ and a failed transport (arm_link_) from a look at the
+  // arm's telemetry and transport (mutex_ held): the telemetry thread's every period, and
+  // resync_arm's and reopen_arm's when they are done.
+  void note_arm_locked(const ArmTelemetry& tel, const std::string& transport_error);
+  // Worker thread only: re-opens the arm's transport after it failed (read or write error,
+  // peer closed), each try after a back-off (kArmReopenFirst, doubling to kArmReopenMax);
+  // `now` tries at once. True when the link works.
+  bool reopen_arm(bool now = false);
+  // reopen_arm(true), or ArmError `transport` saying the link is down and being re-opened.
+  void require_arm_link();
   void log_retake(JobContext& ctx, bool hdr, double f0, const std::string& why);
   void publish_image(const std::string& command_id, const FrameToArchive& f);
   // The typed sta_Localization sample beside the JSON result (never fails a command).
@@ -234,6 +241,15 @@ class Daemon {
   std::optional<std::chrono::steady_clock::time_point> arm_lost_at_;
   bool arm_back_ = false;
   bool arm_estop_by_server_ = false;
+  // A failed arm transport (the telemetry thread notices it; the worker re-opens it).
+  static constexpr std::chrono::milliseconds kArmReopenFirst{100}, kArmReopenMax{2000};
+  struct ArmLinkFailure {
+    std::chrono::steady_clock::time_point since, next_try;
+    std::chrono::milliseconds backoff = kArmReopenFirst;
+    std::string error, last_try_error;
+    int tries = 0;
+  };
+  std::optional<ArmLinkFailure> arm_link_;
 
   // Live frames go out from their own thread: a slow display throttles the Image writer,
   // never a job. A newer frame replaces one still waiting (the display wants the newest).

@@ -8,9 +8,12 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <optional>
 #include <regex>
 #include <thread>
+
+#include <unistd.h>
 
 namespace sta {
 namespace {
@@ -326,6 +329,48 @@ TEST(CanArm, ControllerGoneIsATransportError) {
   EXPECT_TRUE(test::wait_until([&] { return rig.arm->telemetry().state == ArmState::disconnected; }));
   const auto e = expect_arm_error([&] { rig.arm->move_to(home(), 0.1); }, ArmErrorKind::transport);
   EXPECT_NE(std::string(e.what()).find("peer closed"), std::string::npos) << e.what();
+  EXPECT_NE(rig.arm->transport_error().find("peer closed"), std::string::npos) << rig.arm->transport_error();
+  // A socket pair has no address to open again.
+  const auto r = expect_arm_error([&] { rig.arm->reopen(); }, ArmErrorKind::transport);
+  EXPECT_NE(std::string(r.what()).find("cannot be re-opened"), std::string::npos) << r.what();
+}
+
+// The controller process gone (its connection and listening socket closed): the client says
+// why its link is down; reopen() fails typed while nothing listens, and once a controller
+// listens on the path again it connects anew: telemetry of the new connection, the next move.
+TEST(CanArm, AFailedTransportIsReopenedOnANewConnection) {
+  const std::string path =
+      (std::filesystem::temp_directory_path() / ("sta-canarm-reopen-" + std::to_string(::getpid()) + ".sock")).string();
+  auto listening_sim = [&] {
+    auto sim = std::make_unique<ArmSimulator>(fast_sim());
+    sim->listen(path);
+    sim->start();
+    return sim;
+  };
+  auto sim = listening_sim();
+  CanArm arm(can::SeqPacketTransport::connect(path), options(), [&] { return can::SeqPacketTransport::connect(path); });
+  arm.connect();
+  EXPECT_EQ(arm.transport_error(), "");
+  sim.reset();
+  ASSERT_TRUE(test::wait_until([&] { return !arm.transport_error().empty(); }));
+  EXPECT_NE(arm.transport_error().find("peer closed"), std::string::npos) << arm.transport_error();
+  EXPECT_EQ(arm.telemetry().state, ArmState::disconnected);
+
+  const auto e = expect_arm_error([&] { arm.reopen(); }, ArmErrorKind::transport);
+  EXPECT_NE(std::string(e.what()).find("cannot connect to the arm controller socket"), std::string::npos) << e.what();
+  EXPECT_EQ(arm.transport_error(), std::string(e.what()).substr(std::string("transport: ").size()));
+
+  sim = listening_sim();
+  arm.reopen();
+  EXPECT_EQ(arm.transport_error(), "");
+  const auto t0 = std::chrono::steady_clock::now();
+  const ArmTelemetry tel = arm.telemetry_since(t0, test::kGenerous);
+  EXPECT_GE(tel.received, t0);
+  EXPECT_EQ(tel.state, ArmState::idle);
+  const Pose target = offset(home(), {0.03, 0.0, 0.0});
+  arm.move_to(target, 0.2);
+  EXPECT_EQ(arm.wait_until_settled(test::kGenerous).state, ArmState::idle);
+  EXPECT_EQ(sim->status().moves_accepted, 1u);
 }
 
 }  // namespace

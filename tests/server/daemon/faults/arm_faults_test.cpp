@@ -19,21 +19,30 @@ std::string flange_at(double x, double y, double z) {
   return fmt::format("[[0,0,1,{}],[-1,0,0,{}],[0,-1,0,{}],[0,0,0,1]]", x, y, z);
 }
 
-// `sta arm-sim --socket DIR/arm.sock --fault SPEC`, and a server whose arm is that process.
+// `sta arm-sim --socket DIR/arm.sock --fault SPEC` (no fault when empty), and a server whose
+// arm is that process.
 struct FaultyArm {
   Server server;
   std::string socket;
   std::unique_ptr<Process> sim;
+  int sims_started = 0;
 
   FaultyArm(const std::string& name, int domain, const std::string& fault) : server(name, domain) {
     socket = (server.dir / "arm.sock").string();
-    sim = std::make_unique<Process>(std::vector<std::string>{"arm-sim", "--socket", socket, "--fault", fault},
-                                    (server.dir / "arm-sim.out").string(), (server.dir / "arm-sim.err").string());
-    EXPECT_TRUE(wait_until([&] { return sim->out().find("listening") != std::string::npos; })) << sim->err();
+    start_sim(fault);
     server.edit_config("backend: sim( +# sim \\| sim:<socket path>)", "backend: sim:" + socket + "$1");
     server.start();
     const auto ping = console(server, {"send", "ping"});
     EXPECT_EQ(ping.code, 0) << ping.out << ping.err << server.log();
+  }
+  // A simulator process on the socket (again, after one was killed); returns once it listens.
+  void start_sim(const std::string& fault = "") {
+    std::vector<std::string> argv{"arm-sim", "--socket", socket};
+    if (!fault.empty()) argv.insert(argv.end(), {"--fault", fault});
+    const std::string k = sims_started++ ? std::to_string(sims_started) : "";  // arm-sim.out, arm-sim2.out, ...
+    sim = std::make_unique<Process>(argv, (server.dir / ("arm-sim" + k + ".out")).string(),
+                                    (server.dir / ("arm-sim" + k + ".err")).string());
+    EXPECT_TRUE(wait_until([&] { return sim->out().find("listening") != std::string::npos; })) << sim->err();
   }
   // Stops the simulator and returns its last line: the state and pose it ended in.
   std::string stop_sim() {
@@ -245,6 +254,67 @@ TEST(ArmFaults, TheArmLinkBackAfterAHeartbeatLossIsResynchronisedAndTheNextMoveR
               Process::slurp("/proc/loadavg").substr(0, 14).c_str(), silent_s, resync_s * 1e3, server_ms, telemetry_s * 1e3,
               status_s, move_s);
   RecordProperty("resync_ms", static_cast<int>(resync_s * 1e3));
+}
+
+// The arm's transport itself dies: the controller process is killed, so the server's socket
+// reads "peer closed" (a SocketCAN interface going down reads and writes errors the same way).
+// Unlike a silent controller on a working link, nothing will be heard on it again: the server
+// reports it (Event, Status arm_health), serves on (ping; a move fails typed `transport`
+// at once instead of timing out), re-opens the link with back-off, and once a controller
+// listens again is back on its own: Status ok, the next move runs.
+TEST(ArmFaults, ADeadArmTransportIsReportedServedAroundAndReopenedWithBackOff) {
+  FaultyArm rig("arm-deadlink", 199, "");
+  rig.sim->signal(SIGKILL);
+  EXPECT_EQ(rig.sim->wait(20s), -SIGKILL);
+  const auto killed = Clock::now();
+  ASSERT_TRUE(wait_until([&] { return rig.server.log().find("arm: the link to the controller failed: ") != std::string::npos; },
+                         kGenerous, 1ms))
+      << rig.server.log();
+  const double detect_ms = seconds_since(killed) * 1e3;
+  EXPECT_NE(rig.server.log().find("peer closed the connection"), std::string::npos) << rig.server.log();
+
+  // It serves on: answers, and a move is refused as what it is, without a timeout.
+  EXPECT_EQ(console(rig.server, {"send", "ping"}).code, 0) << rig.server.log();
+  const auto t_move = Clock::now();
+  const auto refused = console(rig.server, {"send", "move", "--T_base_flange", flange_at(0.4, 0.05, 0.3)});
+  const double refused_s = seconds_since(t_move);
+  ASSERT_EQ(refused.code, 1) << refused.out << refused.err << rig.server.log();
+  const std::string error = refused.j.value("error", "");
+  EXPECT_EQ(error.rfind("transport: the link to the arm controller is down since ", 0), 0u) << error;
+  EXPECT_NE(error.find("cannot connect to the arm controller socket"), std::string::npos) << error;
+
+  // Status says so, and the tries go on with back-off (100 ms doubling to 2 s): at least 5
+  // tries, the later ones spaced further apart.
+  json down;
+  ASSERT_TRUE(wait_until([&] {
+    down = console(rig.server, {"status"}).j;
+    std::smatch m;
+    const std::string health = down.is_object() ? down.value("arm_health", "") : "";
+    return std::regex_search(health, m, std::regex("([0-9]+) tries so far")) && std::stoi(m[1].str()) >= 5;
+  })) << down.dump();
+  EXPECT_EQ(down.value("arm_state", ""), "disconnected") << down.dump();
+  EXPECT_EQ(down.value("arm_health", "").rfind("disconnected: the link to the arm controller failed ", 0), 0u) << down.dump();
+  const double tries_s = seconds_since(killed);
+
+  rig.start_sim();
+  const auto listening = Clock::now();
+  ASSERT_TRUE(wait_until([&] { return rig.server.log().find("arm: the link to the controller re-opened ") != std::string::npos; },
+                         kGenerous, 1ms))
+      << rig.server.log();
+  const double reopen_s = seconds_since(listening);
+  const double tries = number_in(rig.server.log(), "re-opened [0-9.]+ s after it failed \\([^)]*\\), on try ([0-9]+)");
+  const json back = wait_for_status(rig.server, "idle", "idle");
+  EXPECT_EQ(back.value("arm_health", ""), "ok") << back.dump();
+  const auto next = console(rig.server, {"send", "move", "--T_base_flange", flange_at(0.4, 0.05, 0.32)});
+  EXPECT_EQ(next.code, 0) << next.out << next.err << rig.server.log();
+  expect_server_up_and_abort_passes(rig.server);
+  EXPECT_NE(rig.stop_sim().find("1 moves accepted"), std::string::npos);
+  std::printf("FIGURE arm transport dead (/proc/loadavg %s): the controller killed, the server reported the failed link "
+              "%.0f ms after; a move while it was down failed typed in %.2f s (console round trip); >= 5 re-open tries in "
+              "%.1f s; a controller listening again was re-opened %.0f ms later (on try %.0f, back-off 100 ms doubling to 2 s); "
+              "the next move ran\n",
+              Process::slurp("/proc/loadavg").substr(0, 14).c_str(), detect_ms, refused_s, tries_s, reopen_s * 1e3, tries);
+  RecordProperty("reopen_ms", static_cast<int>(reopen_s * 1e3));
 }
 
 }  // namespace
