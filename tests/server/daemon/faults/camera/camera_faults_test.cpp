@@ -260,6 +260,17 @@ struct ExposureFaultBench {
   }
 };
 
+// An acquire_hdr (the console waits up to 150 s) and its time, from the console's start to its answer.
+struct TimedAcquire {
+  ConsoleRun run;
+  double seconds;
+};
+TimedAcquire timed_acquire(AravisBench& bench) {
+  const auto t0 = std::chrono::steady_clock::now();
+  ConsoleRun run = acquire_hdr(bench, 150);
+  return {std::move(run), seconds_since(t0)};
+}
+
 // The camera acknowledges an exposure (ExposureTime reads back the new value) but the sensor
 // keeps the old one: the frames' own information (sim-gige --frame-info) disagrees with the
 // exposure the camera accepted, every retake of the frame says so, and the bracket fails
@@ -270,9 +281,7 @@ TEST(CameraFaults, AnExposureTheCameraDidNotApplyIsCaughtFromTheFrameAndRetakenO
   const auto t_test = std::chrono::steady_clock::now();
   ExposureFaultBench rig("camfault-exposure", 187, "--miss-exposure-after");
   AravisBench& bench = rig.bench;
-  const auto t_cmd = std::chrono::steady_clock::now();
-  const ConsoleRun ok = acquire_hdr(bench, 150);
-  const double command_s = seconds_since(t_cmd);
+  const auto [ok, command_s] = timed_acquire(bench);
   ASSERT_EQ(ok.j.value("outcome", ""), "succeeded") << ok.out << bench.logs();
   EXPECT_EQ(ok.j["result"].value("camera_retries", -1), 1);
   const std::string log = bench.egsed_log();
@@ -301,9 +310,7 @@ TEST(CameraFaults, AnExposureStuckForGoodFailsTypedAfterOneRetakeArchivesNothing
   const auto t_test = std::chrono::steady_clock::now();
   ExposureFaultBench rig("camfault-stuck", 197, "--stuck-exposure-after");
   AravisBench& bench = rig.bench;
-  const auto t_cmd = std::chrono::steady_clock::now();
-  const ConsoleRun failed = acquire_hdr(bench, 150);
-  const double command_s = seconds_since(t_cmd);
+  const auto [failed, command_s] = timed_acquire(bench);
   ASSERT_EQ(failed.j.value("outcome", ""), "failed") << failed.out << bench.logs();
   const std::string error = failed.j.value("error", "");
   EXPECT_EQ(error.rfind("exposure not applied: ", 0), 0u) << error;
@@ -321,9 +328,7 @@ TEST(CameraFaults, AnExposureStuckForGoodFailsTypedAfterOneRetakeArchivesNothing
 
   bench.gige().signal(SIGUSR1);
   ASSERT_TRUE(wait_until([&] { return bench.gige().out().find("faults cleared") != std::string::npos; })) << bench.logs();
-  const auto t_fixed = std::chrono::steady_clock::now();
-  const ConsoleRun ok = acquire_hdr(bench, 150);
-  const double fixed_to_archived_s = seconds_since(t_fixed);
+  const auto [ok, fixed_to_archived_s] = timed_acquire(bench);
   ASSERT_EQ(ok.j.value("outcome", ""), "succeeded") << ok.out << bench.logs();
   EXPECT_EQ(ok.j["result"].value("camera_retries", -1), 0);
   expect_archive_holds(bench.archive(), {folder_of(ok.j)});
