@@ -7,7 +7,11 @@
 //  (c) Image topic throughput of 2448x2048 Mono16 samples between two processes on the
 //      loopback configuration, against ddsperf in the same run, same configuration and size.
 // The server runs as a separate process (sta egsed) on a copy of the simulation config.
+// --role R --pki DIR --dds-config SECURE.xml measures (a) and (b) with DDS Security on: the
+// server holds the PKI's `server` identity (dds.security: required), the console R's, and
+// commands in R's partition (docs/protocol.md, "Security"); (c) is skipped.
 #include "protocol/dds/messages.hpp"
+#include "protocol/dds/roles.hpp"
 #include "server/bench/bench_clock.hpp"
 #include "server/console/client.hpp"
 #include "server/tools.hpp"
@@ -25,11 +29,13 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <mutex>
 #include <numeric>
+#include <optional>
 #include <regex>
 #include <sstream>
 #include <thread>
@@ -129,7 +135,9 @@ Stats stats(std::vector<double> v) {
 json to_json(const Stats& s) { return {{"n", s.n}, {"mean", s.mean}, {"p50", s.p50}, {"p95", s.p95}, {"max", s.max}}; }
 
 // The shipped simulation config with absolute paths, this run's archive, domain and heartbeat.
-fs::path write_server_config(const fs::path& shipped, const fs::path& dir, int domain, double heartbeat_s, double sim_scale) {
+// secure_dds: empty, or the Cyclone file with DDS Security the server must run on.
+fs::path write_server_config(const fs::path& shipped, const fs::path& dir, int domain, double heartbeat_s, double sim_scale,
+                             const std::string& secure_dds = "") {
   std::string y = slurp(shipped);
   if (y.empty()) throw std::runtime_error("cannot read the server configuration '" + shipped.string() + "'");
   const std::string base = fs::absolute(shipped).parent_path().string() + "/";
@@ -138,6 +146,13 @@ fs::path write_server_config(const fs::path& shipped, const fs::path& dir, int d
   y = std::regex_replace(y, std::regex(R"((\n\s+domain:)[^\n]*)"), "$1 " + std::to_string(domain));
   y = std::regex_replace(y, std::regex(R"(heartbeat_s:[^\n]*)"), fmt::format("heartbeat_s: {}", heartbeat_s));
   y = std::regex_replace(y, std::regex(R"(sim_scale:[^\n#]*)"), fmt::format("sim_scale: {} ", sim_scale));
+  if (!secure_dds.empty()) {
+    const std::string before = y;
+    y = std::regex_replace(y, std::regex(R"((\ndds:\n(?:  [^\n]*\n)*?)  config:[^\n]*)"),
+                           "$1  config: " + fs::absolute(secure_dds).string() + "\n  security: required",
+                           std::regex_constants::format_first_only);
+    if (y == before) throw std::runtime_error("'" + shipped.string() + "' has no dds.config to put the secure one in");
+  }
   const fs::path out = dir / "egsed.yaml";
   std::ofstream(out) << y;
   return out;
@@ -405,7 +420,7 @@ const std::map<std::string, std::string> kImageLabels = {
 
 int bench_daemon_tool_main(int argc, char** argv) {
   CLI::App app{"sta-egsed speed from a console: localization latency split, heartbeat jitter, Image throughput vs ddsperf"};
-  std::string config = STA_DEFAULT_SERVER_CONFIG, dds_config = STA_DEFAULT_DDS_CONFIG, ddsperf = "ddsperf";
+  std::string config = STA_DEFAULT_SERVER_CONFIG, dds_config = STA_DEFAULT_DDS_CONFIG, ddsperf = "ddsperf", role_text, pki;
   int domain = 97, repeats = 5, width = 2448, height = 2048, image_reps = 3;
   double heartbeat_s = 0.2, idle_s = 6.0, warmup_s = 2.0, window_s = 8.0, sim_scale = 1.0;
   bool as_json = false, image_sink_mode = false, sink_keep_all = false, skip_latency = false, skip_images = false;
@@ -427,11 +442,36 @@ int bench_daemon_tool_main(int argc, char** argv) {
   app.add_flag("--skip-latency", skip_latency, "only the Image throughput");
   app.add_flag("--skip-images", skip_images, "only latency and jitter");
   app.add_flag("--json", as_json, "one JSON object on stdout");
+  app.add_option("--role", role_text,
+                 "operator | sequencer: (a) and (b) with DDS Security on, the console holding this role's identity "
+                 "(needs --pki and a secure --dds-config; skips (c))");
+  app.add_option("--pki", pki, "with --role: the folder scripts/dds-security.sh made (STA_DDS_SECURITY_DIR)");
   app.add_flag("--image-sink", image_sink_mode)->group("");  // the receiving process of (c)
   app.add_flag("--sink-keep-all", sink_keep_all)->group("");
   CLI11_PARSE(app, argc, argv);
 
   if (image_sink_mode) return image_sink(static_cast<uint32_t>(domain), dds_config, warmup_s, window_s, sink_keep_all);
+
+  std::optional<dds::Role> role;
+  if (!role_text.empty() || !pki.empty()) {
+    const auto usage = [](const std::string& why) {
+      fmt::print(stderr, "sta bench-daemon: {}\n", why);
+      return 2;
+    };
+    role = dds::parse_role(role_text);
+    if (!role || *role == dds::Role::development)
+      return usage("--role: expected operator or sequencer, got '" + role_text + "'");
+    if (*role == dds::Role::observer) return usage("--role observer: an observer may not command, so it has no command latency");
+    if (pki.empty() || !fs::exists(fs::path(pki) / "ca" / "ca.pem") || !fs::exists(fs::path(pki) / role_text / "cert.pem") ||
+        !fs::exists(fs::path(pki) / "server" / "cert.pem"))
+      return usage("--pki: expected the folder scripts/dds-security.sh made (ca/, server/, " + role_text + "/), got '" + pki + "'");
+    if (!dds::config_enables_security(slurp(dds_config)))
+      return usage("--role: --dds-config '" + dds_config + "' has no DDS Security (use config/dds/loopback-secure.xml)");
+    skip_images = true;  // ddsperf has no identity of its own here
+    // Cyclone reads the identity from the environment when a process opens the domain: the
+    // server child is forked with `server`, this process's console then opens it as the role.
+    setenv("STA_DDS_SECURITY_DIR", fs::absolute(pki).c_str(), 1);
+  }
 
   char tmpl[] = "/tmp/sta-bench-daemon-XXXXXX";
   if (mkdtemp(tmpl) == nullptr) {
@@ -442,9 +482,12 @@ int bench_daemon_tool_main(int argc, char** argv) {
   json out = {{"load_average_start", load_average()}, {"scratch", dir.string()}};
   try {
     if (!skip_latency) {
-      const auto server_cfg = write_server_config(config, dir, domain, heartbeat_s, sim_scale);
+      const auto server_cfg = write_server_config(config, dir, domain, heartbeat_s, sim_scale, role ? dds_config : "");
+      if (role) setenv("STA_DDS_IDENTITY", "server", 1);
       Child server({self_exe(), "egsed", "--config", server_cfg.string()}, dir / "egsed.out", dir / "egsed.err");
-      console::Client client(static_cast<uint32_t>(domain), dds_config);
+      if (role) setenv("STA_DDS_IDENTITY", role_text.c_str(), 1);
+      console::Client client(static_cast<uint32_t>(domain), dds_config, "", role);
+      out["dds_security"] = role ? "on: the console holds the " + role_text + " identity" : "off";
       HeartbeatProbe probe(client.participant());
       if (!client.wait_for_server(90s)) throw std::runtime_error("no server within 90 s: " + slurp(dir / "egsed.err"));
       auto run = [&](const std::string& kind, const json& params, std::chrono::seconds timeout) {
@@ -566,8 +609,8 @@ int bench_daemon_tool_main(int argc, char** argv) {
     fmt::print("{}\n", out.dump());
     return 0;
   }
-  fmt::print("sta bench-daemon (load average {} -> {})\n", out["load_average_start"].get<std::string>(),
-             out["load_average_end"].get<std::string>());
+  fmt::print("sta bench-daemon (load average {} -> {}; DDS Security {})\n", out["load_average_start"].get<std::string>(),
+             out["load_average_end"].get<std::string>(), out.value("dds_security", "off"));
   if (out.contains("latency_ms")) {
     fmt::print("\n(a) localize at the close viewpoint, simulated camera x{}: command to result [ms], {} runs\n",
                out["sim_scale"].get<double>(), repeats);
