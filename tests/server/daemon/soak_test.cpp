@@ -4,7 +4,9 @@
 // read from /proc at every tenth of the run. After a warm-up tenth (allocator pools, DDS
 // buffers, the flat-field PNG cache) they must stay flat: within a tolerance far below what a
 // leak per command or per capture would add over the run. STA_SOAK_COMMANDS sets the length
-// (default 2000; the benchmark variant: 20000 or more).
+// (default 2000; the benchmark variant: 20000 or more), STA_SOAK_LOCALIZE_EVERY the period of
+// a console's localizations (default 100; 10 fills the Localization writer's keep-last 256
+// history within 2600 commands, so that the live heap's plateau is reached early).
 #include "tests/server/daemon/egsed_server.hpp"
 #include "tests/server/daemon/load_support.hpp"
 #include "tests/support/wait.hpp"
@@ -26,10 +28,17 @@ int soak_commands() {
   return n >= 100 ? n : 2000;
 }
 
+int localize_every() {
+  const char* e = std::getenv("STA_SOAK_LOCALIZE_EVERY");
+  const int n = e ? std::atoi(e) : 100;
+  return n >= 2 ? n : 100;
+}
+
 // Per 20 commands of a console: 10 ping, 2 get_status, 2 set_exposure, 3 acquire (archived),
 // 1 refused set_exposure (out of range), 2 ping; every 100th a localization (archived).
 Step soak_step(int c, int k) {
-  if (k % 100 == 50) return {"localize", {{"target", "bit_carousel"}}};
+  static const int every = localize_every();
+  if (k % every == every / 2) return {"localize", {{"target", "bit_carousel"}}};
   switch ((k + c) % 20) {
     case 9: case 10: return {"get_status"};
     case 11: case 12: return {"set_exposure", {{"exposure_us", 1000 + 100 * ((k + c) % 13)}}};
