@@ -112,7 +112,10 @@ std::optional<CommandRequest> parse_command_request(std::string_view body, Reque
   return r;
 }
 
-namespace {
+// A named namespace, not an anonymous one: WebConsole::Impl holds these types, and a member
+// of an anonymous-namespace type is an error (-Wsubobject-linkage) once this file is compiled
+// inside a unity batch.
+namespace detail {
 
 // The commands this web console sent, newest kept, each with its state as it goes.
 class CommandLog {
@@ -303,7 +306,9 @@ std::string sse(const std::string& run, const JournalEntry& e) {
   return fmt::format("id: {}.{}\nevent: {}\ndata: {}\n\n", run, e.id, e.type, e.data);
 }
 
-}  // namespace
+}  // namespace detail
+
+using namespace detail;
 
 struct WebConsole::Impl {
   Options options;
