@@ -9,13 +9,8 @@
 #   --viewpoints renders only those (their seeds stay the same); --resume adds the captures
 #   missing from an existing OUT. Then: sta eval OUT -j 2
 set -euo pipefail
-root=$(cd "$(dirname "$0")/.." && pwd)
-sta=${STA_BINARY:-$root/build/server/sta}
-if [ $# -lt 1 ] || [ "${1:0:1}" = - ]; then
-  sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//' >&2
-  exit 2
-fi
-out=$1
+. "$(dirname "$0")/lib/dataset-args.sh"
+parse_out_arg 2,11p "$@"
 shift
 n=30
 first=10

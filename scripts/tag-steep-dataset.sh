@@ -12,13 +12,8 @@
 # OUT gets two sta-dataset/1 folders: os_lid_steep and workbench_steep. Expects a built tree
 # (scripts/build.sh); STA_BINARY names another sta. An OUT that exists already is refused.
 set -euo pipefail
-root=$(cd "$(dirname "$0")/.." && pwd)
-sta=${STA_BINARY:-$root/build/server/sta}
-if [ $# -lt 1 ] || [ "${1:0:1}" = - ]; then
-  sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//' >&2
-  exit 2
-fi
-out=$1
+. "$(dirname "$0")/lib/dataset-args.sh"
+parse_out_arg 2,13p "$@"
 shift
 jobs=$(nproc) suns=10 seed=1 tmin=45 tmax=70 extra=()
 while [ $# -gt 0 ]; do

@@ -1,4 +1,4 @@
-# Sourced by scripts/os-dataset.sh and scripts/tag-dataset.sh: their shared command line
+# Sourced by the dataset scripts. parse_dataset_args: os-dataset.sh and tag-dataset.sh, their shared command line
 #   DEV_DIR HELDOUT_DIR [-j JOBS] [--suns N] [--held-out-seed N] [own options] [sta-sim dataset options]
 # parse_dataset_args NAME USAGE_LINES "$@" sets root, sta, dev, held, jobs, suns, held_seed and
 # extra (what is left for sta-sim dataset). A script's own options: define own_option, which
@@ -35,4 +35,19 @@ parse_dataset_args() {
   for d in "$dev" "$held"; do
     if [ -e "$d" ]; then echo "$name: $d exists; not overwriting it" >&2; exit 2; fi
   done
+}
+
+# parse_out_arg USAGE_LINES "$@", for the scripts that render one OUT folder
+# (os-lowsun.sh, tag-steep-dataset.sh): sets root, sta and out (the first word), or prints the
+# usage (lines USAGE_LINES of the calling script) and exits 2. The caller then shifts 1.
+parse_out_arg() {
+  local usage_lines=$1
+  shift
+  root=$(cd "$(dirname "$0")/.." && pwd)
+  sta=${STA_BINARY:-$root/build/server/sta}
+  if [ $# -lt 1 ] || [ "${1:0:1}" = - ]; then
+    sed -n "$usage_lines" "$0" | sed 's/^# \{0,1\}//' >&2
+    exit 2
+  fi
+  out=$1
 }
