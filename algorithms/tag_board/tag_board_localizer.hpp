@@ -51,7 +51,10 @@ struct TagDetection {
   // error lies mostly across the edges, less along them; zero when not refined (isotropic
   // corner_sigma_px). The pose weighs each corner by it (the correlation between corners that
   // share an edge is not carried).
-  std::array<Eigen::Matrix2d, 4> corner_covariance_px{};
+  // Zeroed by hand: Eigen's default constructor leaves a matrix uninitialised even under {},
+  // and a garbage block read as "refined" made the pose throw now and then.
+  std::array<Eigen::Matrix2d, 4> corner_covariance_px{Eigen::Matrix2d::Zero(), Eigen::Matrix2d::Zero(),
+                                                   Eigen::Matrix2d::Zero(), Eigen::Matrix2d::Zero()};
   bool refined = false;                     // corners from the radiance edge fit (else libapriltag's)
   std::string refine_failure;               // why the edge fit was not used (empty when refined or not tried)
   int tag_index = -1;                       // index into TagBoardModel::tags; -1 when not used

@@ -9,6 +9,8 @@
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
+#include <cstring>
+#include <new>
 
 namespace sta {
 namespace {
@@ -440,6 +442,16 @@ TEST(TagBoardLocalize, BadInputIsFailedWithTheReason) {
   EXPECT_NE(run(tm, rad, {}, bad).error.find("tag 1 has a non-positive size"), std::string::npos);
   EXPECT_EQ(run(tm, rad, {}, m).status, "failed");
   EXPECT_THROW(tag_board::detect_tags(cv::Mat(), rad, {}, cam, m, T, DetectorOptions{}), std::invalid_argument);
+}
+
+// A detection not refined must read as such: its covariances exactly zero, whatever memory it
+// was built in (an uninitialised block was once taken for a fitted covariance).
+TEST(TagBoardDetect, ANewDetectionHasZeroCornerCovariances) {
+  alignas(tag_board::TagDetection) unsigned char buf[sizeof(tag_board::TagDetection)];
+  std::memset(buf, 0xA5, sizeof buf);
+  auto* d = new (buf) tag_board::TagDetection;
+  for (const auto& c : d->corner_covariance_px) EXPECT_TRUE(c.isZero(0.0)) << c;
+  d->~TagDetection();
 }
 
 TEST(TagBoardDetect, DecimationFollowsTheExpectedTagSize) {
