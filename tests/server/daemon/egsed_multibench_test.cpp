@@ -119,9 +119,10 @@ TEST(EgsedMultiBench, ServersOnOneDomainAcrossHostsSurviveALinkCutWithNothingLos
   ASSERT_EQ(from("console-1", "bench-1", {"send", "move", "--target", "bit_carousel", "--viewpoint", "far"}).code, 0) << b1.log();
   const auto before = from("console-1", "bench-1", {"status"}).j;
 
-  // A short cut (2-3.5 s: within the participants' 10 s lease and the console's 5 missed
-  // heartbeats) while a console waits on a move of bench-1 (0.4 m at 0.2 m/s), the result
-  // written while the cable is out: reliable delivery repairs it, the console gets it.
+  // A short cut (2-2.5 s: within the participants' 10 s lease and the console's 5 missed
+  // heartbeats, with room for a loaded machine's late ones) while a console waits on a move of
+  // bench-1 (0.4 m at 0.2 m/s), the result written while the cable is out: reliable delivery
+  // repairs it, the console gets it.
   Process waiting({"console", "--json", "--domain", std::to_string(kDomain), "--dds-config", xml.string(), "--server",
                    "egsed-bench-1", "send", "move", "--target", "bit_carousel", "--viewpoint", "intermediate", "--timeout",
                    "120", "--id", "mb:short"},
@@ -130,7 +131,7 @@ TEST(EgsedMultiBench, ServersOnOneDomainAcrossHostsSurviveALinkCutWithNothingLos
   ASSERT_TRUE(lan.cut("bench-1"));
   const auto short_at = std::chrono::steady_clock::now();
   const bool short_done_before = b1.log().find("command mb:short (move) succeeded") != std::string::npos;
-  wait_until([&] { return b1.log().find("command mb:short (move) succeeded") != std::string::npos; }, 3500ms, 50ms);
+  wait_until([&] { return b1.log().find("command mb:short (move) succeeded") != std::string::npos; }, 2500ms, 50ms);
   while (std::chrono::steady_clock::now() - short_at < 2s) observe_for(50ms);  // the cable stays out at least this long
   const bool short_done_during = !short_done_before && b1.log().find("command mb:short (move) succeeded") != std::string::npos;
   ASSERT_TRUE(lan.restore("bench-1"));
