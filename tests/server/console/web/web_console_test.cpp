@@ -3,6 +3,7 @@
 // request checks, token mode, and under DDS Security an observer's web console. Run in a
 // private network namespace (DDS on fixed domains): docs/consoles.md, "The web console".
 #include "server/console/web/web_console.hpp"
+#include "tests/server/console/web/web_process.hpp"
 #include "tests/server/daemon/egsed_server.hpp"
 #include "tests/support/wait.hpp"
 
@@ -16,52 +17,6 @@
 
 namespace sta::test {
 namespace {
-
-// A web console process on a free loopback port (it prints the URL once bound).
-struct Web {
-  std::unique_ptr<Process> proc;
-  int port = 0;
-  Web(const fs::path& dir, const std::string& name, int domain, std::vector<std::string> args = {}) {
-    std::vector<std::string> argv = {"console-web", "--listen", "127.0.0.1:0", "--domain", std::to_string(domain), "--wait-server", "60"};
-    argv.insert(argv.end(), args.begin(), args.end());
-    proc = std::make_unique<Process>(argv, (dir / (name + ".out")).string(), (dir / (name + ".err")).string());
-    const std::regex url("listening on http://127\\.0\\.0\\.1:([0-9]+)/");
-    std::smatch m;
-    std::string out;
-    EXPECT_TRUE(wait_until([&] { return std::regex_search(out = proc->out(), m, url); })) << proc->err();
-    if (!m.empty()) port = std::stoi(m[1]);
-  }
-  ~Web() {
-    if (proc->running()) {
-      proc->signal(SIGTERM);
-      EXPECT_EQ(proc->wait(30s), 0) << "the web console did not stop cleanly: " << proc->err();
-    }
-  }
-  // The console has heard the server's Status (a command may name it from then on): it.
-  json wait_for_server(const std::string& id) const {
-    json status;
-    EXPECT_TRUE(wait_until([&] {
-      const auto r = client().Get("/api/state");
-      const auto j = r ? json::parse(r->body, nullptr, false) : json();
-      if (j.is_object() && j["servers"].contains(id)) status = j["servers"][id]["status"];
-      return status.is_object();
-    })) << proc->err();
-    return status;
-  }
-  [[nodiscard]] httplib::Client client() const {
-    httplib::Client c("127.0.0.1", port);
-    c.set_read_timeout(120s);
-    return c;
-  }
-  // POST /api/commands[?wait=60]: the status and the body.
-  std::pair<int, json> post(const std::string& body, bool wait = true, const httplib::Headers& headers = {},
-                            const std::string& type = "application/json") const {
-    auto c = client();
-    const auto r = c.Post(wait ? "/api/commands?wait=60" : "/api/commands", headers, body, type.c_str());
-    if (!r) return {-1, json()};
-    return {r->status, json::parse(r->body, nullptr, false)};
-  }
-};
 
 // The event stream, read on a thread into one string.
 struct Stream {
@@ -294,6 +249,92 @@ TEST(WebConsole, TokenModeRefusesARequestWithoutTheToken) {
   std::ofstream(open_token) << "s3cret-bench-token-0123456789\n";
   ::chmod(open_token.c_str(), 0644);
   refused({"--token-file", open_token.string()}, "others may read it");
+}
+
+// GET /api/stream as far as its status: a refused one's JSON body, or the first chunk of a
+// stream that was served (the read then stops).
+std::pair<int, std::string> open_stream(const Web& web) {
+  int status = 0;
+  std::string body;
+  auto c = web.client();
+  c.Get("/api/stream", {}, [&](const httplib::Response& r) { status = r.status; return true; },
+        [&](const char* data, size_t n) {
+          body.append(data, n);
+          return status != 200;
+        });
+  return {status, body};
+}
+
+// At most 8 event streams at once (each holds an HTTP thread): the 9th is 503, naming why; a
+// stream that closes makes room again.
+TEST(WebConsole, ANinthEventStreamIs503) {
+  const fs::path dir = scratch_dir("web-streams");
+  Web web(dir, "web", 178);  // no server needed: a stream opens with the snapshot regardless
+  std::vector<std::unique_ptr<Stream>> streams;
+  for (int i = 0; i < 8; ++i) streams.push_back(std::make_unique<Stream>(web));
+  for (auto& s : streams) ASSERT_TRUE(wait_until([&] { return s->has("event: snapshot"); })) << s->tail() << web.proc->err();
+  const auto [code, body] = open_stream(web);
+  EXPECT_EQ(code, 503) << body;
+  const auto j = json::parse(body, nullptr, false);
+  EXPECT_NE(j.value("error", "").find("8 event streams are open already"), std::string::npos) << body;
+  // The page's own requests are not streams: still served.
+  EXPECT_EQ(web.client().Get("/api/state")->status, 200);
+  streams.pop_back();  // its read ends at the next keep-alive; the console sees it gone at the one after
+  std::pair<int, std::string> again;
+  EXPECT_TRUE(wait_until([&] { return (again = open_stream(web)).first == 200; })) << again.first << " " << again.second;
+  EXPECT_NE(again.second.find("event: snapshot"), std::string::npos) << again.second;
+  for (auto& s : streams) s->stop.store(true);  // all end at their next keep-alive, not one after another
+}
+
+// At most 64 commands per server wait for their answers at once: the server stopped (SIGSTOP,
+// so nothing is acknowledged and each waits out its lifespan, 30 s), the 65th is 429 naming
+// the server, and nothing of it is sent. Once the server runs again, they are all answered and
+// the server takes commands again.
+TEST(WebConsole, A65thCommandWaitingForItsServerIs429) {
+  Server s("web-busy", 170);
+  s.start();
+  Web web(s.dir, "web", s.domain);
+  web.wait_for_server("egsed-web-busy");
+  ASSERT_EQ(web.post(R"({"kind": "ping"})").first, 200);  // the lane to it is up and matched
+  s.proc->signal(SIGSTOP);
+  for (int i = 0; i < 64; ++i) {
+    const auto [code, j] = web.post(R"({"kind": "ping"})", false);
+    ASSERT_EQ(code, 202) << i << ": " << j.dump();
+  }
+  const auto [code, j] = web.post(R"({"kind": "ping"})", false);
+  s.proc->signal(SIGCONT);
+  EXPECT_EQ(code, 429) << j.dump();
+  EXPECT_EQ(j.value("field", ""), "server_id") << j.dump();
+  EXPECT_NE(j.value("error", "").find("64 commands to egsed-web-busy are already waiting for their answers"), std::string::npos)
+      << j.dump();
+  json list;
+  EXPECT_TRUE(wait_until([&] {
+    list = json::parse(web.client().Get("/api/commands")->body, nullptr, false);
+    return list.is_array() && std::all_of(list.begin(), list.end(), [](const json& c) { return c.value("state", "") == "succeeded"; });
+  })) << list.dump();
+  EXPECT_EQ(list.size(), 65u) << "the refused command was recorded";
+  EXPECT_EQ(web.post(R"({"kind": "ping"})").first, 200);
+}
+
+// A command to a server heard on the domain whose command reader has not matched this
+// console's lane within --wait-server is 503 naming the server (stopped here: it cannot answer
+// discovery), and nothing is recorded; once it runs again, the lane matches and commands go.
+TEST(WebConsole, ACommandToAServerNotMatchedInTimeIs503) {
+  Server s("web-nomatch", 179);
+  s.start();
+  Web web(s.dir, "web", s.domain, {}, 2.0);
+  web.wait_for_server("egsed-web-nomatch");
+  s.proc->signal(SIGSTOP);
+  const auto [code, j] = web.post(R"({"kind": "ping"})");
+  s.proc->signal(SIGCONT);
+  EXPECT_EQ(code, 503) << j.dump();
+  EXPECT_EQ(j.value("field", ""), "server_id") << j.dump();
+  EXPECT_NE(j.value("error", "").find("server egsed-web-nomatch: its command reader has not matched this console within 2 s"),
+            std::string::npos)
+      << j.dump();
+  EXPECT_EQ(json::parse(web.client().Get("/api/commands")->body).size(), 0u) << "a refused command was recorded as sent";
+  std::pair<int, json> ping;
+  EXPECT_TRUE(wait_until([&] { return (ping = web.post(R"({"kind": "ping"})")).first == 200; })) << ping.second.dump();
 }
 
 // Constant-time compare and the listen parser, without a process.
