@@ -190,7 +190,7 @@ std::string Client::send(const std::string& kind, const nlohmann::json& params, 
   c.sent_ns = dds::now_ns();
   c.server_id = server_id_;
   if (const auto why = cannot_command()) throw std::runtime_error("sta-console: " + *why);
-  track(c.command_id) = Tracked{c.sent_ns, {}, {}};  // a new send: earlier answers to the id are not its
+  track(c.command_id) = Tracked{c.sent_ns, std::chrono::steady_clock::now(), {}, {}};  // a new send: earlier answers to the id are not its
   commands_->write(c);
   return c.command_id;
 }
@@ -244,7 +244,7 @@ Outcome Client::poll(const std::string& command_id, std::chrono::steady_clock::t
   // Sent by this console and not acknowledged: it waits in the writer's history, for a server
   // to match again, until its lifespan is over (and a little more: the server's clock decides).
   if (t.sent_ns != 0 && !o.ack) {
-    const double age_s = static_cast<double>(dds::now_ns() - t.sent_ns) / 1e9;
+    const double age_s = std::chrono::duration<double>(now - t.sent_at).count();
     const double limit_s = static_cast<double>(dds::kCommandLifespan.count()) + 1.0;
     if (age_s > limit_s)
       o.expired = fmt::format("not delivered: no server acknowledged it in the {} s a command may wait to be delivered "

@@ -139,8 +139,11 @@ class Client {
   // A command this console sent or awaits, and its answers as they came. sent_ns: when this
   // console sent it (0: not sent by it, `result ID`); answers older than the send (the
   // transient-local history of an earlier execution under the same id) are not its answers.
+  // sent_at: the same moment by the steady clock, which the command's age is judged by, so
+  // that a step of the wall clock (NTP, a VM resumed) does not expire it.
   struct Tracked {
     int64_t sent_ns = 0;
+    std::chrono::steady_clock::time_point sent_at{};
     std::optional<Received<dds::CommandAck>> ack;
     std::optional<Received<dds::CommandResult>> result;
   };

@@ -2,6 +2,7 @@
 // spoken to over HTTP with httplib::Client: the event stream, commands to their results, the
 // request checks, token mode, and under DDS Security an observer's web console. Run in a
 // private network namespace (DDS on fixed domains): docs/consoles.md, "The web console".
+#include "protocol/dds/messages.hpp"
 #include "server/console/web/web_console.hpp"
 #include "tests/server/console/web/web_process.hpp"
 #include "tests/server/daemon/egsed_server.hpp"
@@ -10,7 +11,9 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <nlohmann/json.hpp>
+#include <fcntl.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <mutex>
 #include <thread>
@@ -335,6 +338,48 @@ TEST(WebConsole, ACommandToAServerNotMatchedInTimeIs503) {
   EXPECT_EQ(json::parse(web.client().Get("/api/commands")->body).size(), 0u) << "a refused command was recorded as sent";
   std::pair<int, json> ping;
   EXPECT_TRUE(wait_until([&] { return (ping = web.post(R"({"kind": "ping"})")).first == 200; })) << ping.second.dump();
+}
+
+// The console judges an unacknowledged command's age by its own steady clock: a forward step
+// of its wall clock (NTP, a VM resumed) does not call "not delivered: it will not run" a
+// command that the server then runs. The web console runs with its wall clock stepped by an
+// LD_PRELOAD shim (wall_clock_step.cpp); the server is stopped, so the command waits unacked.
+TEST(WebConsole, AWallClockStepDoesNotExpireACommandWaitingForItsServer) {
+  Server s("web-clock", 181);
+  s.start();
+  const fs::path offset_file = s.dir / "wall-offset";
+  auto step = [&](int64_t offset_ns) {  // rewritten in place: the shim maps the file
+    const int fd = ::open(offset_file.c_str(), O_WRONLY | O_CREAT, 0644);
+    ASSERT_EQ(::pwrite(fd, &offset_ns, sizeof offset_ns, 0), static_cast<ssize_t>(sizeof offset_ns));
+    ::close(fd);
+  };
+  step(0);
+  setenv("LD_PRELOAD", STA_WALL_CLOCK_STEP_SO, 1);
+  setenv("STA_TEST_WALL_OFFSET_FILE", offset_file.c_str(), 1);
+  Web web(s.dir, "web", s.domain);
+  unsetenv("LD_PRELOAD");
+  unsetenv("STA_TEST_WALL_OFFSET_FILE");
+  web.wait_for_server("egsed-web-clock");
+  ASSERT_EQ(web.post(R"({"kind": "ping"})").first, 200);
+  s.proc->signal(SIGSTOP);
+  const auto [code, sent] = web.post(R"({"kind": "ping"})", false);
+  ASSERT_EQ(code, 202) << sent.dump();
+  const std::string id = sent.value("command_id", "");
+  const int64_t lifespans4 = 4 * std::chrono::nanoseconds(dds::kCommandLifespan).count();
+  step(lifespans4);
+  // The step took: a command sent now is stamped four lifespans on.
+  const auto [code2, later] = web.post(R"({"kind": "get_status"})", false);
+  ASSERT_EQ(code2, 202) << later.dump();
+  EXPECT_GT(later.value("sent_ns", int64_t{0}) - sent.value("sent_ns", int64_t{0}), lifespans4 - 10'000'000'000) << later.dump();
+  // The console follows a waiting command every 50 ms: well within this window it would have
+  // expired it, had it judged the age by the wall clock.
+  observe_for(2s);
+  auto record = [&] { return json::parse(web.client().Get("/api/commands/" + id)->body, nullptr, false); };
+  EXPECT_EQ(record().value("state", ""), "sent") << record().dump();
+  s.proc->signal(SIGCONT);
+  json rec;
+  EXPECT_TRUE(wait_until([&] { return (rec = record()).value("settled", false); })) << rec.dump();
+  EXPECT_EQ(rec.value("state", ""), "succeeded") << "the server ran it: " << rec.dump();
 }
 
 // Constant-time compare and the listen parser, without a process.
