@@ -190,7 +190,8 @@ std::string Client::send(const std::string& kind, const nlohmann::json& params, 
   c.sent_ns = dds::now_ns();
   c.server_id = server_id_;
   if (const auto why = cannot_command()) throw std::runtime_error("sta-console: " + *why);
-  track(c.command_id) = Tracked{c.sent_ns, std::chrono::steady_clock::now(), {}, {}};  // a new send: earlier answers to the id are not its
+  // A new send: earlier answers to the id are not its.
+  track(c.command_id) = Tracked{c.sent_ns, std::chrono::steady_clock::now(), {}, {}};
   commands_->write(c);
   return c.command_id;
 }

@@ -354,11 +354,18 @@ TEST(WebConsole, AWallClockStepDoesNotExpireACommandWaitingForItsServer) {
     ::close(fd);
   };
   step(0);
+  // For the web console's process only (it inherits them at its start). Under STA_SANITIZE,
+  // ASan would refuse a preloaded library ahead of its runtime: its order check is turned off.
+  const char* asan = std::getenv("ASAN_OPTIONS");
+  const std::string asan_before = asan ? asan : "";
+  setenv("ASAN_OPTIONS", (asan_before + (asan_before.empty() ? "" : ":") + "verify_asan_link_order=0").c_str(), 1);
   setenv("LD_PRELOAD", STA_WALL_CLOCK_STEP_SO, 1);
   setenv("STA_TEST_WALL_OFFSET_FILE", offset_file.c_str(), 1);
   Web web(s.dir, "web", s.domain);
   unsetenv("LD_PRELOAD");
   unsetenv("STA_TEST_WALL_OFFSET_FILE");
+  if (asan) setenv("ASAN_OPTIONS", asan_before.c_str(), 1);
+  else unsetenv("ASAN_OPTIONS");
   web.wait_for_server("egsed-web-clock");
   ASSERT_EQ(web.post(R"({"kind": "ping"})").first, 200);
   s.proc->signal(SIGSTOP);

@@ -36,6 +36,7 @@ Chromium::Chromium(const std::string& binary, const std::filesystem::path& dir) 
   std::string tmpl = (dir / "chromium-profile-XXXXXX").string();
   if (!::mkdtemp(tmpl.data())) throw std::system_error(errno, std::generic_category(), "mkdtemp " + tmpl);
   profile_ = tmpl;
+  ::signal(SIGPIPE, SIG_IGN);  // a browser that died makes a write fail (EPIPE), not kill the test
   int in[2], out[2];  // in: we write commands; out: the browser writes answers
   if (::pipe2(in, O_CLOEXEC) != 0 || ::pipe2(out, O_CLOEXEC) != 0)
     throw std::system_error(errno, std::generic_category(), "pipe2");
