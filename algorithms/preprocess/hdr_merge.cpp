@@ -384,7 +384,14 @@ struct Ops {
   static M gt(F a, F b) { return _mm256_cmp_ps(a, b, _CMP_GT_OQ); }
   static M both(M a, M b) { return _mm256_and_ps(a, b); }
   static M and_not(M a, M b) { return _mm256_andnot_ps(a, b); }  // !a && b
-  static F select(M m, F a, F b) { return _mm256_blendv_ps(b, a, m); }
+  // m ? a : b for all-ones / all-zeros lanes m. Written as the instruction itself: GCC 12
+  // folds _mm256_blendv_ps into "sign of m < 0 ? a : b" and, when m is an AND of compares,
+  // re-derives the sign mask with a vpcmpgtd per blend chain (one per frame in the merge).
+  static F select(M m, F a, F b) {
+    F r;
+    asm("vblendvps %3, %2, %1, %0" : "=x"(r) : "x"(b), "xm"(a), "x"(m));
+    return r;
+  }
   static F zero_unless(M m, F a) { return _mm256_and_ps(m, a); }
   // Pixels [0, n) of a row's flags (n a multiple of W): how many are saturated (1) and dark (2).
   static void count_flags(const uint8_t* p, int n, int& sat, int& dark) {

@@ -119,6 +119,10 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
   // L1). One fused loop made each step one long chain of dependent operations (selects, the
   // divisions, the sums, the division, the log) and the out-of-order window held too few
   // steps to hide it: on AVX2 it ran slower than the chunk loops with fewer instructions.
+  // The frames' row pointers in locals: read through `dn`, GCC reloaded them every step (the
+  // stores to out, fl and rad might have changed them).
+  const uint16_t* row[N];
+  for (int k = 0; k < N; ++k) row[k] = dn[k];
   alignas(64) float rad[256];
   for (int x0 = 0; x0 < end; x0 += 256) {
     const int x1 = std::min(end, x0 + 256);
@@ -129,14 +133,14 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
       // operations and the same values: frame k - 1's prediction (s or "never") is below the
       // limit exactly when it was used and its s is below; R^ = s e_per_us of the longest
       // used frame is formed once from that frame's s and e_per_us (0 * 0 where none).
-      const F v0 = O::load_u16(dn[0] + x);
+      const F v0 = O::load_u16(row[0] + x);
       s[0] = O::sub(v0, O::set1(kc.off[0]));
       used[0] = O::lt(v0, O::set1(kc.sat[0]));
       F best = O::zero_unless(used[0], s[0]);
       F best_e = O::zero_unless(used[0], O::set1(kc.e_per_us[0]));
 #pragma GCC unroll 8
       for (int k = 1; k < N; ++k) {
-        const F v = O::load_u16(dn[k] + x);
+        const F v = O::load_u16(row[k] + x);
         s[k] = O::sub(v, O::set1(kc.off[k]));
         const M u = O::both(used[k - 1], O::both(O::lt(s[k - 1], O::set1(kc.pred[k])), O::lt(v, O::set1(kc.sat[k]))));
         used[k] = u;
