@@ -24,9 +24,11 @@ struct LogRadiance {
   double floor = 0.0;  // e-/s
 };
 
-// ln(max(in, floor)) for floor > 0 (NaN -> floor), vectorised in the caller's ISA.
+// ln(max(in, floor)) for floor > 0 (NaN -> floor), vectorised in the caller's ISA, with the
+// short polynomial (fast_log.hpp, kLogPolyShort: within 1.4e-6 of ln, ample for a tonemap;
+// merge_kernel.inc uses the same one).
 STA_SIMD_INLINE void log_floor_span(const float* in, float floor, int n, float* out) {
-  for (int x = 0; x < n; ++x) out[x] = simd::log_positive(in[x] > floor ? in[x] : floor);
+  for (int x = 0; x < n; ++x) out[x] = simd::log_positive_with<simd::kLogPolyShort>(in[x] > floor ? in[x] : floor);
 }
 
 // Column sums of a band: the first row of the band copies, the others add.

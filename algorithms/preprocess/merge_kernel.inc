@@ -8,8 +8,9 @@
 // alignment).
 // Not a header: no include guard, included only by hdr_merge.cpp.
 
-// simd::log_positive (fast_log.hpp, where its constants live) on O's vectors: the same IEEE
-// operations in the same order.
+// simd::log_positive_with<kLogPolyShort> (fast_log.hpp, where its constants live; the log
+// image's short polynomial, as log_floor_span) on O's vectors: the same IEEE operations in
+// the same order.
 template <class O>
 STA_SIMD_INLINE typename O::F log_positive_kernel(typename O::F v) {
   using F = typename O::F;
@@ -21,9 +22,11 @@ STA_SIMD_INLINE typename O::F log_positive_kernel(typename O::F v) {
   // m + small * m - 1: m + 0 * m is m and m + 1 * m is m + m, exactly.
   m = O::sub(O::select(small, O::add(m, m), m), O::set1(1.0f));
   const F z = O::mul(m, m);
-  F y = O::set1(simd::kLogPoly[0]);
+  constexpr const auto& poly = simd::kLogPolyShort;
+  constexpr int terms = sizeof(poly) / sizeof(poly[0]);
+  F y = O::set1(poly[0]);
 #pragma GCC unroll 16
-  for (int k = 1; k < simd::kLogPolyTerms; ++k) y = O::add(O::mul(y, m), O::set1(simd::kLogPoly[k]));
+  for (int k = 1; k < terms; ++k) y = O::add(O::mul(y, m), O::set1(poly[k]));
   y = O::mul(O::mul(y, m), z);
   const F fe = O::to_float(e);
   y = O::add(y, O::mul(O::set1(simd::kLogLn2Low), fe));

@@ -1,3 +1,4 @@
+#include "algorithms/preprocess/log_base.hpp"
 #include "algorithms/preprocess/preprocessor.hpp"
 #include "tests/algorithms/preprocess/synthetic_sensor.hpp"
 #include "tests/test_support.hpp"
@@ -5,7 +6,9 @@
 #include <gtest/gtest.h>
 #include <opencv2/core/utility.hpp>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <vector>
 
@@ -320,6 +323,24 @@ TEST(HdrMerge, EveryInstructionSetGivesTheSameBits) {
   EXPECT_GT(total_sat, 0);
   EXPECT_GT(total_dark, 0);
   RecordProperty("best_isa", simd::isa_name(simd::best_isa()));
+}
+
+// The log image's short polynomial (fast_log.hpp, kLogPolyShort) against the exact ln over 11
+// decades: measured 1.35e-6 at most (Cephes' 9 terms: 0.98e-6, float's rounding there); the
+// bound, 2e-6, is 1.5 times that: a wrong coefficient fails, while an 8-bit level is about
+// 1/40 of a natural-log unit. The vector kernels give these bits (EveryInstructionSet...).
+TEST(HdrMerge, LogImageIsWithinTwoMillionthsOfLn) {
+  std::vector<float> in, out;
+  for (double v = 1.0; v < 1e11; v *= 1.0000037) in.push_back(static_cast<float>(v));
+  out.resize(in.size());
+  log_floor_span(in.data(), 0.5f, static_cast<int>(in.size()), out.data());
+  double worst = 0.0;
+  for (size_t i = 0; i < in.size(); ++i) worst = std::max(worst, std::abs(out[i] - std::log(static_cast<double>(in[i]))));
+  char text[32];
+  std::snprintf(text, sizeof text, "%.3g", worst);
+  RecordProperty("worst_abs_error", text);
+  EXPECT_LT(worst, 2e-6) << in.size() << " values";
+  EXPECT_GT(in.size(), 6000000u);
 }
 
 }  // namespace
