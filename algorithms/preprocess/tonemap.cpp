@@ -170,6 +170,27 @@ STA_TARGET_AVX2 void map_row_avx2(const BaseGrid& g, const float* l, int y, floa
   g.low_row(y, bl);
   const float* cw = g.col_weight;
   for (int i = 0; i < g.lw; ++i) {
+    // Eight intervals of 16 columns in a row (the interior at the default block): a and d of
+    // all eight from two loads and a subtraction, each broadcast by a permute; the scalar
+    // loads, the subtraction and the length test per interval cost about as much as its own
+    // stores. Interior intervals are at most 16 wide (only the first and the last, i = 0 and
+    // lw - 2, are wider), so eight that span 128 columns are 16 wide each. Same operations,
+    // same bits.
+    if (i >= 1 && i + 8 <= g.lw - 2 && g.col_start[i + 8] - g.col_start[i] == 128) {
+      const __m256 a8 = _mm256_loadu_ps(bl + i);
+      const __m256 d8 = _mm256_sub_ps(_mm256_loadu_ps(bl + i + 1), a8);
+      const int x0 = g.col_start[i];
+#pragma GCC unroll 8
+      for (int k = 0; k < 8; ++k) {
+        const __m256i lane = _mm256_set1_epi32(k);
+        const __m256 va = _mm256_permutevar8x32_ps(a8, lane), vd = _mm256_permutevar8x32_ps(d8, lane);
+        const int x = x0 + 16 * k;
+        _mm256_storeu_ps(base + x, _mm256_add_ps(va, _mm256_mul_ps(vd, _mm256_loadu_ps(cw + x))));
+        _mm256_storeu_ps(base + x + 8, _mm256_add_ps(va, _mm256_mul_ps(vd, _mm256_loadu_ps(cw + x + 8))));
+      }
+      i += 7;
+      continue;
+    }
     const float a = bl[i], d = bl[i + 1] - bl[i];
     const __m256 va = _mm256_set1_ps(a), vd = _mm256_set1_ps(d);
     int x = g.col_start[i];
@@ -205,6 +226,22 @@ STA_TARGET_AVX512 void map_row_avx512(const BaseGrid& g, const float* l, int y, 
   g.low_row(y, bl);
   const float* cw = g.col_weight;
   for (int i = 0; i < g.lw; ++i) {
+    // Eight 16-column intervals at once, as in map_row_avx2 (one vector each here).
+    if (i >= 1 && i + 8 <= g.lw - 2 && g.col_start[i + 8] - g.col_start[i] == 128) {
+      const __m256 a8 = _mm256_loadu_ps(bl + i);
+      const __m512 a16 = _mm512_zextps256_ps512(a8);
+      const __m512 d16 = _mm512_zextps256_ps512(_mm256_sub_ps(_mm256_loadu_ps(bl + i + 1), a8));
+      const int x0 = g.col_start[i];
+#pragma GCC unroll 8
+      for (int k = 0; k < 8; ++k) {
+        const __m512i lane = _mm512_set1_epi32(k);
+        const __m512 va = _mm512_permutexvar_ps(lane, a16), vd = _mm512_permutexvar_ps(lane, d16);
+        const int x = x0 + 16 * k;
+        _mm512_storeu_ps(base + x, _mm512_add_ps(va, _mm512_mul_ps(vd, _mm512_loadu_ps(cw + x))));
+      }
+      i += 7;
+      continue;
+    }
     const __m512 va = _mm512_set1_ps(bl[i]), vd = _mm512_set1_ps(bl[i + 1] - bl[i]);
     const int end = g.col_start[i + 1];
     for (int x = g.col_start[i]; x < end; x += 16) {
