@@ -30,7 +30,8 @@ constexpr int kRowsPerStripe = 32;
 // nth_element only within the bin that holds each. The same values (an order statistic is
 // unique) for about half the instructions of two nth_element calls over the 200 000
 // samples. v is left unchanged.
-std::pair<float, float> quantiles(const std::vector<float>& v, double qa, double qb, std::vector<float>& scratch) {
+std::pair<float, float> quantiles(const std::vector<float>& v, double qa, double qb, std::vector<float>& scratch,
+                                  std::vector<uint16_t>& keys) {
   const auto index = [&](double q) { return static_cast<size_t>(std::clamp(q, 0.0, 1.0) * static_cast<double>(v.size() - 1)); };
   constexpr int kBits = 12;
   // Negative floats: all bits flipped; positive: the sign bit set. Unsigned order = float order.
@@ -38,8 +39,12 @@ std::pair<float, float> quantiles(const std::vector<float>& v, double qa, double
     const auto b = std::bit_cast<uint32_t>(f);
     return (b ^ (static_cast<uint32_t>(static_cast<int32_t>(b) >> 31) | 0x80000000u)) >> (32 - kBits);
   };
+  // Each sample's bin once, in a loop of its own (it vectorises; the histogram's increments
+  // and the partition below do not, and computing the bin inside each of them cost twice).
+  keys.resize(v.size());
+  for (size_t i = 0; i < v.size(); ++i) keys[i] = static_cast<uint16_t>(bin(v[i]));
   std::array<uint32_t, 1u << kBits> hist{};
-  for (const float f : v) ++hist[bin(f)];
+  for (const uint16_t k : keys) ++hist[k];
   const size_t ka = index(qa), kb = index(qb);
   size_t below = 0, below_a = 0, below_b = 0;
   uint32_t ba = 0, bb = 0;
@@ -53,12 +58,12 @@ std::pair<float, float> quantiles(const std::vector<float>& v, double qa, double
   const size_t na = hist[ba];
   scratch.resize(na + (bb != ba ? hist[bb] : 0));
   size_t ia = 0, ib = na;
-  for (const float f : v) {
-    const uint32_t k = bin(f);
+  for (size_t i = 0; i < v.size(); ++i) {
+    const uint32_t k = keys[i];
     if (k == ba)
-      scratch[ia++] = f;
+      scratch[ia++] = v[i];
     else if (k == bb)
-      scratch[ib++] = f;
+      scratch[ib++] = v[i];
   }
   const auto select = [&](size_t first, size_t last, size_t k) {
     const auto b = scratch.begin();
@@ -342,7 +347,7 @@ TonemapStats Tonemapper::finish(const cv::Mat& log, const cv::Mat& low, cv::Mat&
 
   TonemapStats st;
   samples_.assign(low_blur_.begin<float>(), low_blur_.end<float>());
-  const auto [base_lo, base_hi] = quantiles(samples_, 0.01, 0.99, scratch_);
+  const auto [base_lo, base_hi] = quantiles(samples_, 0.01, 0.99, scratch_, keys_);
   const double base_range = (base_hi - base_lo) / kLn2;
   st.base_compression = base_range > options_.base_range_stops ? options_.base_range_stops / base_range : 1.0;
   const float keep = static_cast<float>(1.0 - st.base_compression);  // share of B removed
@@ -381,7 +386,7 @@ TonemapStats Tonemapper::finish(const cv::Mat& log, const cv::Mat& low, cv::Mat&
     }
   }
   const float headroom = static_cast<float>(options_.headroom_stops * kLn2);
-  const auto [black, white] = quantiles(samples_, options_.black_quantile, options_.white_quantile, scratch_);
+  const auto [black, white] = quantiles(samples_, options_.black_quantile, options_.white_quantile, scratch_, keys_);
   const float lo = black - headroom;
   float hi = white + headroom;
   if (hi <= lo) hi = lo + 1.0f;  // a uniform scene: any scale will do

@@ -13,6 +13,7 @@
 
 #include <opencv2/core.hpp>
 
+#include <cstdint>
 #include <vector>
 
 namespace sta::preprocess {
@@ -57,6 +58,7 @@ class Tonemapper {
   TonemapOptions options_;
   cv::Mat log_, low_, low_blur_;
   std::vector<float> samples_, scratch_, col_weight_;
+  std::vector<uint16_t> keys_;  // the quantiles' bin of each sample
   std::vector<int> col_start_;  // first full-resolution column of each low-resolution interval
   std::vector<int> col_x0_;     // low-resolution interval of each full-resolution column
 };
