@@ -97,6 +97,12 @@ struct BaseGrid {
     for (int i = 0; i < lw; ++i) bl[i] = keep * ((1.0f - fy) * r0[i] + fy * r1[i]);
     bl[lw] = bl[lw - 1];  // x0 + 1 stays in range when lw == 1
   }
+  // Whether intervals i .. i + 7 are interior ones of 16 columns each (the vector rows take
+  // such eight in one step). Interior intervals are at most 16 wide (only the first and the
+  // last, i = 0 and lw - 2, are wider), so eight that span 128 columns are 16 wide each.
+  [[nodiscard]] bool eight_of_16(int i) const {
+    return i >= 1 && i + 8 <= lw - 2 && col_start[i + 8] - col_start[i] == 128;
+  }
 };
 
 // One band of `rows` rows from y0: log rows and their block means (log_base.hpp), in the
@@ -170,6 +176,11 @@ STA_TARGET_AVX2 inline __m256i level_avx2(const float* l, const float* b, __m256
   // (an ulp of 1 there): the same integer in every rounding mode, in one instruction.
   return _mm256_cvtps_epi32(v);
 }
+// a = bl[i + k] and d = bl[i + k + 1] - bl[i + k] of eight intervals (lane k).
+STA_TARGET_AVX2 inline void interval_ends8(const float* bl, int i, __m256& a8, __m256& d8) {
+  a8 = _mm256_loadu_ps(bl + i);
+  d8 = _mm256_sub_ps(_mm256_loadu_ps(bl + i + 1), a8);
+}
 STA_TARGET_AVX2 void map_row_avx2(const BaseGrid& g, const float* l, int y, float lo, float scale, int depth, float* bl,
                                   float* base, void* out) {
   g.low_row(y, bl);
@@ -178,12 +189,10 @@ STA_TARGET_AVX2 void map_row_avx2(const BaseGrid& g, const float* l, int y, floa
     // Eight intervals of 16 columns in a row (the interior at the default block): a and d of
     // all eight from two loads and a subtraction, each broadcast by a permute; the scalar
     // loads, the subtraction and the length test per interval cost about as much as its own
-    // stores. Interior intervals are at most 16 wide (only the first and the last, i = 0 and
-    // lw - 2, are wider), so eight that span 128 columns are 16 wide each. Same operations,
-    // same bits.
-    if (i >= 1 && i + 8 <= g.lw - 2 && g.col_start[i + 8] - g.col_start[i] == 128) {
-      const __m256 a8 = _mm256_loadu_ps(bl + i);
-      const __m256 d8 = _mm256_sub_ps(_mm256_loadu_ps(bl + i + 1), a8);
+    // stores. Same operations, same bits.
+    if (g.eight_of_16(i)) {
+      __m256 a8, d8;
+      interval_ends8(bl, i, a8, d8);
       const int x0 = g.col_start[i];
 #pragma GCC unroll 8
       for (int k = 0; k < 8; ++k) {
@@ -232,10 +241,10 @@ STA_TARGET_AVX512 void map_row_avx512(const BaseGrid& g, const float* l, int y, 
   const float* cw = g.col_weight;
   for (int i = 0; i < g.lw; ++i) {
     // Eight 16-column intervals at once, as in map_row_avx2 (one vector each here).
-    if (i >= 1 && i + 8 <= g.lw - 2 && g.col_start[i + 8] - g.col_start[i] == 128) {
-      const __m256 a8 = _mm256_loadu_ps(bl + i);
-      const __m512 a16 = _mm512_zextps256_ps512(a8);
-      const __m512 d16 = _mm512_zextps256_ps512(_mm256_sub_ps(_mm256_loadu_ps(bl + i + 1), a8));
+    if (g.eight_of_16(i)) {
+      __m256 a8, d8;
+      interval_ends8(bl, i, a8, d8);
+      const __m512 a16 = _mm512_zextps256_ps512(a8), d16 = _mm512_zextps256_ps512(d8);
       const int x0 = g.col_start[i];
 #pragma GCC unroll 8
       for (int k = 0; k < 8; ++k) {
