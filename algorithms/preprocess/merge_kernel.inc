@@ -8,8 +8,9 @@
 // alignment).
 // Not a header: no include guard, included only by hdr_merge.cpp.
 
-// simd::log_positive (fast_log.hpp, where its constants live) on O's vectors: the same IEEE
-// operations in the same order.
+// simd::log_positive_with<kLogPolyShort> (fast_log.hpp, where its constants live; the log
+// image's short polynomial, as log_floor_span) on O's vectors: the same IEEE operations in
+// the same order.
 template <class O>
 STA_SIMD_INLINE typename O::F log_positive_kernel(typename O::F v) {
   using F = typename O::F;
@@ -21,9 +22,11 @@ STA_SIMD_INLINE typename O::F log_positive_kernel(typename O::F v) {
   // m + small * m - 1: m + 0 * m is m and m + 1 * m is m + m, exactly.
   m = O::sub(O::select(small, O::add(m, m), m), O::set1(1.0f));
   const F z = O::mul(m, m);
-  F y = O::set1(simd::kLogPoly[0]);
+  constexpr const auto& poly = simd::kLogPolyShort;
+  constexpr int terms = sizeof(poly) / sizeof(poly[0]);
+  F y = O::set1(poly[0]);
 #pragma GCC unroll 16
-  for (int k = 1; k < simd::kLogPolyTerms; ++k) y = O::add(O::mul(y, m), O::set1(simd::kLogPoly[k]));
+  for (int k = 1; k < terms; ++k) y = O::add(O::mul(y, m), O::set1(poly[k]));
   y = O::mul(O::mul(y, m), z);
   const F fe = O::to_float(e);
   y = O::add(y, O::mul(O::set1(simd::kLogLn2Low), fe));
@@ -119,6 +122,10 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
   // L1). One fused loop made each step one long chain of dependent operations (selects, the
   // divisions, the sums, the division, the log) and the out-of-order window held too few
   // steps to hide it: on AVX2 it ran slower than the chunk loops with fewer instructions.
+  // The frames' row pointers in locals: read through `dn`, GCC reloaded them every step (the
+  // stores to out, fl and rad might have changed them).
+  const uint16_t* row[N];
+  for (int k = 0; k < N; ++k) row[k] = dn[k];
   alignas(64) float rad[256];
   for (int x0 = 0; x0 < end; x0 += 256) {
     const int x1 = std::min(end, x0 + 256);
@@ -129,14 +136,14 @@ STA_SIMD_INLINE RowCounts merge_row_kernel(const MergeKernelConst<N>& kc, const 
       // operations and the same values: frame k - 1's prediction (s or "never") is below the
       // limit exactly when it was used and its s is below; R^ = s e_per_us of the longest
       // used frame is formed once from that frame's s and e_per_us (0 * 0 where none).
-      const F v0 = O::load_u16(dn[0] + x);
+      const F v0 = O::load_u16(row[0] + x);
       s[0] = O::sub(v0, O::set1(kc.off[0]));
       used[0] = O::lt(v0, O::set1(kc.sat[0]));
       F best = O::zero_unless(used[0], s[0]);
       F best_e = O::zero_unless(used[0], O::set1(kc.e_per_us[0]));
 #pragma GCC unroll 8
       for (int k = 1; k < N; ++k) {
-        const F v = O::load_u16(dn[k] + x);
+        const F v = O::load_u16(row[k] + x);
         s[k] = O::sub(v, O::set1(kc.off[k]));
         const M u = O::both(used[k - 1], O::both(O::lt(s[k - 1], O::set1(kc.pred[k])), O::lt(v, O::set1(kc.sat[k]))));
         used[k] = u;

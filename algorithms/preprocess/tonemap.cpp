@@ -30,7 +30,8 @@ constexpr int kRowsPerStripe = 32;
 // nth_element only within the bin that holds each. The same values (an order statistic is
 // unique) for about half the instructions of two nth_element calls over the 200 000
 // samples. v is left unchanged.
-std::pair<float, float> quantiles(const std::vector<float>& v, double qa, double qb, std::vector<float>& scratch) {
+std::pair<float, float> quantiles(const std::vector<float>& v, double qa, double qb, std::vector<float>& scratch,
+                                  std::vector<uint16_t>& keys) {
   const auto index = [&](double q) { return static_cast<size_t>(std::clamp(q, 0.0, 1.0) * static_cast<double>(v.size() - 1)); };
   constexpr int kBits = 12;
   // Negative floats: all bits flipped; positive: the sign bit set. Unsigned order = float order.
@@ -38,8 +39,12 @@ std::pair<float, float> quantiles(const std::vector<float>& v, double qa, double
     const auto b = std::bit_cast<uint32_t>(f);
     return (b ^ (static_cast<uint32_t>(static_cast<int32_t>(b) >> 31) | 0x80000000u)) >> (32 - kBits);
   };
+  // Each sample's bin once, in a loop of its own (it vectorises; the histogram's increments
+  // and the partition below do not, and computing the bin inside each of them cost twice).
+  keys.resize(v.size());
+  for (size_t i = 0; i < v.size(); ++i) keys[i] = static_cast<uint16_t>(bin(v[i]));
   std::array<uint32_t, 1u << kBits> hist{};
-  for (const float f : v) ++hist[bin(f)];
+  for (const uint16_t k : keys) ++hist[k];
   const size_t ka = index(qa), kb = index(qb);
   size_t below = 0, below_a = 0, below_b = 0;
   uint32_t ba = 0, bb = 0;
@@ -53,12 +58,12 @@ std::pair<float, float> quantiles(const std::vector<float>& v, double qa, double
   const size_t na = hist[ba];
   scratch.resize(na + (bb != ba ? hist[bb] : 0));
   size_t ia = 0, ib = na;
-  for (const float f : v) {
-    const uint32_t k = bin(f);
+  for (size_t i = 0; i < v.size(); ++i) {
+    const uint32_t k = keys[i];
     if (k == ba)
-      scratch[ia++] = f;
+      scratch[ia++] = v[i];
     else if (k == bb)
-      scratch[ib++] = f;
+      scratch[ib++] = v[i];
   }
   const auto select = [&](size_t first, size_t last, size_t k) {
     const auto b = scratch.begin();
@@ -91,6 +96,12 @@ struct BaseGrid {
     const float* r1 = low_blur->ptr<float>(y1);
     for (int i = 0; i < lw; ++i) bl[i] = keep * ((1.0f - fy) * r0[i] + fy * r1[i]);
     bl[lw] = bl[lw - 1];  // x0 + 1 stays in range when lw == 1
+  }
+  // Whether intervals i .. i + 7 are interior ones of 16 columns each (the vector rows take
+  // such eight in one step). Interior intervals are at most 16 wide (only the first and the
+  // last, i = 0 and lw - 2, are wider), so eight that span 128 columns are 16 wide each.
+  [[nodiscard]] bool eight_of_16(int i) const {
+    return i >= 1 && i + 8 <= lw - 2 && col_start[i + 8] - col_start[i] == 128;
   }
 };
 
@@ -165,11 +176,35 @@ STA_TARGET_AVX2 inline __m256i level_avx2(const float* l, const float* b, __m256
   // (an ulp of 1 there): the same integer in every rounding mode, in one instruction.
   return _mm256_cvtps_epi32(v);
 }
+// a = bl[i + k] and d = bl[i + k + 1] - bl[i + k] of eight intervals (lane k).
+STA_TARGET_AVX2 inline void interval_ends8(const float* bl, int i, __m256& a8, __m256& d8) {
+  a8 = _mm256_loadu_ps(bl + i);
+  d8 = _mm256_sub_ps(_mm256_loadu_ps(bl + i + 1), a8);
+}
 STA_TARGET_AVX2 void map_row_avx2(const BaseGrid& g, const float* l, int y, float lo, float scale, int depth, float* bl,
                                   float* base, void* out) {
   g.low_row(y, bl);
   const float* cw = g.col_weight;
   for (int i = 0; i < g.lw; ++i) {
+    // Eight intervals of 16 columns in a row (the interior at the default block): a and d of
+    // all eight from two loads and a subtraction, each broadcast by a permute; the scalar
+    // loads, the subtraction and the length test per interval cost about as much as its own
+    // stores. Same operations, same bits.
+    if (g.eight_of_16(i)) {
+      __m256 a8, d8;
+      interval_ends8(bl, i, a8, d8);
+      const int x0 = g.col_start[i];
+#pragma GCC unroll 8
+      for (int k = 0; k < 8; ++k) {
+        const __m256i lane = _mm256_set1_epi32(k);
+        const __m256 va = _mm256_permutevar8x32_ps(a8, lane), vd = _mm256_permutevar8x32_ps(d8, lane);
+        const int x = x0 + 16 * k;
+        _mm256_storeu_ps(base + x, _mm256_add_ps(va, _mm256_mul_ps(vd, _mm256_loadu_ps(cw + x))));
+        _mm256_storeu_ps(base + x + 8, _mm256_add_ps(va, _mm256_mul_ps(vd, _mm256_loadu_ps(cw + x + 8))));
+      }
+      i += 7;
+      continue;
+    }
     const float a = bl[i], d = bl[i + 1] - bl[i];
     const __m256 va = _mm256_set1_ps(a), vd = _mm256_set1_ps(d);
     int x = g.col_start[i];
@@ -205,6 +240,22 @@ STA_TARGET_AVX512 void map_row_avx512(const BaseGrid& g, const float* l, int y, 
   g.low_row(y, bl);
   const float* cw = g.col_weight;
   for (int i = 0; i < g.lw; ++i) {
+    // Eight 16-column intervals at once, as in map_row_avx2 (one vector each here).
+    if (g.eight_of_16(i)) {
+      __m256 a8, d8;
+      interval_ends8(bl, i, a8, d8);
+      const __m512 a16 = _mm512_zextps256_ps512(a8), d16 = _mm512_zextps256_ps512(d8);
+      const int x0 = g.col_start[i];
+#pragma GCC unroll 8
+      for (int k = 0; k < 8; ++k) {
+        const __m512i lane = _mm512_set1_epi32(k);
+        const __m512 va = _mm512_permutexvar_ps(lane, a16), vd = _mm512_permutexvar_ps(lane, d16);
+        const int x = x0 + 16 * k;
+        _mm512_storeu_ps(base + x, _mm512_add_ps(va, _mm512_mul_ps(vd, _mm512_loadu_ps(cw + x))));
+      }
+      i += 7;
+      continue;
+    }
     const __m512 va = _mm512_set1_ps(bl[i]), vd = _mm512_set1_ps(bl[i + 1] - bl[i]);
     const int end = g.col_start[i + 1];
     for (int x = g.col_start[i]; x < end; x += 16) {
@@ -305,7 +356,7 @@ TonemapStats Tonemapper::finish(const cv::Mat& log, const cv::Mat& low, cv::Mat&
 
   TonemapStats st;
   samples_.assign(low_blur_.begin<float>(), low_blur_.end<float>());
-  const auto [base_lo, base_hi] = quantiles(samples_, 0.01, 0.99, scratch_);
+  const auto [base_lo, base_hi] = quantiles(samples_, 0.01, 0.99, scratch_, keys_);
   const double base_range = (base_hi - base_lo) / kLn2;
   st.base_compression = base_range > options_.base_range_stops ? options_.base_range_stops / base_range : 1.0;
   const float keep = static_cast<float>(1.0 - st.base_compression);  // share of B removed
@@ -344,7 +395,7 @@ TonemapStats Tonemapper::finish(const cv::Mat& log, const cv::Mat& low, cv::Mat&
     }
   }
   const float headroom = static_cast<float>(options_.headroom_stops * kLn2);
-  const auto [black, white] = quantiles(samples_, options_.black_quantile, options_.white_quantile, scratch_);
+  const auto [black, white] = quantiles(samples_, options_.black_quantile, options_.white_quantile, scratch_, keys_);
   const float lo = black - headroom;
   float hi = white + headroom;
   if (hi <= lo) hi = lo + 1.0f;  // a uniform scene: any scale will do
