@@ -15,6 +15,7 @@ PACKAGES=(
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev
   libcpp-httplib-dev  # the web console's HTTP server (server/console/web)
+  chromium  # the web console's page test in a real browser (tests/server/console/web/page; skips without it)
   procps ccache
   lld  # links the test binaries in a fifth of GNU ld's time (CMakeLists.txt)
   clang-14 libclang-rt-14-dev  # the libFuzzer targets (scripts/fuzz.sh, tests/fuzz)

@@ -49,6 +49,9 @@ Chromium::Chromium(const std::string& binary, const std::filesystem::path& dir) 
                                     "--disable-gpu",
                                     "--disable-extensions",
                                     "--disable-background-networking",
+                                    "--disable-component-update",
+                                    "--disable-quic",
+                                    "--disable-dev-shm-usage",  // a container's small /dev/shm
                                     "--disable-sync",
                                     "--mute-audio",
                                     "--window-size=1400,1000",
