@@ -296,6 +296,36 @@ void refine_detections(std::vector<TagDetection>& dets, const cv::Mat& radiance,
   }
 }
 
+void add_pattern_tags(std::vector<TagDetection>& dets, const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
+                      const TagBoardModel& model, const Pose& prior, const ExpectedTags& expected, const DetectorOptions& opt,
+                      DetectorStats& stats) {
+  std::vector<TagDetection> found;
+  search_pattern_tags(found, radiance, cam, model, prior, opt, stats);
+  refine_detections(found, radiance, invalid, cam, model, expected);
+  for (TagDetection& f : found) {
+    // The refined quad must still read as the tag: an edge fit that locked onto a cell edge
+    // or a shadow line would not.
+    if (f.refined) {
+      const auto pr = read_pattern_at(radiance, cam, f.id, f.corners_px);
+      if (!pr || pr->data_errors > kMaxDataErrors || pr->ring_errors > kMaxRingErrors) {
+        f.refined = false;
+        f.refine_failure = "the refined corners do not read as its code";
+        f.corner_sigma_px.fill(kSuspectCornerSigmaPx);
+        f.corner_covariance_px.fill(Eigen::Matrix2d::Zero());
+      }
+    }
+    // The same tag as libapriltag found it, its edges not fitted (its quad bent by what lies
+    // on it): the pattern's read replaces it.
+    for (TagDetection& d : dets)
+      if (d.tag_index == f.tag_index && d.tag_index >= 0) {
+        d.tag_index = -1;
+        d.rejected = "replaced by the pattern search's read of the same tag";
+        --stats.used;
+      }
+    dets.push_back(f);
+  }
+}
+
 }  // namespace detail
 
 std::vector<TagDetection> detect_tags(const cv::Mat& tonemapped, const cv::Mat& radiance, const cv::Mat& invalid,
@@ -308,7 +338,11 @@ std::vector<TagDetection> detect_tags(const cv::Mat& tonemapped, const cv::Mat& 
   detail::AprilTagDetector detector(opt);
   auto dets = detail::find_tags(detector, tonemapped, cam, model, expected, opt, s);
   detail::search_missing_tags(detector, dets, tonemapped, radiance, cam, model, prior_T_cam_target, detail::kSearchMarginPriorEdges, opt, s);
-  if (opt.refine_on_radiance) detail::refine_detections(dets, radiance, invalid, cam, model, expected);
+  if (opt.refine_on_radiance) {
+    detail::refine_detections(dets, radiance, invalid, cam, model, expected);
+    if (opt.search_pattern && std::none_of(dets.begin(), dets.end(), [](const TagDetection& d) { return d.tag_index >= 0 && d.refined; }))
+      detail::add_pattern_tags(dets, radiance, invalid, cam, model, prior_T_cam_target, expected, opt, s);
+  }
   if (stats) *stats = s;
   return dets;
 }

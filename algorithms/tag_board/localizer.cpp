@@ -97,7 +97,7 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
     L.status = "failed";
     L.error = why;
     L.trace.finish(why);
-    L.detect_ms = L.trace.ms({"detect"});
+    L.detect_ms = L.trace.ms({"detect", "pattern search"});
     L.refine_ms = L.trace.ms({"refine"});
     L.pose_ms = L.trace.ms({"pose"});
     return L;
@@ -125,10 +125,17 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
     detail::search_missing_tags(detector, L.detections, tonemapped, radiance, cam, model, guide ? *guide : prior_T_cam_target,
                                 margin, opt.detector, L.detector);
   }
-  if (L.detector.used == 0) return stop("no layout tag detected");
 
   L.trace.start("refine");
   if (opt.detector.refine_on_radiance) detail::refine_detections(L.detections, radiance, invalid, cam, model, expected);
+  // No tag whose corners can carry a pose (none found, or every one with edges that could
+  // not be fitted): the layout's own patterns registered around the prior.
+  if (opt.detector.refine_on_radiance && opt.detector.search_pattern &&
+      std::none_of(L.detections.begin(), L.detections.end(), [](const TagDetection& d) { return d.tag_index >= 0 && d.refined; })) {
+    L.trace.start("pattern search");
+    detail::add_pattern_tags(L.detections, radiance, invalid, cam, model, prior_T_cam_target, expected, opt.detector, L.detector);
+  }
+  if (L.detector.used == 0) return stop("no layout tag detected");
 
   L.trace.start("pose");
   std::vector<int> cand;  // detection indices of the used tags
@@ -301,7 +308,7 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   L.status = to_string(v.status);
   L.error = v.reason;
   L.trace.finish();
-  L.detect_ms = L.trace.ms({"detect"});
+  L.detect_ms = L.trace.ms({"detect", "pattern search"});
   L.refine_ms = L.trace.ms({"refine"});
   L.pose_ms = L.trace.ms({"pose"});
   return L;

@@ -6,6 +6,8 @@
 #include "algorithms/tag_board/corner_refine.hpp"
 #include "algorithms/tag_board/tag_board_localizer.hpp"
 
+#include <array>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -70,6 +72,41 @@ int search_missing_tags(AprilTagDetector& detector, std::vector<TagDetection>& d
                         const CameraModel& cam,
                         const TagBoardModel& model, const Pose& guide, double margin_edges, const DetectorOptions& opt,
                         DetectorStats& stats);
+
+// The pattern search (DetectorOptions::search_pattern, pattern_search.cpp), for a frame in
+// which no layout tag was found: appends every layout tag whose cells, read back where the
+// registered pattern puts them, spell its code (as used, found_by_pattern, libapriltag's
+// corner sigma until refined). Returns how many.
+int search_pattern_tags(std::vector<TagDetection>& dets, const cv::Mat& radiance, const CameraModel& cam,
+                        const TagBoardModel& model, const Pose& prior, const DetectorOptions& opt, DetectorStats& stats);
+
+// The pattern search where no used tag could be refined (none found, or every one's edges
+// not fitted): its tags refined and appended; a used detection of the same id (libapriltag's,
+// edges not fitted) is replaced (rejected, counted out of stats.used).
+void add_pattern_tags(std::vector<TagDetection>& dets, const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
+                      const TagBoardModel& model, const Pose& prior, const ExpectedTags& expected, const DetectorOptions& opt,
+                      DetectorStats& stats);
+
+// A tag's 10 x 10 texture (white ring, black ring, 6 x 6 data; row 0 toward +y): 1 white.
+using TagCells = std::array<std::array<int, 10>, 10>;
+// Log albedo per cell as read back, the white ring's mean at 0.
+using CellAlbedo = std::array<std::array<double, 10>, 10>;
+struct PatternRead {
+  int data_errors = 0;  // of the 36 data cells: wrong or unsure (within a sixth of the contrast of the threshold)
+  int ring_errors = 0;  // of the 28 black-ring cells
+  double contrast = 0;  // white ring minus the black ring's median (log)
+};
+// Compares the cells read with a code: the threshold halfway between the white ring (0) and
+// the black ring's median.
+PatternRead read_tag_pattern(const TagCells& code, const CellAlbedo& albedo);
+// The cells of tag `id` read where these corners (distorted px, tag_corners_target's order)
+// put them (a homography on undistorted points); nullopt when they leave the image.
+std::optional<PatternRead> read_pattern_at(const cv::Mat& radiance, const CameraModel& cam, int id,
+                                           const std::array<Eigen::Vector2d, 4>& corners_px);
+// What a pattern-search tag may miss and still count: tag36h11 codes are 11 bits apart, so a
+// read within 3 of its code is at least 8 from every other.
+inline constexpr int kMaxDataErrors = 3;
+inline constexpr int kMaxRingErrors = 10;
 
 // A region of the linear radiance as 8 bits for the detector: its logarithm stretched over the
 // region's range. A cast shadow divides the light by tens (the sky's share); in the log it is

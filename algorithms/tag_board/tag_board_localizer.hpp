@@ -37,6 +37,16 @@ struct DetectorOptions {
   // the quad at the first pass's coarse one.
   bool search_missing = true;
   double search_decimated_tag_px = 100;
+  // Pattern search: when no layout tag was found at all, the layout's cell patterns are
+  // registered to the image's gradient orientation around the prior (the board turned over
+  // +-rotation_range and scaled over 1 +- scale_range, every translation), and a tag is kept
+  // only when its cells read back at that place spell its code (stages.hpp). Cast shadow edges
+  // across every border and occluded corners left libapriltag nothing to find there.
+  bool search_pattern = true;
+  double pattern_rotation_range_deg = 9.0;  // 3 sigma of the simulated prior (3 deg per axis)
+  double pattern_rotation_step_deg = 2.25;
+  double pattern_scale_range = 0.15;        // 3 sigma of 2 cm at the close viewpoint's ~0.37 m
+  double pattern_scale_step = 0.05;
 };
 
 struct TagDetection {
@@ -56,6 +66,7 @@ struct TagDetection {
   std::string refine_failure;               // why the edge fit was not used (empty when refined or not tried)
   int tag_index = -1;                       // index into TagBoardModel::tags; -1 when not used
   bool found_by_search = false;             // by the guided search, not the first pass
+  bool found_by_pattern = false;            // by the pattern search (its cells read back as its code)
   // Tag consensus: this tag's corner RMS (px) under the single-tag pose hypothesis that won
   // (the one explaining most tags); -1 when not evaluated.
   double consensus_rms_px = -1.0;
@@ -71,6 +82,8 @@ struct DetectorStats {
   int duplicate_id = 0;  // one id seen twice: every copy is dropped
   int weak = 0;          // below min_decision_margin
   int found_by_search = 0;  // layout tags the guided search found (counted in raw and used)
+  int found_by_pattern = 0;  // of those, by the pattern search
+  double pattern_coarse_score = 0;  // the pattern search's best board alignment (mean cosine); 0 when not run
 };
 
 // Detects the layout's tags. tonemapped: CV_8U or CV_32F in [0, 1]; radiance: CV_32F linear;

@@ -340,6 +340,7 @@ void localize_tag_board(const Capture& c, const Icd& icd, const PreprocessedCapt
     }
     if (t.consensus_rms_px >= 0) e["consensus_rms_px"] = t.consensus_rms_px;
     if (t.found_by_search) e["found_by_search"] = true;
+    if (t.found_by_pattern) e["found_by_pattern"] = true;
     if (!t.rejected.empty()) e["ignored"] = t.rejected;
     if (!t.refine_failure.empty()) e["refine_failure"] = t.refine_failure;  // libapriltag's corners kept, and why
     tags.push_back(e);
@@ -351,6 +352,7 @@ void localize_tag_board(const Capture& c, const Icd& icd, const PreprocessedCapt
   d["tags_ignored"] = {{"unknown_id", st.unknown_id}, {"duplicate_id", st.duplicate_id}, {"weak", st.weak}};
   d["decimation"] = st.decimate;
   d["tags_found_by_search"] = st.found_by_search;
+  d["tags_found_by_pattern"] = st.found_by_pattern;
   d["expected_tag_px"] = {st.expected_tag_px_min, st.expected_tag_px_max};
   // null when there is no rival planar minimum (several tags, or one tag in strong perspective:
   // the flipped starts refine into the chosen pose), with the reason beside it.

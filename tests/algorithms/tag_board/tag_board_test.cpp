@@ -1,5 +1,6 @@
 #include "algorithms/geometry/viewpoint.hpp"
 #include "algorithms/tag_board/corner_refine.hpp"
+#include "algorithms/tag_board/stages.hpp"
 #include "algorithms/tag_board/tag_board_localizer.hpp"
 #include "tests/algorithms/tag_board/synthetic_tags.hpp"
 #include "tests/test_support.hpp"
@@ -455,6 +456,114 @@ TEST(TagBoardDetect, DecimationFollowsTheExpectedTagSize) {
   EXPECT_GT(near_s.decimate, far_s.decimate);
   EXPECT_GE(far_s.decimate, 1);
   EXPECT_GE(far_s.expected_tag_px_min / far_s.decimate, opt.min_decimated_tag_px - 1e-9);
+}
+
+// --- The pattern search (tag-dev os_lid far seed 21, close seed 48: no layout tag found) ---
+
+// A deep cast shadow (the shade keeps 3 %: below the sunlit ink) across every tag of the board,
+// its line at 35 deg through the board's centre, 2 px penumbra.
+void cast_shadow(cv::Mat& radiance, const Eigen::Vector2d& through, double angle_rad) {
+  const Eigen::Vector2d nrm(std::cos(angle_rad), std::sin(angle_rad));
+  for (int y = 0; y < radiance.rows; ++y) {
+    float* r = radiance.ptr<float>(y);
+    for (int x = 0; x < radiance.cols; ++x) {
+      const double d = nrm.dot(Eigen::Vector2d(x, y) - through);
+      r[x] *= static_cast<float>(0.03 + 0.97 * 0.5 * std::erfc(d / (2.0 * std::sqrt(2.0))));
+    }
+  }
+}
+
+// The prior 12 mm and 2.5 deg off the truth (the simulated prior's sigma is 20 mm, 3 deg).
+Pose off_prior(const Pose& T) { return pose_from_rotvec(Eigen::Vector3d(0.02, -0.03, 0.025), Eigen::Vector3d(0.008, -0.006, 0.006)) * T; }
+
+// Nothing for libapriltag (its image blank, the guided search off: on tag-dev no variant of
+// it found a layout tag), a cast shadow across every tag and an occluder over one corner: the
+// layout's patterns, registered around a prior that is centimetres off, find the tags, their
+// cells read as their codes, and the pose is the truth's. Without the pattern search: failed.
+TEST(TagBoardPattern, TagsLibapriltagCannotFindAreFoundFromTheirCodesAroundThePrior) {
+  const auto [cam, m, T, so] = lid_scene(Eigen::Vector3d(0.1, -0.12, 0.06), 0.004);
+  auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+  const Eigen::Vector2d mid = test::true_corners_px(cam, m.tags[0], T)[2] * 0.5 + test::true_corners_px(cam, m.tags[2], T)[0] * 0.5;
+  cast_shadow(im.radiance, mid, 0.61);
+  const auto c1 = test::true_corners_px(cam, m.tags[1], T);
+  cv::circle(im.radiance, cv::Point(static_cast<int>(c1[2].x()), static_cast<int>(c1[2].y())), 30, cv::Scalar(0.3), -1, cv::LINE_AA);
+  const cv::Mat blank(cam.height, cam.width, CV_8U, cv::Scalar(200));
+  LocalizerOptions opt;
+  opt.detector.search_missing = false;
+  const Pose prior = off_prior(T);
+  ASSERT_GT(pose_error(prior, T).translation_m.norm(), 0.01);
+  const auto L = tag_board::localize(blank, im.radiance, cv::Mat(), cam, m, prior, opt);
+  ASSERT_TRUE(L.T_cam_target) << L.error;
+  EXPECT_EQ(L.status, "ok") << L.error;
+  EXPECT_GE(L.detector.found_by_pattern, 3);
+  for (const auto& d : L.detections) EXPECT_TRUE(d.found_by_pattern) << d.id;
+  EXPECT_LT(pose_error(*L.T_cam_target, T).translation_m.norm(), 1e-4);
+  EXPECT_LT(pose_error(*L.T_cam_target, T).rotation_rad.norm(), 2e-4);
+  opt.detector.search_pattern = false;
+  const auto off = tag_board::localize(blank, im.radiance, cv::Mat(), cam, m, prior, opt);
+  EXPECT_EQ(off.status, "failed");
+}
+
+// Tags of other ids at the layout's places (and the other layout's board): the registration
+// finds squares, but no cell pattern reads as a layout code, so nothing is used and the
+// capture is failed, never a pose.
+TEST(TagBoardPattern, OtherCodesAtTheLayoutsPlacesAreNeverUsed) {
+  const auto [cam, m, T, so] = lid_scene(Eigen::Vector3d(0.1, -0.12, 0.06), 0.004);
+  auto tags = test::layout_tags(m);
+  for (auto& t : tags) t.id += 20;
+  auto im = test::render_tags(cam, tags, T, so);
+  const cv::Mat blank(cam.height, cam.width, CV_8U, cv::Scalar(200));
+  LocalizerOptions opt;
+  opt.detector.search_missing = false;
+  const auto L = tag_board::localize(blank, im.radiance, cv::Mat(), cam, m, off_prior(T), opt);
+  EXPECT_EQ(L.status, "failed");
+  EXPECT_FALSE(L.T_cam_target);
+  EXPECT_EQ(L.detector.found_by_pattern, 0);
+}
+
+// The read under a shadow line: the cells' log levels are the code's, a shadow half-plane
+// 3.5 log units deep (deeper than the ink) across them; the two-level shading model reads the
+// code with no error, and another code with many.
+TEST(TagBoardPattern, TheCellReadFollowsAShadowLineAndTellsCodesApart) {
+  apriltag_family_t* fam = tag36h11_create();
+  auto cells = [&](int id) {
+    tag_board::detail::TagCells c{};
+    image_u8_t* img = apriltag_to_image(fam, static_cast<uint32_t>(id));
+    for (int y = 0; y < 10; ++y)
+      for (int x = 0; x < 10; ++x) c[static_cast<size_t>(y)][static_cast<size_t>(x)] = img->buf[y * img->stride + x] > 127;
+    std::free(img->buf);
+    std::free(img);
+    return c;
+  };
+  const auto code = cells(2), other = cells(3);
+  tag36h11_destroy(fam);
+  tag_board::detail::CellAlbedo v{};
+  for (int r = 0; r < 10; ++r)
+    for (int c = 0; c < 10; ++c)
+      v[static_cast<size_t>(r)][static_cast<size_t>(c)] = (code[static_cast<size_t>(r)][static_cast<size_t>(c)] ? 0.0 : -2.9) +
+                                                          (0.8 * c + 0.6 * r > 6.1 ? -3.5 : 0.0) + 0.03 * std::sin(7.0 * r + 3.0 * c);
+  const auto good = tag_board::detail::read_tag_pattern(code, v);
+  EXPECT_EQ(good.data_errors, 0);
+  EXPECT_EQ(good.ring_errors, 0);
+  EXPECT_NEAR(good.contrast, 2.9, 0.1);
+  const auto bad = tag_board::detail::read_tag_pattern(other, v);
+  EXPECT_GT(bad.data_errors, tag_board::detail::kMaxDataErrors + 4);
+}
+
+// A refined quad is read once more: at the true corners the tag reads as its code; a cell off
+// (an edge fit locked onto a cell edge) it does not.
+TEST(TagBoardPattern, ARefinedQuadIsCheckedAgainstTheCode) {
+  const auto [cam, m, T, so] = lid_scene(Eigen::Vector3d(0.1, -0.12, 0.06), 0.004);
+  const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+  auto c = test::true_corners_px(cam, m.tags[1], T);
+  const auto at_truth = tag_board::detail::read_pattern_at(im.radiance, cam, m.tags[1].id, c);
+  ASSERT_TRUE(at_truth);
+  EXPECT_EQ(at_truth->data_errors, 0);
+  const Eigen::Vector2d cell = (c[1] - c[0]) / 8;
+  for (auto& p : c) p += cell;
+  const auto shifted = tag_board::detail::read_pattern_at(im.radiance, cam, m.tags[1].id, c);
+  ASSERT_TRUE(shifted);
+  EXPECT_GT(shifted->data_errors, tag_board::detail::kMaxDataErrors);
 }
 
 }  // namespace
