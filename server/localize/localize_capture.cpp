@@ -96,13 +96,27 @@ std::vector<std::filesystem::path> find_capture_dirs(const std::filesystem::path
   return out;
 }
 
+namespace {
+preprocess::PreprocessOptions preprocess_options(int tonemap_depth) {
+  preprocess::PreprocessOptions o;
+  o.tonemap_depth = tonemap_depth;
+  return o;
+}
+}  // namespace
+
 struct PreprocessorCache::Entry {
   CameraModel camera;
   cv::Mat flat;  // a copy: the key must not change under the cache
+  int tonemap_depth;
   preprocess::Preprocessor pre;
-  Entry(const CameraModel& cam, const cv::Mat& flat_dn) : camera(cam), flat(flat_dn.clone()), pre(cam, flat_dn) {}
-  [[nodiscard]] bool fits(const CameraModel& cam, const cv::Mat& flat_dn) const {
+  Entry(const CameraModel& cam, const cv::Mat& flat_dn, int depth)
+      : camera(cam), flat(flat_dn.clone()), tonemap_depth(depth), pre(cam, flat_dn, preprocess_options(depth)) {}
+  // The same tables (camera and flat); the tonemap's depth is only the output's type.
+  [[nodiscard]] bool same_tables(const CameraModel& cam, const cv::Mat& flat_dn) const {
     return same_camera(camera, cam) && same_pixels(flat, flat_dn);
+  }
+  [[nodiscard]] bool fits(const CameraModel& cam, const cv::Mat& flat_dn, int depth) const {
+    return tonemap_depth == depth && same_tables(cam, flat_dn);
   }
 };
 
@@ -117,20 +131,20 @@ preprocess::Preprocessor& PreprocessorCache::Lease::operator*() const { return e
 PreprocessorCache::PreprocessorCache(size_t idle_capacity) : idle_capacity_(std::max<size_t>(1, idle_capacity)) {}
 PreprocessorCache::~PreprocessorCache() = default;
 
-PreprocessorCache::Lease PreprocessorCache::lease(const CameraModel& camera, const cv::Mat& flat_dn) {
+PreprocessorCache::Lease PreprocessorCache::lease(const CameraModel& camera, const cv::Mat& flat_dn, int tonemap_depth) {
   {
     std::lock_guard lock(mutex_);
     for (auto it = idle_.rbegin(); it != idle_.rend(); ++it)
-      if ((*it)->fits(camera, flat_dn)) {
+      if ((*it)->fits(camera, flat_dn, tonemap_depth)) {
         auto e = std::move(*it);
         idle_.erase(std::next(it).base());
         ++reused_;
         return {this, std::move(e), true};
       }
-    // Another configuration: the idle ones are stale.
-    idle_.clear();
+    // Another configuration: the idle ones are stale (one of the other tonemap depth is not).
+    std::erase_if(idle_, [&](const auto& e) { return !e->same_tables(camera, flat_dn); });
   }
-  auto e = std::make_unique<Entry>(camera, flat_dn);  // the slow part, outside the lock
+  auto e = std::make_unique<Entry>(camera, flat_dn, tonemap_depth);  // the slow part, outside the lock
   std::lock_guard lock(mutex_);
   ++built_;
   return {this, std::move(e), false};
@@ -139,7 +153,7 @@ PreprocessorCache::Lease PreprocessorCache::lease(const CameraModel& camera, con
 void PreprocessorCache::give_back(std::unique_ptr<Entry> entry) {
   std::lock_guard lock(mutex_);
   // One returned while another configuration took over is stale too.
-  if (!idle_.empty() && !idle_.back()->fits(entry->camera, entry->flat)) return;
+  if (!idle_.empty() && !idle_.back()->same_tables(entry->camera, entry->flat)) return;
   idle_.push_back(std::move(entry));
   while (idle_.size() > idle_capacity_) idle_.erase(idle_.begin());
 }
@@ -162,6 +176,8 @@ CaptureImages load_capture_images(const Capture& c) {
   return im;
 }
 
+int tonemap_depth_for(const std::string& target) { return is_tag_board(target) ? CV_8U : CV_32F; }
+
 PreprocessedCapture preprocess_images(const Capture& c, const CaptureImages& im, PreprocessorCache* cache) {
   const std::string manifest = (c.dir / "capture.json").string();
   const auto& view = c.manifest.views.at(0);
@@ -175,13 +191,14 @@ PreprocessedCapture preprocess_images(const Capture& c, const CaptureImages& im,
   PreprocessedCapture out;
   out.load_ms = im.load_ms;
   const auto t0 = Clock::now();
+  const int depth = tonemap_depth_for(c.manifest.target);
   try {
     if (cache) {
-      const auto lease = cache->lease(c.camera, im.flat);
+      const auto lease = cache->lease(c.camera, im.flat, depth);
       out.tables_ms = lease.reused() ? 0.0 : ms_since(t0);
       lease->run(im.frames, im.exposures_us, out.image);
     } else {
-      preprocess::Preprocessor pre(c.camera, im.flat);
+      preprocess::Preprocessor pre(c.camera, im.flat, preprocess_options(depth));
       out.tables_ms = ms_since(t0);
       pre.run(im.frames, im.exposures_us, out.image);
     }

@@ -82,7 +82,8 @@ class PreprocessorCache {
   PreprocessorCache& operator=(const PreprocessorCache&) = delete;
 
   // Throws preprocess::PreprocessError when the flat frame does not fit the camera.
-  Lease lease(const CameraModel& camera, const cv::Mat& flat_dn);
+  // tonemap_depth: the tonemapped output's (tonemap_depth_for the target).
+  Lease lease(const CameraModel& camera, const cv::Mat& flat_dn, int tonemap_depth = CV_32F);
 
   struct Stats {
     size_t built = 0, reused = 0, idle = 0;
@@ -109,6 +110,11 @@ CaptureImages load_capture_images(const Capture& capture);
 // Preprocesses view 0's images; with a cache the preprocessor's tables are built once per
 // camera configuration. Throws CaptureError naming the key when the images do not match the
 // manifest or the camera model.
+// The tonemapped image's depth a target's localizer takes: CV_8U for the tag boards
+// (libapriltag reads 8 bits: the tonemapper's own 8-bit levels spare the chain a conversion of
+// the whole frame), CV_32F for the others.
+int tonemap_depth_for(const std::string& target);
+
 PreprocessedCapture preprocess_images(const Capture& capture, const CaptureImages& images,
                                       PreprocessorCache* cache = nullptr);
 

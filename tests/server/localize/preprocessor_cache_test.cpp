@@ -169,5 +169,32 @@ TEST(PreprocessImages, ImagesThatDoNotFitTheManifestOrCameraAreNamed) {
   EXPECT_NE(message(flat).find("flat_field_file: absent, but a flat frame given"), std::string::npos) << message(flat);
 }
 
+// The tag boards' localizer reads 8 bits (libapriltag): their captures get the tonemapper's own
+// 8-bit levels (no conversion of the whole frame in the chain), within a level of the float
+// tonemap's x 255 (rounding); the other targets keep the float image, and one cache keeps the
+// tables of both depths (a lid capture between two Bit Carousel ones drops nothing).
+TEST(PreprocessorCache, TagBoardsGetTheEightBitTonemap) {
+  const CameraModel cam = small_camera();
+  PreprocessorCache cache;
+  const auto im = bracket(cam, 5);
+  auto c = capture_of(cam, im);
+  const PreprocessedCapture f = preprocess_images(c, im, &cache);
+  c.manifest.target = "os_lid";
+  const PreprocessedCapture u = preprocess_images(c, im, &cache);
+  EXPECT_EQ(f.image.tonemapped.type(), CV_32FC1);
+  ASSERT_EQ(u.image.tonemapped.type(), CV_8UC1);
+  cv::Mat f8;
+  f.image.tonemapped.convertTo(f8, CV_8U, 255.0);
+  EXPECT_LE(cv::norm(f8, u.image.tonemapped, cv::NORM_INF), 1.0);
+  EXPECT_TRUE(same(f.image.radiance, u.image.radiance));
+  expect_same(u, preprocess_images(c, im));
+  c.manifest.target = "bit_carousel";
+  (void)preprocess_images(c, im, &cache);
+  c.manifest.target = "workbench";
+  (void)preprocess_images(c, im, &cache);
+  EXPECT_EQ(cache.stats().built, 2u);
+  EXPECT_EQ(cache.stats().reused, 2u);
+}
+
 }  // namespace
 }  // namespace sta
