@@ -13,6 +13,7 @@
 #include <cmath>
 #include <map>
 #include <memory>
+#include <utility>
 
 namespace sta::tag_board {
 
@@ -206,6 +207,15 @@ cv::Mat log_radiance_8bit(const cv::Mat& radiance, const cv::Rect& roi) {
   return out;
 }
 
+void append_found(std::vector<TagDetection>& dets, TagDetection t, int tag_index, DetectorStats& stats) {
+  t.found_by_search = true;
+  t.tag_index = tag_index;
+  dets.push_back(std::move(t));
+  ++stats.raw;
+  ++stats.used;
+  ++stats.found_by_search;
+}
+
 int search_missing_tags(AprilTagDetector& detector, std::vector<TagDetection>& dets, const cv::Mat& tonemapped,
                         const cv::Mat& radiance,
                         const CameraModel& cam,
@@ -251,12 +261,7 @@ int search_missing_tags(AprilTagDetector& detector, std::vector<TagDetection>& d
     auto seek = [&](const cv::Mat& crop8, int decimate) {
       for (TagDetection& t : detector.detect(crop8, decimate, roi.tl())) {
         if (t.id != model.tags[i].id || t.decision_margin < opt.min_decision_margin) continue;
-        t.found_by_search = true;
-        t.tag_index = static_cast<int>(i);
-        dets.push_back(t);
-        ++stats.raw;
-        ++stats.used;
-        ++stats.found_by_search;
+        append_found(dets, t, static_cast<int>(i), stats);
         ++found;
         return true;
       }

@@ -488,13 +488,8 @@ int search_pattern_tags(std::vector<TagDetection>& dets, const cv::Mat& radiance
     // i.e. lattice (row 9, col 1), (9, 9), (1, 9), (1, 1).
     t.corners_px = {S(L.px[9][1]), S(L.px[9][9]), S(L.px[1][9]), S(L.px[1][1])};
     t.corner_sigma_px.fill(kDetectorCornerSigmaPx);
-    t.found_by_search = true;
     t.found_by_pattern = true;
-    t.tag_index = static_cast<int>(k);
-    dets.push_back(t);
-    ++stats.raw;
-    ++stats.used;
-    ++stats.found_by_search;
+    append_found(dets, t, static_cast<int>(k), stats);
     ++stats.found_by_pattern;
     ++found;
   }

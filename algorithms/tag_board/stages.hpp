@@ -62,6 +62,10 @@ std::vector<TagDetection> find_tags(AprilTagDetector& detector, const cv::Mat& t
 void classify_detections(std::vector<TagDetection>& dets, const TagBoardModel& model, const DetectorOptions& opt,
                          DetectorStats& stats);
 
+// A tag a search found: appended as used (found_by_search, tag_index), counted in raw, used
+// and found_by_search.
+void append_found(std::vector<TagDetection>& dets, TagDetection t, int tag_index, DetectorStats& stats);
+
 // The guided search (DetectorOptions::search_missing): every layout tag with no strong decode
 // in `dets` that `guide` puts wholly in the image is sought in its region (the projected tag
 // grown by margin_edges of its edge), on the tonemapped image and, where that finds nothing

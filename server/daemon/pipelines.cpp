@@ -7,6 +7,7 @@
 #include <fmt/core.h>
 
 #include <chrono>
+#include <set>
 
 namespace sta::daemon {
 
@@ -32,12 +33,15 @@ void attach_pipelines(Hardware& hw, const DaemonConfig& config, const Icd& icd) 
   const auto options = localize_options_from_icd(icd);
   auto icd_copy = std::make_shared<const Icd>(icd);
   // The preprocessors' per-camera tables (flat-field map, sensor model) are built once per
-  // camera configuration, here for the configured one, not per command.
+  // camera configuration, here for the configured one, not per command: one for each tonemap
+  // depth the taught targets take (the tag boards' 8 bits, the others' float).
   auto cache = std::make_shared<PreprocessorCache>();
   {
     const cv::Mat flat = hw.flat_field ? *hw.flat_field : cv::Mat();
+    std::set<int> depths = {CV_32F};
+    for (const auto& [target, pose] : config.taught_T_base_target) depths.insert(tonemap_depth_for(target));
     try {
-      (void)cache->lease(hw.camera_model, flat);
+      for (const int depth : depths) (void)cache->lease(hw.camera_model, flat, depth);
     } catch (const preprocess::PreprocessError& e) {
       throw ConfigError(config.file.string(), "camera.flat_field", e.what());
     }
