@@ -95,6 +95,13 @@ std::string input_problem(const cv::Mat& tonemapped, const cv::Mat& radiance, co
   for (const TagMarker& t : model.tags)
     if (!(t.size_m > 0)) return "layout '" + model.name + "' tag " + std::to_string(t.id) + " has a non-positive size";
   if (opt.max_hamming < 0 || opt.max_hamming > 3) return "max_hamming must be 0..3";
+  if (opt.search_pattern) {
+    if (!(opt.pattern_rotation_range_deg >= 0 && opt.pattern_rotation_range_deg <= 45))
+      return "pattern_rotation_range_deg must be 0..45";
+    if (!(opt.pattern_scale_range >= 0 && opt.pattern_scale_range < 0.5)) return "pattern_scale_range must be in [0, 0.5)";
+    if (!(opt.pattern_rotation_step_deg > 0)) return "pattern_rotation_step_deg must be positive";
+    if (!(opt.pattern_scale_step > 0)) return "pattern_scale_step must be positive";
+  }
   return {};
 }
 

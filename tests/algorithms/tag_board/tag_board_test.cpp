@@ -440,6 +440,12 @@ TEST(TagBoardLocalize, BadInputIsFailedWithTheReason) {
   bad.tags[1].size_m = 0;
   EXPECT_NE(run(tm, rad, {}, bad).error.find("tag 1 has a non-positive size"), std::string::npos);
   EXPECT_EQ(run(tm, rad, {}, m).status, "failed");
+  LocalizerOptions bad_pattern;
+  bad_pattern.detector.pattern_scale_step = 0;
+  EXPECT_EQ(tag_board::localize(tm, rad, {}, cam, m, T, bad_pattern).error, "pattern_scale_step must be positive");
+  bad_pattern = LocalizerOptions{};
+  bad_pattern.detector.pattern_rotation_range_deg = -1;
+  EXPECT_EQ(tag_board::localize(tm, rad, {}, cam, m, T, bad_pattern).error, "pattern_rotation_range_deg must be 0..45");
   EXPECT_THROW(tag_board::detect_tags(cv::Mat(), rad, {}, cam, m, T, DetectorOptions{}), std::invalid_argument);
 }
 
