@@ -61,7 +61,10 @@ struct TagDetection {
   // error lies mostly across the edges, less along them; zero when not refined (isotropic
   // corner_sigma_px). The pose weighs each corner by it (the correlation between corners that
   // share an edge is not carried).
-  std::array<Eigen::Matrix2d, 4> corner_covariance_px{};
+  // (Spelled out: Eigen's default constructor leaves a matrix uninitialised, so `{}` did not
+  // zero it, and an unrefined detection's garbage reached the pose as a covariance.)
+  std::array<Eigen::Matrix2d, 4> corner_covariance_px{Eigen::Matrix2d::Zero(), Eigen::Matrix2d::Zero(),
+                                                      Eigen::Matrix2d::Zero(), Eigen::Matrix2d::Zero()};
   bool refined = false;                     // corners from the radiance edge fit (else libapriltag's)
   std::string refine_failure;               // why the edge fit was not used (empty when refined or not tried)
   int tag_index = -1;                       // index into TagBoardModel::tags; -1 when not used

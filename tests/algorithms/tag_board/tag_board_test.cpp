@@ -10,6 +10,8 @@
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
+#include <cstring>
+#include <new>
 
 namespace sta {
 namespace {
@@ -447,6 +449,18 @@ TEST(TagBoardLocalize, BadInputIsFailedWithTheReason) {
   bad_pattern.detector.pattern_rotation_range_deg = -1;
   EXPECT_EQ(tag_board::localize(tm, rad, {}, cam, m, T, bad_pattern).error, "pattern_rotation_range_deg must be 0..45");
   EXPECT_THROW(tag_board::detect_tags(cv::Mat(), rad, {}, cam, m, T, DetectorOptions{}), std::invalid_argument);
+}
+
+// An unrefined detection carries no 2x2 corner covariance (zero: the isotropic sigma counts),
+// whatever the memory it is made in held: Eigen leaves a default-constructed matrix as it
+// finds it, and that garbage once reached the pose ("covariance_px is not positive definite",
+// now and then, in EdgeLinesBeatTheDetectorCornersOnBlurredTags).
+TEST(TagBoardDetect, ADetectionStartsWithNoCornerCovariance) {
+  alignas(tag_board::TagDetection) unsigned char buf[sizeof(tag_board::TagDetection)];
+  std::memset(buf, 0xff, sizeof buf);
+  auto* d = new (buf) tag_board::TagDetection;
+  for (const auto& C : d->corner_covariance_px) EXPECT_TRUE(C.isZero(0.0)) << C;
+  d->~TagDetection();
 }
 
 TEST(TagBoardDetect, DecimationFollowsTheExpectedTagSize) {
