@@ -13,6 +13,7 @@
 #include <cmath>
 #include <map>
 #include <memory>
+#include <utility>
 
 namespace sta::tag_board {
 
@@ -94,6 +95,13 @@ std::string input_problem(const cv::Mat& tonemapped, const cv::Mat& radiance, co
   for (const TagMarker& t : model.tags)
     if (!(t.size_m > 0)) return "layout '" + model.name + "' tag " + std::to_string(t.id) + " has a non-positive size";
   if (opt.max_hamming < 0 || opt.max_hamming > 3) return "max_hamming must be 0..3";
+  if (opt.search_pattern) {
+    if (!(opt.pattern_rotation_range_deg >= 0 && opt.pattern_rotation_range_deg <= 45))
+      return "pattern_rotation_range_deg must be 0..45";
+    if (!(opt.pattern_scale_range >= 0 && opt.pattern_scale_range < 0.5)) return "pattern_scale_range must be in [0, 0.5)";
+    if (!(opt.pattern_rotation_step_deg > 0)) return "pattern_rotation_step_deg must be positive";
+    if (!(opt.pattern_scale_step > 0)) return "pattern_scale_step must be positive";
+  }
   return {};
 }
 
@@ -206,6 +214,15 @@ cv::Mat log_radiance_8bit(const cv::Mat& radiance, const cv::Rect& roi) {
   return out;
 }
 
+void append_found(std::vector<TagDetection>& dets, TagDetection t, int tag_index, DetectorStats& stats) {
+  t.found_by_search = true;
+  t.tag_index = tag_index;
+  dets.push_back(std::move(t));
+  ++stats.raw;
+  ++stats.used;
+  ++stats.found_by_search;
+}
+
 int search_missing_tags(AprilTagDetector& detector, std::vector<TagDetection>& dets, const cv::Mat& tonemapped,
                         const cv::Mat& radiance,
                         const CameraModel& cam,
@@ -251,12 +268,7 @@ int search_missing_tags(AprilTagDetector& detector, std::vector<TagDetection>& d
     auto seek = [&](const cv::Mat& crop8, int decimate) {
       for (TagDetection& t : detector.detect(crop8, decimate, roi.tl())) {
         if (t.id != model.tags[i].id || t.decision_margin < opt.min_decision_margin) continue;
-        t.found_by_search = true;
-        t.tag_index = static_cast<int>(i);
-        dets.push_back(t);
-        ++stats.raw;
-        ++stats.used;
-        ++stats.found_by_search;
+        append_found(dets, t, static_cast<int>(i), stats);
         ++found;
         return true;
       }
@@ -296,6 +308,36 @@ void refine_detections(std::vector<TagDetection>& dets, const cv::Mat& radiance,
   }
 }
 
+void add_pattern_tags(std::vector<TagDetection>& dets, const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam,
+                      const TagBoardModel& model, const Pose& prior, const ExpectedTags& expected, const DetectorOptions& opt,
+                      DetectorStats& stats) {
+  std::vector<TagDetection> found;
+  search_pattern_tags(found, radiance, cam, model, prior, opt, stats);
+  refine_detections(found, radiance, invalid, cam, model, expected);
+  for (TagDetection& f : found) {
+    // The refined quad must still read as the tag: an edge fit that locked onto a cell edge
+    // or a shadow line would not.
+    if (f.refined) {
+      const auto pr = read_pattern_at(radiance, cam, f.id, f.corners_px);
+      if (!pr || pr->data_errors > kMaxDataErrors || pr->ring_errors > kMaxRingErrors) {
+        f.refined = false;
+        f.refine_failure = "the refined corners do not read as its code";
+        f.corner_sigma_px.fill(kSuspectCornerSigmaPx);
+        f.corner_covariance_px.fill(Eigen::Matrix2d::Zero());
+      }
+    }
+    // The same tag as libapriltag found it, its edges not fitted (its quad bent by what lies
+    // on it): the pattern's read replaces it.
+    for (TagDetection& d : dets)
+      if (d.tag_index == f.tag_index && d.tag_index >= 0) {
+        d.tag_index = -1;
+        d.rejected = "replaced by the pattern search's read of the same tag";
+        --stats.used;
+      }
+    dets.push_back(f);
+  }
+}
+
 }  // namespace detail
 
 std::vector<TagDetection> detect_tags(const cv::Mat& tonemapped, const cv::Mat& radiance, const cv::Mat& invalid,
@@ -308,7 +350,11 @@ std::vector<TagDetection> detect_tags(const cv::Mat& tonemapped, const cv::Mat& 
   detail::AprilTagDetector detector(opt);
   auto dets = detail::find_tags(detector, tonemapped, cam, model, expected, opt, s);
   detail::search_missing_tags(detector, dets, tonemapped, radiance, cam, model, prior_T_cam_target, detail::kSearchMarginPriorEdges, opt, s);
-  if (opt.refine_on_radiance) detail::refine_detections(dets, radiance, invalid, cam, model, expected);
+  if (opt.refine_on_radiance) {
+    detail::refine_detections(dets, radiance, invalid, cam, model, expected);
+    if (opt.search_pattern && std::none_of(dets.begin(), dets.end(), [](const TagDetection& d) { return d.tag_index >= 0 && d.refined; }))
+      detail::add_pattern_tags(dets, radiance, invalid, cam, model, prior_T_cam_target, expected, opt, s);
+  }
   if (stats) *stats = s;
   return dets;
 }
