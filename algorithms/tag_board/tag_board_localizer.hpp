@@ -43,7 +43,9 @@ struct DetectorOptions {
   // only when its cells read back at that place spell its code (stages.hpp). Cast shadow edges
   // across every border and occluded corners left libapriltag nothing to find there.
   bool search_pattern = true;
-  double pattern_rotation_range_deg = 9.0;  // 3 sigma of the simulated prior (3 deg per axis)
+  // The ICD gives the boards no prior error: 3 sigma of an assumed 3 deg / 2 cm (the Bit
+  // Carousel's teach point, and the simulator's tag_board_prior_error default).
+  double pattern_rotation_range_deg = 9.0;
   double pattern_rotation_step_deg = 2.25;
   double pattern_scale_range = 0.15;        // 3 sigma of 2 cm at the close viewpoint's ~0.37 m
   double pattern_scale_step = 0.05;
