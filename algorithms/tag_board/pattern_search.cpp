@@ -13,7 +13,7 @@
 //
 // 1. Coarse: the board (every layout tag) as a template of oriented edges, projected with the
 //    prior and turned / scaled about the board's centre over the prior's range, correlated
-//    with the image's gradient field at 1/4 resolution for every translation at once (one
+//    with the image's gradient field at 1/kDown (8) resolution for every translation at once (one
 //    complex DFT per rotation and scale: template tx + i ty against image gx + i gy).
 // 2. Fine, per tag: its edges' samples at full resolution, translation / rotation / scale
 //    about the tag's centre, two grid levels.
@@ -339,7 +339,7 @@ int search_pattern_tags(std::vector<TagDetection>& dets, const cv::Mat& radiance
   if (nin == 0) return 0;
   centre /= nin;
 
-  // 1. Coarse: the board's edge template against the 1/4 resolution gradient field.
+  // 1. Coarse: the board's edge template against the 1/kDown resolution gradient field.
   cv::Mat small;
   cv::resize(radiance, small, cv::Size(radiance.cols / kDown, radiance.rows / kDown), 0, 0, cv::INTER_AREA);
   const cv::Mat gsmall = unit_gradient(log_of(small));
