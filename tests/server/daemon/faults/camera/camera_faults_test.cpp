@@ -226,10 +226,14 @@ TEST(CameraFaults, AStalledStreamIsRetakenOnAReopenedCameraAndArchivedWhole) {
   const ConsoleRun first = acquire_hdr(bench, 120);
   ASSERT_EQ(first.j.value("outcome", ""), "succeeded") << first.out << bench.logs();
 
+  // Only a re-open after the stall counts: on a loaded machine the first bracket may have
+  // needed one already (seen once beside two CPU burners: the stall then ended at once).
+  const size_t log_at_stall = bench.egsed_log().size();
   relay.stall(true);
   const auto t_stall = std::chrono::steady_clock::now();
   auto pending = std::async(std::launch::async, [&] { return acquire_hdr(bench, 120); });
-  ASSERT_TRUE(wait_until([&] { return bench.egsed_log().find("re-opening the camera") != std::string::npos; }, 90s))
+  ASSERT_TRUE(wait_until(
+      [&] { return bench.egsed_log().find("re-opening the camera", log_at_stall) != std::string::npos; }, 90s))
       << bench.logs();
   const double stall_to_retake_s = seconds_since(t_stall);
   relay.stall(false);
