@@ -271,7 +271,11 @@ TEST(ArmFaults, ADeadArmTransportIsReportedServedAroundAndReopenedWithBackOff) {
                          kGenerous, 1ms))
       << rig.server.log();
   const double detect_ms = seconds_since(killed) * 1e3;
-  EXPECT_NE(rig.server.log().find("peer closed the connection"), std::string::npos) << rig.server.log();
+  // A killed peer reads as end of stream, or as a reset when it died with data unread (seen
+  // once under load): both are the dead transport.
+  EXPECT_TRUE(rig.server.log().find("peer closed the connection") != std::string::npos ||
+              rig.server.log().find("Connection reset by peer") != std::string::npos)
+      << rig.server.log();
 
   // It serves on: answers, and a move is refused as what it is, without a timeout.
   EXPECT_EQ(console(rig.server, {"send", "ping"}).code, 0) << rig.server.log();
@@ -302,7 +306,7 @@ TEST(ArmFaults, ADeadArmTransportIsReportedServedAroundAndReopenedWithBackOff) {
                          kGenerous, 1ms))
       << rig.server.log();
   const double reopen_s = seconds_since(listening);
-  const double tries = number_in(rig.server.log(), "re-opened [0-9.]+ s after it failed \\([^)]*\\), on try ([0-9]+)");
+  const double tries = number_in(rig.server.log(), "re-opened [0-9.]+ s after it failed \\(.*\\), on try ([0-9]+)");
   const json back = wait_for_status(rig.server, "idle", "idle");
   EXPECT_EQ(back.value("arm_health", ""), "ok") << back.dump();
   const auto next = console(rig.server, {"send", "move", "--T_base_flange", flange_at(0.4, 0.05, 0.32)});
