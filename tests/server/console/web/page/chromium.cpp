@@ -1,4 +1,5 @@
 #include "tests/server/console/web/page/chromium.hpp"
+#include "tests/support/wait.hpp"
 
 #include <fcntl.h>
 #include <poll.h>
@@ -11,7 +12,6 @@
 #include <sstream>
 #include <stdexcept>
 #include <system_error>
-#include <thread>
 
 namespace sta::test {
 
@@ -104,10 +104,8 @@ void Chromium::stop() {
     // Closing the pipe asks the browser to quit; the group kill ends whatever it left.
     ::close(to_browser_);
     int status = 0;
-    bool reaped = false;
-    const auto end = Clock::now() + std::chrono::seconds(5);
-    while (!(reaped = ::waitpid(pid_, &status, WNOHANG) == pid_) && Clock::now() < end)
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    const bool reaped = wait_until([&] { return ::waitpid(pid_, &status, WNOHANG) == pid_; }, std::chrono::seconds(5),
+                                   std::chrono::milliseconds(20));
     ::killpg(pid_, SIGKILL);
     if (!reaped) ::waitpid(pid_, &status, 0);
     ::close(from_browser_);
