@@ -10,6 +10,9 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <string>
+
+#include <unistd.h>
 
 namespace sta::sim {
 
@@ -44,7 +47,9 @@ inline const SimContext& small_context() {
     set("fy: 2463.768", "fy: 615.942");
     set("cx: 1223.5", "cx: 305.5");
     set("cy: 1023.5", "cy: 255.5");
-    c.camera_file = test::scratch_dir("sim_small_camera") / "sta_reference_camera.yaml";
+    // One folder per process: ctest runs every case as its own process, in parallel, and a
+    // shared folder would be wiped by one while another copies the file from it.
+    c.camera_file = test::scratch_dir("sim_small_camera-" + std::to_string(::getpid())) / "sta_reference_camera.yaml";
     std::ofstream(c.camera_file) << text;
     c.rays = render::make_ray_table(cam, 2);
     return c;
