@@ -107,14 +107,14 @@ template <>
 constexpr auto fields<CommandAck>() {
   return std::tuple{STA_F(CommandAck, command_id), STA_F(CommandAck, console_id), STA_F(CommandAck, kind),
                     STA_F(CommandAck, accepted),   STA_F(CommandAck, reason),     STA_F(CommandAck, queue_position),
-                    STA_F(CommandAck, duplicate),  STA_F(CommandAck, stamp_ns)};
+                    STA_F(CommandAck, duplicate),  STA_F(CommandAck, stamp_ns),   STA_F(CommandAck, command_sent_ns)};
 }
 template <>
 constexpr auto fields<CommandResult>() {
   return std::tuple{STA_F(CommandResult, command_id),  STA_F(CommandResult, console_id),  STA_F(CommandResult, kind),
                     STA_F(CommandResult, outcome),     STA_F(CommandResult, error),       STA_F(CommandResult, result_json),
                     STA_F(CommandResult, archive_path), STA_F(CommandResult, duplicate), STA_F(CommandResult, started_ns),
-                    STA_F(CommandResult, finished_ns)};
+                    STA_F(CommandResult, finished_ns), STA_F(CommandResult, command_sent_ns)};
 }
 template <>
 constexpr auto fields<Progress>() {

@@ -73,6 +73,7 @@ struct CommandAck {
   int32_t queue_position = -1;
   bool duplicate = false;
   int64_t stamp_ns = 0;
+  int64_t command_sent_ns = 0;  // the answered Command's sent_ns (echoed, on the console's clock)
 };
 
 struct CommandResult {
@@ -83,6 +84,7 @@ struct CommandResult {
   std::string archive_path;
   bool duplicate = false;
   int64_t started_ns = 0, finished_ns = 0;
+  int64_t command_sent_ns = 0;  // as in CommandAck
 };
 
 struct Progress {

@@ -210,18 +210,20 @@ Client::Tracked& Client::track(const std::string& command_id) {
 
 void Client::drain() {
   // Only answers to the commands tracked are kept (every console hears every answer on the
-  // domain); the first that answers this send counts.
-  auto answers_this_send = [](const Tracked& t, bool duplicate, int64_t stamp_ns) {
-    return t.sent_ns == 0 || duplicate || stamp_ns >= t.sent_ns;
+  // domain); the first that answers this send counts. The server echoes the send's sent_ns, so
+  // an earlier execution's answers under a re-sent id are told apart without comparing this
+  // host's clock with the server's. A duplicate is the record's answer to this send.
+  auto answers_this_send = [](const Tracked& t, bool duplicate, int64_t command_sent_ns) {
+    return t.sent_ns == 0 || duplicate || command_sent_ns == t.sent_ns;
   };
   const int64_t now = dds::now_ns();
   for (auto& a : acks_.take(256))
     if (const auto it = tracked_.find(a.command_id);
-        it != tracked_.end() && !it->second.ack && answers_this_send(it->second, a.duplicate, a.stamp_ns))
+        it != tracked_.end() && !it->second.ack && answers_this_send(it->second, a.duplicate, a.command_sent_ns))
       it->second.ack = Received<dds::CommandAck>{a, now};
   for (auto& r : results_.take(256))
     if (const auto it = tracked_.find(r.command_id);
-        it != tracked_.end() && !it->second.result && answers_this_send(it->second, r.duplicate, r.finished_ns))
+        it != tracked_.end() && !it->second.result && answers_this_send(it->second, r.duplicate, r.command_sent_ns))
       it->second.result = Received<dds::CommandResult>{r, now};
   for (auto& s : status_.take(16)) heard(s);
 }

@@ -137,7 +137,7 @@ class Client {
     int64_t received_ns;
   };
   // A command this console sent or awaits, and its answers as they came. sent_ns: when this
-  // console sent it (0: not sent by it, `result ID`); answers older than the send (the
+  // console sent it (0: not sent by it, `result ID`); answers that echo another sent_ns (the
   // transient-local history of an earlier execution under the same id) are not its answers.
   // sent_at: the same moment by the steady clock, which the command's age is judged by, so
   // that a step of the wall clock (NTP, a VM resumed) does not expire it.

@@ -34,7 +34,8 @@ dds::CommandAck ack_from(const json& j) {
 json result_json(const dds::CommandResult& r) {
   return {{"command_id", r.command_id},   {"console_id", r.console_id},   {"kind", r.kind},
           {"outcome", dds::to_string(r.outcome)}, {"error", r.error},     {"result_json", r.result_json},
-          {"archive_path", r.archive_path}, {"started_ns", r.started_ns}, {"finished_ns", r.finished_ns}};
+          {"archive_path", r.archive_path}, {"started_ns", r.started_ns}, {"finished_ns", r.finished_ns},
+          {"command_sent_ns", r.command_sent_ns}};
 }
 
 dds::CommandResult result_from(const json& j) {
@@ -50,12 +51,12 @@ dds::CommandResult result_from(const json& j) {
   r.archive_path = j.at("archive_path").get<std::string>();
   r.started_ns = j.at("started_ns").get<int64_t>();
   r.finished_ns = j.at("finished_ns").get<int64_t>();
+  r.command_sent_ns = j.value("command_sent_ns", int64_t{0});  // absent in records written before the echo
   return r;
 }
 
-json ack_line(const dds::CommandAck& a, int64_t command_sent_ns) {
-  return {{"ack", ack_json(a)}, {"command_sent_ns", command_sent_ns}};
-}
+// The echoed sent_ns stays beside the ack, where records written before the echo have it.
+json ack_line(const dds::CommandAck& a) { return {{"ack", ack_json(a)}, {"command_sent_ns", a.command_sent_ns}}; }
 
 std::string line_text(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace) + "\n"; }
 
@@ -77,10 +78,10 @@ void CommandRecords::load() {
     try {
       if (j.is_discarded() || !j.is_object()) throw std::invalid_argument("not a JSON object (a torn or corrupt line)");
       if (j.contains("ack")) {
-        const auto a = ack_from(j["ack"]);
+        auto a = ack_from(j["ack"]);
+        a.command_sent_ns = j.value("command_sent_ns", int64_t{0});
         auto [it, inserted] = records_.try_emplace(a.command_id);
         it->second.ack = a;
-        it->second.command_sent_ns = j.value("command_sent_ns", int64_t{0});
         if (inserted) order_.push_back(a.command_id);
       } else if (j.contains("result")) {
         const auto r = result_from(j["result"]);
@@ -115,6 +116,7 @@ void CommandRecords::load() {
   // Accepted but never answered: that run died with it. The answer says so, and the id stays
   // known, so that a console re-sending it gets this answer instead of a second execution.
   for (auto& [id, rec] : records_) {
+    if (rec.result && rec.result->command_sent_ns == 0) rec.result->command_sent_ns = rec.ack.command_sent_ns;  // an older file's
     if (rec.finished()) continue;
     dds::CommandResult r;
     r.command_id = id;
@@ -125,6 +127,7 @@ void CommandRecords::load() {
               "it is not run again (send it under a new id to run it)";
     r.started_ns = rec.ack.stamp_ns;
     r.finished_ns = dds::now_ns();
+    r.command_sent_ns = rec.ack.command_sent_ns;
     loaded_.lost.push_back(id);
     set_result(r);
   }
@@ -146,11 +149,10 @@ const CommandRecord* CommandRecords::find(const std::string& command_id) const {
   return it == records_.end() ? nullptr : &it->second;
 }
 
-void CommandRecords::add(const dds::CommandAck& ack, int64_t command_sent_ns) {
-  persist(ack_line(ack, command_sent_ns));
+void CommandRecords::add(const dds::CommandAck& ack) {
+  persist(ack_line(ack));
   auto [it, inserted] = records_.try_emplace(ack.command_id);
   it->second.ack = ack;
-  it->second.command_sent_ns = command_sent_ns;
   if (inserted) order_.push_back(ack.command_id);
   forget_oldest();
 }
@@ -190,7 +192,7 @@ void CommandRecords::rewrite() {
   for (const auto& id : order_) {
     const auto it = records_.find(id);
     if (it == records_.end()) continue;
-    text += line_text(ack_line(it->second.ack, it->second.command_sent_ns));
+    text += line_text(ack_line(it->second.ack));
     if (it->second.result) text += line_text({{"result", result_json(*it->second.result)}});
   }
   write_file_atomic(file_, text);

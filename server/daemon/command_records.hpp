@@ -30,11 +30,10 @@ namespace sta::daemon {
 
 struct CommandRecord {
   dds::CommandAck ack;
+  // ack.command_sent_ns: Command.sent_ns of the write answered (0: unknown). The same write
+  // delivered again (a console's Command history after its reader matched again) has the
+  // same; a console that re-sends the id writes a new one.
   std::optional<dds::CommandResult> result;
-  // Command.sent_ns of the write answered (0: unknown). The same write delivered again (a
-  // console's Command history after its reader matched again) has the same; a console that
-  // re-sends the id writes a new one.
-  int64_t command_sent_ns = 0;
   // Rejected, or accepted and answered: nothing more will be written to it.
   [[nodiscard]] bool finished() const { return !ack.accepted || result.has_value(); }
 };
@@ -60,7 +59,7 @@ class CommandRecords {
   [[nodiscard]] const CommandRecord* find(const std::string& command_id) const;
   // The ack of a new command (accepted or rejected); forgets the oldest finished records
   // beyond the window.
-  void add(const dds::CommandAck& ack, int64_t command_sent_ns = 0);
+  void add(const dds::CommandAck& ack);
   // The result of a command added before (a result for an unknown id is recorded too).
   void set_result(const dds::CommandResult& result);
 

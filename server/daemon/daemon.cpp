@@ -203,7 +203,7 @@ void Daemon::handle(const dds::Command& c, dds::Role role) {
   if (!c.server_id.empty() && c.server_id != config_.server_id) return;  // another server's: not ours to answer
   {
     std::unique_lock lock(mutex_);
-    if (const CommandRecord* rec = records_.find(c.command_id); rec && c.sent_ns != 0 && rec->command_sent_ns == c.sent_ns) {
+    if (const CommandRecord* rec = records_.find(c.command_id); rec && c.sent_ns != 0 && rec->ack.command_sent_ns == c.sent_ns) {
       // The same write again: the console's Command history, delivered when our reader matched
       // it again (a link back, a restart). It was answered, and the answers are in their own
       // history: nothing to run or to say.
@@ -316,20 +316,20 @@ void Daemon::answer_duplicate(const CommandRecord& r) {
 }
 
 void Daemon::reject(const dds::Command& c, const std::string& reason) {
-  dds::CommandAck ack{c.command_id, c.console_id, c.kind, false, reason, -1, false, dds::now_ns()};
+  const dds::CommandAck ack{c.command_id, c.console_id, c.kind, false, reason, -1, false, dds::now_ns(), c.sent_ns};
   {
     std::lock_guard lock(mutex_);
-    if (!c.command_id.empty()) records_.add(ack, c.sent_ns);
+    if (!c.command_id.empty()) records_.add(ack);
   }
   log_->warn("command {} rejected: {}", c.command_id, reason);
   acks_.write(ack);
 }
 
 dds::CommandAck Daemon::accept(const dds::Command& c, int32_t position) {
-  dds::CommandAck ack{c.command_id, c.console_id, c.kind, true, "", position, false, dds::now_ns()};
+  const dds::CommandAck ack{c.command_id, c.console_id, c.kind, true, "", position, false, dds::now_ns(), c.sent_ns};
   {
     std::lock_guard lock(mutex_);
-    records_.add(ack, c.sent_ns);
+    records_.add(ack);
   }
   acks_.write(ack);
   return ack;
@@ -347,6 +347,7 @@ void Daemon::finish(const dds::Command& c, dds::Outcome outcome, const std::stri
   for (const auto& p : out.archive_paths) r.archive_path += (r.archive_path.empty() ? "" : ";") + p;
   r.started_ns = started_ns;
   r.finished_ns = dds::now_ns();
+  r.command_sent_ns = c.sent_ns;
   {
     std::lock_guard lock(mutex_);
     records_.set_result(r);

@@ -22,6 +22,7 @@ using namespace std::chrono_literals;
 constexpr uint32_t kDomain = 183;
 constexpr uint32_t kNoServerDomain = 184;
 constexpr uint32_t kSignalDomain = 204;
+constexpr uint32_t kResendDomain = 190;
 
 TEST(ConsoleParams, KeyValuePairsKeepJsonTypes) {
   std::string err;
@@ -234,6 +235,30 @@ TEST(ConsoleClient, KeepsTheRecordOfItsNewestCommandsOnly) {
   for (size_t i = 0; i < Client::kTrackedCommands + 10; ++i) ids.push_back(client.send("ping", json::object()));
   for (size_t i = 0; i < 10; ++i) EXPECT_EQ(client.sent_ns(ids[i]), 0) << "command " << i << " should be forgotten";
   for (size_t i = 10; i < ids.size(); ++i) ASSERT_GT(client.sent_ns(ids[i]), 0) << "command " << i << " should be kept";
+}
+
+// An id sent again is a new send: the answers to the earlier send (the transient-local history a
+// new console hears) are not its answers. They are told apart by the sent_ns the server echoes,
+// not by comparing the two hosts' clocks. The stand-in never answers the second send.
+TEST(ConsoleClient, AnEarlierSendsAnswersToTheSameIdAreNotTheNewSends) {
+  test::StandInServer server(kResendDomain);
+  {
+    Client first(kResendDomain, test::kStandInDdsConfig);
+    ASSERT_TRUE(first.wait_for_server(30s));
+    const Outcome o = first.await(first.send("ping", json::object(), "resend:1"), 60s);
+    ASSERT_TRUE(o.result) << o.to_json().dump();
+    EXPECT_EQ(o.result->outcome, dds::Outcome::succeeded);
+  }
+  Client again(kResendDomain, test::kStandInDdsConfig);
+  ASSERT_TRUE(again.wait_for_server(30s));
+  again.send("ping", {{"stand_in", "silent"}}, "resend:1");
+  // One writer's samples arrive in its order: once this later command's answers are here, so is
+  // the history with the first send's answers.
+  const Outcome later = again.await(again.send("ping", json::object()), 60s);
+  ASSERT_TRUE(later.result) << later.to_json().dump();
+  const Outcome resent = again.poll("resend:1", std::chrono::steady_clock::now());
+  EXPECT_FALSE(resent.ack) << "the first send's ack taken for the second's: " << resent.to_json().dump();
+  EXPECT_FALSE(resent.result) << "the first send's result taken for the second's: " << resent.to_json().dump();
 }
 
 }  // namespace

@@ -86,6 +86,7 @@ class StandInServer {
     a.reason = a.accepted ? "" : "stand-in rejects " + c.kind;
     a.queue_position = 0;
     a.stamp_ns = dds::now_ns();
+    a.command_sent_ns = c.sent_ns;
     acks_.write(a);
     if (!a.accepted) return;
     dds::CommandResult r;
@@ -97,6 +98,7 @@ class StandInServer {
     r.error = outcome == "succeeded" ? "" : "stand-in " + outcome;
     r.result_json = p.value("result", nlohmann::json::object()).dump();
     r.started_ns = dds::now_ns();
+    r.command_sent_ns = c.sent_ns;
     const auto delay = std::chrono::milliseconds(p.value("delay_ms", 0));
     pending_.push_back({std::chrono::steady_clock::now() + delay, r});
   }

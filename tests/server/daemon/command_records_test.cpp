@@ -132,6 +132,39 @@ TEST(CommandRecords, PersistedRecordsSurviveARestartAndInFlightOnesAreLost) {
   EXPECT_EQ(newest.back().ack.command_id, "running");
 }
 
+// The echoed Command.sent_ns (what a console tells its send's answers by) survives a restart:
+// in the ack, in the result, in the "lost" answer made at the restart, and in a result line of
+// a file written before results carried it (taken from its ack line).
+TEST(CommandRecords, TheEchoedSentStampSurvivesARestart) {
+  const auto file = sta::test::scratch_dir("command-records-sent-ns") / "commands.jsonl";
+  {
+    CommandRecords r(8, file);
+    auto a = ack("done", true);
+    a.command_sent_ns = 111;
+    r.add(a);
+    auto res = result("done");
+    res.command_sent_ns = 111;
+    r.set_result(res);
+    a = ack("running", true);
+    a.command_sent_ns = 222;
+    r.add(a);  // the server dies here
+  }
+  std::ofstream(file, std::ios::app)
+      << R"({"ack": {"command_id": "old", "console_id": "c", "kind": "ping", "accepted": true, "reason": "", "queue_position": 0, "stamp_ns": 5}, "command_sent_ns": 333})"
+      << "\n"
+      << R"({"result": {"command_id": "old", "console_id": "c", "kind": "ping", "outcome": "succeeded", "error": "", "result_json": "{}", "archive_path": "", "started_ns": 5, "finished_ns": 6}})"
+      << "\n";
+  const CommandRecords again(8, file);
+  ASSERT_TRUE(again.loaded().skipped.empty()) << again.loaded().skipped.front();
+  for (const auto& [id, sent] : {std::pair<std::string, int64_t>{"done", 111}, {"running", 222}, {"old", 333}}) {
+    const CommandRecord* rec = again.find(id);
+    ASSERT_NE(rec, nullptr) << id;
+    EXPECT_EQ(rec->ack.command_sent_ns, sent) << id;
+    ASSERT_TRUE(rec->result.has_value()) << id;
+    EXPECT_EQ(rec->result->command_sent_ns, sent) << id;
+  }
+}
+
 // The file stays bounded: it is rewritten with the window's records as it grows.
 TEST(CommandRecords, ThePersistedFileIsBounded) {
   const auto file = sta::test::scratch_dir("command-records-bounded") / "commands.jsonl";

@@ -340,32 +340,45 @@ TEST(WebConsole, ACommandToAServerNotMatchedInTimeIs503) {
   EXPECT_TRUE(wait_until([&] { return (ping = web.post(R"({"kind": "ping"})")).first == 200; })) << ping.second.dump();
 }
 
+// The web console's wall clock, offset by the LD_PRELOAD shim (wall_clock_step.cpp) by the
+// int64 nanoseconds in `file`, which set() rewrites in place (the shim maps it).
+struct ShiftedClock {
+  fs::path file;
+  explicit ShiftedClock(fs::path f, int64_t offset_ns = 0) : file(std::move(f)) { set(offset_ns); }
+  void set(int64_t offset_ns) const {
+    const int fd = ::open(file.c_str(), O_WRONLY | O_CREAT, 0644);
+    ASSERT_GE(fd, 0) << file;
+    ASSERT_EQ(::pwrite(fd, &offset_ns, sizeof offset_ns, 0), static_cast<ssize_t>(sizeof offset_ns));
+    ::close(fd);
+  }
+  // A web console on this clock: the shim is in the environment of its process only (it
+  // inherits it at its start). Under STA_SANITIZE, ASan would refuse a preloaded library ahead
+  // of its runtime: its order check is turned off.
+  [[nodiscard]] std::unique_ptr<Web> start_web(const Server& s) const {
+    const char* asan = std::getenv("ASAN_OPTIONS");
+    const std::string asan_before = asan ? asan : "";
+    setenv("ASAN_OPTIONS", (asan_before + (asan_before.empty() ? "" : ":") + "verify_asan_link_order=0").c_str(), 1);
+    setenv("LD_PRELOAD", STA_WALL_CLOCK_STEP_SO, 1);
+    setenv("STA_TEST_WALL_OFFSET_FILE", file.c_str(), 1);
+    auto web = std::make_unique<Web>(s.dir, "web", s.domain);
+    unsetenv("LD_PRELOAD");
+    unsetenv("STA_TEST_WALL_OFFSET_FILE");
+    if (asan) setenv("ASAN_OPTIONS", asan_before.c_str(), 1);
+    else unsetenv("ASAN_OPTIONS");
+    return web;
+  }
+};
+
 // The console judges an unacknowledged command's age by its own steady clock: a forward step
 // of its wall clock (NTP, a VM resumed) does not call "not delivered: it will not run" a
-// command that the server then runs. The web console runs with its wall clock stepped by an
-// LD_PRELOAD shim (wall_clock_step.cpp); the server is stopped, so the command waits unacked.
+// command that the server then runs. The server is stopped, so the command waits unacked.
 TEST(WebConsole, AWallClockStepDoesNotExpireACommandWaitingForItsServer) {
   Server s("web-clock", 181);
   s.start();
-  const fs::path offset_file = s.dir / "wall-offset";
-  auto step = [&](int64_t offset_ns) {  // rewritten in place: the shim maps the file
-    const int fd = ::open(offset_file.c_str(), O_WRONLY | O_CREAT, 0644);
-    ASSERT_EQ(::pwrite(fd, &offset_ns, sizeof offset_ns, 0), static_cast<ssize_t>(sizeof offset_ns));
-    ::close(fd);
-  };
-  step(0);
-  // For the web console's process only (it inherits them at its start). Under STA_SANITIZE,
-  // ASan would refuse a preloaded library ahead of its runtime: its order check is turned off.
-  const char* asan = std::getenv("ASAN_OPTIONS");
-  const std::string asan_before = asan ? asan : "";
-  setenv("ASAN_OPTIONS", (asan_before + (asan_before.empty() ? "" : ":") + "verify_asan_link_order=0").c_str(), 1);
-  setenv("LD_PRELOAD", STA_WALL_CLOCK_STEP_SO, 1);
-  setenv("STA_TEST_WALL_OFFSET_FILE", offset_file.c_str(), 1);
-  Web web(s.dir, "web", s.domain);
-  unsetenv("LD_PRELOAD");
-  unsetenv("STA_TEST_WALL_OFFSET_FILE");
-  if (asan) setenv("ASAN_OPTIONS", asan_before.c_str(), 1);
-  else unsetenv("ASAN_OPTIONS");
+  const ShiftedClock clock(s.dir / "wall-offset");
+  const auto started = clock.start_web(s);
+  Web& web = *started;
+  auto step = [&](int64_t offset_ns) { clock.set(offset_ns); };
   web.wait_for_server("egsed-web-clock");
   ASSERT_EQ(web.post(R"({"kind": "ping"})").first, 200);
   s.proc->signal(SIGSTOP);
@@ -387,6 +400,20 @@ TEST(WebConsole, AWallClockStepDoesNotExpireACommandWaitingForItsServer) {
   json rec;
   EXPECT_TRUE(wait_until([&] { return (rec = record()).value("settled", false); })) << rec.dump();
   EXPECT_EQ(rec.value("state", ""), "succeeded") << "the server ran it: " << rec.dump();
+}
+
+// A console whose clock runs ahead of the server's still takes the server's answers as its
+// command's (they echo its sent_ns): before the echo it compared the server's stamps with its
+// own send time, dropped every answer and called the command expired after 31 s.
+TEST(WebConsole, AConsoleClockAheadOfTheServersStillGetsItsAnswers) {
+  Server s("web-ahead", 192);
+  s.start();
+  const ShiftedClock clock(s.dir / "wall-offset", 10'000'000'000);
+  const auto web = clock.start_web(s);
+  web->wait_for_server("egsed-web-ahead");
+  const auto [code, j] = web->post(R"({"kind": "ping"})");
+  EXPECT_EQ(code, 200) << j.dump();
+  EXPECT_EQ(j.value("state", ""), "succeeded") << j.dump();
 }
 
 // Constant-time compare and the listen parser, without a process.
