@@ -19,6 +19,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 
 namespace sta::tag_board {
 
@@ -148,47 +149,91 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   // Tag consensus: every single-tag IPPE pose is a hypothesis; a tag agrees with it when its
   // corners reproject within a few pixels (a single small tag's pose carries a fraction of a
   // pixel to its neighbours; a wrong id or the planar flip misses them by tens).
-  std::vector<bool> best_in;
-  std::vector<double> best_rms;
   auto consensus_px = [&](size_t j, const Pose& T) {
     const TagMarker& tm = model.tags[static_cast<size_t>(L.detections[static_cast<size_t>(cand[j])].tag_index)];
     const double edge_px = cam.fx * tm.size_m / std::max(1e-6, (T * tm.center_m).z());
     return std::max(opt.consensus_min_px, opt.consensus_edge_fraction * edge_px);
   };
   auto suspect = [&](size_t j) { return detail::corners_suspect(L.detections[static_cast<size_t>(cand[j])]); };
-  {
-    // Most tags agreeing first, then most refined ones among them (a tag whose edge fit
-    // failed has corners 0.5-20 px off: against a refined tag it is the one to doubt), then
-    // the lowest error.
-    int best_count = -1, best_refined = -1;
-    double best_err = std::numeric_limits<double>::infinity();
-    for (size_t h = 0; h < feats.size(); ++h) {
-      for (const Pose& T : ippe_poses(cam, feats[h])) {
-        std::vector<bool> in(feats.size(), false);
-        std::vector<double> rms(feats.size(), 0.0);
-        int count = 0, refined = 0;
-        double err = 0;
-        for (size_t j = 0; j < feats.size(); ++j) {
-          const double e = tag_rms_px(cam, feats[j], T);
-          rms[j] = e;
-          if (e < consensus_px(j, T)) {
-            in[j] = true;
-            ++count;
-            refined += suspect(j) ? 0 : 1;
-            err += e * e;
-          }
-        }
-        if (count > best_count || (count == best_count && refined > best_refined) ||
-            (count == best_count && refined == best_refined && err < best_err)) {
-          best_count = count;
-          best_refined = refined;
-          best_err = err;
-          best_in = in;
-          best_rms = rms;
+  // Every single-tag hypothesis: the tags that agree with it.
+  struct Hypothesis {
+    Pose T;
+    std::vector<bool> in;
+    std::vector<double> rms;
+    int count = 0, refined = 0;
+    double err = 0;
+  };
+  std::vector<Hypothesis> hyps;
+  for (size_t h = 0; h < feats.size(); ++h) {
+    for (const Pose& T : ippe_poses(cam, feats[h])) {
+      Hypothesis y{T, std::vector<bool>(feats.size(), false), std::vector<double>(feats.size(), 0.0)};
+      for (size_t j = 0; j < feats.size(); ++j) {
+        const double e = tag_rms_px(cam, feats[j], T);
+        y.rms[j] = e;
+        if (e < consensus_px(j, T)) {
+          y.in[j] = true;
+          ++y.count;
+          y.refined += suspect(j) ? 0 : 1;
+          y.err += e * e;
         }
       }
+      hyps.push_back(std::move(y));
     }
   }
+  // Most tags agreeing first, then most refined ones among them (a tag whose edge fit failed
+  // has corners 0.5-20 px off: against a refined tag it is the one to doubt), then the lowest
+  // error.
+  size_t best_h = hyps.size();
+  for (size_t h = 0; h < hyps.size(); ++h) {
+    if (best_h == hyps.size()) {
+      best_h = h;
+      continue;
+    }
+    const Hypothesis &a = hyps[h], &b = hyps[best_h];
+    if (a.count > b.count || (a.count == b.count && a.refined > b.refined) ||
+        (a.count == b.count && a.refined == b.refined && a.err < b.err))
+      best_h = h;
+  }
+  // Would the tags left out of a hypothesis outvote it (the "tags disagree" alarm below)?
+  auto outvoted = [&](const Hypothesis& y) {
+    bool refined_in = false;
+    int dropped = 0, dropped_refined = 0;
+    for (size_t j = 0; j < feats.size(); ++j) {
+      refined_in |= y.in[j] && !suspect(j);
+      if (!y.in[j]) ++dropped, dropped_refined += suspect(j) ? 0 : 1;
+    }
+    const int disagreeing = refined_in ? dropped_refined : dropped;
+    return disagreeing > 0 && disagreeing >= y.count;
+  };
+  // The corners cannot tell which tags are right (one refined tag against another, an edge
+  // fitted to an occluder lying along it): the board's cell pattern at each hypothesis can.
+  std::optional<detail::BoardPatternScorer> scorer;
+  auto board_scorer = [&]() -> detail::BoardPatternScorer& {
+    if (!scorer) scorer.emplace(radiance, cam, model);
+    return *scorer;
+  };
+  bool arbitrated = false;
+  if (best_h < hyps.size() && opt.pattern_arbitration && !radiance.empty() && outvoted(hyps[best_h])) {
+    std::vector<double> sc(hyps.size());
+    size_t top = 0;
+    for (size_t h = 0; h < hyps.size(); ++h) {
+      sc[h] = board_scorer().score(hyps[h].T, detail::kBoardPatternShiftPx);
+      if (sc[h] > sc[top]) top = h;
+    }
+    // The best rival: a hypothesis that keeps another set of tags.
+    double rival = 0;
+    for (size_t h = 0; h < hyps.size(); ++h)
+      if (hyps[h].in != hyps[top].in) rival = std::max(rival, sc[h]);
+    L.arbitration_score = sc[top];
+    L.arbitration_rival_score = rival;
+    if (sc[top] >= opt.arbitration_min_score && sc[top] >= opt.arbitration_ratio * rival) {
+      best_h = top;
+      arbitrated = true;
+    }
+  }
+  std::vector<bool> best_in;
+  std::vector<double> best_rms;
+  if (best_h < hyps.size()) best_in = hyps[best_h].in, best_rms = hyps[best_h].rms;
   if (best_in.empty()) return stop("no pose fits the detected tags' corners");
   // Tags that agree but whose edge fit failed only vote (the planar flip below); refined
   // tags carry the pose when there are any: the suspect corners' errors are systematic (the
@@ -204,7 +249,8 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
     TagDetection& d = L.detections[static_cast<size_t>(cand[j])];
     d.consensus_rms_px = best_rms[j];
     if (!best_in[j]) {
-      d.rejected = "its corners disagree with the other tags";
+      d.rejected = arbitrated ? "its corners disagree with the other tags and with the board's cell pattern"
+                              : "its corners disagree with the other tags";
       d.tag_index = -1;
       ++dropped_tags;
       dropped_refined += suspect(j) ? 0 : 1;
@@ -256,6 +302,18 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
       chosen = best_ok ? 0 : r;
     }
   }
+  if (ambiguous && opt.pattern_arbitration && !radiance.empty()) {
+    // The board's cell pattern tells them apart where other layout tags are in view: the flip
+    // puts their cells tens of pixels off (the tags themselves may have gone unfound).
+    const size_t r = static_cast<size_t>(rival - sols.data());
+    const double s0 = board_scorer().score(sols[0].T_cam_target, 0), s1 = board_scorer().score(sols[r].T_cam_target, 0);
+    L.flip_scores = {s0, s1};
+    const double hi = std::max(s0, s1), lo = std::min(s0, s1);
+    if (hi >= opt.arbitration_min_score && hi >= opt.arbitration_ratio * lo) {
+      ambiguous = false;
+      chosen = s0 >= s1 ? 0 : r;
+    }
+  }
   if (ambiguous) {
     // The prior breaks the tie (it is all it is trusted with).
     const size_t r = static_cast<size_t>(rival - sols.data());
@@ -302,7 +360,8 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   // A disagreeing tag whose edges could not be fitted is no evidence against refined tags.
   const int kept_tags = static_cast<int>(feats.size()) - dropped_tags;
   const int disagreeing = any_refined_in ? dropped_refined : dropped_tags;
-  if (disagreeing > 0 && disagreeing >= kept_tags)
+  // Tags that the board's cell pattern outvoted (arbitrated) do not count either.
+  if (!arbitrated && disagreeing > 0 && disagreeing >= kept_tags)
     v.alarm("the tags disagree: " + std::to_string(disagreeing) + " of " + std::to_string(feats.size()) +
             " do not fit the pose of the others");
   L.status = to_string(v.status);

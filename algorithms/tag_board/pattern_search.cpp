@@ -322,6 +322,65 @@ std::optional<PatternRead> read_pattern_at(const cv::Mat& radiance, const Camera
   return read_tag_pattern(code, read_cells(L, Similarity{}, log_of(radiance(roi)), roi.tl()));
 }
 
+BoardPatternScorer::BoardPatternScorer(const cv::Mat& radiance, const CameraModel& cam, const TagBoardModel& model)
+    : radiance_(radiance), cam_(cam), model_(model) {
+  apriltag_family_t* fam = tag36h11_create();
+  for (const TagMarker& t : model.tags) codes_.push_back(tag_cells(fam, t.id));
+  tag36h11_destroy(fam);
+}
+
+std::vector<double> BoardPatternScorer::tag_scores(const Pose& T, int shift_px) {
+  std::vector<double> out(model_.tags.size(), 0.0);
+  if (radiance_.empty()) return out;
+  const double w = radiance_.cols - 1, h = radiance_.rows - 1;
+  std::vector<TagLattice> lat(model_.tags.size());
+  cv::Rect need;
+  for (size_t k = 0; k < model_.tags.size(); ++k) {
+    TagLattice& L = lat[k];
+    L = project_lattice(cam_, model_.tags[k], T);
+    if (!L.ok) continue;
+    for (const auto& p : {L.px[1][1], L.px[1][9], L.px[9][1], L.px[9][9]})
+      L.ok = L.ok && p.x() >= 0 && p.y() >= 0 && p.x() <= w && p.y() <= h;
+    if (!L.ok) continue;
+    double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300;
+    for (const auto& row : L.px)
+      for (const auto& p : row) x0 = std::min(x0, p.x()), x1 = std::max(x1, p.x()), y0 = std::min(y0, p.y()), y1 = std::max(y1, p.y());
+    const int m = std::max(shift_px, kBoardPatternShiftPx) + 4;
+    const cv::Rect r(static_cast<int>(std::floor(x0)) - m, static_cast<int>(std::floor(y0)) - m,
+                     static_cast<int>(std::ceil(x1 - x0)) + 2 * m + 1, static_cast<int>(std::ceil(y1 - y0)) + 2 * m + 1);
+    need = need.empty() ? r : (need | r);
+  }
+  need &= cv::Rect(0, 0, radiance_.cols, radiance_.rows);
+  if (need.empty()) return out;
+  // The gradient over the tags' region, grown (and recomputed) when a hypothesis reaches out of it.
+  if (grad_.empty() || (roi_ & need) != need) {
+    roi_ = grad_.empty() ? need : (roi_ | need);
+    grad_ = unit_gradient(log_of(radiance_(roi_)));
+  }
+  for (size_t k = 0; k < model_.tags.size(); ++k) {
+    const TagLattice& L = lat[k];
+    if (!L.ok) continue;
+    const auto es = edge_samples(L, codes_[k]);
+    double best = 0;
+    const int r = std::max(0, shift_px);
+    for (int dy = -r; dy <= r; ++dy)
+      for (int dx = -r; dx <= r; ++dx) {
+        Similarity S;
+        S.t = Eigen::Vector2d(dx, dy);
+        best = std::max(best, samples_score(es, S, grad_, roi_.tl()));
+      }
+    out[k] = best;
+  }
+  return out;
+}
+
+double BoardPatternScorer::score(const Pose& T, int shift_px) {
+  const auto s = tag_scores(T, shift_px);
+  double sum = 0;
+  for (const double v : s) sum += v;
+  return s.empty() ? 0.0 : sum / static_cast<double>(s.size());
+}
+
 int search_pattern_tags(std::vector<TagDetection>& dets, const cv::Mat& radiance, const CameraModel& cam,
                         const TagBoardModel& model, const Pose& prior, const DetectorOptions& opt, DetectorStats& stats) {
   if (!opt.search_pattern || radiance.empty()) return 0;

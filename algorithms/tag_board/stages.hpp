@@ -112,6 +112,37 @@ std::optional<PatternRead> read_pattern_at(const cv::Mat& radiance, const Camera
 inline constexpr int kMaxDataErrors = 3;
 inline constexpr int kMaxRingErrors = 10;
 
+// The layout's cell patterns against the image at a pose: per layout tag, the mean cosine
+// between its black-to-white cell edges (projected through the lens at that pose) and the
+// log-radiance gradient's orientation, the pattern search's illumination-invariant criterion,
+// best over shifts of the tag by up to a few pixels in x and y where the pose is rough (a
+// single tag's IPPE pose puts its neighbours a pixel or two off at the far viewpoints). It
+// tells apart pose
+// hypotheses that the corners cannot: refined tags that disagree (an edge fitted to an
+// occluder lying along it), pattern tags that disagree, the planar flip of one tag: a wrong
+// hypothesis puts the other tags' cells tens of pixels off their edges. The log gradient of
+// tags' region is computed at the first score (and again where a later pose reaches out of it).
+class BoardPatternScorer {
+ public:
+  BoardPatternScorer(const cv::Mat& radiance, const CameraModel& cam, const TagBoardModel& model);
+  // Per layout tag: its score at T, best over shifts of up to shift_px; 0 where its black
+  // square leaves the image or the tag lies behind the camera (no support).
+  std::vector<double> tag_scores(const Pose& T, int shift_px);
+  // The mean of tag_scores over every layout tag.
+  double score(const Pose& T, int shift_px);
+
+ private:
+  const cv::Mat& radiance_;
+  const CameraModel& cam_;
+  const TagBoardModel& model_;
+  std::vector<TagCells> codes_;
+  cv::Mat grad_;   // unit log-radiance gradient over roi_ (lazy: the tags' region at the poses scored so far)
+  cv::Rect roi_;
+};
+// The shift allowed at single-tag hypotheses (px); refined minima (the planar flip) get none:
+// there the rival's other tags may be only a few pixels off.
+inline constexpr int kBoardPatternShiftPx = 3;
+
 // A region of the linear radiance as 8 bits for the detector: its logarithm stretched over the
 // region's range. A cast shadow divides the light by tens (the sky's share); in the log it is
 // an offset, so the tag keeps its full ink-to-board contrast on both sides of a shadow edge,

@@ -112,6 +112,14 @@ struct LocalizerOptions {
   double consensus_min_px = 3.0;
   double consensus_edge_fraction = 0.03;
   bool full_corner_covariance = true;  // false: isotropic corner sigmas (the old weighting; for comparison)
+  // Pattern arbitration (BoardPatternScorer, stages.hpp): where the tags left out of the
+  // consensus would outvote it (one refined tag against another) or one tag's planar flip is
+  // ambiguous, the hypothesis whose pose puts the board's cell pattern on the image's edges
+  // wins, when its score (mean cosine over the layout's tags) is at least arbitration_min_score
+  // and arbitration_ratio times the best hypothesis that keeps other tags (or the flip's).
+  bool pattern_arbitration = true;
+  double arbitration_min_score = 0.2;
+  double arbitration_ratio = 1.5;
 };
 
 struct Localization : PoseEstimate {
@@ -121,6 +129,10 @@ struct Localization : PoseEstimate {
   // minimum: the flipped starts refined into the chosen pose, which is what several tags (and
   // strong perspective on one tag) do; the ambiguity is then resolved, not measured.
   double ambiguity_cost_ratio = 0.0;
+  // Pattern arbitration's scores (0 when it did not run): the winning hypothesis and its best
+  // rival; for the planar flip, the lower-cost minimum's and the other's.
+  double arbitration_score = 0.0, arbitration_rival_score = 0.0;
+  std::array<double, 2> flip_scores{0.0, 0.0};
   DetectorStats detector;
   StageTrace trace;
   double detect_ms = 0, refine_ms = 0, pose_ms = 0;  // phase times from the trace

@@ -379,6 +379,11 @@ void localize_tag_board(const Capture& c, const Icd& icd, const PreprocessedCapt
     d["ambiguity_cost_ratio"] = nullptr;
     d["ambiguity"] = "no rival planar minimum: the flipped starts refined into the chosen pose";
   }
+  // The board's cell pattern where the corners could not decide (tags disagreeing, a planar flip).
+  if (L.arbitration_score > 0 || L.arbitration_rival_score > 0)
+    d["pattern_arbitration"] = {{"score", L.arbitration_score}, {"rival_score", L.arbitration_rival_score}};
+  if (L.flip_scores[0] > 0 || L.flip_scores[1] > 0)
+    d["pattern_flip_scores"] = {L.flip_scores[0], L.flip_scores[1]};
   d["tags"] = tags;  // every detection: corners (OpenCV pixel convention) and their 1-sigma per axis
   d["stages"] = stages_json(L.trace);
   d["time_ms"] = {{"load", pre.load_ms}, {"preprocess", pre.preprocess_ms}, {"detect", L.detect_ms}, {"refine", L.refine_ms},

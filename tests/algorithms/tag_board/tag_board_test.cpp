@@ -586,5 +586,82 @@ TEST(TagBoardPattern, ARefinedQuadIsCheckedAgainstTheCode) {
   EXPECT_GT(shifted->data_errors, tag_board::detail::kMaxDataErrors);
 }
 
+// Two refined tags that disagree, one against one: tag 1 at its place and id 0 drawn at the
+// board's centre, not at its place; the detector's image shows only those two (the guided
+// search off); the radiance also holds tags 2 and 3 at their places when others_in_view.
+struct DisagreeingPair {
+  tag_board::Localization L;
+  Pose truth;
+};
+DisagreeingPair disagreeing_pair(bool others_in_view, bool arbitration) {
+  const auto [cam, m, T, so] = lid_scene(Eigen::Vector3d(0.1, -0.12, 0.06));
+  auto seen = test::layout_tags(m, {1});
+  seen.push_back({0, Eigen::Vector3d(0.0, 0.0, 0.0), 0.03});
+  auto in_radiance = seen;
+  if (others_in_view)
+    for (const auto& t : test::layout_tags(m, {2, 3})) in_radiance.push_back(t);
+  const auto det = test::render_tags(cam, seen, T, so);
+  const auto im = test::render_tags(cam, in_radiance, T, so);
+  LocalizerOptions opt;
+  opt.detector.search_missing = false;
+  opt.pattern_arbitration = arbitration;
+  return {tag_board::localize(det.tonemapped, im.radiance, cv::Mat(), cam, m, T, opt), T};
+}
+
+// (tag-dev6 os_lid close 6069: a rod lying along tag 0's left edge, which the edge fit
+// followed, 14 px off at a corner.) The corners cannot say which tag is right, and it was an
+// alarm. The board's cell pattern can: at tag 1's pose the other layout tags' cells (in view,
+// unfound) sit on their edges; at tag 0's they do not.
+TEST(TagBoardArbitration, TheBoardPatternPicksTheRightOfTwoDisagreeingTags) {
+  const auto [L, T] = disagreeing_pair(true, true);
+  ASSERT_TRUE(L.T_cam_target) << L.error;
+  EXPECT_EQ(L.status, "ok") << L.error;
+  EXPECT_EQ(L.used_tags, std::vector<int>{1});
+  EXPECT_GE(L.arbitration_score, LocalizerOptions{}.arbitration_ratio * L.arbitration_rival_score);
+  bool outvoted = false;
+  for (const auto& d : L.detections) outvoted |= d.id == 0 && d.rejected.find("cell pattern") != std::string::npos;
+  EXPECT_TRUE(outvoted);
+  EXPECT_LT(pose_error(*L.T_cam_target, T).translation_m.norm(), 2e-4);
+  // Without the board's pattern the corners alone cannot decide.
+  const auto A = disagreeing_pair(true, false).L;
+  EXPECT_EQ(A.status, "alarm");
+  EXPECT_NE(A.error.find("disagree"), std::string::npos) << A.error;
+}
+
+// With nothing else in view neither hypothesis puts other cells on edges, the scores are
+// alike, and it stays the alarm: the pattern decides only where it shows a difference.
+TEST(TagBoardArbitration, WithoutOtherTagsInViewTwoDisagreeingTagsStayAnAlarm) {
+  const auto L = disagreeing_pair(false, true).L;
+  EXPECT_EQ(L.status, "alarm") << L.error;
+  EXPECT_NE(L.error.find("disagree"), std::string::npos) << L.error;
+}
+
+// One small face-on tag found (the scene of OneSmallFaceOnTagIsAnAmbiguityAlarmOrHonest), the
+// other layout tags in the radiance but not found: the planar flip puts their cells tens of
+// pixels off, so the board's pattern resolves the ambiguity that was an alarm, and the pose
+// is the truth's within its covariance.
+TEST(TagBoardArbitration, TheBoardPatternResolvesOneTagsPlanarFlip) {
+  int alarms_without = 0;
+  for (const unsigned seed : {1u, 2u, 3u}) {
+    auto [cam, m, T, so] = tag_scene(icd().os_lid, face_on(0.67, Eigen::Vector3d(0.06, 0.0, 0.0), -0.045, -0.045), 2.5, 0.04);
+    so.seed = seed;
+    const auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+    const auto det = test::render_tags(cam, test::layout_tags(m, {2}), T, so);
+    LocalizerOptions opt;
+    opt.detector.search_missing = false;
+    const auto L = tag_board::localize(det.tonemapped, im.radiance, cv::Mat(), cam, m, T, opt);
+    ASSERT_TRUE(L.T_cam_target) << L.error;
+    EXPECT_EQ(L.used_tags, std::vector<int>{2});
+    EXPECT_EQ(L.status, "ok") << "seed " << seed << ": " << L.error << " (flip scores " << L.flip_scores[0] << ", " << L.flip_scores[1] << ")";
+    const auto err = pose_error(*L.T_cam_target, T);
+    Eigen::Matrix<double, 6, 1> e;
+    e << err.rotation_rad, err.translation_m;
+    EXPECT_LT(e.dot(L.covariance.ldlt().solve(e)), 16.8) << "seed " << seed << ": error " << e.transpose();  // chi2(6) p = 0.01
+    opt.pattern_arbitration = false;
+    alarms_without += tag_board::localize(det.tonemapped, im.radiance, cv::Mat(), cam, m, T, opt).status == "alarm" ? 1 : 0;
+  }
+  EXPECT_GE(alarms_without, 1);
+}
+
 }  // namespace
 }  // namespace sta
