@@ -10,13 +10,35 @@
 
 namespace sta {
 
-std::optional<float> sample_bilinear(const cv::Mat& image, double x, double y) {
-  if (!(x >= 0.0 && y >= 0.0 && x < image.cols - 1 && y < image.rows - 1)) return std::nullopt;
+namespace {
+
+// A CV_32F image's pixels and the bounds of its bilinear samples, read once per fit: the ray
+// casting asks for every sample of every ray, and cv::Mat's accessors were half its time.
+struct FloatView {
+  const unsigned char* data;
+  size_t step;               // bytes per row
+  double x_end, y_end;       // cols - 1, rows - 1: a sample needs its right and lower neighbours
+  explicit FloatView(const cv::Mat& m)
+      : data(m.data), step(m.step[0]), x_end(m.cols - 1), y_end(m.rows - 1) {}
+};
+
+// sample_bilinear's arithmetic, inlined: false outside the image.
+inline bool sample_at(const FloatView& im, double x, double y, float& v) {
+  if (!(x >= 0.0 && y >= 0.0 && x < im.x_end && y < im.y_end)) return false;
   const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
   const float fx = static_cast<float>(x - x0), fy = static_cast<float>(y - y0);
-  const float* r0 = image.ptr<float>(y0) + x0;
-  const float* r1 = image.ptr<float>(y0 + 1) + x0;
-  return (1 - fy) * ((1 - fx) * r0[0] + fx * r0[1]) + fy * ((1 - fx) * r1[0] + fx * r1[1]);
+  const float* r0 = reinterpret_cast<const float*>(im.data + static_cast<size_t>(y0) * im.step) + x0;
+  const float* r1 = reinterpret_cast<const float*>(im.data + static_cast<size_t>(y0 + 1) * im.step) + x0;
+  v = (1 - fy) * ((1 - fx) * r0[0] + fx * r0[1]) + fy * ((1 - fx) * r1[0] + fx * r1[1]);
+  return true;
+}
+
+}  // namespace
+
+std::optional<float> sample_bilinear(const cv::Mat& image, double x, double y) {
+  float v = 0.0F;
+  if (!sample_at(FloatView(image), x, y, v)) return std::nullopt;
+  return v;
 }
 
 namespace {
@@ -30,12 +52,18 @@ inline int round_half_away(double v) {
   return t + (r >= 0.5) - (r <= -0.5);
 }
 
-// `invalid` must not be empty (the caller checks once: cv::Mat::empty is a library call).
-bool invalid_at(const cv::Mat& invalid, double x, double y) {
-  const int xi = round_half_away(x), yi = round_half_away(y);
-  if (xi < 0 || yi < 0 || xi >= invalid.cols || yi >= invalid.rows) return true;
-  return invalid.at<unsigned char>(yi, xi) != 0;
-}
+// The invalid mask's pixel nearest (x, y); outside the mask counts as invalid.
+struct MaskView {
+  const unsigned char* data;
+  size_t step;
+  int cols, rows;
+  explicit MaskView(const cv::Mat& m) : data(m.data), step(m.step[0]), cols(m.cols), rows(m.rows) {}
+  [[nodiscard]] bool invalid_at(double x, double y) const {
+    const int xi = round_half_away(x), yi = round_half_away(y);
+    if (xi < 0 || yi < 0 || xi >= cols || yi >= rows) return true;
+    return data[static_cast<size_t>(yi) * step + static_cast<size_t>(xi)] != 0;
+  }
+};
 
 // Ellipse fit with one round of residual-based outlier rejection (3 robust sigmas). Points
 // closer than kMinRejectPx are never outliers: a noiseless edge must not lose its points.
@@ -80,29 +108,41 @@ std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat
   const int n_samples = static_cast<int>((opt.r_max_px - opt.r_min_px) / opt.step_px) + 1;
   if (n_samples < 5) return std::nullopt;
   std::vector<float> prof(static_cast<size_t>(n_samples));
-  std::vector<char> usable(static_cast<size_t>(n_samples));
+  // unusable[s + 1]: how many of samples 0 .. s are not measured (outside the image or
+  // invalid), so that a window's count is one difference.
+  std::vector<int> unusable(static_cast<size_t>(n_samples) + 1);
   const bool has_invalid = !invalid.empty();
+  const FloatView im(image);
+  const MaskView mask(has_invalid ? invalid : image);  // read only when has_invalid
+  // The samples' distances along a ray, as the ray formula forms them.
+  std::vector<double> radius(static_cast<size_t>(n_samples));
+  for (int s = 0; s < n_samples; ++s) radius[static_cast<size_t>(s)] = opt.r_min_px + s * opt.step_px;
   for (int iter = 0; iter < opt.iterations; ++iter) {
     std::vector<Eigen::Vector2d> pts;
     std::vector<double> strength;
+    const double cx = c.x(), cy = c.y();
     for (int k = 0; k < opt.rays; ++k) {
       const double a = 2.0 * std::numbers::pi * (k + 0.5) / opt.rays;
       const Eigen::Vector2d dir(std::cos(a), std::sin(a));
+      const double dx = dir.x(), dy = dir.y();
+      int bad = 0;
       for (int s = 0; s < n_samples; ++s) {
-        const Eigen::Vector2d p = c + (opt.r_min_px + s * opt.step_px) * dir;
-        const auto v = sample_bilinear(image, p.x(), p.y());
-        usable[static_cast<size_t>(s)] = v && !(has_invalid && invalid_at(invalid, p.x(), p.y()));
-        prof[static_cast<size_t>(s)] = v ? *v : 0.0F;
+        // c + t * dir, component by component (as the Eigen expression computes it).
+        const double t = radius[static_cast<size_t>(s)];
+        const double px = cx + t * dx, py = cy + t * dy;
+        float v = 0.0F;
+        const bool inside = sample_at(im, px, py, v);
+        bad += !(inside && !(has_invalid && mask.invalid_at(px, py)));
+        unusable[static_cast<size_t>(s) + 1] = bad;
+        prof[static_cast<size_t>(s)] = v;
       }
       // The derivative where its stencil and the parabola's neighbours are all measured: a
       // saturated core or a glint takes part of a ray, not the whole of it.
       auto deriv = [&](int s) {
         return opt.polarity * (prof[static_cast<size_t>(s + 1)] - prof[static_cast<size_t>(s - 1)]) / (2.0 * opt.step_px);
       };
-      auto measured = [&](int s) {
-        for (int q = s - 2; q <= s + 2; ++q)
-          if (!usable[static_cast<size_t>(q)]) return false;
-        return true;
+      auto measured = [&](int s) {  // samples s - 2 .. s + 2
+        return unusable[static_cast<size_t>(s) + 3] == unusable[static_cast<size_t>(s) - 2];
       };
       int best = -1;
       double best_d = 0.0;
