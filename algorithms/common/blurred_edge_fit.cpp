@@ -156,26 +156,76 @@ STA_TARGET_AVX2 void evaluate_avx2(const double* p, double s, const double* X, c
   evaluate_body(p, s, X, Y, V, NX, NY, n, r, J);
 }
 
-// Sum over i of a[i] * b[i] in four interleaved partial sums, added pairwise at the end: a
-// fixed order (the same bits on every ISA) whose four chains vectorise.
-STA_SIMD_INLINE double dot4(const double* a, const double* b, int n) {
-  double acc[4] = {0.0, 0.0, 0.0, 0.0};
+// N = J^T W J (upper triangle, mirrored) and g = J^T W r for column-major J (n x kP), with
+// WJ (n x kP) as work space. Each entry is a sum over i of WJ[c][i] * X[i] (X a column of J,
+// or r) in four interleaved partial sums, lane l taking the i = l mod 4, added pairwise at
+// the end: a fixed order, the same bits on every ISA. The entries are made in tiles of two
+// rows c by up to four columns, so that one pass over the pixels loads each column once for
+// eight products (one dot product at a time loaded two numbers for each product; that was
+// a fifth of the localization's instructions). Four doubles in a GCC vector are the four
+// partial sums: the baseline build splits them into two SSE2 halves, AVX2 takes one register.
+// (Loaded by memcpy in place: a function returning V4 would change the baseline ABI, -Wpsabi.)
+using V4 = double __attribute__((vector_size(32)));
+
+// Rows c, c + 1 (a0, a1) against columns b[0 .. ND): out[row * 4 + j].
+template <int ND>
+STA_SIMD_INLINE void normal_tile(const double* a0, const double* a1, const double* const* b, int n, double* out) {
+  V4 s0[ND], s1[ND];
+  for (int j = 0; j < ND; ++j) s0[j] = s1[j] = V4{0.0, 0.0, 0.0, 0.0};
   int i = 0;
-  for (; i + 4 <= n; i += 4)
-    for (int l = 0; l < 4; ++l) acc[l] += a[i + l] * b[i + l];
-  for (int l = 0; i < n; ++i, ++l) acc[l] += a[i] * b[i];
-  return (acc[0] + acc[1]) + (acc[2] + acc[3]);
+  for (; i + 4 <= n; i += 4) {
+    V4 x0, x1;
+    __builtin_memcpy(&x0, a0 + i, sizeof x0);
+    __builtin_memcpy(&x1, a1 + i, sizeof x1);
+    for (int j = 0; j < ND; ++j) {
+      V4 y;
+      __builtin_memcpy(&y, b[j] + i, sizeof y);
+      s0[j] += x0 * y;
+      s1[j] += x1 * y;
+    }
+  }
+  for (int l = 0; i < n; ++i, ++l)
+    for (int j = 0; j < ND; ++j) {
+      s0[j][l] += a0[i] * b[j][i];
+      s1[j][l] += a1[i] * b[j][i];
+    }
+  for (int j = 0; j < ND; ++j) {
+    out[j] = (s0[j][0] + s0[j][1]) + (s0[j][2] + s0[j][3]);
+    out[4 + j] = (s1[j][0] + s1[j][1]) + (s1[j][2] + s1[j][3]);
+  }
 }
 
-// N = J^T W J (upper triangle, mirrored) and g = J^T W r for column-major J (n x kP), with
-// WJ (n x kP) as work space. Half the products of a general matrix product.
 STA_SIMD_INLINE void normal_body(const double* J, const double* w, const double* r, int n, double* WJ, double* N,
                                  double* g) {
   for (int c = 0; c < kP; ++c)
     for (int i = 0; i < n; ++i) WJ[c * n + i] = w[i] * J[c * n + i];
-  for (int c = 0; c < kP; ++c) {
-    for (int d = c; d < kP; ++d) N[c * kP + d] = N[d * kP + c] = dot4(WJ + c * n, J + d * n, n);
-    if (g) g[c] = dot4(WJ + c * n, r, n);
+  const double* col[kP + 1];
+  for (int d = 0; d < kP; ++d) col[d] = J + d * n;
+  col[kP] = r;  // g's column
+  const int d_end = g ? kP + 1 : kP;
+  static_assert(kP % 2 == 0);
+  for (int c = 0; c < kP; c += 2) {
+    for (int d0 = c; d0 < d_end; d0 += 4) {
+      const int nd = std::min(4, d_end - d0);
+      double out[8];
+      const double* a0 = WJ + c * n;
+      switch (nd) {
+        case 4: normal_tile<4>(a0, a0 + n, col + d0, n, out); break;
+        case 3: normal_tile<3>(a0, a0 + n, col + d0, n, out); break;
+        case 2: normal_tile<2>(a0, a0 + n, col + d0, n, out); break;
+        default: normal_tile<1>(a0, a0 + n, col + d0, n, out); break;
+      }
+      for (int j = 0; j < nd; ++j) {
+        const int d = d0 + j;
+        for (int row = 0; row < 2; ++row) {
+          const int cc = c + row;
+          if (d < cc) continue;  // (c + 1, c): the lower triangle, mirrored from (c, c + 1)
+          const double v = out[row * 4 + j];
+          if (d == kP) g[cc] = v;
+          else N[cc * kP + d] = N[d * kP + cc] = v;
+        }
+      }
+    }
   }
 }
 void normal_sse2(const double* J, const double* w, const double* r, int n, double* WJ, double* N, double* g) {
@@ -191,14 +241,17 @@ namespace detail {
 void normal_cdf_pdf(const double* u, int n, double* Phi, double* phi) {
   for (int i = 0; i < n; ++i) sta::normal_cdf_pdf(u[i], Phi[i], phi[i]);
 }
+void weighted_normal_equations(const double* J, const double* w, const double* r, int n, double* N, double* g) {
+  std::vector<double> WJ(static_cast<size_t>(n) * kP);
+  (simd::avx2_available() ? normal_avx2 : normal_sse2)(J, w, r, n, WJ.data(), N, g);
+}
 }  // namespace detail
 
-std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv::Mat& invalid, const Ellipse2& initial,
-                                                  const BlurredEdgeFitOptions& opt) {
-  CV_Assert(image.type() == CV_32F);
-  if (!(initial.semi_major > 0 && initial.semi_minor > 0) || !(opt.band_inside_px > 0 && opt.band_outside_px > 0)) return std::nullopt;
-  const double r0 = std::sqrt(initial.semi_major * initial.semi_minor);
-  // Initial shape matrix: rho^2 = q^T Q q, Q = R diag(1/a^2, 1/b^2) R^T.
+namespace {
+
+// Initial parameters: the ellipse's centre and shape matrix (rho^2 = q^T Q q, Q = R diag(1/a^2,
+// 1/b^2) R^T), blur sigma 1 px; A and B zero.
+Vec initial_parameters(const Ellipse2& initial) {
   const double ca = std::cos(initial.angle_rad), sa = std::sin(initial.angle_rad);
   const double ia = 1.0 / (initial.semi_major * initial.semi_major), ib = 1.0 / (initial.semi_minor * initial.semi_minor);
   Vec p = Vec::Zero();
@@ -207,15 +260,35 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
   p[2] = ca * ca * ia + sa * sa * ib;
   p[3] = ca * sa * (ia - ib);
   p[4] = sa * sa * ia + ca * ca * ib;
-  p[5] = 0.0;  // blur sigma 1 px to start
+  p[5] = 0.0;
+  return p;
+}
 
-  // The band, chosen once with the initial ellipse so that the objective stays fixed.
-  std::vector<Pixel> px;
+}  // namespace
+
+namespace detail {
+
+std::vector<cv::Point> blurred_edge_band(const cv::Mat& image, const cv::Mat& invalid, const Ellipse2& initial,
+                                         const BlurredEdgeFitOptions& opt) {
+  CV_Assert(image.type() == CV_32F);
+  std::vector<cv::Point> band;
+  const Vec p = initial_parameters(initial);
   const double reach = initial.semi_major + opt.band_outside_px + 1.0;
   const int x0 = std::max(0, static_cast<int>(std::floor(initial.center.x() - reach)));
   const int x1 = std::min(image.cols - 1, static_cast<int>(std::ceil(initial.center.x() + reach)));
   const int y0 = std::max(0, static_cast<int>(std::floor(initial.center.y() - reach)));
   const int y1 = std::min(image.rows - 1, static_cast<int>(std::ceil(initial.center.y() + reach)));
+  // The signed distance d = (rho - 1) rho / |Q q| lies between (rho - 1) / sqrt(l2) and
+  // (rho - 1) / sqrt(l1), l1 <= l2 the eigenvalues of Q (|Q q|^2 / rho^2 = q'Q^2 q / q'Q q
+  // lies in [l1, l2]). Where that range, widened by a millionth (far above the roundoff of
+  // rho and |Q q|, about 1e-16 times the axis ratio squared), is wholly inside or wholly
+  // outside the band, the pixel's membership is known without |Q q| (std::hypot was a tenth
+  // of the fit); only pixels near the band's edges, and any near the centre, take the exact
+  // test, so the band is the very same (tested against the exact test).
+  const double tr = p[2] + p[4], disc = std::sqrt((p[2] - p[4]) * (p[2] - p[4]) + 4.0 * p[3] * p[3]);
+  const double l1 = 0.5 * (tr - disc), l2 = 0.5 * (tr + disc);
+  const bool bounded = l1 > 0 && std::isfinite(l2);
+  const double d_lo = bounded ? (1.0 - 1e-6) / std::sqrt(l2) : 0.0, d_hi = bounded ? (1.0 + 1e-6) / std::sqrt(l1) : 0.0;
   for (int y = y0; y <= y1; ++y) {
     const float* row = image.ptr<float>(y);
     const unsigned char* bad = invalid.empty() ? nullptr : invalid.ptr<unsigned char>(y);
@@ -224,9 +297,38 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
       const double qx = x - p[0], qy = y - p[1];
       const double gx = p[2] * qx + p[3] * qy, gy = p[3] * qx + p[4] * qy;
       const double rho = std::sqrt(qx * gx + qy * gy);
-      const double d = (rho - 1.0) * rho / std::max(1e-12, std::hypot(gx, gy));
-      if (d < -opt.band_inside_px || d > opt.band_outside_px || !std::isfinite(row[x])) continue;
-      px.push_back({static_cast<double>(x), static_cast<double>(y), row[x], qx / r0, qy / r0});
+      const double e = rho - 1.0;
+      const double lim = e >= 0.0 ? opt.band_outside_px : opt.band_inside_px;  // d has the sign of e
+      bool in;
+      if (bounded && rho > 1e-3 && std::abs(e) * d_lo > lim) in = false;
+      else if (bounded && rho > 1e-3 && std::abs(e) * d_hi < lim) in = true;
+      else {
+        const double d = e * rho / std::max(1e-12, std::hypot(gx, gy));
+        in = !(d < -opt.band_inside_px || d > opt.band_outside_px);
+      }
+      if (in && std::isfinite(row[x])) band.emplace_back(x, y);
+    }
+  }
+  return band;
+}
+
+}  // namespace detail
+
+std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv::Mat& invalid, const Ellipse2& initial,
+                                                  const BlurredEdgeFitOptions& opt) {
+  CV_Assert(image.type() == CV_32F);
+  if (!(initial.semi_major > 0 && initial.semi_minor > 0) || !(opt.band_inside_px > 0 && opt.band_outside_px > 0)) return std::nullopt;
+  const double r0 = std::sqrt(initial.semi_major * initial.semi_minor);
+  Vec p = initial_parameters(initial);
+
+  // The band, chosen once with the initial ellipse so that the objective stays fixed.
+  std::vector<Pixel> px;
+  {
+    const std::vector<cv::Point> band = detail::blurred_edge_band(image, invalid, initial, opt);
+    px.reserve(band.size());
+    for (const cv::Point& q : band) {
+      const double qx = q.x - p[0], qy = q.y - p[1];
+      px.push_back({static_cast<double>(q.x), static_cast<double>(q.y), image.ptr<float>(q.y)[q.x], qx / r0, qy / r0});
     }
   }
   if (px.size() < 4 * kP) return std::nullopt;

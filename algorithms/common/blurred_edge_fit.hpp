@@ -22,6 +22,7 @@
 #include <Eigen/Core>
 
 #include <optional>
+#include <vector>
 
 namespace sta {
 
@@ -58,6 +59,16 @@ std::optional<BlurredEdgeFit> fit_blurred_ellipse(const cv::Mat& image, const cv
 namespace detail {
 // The fit's own standard normal CDF and density (plain arithmetic that vectorises), for its test.
 void normal_cdf_pdf(const double* u, int n, double* Phi, double* phi);
+// The fit's normal equations, for their test: N (12 x 12, row-major, symmetric) = J^T W J
+// and g (12, or nullptr) = J^T W r, with J column-major (n x 12) and W = diag(w). Each entry
+// is the sum over i of (w[i] J[c][i]) X[i] in four partial sums, lane l over the i = l mod
+// 4 in increasing i, then (lane 0 + lane 1) + (lane 2 + lane 3), on every ISA path.
+void weighted_normal_equations(const double* J, const double* w, const double* r, int n, double* N, double* g);
+// The fit's band: the usable pixels (not invalid, finite) whose signed distance to `initial`
+// d = (rho - 1) rho / |Q q| (rho^2 = q^T Q q, q = x - centre; |Q q| at least 1e-12) lies in
+// [-band_inside_px, band_outside_px], in scan order.
+std::vector<cv::Point> blurred_edge_band(const cv::Mat& image, const cv::Mat& invalid, const Ellipse2& initial,
+                                         const BlurredEdgeFitOptions& opt);
 }  // namespace detail
 
 }  // namespace sta
