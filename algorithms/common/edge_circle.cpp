@@ -1,12 +1,17 @@
 #include "algorithms/common/edge_circle.hpp"
 
 #include "algorithms/common/blurred_edge_fit.hpp"
+#include "algorithms/common/cpu_dispatch.hpp"
 #include "algorithms/common/median.hpp"
 #include "algorithms/geometry/camera_projection.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+
+#if STA_SIMD_X86
+#include <immintrin.h>
+#endif
 
 namespace sta {
 
@@ -65,6 +70,85 @@ struct MaskView {
   }
 };
 
+// One ray's samples at c + radius[s] * dir, s < n: prof[s] the bilinear sample (0 outside the
+// image), unusable[s + 1] the running count of samples outside the image or, with a mask,
+// invalid (unusable[0] stays 0).
+template <bool kMask>
+STA_SIMD_INLINE void cast_ray_body(const FloatView& im, const MaskView* mask, double cx, double cy, double dx, double dy,
+                                   const double* radius, int s, int n, float* prof, int* unusable) {
+  int bad = unusable[s];
+  for (; s < n; ++s) {
+    // c + t * dir, component by component (as the Eigen expression computes it).
+    const double t = radius[s];
+    const double px = cx + t * dx, py = cy + t * dy;
+    float v = 0.0F;
+    const bool inside = sample_at(im, px, py, v);
+    bad += !(inside && !(kMask && mask->invalid_at(px, py)));
+    unusable[s + 1] = bad;
+    prof[s] = v;
+  }
+}
+
+#if STA_SIMD_X86
+// Without a mask, four samples at a time: the same double ray points, bounds and truncations,
+// the same float interpolation (no FMA in this target), the four corners gathered. An image
+// too large for 32-bit float offsets takes the scalar loop.
+STA_TARGET_AVX2 void cast_ray_avx2(const FloatView& im, double cx, double cy, double dx, double dy, const double* radius,
+                                   int n, float* prof, int* unusable) {
+  const auto* base = reinterpret_cast<const float*>(im.data);
+  const int row = static_cast<int>(im.step / sizeof(float));
+  int s = 0;
+  unusable[0] = 0;
+  // (At least 2 x 2 pixels: a lane outside reads pixel (0, 0) and its right and lower neighbours.)
+  if (im.x_end >= 1.0 && im.y_end >= 1.0 && (im.y_end + 1.0) * static_cast<double>(im.step) < 1073741824.0 &&
+      im.step % sizeof(float) == 0) {
+    const __m256d vcx = _mm256_set1_pd(cx), vcy = _mm256_set1_pd(cy), vdx = _mm256_set1_pd(dx), vdy = _mm256_set1_pd(dy);
+    const __m256d zero = _mm256_setzero_pd(), xe = _mm256_set1_pd(im.x_end), ye = _mm256_set1_pd(im.y_end);
+    const __m128 one = _mm_set1_ps(1.0F);
+    const __m128i vrow = _mm_set1_epi32(row), vone = _mm_set1_epi32(1);
+    const __m256i low_halves = _mm256_setr_epi32(0, 2, 4, 6, 0, 2, 4, 6);
+    int bad = 0;
+    for (; s + 4 <= n; s += 4) {
+      const __m256d t = _mm256_loadu_pd(radius + s);
+      const __m256d px = _mm256_add_pd(vcx, _mm256_mul_pd(t, vdx)), py = _mm256_add_pd(vcy, _mm256_mul_pd(t, vdy));
+      const __m256d in = _mm256_and_pd(_mm256_and_pd(_mm256_cmp_pd(px, zero, _CMP_GE_OQ), _mm256_cmp_pd(py, zero, _CMP_GE_OQ)),
+                                       _mm256_and_pd(_mm256_cmp_pd(px, xe, _CMP_LT_OQ), _mm256_cmp_pd(py, ye, _CMP_LT_OQ)));
+      const int inside = _mm256_movemask_pd(in);
+      // Lanes outside read pixel (0, 0) and are zeroed after.
+      const __m256d sx = _mm256_and_pd(px, in), sy = _mm256_and_pd(py, in);
+      const __m128i x0 = _mm256_cvttpd_epi32(sx), y0 = _mm256_cvttpd_epi32(sy);
+      const __m128 fx = _mm256_cvtpd_ps(_mm256_sub_pd(sx, _mm256_cvtepi32_pd(x0)));
+      const __m128 fy = _mm256_cvtpd_ps(_mm256_sub_pd(sy, _mm256_cvtepi32_pd(y0)));
+      const __m128i i00 = _mm_add_epi32(_mm_mullo_epi32(y0, vrow), x0);
+      const __m128i i10 = _mm_add_epi32(i00, vrow);
+      const __m128 v00 = _mm_i32gather_ps(base, i00, 4), v01 = _mm_i32gather_ps(base, _mm_add_epi32(i00, vone), 4);
+      const __m128 v10 = _mm_i32gather_ps(base, i10, 4), v11 = _mm_i32gather_ps(base, _mm_add_epi32(i10, vone), 4);
+      const __m128 gx = _mm_sub_ps(one, fx), gy = _mm_sub_ps(one, fy);
+      const __m128 top = _mm_add_ps(_mm_mul_ps(gx, v00), _mm_mul_ps(fx, v01));
+      const __m128 bottom = _mm_add_ps(_mm_mul_ps(gx, v10), _mm_mul_ps(fx, v11));
+      const __m128 v = _mm_add_ps(_mm_mul_ps(gy, top), _mm_mul_ps(fy, bottom));
+      const __m128 in4 = _mm_castsi128_ps(_mm256_castsi256_si128(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(in), low_halves)));
+      _mm_storeu_ps(prof + s, _mm_and_ps(v, in4));  // 0 outside, as the scalar loop leaves it
+      for (int l = 0; l < 4; ++l) {
+        bad += !((inside >> l) & 1);
+        unusable[s + l + 1] = bad;
+      }
+    }
+  }
+  cast_ray_body<false>(im, nullptr, cx, cy, dx, dy, radius, s, n, prof, unusable);
+}
+#endif
+
+void cast_ray(const FloatView& im, const MaskView* mask, double cx, double cy, double dx, double dy, const double* radius,
+              int n, float* prof, int* unusable) {
+  unusable[0] = 0;
+  if (mask) return cast_ray_body<true>(im, mask, cx, cy, dx, dy, radius, 0, n, prof, unusable);
+#if STA_SIMD_X86
+  if (simd::avx2_available()) return cast_ray_avx2(im, cx, cy, dx, dy, radius, n, prof, unusable);
+#endif
+  cast_ray_body<false>(im, nullptr, cx, cy, dx, dy, radius, 0, n, prof, unusable);
+}
+
 // Ellipse fit with one round of residual-based outlier rejection (3 robust sigmas). Points
 // closer than kMinRejectPx are never outliers: a noiseless edge must not lose its points.
 constexpr double kMinRejectPx = 0.05;
@@ -100,6 +184,19 @@ void attach_undistorted(EdgeCircle& e, const CameraModel& camera) {
 
 }  // namespace
 
+namespace detail {
+void sample_ray(const cv::Mat& image, const cv::Mat& invalid, const Eigen::Vector2d& c, const Eigen::Vector2d& dir,
+                const std::vector<double>& radius, std::vector<float>& prof, std::vector<int>& unusable) {
+  CV_Assert(image.type() == CV_32F && (invalid.empty() || invalid.type() == CV_8U));
+  const int n = static_cast<int>(radius.size());
+  prof.assign(radius.size(), 0.0F);
+  unusable.assign(radius.size() + 1, 0);
+  const FloatView im(image);
+  const MaskView mask(invalid.empty() ? image : invalid);
+  cast_ray(im, invalid.empty() ? nullptr : &mask, c.x(), c.y(), dir.x(), dir.y(), radius.data(), n, prof.data(), unusable.data());
+}
+}  // namespace detail
+
 std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat& invalid, const Eigen::Vector2d& rough,
                                              const EdgeCircleOptions& opt, const CameraModel* camera) {
   CV_Assert(image.type() == CV_32F);
@@ -121,21 +218,22 @@ std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat
     std::vector<Eigen::Vector2d> pts;
     std::vector<double> strength;
     const double cx = c.x(), cy = c.y();
+    // The samples' nearest pixels lie in the box of c +- (the farthest radius + 1): when the
+    // mask has none set there (most bolts), the rays need not look at it.
+    bool check_mask = has_invalid;
+    if (has_invalid) {
+      const double reach = std::max(std::abs(radius.front()), std::abs(radius.back())) + 1.0;
+      if (cx - reach >= 0 && cy - reach >= 0 && cx + reach <= invalid.cols - 1 && cy + reach <= invalid.rows - 1) {
+        const int bx0 = static_cast<int>(std::floor(cx - reach)), by0 = static_cast<int>(std::floor(cy - reach));
+        const int bx1 = static_cast<int>(std::ceil(cx + reach)), by1 = static_cast<int>(std::ceil(cy + reach));
+        check_mask = cv::countNonZero(invalid(cv::Rect(bx0, by0, bx1 - bx0 + 1, by1 - by0 + 1))) > 0;
+      }
+    }
     for (int k = 0; k < opt.rays; ++k) {
       const double a = 2.0 * std::numbers::pi * (k + 0.5) / opt.rays;
       const Eigen::Vector2d dir(std::cos(a), std::sin(a));
-      const double dx = dir.x(), dy = dir.y();
-      int bad = 0;
-      for (int s = 0; s < n_samples; ++s) {
-        // c + t * dir, component by component (as the Eigen expression computes it).
-        const double t = radius[static_cast<size_t>(s)];
-        const double px = cx + t * dx, py = cy + t * dy;
-        float v = 0.0F;
-        const bool inside = sample_at(im, px, py, v);
-        bad += !(inside && !(has_invalid && mask.invalid_at(px, py)));
-        unusable[static_cast<size_t>(s) + 1] = bad;
-        prof[static_cast<size_t>(s)] = v;
-      }
+      cast_ray(im, check_mask ? &mask : nullptr, cx, cy, dir.x(), dir.y(), radius.data(), n_samples, prof.data(),
+               unusable.data());
       // The derivative where its stencil and the parabola's neighbours are all measured: a
       // saturated core or a glint takes part of a ray, not the whole of it.
       auto deriv = [&](int s) {

@@ -83,4 +83,13 @@ GuidedCircle guided_edge_circle(const cv::Mat& radiance, const cv::Mat& invalid,
 // Bilinear sample of a CV_32F image; nullopt outside the image.
 std::optional<float> sample_bilinear(const cv::Mat& image, double x, double y);
 
+namespace detail {
+// The ray fit's sampling, for its test: at p_s = c + radius[s] * dir (per component),
+// prof[s] = sample_bilinear(image, p_s) or 0 outside the image, and unusable[s + 1] the number
+// of samples 0 .. s outside the image or on a non-zero `invalid` pixel (the nearest, halves
+// away from zero; outside the mask counts as invalid); unusable[0] = 0.
+void sample_ray(const cv::Mat& image, const cv::Mat& invalid, const Eigen::Vector2d& c, const Eigen::Vector2d& dir,
+                const std::vector<double>& radius, std::vector<float>& prof, std::vector<int>& unusable);
+}  // namespace detail
+
 }  // namespace sta
