@@ -214,6 +214,12 @@ std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat
   // The samples' distances along a ray, as the ray formula forms them.
   std::vector<double> radius(static_cast<size_t>(n_samples));
   for (int s = 0; s < n_samples; ++s) radius[static_cast<size_t>(s)] = opt.r_min_px + s * opt.step_px;
+  // The derivative's divisor 2 * step: when it is a power of two (0.5 for the default step),
+  // x / h and x * (1 / h) are the same rounding of the same exact number, and the
+  // multiplication saves a division per sample.
+  const double h = 2.0 * opt.step_px, inv_h = 1.0 / h;
+  int h_exp = 0;
+  const bool h_pow2 = std::isfinite(h) && std::frexp(h, &h_exp) == 0.5 && std::isnormal(inv_h);
   for (int iter = 0; iter < opt.iterations; ++iter) {
     std::vector<Eigen::Vector2d> pts;
     std::vector<double> strength;
@@ -237,7 +243,8 @@ std::optional<EdgeCircle> refine_edge_circle(const cv::Mat& image, const cv::Mat
       // The derivative where its stencil and the parabola's neighbours are all measured: a
       // saturated core or a glint takes part of a ray, not the whole of it.
       auto deriv = [&](int s) {
-        return opt.polarity * (prof[static_cast<size_t>(s + 1)] - prof[static_cast<size_t>(s - 1)]) / (2.0 * opt.step_px);
+        const float diff = opt.polarity * (prof[static_cast<size_t>(s + 1)] - prof[static_cast<size_t>(s - 1)]);
+        return h_pow2 ? diff * inv_h : diff / h;
       };
       auto measured = [&](int s) {  // samples s - 2 .. s + 2
         return unusable[static_cast<size_t>(s) + 3] == unusable[static_cast<size_t>(s) - 2];
