@@ -314,17 +314,37 @@ void add_pattern_tags(std::vector<TagDetection>& dets, const cv::Mat& radiance, 
   std::vector<TagDetection> found;
   search_pattern_tags(found, radiance, cam, model, prior, opt, stats);
   refine_detections(found, radiance, invalid, cam, model, expected);
+  auto reads_as_code = [&](const TagDetection& f) {
+    const auto pr = read_pattern_at(radiance, cam, f.id, f.corners_px);
+    return pr && pr->data_errors <= kMaxDataErrors && pr->ring_errors <= kMaxRingErrors;
+  };
   for (TagDetection& f : found) {
     // The refined quad must still read as the tag: an edge fit that locked onto a cell edge
     // or a shadow line would not.
-    if (f.refined) {
-      const auto pr = read_pattern_at(radiance, cam, f.id, f.corners_px);
-      if (!pr || pr->data_errors > kMaxDataErrors || pr->ring_errors > kMaxRingErrors) {
-        f.refined = false;
-        f.refine_failure = "the refined corners do not read as its code";
-        f.corner_sigma_px.fill(kSuspectCornerSigmaPx);
-        f.corner_covariance_px.fill(Eigen::Matrix2d::Zero());
+    if (f.refined && !reads_as_code(f)) {
+      f.refined = false;
+      f.refine_failure = "the refined corners do not read as its code";
+      f.corner_sigma_px.fill(kSuspectCornerSigmaPx);
+      f.corner_covariance_px.fill(Eigen::Matrix2d::Zero());
+    }
+    // Its border edges could not be fitted (a rod's shadow along one, a covered or saturated
+    // edge): the corners from every cell edge of its pattern, if they read as its code.
+    if (!f.refined) {
+      std::string why;
+      const auto r = fit_tag_from_cells(radiance, invalid, cam, f.id, f.corners_px, &why);
+      TagDetection g = f;
+      if (r) {
+        for (size_t k = 0; k < 4; ++k) {
+          g.corners_px[k] = r->corners_px[k];
+          g.corner_covariance_px[k] = r->corner_covariance[k];
+          g.corner_sigma_px[k] = std::sqrt(std::max(0.0, r->corner_covariance[k].trace() / 2));
+        }
+        g.refined = true;
+        g.corners_from_cells = true;
+        g.refine_failure.clear();
       }
+      if (r && reads_as_code(g)) f = g;
+      else f.refine_failure += r ? "; the cell-edge fit's corners do not read as its code" : "; " + why;
     }
     // The same tag as libapriltag found it, its edges not fitted (its quad bent by what lies
     // on it): the pattern's read replaces it.

@@ -33,6 +33,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <Eigen/Cholesky>
+#include <Eigen/LU>
 
 #include <algorithm>
 #include <cmath>
@@ -320,6 +321,215 @@ std::optional<PatternRead> read_pattern_at(const cv::Mat& radiance, const Camera
   const TagCells code = tag_cells(fam, id);
   tag36h11_destroy(fam);
   return read_tag_pattern(code, read_cells(L, Similarity{}, log_of(radiance(roi)), roi.tl()));
+}
+
+namespace {
+
+// Undistorted pixel <-> distorted pixel (the same intrinsics).
+Eigen::Vector2d distort_undist_px(const CameraModel& cam, const Eigen::Vector2d& u) {
+  return project_point<double>(cam, Eigen::Vector3d((u.x() - cam.cx) / cam.fx, (u.y() - cam.cy) / cam.fy, 1.0));
+}
+
+// The homography taking the lattice's black-square corners (column, row) (1, 9), (9, 9),
+// (9, 1), (1, 1) to these four points; nullopt when they do not form a quad.
+std::optional<Eigen::Matrix3d> homography_from_corners(const std::array<Eigen::Vector2d, 4>& c) {
+  static const double src[4][2] = {{1, 9}, {9, 9}, {9, 1}, {1, 1}};
+  Eigen::Matrix<double, 8, 8> A;
+  Eigen::Matrix<double, 8, 1> b;
+  for (int k = 0; k < 4; ++k) {
+    // lattice coordinates centred on the tag for conditioning: x' = x - 5
+    const double x = src[k][0] - 5, y = src[k][1] - 5, u = c[static_cast<size_t>(k)].x(), v = c[static_cast<size_t>(k)].y();
+    A.row(2 * k) << x, y, 1, 0, 0, 0, -u * x, -u * y;
+    A.row(2 * k + 1) << 0, 0, 0, x, y, 1, -v * x, -v * y;
+    b(2 * k) = u, b(2 * k + 1) = v;
+  }
+  const Eigen::FullPivLU<Eigen::Matrix<double, 8, 8>> lu(A);
+  if (!lu.isInvertible()) return std::nullopt;
+  const Eigen::Matrix<double, 8, 1> h = lu.solve(b);
+  Eigen::Matrix3d H;
+  H << h(0), h(1), h(2), h(3), h(4), h(5), h(6), h(7), 1.0;
+  return H;
+}
+
+Eigen::Vector2d apply_h(const Eigen::Matrix3d& H, const Eigen::Vector2d& q) {
+  const Eigen::Vector3d p = H * Eigen::Vector3d(q.x() - 5, q.y() - 5, 1.0);
+  return p.head<2>() / p.z();
+}
+
+float sample_radiance(const cv::Mat& rad, const cv::Mat& invalid, const Eigen::Vector2d& p) {
+  const int x0 = static_cast<int>(std::floor(p.x())), y0 = static_cast<int>(std::floor(p.y()));
+  if (x0 < 0 || y0 < 0 || x0 + 1 >= rad.cols || y0 + 1 >= rad.rows) return std::numeric_limits<float>::quiet_NaN();
+  if (!invalid.empty() && (invalid.at<uchar>(y0, x0) || invalid.at<uchar>(y0, x0 + 1) || invalid.at<uchar>(y0 + 1, x0) ||
+                           invalid.at<uchar>(y0 + 1, x0 + 1)))
+    return std::numeric_limits<float>::quiet_NaN();
+  return bilinear1(rad, p.x(), p.y());
+}
+
+}  // namespace
+
+std::optional<CellEdgeFit> fit_tag_from_cells(const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam, int id,
+                                              const std::array<Eigen::Vector2d, 4>& corners_px, std::string* why) {
+  auto fail = [&](const std::string& w) -> std::optional<CellEdgeFit> {
+    if (why) *why = w;
+    return std::nullopt;
+  };
+  if (radiance.empty() || radiance.type() != CV_32FC1) return fail("no radiance");
+  apriltag_family_t* fam = tag36h11_create();
+  const TagCells code = tag_cells(fam, id);
+  tag36h11_destroy(fam);
+  // Every black-to-white cell edge of the 10 x 10 texture (the black square's border included:
+  // the robust weights leave out what lies on it), as lattice segments with the unit normal
+  // toward the white cell.
+  struct Seg {
+    Eigen::Vector2d a, b, m;
+  };
+  std::vector<Seg> segs;
+  for (int r = 0; r < kCells; ++r)
+    for (int c = 0; c < kCells; ++c)
+      for (int dir = 0; dir < 2; ++dir) {
+        const int r2 = r + (dir == 1), c2 = c + (dir == 0);
+        if (r2 >= kCells || c2 >= kCells) continue;
+        const int w1 = code[static_cast<size_t>(r)][static_cast<size_t>(c)], w2 = code[static_cast<size_t>(r2)][static_cast<size_t>(c2)];
+        if (w1 == w2) continue;
+        Seg s;
+        s.a = dir == 0 ? Eigen::Vector2d(c + 1, r) : Eigen::Vector2d(c, r + 1);
+        s.b = Eigen::Vector2d(c + 1, r + 1);
+        s.m = (dir == 0 ? Eigen::Vector2d(1, 0) : Eigen::Vector2d(0, 1)) * (w2 ? 1.0 : -1.0);
+        segs.push_back(s);
+      }
+  // Parameters: the black square's four corners in undistorted pixels.
+  Eigen::Matrix<double, 8, 1> P;
+  for (size_t k = 0; k < 4; ++k) P.segment<2>(2 * static_cast<long>(k)) = undistort_pixel(cam, corners_px[k]);
+  auto corners_of = [](const Eigen::Matrix<double, 8, 1>& v) {
+    std::array<Eigen::Vector2d, 4> c;
+    for (size_t k = 0; k < 4; ++k) c[k] = v.segment<2>(2 * static_cast<long>(k));
+    return c;
+  };
+  const double cell_px = 0.125 * 0.25 *
+                         ((P.segment<2>(2) - P.segment<2>(0)).norm() + (P.segment<2>(4) - P.segment<2>(2)).norm() +
+                          (P.segment<2>(6) - P.segment<2>(4)).norm() + (P.segment<2>(0) - P.segment<2>(6)).norm());
+  if (!(cell_px >= kCellFitMinCellPx)) return fail("the cells are too small for the cell-edge fit");
+  const std::array<double, 3> fs = {0.3, 0.5, 0.7};  // along each cell edge, clear of the cell corners
+  const double half = 0.5;                           // the profile: from the black cell's centre to the white one's
+  const int nprof = 2 * static_cast<int>(std::ceil(half * cell_px / 0.25)) + 1;
+  struct Obs {
+    Eigen::Vector2d q;   // lattice point on the edge
+    Eigen::Vector2d u;   // measured edge point (undistorted px)
+    Eigen::Vector2d n;   // unit normal there (undistorted px)
+    int seg;
+  };
+  std::vector<Obs> obs;
+  std::vector<double> w;
+  double sigma = 0;
+  Eigen::Matrix<double, 8, 8> JtJ = Eigen::Matrix<double, 8, 8>::Zero();
+  int inliers = 0;
+  std::vector<double> prof(static_cast<size_t>(nprof));
+  for (int outer = 0; outer < 5; ++outer) {
+    const auto H0 = homography_from_corners(corners_of(P));
+    if (!H0) return fail("the cell-edge fit's corners do not form a quad");
+    // 1. Measure every edge sample across its edge at the current homography: the step's
+    //    position from the area under the profile normalised between its own two levels (on
+    //    the linear radiance: a symmetric blur leaves the half-level crossing where the edge
+    //    is, and a shadow over the profile scales both levels alike).
+    obs.clear();
+    for (size_t si = 0; si < segs.size(); ++si) {
+      const Seg& s = segs[si];
+      for (const double f : fs) {
+        const Eigen::Vector2d q = s.a + f * (s.b - s.a);
+        bool ok = true;
+        for (int i = 0; i < nprof && ok; ++i) {
+          const double t = -half + 2 * half * i / (nprof - 1);
+          const float v = sample_radiance(radiance, invalid, distort_undist_px(cam, apply_h(*H0, q + t * s.m)));
+          ok = std::isfinite(v);
+          prof[static_cast<size_t>(i)] = v;
+        }
+        if (!ok) continue;
+        const int nq = std::max(2, nprof / 4);
+        double lo = 0, hi = 0;
+        for (int i = 0; i < nq; ++i) lo += prof[static_cast<size_t>(i)], hi += prof[static_cast<size_t>(nprof - 1 - i)];
+        lo /= nq, hi /= nq;
+        if (!(hi > kCellFitMinRatio * std::max(lo, 1e-12) && hi > lo)) continue;  // no ink-to-board step here
+        // Something on the profile that is not one step (a shadow edge, an occluder): a
+        // plateau sample far from its level, or a step that is not monotone.
+        double area = 0;
+        bool clean = true;
+        for (int i = 0; i < nprof; ++i) {
+          const double z = (prof[static_cast<size_t>(i)] - lo) / (hi - lo);
+          if ((i < nq && std::abs(z) > 0.3) || (i >= nprof - nq && std::abs(z - 1) > 0.3) || z < -0.3 || z > 1.3) clean = false;
+          area += (i == 0 || i == nprof - 1 ? 0.5 : 1.0) * z;
+        }
+        if (!clean) continue;
+        const double t0 = half - area * (2 * half / (nprof - 1));  // lattice units along m
+        if (std::abs(t0) > 0.35) continue;
+        const Eigen::Vector2d u0 = apply_h(*H0, q), um = apply_h(*H0, q + t0 * s.m);
+        const Eigen::Vector2d e = apply_h(*H0, q + 0.05 * (s.b - s.a)) - u0;
+        Eigen::Vector2d n(-e.y(), e.x());
+        n.normalize();
+        if (n.dot(apply_h(*H0, q + 0.05 * s.m) - u0) < 0) n = -n;
+        obs.push_back({q, um, n, static_cast<int>(si)});
+      }
+    }
+    if (obs.size() < static_cast<size_t>(kCellFitMinSamples)) return fail("too few cell edges could be measured");
+    // 2. The corners that put every measured point on its edge: Gauss-Newton, Huber weights
+    //    at 2 robust sigmas (an edge sample that a penumbra or an occluder moved).
+    w.assign(obs.size(), 1.0);
+    double step = 0;
+    for (int it = 0; it < 6; ++it) {
+      const auto H = homography_from_corners(corners_of(P));
+      if (!H) return fail("the cell-edge fit's corners do not form a quad");
+      Eigen::VectorXd r(static_cast<long>(obs.size()));
+      Eigen::MatrixXd J(static_cast<long>(obs.size()), 8);
+      for (size_t i = 0; i < obs.size(); ++i) r(static_cast<long>(i)) = obs[i].n.dot(obs[i].u - apply_h(*H, obs[i].q));
+      for (int k = 0; k < 8; ++k) {
+        Eigen::Matrix<double, 8, 1> Pk = P;
+        Pk(k) += 1e-4;
+        const auto Hk = homography_from_corners(corners_of(Pk));
+        if (!Hk) return fail("the cell-edge fit's corners do not form a quad");
+        for (size_t i = 0; i < obs.size(); ++i)
+          J(static_cast<long>(i), k) = (obs[i].n.dot(obs[i].u - apply_h(*Hk, obs[i].q)) - r(static_cast<long>(i))) / 1e-4;
+      }
+      std::vector<double> ar(obs.size());
+      for (size_t i = 0; i < obs.size(); ++i) ar[i] = std::abs(r(static_cast<long>(i)));
+      std::nth_element(ar.begin(), ar.begin() + static_cast<long>(ar.size() / 2), ar.end());
+      const double scale = std::max(1.4826 * ar[ar.size() / 2], 0.01);
+      const double k_h = 2.0 * scale;
+      double swr2 = 0, sw = 0;
+      inliers = 0;
+      for (size_t i = 0; i < obs.size(); ++i) {
+        const double a = std::abs(r(static_cast<long>(i)));
+        w[i] = a <= k_h ? 1.0 : k_h / a;
+        inliers += a <= k_h;
+        swr2 += w[i] * a * a, sw += w[i];
+      }
+      const Eigen::Map<const Eigen::VectorXd> wv(w.data(), static_cast<long>(w.size()));
+      JtJ = J.transpose() * wv.asDiagonal() * J;
+      const Eigen::Matrix<double, 8, 1> g = J.transpose() * wv.asDiagonal() * r;
+      const Eigen::Matrix<double, 8, 1> d = -JtJ.ldlt().solve(g);
+      if (!d.allFinite()) return fail("the cell-edge fit did not converge");
+      P += d;
+      step = d.cwiseAbs().maxCoeff();
+      sigma = std::sqrt(swr2 / std::max(1.0, sw - 8));
+      if (step < 1e-3) break;
+    }
+    if (step < 1e-3 && outer > 0) break;
+  }
+  if (inliers < kCellFitMinSamples || inliers < static_cast<int>(0.6 * static_cast<double>(obs.size())))
+    return fail("too few cell edges agree with one homography");
+  if (sigma > kCellFitMaxRmsPx) return fail("the cell edges do not fit one homography");
+  // The covariance from the fit's own residual scatter; the samples on one cell edge share its
+  // systematic error (the rendering's, the blur's), so each edge counts once, not per sample.
+  const Eigen::Matrix<double, 8, 8> C = sigma * sigma * static_cast<double>(fs.size()) * JtJ.ldlt().solve(Eigen::Matrix<double, 8, 8>::Identity());
+  if (!C.allFinite()) return fail("the cell-edge fit's covariance is singular");
+  CellEdgeFit out;
+  for (size_t k = 0; k < 4; ++k) {
+    out.corners_undist_px[k] = P.segment<2>(2 * static_cast<long>(k));
+    out.corners_px[k] = distort_undist_px(cam, out.corners_undist_px[k]);
+    out.corner_covariance[k] = C.block<2, 2>(2 * static_cast<long>(k), 2 * static_cast<long>(k));
+  }
+  out.residual_rms_px = sigma;
+  out.samples = static_cast<int>(obs.size());
+  out.inliers = inliers;
+  return out;
 }
 
 BoardPatternScorer::BoardPatternScorer(const cv::Mat& radiance, const CameraModel& cam, const TagBoardModel& model)

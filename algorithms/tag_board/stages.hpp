@@ -112,6 +112,30 @@ std::optional<PatternRead> read_pattern_at(const cv::Mat& radiance, const Camera
 inline constexpr int kMaxDataErrors = 3;
 inline constexpr int kMaxRingErrors = 10;
 
+// A tag's corners from its cell pattern (pattern_search.cpp), for a tag found by the pattern
+// search whose border edges could not be fitted (a rod's shadow along an edge, a covered or
+// saturated edge): every black-to-white cell edge of its 10 x 10 texture (the interior ones and
+// the border) is measured across, sub-pixel, at three places, from the area of the linear
+// radiance profile normalised between its own two levels (a shadow over a profile scales both;
+// a profile crossed by a shadow edge or an occluder is left out), and one homography (the four
+// corners, undistorted px) is fitted to them all, Huber-weighted. The corner covariance is the
+// fit's (Gauss-Newton normal equations) scaled by its own residual scatter, each cell edge
+// counted once (its three samples share its systematic error). corners_px: the registered
+// corners (distorted px, tag_corners_target's order), a pixel or two off is fine.
+struct CellEdgeFit {
+  std::array<Eigen::Vector2d, 4> corners_px{};          // distorted px
+  std::array<Eigen::Vector2d, 4> corners_undist_px{};   // undistorted px
+  std::array<Eigen::Matrix2d, 4> corner_covariance{};   // undistorted px^2
+  double residual_rms_px = 0;  // robust residual sigma of the edge samples
+  int samples = 0, inliers = 0;
+};
+std::optional<CellEdgeFit> fit_tag_from_cells(const cv::Mat& radiance, const cv::Mat& invalid, const CameraModel& cam, int id,
+                                              const std::array<Eigen::Vector2d, 4>& corners_px, std::string* why = nullptr);
+inline constexpr double kCellFitMinCellPx = 5.0;    // a cell narrower than this has no plateau beside its edges
+inline constexpr double kCellFitMinRatio = 2.0;     // board over ink on a profile: less is no ink-to-board step
+inline constexpr int kCellFitMinSamples = 40;       // edge samples that agree (a tag has 100-200 cell edges)
+inline constexpr double kCellFitMaxRmsPx = 0.35;    // the samples' residual sigma beyond which the fit is not a tag's
+
 // The layout's cell patterns against the image at a pose: per layout tag, the mean cosine
 // between its black-to-white cell edges (projected through the lens at that pose) and the
 // log-radiance gradient's orientation, the pattern search's illumination-invariant criterion,

@@ -72,6 +72,7 @@ struct TagDetection {
   int tag_index = -1;                       // index into TagBoardModel::tags; -1 when not used
   bool found_by_search = false;             // by the guided search, not the first pass
   bool found_by_pattern = false;            // by the pattern search (its cells read back as its code)
+  bool corners_from_cells = false;          // refined from its cell edges (a homography), its border not fitted
   // Tag consensus: this tag's corner RMS (px) under the single-tag pose hypothesis that won
   // (the one explaining most tags); -1 when not evaluated.
   double consensus_rms_px = -1.0;

@@ -358,6 +358,7 @@ void localize_tag_board(const Capture& c, const Icd& icd, const PreprocessedCapt
     if (t.consensus_rms_px >= 0) e["consensus_rms_px"] = t.consensus_rms_px;
     if (t.found_by_search) e["found_by_search"] = true;
     if (t.found_by_pattern) e["found_by_pattern"] = true;
+    if (t.corners_from_cells) e["corners_from_cells"] = true;
     if (!t.rejected.empty()) e["ignored"] = t.rejected;
     if (!t.refine_failure.empty()) e["refine_failure"] = t.refine_failure;  // libapriltag's corners kept, and why
     tags.push_back(e);

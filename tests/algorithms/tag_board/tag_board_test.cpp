@@ -586,6 +586,66 @@ TEST(TagBoardPattern, ARefinedQuadIsCheckedAgainstTheCode) {
   EXPECT_GT(shifted->data_errors, tag_board::detail::kMaxDataErrors);
 }
 
+// A tag the pattern search found whose border edges cannot be fitted (tag-dev6c os_lid close
+// 6318, 6347, tag-held5 5094: a rod's shadow along one edge, a covered or saturated edge):
+// here every tag's left border edge is saturated (invalid) and a rod's dark shadow lies along
+// its top border edge. Its corners come from its cell edges (one homography fitted to every
+// black-to-white cell edge): within 0.1 px of the truth, the covariance honest, and the pose
+// ok and the truth's. Without the cell-edge fit the tags keep the pattern's registered corners
+// and the pose is an alarm ("no corner of the pose could be refined").
+TEST(TagBoardPattern, ATagWhoseBorderCannotBeFittedTakesItsCornersFromItsCells) {
+  const auto [cam, m, T, so] = lid_scene(Eigen::Vector3d(0.1, -0.12, 0.06), 0.004);
+  auto im = test::render_tags(cam, test::layout_tags(m), T, so);
+  cv::Mat invalid(im.radiance.size(), CV_8U, cv::Scalar(0));
+  for (const auto& t : m.tags) {
+    const auto c = test::true_corners_px(cam, t, T);
+    const double cell = (c[1] - c[0]).norm() / 8;
+    // corner 3 -> 0 is the left edge, 2 -> 3 the top one (tag_corners_target's order, face-on)
+    auto strip = [&](const Eigen::Vector2d& a, const Eigen::Vector2d& b, double half_cells, double shift_cells) {
+      const Eigen::Vector2d along = (b - a).normalized(), out = Eigen::Vector2d(-along.y(), along.x());
+      std::vector<cv::Point> q;
+      const Eigen::Vector2d lo = out * (shift_cells - half_cells) * cell, hi = out * (shift_cells + half_cells) * cell;
+      const std::array<Eigen::Vector2d, 4> ps = {Eigen::Vector2d(a - along * cell + lo), Eigen::Vector2d(b + along * cell + lo),
+                                                 Eigen::Vector2d(b + along * cell + hi), Eigen::Vector2d(a - along * cell + hi)};
+      for (const auto& p : ps) q.emplace_back(static_cast<int>(std::lround(p.x())), static_cast<int>(std::lround(p.y())));
+      return q;
+    };
+    cv::fillConvexPoly(invalid, strip(c[3], c[0], 0.75, 0.0), cv::Scalar(255));
+    cv::Mat shade(im.radiance.size(), CV_8U, cv::Scalar(0));
+    cv::fillConvexPoly(shade, strip(c[2], c[3], 0.35, 0.0), cv::Scalar(255));
+    im.radiance.setTo(cv::Scalar(0.01), shade);
+  }
+  const cv::Mat blank(cam.height, cam.width, CV_8U, cv::Scalar(200));
+  LocalizerOptions opt;
+  opt.detector.search_missing = false;
+  const Pose prior = off_prior(T);
+  const auto L = tag_board::localize(blank, im.radiance, invalid, cam, m, prior, opt);
+  ASSERT_TRUE(L.T_cam_target) << L.error;
+  EXPECT_EQ(L.status, "ok") << L.error;
+  double d2 = 0;
+  int n = 0;
+  for (const auto& d : L.detections) {
+    if (d.tag_index < 0) continue;
+    EXPECT_TRUE(d.found_by_pattern) << d.id;
+    EXPECT_TRUE(d.corners_from_cells) << d.id << ": " << d.refine_failure;
+    const auto truth = test::true_corners_px(cam, m.tags[static_cast<size_t>(d.tag_index)], T);
+    for (size_t k = 0; k < 4; ++k) {
+      const Eigen::Vector2d e = undistort_pixel(cam, d.corners_px[k]) -
+                                undistort_pixel(cam, truth[k]);
+      EXPECT_LT(e.norm(), 0.1) << "tag " << d.id << " corner " << k;
+      d2 += e.dot(d.corner_covariance_px[k].ldlt().solve(e)), n += 2;
+    }
+  }
+  ASSERT_GE(n, 24);
+  // Whitened squared corner errors per dof: about 1 when the covariance is honest (the
+  // homography's corners are correlated, so this is a loose check: under 3, and not a
+  // covariance 10x too large in variance either).
+  EXPECT_LT(d2 / n, 3.0);
+  EXPECT_GT(d2 / n, 0.1);
+  EXPECT_LT(pose_error(*L.T_cam_target, T).translation_m.norm(), 5e-5);
+  EXPECT_LT(pose_error(*L.T_cam_target, T).rotation_rad.norm(), 1e-4);
+}
+
 // Two refined tags that disagree, one against one: tag 1 at its place and id 0 drawn at the
 // board's centre, not at its place; the detector's image shows only those two (the guided
 // search off); the radiance also holds tags 2 and 3 at their places when others_in_view.
