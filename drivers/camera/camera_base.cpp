@@ -273,6 +273,9 @@ void CameraBase::acquisition_loop() {
       return;
     }
     if (!c) continue;
+    // A buffer cut short by stop_streaming() itself (the device stopped mid-frame, the stream
+    // aborted its pending buffers) is not a frame the stream lost: not counted as dropped.
+    if (stop_ && !c->complete) continue;
     std::optional<Frame> frame;
     {
       std::lock_guard lock(mutex_);
