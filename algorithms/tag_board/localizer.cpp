@@ -183,27 +183,28 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   // Most tags agreeing first, then most refined ones among them (a tag whose edge fit failed
   // has corners 0.5-20 px off: against a refined tag it is the one to doubt), then the lowest
   // error.
-  size_t best_h = hyps.size();
-  for (size_t h = 0; h < hyps.size(); ++h) {
-    if (best_h == hyps.size()) {
-      best_h = h;
-      continue;
-    }
+  size_t best_h = hyps.empty() ? hyps.size() : 0;
+  for (size_t h = 1; h < hyps.size(); ++h) {
     const Hypothesis &a = hyps[h], &b = hyps[best_h];
     if (a.count > b.count || (a.count == b.count && a.refined > b.refined) ||
         (a.count == b.count && a.refined == b.refined && a.err < b.err))
       best_h = h;
   }
-  // Would the tags left out of a hypothesis outvote it (the "tags disagree" alarm below)?
-  auto outvoted = [&](const Hypothesis& y) {
+  // The tags left out of a hypothesis that count against it: with a refined tag in, only the
+  // refined ones (a tag whose edges could not be fitted is no evidence against refined tags).
+  auto disagreeing = [&](const std::vector<bool>& in) {
     bool refined_in = false;
     int dropped = 0, dropped_refined = 0;
     for (size_t j = 0; j < feats.size(); ++j) {
-      refined_in |= y.in[j] && !suspect(j);
-      if (!y.in[j]) ++dropped, dropped_refined += suspect(j) ? 0 : 1;
+      refined_in |= in[j] && !suspect(j);
+      if (!in[j]) ++dropped, dropped_refined += suspect(j) ? 0 : 1;
     }
-    const int disagreeing = refined_in ? dropped_refined : dropped;
-    return disagreeing > 0 && disagreeing >= y.count;
+    return refined_in ? dropped_refined : dropped;
+  };
+  // Would they outvote it (the "tags disagree" alarm below)?
+  auto outvoted = [&](const Hypothesis& y) {
+    const int n = disagreeing(y.in);
+    return n > 0 && n >= y.count;
   };
   // The corners cannot tell which tags are right (one refined tag against another, an edge
   // fitted to an occluder lying along it): the board's cell pattern at each hypothesis can.
@@ -244,7 +245,7 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
   std::vector<CircleFeature> features;
   std::vector<int> feature_det;  // detection index per feature
   std::vector<size_t> voters;    // agreeing suspect tags left out of the fit (index into feats)
-  int dropped_tags = 0, dropped_refined = 0, pose_tags = 0;
+  int pose_tags = 0;
   for (size_t j = 0; j < feats.size(); ++j) {
     TagDetection& d = L.detections[static_cast<size_t>(cand[j])];
     d.consensus_rms_px = best_rms[j];
@@ -252,8 +253,6 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
       d.rejected = arbitrated ? "its corners disagree with the other tags and with the board's cell pattern"
                               : "its corners disagree with the other tags";
       d.tag_index = -1;
-      ++dropped_tags;
-      dropped_refined += suspect(j) ? 0 : 1;
       continue;
     }
     if (any_refined_in && suspect(j)) {
@@ -357,12 +356,9 @@ Localization localize(const cv::Mat& tonemapped, const cv::Mat& radiance, const 
                  ? std::string("not refined")
                  : L.detections[static_cast<size_t>(feature_det[o.kept.front()])].refine_failure) +
             "): libapriltag's corners alone");
-  // A disagreeing tag whose edges could not be fitted is no evidence against refined tags.
-  const int kept_tags = static_cast<int>(feats.size()) - dropped_tags;
-  const int disagreeing = any_refined_in ? dropped_refined : dropped_tags;
-  // Tags that the board's cell pattern outvoted (arbitrated) do not count either.
-  if (!arbitrated && disagreeing > 0 && disagreeing >= kept_tags)
-    v.alarm("the tags disagree: " + std::to_string(disagreeing) + " of " + std::to_string(feats.size()) +
+  // Tags that the board's cell pattern outvoted (arbitrated) do not count.
+  if (!arbitrated && outvoted(hyps[best_h]))
+    v.alarm("the tags disagree: " + std::to_string(disagreeing(best_in)) + " of " + std::to_string(feats.size()) +
             " do not fit the pose of the others");
   L.status = to_string(v.status);
   L.error = v.reason;
