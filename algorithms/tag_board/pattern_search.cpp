@@ -65,6 +65,23 @@ TagCells tag_cells(apriltag_family_t* fam, int id) {
   return out;
 }
 
+// The textures of the layout's tags, in the model's order.
+std::vector<TagCells> layout_cells(const TagBoardModel& model) {
+  apriltag_family_t* fam = tag36h11_create();
+  std::vector<TagCells> out;
+  for (const TagMarker& t : model.tags) out.push_back(tag_cells(fam, t.id));
+  tag36h11_destroy(fam);
+  return out;
+}
+
+// One tag's texture.
+TagCells tag_cells(int id) {
+  apriltag_family_t* fam = tag36h11_create();
+  const TagCells out = tag_cells(fam, id);
+  tag36h11_destroy(fam);
+  return out;
+}
+
 // The log radiance's gradient (Sobel / 8: per pixel), each vector scaled by 1 / max(|g|, floor).
 cv::Mat unit_gradient(const cv::Mat& log_img) {
   cv::Mat gx, gy;
@@ -317,10 +334,7 @@ std::optional<PatternRead> read_pattern_at(const cv::Mat& radiance, const Camera
                                 static_cast<int>(std::ceil(x1 - x0)) + 5, static_cast<int>(std::ceil(y1 - y0)) + 5) &
                        cv::Rect(0, 0, radiance.cols, radiance.rows);
   if (roi.width < 8 || roi.height < 8) return std::nullopt;
-  apriltag_family_t* fam = tag36h11_create();
-  const TagCells code = tag_cells(fam, id);
-  tag36h11_destroy(fam);
-  return read_tag_pattern(code, read_cells(L, Similarity{}, log_of(radiance(roi)), roi.tl()));
+  return read_tag_pattern(tag_cells(id), read_cells(L, Similarity{}, log_of(radiance(roi)), roi.tl()));
 }
 
 namespace {
@@ -374,9 +388,7 @@ std::optional<CellEdgeFit> fit_tag_from_cells(const cv::Mat& radiance, const cv:
     return std::nullopt;
   };
   if (radiance.empty() || radiance.type() != CV_32FC1) return fail("no radiance");
-  apriltag_family_t* fam = tag36h11_create();
-  const TagCells code = tag_cells(fam, id);
-  tag36h11_destroy(fam);
+  const TagCells code = tag_cells(id);
   // Every black-to-white cell edge of the 10 x 10 texture (the black square's border included:
   // the robust weights leave out what lies on it), as lattice segments with the unit normal
   // toward the white cell.
@@ -533,11 +545,7 @@ std::optional<CellEdgeFit> fit_tag_from_cells(const cv::Mat& radiance, const cv:
 }
 
 BoardPatternScorer::BoardPatternScorer(const cv::Mat& radiance, const CameraModel& cam, const TagBoardModel& model)
-    : radiance_(radiance), cam_(cam), model_(model) {
-  apriltag_family_t* fam = tag36h11_create();
-  for (const TagMarker& t : model.tags) codes_.push_back(tag_cells(fam, t.id));
-  tag36h11_destroy(fam);
-}
+    : radiance_(radiance), cam_(cam), model_(model), codes_(layout_cells(model)) {}
 
 std::vector<double> BoardPatternScorer::tag_scores(const Pose& T, int shift_px) {
   std::vector<double> out(model_.tags.size(), 0.0);
@@ -594,10 +602,7 @@ double BoardPatternScorer::score(const Pose& T, int shift_px) {
 int search_pattern_tags(std::vector<TagDetection>& dets, const cv::Mat& radiance, const CameraModel& cam,
                         const TagBoardModel& model, const Pose& prior, const DetectorOptions& opt, DetectorStats& stats) {
   if (!opt.search_pattern || radiance.empty()) return 0;
-  apriltag_family_t* fam = tag36h11_create();
-  std::vector<TagCells> codes;
-  for (const TagMarker& t : model.tags) codes.push_back(tag_cells(fam, t.id));
-  tag36h11_destroy(fam);
+  const std::vector<TagCells> codes = layout_cells(model);
   std::vector<TagLattice> lat;
   Eigen::Vector2d centre = Eigen::Vector2d::Zero();
   int nin = 0;
